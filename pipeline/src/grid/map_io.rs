@@ -1,0 +1,326 @@
+//! ROS map_server maps: a YAML file beside a PGM image.
+//!
+//! Written trinary (pixel 0 occupied, 254 free, 205 unknown, `negate: 0`,
+//! `occupied_thresh: 0.65`, `free_thresh: 0.196`), the PGM's first row the top of the map.
+//! Read with `negate` 0 or 1, `trinary` and `scale` modes (scale: values between the thresholds
+//! are unknown), PGM P5 or P2. A rotated origin (non-zero yaw) is refused.
+
+use std::path::{Path, PathBuf};
+
+use super::{Cell, OccupancyGrid};
+
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}, line {line}: {msg}")]
+    Yaml {
+        path: PathBuf,
+        line: usize,
+        msg: String,
+    },
+    #[error("{path}: missing key `{key}`")]
+    MissingKey { path: PathBuf, key: &'static str },
+    #[error("{path}: {msg}")]
+    Pgm { path: PathBuf, msg: String },
+    #[error("{path}: {msg}")]
+    Unsupported { path: PathBuf, msg: String },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MapError + '_ {
+    move |source| MapError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `<stem>.yaml` and `<stem>.pgm` (the YAML names the image by its file name).
+pub fn write_map(grid: &OccupancyGrid, yaml_path: &Path) -> Result<(), MapError> {
+    let pgm_path = yaml_path.with_extension("pgm");
+    let image = pgm_path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let yaml = format!(
+        "image: {image}\nmode: trinary\nresolution: {}\norigin: [{}, {}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        grid.resolution_m, grid.origin[0], grid.origin[1]
+    );
+    let mut pgm = format!("P5\n{} {}\n255\n", grid.width, grid.height).into_bytes();
+    pgm.reserve(grid.width * grid.height);
+    for row in (0..grid.height).rev() {
+        pgm.extend(
+            grid.cells[row * grid.width..(row + 1) * grid.width]
+                .iter()
+                .map(|c| match c {
+                    Cell::Occupied => 0u8,
+                    Cell::Free => 254,
+                    Cell::Unknown => 205,
+                }),
+        );
+    }
+    std::fs::write(yaml_path, yaml).map_err(io(yaml_path))?;
+    std::fs::write(&pgm_path, pgm).map_err(io(&pgm_path))?;
+    Ok(())
+}
+
+/// Reads a map_server map.
+pub fn read_map(yaml_path: &Path) -> Result<OccupancyGrid, MapError> {
+    let text = std::fs::read_to_string(yaml_path).map_err(io(yaml_path))?;
+    let y = parse_flat_yaml(&text, yaml_path)?;
+    let need = |key: &'static str| {
+        y.iter()
+            .find(|(k, _, _)| k == key)
+            .map(|(_, v, line)| (v.as_str(), *line))
+            .ok_or(MapError::MissingKey {
+                path: yaml_path.to_path_buf(),
+                key,
+            })
+    };
+    let bad = |line: usize, msg: String| MapError::Yaml {
+        path: yaml_path.to_path_buf(),
+        line,
+        msg,
+    };
+    let num = |key: &'static str, default: Option<f64>| -> Result<f64, MapError> {
+        match (need(key), default) {
+            (Ok((v, line)), _) => v
+                .parse::<f64>()
+                .map_err(|_| bad(line, format!("`{key}` is not a number: {v}"))),
+            (Err(_), Some(d)) => Ok(d),
+            (Err(e), None) => Err(e),
+        }
+    };
+    let resolution = num("resolution", None)?;
+    if !(resolution > 0.0 && resolution.is_finite()) {
+        return Err(bad(
+            need("resolution")?.1,
+            format!("resolution must be positive, got {resolution}"),
+        ));
+    }
+    let negate = num("negate", Some(0.0))?;
+    let occ_t = num("occupied_thresh", Some(0.65))?;
+    let free_t = num("free_thresh", Some(0.196))?;
+    let mode = need("mode")
+        .map(|(v, _)| v.to_string())
+        .unwrap_or_else(|_| "trinary".into());
+    if mode != "trinary" && mode != "scale" {
+        return Err(MapError::Unsupported {
+            path: yaml_path.to_path_buf(),
+            msg: format!("mode `{mode}` (trinary and scale are read)"),
+        });
+    }
+    let (origin_s, origin_line) = need("origin")?;
+    let origin: Vec<f64> = origin_s
+        .trim_start_matches('[')
+        .trim_end_matches(']')
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| {
+            bad(
+                origin_line,
+                format!("origin must be [x, y, yaw], got {origin_s}"),
+            )
+        })?;
+    if origin.len() != 3 || origin.iter().any(|v| !v.is_finite()) {
+        return Err(bad(
+            origin_line,
+            format!("origin must be [x, y, yaw], got {origin_s}"),
+        ));
+    }
+    if origin[2].abs() > 1e-9 {
+        return Err(MapError::Unsupported {
+            path: yaml_path.to_path_buf(),
+            msg: format!(
+                "rotated origin (yaw {}) is not supported: re-export the map axis-aligned",
+                origin[2]
+            ),
+        });
+    }
+    let (image, _) = need("image")?;
+    let image_path = yaml_path
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(image.trim_matches('"').trim_matches('\''));
+    let bytes = std::fs::read(&image_path).map_err(io(&image_path))?;
+    let (w, h, maxval, pixels) = parse_pgm(&bytes).map_err(|msg| MapError::Pgm {
+        path: image_path.clone(),
+        msg,
+    })?;
+    let mut cells = vec![Cell::Unknown; w * h];
+    for row in 0..h {
+        for col in 0..w {
+            let v = f64::from(pixels[(h - 1 - row) * w + col]) / f64::from(maxval);
+            // map_server: occupancy p = (255 - v) / 255 unless negated.
+            let p = if negate != 0.0 { v } else { 1.0 - v };
+            cells[row * w + col] = if p > occ_t {
+                Cell::Occupied
+            } else if p < free_t {
+                Cell::Free
+            } else {
+                Cell::Unknown
+            };
+        }
+    }
+    Ok(OccupancyGrid {
+        origin: [origin[0], origin[1]],
+        resolution_m: resolution,
+        width: w,
+        height: h,
+        cells,
+    })
+}
+
+/// `key: value` lines (map_server YAML is flat); comments and blank lines skipped.
+fn parse_flat_yaml(text: &str, path: &Path) -> Result<Vec<(String, String, usize)>, MapError> {
+    let mut out = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.split(" #").next().unwrap_or("").trim();
+        if line.is_empty() || line.starts_with('#') || line == "---" {
+            continue;
+        }
+        let Some((k, v)) = line.split_once(':') else {
+            return Err(MapError::Yaml {
+                path: path.to_path_buf(),
+                line: i + 1,
+                msg: format!("expected `key: value`, got `{line}`"),
+            });
+        };
+        out.push((k.trim().to_string(), v.trim().to_string(), i + 1));
+    }
+    Ok(out)
+}
+
+/// Parses a binary (P5) or ASCII (P2) PGM with maxval below 256 or 65536.
+fn parse_pgm(bytes: &[u8]) -> Result<(usize, usize, u16, Vec<u16>), String> {
+    let mut pos = 0;
+    let mut token = || -> Result<String, String> {
+        loop {
+            while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
+                pos += 1;
+            }
+            if pos < bytes.len() && bytes[pos] == b'#' {
+                while pos < bytes.len() && bytes[pos] != b'\n' {
+                    pos += 1;
+                }
+                continue;
+            }
+            break;
+        }
+        let start = pos;
+        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        if start == pos {
+            return Err("truncated header".into());
+        }
+        Ok(String::from_utf8_lossy(&bytes[start..pos]).into_owned())
+    };
+    let magic = token()?;
+    let int = |s: String, what: &str| s.parse::<usize>().map_err(|_| format!("bad {what}: {s}"));
+    let w = int(token()?, "width")?;
+    let h = int(token()?, "height")?;
+    let maxval = int(token()?, "maxval")?;
+    if w == 0 || h == 0 || maxval == 0 || maxval > 65535 {
+        return Err(format!("bad size {w} x {h} or maxval {maxval}"));
+    }
+    let n = w
+        .checked_mul(h)
+        .filter(|&n| n <= 1 << 32)
+        .ok_or("image too large")?;
+    let maxval16 = maxval as u16;
+    match magic.as_str() {
+        "P5" => {
+            pos += 1; // the single whitespace after maxval
+            let bpp = if maxval < 256 { 1 } else { 2 };
+            let data = bytes.get(pos..).unwrap_or(&[]);
+            if data.len() < n * bpp {
+                return Err(format!(
+                    "truncated: {} bytes of pixels, {} needed",
+                    data.len(),
+                    n * bpp
+                ));
+            }
+            let px = if bpp == 1 {
+                data[..n].iter().map(|&b| u16::from(b)).collect()
+            } else {
+                data[..2 * n]
+                    .chunks_exact(2)
+                    .map(|c| u16::from_be_bytes([c[0], c[1]]))
+                    .collect()
+            };
+            Ok((w, h, maxval16, px))
+        }
+        "P2" => {
+            let mut px = Vec::with_capacity(n);
+            for _ in 0..n {
+                let v = int(token()?, "pixel")?;
+                px.push(v.min(maxval) as u16);
+            }
+            Ok((w, h, maxval16, px))
+        }
+        other => Err(format!("not a PGM (magic `{other}`, expected P5 or P2)")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_keeps_every_cell() {
+        let mut g = OccupancyGrid::new([-1.5, 2.25], 0.05, 7, 4, Cell::Free);
+        g.set(0, 0, Cell::Occupied);
+        g.set(6, 3, Cell::Unknown);
+        g.set(3, 1, Cell::Occupied);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.yaml");
+        write_map(&g, &p).unwrap();
+        let back = read_map(&p).unwrap();
+        assert_eq!(back, g);
+        // The PGM's first row is the top of the map: cell (6, 3) is its first row, last pixel.
+        let pgm = std::fs::read(dir.path().join("m.pgm")).unwrap();
+        let header = b"P5\n7 4\n255\n".len();
+        assert_eq!(pgm[header + 6], 205);
+        assert_eq!(pgm[header + 3 * 7], 0);
+    }
+
+    #[test]
+    fn negate_p2_and_rotated_origin() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("a.pgm"), "P2\n# c\n2 1\n255\n255 0\n").unwrap();
+        let p = dir.path().join("a.yaml");
+        std::fs::write(
+            &p,
+            "image: a.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 1\n",
+        )
+        .unwrap();
+        let g = read_map(&p).unwrap();
+        assert_eq!(g.cells, vec![Cell::Occupied, Cell::Free]);
+        std::fs::write(
+            &p,
+            "image: a.pgm\nresolution: 0.1\norigin: [0, 0, 0.3]\nnegate: 0\n",
+        )
+        .unwrap();
+        assert!(
+            read_map(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("rotated origin")
+        );
+        std::fs::write(&p, "image: a.pgm\norigin: [0, 0, 0]\n").unwrap();
+        assert!(read_map(&p).unwrap_err().to_string().contains("resolution"));
+    }
+
+    #[test]
+    fn truncated_pgm_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("a.pgm"), b"P5\n10 10\n255\n\x00\x00").unwrap();
+        let p = dir.path().join("a.yaml");
+        std::fs::write(&p, "image: a.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n").unwrap();
+        assert!(read_map(&p).unwrap_err().to_string().contains("truncated"));
+    }
+}

@@ -1,0 +1,25 @@
+//! The recording simulator: renders what Digit's sensors would record walking through a scene.
+//!
+//! # Layout
+//! * `scene`: the TOML scene and its validation; every obstacle reduces to vertical prisms.
+//! * `world`: one parry3d triangle mesh (with its BVH) for the whole scene, and the
+//!   ground-truth footprint map.
+//! * `sensors`: a VLP-16 and RealSense-like depth cameras, with their drivers' point layouts.
+//! * `record`: the walk, the TF tree and the MCAP file (`ros2` profile, `cdr` messages).
+//!
+//! Frames: `map` (z up) -> `base_link` (Digit's pelvis, on `/tf` at `tf_rate_hz` while the robot
+//! walks, swaying with the gait) -> each sensor's body frame (on `/tf_static`) -> for depth
+//! cameras, `<frame>_optical`. Each cloud is rendered from the sensor pose at its header stamp.
+
+mod record;
+pub mod scene;
+mod sensors;
+mod world;
+
+pub use record::{
+    Recording, SCENE_METADATA, SimError, Written, gt_path, optical_frame, pose_at, simulate,
+    write_files, write_mcap,
+};
+pub use scene::{Obstacle, Scene, SceneError, Sensor, Solid};
+pub use sensors::{VLP16_RATE_HZ, vlp16_elevations_deg};
+pub use world::{GT_BAND_M, Hit, World, ground_truth, rasterize};

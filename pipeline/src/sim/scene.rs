@@ -1,0 +1,632 @@
+//! The scene file: a room, its obstacles, the robot's walk, its sensors and the recording plan.
+//!
+//! Every obstacle becomes one or more [`Solid`]s: vertical prisms over a simple polygon
+//! footprint, between a bottom and a top height. Boxes, cylinders (a circumscribed 24-gon),
+//! extruded polygons, tables (a top on four legs) and chairs (seat, four legs, backrest) all
+//! reduce to prisms, so the ray caster and the ground truth see exactly the same shapes.
+
+use serde::Deserialize;
+
+use crate::geom::{self, P2};
+
+/// Why a scene file was refused; names the TOML key (and line, for syntax errors).
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("{0}")]
+    Toml(String),
+    #[error("scene key `{key}`: {msg}")]
+    Invalid { key: String, msg: String },
+}
+
+fn invalid(key: impl Into<String>, msg: impl Into<String>) -> SceneError {
+    SceneError::Invalid {
+        key: key.into(),
+        msg: msg.into(),
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub name: String,
+    /// Seeds the sensor noise.
+    pub seed: u64,
+    pub room: Room,
+    #[serde(default)]
+    pub obstacles: Vec<Obstacle>,
+    pub trajectory: Trajectory,
+    pub sensors: Vec<Sensor>,
+    #[serde(default)]
+    pub noise: Noise,
+    pub planning: Planning,
+    #[serde(default)]
+    pub recording: Recording,
+}
+
+/// The room's interior `[min, max]` (metres, `map` frame); walls stand outside it.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Room {
+    pub min: P2,
+    pub max: P2,
+    #[serde(default = "default_wall_height")]
+    pub wall_height_m: f64,
+    #[serde(default = "default_wall_thickness")]
+    pub wall_thickness_m: f64,
+    /// Leave the walls out (an open field).
+    #[serde(default)]
+    pub no_walls: bool,
+}
+
+fn default_wall_height() -> f64 {
+    2.5
+}
+fn default_wall_thickness() -> f64 {
+    0.15
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Obstacle {
+    Box {
+        center: P2,
+        size: P2,
+        #[serde(default)]
+        yaw: f64,
+        /// Bottom and top heights, metres above the floor.
+        z: P2,
+    },
+    Cylinder {
+        center: P2,
+        radius: f64,
+        z: P2,
+    },
+    Polygon {
+        points: Vec<P2>,
+        z: P2,
+    },
+    Table {
+        center: P2,
+        size: P2,
+        #[serde(default)]
+        yaw: f64,
+        #[serde(default = "default_table_height")]
+        height: f64,
+        #[serde(default = "default_top_thickness")]
+        top_thickness: f64,
+        #[serde(default = "default_leg_width")]
+        leg_width: f64,
+    },
+    Chair {
+        center: P2,
+        #[serde(default)]
+        yaw: f64,
+        #[serde(default = "default_seat")]
+        seat: P2,
+        #[serde(default = "default_seat_height")]
+        seat_height: f64,
+        #[serde(default = "default_back_height")]
+        back_height: f64,
+        #[serde(default = "default_chair_leg")]
+        leg_width: f64,
+    },
+}
+
+fn default_table_height() -> f64 {
+    0.75
+}
+fn default_top_thickness() -> f64 {
+    0.04
+}
+fn default_leg_width() -> f64 {
+    0.05
+}
+fn default_seat() -> P2 {
+    [0.45, 0.45]
+}
+fn default_seat_height() -> f64 {
+    0.45
+}
+fn default_back_height() -> f64 {
+    0.9
+}
+fn default_chair_leg() -> f64 {
+    0.03
+}
+
+/// Timed poses of `base_link` in `map`: `[t_s, x, y, yaw]`, linearly interpolated.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Trajectory {
+    pub poses: Vec<[f64; 4]>,
+    /// Height of `base_link` (Digit's pelvis) above the floor.
+    #[serde(default = "default_base_height")]
+    pub base_height_m: f64,
+    /// Amplitude of the gait's roll and pitch sway of `base_link`.
+    #[serde(default = "default_sway")]
+    pub sway_rad: f64,
+    /// Step frequency of that sway.
+    #[serde(default = "default_step_hz")]
+    pub step_hz: f64,
+}
+
+fn default_base_height() -> f64 {
+    0.95
+}
+fn default_sway() -> f64 {
+    0.015
+}
+fn default_step_hz() -> f64 {
+    1.6
+}
+
+/// A sensor on the robot; `xyz` and `rpy` place its body frame (x forward, z up) in `base_link`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Sensor {
+    /// A Velodyne VLP-16, published as the ROS 2 velodyne driver does.
+    Vlp16 {
+        topic: String,
+        frame_id: String,
+        xyz: [f64; 3],
+        rpy: [f64; 3],
+        #[serde(default = "default_vlp_min")]
+        min_range_m: f64,
+        #[serde(default = "default_vlp_max")]
+        max_range_m: f64,
+        #[serde(default = "default_azimuth_step")]
+        azimuth_step_deg: f64,
+    },
+    /// A RealSense D430-like depth camera after the decimation filter; published in its optical
+    /// frame `<frame_id>_optical` (z forward, x right, y down).
+    Depth {
+        topic: String,
+        frame_id: String,
+        xyz: [f64; 3],
+        rpy: [f64; 3],
+        #[serde(default = "default_depth_width")]
+        width: u32,
+        #[serde(default = "default_depth_height")]
+        height: u32,
+        #[serde(default = "default_hfov")]
+        hfov_deg: f64,
+        #[serde(default = "default_vfov")]
+        vfov_deg: f64,
+        #[serde(default = "default_depth_min")]
+        min_range_m: f64,
+        #[serde(default = "default_depth_max")]
+        max_range_m: f64,
+    },
+}
+
+fn default_vlp_min() -> f64 {
+    0.9
+}
+fn default_vlp_max() -> f64 {
+    100.0
+}
+fn default_azimuth_step() -> f64 {
+    0.2
+}
+fn default_depth_width() -> u32 {
+    212
+}
+fn default_depth_height() -> u32 {
+    120
+}
+fn default_hfov() -> f64 {
+    87.0
+}
+fn default_vfov() -> f64 {
+    58.0
+}
+fn default_depth_min() -> f64 {
+    0.2
+}
+fn default_depth_max() -> f64 {
+    6.0
+}
+
+impl Sensor {
+    pub fn topic(&self) -> &str {
+        match self {
+            Sensor::Vlp16 { topic, .. } | Sensor::Depth { topic, .. } => topic,
+        }
+    }
+    pub fn frame_id(&self) -> &str {
+        match self {
+            Sensor::Vlp16 { frame_id, .. } | Sensor::Depth { frame_id, .. } => frame_id,
+        }
+    }
+    pub fn mount(&self) -> ([f64; 3], [f64; 3]) {
+        match self {
+            Sensor::Vlp16 { xyz, rpy, .. } | Sensor::Depth { xyz, rpy, .. } => (*xyz, *rpy),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Noise {
+    /// LiDAR range noise, standard deviation.
+    pub lidar_range_sigma_m: f64,
+    /// Depth noise: sigma = k * depth^2.
+    pub depth_sigma_per_m2: f64,
+    /// Probability that a LiDAR return is lost.
+    pub lidar_dropout: f64,
+}
+
+impl Default for Noise {
+    fn default() -> Self {
+        Noise {
+            lidar_range_sigma_m: 0.02,
+            depth_sigma_per_m2: 0.004,
+            lidar_dropout: 0.01,
+        }
+    }
+}
+
+/// The default start and goal: `[x, y]` or `[x, y, theta]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Planning {
+    pub start: Vec<f64>,
+    pub goal: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Recording {
+    pub lidar_sweeps: usize,
+    pub depth_frames: usize,
+    pub tf_rate_hz: f64,
+    /// Time stamp of the trajectory's t = 0, seconds since the epoch.
+    pub start_stamp_s: u64,
+    /// Ground-truth map resolution.
+    pub gt_resolution_m: f64,
+}
+
+impl Default for Recording {
+    fn default() -> Self {
+        Recording {
+            lidar_sweeps: 5,
+            depth_frames: 3,
+            tf_rate_hz: 50.0,
+            start_stamp_s: 1_700_000_000,
+            gt_resolution_m: 0.05,
+        }
+    }
+}
+
+/// A vertical prism: a simple counter-clockwise footprint between two heights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solid {
+    pub footprint: Vec<P2>,
+    pub z: P2,
+}
+
+impl Scene {
+    /// Parses and validates a scene.
+    pub fn from_toml(text: &str) -> Result<Self, SceneError> {
+        let scene: Scene = toml::from_str(text).map_err(|e| SceneError::Toml(e.to_string()))?;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    fn validate(&self) -> Result<(), SceneError> {
+        let r = &self.room;
+        if !(r.max[0] > r.min[0] && r.max[1] > r.min[1]) {
+            return Err(invalid("room.max", "must exceed room.min on both axes"));
+        }
+        if !(r.wall_height_m > 0.0 && r.wall_thickness_m > 0.0) {
+            return Err(invalid(
+                "room",
+                "wall height and thickness must be positive",
+            ));
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let key = format!("obstacles[{i}]");
+            let z = match o {
+                Obstacle::Box { size, .. } if !(size[0] > 0.0 && size[1] > 0.0) => {
+                    return Err(invalid(format!("{key}.size"), "must be positive"));
+                }
+                Obstacle::Cylinder { radius, .. } if !(*radius > 0.0) => {
+                    return Err(invalid(format!("{key}.radius"), "must be positive"));
+                }
+                Obstacle::Polygon { points, .. } => {
+                    geom::check_simple(points).map_err(|m| invalid(format!("{key}.points"), m))?;
+                    None
+                }
+                Obstacle::Box { z, .. } | Obstacle::Cylinder { z, .. } => Some(z),
+                Obstacle::Table {
+                    size,
+                    height,
+                    top_thickness,
+                    leg_width,
+                    ..
+                } => {
+                    if !(size[0] > 2.0 * leg_width && size[1] > 2.0 * leg_width && *leg_width > 0.0)
+                    {
+                        return Err(invalid(
+                            format!("{key}.size"),
+                            "must be positive and wider than two legs",
+                        ));
+                    }
+                    if !(*height > *top_thickness && *top_thickness > 0.0) {
+                        return Err(invalid(
+                            format!("{key}.height"),
+                            "must exceed top_thickness > 0",
+                        ));
+                    }
+                    None
+                }
+                Obstacle::Chair {
+                    seat,
+                    seat_height,
+                    back_height,
+                    leg_width,
+                    ..
+                } => {
+                    if !(seat[0] > 2.0 * leg_width && seat[1] > 2.0 * leg_width && *leg_width > 0.0)
+                    {
+                        return Err(invalid(
+                            format!("{key}.seat"),
+                            "must be positive and wider than two legs",
+                        ));
+                    }
+                    if !(*back_height > *seat_height && *seat_height > 0.05) {
+                        return Err(invalid(
+                            format!("{key}.back_height"),
+                            "must exceed seat_height > 0.05",
+                        ));
+                    }
+                    None
+                }
+            };
+            if let Some(z) = z
+                && !(z[1] > z[0] && z[0] >= 0.0)
+            {
+                return Err(invalid(format!("{key}.z"), "needs 0 <= bottom < top"));
+            }
+            if let Obstacle::Polygon { z, .. } = o
+                && !(z[1] > z[0] && z[0] >= 0.0)
+            {
+                return Err(invalid(format!("{key}.z"), "needs 0 <= bottom < top"));
+            }
+        }
+        let t = &self.trajectory;
+        if t.poses.is_empty() {
+            return Err(invalid("trajectory.poses", "needs at least one pose"));
+        }
+        if t.poses.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(invalid(
+                "trajectory.poses",
+                "holds a value that is not finite",
+            ));
+        }
+        if let Some(k) = t.poses.windows(2).position(|w| !(w[1][0] > w[0][0])) {
+            return Err(invalid(
+                format!("trajectory.poses[{}]", k + 1),
+                "times must increase strictly",
+            ));
+        }
+        if t.poses[0][0] < 0.0 {
+            return Err(invalid("trajectory.poses[0]", "time must be >= 0"));
+        }
+        if self.sensors.is_empty() {
+            return Err(invalid("sensors", "needs at least one sensor"));
+        }
+        let mut topics = std::collections::BTreeSet::new();
+        for (i, s) in self.sensors.iter().enumerate() {
+            let key = format!("sensors[{i}]");
+            if !topics.insert(s.topic()) {
+                return Err(invalid(
+                    format!("{key}.topic"),
+                    format!("`{}` is used twice", s.topic()),
+                ));
+            }
+            if s.frame_id().is_empty() || s.frame_id() == "map" || s.frame_id() == "base_link" {
+                return Err(invalid(
+                    format!("{key}.frame_id"),
+                    "must name a frame of its own",
+                ));
+            }
+            let (min, max) = match s {
+                Sensor::Vlp16 {
+                    min_range_m,
+                    max_range_m,
+                    azimuth_step_deg,
+                    ..
+                } => {
+                    if !(*azimuth_step_deg >= 0.01 && *azimuth_step_deg <= 10.0) {
+                        return Err(invalid(
+                            format!("{key}.azimuth_step_deg"),
+                            "must be in [0.01, 10]",
+                        ));
+                    }
+                    (min_range_m, max_range_m)
+                }
+                Sensor::Depth {
+                    width,
+                    height,
+                    hfov_deg,
+                    vfov_deg,
+                    min_range_m,
+                    max_range_m,
+                    ..
+                } => {
+                    if *width == 0 || *height == 0 || *width > 4096 || *height > 4096 {
+                        return Err(invalid(
+                            format!("{key}.width"),
+                            "image size must be 1..=4096",
+                        ));
+                    }
+                    if !(*hfov_deg > 1.0
+                        && *hfov_deg < 170.0
+                        && *vfov_deg > 1.0
+                        && *vfov_deg < 170.0)
+                    {
+                        return Err(invalid(
+                            format!("{key}.hfov_deg"),
+                            "fields of view must lie in (1, 170) degrees",
+                        ));
+                    }
+                    (min_range_m, max_range_m)
+                }
+            };
+            if !(*max > *min && *min >= 0.0) {
+                return Err(invalid(
+                    format!("{key}.max_range_m"),
+                    "needs 0 <= min_range_m < max_range_m",
+                ));
+            }
+        }
+        for (key, p) in [
+            ("planning.start", &self.planning.start),
+            ("planning.goal", &self.planning.goal),
+        ] {
+            if !(p.len() == 2 || p.len() == 3) || p.iter().any(|v| !v.is_finite()) {
+                return Err(invalid(key, "must be [x, y] or [x, y, theta], finite"));
+            }
+        }
+        let rec = &self.recording;
+        if rec.lidar_sweeps > 1000 || rec.depth_frames > 1000 {
+            return Err(invalid(
+                "recording",
+                "at most 1000 sweeps or frames per sensor",
+            ));
+        }
+        if !(rec.tf_rate_hz > 0.0 && rec.tf_rate_hz <= 1000.0) {
+            return Err(invalid("recording.tf_rate_hz", "must lie in (0, 1000]"));
+        }
+        if !(rec.gt_resolution_m >= 0.005) {
+            return Err(invalid(
+                "recording.gt_resolution_m",
+                "must be at least 0.005",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The walls: four prisms around the room's interior.
+    pub fn walls(&self) -> Vec<Solid> {
+        let r = &self.room;
+        if r.no_walls {
+            return Vec::new();
+        }
+        let t = r.wall_thickness_m;
+        let z = [0.0, r.wall_height_m];
+        let (x0, y0, x1, y1) = (r.min[0], r.min[1], r.max[0], r.max[1]);
+        let bx = |a: P2, b: P2| Solid {
+            footprint: vec![a, [b[0], a[1]], b, [a[0], b[1]]],
+            z,
+        };
+        vec![
+            bx([x0 - t, y0 - t], [x1 + t, y0]),
+            bx([x0 - t, y1], [x1 + t, y1 + t]),
+            bx([x0 - t, y0], [x0, y1]),
+            bx([x1, y0], [x1 + t, y1]),
+        ]
+    }
+
+    /// Every solid in the scene, walls included.
+    pub fn solids(&self) -> Vec<Solid> {
+        let mut out = self.walls();
+        for o in &self.obstacles {
+            out.extend(o.solids());
+        }
+        out
+    }
+}
+
+impl Obstacle {
+    /// The prisms that make up this obstacle.
+    pub fn solids(&self) -> Vec<Solid> {
+        match self {
+            Obstacle::Box {
+                center,
+                size,
+                yaw,
+                z,
+            } => vec![Solid {
+                footprint: geom::rect(*center, *size, *yaw),
+                z: *z,
+            }],
+            Obstacle::Cylinder { center, radius, z } => {
+                vec![Solid {
+                    footprint: geom::circle(*center, *radius, 24),
+                    z: *z,
+                }]
+            }
+            Obstacle::Polygon { points, z } => vec![Solid {
+                footprint: geom::ccw(points.clone()),
+                z: *z,
+            }],
+            Obstacle::Table {
+                center,
+                size,
+                yaw,
+                height,
+                top_thickness,
+                leg_width,
+            } => {
+                let mut v = vec![Solid {
+                    footprint: geom::rect(*center, *size, *yaw),
+                    z: [height - top_thickness, *height],
+                }];
+                v.extend(legs(
+                    *center,
+                    *size,
+                    *yaw,
+                    *leg_width,
+                    height - top_thickness,
+                ));
+                v
+            }
+            Obstacle::Chair {
+                center,
+                yaw,
+                seat,
+                seat_height,
+                back_height,
+                leg_width,
+            } => {
+                let seat_t = 0.04;
+                let mut v = vec![Solid {
+                    footprint: geom::rect(*center, *seat, *yaw),
+                    z: [seat_height - seat_t, *seat_height],
+                }];
+                v.extend(legs(*center, *seat, *yaw, *leg_width, seat_height - seat_t));
+                // The backrest: a thin slab along the chair's back edge (its -x side).
+                let back_t = 0.04;
+                let (s, c) = yaw.sin_cos();
+                let off = -(seat[0] - back_t) / 2.0;
+                let bc = [center[0] + c * off, center[1] + s * off];
+                v.push(Solid {
+                    footprint: geom::rect(bc, [back_t, seat[1]], *yaw),
+                    z: [*seat_height, *back_height],
+                });
+                v
+            }
+        }
+    }
+}
+
+/// Four square legs at the corners of a rotated rectangle, from the floor to `top`.
+fn legs(center: P2, size: P2, yaw: f64, w: f64, top: f64) -> Vec<Solid> {
+    let (s, c) = yaw.sin_cos();
+    let (hx, hy) = ((size[0] - w) / 2.0, (size[1] - w) / 2.0);
+    [[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]
+        .iter()
+        .map(|p| {
+            let lc = [
+                center[0] + c * p[0] - s * p[1],
+                center[1] + s * p[0] + c * p[1],
+            ];
+            Solid {
+                footprint: geom::rect(lc, [w, w], yaw),
+                z: [0.0, top],
+            }
+        })
+        .collect()
+}
