@@ -48,9 +48,6 @@ pub fn check_simple(poly: &[P2]) -> Result<(), String> {
     if poly.iter().any(|p| !p[0].is_finite() || !p[1].is_finite()) {
         return Err("a polygon point is not finite".into());
     }
-    if signed_area2(poly).abs() < 1e-12 {
-        return Err("the polygon has zero area".into());
-    }
     for i in 0..n {
         for j in i + 1..n {
             // Adjacent edges share a vertex by construction.
@@ -63,6 +60,9 @@ pub fn check_simple(poly: &[P2]) -> Result<(), String> {
                 ));
             }
         }
+    }
+    if signed_area2(poly).abs() < 1e-12 {
+        return Err("the polygon has zero area".into());
     }
     Ok(())
 }

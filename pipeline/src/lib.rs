@@ -10,6 +10,8 @@
 //! * [`sim`]: the recording simulator (scenes, ray casting, sensors, MCAP writing).
 //! * [`geom`]: plane geometry shared by the stages.
 
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
 pub mod geom;
 pub mod grid;
 pub mod msg;

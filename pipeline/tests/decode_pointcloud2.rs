@@ -1,13 +1,21 @@
 //! The PointCloud2 decoder on real bytes: a hand-checked CDR layout, a real 32-ring sweep,
 //! big-endian and XCDR2 encapsulations, and truncated input.
 
-use pipeline::msg::{Datatype, Header, MsgError, PointCloud2, PointField, TfMessage, Time, Transform, TransformStamped};
+#![allow(clippy::unwrap_used)]
+
+use pipeline::msg::{
+    Datatype, Header, MsgError, PointCloud2, PointField, TfMessage, Time, Transform,
+    TransformStamped,
+};
 
 const REAL: &[u8] = include_bytes!("data/pointcloud2_32ring_cloudini.cdr");
 
 fn small_cloud() -> PointCloud2 {
     PointCloud2 {
-        header: Header { stamp: Time { sec: 7, nanosec: 9 }, frame_id: "ab".into() },
+        header: Header {
+            stamp: Time { sec: 7, nanosec: 9 },
+            frame_id: "ab".into(),
+        },
         height: 1,
         width: 1,
         fields: vec![PointField::new("x", 0, Datatype::F32)],
@@ -59,9 +67,15 @@ fn cdr_byte_layout_follows_ros2_rules() {
 fn tf_doubles_align_to_8_in_xcdr1_and_4_in_xcdr2() {
     let msg = TfMessage {
         transforms: vec![TransformStamped {
-            header: Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "map".into() },
+            header: Header {
+                stamp: Time { sec: 1, nanosec: 2 },
+                frame_id: "map".into(),
+            },
             child_frame_id: "base".into(),
-            transform: Transform { translation: [1.0, 2.0, 3.0], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+            transform: Transform {
+                translation: [1.0, 2.0, 3.0],
+                rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            },
         }],
     };
     let xcdr1 = msg.to_cdr();
@@ -129,21 +143,27 @@ fn real_32_ring_sweep_decodes() {
     let mut rings = std::collections::BTreeSet::new();
     let mut low_z = vec![];
     let mut stamps = (f64::INFINITY, f64::NEG_INFINITY);
-    c.for_each_point(["x", "y", "z", "ring", "timestamp"], |[x, y, z, ring, t]| {
-        if x == 0.0 && y == 0.0 && z == 0.0 {
-            return; // no return
-        }
-        valid += 1;
-        rings.insert(ring as u32);
-        stamps = (stamps.0.min(t), stamps.1.max(t));
-        let r = x.hypot(y);
-        if (3.0..15.0).contains(&r) {
-            low_z.push(z);
-        }
-    })
+    c.for_each_point(
+        ["x", "y", "z", "ring", "timestamp"],
+        |[x, y, z, ring, t]| {
+            if x == 0.0 && y == 0.0 && z == 0.0 {
+                return; // no return
+            }
+            valid += 1;
+            rings.insert(ring as u32);
+            stamps = (stamps.0.min(t), stamps.1.max(t));
+            let r = x.hypot(y);
+            if (3.0..15.0).contains(&r) {
+                low_z.push(z);
+            }
+        },
+    )
     .unwrap();
     assert!(valid > 30_000, "{valid} valid points");
-    assert!(rings.len() == 32 && *rings.last().unwrap() == 31, "{rings:?}");
+    assert!(
+        rings.len() == 32 && *rings.last().unwrap() == 31,
+        "{rings:?}"
+    );
     // The unaligned float64 timestamps make sense: seconds since the epoch, one sweep long.
     assert!(stamps.0 > 1.5e9 && stamps.1 - stamps.0 < 0.2, "{stamps:?}");
     // The ground is roughly 1 m below the sensor: the 10th percentile of heights 3-15 m out.
@@ -158,17 +178,41 @@ fn truncated_and_corrupt_input_is_an_error_not_a_panic() {
         assert!(PointCloud2::from_cdr(&REAL[..n]).is_err(), "prefix {n}");
     }
     let cut = &REAL[..REAL.len() - 1000];
-    assert!(matches!(PointCloud2::from_cdr(cut), Err(MsgError::Truncated { field: "data", .. })));
-    assert!(matches!(PointCloud2::from_cdr(&[0, 9, 0, 0, 0]), Err(MsgError::Encapsulation { id: 9 })));
+    assert!(matches!(
+        PointCloud2::from_cdr(cut),
+        Err(MsgError::Truncated { field: "data", .. })
+    ));
+    assert!(matches!(
+        PointCloud2::from_cdr(&[0, 9, 0, 0, 0]),
+        Err(MsgError::Encapsulation { id: 9 })
+    ));
     // A layout that overruns the data is refused before any point is read.
     let mut c = PointCloud2::from_cdr(REAL).unwrap();
     c.width += 1;
-    assert!(c.for_each_point(["x"], |_| {}).unwrap_err().to_string().contains("row_step"));
+    assert!(
+        c.for_each_point(["x"], |_| {})
+            .unwrap_err()
+            .to_string()
+            .contains("row_step")
+    );
     c.row_step += 26;
-    assert!(c.for_each_point(["x"], |_| {}).unwrap_err().to_string().contains("data holds"));
+    assert!(
+        c.for_each_point(["x"], |_| {})
+            .unwrap_err()
+            .to_string()
+            .contains("data holds")
+    );
     c.width -= 1;
     c.row_step -= 26;
     c.fields[5].offset = 20;
-    assert!(c.for_each_point(["timestamp"], |_| {}).unwrap_err().to_string().contains("overruns"));
-    assert!(matches!(c.for_each_point(["rgb"], |_| {}), Err(MsgError::MissingField(_))));
+    assert!(
+        c.for_each_point(["timestamp"], |_| {})
+            .unwrap_err()
+            .to_string()
+            .contains("overruns")
+    );
+    assert!(matches!(
+        c.for_each_point(["rgb"], |_| {}),
+        Err(MsgError::MissingField(_))
+    ));
 }
