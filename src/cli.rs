@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
-/// The default recording and its scene, relative to the working directory.
-pub const DEFAULT_SCENE: &str = "recordings/scenes/lab_room.toml";
+/// The default recording, relative to the working directory.
+pub const DEFAULT_RECORDING: &str = "recordings/lab_room.mcap";
 
 #[derive(Debug, Parser)]
 #[command(
@@ -14,7 +14,7 @@ pub const DEFAULT_SCENE: &str = "recordings/scenes/lab_room.toml";
     about = "Perception-to-plan for Digit: MCAP point clouds to a safe CBF-RRT* path"
 )]
 #[command(
-    long_about = "Perception-to-plan for Digit.\n\nWithout a subcommand: renders the default scene (recordings/scenes/lab_room.toml) into out/lab_room.mcap."
+    long_about = "Perception-to-plan for Digit.\n\nWithout a subcommand: replays the default recording (recordings/lab_room.mcap) into out/."
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -34,6 +34,33 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Run the stages offline on a recording: map (map.yaml, map.pgm) and report.json in --out.
+    Replay(ReplayArgs),
+    /// What a recording holds: topics, types, counts, time range, TF tree, metadata.
+    Info {
+        recording: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ReplayArgs {
+    /// The recording (MCAP).
+    pub recording: PathBuf,
+    /// Point-cloud topics to use (default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// A TOML config overriding defaults ([ingest], [ground], [grid], inflation_m).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
 }
 
 pub fn init_logging(verbose: u8) {

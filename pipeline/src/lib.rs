@@ -5,8 +5,13 @@
 //! polynomial barrier functions and a CBF-RRT* path. Only the adapters touch files.
 //!
 //! # Layout
+//! * [`ingest`]: streams MCAP recordings, decodes clouds and transforms, brings clouds into
+//!   the planning frame.
+//! * [`ground`]: RANSAC floor fitting and ground removal, cloud by cloud.
+//! * [`grid`]: accumulation into an occupancy grid, inflation (exact EDT), segment traversal,
+//!   ROS map_server maps.
+//! * [`perception`]: stage one end to end (ingest -> ground -> grid), streaming.
 //! * [`msg`]: `sensor_msgs/PointCloud2` and `tf2_msgs/TFMessage` in ROS 2 CDR and ROS 1.
-//! * [`grid`]: the occupancy grid and ROS map_server maps.
 //! * [`sim`]: the recording simulator (scenes, ray casting, sensors, MCAP writing).
 //! * [`geom`]: plane geometry shared by the stages.
 
@@ -14,5 +19,38 @@
 
 pub mod geom;
 pub mod grid;
+pub mod ground;
+pub mod ingest;
 pub mod msg;
+pub mod perception;
+pub mod render;
 pub mod sim;
+
+/// Every stage's settings; a TOML file with any subset of these sections and keys overrides
+/// the defaults (unknown keys are refused, naming key and line).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub ingest: ingest::IngestConfig,
+    pub ground: ground::GroundConfig,
+    pub grid: grid::GridConfig,
+    /// Robot radius plus safety distance (0.25 + 0.15 m).
+    pub inflation_m: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            ingest: Default::default(),
+            ground: Default::default(),
+            grid: Default::default(),
+            inflation_m: 0.4,
+        }
+    }
+}
+
+impl Config {
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+}

@@ -2,6 +2,7 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod replay;
 mod simulate;
 
 use std::path::{Path, PathBuf};

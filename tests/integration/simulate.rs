@@ -36,27 +36,6 @@ fn committed_recordings_are_reproducible() {
 }
 
 #[test]
-fn no_arguments_renders_the_default_scene_into_out() {
-    let tmp = tempfile::tempdir().unwrap();
-    std::fs::create_dir_all(tmp.path().join("recordings/scenes")).unwrap();
-    std::fs::copy(
-        root().join("recordings/scenes/lab_room.toml"),
-        tmp.path().join("recordings/scenes/lab_room.toml"),
-    )
-    .unwrap();
-    let o = run(tmp.path(), &[]);
-    assert!(o.status.success(), "{}", text(&o));
-    assert!(text(&o).contains("out/"), "says where: {}", text(&o));
-    for f in [
-        "out/lab_room.mcap",
-        "out/lab_room_gt.yaml",
-        "out/lab_room_gt.pgm",
-    ] {
-        assert!(tmp.path().join(f).is_file(), "{f}");
-    }
-}
-
-#[test]
 fn bad_scene_is_a_clear_error_with_exit_1() {
     let tmp = tempfile::tempdir().unwrap();
     let bad = tmp.path().join("bad.toml");
@@ -84,7 +63,9 @@ fn bad_scene_is_a_clear_error_with_exit_1() {
 fn help_names_every_working_subcommand() {
     let o = run(&root(), &["--help"]);
     assert!(o.status.success());
-    assert!(text(&o).contains("simulate"));
+    assert!(
+        text(&o).contains("simulate") && text(&o).contains("replay") && text(&o).contains("info")
+    );
     let o = run(&root(), &["simulate", "--help"]);
     assert!(o.status.success() && text(&o).contains("--out"));
 }

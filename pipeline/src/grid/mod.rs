@@ -4,9 +4,15 @@
 //! in y; row 0 is the bottom of the map (smallest y). `origin` is the lower-left corner of the
 //! lower-left cell, as in map_server's YAML.
 
+mod build;
+mod inflate;
 mod map_io;
+mod trace;
 
+pub use build::{GridBuilder, GridConfig};
+pub use inflate::{Inflated, clearance_m, inflate, squared_distance};
 pub use map_io::{MapError, read_map, write_map};
+pub use trace::for_each_cell;
 
 /// What is known about a cell.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

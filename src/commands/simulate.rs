@@ -1,26 +1,11 @@
-//! One function per subcommand; each wires pipeline stages and adapters, nothing more.
+//! `simulate`: render a scene's recording and its ground truth.
 
 use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
 
-use crate::cli::{Cli, Command, DEFAULT_SCENE};
-
-pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
-    match args.command {
-        None => {
-            std::fs::create_dir_all("out").context("creating out/")?;
-            println!(
-                "no subcommand: rendering the default scene {DEFAULT_SCENE} into out/ (replay comes with stage one)"
-            );
-            simulate(Path::new(DEFAULT_SCENE), Path::new("out/lab_room.mcap"))
-        }
-        Some(Command::Simulate { scene, out }) => simulate(&scene, &out),
-    }
-}
-
-fn simulate(scene_path: &Path, out: &Path) -> anyhow::Result<ExitCode> {
+pub fn simulate(scene_path: &Path, out: &Path) -> anyhow::Result<ExitCode> {
     let text = std::fs::read_to_string(scene_path)
         .with_context(|| format!("reading {}", scene_path.display()))?;
     let scene = pipeline::sim::Scene::from_toml(&text)

@@ -1,0 +1,252 @@
+//! Accumulating labelled clouds into an occupancy grid.
+//!
+//! Evidence per cell: *hits* (a point whose height above the floor lies in the obstacle band,
+//! within the sensor's marking range), *ground* (a floor return landed in it) and *passes*
+//! (a beam crossed it below the clearing height, so nothing stands there up to that height: a
+//! beam over a desk at 1.3 m says nothing about its top at 0.75 m). The robot's footprint along
+//! its trajectory is free too. At the end a cell with at least `min_hits` hits is occupied (a
+//! hit always beats a pass), a cell with any free evidence is free, the rest unknown.
+//!
+//! Cells are kept in 64 x 64 tiles created on demand, so memory follows the area seen, not the
+//! number of points, and the extents come from the data unless the config fixes them.
+
+use std::collections::HashMap;
+
+use super::trace::for_each_cell;
+use super::{Cell, OccupancyGrid};
+use crate::ground::{Labelled, Segmented};
+
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GridConfig {
+    pub resolution_m: f64,
+    /// Heights above the floor that are obstacles for Digit.
+    pub band_m: [f64; 2],
+    pub clearing_height_m: f64,
+    pub min_hits: u32,
+    /// Marking and clearing range of unorganised clouds (LiDAR).
+    pub lidar_max_range_m: f64,
+    /// Marking and clearing range of organised clouds (depth cameras; noise grows with range squared).
+    pub depth_max_range_m: f64,
+    /// Per-topic overrides of the two ranges above.
+    pub max_range_m: std::collections::BTreeMap<String, f64>,
+    /// Footprint cleared along the robot's trajectory.
+    pub robot_radius_m: f64,
+    /// Fixed extents `[[min_x, min_y], [max_x, max_y]]`; empty: from the data.
+    pub extents: Option<[[f64; 2]; 2]>,
+    /// Largest grid accepted (cells), so a stray point far away cannot exhaust memory.
+    pub max_cells: usize,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        GridConfig {
+            resolution_m: 0.05,
+            band_m: [0.05, 1.8],
+            clearing_height_m: 0.3,
+            min_hits: 2,
+            lidar_max_range_m: 12.0,
+            depth_max_range_m: 3.5,
+            max_range_m: Default::default(),
+            robot_radius_m: 0.25,
+            extents: None,
+            max_cells: 50_000_000,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Stats {
+    hits: u32,
+    ground: u32,
+    passes: u32,
+    footprint: bool,
+}
+
+const TILE: i64 = 64;
+
+/// Accumulates evidence; `finish` turns it into a grid.
+#[derive(Debug, Clone)]
+pub struct GridBuilder {
+    pub cfg: GridConfig,
+    tiles: HashMap<(i64, i64), Box<[Stats]>>,
+    pub ground_points: usize,
+    pub obstacle_points: usize,
+}
+
+impl GridBuilder {
+    pub fn new(cfg: GridConfig) -> Self {
+        GridBuilder {
+            cfg,
+            tiles: HashMap::new(),
+            ground_points: 0,
+            obstacle_points: 0,
+        }
+    }
+
+    fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
+        let key = (c.div_euclid(TILE), r.div_euclid(TILE));
+        let tile = self
+            .tiles
+            .entry(key)
+            .or_insert_with(|| vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice());
+        &mut tile[(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize]
+    }
+
+    fn index(&self, p: [f64; 2]) -> (i64, i64) {
+        let res = self.cfg.resolution_m;
+        ((p[0] / res).floor() as i64, (p[1] / res).floor() as i64)
+    }
+
+    fn in_extents(&self, p: [f64; 2]) -> bool {
+        match self.cfg.extents {
+            Some([lo, hi]) => p[0] >= lo[0] && p[1] >= lo[1] && p[0] < hi[0] && p[1] < hi[1],
+            None => true,
+        }
+    }
+
+    fn range_for(&self, seg: &Segmented) -> f64 {
+        self.cfg
+            .max_range_m
+            .get(&seg.topic)
+            .copied()
+            .unwrap_or(if seg.organized {
+                self.cfg.depth_max_range_m
+            } else {
+                self.cfg.lidar_max_range_m
+            })
+    }
+
+    /// Adds one labelled cloud.
+    pub fn add(&mut self, seg: &Segmented) {
+        let range = self.range_for(seg);
+        let o = seg.origin;
+        let near = |p: &Labelled| (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]) <= range;
+        for p in &seg.ground {
+            if !near(p) || !self.in_extents(p.xy) {
+                continue;
+            }
+            self.ground_points += 1;
+            self.clear_beam(o, *p);
+            let (c, r) = self.index(p.xy);
+            self.cell(c, r).ground += 1;
+        }
+        let [lo, hi] = self.cfg.band_m;
+        for p in &seg.rest {
+            if !near(p) || !self.in_extents(p.xy) {
+                continue;
+            }
+            self.clear_beam(o, *p);
+            if p.h >= lo && p.h <= hi {
+                self.obstacle_points += 1;
+                let (c, r) = self.index(p.xy);
+                self.cell(c, r).hits += 1;
+            }
+        }
+    }
+
+    /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
+    fn clear_beam(&mut self, o: Labelled, p: Labelled) {
+        let ch = self.cfg.clearing_height_m;
+        // The beam's height at parameter s: o.h + s (p.h - o.h); keep the part below ch.
+        let (s0, s1) = match (o.h < ch, p.h < ch) {
+            (true, true) => (0.0, 1.0),
+            (false, true) => ((o.h - ch) / (o.h - p.h), 1.0),
+            (true, false) => (0.0, (ch - o.h) / (p.h - o.h)),
+            (false, false) => return,
+        };
+        let at = |s: f64| {
+            [
+                o.xy[0] + s * (p.xy[0] - o.xy[0]),
+                o.xy[1] + s * (p.xy[1] - o.xy[1]),
+            ]
+        };
+        let end = self.index(p.xy);
+        let (a, b) = (at(s0), at(s1));
+        let res = self.cfg.resolution_m;
+        let mut cells = Vec::new();
+        for_each_cell(a, b, [0.0, 0.0], res, |c, r| cells.push((c, r)));
+        for (c, r) in cells {
+            if (c, r) != end {
+                self.cell(c, r).passes += 1;
+            }
+        }
+    }
+
+    /// Frees the cells whose centre lies within the robot's radius of `xy`.
+    pub fn add_footprint(&mut self, xy: [f64; 2]) {
+        let res = self.cfg.resolution_m;
+        let rad = self.cfg.robot_radius_m;
+        let (c0, r0) = self.index([xy[0] - rad, xy[1] - rad]);
+        let (c1, r1) = self.index([xy[0] + rad, xy[1] + rad]);
+        for r in r0..=r1 {
+            for c in c0..=c1 {
+                let cx = (c as f64 + 0.5) * res;
+                let cy = (r as f64 + 0.5) * res;
+                if (cx - xy[0]).hypot(cy - xy[1]) <= rad && self.in_extents([cx, cy]) {
+                    self.cell(c, r).footprint = true;
+                }
+            }
+        }
+    }
+
+    /// The grid: extents from the config, or the cells that saw evidence.
+    pub fn finish(&self) -> Result<OccupancyGrid, String> {
+        let res = self.cfg.resolution_m;
+        let (c0, r0, c1, r1) = match self.cfg.extents {
+            Some([lo, hi]) => {
+                let (a, b) = (
+                    self.index(lo),
+                    self.index([hi[0] - res * 1e-9, hi[1] - res * 1e-9]),
+                );
+                (a.0, a.1, b.0, b.1)
+            }
+            None => {
+                let mut b = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+                for (&(tc, tr), tile) in &self.tiles {
+                    for (i, s) in tile.iter().enumerate() {
+                        if s.hits > 0 || s.ground > 0 || s.passes > 0 || s.footprint {
+                            let (c, r) = (tc * TILE + i as i64 % TILE, tr * TILE + i as i64 / TILE);
+                            b = (b.0.min(c), b.1.min(r), b.2.max(c), b.3.max(r));
+                        }
+                    }
+                }
+                if b.0 > b.2 {
+                    return Err("no evidence at all: every point was filtered out".into());
+                }
+                b
+            }
+        };
+        let (w, h) = ((c1 - c0 + 1) as usize, (r1 - r0 + 1) as usize);
+        if w.saturating_mul(h) > self.cfg.max_cells {
+            return Err(format!(
+                "the grid would be {w} x {h} cells ({:.0} x {:.0} m), more than max_cells {}: set grid.extents",
+                w as f64 * res,
+                h as f64 * res,
+                self.cfg.max_cells
+            ));
+        }
+        let mut g =
+            OccupancyGrid::new([c0 as f64 * res, r0 as f64 * res], res, w, h, Cell::Unknown);
+        for (&(tc, tr), tile) in &self.tiles {
+            for (i, s) in tile.iter().enumerate() {
+                let (c, r) = (
+                    tc * TILE + i as i64 % TILE - c0,
+                    tr * TILE + i as i64 / TILE - r0,
+                );
+                if c < 0 || r < 0 || c >= w as i64 || r >= h as i64 {
+                    continue;
+                }
+                let cell = if s.hits >= self.cfg.min_hits {
+                    Cell::Occupied
+                } else if s.ground > 0 || s.passes > 0 || s.footprint {
+                    Cell::Free
+                } else {
+                    Cell::Unknown
+                };
+                g.set(c as usize, r as usize, cell);
+            }
+        }
+        Ok(g)
+    }
+}

@@ -1,0 +1,214 @@
+//! Inflation by an exact Euclidean distance transform (Felzenszwalb and Huttenlocher's
+//! separable lower-envelope algorithm, linear in the cells).
+//!
+//! Distances are between cell *squares*, not centres: a free cell is kept only if every point
+//! of it is at least `radius` from every point of every blocked cell. The square-to-square
+//! distance for an offset of (dx, dy) cells is `res * hypot(max(|dx| - 1, 0), max(|dy| - 1, 0))`,
+//! which is the centre distance to the blocked set grown by one cell in each direction (3x3):
+//! so the transform runs on that grown set. Cells off the map count as blocked when asked.
+
+use super::{Cell, OccupancyGrid};
+
+/// Squared distance (in cells, between centres) from each cell to the nearest `true` cell;
+/// `f64::INFINITY` where there is none.
+pub fn squared_distance(blocked: &[bool], w: usize, h: usize) -> Vec<f64> {
+    let mut d: Vec<f64> = blocked
+        .iter()
+        .map(|&b| if b { 0.0 } else { f64::INFINITY })
+        .collect();
+    let mut buf = vec![0.0; w.max(h)];
+    let mut out = vec![0.0; w.max(h)];
+    let mut v = vec![0usize; w.max(h)];
+    let mut z = vec![0.0; w.max(h) + 1];
+    for row in 0..h {
+        buf[..w].copy_from_slice(&d[row * w..(row + 1) * w]);
+        dt_1d(&buf[..w], &mut out[..w], &mut v, &mut z);
+        d[row * w..(row + 1) * w].copy_from_slice(&out[..w]);
+    }
+    for col in 0..w {
+        for row in 0..h {
+            buf[row] = d[row * w + col];
+        }
+        dt_1d(&buf[..h], &mut out[..h], &mut v, &mut z);
+        for row in 0..h {
+            d[row * w + col] = out[row];
+        }
+    }
+    d
+}
+
+/// The 1-D transform `out[q] = min_p (q - p)^2 + f[p]`.
+fn dt_1d(f: &[f64], out: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    let n = f.len();
+    let Some(first) = f.iter().position(|x| x.is_finite()) else {
+        out.fill(f64::INFINITY);
+        return;
+    };
+    let mut k = 0;
+    v[0] = first;
+    z[0] = f64::NEG_INFINITY;
+    z[1] = f64::INFINITY;
+    for q in first + 1..n {
+        if !f[q].is_finite() {
+            continue;
+        }
+        loop {
+            let p = v[k];
+            let s =
+                ((f[q] + (q * q) as f64) - (f[p] + (p * p) as f64)) / (2.0 * (q as f64 - p as f64));
+            if s <= z[k] && k > 0 {
+                k -= 1;
+                continue;
+            }
+            if s <= z[k] {
+                // k == 0 and the new parabola dominates from -inf: replace it.
+                v[0] = q;
+                z[1] = f64::INFINITY;
+                break;
+            }
+            k += 1;
+            v[k] = q;
+            z[k] = s;
+            z[k + 1] = f64::INFINITY;
+            break;
+        }
+    }
+    let mut k = 0;
+    for (q, o) in out.iter_mut().enumerate() {
+        while z[k + 1] < q as f64 {
+            k += 1;
+        }
+        let p = v[k];
+        *o = (q as f64 - p as f64).powi(2) + f[p];
+    }
+}
+
+/// Distance in metres from every point of each cell to the nearest point of a blocked cell
+/// (0 for blocked cells and their neighbours); with `off_map_blocked`, the map's outside counts.
+pub fn clearance_m(
+    blocked: &[bool],
+    w: usize,
+    h: usize,
+    res: f64,
+    off_map_blocked: bool,
+) -> Vec<f64> {
+    // Pad by one ring (the outside) when it counts; grow the blocked set by one cell.
+    let pad = usize::from(off_map_blocked);
+    let (pw, ph) = (w + 2 * pad, h + 2 * pad);
+    let mut grown = vec![false; pw * ph];
+    let at = |c: usize, r: usize| -> bool {
+        if c < pad || r < pad || c >= w + pad || r >= h + pad {
+            return off_map_blocked;
+        }
+        blocked[(r - pad) * w + (c - pad)]
+    };
+    for r in 0..ph {
+        for c in 0..pw {
+            if at(c, r) {
+                for (dc, dr) in [
+                    (-1i64, -1i64),
+                    (0, -1),
+                    (1, -1),
+                    (-1, 0),
+                    (0, 0),
+                    (1, 0),
+                    (-1, 1),
+                    (0, 1),
+                    (1, 1),
+                ] {
+                    let (cc, rr) = (c as i64 + dc, r as i64 + dr);
+                    if cc >= 0 && rr >= 0 && (cc as usize) < pw && (rr as usize) < ph {
+                        grown[rr as usize * pw + cc as usize] = true;
+                    }
+                }
+            }
+        }
+    }
+    let d2 = squared_distance(&grown, pw, ph);
+    let mut out = vec![0.0; w * h];
+    for r in 0..h {
+        for c in 0..w {
+            out[r * w + c] = d2[(r + pad) * pw + c + pad].sqrt() * res;
+        }
+    }
+    out
+}
+
+/// The grids the later stages check against.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Inflated {
+    pub radius_m: f64,
+    /// Occupied, or closer than `radius_m` to an occupied cell (unknown space not counted).
+    pub occupied: Vec<bool>,
+    /// Known free and at least `radius_m` from every occupied, unknown or off-map cell.
+    pub traversable: Vec<bool>,
+    /// Clearance of each cell to occupied cells only (metres).
+    pub clearance_to_occupied_m: Vec<f64>,
+}
+
+/// Inflates the occupied cells, and for traversability the unknown ones and the outside too.
+pub fn inflate(grid: &OccupancyGrid, radius_m: f64) -> Inflated {
+    let (w, h, res) = (grid.width, grid.height, grid.resolution_m);
+    let occ: Vec<bool> = grid.cells.iter().map(|&c| c == Cell::Occupied).collect();
+    let not_free: Vec<bool> = grid.cells.iter().map(|&c| c != Cell::Free).collect();
+    let clearance_to_occupied_m = clearance_m(&occ, w, h, res, false);
+    let clear_all = clearance_m(&not_free, w, h, res, true);
+    Inflated {
+        radius_m,
+        occupied: clearance_to_occupied_m
+            .iter()
+            .zip(&occ)
+            .map(|(&d, &o)| o || d < radius_m)
+            .collect(),
+        traversable: clear_all
+            .iter()
+            .zip(&grid.cells)
+            .map(|(&d, &c)| c == Cell::Free && d >= radius_m)
+            .collect(),
+        clearance_to_occupied_m,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn brute(blocked: &[bool], w: usize, h: usize) -> Vec<f64> {
+        (0..w * h)
+            .map(|i| {
+                let (c, r) = ((i % w) as f64, (i / w) as f64);
+                (0..w * h)
+                    .filter(|&j| blocked[j])
+                    .map(|j| ((j % w) as f64 - c).powi(2) + ((j / w) as f64 - r).powi(2))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect()
+    }
+
+    proptest! {
+        #[test]
+        fn matches_brute_force(w in 1usize..14, h in 1usize..14, seed in proptest::collection::vec(0u8..10, 196)) {
+            let blocked: Vec<bool> = (0..w * h).map(|i| seed[i] == 0).collect();
+            prop_assert_eq!(squared_distance(&blocked, w, h), brute(&blocked, w, h));
+        }
+    }
+
+    #[test]
+    fn inflation_is_square_to_square() {
+        // One occupied cell at (5, 5) of an 11 x 11 free map, res 0.1, radius 0.15: the cells
+        // whose squares lie within 0.15 of its square are those within 2 in a plus shape and
+        // the 3 x 3 block.
+        let mut g = OccupancyGrid::new([0.0, 0.0], 0.1, 11, 11, Cell::Free);
+        g.set(5, 5, Cell::Occupied);
+        let inf = inflate(&g, 0.15);
+        let occ = |c: usize, r: usize| inf.occupied[r * 11 + c];
+        assert!(occ(5, 5) && occ(4, 4) && occ(6, 6) && occ(5, 7) && occ(3, 5));
+        // (7, 6): offset (2, 1) -> squares 0.1 apart: inside 0.15.
+        assert!(occ(7, 6));
+        // (7, 7): offset (2, 2) -> 0.141 apart: inside; (8, 5): 0.2 apart: outside.
+        assert!(occ(7, 7) && !occ(8, 5));
+        // The map's edge blocks traversal: the border ring and one more are not traversable.
+        assert!(!inf.traversable[0] && !inf.traversable[11 + 1] && inf.traversable[2 * 11 + 2]);
+    }
+}

@@ -1,0 +1,132 @@
+//! Which cells a straight segment crosses (Amanatides-Woo), in integer cell coordinates
+//! `floor((p - origin) / res)`.
+//!
+//! Supercover: every cell whose closed square the segment touches at more than a single
+//! corner is visited; where the segment passes exactly through a grid vertex, both cells beside
+//! the diagonal step are visited too, so the walk never slips between two cells. That makes it
+//! safe for collision checks, not only for ray casting.
+
+/// Calls `f(col, row)` for every cell the segment from `a` to `b` crosses, in order from `a`.
+pub fn for_each_cell(
+    a: [f64; 2],
+    b: [f64; 2],
+    origin: [f64; 2],
+    res: f64,
+    mut f: impl FnMut(i64, i64),
+) {
+    let ax = (a[0] - origin[0]) / res;
+    let ay = (a[1] - origin[1]) / res;
+    let bx = (b[0] - origin[0]) / res;
+    let by = (b[1] - origin[1]) / res;
+    if !(ax.is_finite() && ay.is_finite() && bx.is_finite() && by.is_finite()) {
+        return;
+    }
+    let (mut c, mut r) = (ax.floor() as i64, ay.floor() as i64);
+    let (ec, er) = (bx.floor() as i64, by.floor() as i64);
+    let (dx, dy) = (bx - ax, by - ay);
+    let step_c = if dx > 0.0 { 1 } else { -1 };
+    let step_r = if dy > 0.0 { 1 } else { -1 };
+    // Parameter t in [0, 1] at which the segment crosses the next vertical / horizontal line.
+    let next = |p: f64, d: f64| -> f64 {
+        if d > 0.0 {
+            (p.floor() + 1.0 - p) / d
+        } else if d < 0.0 {
+            (p - p.floor()) / -d
+        } else {
+            f64::INFINITY
+        }
+    };
+    let mut t_c = next(ax, dx);
+    let mut t_r = next(ay, dy);
+    // A start exactly on a line going backwards: `p - floor(p)` is 0, the crossing is now.
+    let dt_c = if dx != 0.0 {
+        1.0 / dx.abs()
+    } else {
+        f64::INFINITY
+    };
+    let dt_r = if dy != 0.0 {
+        1.0 / dy.abs()
+    } else {
+        f64::INFINITY
+    };
+    let max_steps = (ec - c).unsigned_abs() + (er - r).unsigned_abs() + 2;
+    f(c, r);
+    for _ in 0..max_steps {
+        if c == ec && r == er {
+            break;
+        }
+        let t = t_c.min(t_r);
+        if t > 1.0 {
+            break;
+        }
+        if (t_c - t_r).abs() < 1e-12 {
+            // Through a vertex: visit both side cells, then the diagonal one.
+            f(c + step_c, r);
+            f(c, r + step_r);
+            c += step_c;
+            r += step_r;
+            t_c += dt_c;
+            t_r += dt_r;
+        } else if t_c < t_r {
+            c += step_c;
+            t_c += dt_c;
+        } else {
+            r += step_r;
+            t_r += dt_r;
+        }
+        f(c, r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::collections::BTreeSet;
+
+    fn cells(a: [f64; 2], b: [f64; 2]) -> Vec<(i64, i64)> {
+        let mut v = vec![];
+        for_each_cell(a, b, [0.0, 0.0], 1.0, |c, r| v.push((c, r)));
+        v
+    }
+
+    #[test]
+    fn horizontal_diagonal_and_vertex() {
+        assert_eq!(cells([0.5, 0.5], [2.5, 0.5]), [(0, 0), (1, 0), (2, 0)]);
+        assert_eq!(cells([2.5, 0.5], [0.5, 0.5]), [(2, 0), (1, 0), (0, 0)]);
+        assert_eq!(
+            cells([0.5, 0.5], [1.5, 1.5]),
+            [(0, 0), (1, 0), (0, 1), (1, 1)]
+        );
+        assert_eq!(cells([0.2, 0.2], [0.8, 0.3]), [(0, 0)]);
+    }
+
+    proptest! {
+        /// Every point sampled densely along the segment lies in a visited cell, the walk is
+        /// 4-connected (or a vertex step with both side cells), and it ends in b's cell.
+        #[test]
+        fn covers_every_point_of_the_segment(ax in -20.0f64..20.0, ay in -20.0f64..20.0, bx in -20.0f64..20.0, by in -20.0f64..20.0) {
+            let v = cells([ax, ay], [bx, by]);
+            let set: BTreeSet<_> = v.iter().copied().collect();
+            for k in 0..=2000 {
+                let s = k as f64 / 2000.0;
+                let p = (ax + s * (bx - ax), ay + s * (by - ay));
+                prop_assert!(set.contains(&(p.0.floor() as i64, p.1.floor() as i64)), "{p:?} missed");
+            }
+            prop_assert_eq!(v[0], (ax.floor() as i64, ay.floor() as i64));
+            prop_assert_eq!(*v.last().unwrap(), (bx.floor() as i64, by.floor() as i64));
+            // No cell far from the segment: each visited cell's square is within 1e-9 of it.
+            let seg_dist = |c: i64, r: i64| {
+                // Distance from the segment to the square's centre, minus half its diagonal.
+                let (cx, cy) = (c as f64 + 0.5, r as f64 + 0.5);
+                let (dx, dy) = (bx - ax, by - ay);
+                let l2 = dx * dx + dy * dy;
+                let s = if l2 > 0.0 { (((cx - ax) * dx + (cy - ay) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+                ((cx - ax - s * dx).powi(2) + (cy - ay - s * dy).powi(2)).sqrt() - std::f64::consts::FRAC_1_SQRT_2
+            };
+            for &(c, r) in &v {
+                prop_assert!(seg_dist(c, r) <= 1e-9, "cell {c},{r} is off the segment");
+            }
+        }
+    }
+}

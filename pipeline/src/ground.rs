@@ -1,0 +1,390 @@
+//! Stage one, second half: find the floor in each cloud and label every point with its height
+//! above it.
+//!
+//! RANSAC over planes whose normal lies within `max_tilt_deg` of vertical (PCL's
+//! perpendicular-plane model), in the gravity-aligned planning frame. Only points near the
+//! floor's expected height (the TF prior: `prior_floor_z_m` +- `prior_tolerance_m`) are
+//! candidates, so a wall, a desk top or a vehicle's roof cannot win however many points it
+//! has. Hypotheses are scored on a subsample; the iteration count adapts to the best inlier
+//! ratio seen (`N = ln(1 - p) / ln(1 - w^3)`); the winner is refitted by least squares on all
+//! its inliers. A cloud with too little floor (indoors a VLP-16 sweep may hold a few percent)
+//! keeps the last good plane, or the prior. Without TF the candidates are the points at least
+//! `min_drop_below_sensor_m` below the sensor, within `no_tf_max_tilt_deg` of the cloud's z,
+//! and the cloud is levelled by the plane it finds.
+
+use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
+use rand::RngExt;
+use rand::rngs::ChaCha8Rng;
+
+use crate::ingest::SensorCloud;
+
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GroundConfig {
+    pub max_tilt_deg: f64,
+    pub inlier_threshold_m: f64,
+    /// Points within this height of the plane are ground.
+    pub ground_tolerance_m: f64,
+    pub prior_floor_z_m: f64,
+    pub prior_tolerance_m: f64,
+    pub min_drop_below_sensor_m: f64,
+    pub no_tf_max_tilt_deg: f64,
+    pub max_iterations: usize,
+    pub confidence: f64,
+    pub score_subsample: usize,
+    pub min_inliers: usize,
+}
+
+impl Default for GroundConfig {
+    fn default() -> Self {
+        GroundConfig {
+            max_tilt_deg: 10.0,
+            inlier_threshold_m: 0.04,
+            ground_tolerance_m: 0.05,
+            prior_floor_z_m: 0.0,
+            prior_tolerance_m: 0.3,
+            min_drop_below_sensor_m: 0.3,
+            no_tf_max_tilt_deg: 30.0,
+            max_iterations: 400,
+            confidence: 0.999,
+            score_subsample: 2000,
+            min_inliers: 150,
+        }
+    }
+}
+
+/// `height(p) = normal . p + offset`; the normal is unit and points up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plane {
+    pub normal: [f64; 3],
+    pub offset: f64,
+}
+
+impl Plane {
+    pub fn height(&self, p: [f64; 3]) -> f64 {
+        self.normal[0] * p[0] + self.normal[1] * p[1] + self.normal[2] * p[2] + self.offset
+    }
+    pub fn tilt_deg(&self) -> f64 {
+        self.normal[2].clamp(-1.0, 1.0).acos().to_degrees()
+    }
+    fn horizontal(z: f64) -> Plane {
+        Plane {
+            normal: [0.0, 0.0, 1.0],
+            offset: -z,
+        }
+    }
+}
+
+/// Where a cloud's plane came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlaneSource {
+    Fitted,
+    LastGood,
+    Prior,
+}
+
+/// A point after ground removal: position in the plane of the map and height above the floor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Labelled {
+    pub xy: [f64; 2],
+    pub h: f64,
+}
+
+/// A cloud after ground removal.
+#[derive(Debug, Clone)]
+pub struct Segmented {
+    pub topic: String,
+    pub organized: bool,
+    /// The sensor: position and height above the floor.
+    pub origin: Labelled,
+    pub ground: Vec<Labelled>,
+    /// Every point that is not ground (heights above or below it).
+    pub rest: Vec<Labelled>,
+    pub plane: Plane,
+    pub source: PlaneSource,
+    pub inliers: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GroundError {
+    #[error(
+        "{topic} message {index}: no ground plane found and no earlier plane or TF prior to fall back on"
+    )]
+    NoGround { topic: String, index: usize },
+}
+
+/// Fits the floor cloud by cloud, remembering the last good plane.
+#[derive(Debug, Clone)]
+pub struct GroundEstimator {
+    pub cfg: GroundConfig,
+    last_good: Option<Plane>,
+}
+
+fn plane_through(a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>) -> Option<Plane> {
+    let n = (b - a).cross(&(c - a));
+    let len = n.norm();
+    if len < 1e-9 {
+        return None;
+    }
+    let mut n = n / len;
+    if n.z < 0.0 {
+        n = -n;
+    }
+    Some(Plane {
+        normal: [n.x, n.y, n.z],
+        offset: -n.dot(&a),
+    })
+}
+
+/// Least-squares plane (smallest principal axis) through points.
+fn refit(points: &[Vector3<f64>]) -> Option<Plane> {
+    if points.len() < 3 {
+        return None;
+    }
+    let c = points.iter().sum::<Vector3<f64>>() / points.len() as f64;
+    let mut cov = Matrix3::zeros();
+    for p in points {
+        let d = p - c;
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let (k, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let mut n: Vector3<f64> = eig.eigenvectors.column(k).into_owned();
+    if n.z < 0.0 {
+        n = -n;
+    }
+    let n = n.try_normalize(1e-12)?;
+    Some(Plane {
+        normal: [n.x, n.y, n.z],
+        offset: -n.dot(&c),
+    })
+}
+
+impl GroundEstimator {
+    pub fn new(cfg: GroundConfig) -> Self {
+        GroundEstimator {
+            cfg,
+            last_good: None,
+        }
+    }
+
+    /// RANSAC over `cand` with the tilt limit; `None` if too few inliers.
+    fn ransac(
+        &self,
+        cand: &[Vector3<f64>],
+        max_tilt_deg: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Option<(Plane, usize)> {
+        let cfg = &self.cfg;
+        if cand.len() < cfg.min_inliers.max(3) {
+            return None;
+        }
+        let min_nz = max_tilt_deg.to_radians().cos();
+        let stride = cand.len().div_ceil(cfg.score_subsample.max(1));
+        let sub: Vec<Vector3<f64>> = cand.iter().step_by(stride).copied().collect();
+        let thr = cfg.inlier_threshold_m;
+        let score = |pl: &Plane| {
+            sub.iter()
+                .filter(|p| pl.height([p.x, p.y, p.z]).abs() < thr)
+                .count()
+        };
+        let mut best: Option<(Plane, usize)> = None;
+        let mut needed = cfg.max_iterations;
+        let mut it = 0;
+        while it < needed.min(cfg.max_iterations) {
+            it += 1;
+            let i = rng.random_range(0..sub.len());
+            let j = rng.random_range(0..sub.len());
+            let k = rng.random_range(0..sub.len());
+            let Some(pl) = plane_through(sub[i], sub[j], sub[k]) else {
+                continue;
+            };
+            if pl.normal[2] < min_nz {
+                continue;
+            }
+            let s = score(&pl);
+            if best.is_none_or(|b| s > b.1) {
+                best = Some((pl, s));
+                let w = s as f64 / sub.len() as f64;
+                let denom = (1.0 - w.powi(3)).ln();
+                if denom < 0.0 {
+                    needed = ((1.0 - cfg.confidence).ln() / denom).ceil().max(1.0) as usize;
+                }
+            }
+        }
+        let (pl, _) = best?;
+        let inl: Vec<Vector3<f64>> = cand
+            .iter()
+            .filter(|p| pl.height([p.x, p.y, p.z]).abs() < thr)
+            .copied()
+            .collect();
+        let fit = refit(&inl)?;
+        let inl2 = cand
+            .iter()
+            .filter(|p| fit.height([p.x, p.y, p.z]).abs() < thr)
+            .count();
+        (fit.normal[2] >= min_nz && inl2 >= cfg.min_inliers).then_some((fit, inl2))
+    }
+
+    /// Finds the floor of one cloud and labels its points.
+    pub fn segment(
+        &mut self,
+        cloud: &SensorCloud,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Segmented, GroundError> {
+        let cfg = self.cfg.clone();
+        let o = Vector3::from(cloud.origin);
+        let pts: Vec<Vector3<f64>> = cloud.points.iter().map(|p| Vector3::from(*p)).collect();
+        let (cand, tilt): (Vec<Vector3<f64>>, f64) = if cloud.has_tf {
+            let lo = cfg.prior_floor_z_m - cfg.prior_tolerance_m;
+            let hi = cfg.prior_floor_z_m + cfg.prior_tolerance_m;
+            (
+                pts.iter()
+                    .filter(|p| p.z > lo && p.z < hi)
+                    .copied()
+                    .collect(),
+                cfg.max_tilt_deg,
+            )
+        } else {
+            let top = o.z - cfg.min_drop_below_sensor_m;
+            (
+                pts.iter().filter(|p| p.z < top).copied().collect(),
+                cfg.no_tf_max_tilt_deg,
+            )
+        };
+        let fitted = self.ransac(&cand, tilt, rng).filter(|(pl, _)| {
+            // With TF, the plane must pass near the prior under the sensor too.
+            !cloud.has_tf
+                || (pl.height([o.x, o.y, cfg.prior_floor_z_m])).abs() <= cfg.prior_tolerance_m
+        });
+        let (plane, source, inliers) = match (fitted, self.last_good, cloud.has_tf) {
+            (Some((pl, n)), _, _) => {
+                self.last_good = Some(pl);
+                (pl, PlaneSource::Fitted, n)
+            }
+            (None, Some(pl), _) => (pl, PlaneSource::LastGood, 0),
+            (None, None, true) => (
+                Plane::horizontal(cfg.prior_floor_z_m),
+                PlaneSource::Prior,
+                0,
+            ),
+            (None, None, false) => {
+                return Err(GroundError::NoGround {
+                    topic: cloud.topic.clone(),
+                    index: cloud.index,
+                });
+            }
+        };
+        // Without TF, level the cloud: rotate the plane's normal onto z.
+        let level = if cloud.has_tf {
+            Rotation3::identity()
+        } else {
+            let n = Unit::new_normalize(Vector3::from(plane.normal));
+            Rotation3::rotation_between(&n, &Vector3::z_axis()).unwrap_or_else(Rotation3::identity)
+        };
+        let label = |p: &Vector3<f64>| {
+            let q = level * p;
+            Labelled {
+                xy: [q.x, q.y],
+                h: plane.height([p.x, p.y, p.z]),
+            }
+        };
+        let (mut ground, mut rest) = (Vec::new(), Vec::new());
+        for p in &pts {
+            let l = label(p);
+            if l.h.abs() <= cfg.ground_tolerance_m {
+                ground.push(l);
+            } else {
+                rest.push(l);
+            }
+        }
+        Ok(Segmented {
+            topic: cloud.topic.clone(),
+            organized: cloud.organized,
+            origin: label(&o),
+            ground,
+            rest,
+            plane,
+            source,
+            inliers,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn cloud(points: Vec<[f64; 3]>, has_tf: bool) -> SensorCloud {
+        SensorCloud {
+            topic: "/t".into(),
+            index: 0,
+            stamp_ns: 0,
+            frame_id: "s".into(),
+            points,
+            origin: [0.0, 0.0, if has_tf { 1.3 } else { 0.0 }],
+            organized: false,
+            has_tf,
+        }
+    }
+
+    /// A tilted floor, a big wall and a desk top: the floor wins.
+    #[test]
+    fn finds_a_tilted_floor_among_walls_and_desks() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut pts = vec![];
+        let tilt = 3f64.to_radians();
+        for i in 0..60 {
+            for j in 0..60 {
+                let (x, y) = (i as f64 * 0.07, j as f64 * 0.07);
+                pts.push([x, y, 0.02 + x * tilt.tan() * 0.5]); // floor: 3,600 points
+            }
+        }
+        for i in 0..200 {
+            for k in 0..100 {
+                pts.push([5.0, i as f64 * 0.02, k as f64 * 0.05]); // wall: 20,000 points
+                pts.push([1.0 + i as f64 * 0.005, 2.0 + k as f64 * 0.005, 0.75]); // desk
+            }
+        }
+        let mut g = GroundEstimator::new(GroundConfig::default());
+        let s = g.segment(&cloud(pts, true), &mut rng).unwrap();
+        assert_eq!(s.source, PlaneSource::Fitted);
+        assert!(
+            (s.plane.tilt_deg() - 1.5).abs() < 0.25,
+            "{}",
+            s.plane.tilt_deg()
+        );
+        assert!(
+            s.ground.len() >= 3600 && s.ground.len() <= 4000,
+            "{}",
+            s.ground.len()
+        );
+        // The desk top is 0.75 m up (less the tilt), the wall's foot is ground-adjacent.
+        assert!(s.rest.iter().any(|p| (p.h - 0.7).abs() < 0.06));
+        // A cloud with no floor keeps the last good plane.
+        let s2 = g
+            .segment(&cloud(vec![[1.0, 1.0, 1.0]; 10], true), &mut rng)
+            .unwrap();
+        assert_eq!((s2.source, s2.plane), (PlaneSource::LastGood, s.plane));
+    }
+
+    #[test]
+    fn no_floor_and_no_prior_is_an_error() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut g = GroundEstimator::new(GroundConfig::default());
+        assert!(
+            g.segment(&cloud(vec![[1.0, 1.0, 1.0]; 10], false), &mut rng)
+                .is_err()
+        );
+        let with_tf = g
+            .segment(&cloud(vec![[1.0, 1.0, 1.0]; 10], true), &mut rng)
+            .unwrap();
+        assert_eq!(with_tf.source, PlaneSource::Prior);
+    }
+}

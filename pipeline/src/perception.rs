@@ -1,0 +1,115 @@
+//! Stage one end to end: recording in, occupancy grid out, streaming (ingest, ground removal
+//! and grid accumulation run cloud by cloud, so memory holds one cloud at a time).
+
+use std::io::Read;
+use std::time::{Duration, Instant};
+
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+use crate::Config;
+use crate::grid::{GridBuilder, OccupancyGrid};
+use crate::ground::{GroundEstimator, PlaneSource};
+use crate::ingest::{self, IngestError, IngestSummary};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PerceptionError {
+    #[error(transparent)]
+    Ingest(#[from] IngestError),
+    #[error("{path}: no usable point cloud ({why})")]
+    Empty { path: String, why: String },
+    #[error("{path}: {msg}")]
+    Grid { path: String, msg: String },
+}
+
+/// What stage one made, with its counts and timings.
+#[derive(Debug, Clone)]
+pub struct Perception {
+    pub grid: OccupancyGrid,
+    pub summary: IngestSummary,
+    pub ground_points: usize,
+    pub obstacle_points: usize,
+    /// Clouds whose floor was fitted, fell back on the last good plane, or on the TF prior.
+    pub planes: [usize; 3],
+    pub ingest: Duration,
+    pub ground: Duration,
+    pub grid_time: Duration,
+}
+
+/// Runs stage one over a recording; `seed` drives RANSAC (one stream per cloud, in order).
+pub fn perceive<R: Read>(
+    r: R,
+    path: &str,
+    cfg: &Config,
+    seed: u64,
+) -> Result<Perception, PerceptionError> {
+    let start = Instant::now();
+    let mut ground = GroundEstimator::new(cfg.ground.clone());
+    let mut builder = GridBuilder::new(cfg.grid.clone());
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut t_ground, mut t_grid) = (Duration::ZERO, Duration::ZERO);
+    let mut planes = [0usize; 3];
+    let mut ground_errors = Vec::new();
+    let summary = ingest::ingest(r, path, &cfg.ingest, |cloud| {
+        let t0 = Instant::now();
+        let seg = ground.segment(&cloud, &mut rng);
+        t_ground += t0.elapsed();
+        match seg {
+            Ok(seg) => {
+                planes[match seg.source {
+                    PlaneSource::Fitted => 0,
+                    PlaneSource::LastGood => 1,
+                    PlaneSource::Prior => 2,
+                }] += 1;
+                let t1 = Instant::now();
+                builder.add(&seg);
+                t_grid += t1.elapsed();
+            }
+            Err(e) => ground_errors.push(e.to_string()),
+        }
+    })?;
+    let mut summary = summary;
+    summary
+        .warnings
+        .extend(ground_errors.iter().take(20).cloned());
+    if summary.stats.clouds == 0 || planes.iter().sum::<usize>() == 0 {
+        let why = if summary.stats.skipped_no_tf > 0 {
+            format!(
+                "{} cloud(s) had no transform to `{}`",
+                summary.stats.skipped_no_tf, cfg.ingest.planning_frame
+            )
+        } else if let Some(e) = ground_errors.first() {
+            e.clone()
+        } else {
+            format!(
+                "{} cloud(s) could not be decoded",
+                summary.stats.skipped_undecodable
+            )
+        };
+        return Err(PerceptionError::Empty {
+            path: path.to_string(),
+            why,
+        });
+    }
+    let t1 = Instant::now();
+    for (_, pose) in &summary.trajectory {
+        let p = pose.translation.vector;
+        builder.add_footprint([p.x, p.y]);
+    }
+    let grid = builder.finish().map_err(|msg| PerceptionError::Grid {
+        path: path.to_string(),
+        msg,
+    })?;
+    t_grid += t1.elapsed();
+    let total = start.elapsed();
+    Ok(Perception {
+        grid,
+        ground_points: builder.ground_points,
+        obstacle_points: builder.obstacle_points,
+        planes,
+        ingest: total.saturating_sub(t_ground + t_grid),
+        ground: t_ground,
+        grid_time: t_grid,
+        summary,
+    })
+}

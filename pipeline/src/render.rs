@@ -1,0 +1,70 @@
+//! Figures: the grid, its inflation, start and goal as a PNG (like the paper's Fig. 4/6/7;
+//! barrier curves, tree and path join as their stages land).
+
+use image::{Rgb, RgbImage};
+
+use crate::grid::{Cell, Inflated, OccupancyGrid};
+
+/// What to draw over the grid.
+#[derive(Debug, Clone, Default)]
+pub struct Overlay<'a> {
+    pub inflated: Option<&'a Inflated>,
+    pub start: Option<[f64; 2]>,
+    pub goal: Option<[f64; 2]>,
+    /// Poses to mark small (the recorded trajectory).
+    pub trail: &'a [[f64; 2]],
+}
+
+/// Renders `scale` pixels per cell, north up.
+pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
+    let s = scale.max(1);
+    let (w, h) = (grid.width as u32 * s, grid.height as u32 * s);
+    let mut img = RgbImage::new(w.max(1), h.max(1));
+    for row in 0..grid.height {
+        for col in 0..grid.width {
+            let i = row * grid.width + col;
+            let mut c = match grid.cells[i] {
+                Cell::Occupied => Rgb([20, 20, 20]),
+                Cell::Free => Rgb([250, 250, 250]),
+                Cell::Unknown => Rgb([170, 180, 200]),
+            };
+            if let Some(inf) = o.inflated
+                && grid.cells[i] == Cell::Free
+            {
+                if inf.occupied[i] {
+                    c = Rgb([240, 170, 160]);
+                } else if !inf.traversable[i] {
+                    c = Rgb([225, 215, 235]);
+                }
+            }
+            let y0 = (grid.height - 1 - row) as u32 * s;
+            for dy in 0..s {
+                for dx in 0..s {
+                    img.put_pixel(col as u32 * s + dx, y0 + dy, c);
+                }
+            }
+        }
+    }
+    let mut dot = |p: [f64; 2], r: i64, c: Rgb<u8>| {
+        let px = ((p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s)) as i64;
+        let py = h as i64 - 1 - ((p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s)) as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (x, y) = (px + dx, py + dy);
+                if dx * dx + dy * dy <= r * r && x >= 0 && y >= 0 && x < w as i64 && y < h as i64 {
+                    img.put_pixel(x as u32, y as u32, c);
+                }
+            }
+        }
+    };
+    for p in o.trail {
+        dot(*p, 1, Rgb([90, 140, 90]));
+    }
+    if let Some(p) = o.start {
+        dot(p, 3 * i64::from(s), Rgb([30, 160, 30]));
+    }
+    if let Some(p) = o.goal {
+        dot(p, 3 * i64::from(s), Rgb([200, 30, 30]));
+    }
+    img
+}

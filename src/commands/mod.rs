@@ -1,0 +1,48 @@
+//! One module per subcommand; each wires pipeline stages and adapters, nothing more.
+
+mod info;
+mod replay;
+mod simulate;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+use crate::cli::{Cli, Command, DEFAULT_RECORDING};
+
+pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
+    match args.command {
+        None => {
+            println!(
+                "no subcommand: replaying the default recording {DEFAULT_RECORDING} into out/"
+            );
+            replay::run(&replay::Args::default_run())
+        }
+        Some(Command::Simulate { scene, out }) => simulate::simulate(&scene, &out),
+        Some(Command::Replay(a)) => replay::run(&a),
+        Some(Command::Info { recording, json }) => info::run(&recording, json),
+    }
+}
+
+/// Loads the config file, if any, over the defaults.
+pub fn load_config(path: Option<&Path>) -> anyhow::Result<pipeline::Config> {
+    match path {
+        None => Ok(pipeline::Config::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading config {}", p.display()))?;
+            pipeline::Config::from_toml(&text)
+                .map_err(|e| anyhow::anyhow!("config {}: {e}", p.display()))
+        }
+    }
+}
+
+pub fn open(path: &Path) -> anyhow::Result<std::io::BufReader<std::fs::File>> {
+    let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    Ok(std::io::BufReader::with_capacity(1 << 20, f))
+}
+
+pub fn create_dir(dir: &PathBuf) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
+}

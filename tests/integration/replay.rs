@@ -1,0 +1,140 @@
+use super::{root, run, text};
+
+#[test]
+fn no_arguments_replays_the_default_recording_into_out() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(tmp.path().join("recordings")).unwrap();
+    std::fs::copy(
+        root().join("recordings/lab_room.mcap"),
+        tmp.path().join("recordings/lab_room.mcap"),
+    )
+    .unwrap();
+    let o = run(tmp.path(), &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("out"), "says where: {}", text(&o));
+    for f in ["map.yaml", "map.pgm", "report.json", "plan.png"] {
+        assert!(tmp.path().join("out").join(f).is_file(), "{f}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("out/report.json")).unwrap())
+            .unwrap();
+    for key in [
+        "version",
+        "input",
+        "timings_ms",
+        "perception",
+        "grid",
+        "barriers",
+        "plan",
+    ] {
+        assert!(report.get(key).is_some(), "report lacks {key}");
+    }
+    for key in ["ingest", "ground", "grid", "barriers", "plan", "total"] {
+        assert!(report["timings_ms"][key].is_number(), "timings_ms.{key}");
+    }
+    assert_eq!(report["perception"]["clouds"], 11);
+    assert!(report["perception"]["ground_points"].as_u64().unwrap() > 10_000);
+    assert!(report["perception"]["obstacle_points"].as_u64().unwrap() > 10_000);
+    assert_eq!(report["grid"]["resolution_m"], 0.05);
+    assert!(report["grid"]["occupied_cells"].as_u64().unwrap() > 1000);
+    // The map reads back as written.
+    let g = pipeline::grid::read_map(&tmp.path().join("out/map.yaml")).unwrap();
+    assert_eq!(serde_json::json!(g.width), report["grid"]["width"]);
+}
+
+#[test]
+fn replay_of_bad_input_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(root().join("recordings/paper_single.mcap")).unwrap();
+    let cut = tmp.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let o = run(tmp.path(), &["replay", cut.to_str().unwrap(), "--out", "o"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("cut.mcap"), "{}", text(&o));
+    let o = run(tmp.path(), &["replay", "nope.mcap"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("nope.mcap"));
+    let rec = root().join("recordings/paper_single.mcap");
+    let o = run(
+        tmp.path(),
+        &[
+            "replay",
+            rec.to_str().unwrap(),
+            "--topics",
+            "/nope",
+            "--out",
+            "o",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("/nope") && text(&o).contains("/velodyne_points"),
+        "{}",
+        text(&o)
+    );
+    std::fs::write(tmp.path().join("c.toml"), "[grid]\nresolution = 0.1\n").unwrap();
+    let o = run(
+        tmp.path(),
+        &[
+            "replay",
+            rec.to_str().unwrap(),
+            "--config",
+            "c.toml",
+            "--out",
+            "o",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("resolution") && text(&o).contains("line 2"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn a_config_and_a_topic_choice_take_effect() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("c.toml"), "[grid]\nresolution_m = 0.1\n").unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let o = run(
+        tmp.path(),
+        &[
+            "replay",
+            rec.to_str().unwrap(),
+            "--config",
+            "c.toml",
+            "--topics",
+            "/velodyne_points",
+            "--out",
+            "o",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    assert_eq!(report["grid"]["resolution_m"], 0.1);
+    assert_eq!(report["perception"]["clouds"], 5);
+}
+
+#[test]
+fn info_lists_topics_counts_and_frames() {
+    let rec = root().join("recordings/lab_room.mcap");
+    let o = run(&root(), &["info", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    for s in [
+        "/velodyne_points",
+        "sensor_msgs/msg/PointCloud2",
+        "/tf_static",
+        "map -> base_link",
+        "base_link -> velodyne (static)",
+        "15.000 s",
+        "digit-planner/scene",
+    ] {
+        assert!(t.contains(s), "info lacks `{s}`:\n{t}");
+    }
+    let o = run(&root(), &["info", rec.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["topics"].as_array().unwrap().len(), 5);
+}
