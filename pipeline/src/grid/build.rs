@@ -250,3 +250,117 @@ impl GridBuilder {
         Ok(g)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ground::{Plane, PlaneSource};
+
+    fn seg(origin: Labelled, ground: Vec<Labelled>, rest: Vec<Labelled>) -> Segmented {
+        Segmented {
+            topic: "/t".into(),
+            organized: false,
+            origin,
+            ground,
+            rest,
+            plane: Plane {
+                normal: [0.0, 0.0, 1.0],
+                offset: 0.0,
+            },
+            source: PlaneSource::Fitted,
+            inliers: 0,
+        }
+    }
+
+    fn l(x: f64, y: f64, h: f64) -> Labelled {
+        Labelled { xy: [x, y], h }
+    }
+
+    fn cell(g: &OccupancyGrid, x: f64, y: f64) -> Cell {
+        let (c, r) = g.cell_of([x, y]).unwrap();
+        g.get(c, r)
+    }
+
+    #[test]
+    fn hits_beat_passes_and_high_beams_clear_nothing() {
+        let mut b = GridBuilder::new(GridConfig::default());
+        // A low beam (a depth camera's, ending on the floor) crosses x 0..2 below 0.3 m.
+        b.add(&seg(l(0.0, 0.02, 0.25), vec![l(2.0, 0.02, 0.0)], vec![]));
+        // Two hits of a leg at x = 1.0: the cell is occupied although the beam crossed it.
+        b.add(&seg(
+            l(0.0, 3.0, 1.3),
+            vec![],
+            vec![l(1.02, 0.02, 0.2), l(1.03, 0.03, 0.1)],
+        ));
+        // A LiDAR beam at 1.3 m towards a wall point at 1.2 m says nothing below: no passes.
+        b.add(&seg(
+            l(0.0, 1.02, 1.3),
+            vec![],
+            vec![l(3.0, 1.02, 1.2), l(3.0, 1.03, 1.25)],
+        ));
+        let g = b.finish().unwrap();
+        assert_eq!(cell(&g, 0.5, 0.02), Cell::Free);
+        assert_eq!(cell(&g, 1.02, 0.02), Cell::Occupied);
+        assert_eq!(cell(&g, 2.0, 0.02), Cell::Free, "ground return");
+        assert_eq!(
+            cell(&g, 1.5, 1.02),
+            Cell::Unknown,
+            "a high beam clears nothing"
+        );
+        assert_eq!(cell(&g, 3.0, 1.02), Cell::Occupied);
+    }
+
+    #[test]
+    fn single_hits_out_of_band_and_far_points_do_not_mark() {
+        let mut b = GridBuilder::new(GridConfig::default());
+        b.add(&seg(
+            l(0.0, 0.0, 1.3),
+            vec![l(0.5, 0.5, 0.0)],
+            vec![
+                l(1.0, 1.0, 0.5),  // one hit only: below min_hits
+                l(2.0, 2.0, 1.9),  // above the band (Digit walks under it)
+                l(2.0, 2.0, 1.95), // twice
+                l(0.5, 2.0, 0.02), // below the band, twice
+                l(0.5, 2.0, 0.03),
+                l(20.0, 0.0, 0.5), // beyond the LiDAR's marking range
+                l(20.0, 0.0, 0.5),
+            ],
+        ));
+        b.add_footprint([0.0, 0.0]);
+        let g = b.finish().unwrap();
+        assert_eq!(
+            g.count(Cell::Occupied),
+            0,
+            "{:?}",
+            g.cells.iter().position(|&c| c == Cell::Occupied)
+        );
+        assert_eq!(cell(&g, 0.1, 0.1), Cell::Free, "robot footprint");
+        assert_eq!(cell(&g, 1.0, 1.0), Cell::Unknown);
+    }
+
+    #[test]
+    fn fixed_extents_and_the_cell_budget() {
+        let cfg = GridConfig {
+            extents: Some([[-1.0, -1.0], [1.0, 1.0]]),
+            ..Default::default()
+        };
+        let mut b = GridBuilder::new(cfg);
+        b.add_footprint([0.0, 0.0]);
+        b.add(&seg(
+            l(0.0, 0.0, 1.3),
+            vec![],
+            vec![l(5.0, 5.0, 0.5), l(5.0, 5.0, 0.5)],
+        ));
+        let g = b.finish().unwrap();
+        assert_eq!((g.width, g.height, g.origin), (40, 40, [-1.0, -1.0]));
+        assert_eq!(g.count(Cell::Occupied), 0);
+        let mut b = GridBuilder::new(GridConfig {
+            max_cells: 100,
+            ..Default::default()
+        });
+        b.add_footprint([0.0, 0.0]);
+        b.add_footprint([10.0, 10.0]);
+        assert!(b.finish().unwrap_err().contains("max_cells"));
+        assert!(GridBuilder::new(GridConfig::default()).finish().is_err());
+    }
+}

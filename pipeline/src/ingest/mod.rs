@@ -102,6 +102,8 @@ pub struct IngestStats {
     pub skipped_no_tf: usize,
     pub skipped_undecodable: usize,
     pub tf_messages: usize,
+    /// Most clouds held at once while waiting for their transforms.
+    pub max_pending: usize,
 }
 
 /// What ingest learnt besides the clouds.
