@@ -17,6 +17,7 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod barrier;
 pub mod geom;
 pub mod grid;
 pub mod ground;
@@ -34,6 +35,7 @@ pub struct Config {
     pub ingest: ingest::IngestConfig,
     pub ground: ground::GroundConfig,
     pub grid: grid::GridConfig,
+    pub barrier: barrier::BarrierConfig,
     /// Robot radius plus safety distance (0.25 + 0.15 m).
     pub inflation_m: f64,
 }
@@ -44,6 +46,7 @@ impl Default for Config {
             ingest: Default::default(),
             ground: Default::default(),
             grid: Default::default(),
+            barrier: Default::default(),
             inflation_m: 0.4,
         }
     }

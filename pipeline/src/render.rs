@@ -3,12 +3,15 @@
 
 use image::{Rgb, RgbImage};
 
+use crate::barrier::BarrierSet;
 use crate::grid::{Cell, Inflated, OccupancyGrid};
 
 /// What to draw over the grid.
 #[derive(Debug, Clone, Default)]
 pub struct Overlay<'a> {
     pub inflated: Option<&'a Inflated>,
+    /// Zero-level curves (blue) and windows (thin grey) of the barriers.
+    pub barriers: Option<&'a BarrierSet>,
     pub start: Option<[f64; 2]>,
     pub goal: Option<[f64; 2]>,
     /// Poses to mark small (the recorded trajectory).
@@ -41,6 +44,57 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             for dy in 0..s {
                 for dx in 0..s {
                     img.put_pixel(col as u32 * s + dx, y0 + dy, c);
+                }
+            }
+        }
+    }
+    if let Some(set) = o.barriers {
+        let to_map = |x: u32, y: u32| {
+            [
+                grid.origin[0] + (f64::from(x) + 0.5) / f64::from(s) * grid.resolution_m,
+                grid.origin[1] + (f64::from(h - 1 - y) + 0.5) / f64::from(s) * grid.resolution_m,
+            ]
+        };
+        let to_px = |p: [f64; 2]| {
+            (
+                ((p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s)).round() as i64,
+                h as i64
+                    - 1
+                    - ((p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s)).round() as i64,
+            )
+        };
+        for b in &set.barriers {
+            let (x0, y1) = to_px(b.window.min);
+            let (x1, y0) = to_px(b.window.max);
+            let (x0, x1) = (
+                x0.clamp(0, w as i64 - 1) as u32,
+                x1.clamp(0, w as i64 - 1) as u32,
+            );
+            let (y0, y1) = (
+                y0.clamp(0, h as i64 - 1) as u32,
+                y1.clamp(0, h as i64 - 1) as u32,
+            );
+            for x in x0..=x1 {
+                for y in [y0, y1] {
+                    img.put_pixel(x, y, Rgb([150, 150, 150]));
+                }
+            }
+            for y in y0..=y1 {
+                for x in [x0, x1] {
+                    img.put_pixel(x, y, Rgb([150, 150, 150]));
+                }
+            }
+            let cols = (x1 - x0 + 1) as usize;
+            let vals: Vec<bool> = (y0..=y1)
+                .flat_map(|y| (x0..=x1).map(move |x| (x, y)))
+                .map(|(x, y)| b.h(to_map(x, y)) >= 0.0)
+                .collect();
+            for (k, &v) in vals.iter().enumerate() {
+                let (cx, cy) = (k % cols, k / cols);
+                let right = cx + 1 < cols && vals[k + 1] != v;
+                let down = k + cols < vals.len() && vals[k + cols] != v;
+                if right || down {
+                    img.put_pixel(x0 + cx as u32, y0 + cy as u32, Rgb([30, 60, 220]));
                 }
             }
         }

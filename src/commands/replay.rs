@@ -71,6 +71,23 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
                  "scene_start": scene.and_then(|m| m.get("start")), "scene_goal": scene.and_then(|m| m.get("goal"))},
     });
     let inflated = pipeline::grid::inflate(g, cfg.inflation_m);
+    let tb = Instant::now();
+    let (barriers, bstats) = pipeline::barrier::build_barriers(g, &inflated, &[], &cfg.barrier)?;
+    let t_barriers = tb.elapsed();
+    println!(
+        "barriers: {} regions {} barriers fits {} splits {} lowered {} false_safe {} false_unsafe {} of {} warnings {} iters {} in {:.1} ms",
+        bstats.regions,
+        bstats.barriers,
+        bstats.fits,
+        bstats.splits,
+        bstats.lowered_offsets,
+        bstats.false_safe_cells,
+        bstats.false_unsafe_cells,
+        bstats.free_cells_in_windows,
+        bstats.warnings.len(),
+        bstats.solver_iterations,
+        t_barriers.as_secs_f64() * 1e3
+    );
     let trail: Vec<[f64; 2]> = p
         .summary
         .trajectory
@@ -83,6 +100,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     };
     let overlay = pipeline::render::Overlay {
         inflated: Some(&inflated),
+        barriers: Some(&barriers),
         start: point("start"),
         goal: point("goal"),
         trail: &trail,

@@ -1,0 +1,78 @@
+//! Certification of one window's barrier against the cells of its window.
+
+use super::Barrier;
+
+/// What a cell of a window is, for the fit and the certificate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CellLabel {
+    /// Inflated-occupied: `h < 0` required over the whole cell.
+    Occupied,
+    /// Known free outside the inflation.
+    Free,
+    /// Unknown (not inflated-occupied): exempt.
+    Unknown,
+}
+
+/// The outcome of checking a barrier over its window's cells.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Certificate {
+    /// The largest upper bound of `h` over an occupied cell (must be < 0).
+    pub worst_occupied: f64,
+    /// Free cells whose centre has `h <= 0`.
+    pub false_unsafe: usize,
+    pub free_cells: usize,
+    /// Free cells of the border strip whose centre has `h <= 0`.
+    pub strip_violations: usize,
+    /// Start or goal points in the window with `h <= 0`.
+    pub point_violations: usize,
+}
+
+impl Certificate {
+    pub fn occupied_ok(&self) -> bool {
+        self.worst_occupied < 0.0
+    }
+}
+
+/// One cell to check: its square, its label, whether it is in the border strip.
+#[derive(Debug, Clone, Copy)]
+pub struct CellBox {
+    pub lo: [f64; 2],
+    pub hi: [f64; 2],
+    pub label: CellLabel,
+    pub strip: bool,
+}
+
+/// Checks `b` over `cells` and the `points` that must be strictly safe.
+pub fn certify_window(b: &Barrier, cells: &[CellBox], points: &[[f64; 2]]) -> Certificate {
+    let mut c = Certificate {
+        worst_occupied: f64::NEG_INFINITY,
+        ..Default::default()
+    };
+    for cell in cells {
+        match cell.label {
+            CellLabel::Occupied => {
+                let (_, hi) = b.bound(cell.lo, cell.hi);
+                c.worst_occupied = c.worst_occupied.max(hi);
+            }
+            CellLabel::Free => {
+                c.free_cells += 1;
+                let mid = [
+                    (cell.lo[0] + cell.hi[0]) / 2.0,
+                    (cell.lo[1] + cell.hi[1]) / 2.0,
+                ];
+                if b.h(mid) <= 0.0 {
+                    c.false_unsafe += 1;
+                }
+                if cell.strip && b.h(mid) <= 0.0 {
+                    c.strip_violations += 1;
+                }
+            }
+            CellLabel::Unknown => {}
+        }
+    }
+    c.point_violations = points
+        .iter()
+        .filter(|&&p| b.window.contains(p) && b.h(p) <= 0.0)
+        .count();
+    c
+}

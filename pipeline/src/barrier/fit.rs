@@ -1,0 +1,387 @@
+//! Logistic regression (the paper's `eq:gradient_decend`), L2-regularised and class-weighted:
+//!
+//! ```text
+//! min_beta  sum_n w_n (ln(1 + e^{t_n}) - y_n t_n) + lambda/2 |beta|^2,   t_n = sum_k beta_k u_n^i_k v_n^j_k
+//! ```
+//!
+//! with labels `y = 1` (free) and `y = 0` (occupied). Without the regulariser, separable data
+//! (the usual case on a clean map) drives `|beta|` to infinity. Two solvers: Newton/IRLS (the
+//! default; with 15 unknowns the exact Hessian is cheap and about 8 iterations suffice) and
+//! BFGS (the paper's, several times more iterations), both with a backtracking line search.
+//!
+//! Samples come in rows of equal `v` (a grid row), so every sum over samples is a sum over
+//! rows of per-row power sums of `u`: the Hessian entry for monomials `a`, `b` is
+//! `sum_rows v^(j_a + j_b) sum_n c_n u_n^(i_a + i_b)`. That costs about 25 operations per
+//! sample instead of the 120 of the dense outer product.
+
+use nalgebra::{DMatrix, DVector};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Solver {
+    #[default]
+    Newton,
+    Bfgs,
+}
+
+/// Samples sharing one `v`.
+#[derive(Debug, Clone, Default)]
+pub struct Row {
+    pub v: f64,
+    pub u: Vec<f64>,
+    pub y: Vec<f64>,
+    pub w: Vec<f64>,
+}
+
+/// The result of a fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fit {
+    pub beta: Vec<f64>,
+    pub iterations: usize,
+    pub loss: f64,
+}
+
+fn softplus(t: f64) -> f64 {
+    t.max(0.0) + (-t.abs()).exp().ln_1p()
+}
+
+fn sigmoid(t: f64) -> f64 {
+    if t >= 0.0 {
+        1.0 / (1.0 + (-t).exp())
+    } else {
+        let e = t.exp();
+        e / (1.0 + e)
+    }
+}
+
+const D: usize = super::poly::MAX_DEGREE + 1;
+
+struct Problem<'a> {
+    rows: &'a [Row],
+    mono: &'a [[u32; 2]],
+    degree: usize,
+    lambda: f64,
+}
+
+impl Problem<'_> {
+    /// Per-row coefficients of `t` as a polynomial in `u`: `q_i = sum_{k: i_k = i} beta_k v^j_k`.
+    fn q(&self, beta: &[f64], v: f64) -> [f64; D] {
+        let pv = super::poly::powers::<D>(v);
+        let mut q = [0.0; D];
+        for (m, b) in self.mono.iter().zip(beta) {
+            q[m[0] as usize] += b * pv[m[1] as usize];
+        }
+        q
+    }
+
+    fn t(&self, q: &[f64; D], u: f64) -> f64 {
+        let mut t = 0.0;
+        for i in (0..=self.degree).rev() {
+            t = t * u + q[i];
+        }
+        t
+    }
+
+    #[cfg(test)]
+    fn loss(&self, beta: &[f64]) -> f64 {
+        let mut f = 0.5 * self.lambda * beta.iter().map(|b| b * b).sum::<f64>();
+        for row in self.rows {
+            let q = self.q(beta, row.v);
+            for n in 0..row.u.len() {
+                let t = self.t(&q, row.u[n]);
+                f += row.w[n] * (softplus(t) - row.y[n] * t);
+            }
+        }
+        f
+    }
+
+    /// The loss, its gradient, and with `hess` its Hessian, in one pass of per-row power sums.
+    fn derivatives(&self, beta: &[f64], hess: bool) -> (f64, DVector<f64>, Option<DMatrix<f64>>) {
+        let k = self.mono.len();
+        let d = self.degree;
+        let mut g = DVector::from_iterator(k, beta.iter().map(|b| self.lambda * b));
+        let mut h = hess.then(|| DMatrix::<f64>::identity(k, k) * self.lambda);
+        let mut f = 0.5 * self.lambda * beta.iter().map(|b| b * b).sum::<f64>();
+        for row in self.rows {
+            let q = self.q(beta, row.v);
+            let mut r_sum = [0.0; D];
+            let mut c_sum = [0.0; 2 * D];
+            for n in 0..row.u.len() {
+                let u = row.u[n];
+                let t = self.t(&q, u);
+                f += row.w[n] * (softplus(t) - row.y[n] * t);
+                let s = sigmoid(t);
+                let r = row.w[n] * (s - row.y[n]);
+                let c = row.w[n] * s * (1.0 - s);
+                let mut p = 1.0;
+                for e in 0..=2 * d {
+                    if e <= d {
+                        r_sum[e] += r * p;
+                    }
+                    c_sum[e] += c * p;
+                    p *= u;
+                }
+            }
+            let pv = super::poly::powers::<{ 2 * D }>(row.v);
+            for (a, ma) in self.mono.iter().enumerate() {
+                g[a] += pv[ma[1] as usize] * r_sum[ma[0] as usize];
+                if let Some(h) = h.as_mut() {
+                    for (b, mb) in self.mono.iter().enumerate().skip(a) {
+                        h[(a, b)] += pv[(ma[1] + mb[1]) as usize] * c_sum[(ma[0] + mb[0]) as usize];
+                    }
+                }
+            }
+        }
+        if let Some(h) = h.as_mut() {
+            for a in 0..k {
+                for b in 0..a {
+                    h[(a, b)] = h[(b, a)];
+                }
+            }
+        }
+        (f, g, h)
+    }
+
+    /// Backtracking (Armijo) along `dir`: the accepted point with its loss and derivatives.
+    #[allow(clippy::type_complexity)]
+    fn step(
+        &self,
+        beta: &[f64],
+        f0: f64,
+        g: &DVector<f64>,
+        dir: &DVector<f64>,
+        hess: bool,
+    ) -> Option<(Vec<f64>, f64, DVector<f64>, Option<DMatrix<f64>>)> {
+        let slope = g.dot(dir);
+        if !(slope < 0.0) {
+            return None;
+        }
+        let mut step = 1.0;
+        for _ in 0..40 {
+            let cand: Vec<f64> = beta
+                .iter()
+                .zip(dir.iter())
+                .map(|(b, d)| b + step * d)
+                .collect();
+            let (f, g, h) = self.derivatives(&cand, hess);
+            if f <= f0 + 1e-4 * step * slope {
+                return Some((cand, f, g, h));
+            }
+            step *= 0.5;
+        }
+        None
+    }
+}
+
+/// Fits the coefficients of `mono` (degree at most `MAX_DEGREE`) to the samples.
+/// `start` warm-starts the solver (a refit after reweighting); otherwise it starts from the
+/// constant that fits the label balance.
+pub fn fit_logistic(
+    rows: &[Row],
+    mono: &[[u32; 2]],
+    lambda: f64,
+    solver: Solver,
+    start: Option<&[f64]>,
+) -> Result<Fit, String> {
+    let n: usize = rows.iter().map(|r| r.u.len()).sum();
+    let degree = mono
+        .iter()
+        .map(|m| (m[0] + m[1]) as usize)
+        .max()
+        .unwrap_or(0);
+    if n == 0 || mono.is_empty() || degree >= D {
+        return Err(format!(
+            "fit: {n} samples, {} monomials of degree {degree}",
+            mono.len()
+        ));
+    }
+    if rows
+        .iter()
+        .any(|r| r.y.len() != r.u.len() || r.w.len() != r.u.len())
+    {
+        return Err("fit: a row's labels or weights do not match its samples".into());
+    }
+    let p = Problem {
+        rows,
+        mono,
+        degree,
+        lambda,
+    };
+    let k = mono.len();
+    let mut beta = match start {
+        Some(b) if b.len() == k => b.to_vec(),
+        _ => {
+            // The constant that fits the label balance.
+            let (sw, swy) = rows
+                .iter()
+                .flat_map(|r| r.w.iter().zip(&r.y))
+                .fold((0.0, 0.0), |(a, b), (w, y)| (a + w, b + w * y));
+            let pbar = (swy / sw).clamp(1e-6, 1.0 - 1e-6);
+            let mut b = vec![0.0; k];
+            b[0] = (pbar / (1.0 - pbar)).ln();
+            b
+        }
+    };
+    let total_w: f64 = rows.iter().flat_map(|r| &r.w).sum();
+    let tol = 1e-9 * total_w.max(1.0);
+    let newton = solver == Solver::Newton;
+    let (mut f, mut g, mut h) = p.derivatives(&beta, newton);
+    let mut hinv = DMatrix::<f64>::identity(k, k) * (1.0 / total_w.max(1.0));
+    let max_iter = if newton { 50 } else { 5000 };
+    for it in 1..=max_iter {
+        if g.amax() < tol {
+            return Ok(Fit {
+                beta,
+                iterations: it - 1,
+                loss: f,
+            });
+        }
+        let dir = if newton {
+            match h.as_ref().and_then(|h| h.clone().cholesky()) {
+                Some(ch) => -ch.solve(&g),
+                None => -g.clone(),
+            }
+        } else {
+            -(&hinv * &g)
+        };
+        let Some((b, fb, g_new, h_new)) = p.step(&beta, f, &g, &dir, newton) else {
+            return Ok(Fit {
+                beta,
+                iterations: it,
+                loss: f,
+            });
+        };
+        if !newton {
+            // The BFGS update of the inverse Hessian.
+            let s = DVector::from_iterator(k, b.iter().zip(&beta).map(|(a, c)| a - c));
+            let yv = &g_new - &g;
+            let sy = s.dot(&yv);
+            if sy > 1e-300 {
+                let rho = 1.0 / sy;
+                let i = DMatrix::<f64>::identity(k, k);
+                let left = &i - rho * &s * yv.transpose();
+                let right = &i - rho * &yv * s.transpose();
+                hinv = &left * &hinv * &right + rho * &s * s.transpose();
+            }
+        }
+        let stop = (f - fb).abs() <= if newton { 1e-10 } else { 1e-15 } * f.abs().max(1.0);
+        (beta, f, g, h) = (b, fb, g_new, h_new);
+        if stop {
+            return Ok(Fit {
+                beta,
+                iterations: it,
+                loss: f,
+            });
+        }
+    }
+    Ok(Fit {
+        beta,
+        iterations: max_iter,
+        loss: f,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::barrier::poly;
+
+    /// A disc of label 0 inside label 1, on a 41 x 41 lattice of [-1, 1]^2.
+    fn disc() -> Vec<Row> {
+        (0..41)
+            .map(|b| {
+                let v = b as f64 / 20.0 - 1.0;
+                let u: Vec<f64> = (0..41).map(|a| a as f64 / 20.0 - 1.0).collect();
+                let y = u
+                    .iter()
+                    .map(|u| if u * u + v * v < 0.25 { 0.0 } else { 1.0 })
+                    .collect();
+                Row {
+                    v,
+                    w: vec![1.0; u.len()],
+                    u,
+                    y,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn newton_and_bfgs_reach_the_same_optimum() {
+        let m = poly::monomials(4);
+        let rows = disc();
+        let a = fit_logistic(&rows, &m, 1e-2, Solver::Newton, None).unwrap();
+        let b = fit_logistic(&rows, &m, 1e-2, Solver::Bfgs, None).unwrap();
+        assert!(
+            (a.loss - b.loss).abs() < 1e-6 * a.loss,
+            "{} vs {}",
+            a.loss,
+            b.loss
+        );
+        let d = a
+            .beta
+            .iter()
+            .zip(&b.beta)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(d < 1e-3, "beta differ by {d}");
+        assert!(
+            a.iterations < 20 && b.iterations > a.iterations,
+            "{} vs {}",
+            a.iterations,
+            b.iterations
+        );
+        assert!(poly::eval(&m, &a.beta, 0.0, 0.0) < 0.0 && poly::eval(&m, &a.beta, 0.9, 0.9) > 0.0);
+    }
+
+    /// The row-sum derivatives equal the dense ones (finite differences of the loss).
+    #[test]
+    fn gradient_and_hessian_match_finite_differences() {
+        let m = poly::monomials(4);
+        let rows = disc();
+        let p = Problem {
+            rows: &rows,
+            mono: &m,
+            degree: 4,
+            lambda: 0.1,
+        };
+        let beta: Vec<f64> = (0..15).map(|k| (k as f64 * 0.37).sin()).collect();
+        let (_, g, h) = p.derivatives(&beta, true);
+        let h = h.unwrap();
+        let e = 1e-6;
+        for a in 0..15 {
+            let mut bp = beta.clone();
+            bp[a] += e;
+            let mut bm = beta.clone();
+            bm[a] -= e;
+            let fd = (p.loss(&bp) - p.loss(&bm)) / (2.0 * e);
+            assert!(
+                (fd - g[a]).abs() < 1e-4 * g[a].abs().max(1.0),
+                "g[{a}]: {fd} vs {}",
+                g[a]
+            );
+            let (_, gp, _) = p.derivatives(&bp, false);
+            let (_, gm, _) = p.derivatives(&bm, false);
+            assert!((p.derivatives(&bp, false).0 - p.loss(&bp)).abs() < 1e-9 * p.loss(&bp));
+            for b in 0..15 {
+                let fd = (gp[b] - gm[b]) / (2.0 * e);
+                assert!(
+                    (fd - h[(a, b)]).abs() < 1e-4 * h[(a, b)].abs().max(1.0),
+                    "H[{a},{b}]"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn one_class_and_empty_inputs() {
+        let m = poly::monomials(4);
+        let mut rows = disc();
+        for r in &mut rows {
+            r.y.fill(1.0);
+        }
+        let f = fit_logistic(&rows, &m, 1e-2, Solver::Newton, None).unwrap();
+        assert!(f.beta.iter().all(|b| b.is_finite()) && f.beta[0] > 0.0);
+        assert!(fit_logistic(&[], &m, 1e-2, Solver::Newton, None).is_err());
+    }
+}

@@ -1,0 +1,145 @@
+//! Stage two: polynomial barrier functions fitted by logistic regression, certified.
+//!
+//! A barrier is a polynomial of degree `d` (4 by default: 15 monomials, the paper's
+//! `eq:states`) in coordinates normalised over its window:
+//!
+//! ```text
+//! h(x, y) = sum_k c_k u^i_k w^j_k,   u = (x - cx) / sx,   w = (y - cy) / sy
+//! ```
+//!
+//! active for states inside its window (an axis-aligned box, edges inclusive) and ignored
+//! outside it. The safe set is where every active barrier has `h >= 0`.
+//!
+//! # How windows are made (`regions`)
+//! The inflated obstacles (occupied cells grown by robot radius plus safety distance) are split
+//! into 8-connected components; each component's bounding box, grown by a free margin
+//! (`margin_m`, at least one planner extension) and clipped to the map, is a window. Each window
+//! is fitted (`fit`: labels free = 1, inflated-occupied = 0 over its known cells, L2-regularised,
+//! class-weighted logistic regression, by Newton/IRLS or BFGS) and certified (`certify`). A
+//! window that cannot be certified at an acceptable cost is cut in two across its longer axis
+//! and each half, shrunk to its occupied cells plus the margin, is fitted again, down to
+//! `min_window_m`. Rings of wall and long walls end up as a chain of windows; every
+//! inflated-occupied cell of the map lies in exactly one leaf window.
+//!
+//! # What certification guarantees (`certify`)
+//! * `h < 0` over the whole of every inflated-occupied cell of the window, proved by an exact
+//!   bound of the polynomial over the cell's square (re-expansion about the cell centre), not at
+//!   sample points. Where the fit misses, the offset `c_0` is lowered by the worst violation
+//!   plus a margin: so `false_safe_cells` is 0 by construction.
+//! * `h > 0` over the known-free cells (outside the inflation) of the window's border strip
+//!   (`strip_m` wide), so a barrier never switches on inside its own unsafe set. Occupied strip
+//!   cells belong to a neighbouring window; unknown cells are exempt.
+//! * The start and the goal, where they lie in traversable cells, are strictly safe.
+//!
+//! A window whose lowered offset gives up more than `max_false_unsafe` of its free cells, or
+//! breaks the strip or the start and goal, is split; one at the minimum size keeps its lowered
+//! offset, counts what it gives up as `false_unsafe_cells`, and warns. A window is never
+//! dropped.
+
+mod certify;
+mod fit;
+pub mod poly;
+mod regions;
+
+pub use certify::{CellLabel, Certificate, certify_window};
+pub use fit::{Fit, Row, Solver, fit_logistic};
+pub use regions::{BarrierConfig, BarrierError, BarrierSet, BarrierStats, build_barriers};
+
+/// One fitted barrier, with everything needed to evaluate it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Barrier {
+    pub window: Window,
+    pub center: [f64; 2],
+    pub scale: [f64; 2],
+    pub monomials: Vec<[u32; 2]>,
+    pub coefficients: Vec<f64>,
+}
+
+/// An axis-aligned box in the map frame, edges inclusive.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Window {
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+}
+
+impl Window {
+    pub fn contains(&self, p: [f64; 2]) -> bool {
+        p[0] >= self.min[0] && p[0] <= self.max[0] && p[1] >= self.min[1] && p[1] <= self.max[1]
+    }
+}
+
+/// The value, gradient and Hessian (`[h_xx, h_xy, h_yy]`) of a barrier at a map point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Jet {
+    pub h: f64,
+    pub grad: [f64; 2],
+    pub hess: [f64; 3],
+}
+
+impl Barrier {
+    fn uw(&self, p: [f64; 2]) -> (f64, f64) {
+        (
+            (p[0] - self.center[0]) / self.scale[0],
+            (p[1] - self.center[1]) / self.scale[1],
+        )
+    }
+
+    /// `h` at a map point (whether or not the point is in the window).
+    pub fn h(&self, p: [f64; 2]) -> f64 {
+        let (u, w) = self.uw(p);
+        poly::eval(&self.monomials, &self.coefficients, u, w)
+    }
+
+    /// `h`, its gradient and Hessian in map coordinates (chain rule through the normalisation).
+    pub fn jet(&self, p: [f64; 2]) -> Jet {
+        let (u, w) = self.uw(p);
+        let (h, g, [huu, huw, hww]) = poly::eval_d2(&self.monomials, &self.coefficients, u, w);
+        let (sx, sy) = (self.scale[0], self.scale[1]);
+        Jet {
+            h,
+            grad: [g[0] / sx, g[1] / sy],
+            hess: [huu / (sx * sx), huw / (sx * sy), hww / (sy * sy)],
+        }
+    }
+
+    /// Exact bounds of `h` over the axis-aligned box `[lo, hi]`.
+    pub fn bound(&self, lo: [f64; 2], hi: [f64; 2]) -> (f64, f64) {
+        let (uc, wc) = self.uw([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0]);
+        let du = (hi[0] - lo[0]) / 2.0 / self.scale[0];
+        let dw = (hi[1] - lo[1]) / 2.0 / self.scale[1];
+        poly::bound_box(&self.monomials, &self.coefficients, uc, wc, du, dw)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn map_derivatives_match_finite_differences() {
+        let b = Barrier {
+            window: Window {
+                min: [1.0, 2.0],
+                max: [4.0, 3.0],
+            },
+            center: [2.5, 2.5],
+            scale: [1.5, 0.5],
+            monomials: poly::monomials(4),
+            coefficients: (0..15).map(|k| ((k * 7 % 5) as f64 - 2.0) * 0.3).collect(),
+        };
+        let p = [2.1, 2.8];
+        let j = b.jet(p);
+        let e = 1e-6;
+        let gx = (b.h([p[0] + e, p[1]]) - b.h([p[0] - e, p[1]])) / (2.0 * e);
+        let gy = (b.h([p[0], p[1] + e]) - b.h([p[0], p[1] - e])) / (2.0 * e);
+        assert!((gx - j.grad[0]).abs() < 1e-6 && (gy - j.grad[1]).abs() < 1e-6);
+        let hxx = (b.jet([p[0] + e, p[1]]).grad[0] - b.jet([p[0] - e, p[1]]).grad[0]) / (2.0 * e);
+        let hxy = (b.jet([p[0], p[1] + e]).grad[0] - b.jet([p[0], p[1] - e]).grad[0]) / (2.0 * e);
+        let hyy = (b.jet([p[0], p[1] + e]).grad[1] - b.jet([p[0], p[1] - e]).grad[1]) / (2.0 * e);
+        assert!(
+            (hxx - j.hess[0]).abs() < 1e-4
+                && (hxy - j.hess[1]).abs() < 1e-4
+                && (hyy - j.hess[2]).abs() < 1e-4
+        );
+    }
+}

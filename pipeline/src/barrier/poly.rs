@@ -1,0 +1,175 @@
+//! Bivariate polynomials of degree `d` in window-normalised coordinates, with their
+//! derivatives in map coordinates and exact bounds over axis-aligned boxes.
+
+/// The monomials `u^i w^j` with `i + j <= degree`, by total degree then falling `i`:
+/// `[0,0], [1,0], [0,1], [2,0], [1,1], [0,2], ...` (the paper's `eq:states`).
+pub fn monomials(degree: u32) -> Vec<[u32; 2]> {
+    let mut v = Vec::new();
+    for total in 0..=degree {
+        for j in 0..=total {
+            v.push([total - j, j]);
+        }
+    }
+    v
+}
+
+/// Powers `x^0 .. x^n`.
+#[inline]
+pub fn powers<const N: usize>(x: f64) -> [f64; N] {
+    let mut p = [1.0; N];
+    for k in 1..N {
+        p[k] = p[k - 1] * x;
+    }
+    p
+}
+
+/// Maximum supported degree (coefficient re-expansion uses fixed arrays).
+pub const MAX_DEGREE: usize = 6;
+const P: usize = MAX_DEGREE + 1;
+
+/// `sum_k c_k u^i_k w^j_k`.
+pub fn eval(mono: &[[u32; 2]], coef: &[f64], u: f64, w: f64) -> f64 {
+    let pu = powers::<P>(u);
+    let pw = powers::<P>(w);
+    mono.iter()
+        .zip(coef)
+        .map(|(m, c)| c * pu[m[0] as usize] * pw[m[1] as usize])
+        .sum()
+}
+
+/// Value, gradient and Hessian with respect to (u, w).
+pub fn eval_d2(mono: &[[u32; 2]], coef: &[f64], u: f64, w: f64) -> (f64, [f64; 2], [f64; 3]) {
+    let pu = powers::<P>(u);
+    let pw = powers::<P>(w);
+    let (mut h, mut gu, mut gw, mut huu, mut huw, mut hww) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (m, &c) in mono.iter().zip(coef) {
+        let (i, j) = (m[0] as usize, m[1] as usize);
+        let (fi, fj) = (i as f64, j as f64);
+        h += c * pu[i] * pw[j];
+        if i >= 1 {
+            gu += c * fi * pu[i - 1] * pw[j];
+        }
+        if j >= 1 {
+            gw += c * fj * pu[i] * pw[j - 1];
+        }
+        if i >= 2 {
+            huu += c * fi * (fi - 1.0) * pu[i - 2] * pw[j];
+        }
+        if i >= 1 && j >= 1 {
+            huw += c * fi * fj * pu[i - 1] * pw[j - 1];
+        }
+        if j >= 2 {
+            hww += c * fj * (fj - 1.0) * pu[i] * pw[j - 2];
+        }
+    }
+    (h, [gu, gw], [huu, huw, hww])
+}
+
+fn binom(n: usize, k: usize) -> f64 {
+    const T: [[f64; P]; P] = {
+        let mut t = [[0.0; P]; P];
+        let mut n = 0;
+        while n < P {
+            t[n][0] = 1.0;
+            let mut k = 1;
+            while k <= n {
+                t[n][k] = t[n - 1][k - 1] + if k < n { t[n - 1][k] } else { 0.0 };
+                k += 1;
+            }
+            n += 1;
+        }
+        t
+    };
+    T[n][k]
+}
+
+/// Exact range bound of the polynomial over the box `[uc - du, uc + du] x [wc - dw, wc + dw]`:
+/// the polynomial is re-expanded about the box centre, `p(uc + a, wc + b) = sum a_pq a^p b^q`,
+/// and every non-constant term is bounded by `|a_pq| du^p dw^q`. Returns (lower, upper).
+pub fn bound_box(
+    mono: &[[u32; 2]],
+    coef: &[f64],
+    uc: f64,
+    wc: f64,
+    du: f64,
+    dw: f64,
+) -> (f64, f64) {
+    let pu = powers::<P>(uc);
+    let pw = powers::<P>(wc);
+    let mut a = [[0.0f64; P]; P];
+    for (m, &c) in mono.iter().zip(coef) {
+        let (i, j) = (m[0] as usize, m[1] as usize);
+        for p in 0..=i {
+            let cu = c * binom(i, p) * pu[i - p];
+            for q in 0..=j {
+                a[p][q] += cu * binom(j, q) * pw[j - q];
+            }
+        }
+    }
+    let du_p = powers::<P>(du);
+    let dw_p = powers::<P>(dw);
+    let mut spread = 0.0;
+    for p in 0..P {
+        for q in 0..P - p {
+            if p + q > 0 {
+                spread += a[p][q].abs() * du_p[p] * dw_p[q];
+            }
+        }
+    }
+    // The re-expansion rounds a little: widen by a relative epsilon of the terms' size.
+    let scale: f64 = mono
+        .iter()
+        .zip(coef)
+        .map(|(m, c)| c.abs() * pu[m[0] as usize].abs().max(1.0) * pw[m[1] as usize].abs().max(1.0))
+        .sum();
+    let eps = 1e-12 * scale;
+    (a[0][0] - spread - eps, a[0][0] + spread + eps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn degree_four_has_fifteen_monomials_in_the_paper_order() {
+        let m = monomials(4);
+        assert_eq!(m.len(), 15);
+        assert_eq!(&m[..6], &[[0, 0], [1, 0], [0, 1], [2, 0], [1, 1], [0, 2]]);
+        assert_eq!(m[14], [0, 4]);
+    }
+
+    proptest! {
+        #[test]
+        fn derivatives_match_finite_differences(coef in proptest::collection::vec(-3.0f64..3.0, 15), u in -1.0f64..1.0, w in -1.0f64..1.0) {
+            let m = monomials(4);
+            let (h, g, [huu, huw, hww]) = eval_d2(&m, &coef, u, w);
+            prop_assert!((h - eval(&m, &coef, u, w)).abs() < 1e-12);
+            let e = 1e-5;
+            let f = |a: f64, b: f64| eval(&m, &coef, a, b);
+            let gu = (f(u + e, w) - f(u - e, w)) / (2.0 * e);
+            let gw = (f(u, w + e) - f(u, w - e)) / (2.0 * e);
+            prop_assert!((gu - g[0]).abs() < 1e-6 && (gw - g[1]).abs() < 1e-6);
+            let d = |a: f64, b: f64| eval_d2(&m, &coef, a, b).1;
+            prop_assert!(((d(u + e, w)[0] - d(u - e, w)[0]) / (2.0 * e) - huu).abs() < 1e-5);
+            prop_assert!(((d(u, w + e)[0] - d(u, w - e)[0]) / (2.0 * e) - huw).abs() < 1e-5);
+            prop_assert!(((d(u, w + e)[1] - d(u, w - e)[1]) / (2.0 * e) - hww).abs() < 1e-5);
+        }
+
+        /// The box bound contains every value sampled in the box, and is tight for small boxes.
+        #[test]
+        fn box_bound_contains_the_range(coef in proptest::collection::vec(-3.0f64..3.0, 15), uc in -1.0f64..1.0, wc in -1.0f64..1.0, du in 0.0f64..0.3, dw in 0.0f64..0.3) {
+            let m = monomials(4);
+            let (lo, hi) = bound_box(&m, &coef, uc, wc, du, dw);
+            for a in 0..=10 {
+                for b in 0..=10 {
+                    let (u, w) = (uc - du + 2.0 * du * a as f64 / 10.0, wc - dw + 2.0 * dw * b as f64 / 10.0);
+                    let v = eval(&m, &coef, u, w);
+                    prop_assert!(v >= lo && v <= hi, "{v} outside [{lo}, {hi}]");
+                }
+            }
+            let c = eval(&m, &coef, uc, wc);
+            prop_assert!((c - (lo + hi) / 2.0).abs() < 1e-9);
+        }
+    }
+}

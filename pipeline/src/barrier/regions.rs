@@ -1,0 +1,672 @@
+//! Windows, the split-until-certified loop, the whole-map check and the spatial index.
+
+use super::certify::{CellBox, CellLabel, Certificate, certify_window};
+use super::fit::{Row, Solver, fit_logistic};
+use super::{Barrier, Window, poly};
+use crate::grid::{Cell, Inflated, OccupancyGrid};
+
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BarrierConfig {
+    pub degree: u32,
+    pub solver: Solver,
+    /// L2 weight, relative to the total sample weight.
+    pub lambda: f64,
+    /// Free margin around each obstacle piece (at least one planner extension).
+    pub margin_m: f64,
+    /// Width of the border strip where `h > 0` must hold on free cells.
+    pub strip_m: f64,
+    /// Free strip cells this close to an inflated-occupied cell are exempt: where an obstacle
+    /// crosses the window's edge no polynomial can change sign exactly on a cell boundary.
+    pub strip_exempt_m: f64,
+    /// Weight of occupied samples relative to the class balance (above 1 errs on the safe side).
+    pub occupied_weight: f64,
+    /// Windows are not split below this size.
+    pub min_window_m: f64,
+    /// Windows larger than this are split before any fit.
+    pub max_window_m: f64,
+    /// Largest share of a window's free cells the lowered offset may give up.
+    pub max_false_unsafe: f64,
+    /// How far below zero the worst occupied cell is pushed.
+    pub offset_margin: f64,
+    /// Refits with heavier weights on the occupied cells that came out safe, before lowering.
+    pub refits: usize,
+    /// Worker threads for fitting windows (results do not depend on it).
+    pub threads: usize,
+}
+
+impl Default for BarrierConfig {
+    fn default() -> Self {
+        BarrierConfig {
+            degree: 4,
+            solver: Solver::Newton,
+            lambda: 1e-4,
+            margin_m: 0.5,
+            strip_m: 0.4,
+            strip_exempt_m: 0.1,
+            occupied_weight: 2.0,
+            min_window_m: 0.6,
+            max_window_m: 2.0,
+            max_false_unsafe: 0.05,
+            offset_margin: 1e-3,
+            refits: 2,
+            threads: 2,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BarrierError {
+    #[error("barrier config: {0}")]
+    Config(String),
+    #[error("the {what} at ({x:.2}, {y:.2}) cannot be made strictly safe: {why}")]
+    Point {
+        what: &'static str,
+        x: f64,
+        y: f64,
+        why: String,
+    },
+}
+
+/// The figures of `report.json`'s `barriers` key, and more.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct BarrierStats {
+    pub regions: usize,
+    pub barriers: usize,
+    pub false_safe_cells: usize,
+    pub false_unsafe_cells: usize,
+    pub free_cells_in_windows: usize,
+    pub fits: usize,
+    pub splits: usize,
+    pub lowered_offsets: usize,
+    pub solver_iterations: usize,
+    pub warnings: Vec<String>,
+}
+
+/// The barriers with a bucket index, so a query costs the same however many barriers there are.
+#[derive(Debug, Clone, Default)]
+pub struct BarrierSet {
+    pub barriers: Vec<Barrier>,
+    origin: [f64; 2],
+    bucket_m: f64,
+    cols: usize,
+    rows: usize,
+    buckets: Vec<Vec<u32>>,
+}
+
+impl BarrierSet {
+    pub fn new(barriers: Vec<Barrier>, lo: [f64; 2], hi: [f64; 2]) -> Self {
+        let bucket_m = 0.5;
+        let cols = (((hi[0] - lo[0]) / bucket_m).ceil().max(1.0) as usize).min(100_000);
+        let rows = (((hi[1] - lo[1]) / bucket_m).ceil().max(1.0) as usize).min(100_000);
+        let mut buckets = vec![Vec::new(); cols * rows];
+        let clamp = |v: f64, n: usize| (v.floor().max(0.0) as usize).min(n - 1);
+        for (k, b) in barriers.iter().enumerate() {
+            let c0 = clamp((b.window.min[0] - lo[0]) / bucket_m, cols);
+            let c1 = clamp((b.window.max[0] - lo[0]) / bucket_m, cols);
+            let r0 = clamp((b.window.min[1] - lo[1]) / bucket_m, rows);
+            let r1 = clamp((b.window.max[1] - lo[1]) / bucket_m, rows);
+            for r in r0..=r1 {
+                for c in c0..=c1 {
+                    buckets[r * cols + c].push(k as u32);
+                }
+            }
+        }
+        BarrierSet {
+            barriers,
+            origin: lo,
+            bucket_m,
+            cols,
+            rows,
+            buckets,
+        }
+    }
+
+    /// Barriers whose window contains `p`.
+    pub fn active(&self, p: [f64; 2]) -> impl Iterator<Item = &Barrier> + '_ {
+        let c = (p[0] - self.origin[0]) / self.bucket_m;
+        let r = (p[1] - self.origin[1]) / self.bucket_m;
+        let list: &[u32] =
+            if c >= 0.0 && r >= 0.0 && (c as usize) < self.cols && (r as usize) < self.rows {
+                &self.buckets[r as usize * self.cols + c as usize]
+            } else {
+                // Off the indexed area: a window touching its edge may still contain p.
+                let c = c.clamp(0.0, (self.cols - 1) as f64) as usize;
+                let r = r.clamp(0.0, (self.rows - 1) as f64) as usize;
+                self.buckets
+                    .get(r * self.cols + c)
+                    .map_or(&[], |v| v.as_slice())
+            };
+        list.iter()
+            .map(|&k| &self.barriers[k as usize])
+            .filter(move |b| b.window.contains(p))
+    }
+
+    /// The smallest `h` of the active barriers (`None`: no barrier is active).
+    pub fn min_h(&self, p: [f64; 2]) -> Option<f64> {
+        self.active(p).map(|b| b.h(p)).reduce(f64::min)
+    }
+
+    /// In the safe set: every active barrier has `h >= 0`.
+    pub fn is_safe(&self, p: [f64; 2]) -> bool {
+        self.active(p).all(|b| b.h(p) >= 0.0)
+    }
+}
+
+/// A window in cells: columns `c0..c1`, rows `r0..r1` (ends exclusive).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Rect {
+    c0: usize,
+    r0: usize,
+    c1: usize,
+    r1: usize,
+}
+
+impl Rect {
+    fn w(&self) -> usize {
+        self.c1 - self.c0
+    }
+    fn h(&self) -> usize {
+        self.r1 - self.r0
+    }
+}
+
+struct Ctx<'a> {
+    grid: &'a OccupancyGrid,
+    labels: Vec<CellLabel>,
+    /// Within `strip_exempt_m` of an inflated-occupied cell.
+    near_occupied: Vec<bool>,
+    points: &'a [[f64; 2]],
+    cfg: &'a BarrierConfig,
+    margin: usize,
+    strip: usize,
+    min_cells: usize,
+    max_cells: usize,
+}
+
+/// One window's outcome.
+struct Leaf {
+    barrier: Barrier,
+    cert: Certificate,
+    lowered: bool,
+    iterations: usize,
+    forced: bool,
+}
+
+enum Outcome {
+    Leaf(Box<Leaf>),
+    Split(Vec<Rect>),
+}
+
+impl Ctx<'_> {
+    fn label(&self, c: usize, r: usize) -> CellLabel {
+        self.labels[r * self.grid.width + c]
+    }
+
+    /// The occupied cells' bounding box within `area`, grown by the margin and clipped to it.
+    fn shrink(&self, area: Rect) -> Option<Rect> {
+        let mut b = (usize::MAX, usize::MAX, 0, 0);
+        for r in area.r0..area.r1 {
+            for c in area.c0..area.c1 {
+                if self.label(c, r) == CellLabel::Occupied {
+                    b = (b.0.min(c), b.1.min(r), b.2.max(c + 1), b.3.max(r + 1));
+                }
+            }
+        }
+        (b.0 != usize::MAX).then(|| Rect {
+            c0: b.0.saturating_sub(self.margin).max(area.c0),
+            r0: b.1.saturating_sub(self.margin).max(area.r0),
+            c1: (b.2 + self.margin).min(area.c1),
+            r1: (b.3 + self.margin).min(area.r1),
+        })
+    }
+
+    fn halves(&self, w: Rect) -> Vec<Rect> {
+        let (a, b) = if w.w() >= w.h() {
+            let m = w.c0 + w.w() / 2;
+            (Rect { c1: m, ..w }, Rect { c0: m, ..w })
+        } else {
+            let m = w.r0 + w.h() / 2;
+            (Rect { r1: m, ..w }, Rect { r0: m, ..w })
+        };
+        [a, b].into_iter().filter_map(|h| self.shrink(h)).collect()
+    }
+
+    fn window_of(&self, w: Rect) -> Window {
+        let g = self.grid;
+        let (lo, _) = g.cell_box(w.c0, w.r0);
+        let (_, hi) = g.cell_box(w.c1 - 1, w.r1 - 1);
+        Window { min: lo, max: hi }
+    }
+
+    fn process(&self, w: Rect) -> Result<Outcome, String> {
+        let splittable = w.w().max(w.h()) >= 2 * self.min_cells;
+        if w.w().max(w.h()) > self.max_cells && splittable {
+            return Ok(Outcome::Split(self.halves(w)));
+        }
+        let g = self.grid;
+        let window = self.window_of(w);
+        let center = [
+            (window.min[0] + window.max[0]) / 2.0,
+            (window.min[1] + window.max[1]) / 2.0,
+        ];
+        let scale = [
+            (window.max[0] - window.min[0]) / 2.0,
+            (window.max[1] - window.min[1]) / 2.0,
+        ];
+        let mono = poly::monomials(self.cfg.degree);
+        let mut cells = Vec::with_capacity(w.w() * w.h());
+        // One row of samples per grid row; `which[n]` is the cell of sample n (in `cells`).
+        let mut rows: Vec<Row> = Vec::with_capacity(w.h() + self.points.len());
+        let mut which: Vec<Vec<usize>> = Vec::with_capacity(w.h());
+        let (mut n_occ, mut n_free) = (0usize, 0usize);
+        for r in w.r0..w.r1 {
+            let mut row = Row {
+                v: (g.cell_center(0, r)[1] - center[1]) / scale[1],
+                ..Default::default()
+            };
+            let mut idx = Vec::new();
+            for c in w.c0..w.c1 {
+                let label = self.label(c, r);
+                let (lo, hi) = g.cell_box(c, r);
+                let border = c < w.c0 + self.strip
+                    || r < w.r0 + self.strip
+                    || c + self.strip >= w.c1
+                    || r + self.strip >= w.r1;
+                let strip = border && !self.near_occupied[r * g.width + c];
+                cells.push(CellBox {
+                    lo,
+                    hi,
+                    label,
+                    strip,
+                });
+                let y = match label {
+                    CellLabel::Occupied => 0.0,
+                    CellLabel::Free => 1.0,
+                    CellLabel::Unknown => continue,
+                };
+                if y == 0.0 {
+                    n_occ += 1;
+                } else {
+                    n_free += 1;
+                }
+                row.u.push((g.cell_center(c, 0)[0] - center[0]) / scale[0]);
+                row.y.push(y);
+                idx.push(cells.len() - 1);
+            }
+            rows.push(row);
+            which.push(idx);
+        }
+        // Class weights balance the labels (occupied cells weigh `occupied_weight` times more);
+        // the start and goal weigh like a hundred free cells.
+        let n = (n_occ + n_free) as f64;
+        let w_occ = self.cfg.occupied_weight * n / (2.0 * n_occ.max(1) as f64);
+        let w_free = n / (2.0 * n_free.max(1) as f64);
+        for row in &mut rows {
+            row.w = row
+                .y
+                .iter()
+                .map(|&y| if y == 0.0 { w_occ } else { w_free })
+                .collect();
+        }
+        let pts: Vec<[f64; 2]> = self
+            .points
+            .iter()
+            .copied()
+            .filter(|p| window.contains(*p))
+            .collect();
+        for p in &pts {
+            let (u, v) = ((p[0] - center[0]) / scale[0], (p[1] - center[1]) / scale[1]);
+            rows.push(Row {
+                v,
+                u: vec![u],
+                y: vec![1.0],
+                w: vec![100.0 * w_free],
+            });
+        }
+        let lambda = self.cfg.lambda * n;
+        let mut iterations = 0;
+        let mut barrier = Barrier {
+            window,
+            center,
+            scale,
+            monomials: mono,
+            coefficients: Vec::new(),
+        };
+        let mut cert = Certificate::default();
+        // Fit; where occupied cells come out safe, weigh them more and fit again, a few times,
+        // before the offset is lowered: that costs less free space than the lowering alone.
+        for round in 0..=self.cfg.refits {
+            let warm = (round > 0).then_some(barrier.coefficients.as_slice());
+            let fit = fit_logistic(&rows, &barrier.monomials, lambda, self.cfg.solver, warm)?;
+            iterations += fit.iterations;
+            barrier.coefficients = fit.beta;
+            cert = certify_window(&barrier, &cells, &pts);
+            if cert.occupied_ok() || round == self.cfg.refits {
+                break;
+            }
+            for (row, idx) in rows.iter_mut().zip(&which) {
+                for (n, &ci) in idx.iter().enumerate() {
+                    let cell = &cells[ci];
+                    if cell.label == CellLabel::Occupied && barrier.bound(cell.lo, cell.hi).1 >= 0.0
+                    {
+                        row.w[n] *= 4.0;
+                    }
+                }
+            }
+        }
+        let lowered = !cert.occupied_ok();
+        if lowered {
+            barrier.coefficients[0] -= cert.worst_occupied + self.cfg.offset_margin;
+            cert = certify_window(&barrier, &cells, &pts);
+        }
+        let good = cert.occupied_ok()
+            && cert.strip_violations == 0
+            && cert.point_violations == 0
+            && cert.false_unsafe as f64 <= self.cfg.max_false_unsafe * cert.free_cells as f64;
+        if !good && splittable {
+            if std::env::var_os("DP_DEBUG_SPLITS").is_some() {
+                eprintln!(
+                    "split {}x{} lowered {} fu {}/{} strip {} pts {}",
+                    w.w(),
+                    w.h(),
+                    lowered,
+                    cert.false_unsafe,
+                    cert.free_cells,
+                    cert.strip_violations,
+                    cert.point_violations
+                );
+            }
+            return Ok(Outcome::Split(self.halves(w)));
+        }
+        Ok(Outcome::Leaf(Box::new(Leaf {
+            barrier,
+            cert,
+            lowered,
+            iterations,
+            forced: !good,
+        })))
+    }
+}
+
+/// 8-connected components of the occupied labels: their bounding boxes (ends exclusive).
+fn components(labels: &[CellLabel], w: usize, h: usize) -> Vec<Rect> {
+    let mut seen = vec![false; labels.len()];
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..labels.len() {
+        if seen[start] || labels[start] != CellLabel::Occupied {
+            continue;
+        }
+        seen[start] = true;
+        stack.push(start);
+        let mut b = Rect {
+            c0: usize::MAX,
+            r0: usize::MAX,
+            c1: 0,
+            r1: 0,
+        };
+        while let Some(i) = stack.pop() {
+            let (c, r) = (i % w, i / w);
+            b = Rect {
+                c0: b.c0.min(c),
+                r0: b.r0.min(r),
+                c1: b.c1.max(c + 1),
+                r1: b.r1.max(r + 1),
+            };
+            for dr in -1i64..=1 {
+                for dc in -1i64..=1 {
+                    let (cc, rr) = (c as i64 + dc, r as i64 + dr);
+                    if cc < 0 || rr < 0 || cc >= w as i64 || rr >= h as i64 {
+                        continue;
+                    }
+                    let j = rr as usize * w + cc as usize;
+                    if !seen[j] && labels[j] == CellLabel::Occupied {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        out.push(b);
+    }
+    out
+}
+
+/// Builds and certifies the barriers of a map. `points` (start and goal, where traversable)
+/// come out strictly safe or the call fails.
+pub fn build_barriers(
+    grid: &OccupancyGrid,
+    inflated: &Inflated,
+    points: &[[f64; 2]],
+    cfg: &BarrierConfig,
+) -> Result<(BarrierSet, BarrierStats), BarrierError> {
+    if !(1..=poly::MAX_DEGREE as u32).contains(&cfg.degree) {
+        return Err(BarrierError::Config(format!(
+            "degree must be 1..={}, got {}",
+            poly::MAX_DEGREE,
+            cfg.degree
+        )));
+    }
+    if !(cfg.margin_m >= 0.0
+        && cfg.strip_m >= 0.0
+        && cfg.min_window_m > 0.0
+        && cfg.max_window_m >= cfg.min_window_m
+        && cfg.lambda > 0.0)
+    {
+        return Err(BarrierError::Config(
+            "margin_m, strip_m >= 0, 0 < min_window_m <= max_window_m, lambda > 0".into(),
+        ));
+    }
+    let res = grid.resolution_m;
+    let labels: Vec<CellLabel> = grid
+        .cells
+        .iter()
+        .zip(&inflated.occupied)
+        .map(|(&c, &occ)| match (occ, c) {
+            (true, _) => CellLabel::Occupied,
+            (false, Cell::Free) => CellLabel::Free,
+            _ => CellLabel::Unknown,
+        })
+        .collect();
+    let cells = |m: f64| (m / res).ceil() as usize;
+    let occ: Vec<bool> = labels.iter().map(|&l| l == CellLabel::Occupied).collect();
+    let near_occupied: Vec<bool> =
+        crate::grid::clearance_m(&occ, grid.width, grid.height, res, false)
+            .iter()
+            .map(|&d| d < cfg.strip_exempt_m)
+            .collect();
+    let ctx = Ctx {
+        near_occupied,
+        grid,
+        points,
+        cfg,
+        margin: cells(cfg.margin_m),
+        strip: cells(cfg.strip_m),
+        min_cells: cells(cfg.min_window_m).max(2),
+        max_cells: cells(cfg.max_window_m).max(2),
+        labels,
+    };
+    let roots: Vec<Rect> = components(&ctx.labels, grid.width, grid.height)
+        .into_iter()
+        .map(|b| Rect {
+            c0: b.c0.saturating_sub(ctx.margin),
+            r0: b.r0.saturating_sub(ctx.margin),
+            c1: (b.c1 + ctx.margin).min(grid.width),
+            r1: (b.r1 + ctx.margin).min(grid.height),
+        })
+        .collect();
+    let mut stats = BarrierStats {
+        regions: roots.len(),
+        ..Default::default()
+    };
+    // Depth-first over the split tree, in a fixed order: the output does not depend on threads.
+    let t0 = std::time::Instant::now();
+    let leaves =
+        run_tree(&ctx, roots, cfg.threads.max(1), &mut stats).map_err(BarrierError::Config)?;
+    let t_tree = t0.elapsed();
+    let mut barriers = Vec::with_capacity(leaves.len());
+    for leaf in leaves {
+        stats.solver_iterations += leaf.iterations;
+        stats.lowered_offsets += usize::from(leaf.lowered);
+        if leaf.forced {
+            let c = &leaf.cert;
+            let wdw = &leaf.barrier.window;
+            stats.warnings.push(format!(
+                "window [{:.2}, {:.2}]-[{:.2}, {:.2}] at the minimum size keeps a lowered offset: {} of {} free cells given up, {} strip cells not proved safe, {} start/goal violations",
+                wdw.min[0], wdw.min[1], wdw.max[0], wdw.max[1], c.false_unsafe, c.free_cells, c.strip_violations, c.point_violations
+            ));
+            if c.point_violations > 0 {
+                let p = points
+                    .iter()
+                    .find(|p| wdw.contains(**p) && leaf.barrier.h(**p) <= 0.0)
+                    .copied()
+                    .unwrap_or([f64::NAN; 2]);
+                return Err(BarrierError::Point { what: "start or goal", x: p[0], y: p[1], why: "it stays inside a barrier's unsafe set even in the smallest window (too close to an obstacle?)".into() });
+            }
+        }
+        barriers.push(leaf.barrier);
+    }
+    stats.barriers = barriers.len();
+    let (lo, _) = grid.cell_box(0, 0);
+    let (_, hi) = grid.cell_box(grid.width.saturating_sub(1), grid.height.saturating_sub(1));
+    let set = BarrierSet::new(barriers, lo, hi);
+    let t1 = std::time::Instant::now();
+    check_map(grid, &ctx.labels, &set, &mut stats);
+    if std::env::var_os("DP_DEBUG_SPLITS").is_some() {
+        eprintln!("tree {:?} check {:?}", t_tree, t1.elapsed());
+    }
+    for w in &stats.warnings {
+        tracing::info!("{w}");
+    }
+    Ok((set, stats))
+}
+
+/// Processes the split tree on `threads` workers sharing one queue of windows. Each window
+/// carries its path in the tree (root index, then 0/1 per split), and the leaves are sorted by
+/// it, so the output does not depend on the number of threads or on timing.
+fn run_tree(
+    ctx: &Ctx<'_>,
+    roots: Vec<Rect>,
+    threads: usize,
+    stats: &mut BarrierStats,
+) -> Result<Vec<Leaf>, String> {
+    use std::sync::{Condvar, Mutex};
+    struct Queue {
+        todo: Vec<(Vec<u32>, Rect)>,
+        busy: usize,
+        leaves: Vec<(Vec<u32>, Leaf)>,
+        splits: usize,
+        error: Option<String>,
+    }
+    let q = Mutex::new(Queue {
+        todo: roots
+            .into_iter()
+            .enumerate()
+            .rev()
+            .map(|(i, r)| (vec![i as u32], r))
+            .collect(),
+        busy: 0,
+        leaves: Vec::new(),
+        splits: 0,
+        error: None,
+    });
+    let cv = Condvar::new();
+    let work = || {
+        let Ok(mut g) = q.lock() else { return };
+        loop {
+            if g.error.is_some() {
+                break;
+            }
+            let Some((key, rect)) = g.todo.pop() else {
+                if g.busy == 0 {
+                    break;
+                }
+                match cv.wait(g) {
+                    Ok(next) => g = next,
+                    Err(_) => return,
+                }
+                continue;
+            };
+            g.busy += 1;
+            drop(g);
+            let out = ctx.process(rect);
+            g = match q.lock() {
+                Ok(g) => g,
+                Err(_) => return,
+            };
+            g.busy -= 1;
+            match out {
+                Ok(Outcome::Leaf(l)) => g.leaves.push((key, *l)),
+                Ok(Outcome::Split(halves)) => {
+                    g.splits += 1;
+                    for (k, h) in halves.into_iter().enumerate().rev() {
+                        let mut kk = key.clone();
+                        kk.push(k as u32);
+                        g.todo.push((kk, h));
+                    }
+                }
+                Err(e) => g.error = Some(e),
+            }
+            cv.notify_all();
+        }
+        cv.notify_all();
+    };
+    if threads <= 1 {
+        work();
+    } else {
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(work);
+            }
+        });
+    }
+    let q = q
+        .into_inner()
+        .map_err(|_| "a fitting thread panicked".to_string())?;
+    if let Some(e) = q.error {
+        return Err(e);
+    }
+    let mut leaves = q.leaves;
+    leaves.sort_by(|a, b| a.0.cmp(&b.0));
+    stats.splits += q.splits;
+    stats.fits += leaves.len();
+    Ok(leaves.into_iter().map(|(_, l)| l).collect())
+}
+
+/// The whole-map check, independent of how the windows were made: an occupied cell is safe
+/// only if some barrier's window holds all of it and that barrier is proved negative over it.
+fn check_map(
+    grid: &OccupancyGrid,
+    labels: &[CellLabel],
+    set: &BarrierSet,
+    stats: &mut BarrierStats,
+) {
+    for r in 0..grid.height {
+        for c in 0..grid.width {
+            let (lo, hi) = grid.cell_box(c, r);
+            let mid = grid.cell_center(c, r);
+            match labels[r * grid.width + c] {
+                CellLabel::Occupied => {
+                    let covered = set.active(mid).any(|b| {
+                        b.window.contains(lo) && b.window.contains(hi) && b.bound(lo, hi).1 < 0.0
+                    });
+                    if !covered {
+                        stats.false_safe_cells += 1;
+                    }
+                }
+                CellLabel::Free => {
+                    let mut any = false;
+                    let mut unsafe_ = false;
+                    for b in set.active(mid) {
+                        any = true;
+                        unsafe_ |= b.h(mid) < 0.0;
+                    }
+                    stats.free_cells_in_windows += usize::from(any);
+                    stats.false_unsafe_cells += usize::from(unsafe_);
+                }
+                CellLabel::Unknown => {}
+            }
+        }
+    }
+}
