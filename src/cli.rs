@@ -34,8 +34,10 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Run the stages offline on a recording: map (map.yaml, map.pgm) and report.json in --out.
+    /// Run the stages offline on a recording: map, barriers, figure and report in --out.
     Replay(ReplayArgs),
+    /// Run stage two on a ROS map_server map (map.yaml beside its image).
+    Plan(PlanArgs),
     /// What a recording holds: topics, types, counts, time range, TF tree, metadata.
     Info {
         recording: PathBuf,
@@ -49,6 +51,12 @@ pub enum Command {
 pub struct ReplayArgs {
     /// The recording (MCAP).
     pub recording: PathBuf,
+    /// Start X,Y[,THETA] in the planning frame (default: the recording's scene metadata).
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
+    pub start: Option<Pose>,
+    /// Goal X,Y[,THETA] (default: the recording's scene metadata).
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
+    pub goal: Option<Pose>,
     /// Point-cloud topics to use (default: all).
     #[arg(long, value_delimiter = ',')]
     pub topics: Vec<String>,
@@ -75,4 +83,62 @@ pub fn init_logging(verbose: u8) {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlanArgs {
+    /// The map (ROS map_server YAML).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Start X,Y[,THETA].
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
+    pub start: Pose,
+    /// Goal X,Y[,THETA].
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
+    pub goal: Pose,
+    /// A TOML config overriding defaults ([barrier], inflation_m, ...).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+}
+
+/// A planar pose; THETA (radians, counter-clockwise from +x) is optional.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub x: f64,
+    pub y: f64,
+    pub theta: Option<f64>,
+}
+
+/// Parses `X,Y` or `X,Y,THETA` (negative values welcome: `-5.1,-5.7`).
+pub fn parse_pose(s: &str) -> Result<Pose, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("`{t}` is not a number (expected X,Y[,THETA])"))
+        })
+        .collect::<Result<_, _>>()?;
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err("coordinates must be finite".into());
+    }
+    match v.as_slice() {
+        [x, y] => Ok(Pose {
+            x: *x,
+            y: *y,
+            theta: None,
+        }),
+        [x, y, t] => Ok(Pose {
+            x: *x,
+            y: *y,
+            theta: Some(pipeline::geom::wrap_angle(*t)),
+        }),
+        _ => Err(format!("expected X,Y or X,Y,THETA, got {} values", v.len())),
+    }
 }

@@ -1,10 +1,12 @@
 //! One module per subcommand; each wires pipeline stages and adapters, nothing more.
 
 mod info;
+mod plan;
 mod replay;
 mod simulate;
+mod stages;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -21,6 +23,7 @@ pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
         }
         Some(Command::Simulate { scene, out }) => simulate::simulate(&scene, &out),
         Some(Command::Replay(a)) => replay::run(&a),
+        Some(Command::Plan(a)) => plan::run(&a),
         Some(Command::Info { recording, json }) => info::run(&recording, json),
     }
 }
@@ -43,6 +46,6 @@ pub fn open(path: &Path) -> anyhow::Result<std::io::BufReader<std::fs::File>> {
     Ok(std::io::BufReader::with_capacity(1 << 20, f))
 }
 
-pub fn create_dir(dir: &PathBuf) -> anyhow::Result<()> {
+pub fn create_dir(dir: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
 }

@@ -12,7 +12,13 @@ fn no_arguments_replays_the_default_recording_into_out() {
     let o = run(tmp.path(), &[]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("out"), "says where: {}", text(&o));
-    for f in ["map.yaml", "map.pgm", "report.json", "plan.png"] {
+    for f in [
+        "map.yaml",
+        "map.pgm",
+        "report.json",
+        "plan.png",
+        "barriers.json",
+    ] {
         assert!(tmp.path().join("out").join(f).is_file(), "{f}");
     }
     let report: serde_json::Value =
@@ -37,6 +43,23 @@ fn no_arguments_replays_the_default_recording_into_out() {
     assert!(report["perception"]["obstacle_points"].as_u64().unwrap() > 10_000);
     assert_eq!(report["grid"]["resolution_m"], 0.05);
     assert!(report["grid"]["occupied_cells"].as_u64().unwrap() > 1000);
+    assert_eq!(report["barriers"]["false_safe_cells"], 0);
+    assert!(report["barriers"]["barriers"].as_u64().unwrap() > 10);
+    assert_eq!(report["plan"]["solved"], false);
+    assert!(
+        report["plan"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("stage three")
+    );
+    let b: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("out/barriers.json")).unwrap())
+            .unwrap();
+    assert_eq!(b["inflation_m"], 0.4);
+    assert_eq!(
+        b["barriers"].as_array().unwrap().len() as u64,
+        report["barriers"]["barriers"].as_u64().unwrap()
+    );
     // The map reads back as written.
     let g = pipeline::grid::read_map(&tmp.path().join("out/map.yaml")).unwrap();
     assert_eq!(serde_json::json!(g.width), report["grid"]["width"]);
@@ -106,6 +129,10 @@ fn a_config_and_a_topic_choice_take_effect() {
             "c.toml",
             "--topics",
             "/velodyne_points",
+            "--start",
+            "7.0,4.3",
+            "--goal",
+            "5.9,4.7",
             "--out",
             "o",
         ],
@@ -137,4 +164,74 @@ fn info_lists_topics_counts_and_frames() {
     let o = run(&root(), &["info", rec.to_str().unwrap(), "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["topics"].as_array().unwrap().len(), 5);
+}
+
+#[test]
+fn plan_on_a_map_server_map_and_bad_endpoints() {
+    let tmp = tempfile::tempdir().unwrap();
+    let map = root().join("recordings/paper_single_gt.yaml");
+    let m = map.to_str().unwrap();
+    let o = run(
+        tmp.path(),
+        &[
+            "plan",
+            "--map",
+            m,
+            "--start",
+            "0.9,0.8",
+            "--goal=7.45,6.8,1.0",
+            "--out",
+            "o",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    assert_eq!(report["barriers"]["false_safe_cells"], 0);
+    assert_eq!(report["plan"]["goal"]["theta"], 1.0);
+    // Negative coordinates parse (and here are off the map); an obstacle is refused; both exit 1.
+    let o = run(
+        tmp.path(),
+        &[
+            "plan",
+            "--map",
+            m,
+            "--start",
+            "-5.1,-5.7",
+            "--goal",
+            "7.45,6.8",
+            "--out",
+            "o",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("off the map"), "{}", text(&o));
+    let o = run(
+        tmp.path(),
+        &[
+            "plan",
+            "--map",
+            m,
+            "--start=-5.1,-5.7",
+            "--goal",
+            "7.45,6.8",
+            "--out",
+            "o",
+        ],
+    );
+    assert!(text(&o).contains("off the map"), "{}", text(&o));
+    let o = run(
+        tmp.path(),
+        &[
+            "plan", "--map", m, "--start", "4.0,3.0", "--goal", "7.45,6.8", "--out", "o",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("inside an obstacle"), "{}", text(&o));
+    let o = run(
+        tmp.path(),
+        &["plan", "--map", m, "--start", "1,x", "--goal", "7.45,6.8"],
+    );
+    assert_eq!(o.status.code(), Some(1), "a usage error is bad input");
+    assert!(text(&o).contains("not a number"), "{}", text(&o));
 }

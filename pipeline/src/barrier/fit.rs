@@ -41,17 +41,9 @@ pub struct Fit {
     pub loss: f64,
 }
 
+#[cfg(test)]
 fn softplus(t: f64) -> f64 {
     t.max(0.0) + (-t.abs()).exp().ln_1p()
-}
-
-fn sigmoid(t: f64) -> f64 {
-    if t >= 0.0 {
-        1.0 / (1.0 + (-t).exp())
-    } else {
-        let e = t.exp();
-        e / (1.0 + e)
-    }
 }
 
 const D: usize = super::poly::MAX_DEGREE + 1;
@@ -109,8 +101,14 @@ impl Problem<'_> {
             for n in 0..row.u.len() {
                 let u = row.u[n];
                 let t = self.t(&q, u);
-                f += row.w[n] * (softplus(t) - row.y[n] * t);
-                let s = sigmoid(t);
+                // One exponential for both the loss and the sigmoid.
+                let e = (-t.abs()).exp();
+                f += row.w[n] * (t.max(0.0) + e.ln_1p() - row.y[n] * t);
+                let s = if t >= 0.0 {
+                    1.0 / (1.0 + e)
+                } else {
+                    e / (1.0 + e)
+                };
                 let r = row.w[n] * (s - row.y[n]);
                 let c = row.w[n] * s * (1.0 - s);
                 let mut p = 1.0;

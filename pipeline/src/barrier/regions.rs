@@ -44,12 +44,12 @@ impl Default for BarrierConfig {
             margin_m: 0.5,
             strip_m: 0.4,
             strip_exempt_m: 0.1,
-            occupied_weight: 2.0,
-            min_window_m: 0.6,
-            max_window_m: 2.0,
+            occupied_weight: 1.0,
+            min_window_m: 0.4,
+            max_window_m: 1.5,
             max_false_unsafe: 0.05,
             offset_margin: 1e-3,
-            refits: 2,
+            refits: 8,
             threads: 2,
         }
     }
@@ -360,10 +360,12 @@ impl Ctx<'_> {
             barrier.coefficients[0] -= cert.worst_occupied + self.cfg.offset_margin;
             cert = certify_window(&barrier, &cells, &pts);
         }
+        // A couple of cells of slack: in a window with few free cells one cell is many percent.
+        let allowed = (self.cfg.max_false_unsafe * cert.free_cells as f64).max(2.0);
         let good = cert.occupied_ok()
             && cert.strip_violations == 0
             && cert.point_violations == 0
-            && cert.false_unsafe as f64 <= self.cfg.max_false_unsafe * cert.free_cells as f64;
+            && cert.false_unsafe as f64 <= allowed;
         if !good && splittable {
             if std::env::var_os("DP_DEBUG_SPLITS").is_some() {
                 eprintln!(
@@ -533,9 +535,7 @@ pub fn build_barriers(
     let set = BarrierSet::new(barriers, lo, hi);
     let t1 = std::time::Instant::now();
     check_map(grid, &ctx.labels, &set, &mut stats);
-    if std::env::var_os("DP_DEBUG_SPLITS").is_some() {
-        eprintln!("tree {:?} check {:?}", t_tree, t1.elapsed());
-    }
+    tracing::debug!("windows {t_tree:?}, whole-map check {:?}", t1.elapsed());
     for w in &stats.warnings {
         tracing::info!("{w}");
     }

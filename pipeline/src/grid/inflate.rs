@@ -212,3 +212,31 @@ mod tests {
         assert!(!inf.traversable[0] && !inf.traversable[11 + 1] && inf.traversable[2 * 11 + 2]);
     }
 }
+
+/// Where a point lies, for a start or a goal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Place {
+    OffMap,
+    /// In a raw occupied cell.
+    Obstacle,
+    /// In an unknown cell.
+    Unknown,
+    /// Free, but within the inflation of an obstacle or of unknown space.
+    Margin,
+    Traversable,
+}
+
+impl Inflated {
+    pub fn place(&self, grid: &OccupancyGrid, p: [f64; 2]) -> Place {
+        let Some((c, r)) = grid.cell_of(p) else {
+            return Place::OffMap;
+        };
+        let i = r * grid.width + c;
+        match grid.cells[i] {
+            Cell::Occupied => Place::Obstacle,
+            Cell::Unknown => Place::Unknown,
+            Cell::Free if self.traversable[i] => Place::Traversable,
+            Cell::Free => Place::Margin,
+        }
+    }
+}
