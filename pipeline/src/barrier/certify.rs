@@ -48,11 +48,15 @@ pub fn certify_window(b: &Barrier, cells: &[CellBox], points: &[[f64; 2]]) -> Ce
         worst_occupied: f64::NEG_INFINITY,
         ..Default::default()
     };
+    let Some(first) = cells.first() else { return c };
+    // Every cell of a window has the same size: one bounder serves them all.
+    let cb = b.cell_bounds([first.hi[0] - first.lo[0], first.hi[1] - first.lo[1]]);
     for cell in cells {
         match cell.label {
             CellLabel::Occupied => {
-                let (_, hi) = b.bound(cell.lo, cell.hi);
-                c.worst_occupied = c.worst_occupied.max(hi);
+                c.worst_occupied = c
+                    .worst_occupied
+                    .max(b.upper_over_cell(&cb, cell.lo, cell.hi));
             }
             CellLabel::Free => {
                 c.free_cells += 1;

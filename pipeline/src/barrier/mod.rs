@@ -102,6 +102,34 @@ impl Barrier {
         }
     }
 
+    /// A bounder for many boxes of the same size inside the window (see [`poly::CellBounds`]).
+    pub fn cell_bounds(&self, size: [f64; 2]) -> poly::CellBounds {
+        poly::CellBounds::new(
+            &self.monomials,
+            &self.coefficients,
+            size[0] / 2.0 / self.scale[0],
+            size[1] / 2.0 / self.scale[1],
+        )
+    }
+
+    /// Bounds of `h` over a box of the bounder's size centred at `mid` (inside the window).
+    pub fn bound_with(&self, cb: &poly::CellBounds, mid: [f64; 2]) -> (f64, f64) {
+        let (u, w) = self.uw(mid);
+        cb.bound(&self.monomials, &self.coefficients, u, w)
+    }
+
+    /// An upper bound of `h` over the cell `[lo, hi]` (of the bounder's size, inside the
+    /// window): the cheap bound where it already proves `h < 0`, the exact one otherwise.
+    pub fn upper_over_cell(&self, cb: &poly::CellBounds, lo: [f64; 2], hi: [f64; 2]) -> f64 {
+        let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+        let cheap = self.bound_with(cb, mid).1;
+        if cheap < 0.0 {
+            cheap
+        } else {
+            self.bound(lo, hi).1
+        }
+    }
+
     /// Exact bounds of `h` over the axis-aligned box `[lo, hi]`.
     pub fn bound(&self, lo: [f64; 2], hi: [f64; 2]) -> (f64, f64) {
         let (uc, wc) = self.uw([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0]);

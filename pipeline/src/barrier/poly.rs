@@ -126,6 +126,51 @@ pub fn bound_box(
     (a[0][0] - spread - eps, a[0][0] + spread + eps)
 }
 
+/// A cheaper bound for many small boxes of one polynomial: first-order terms exactly at each
+/// box centre, every higher-order term bounded once for the whole window.
+///
+/// For `|uc|, |wc| <= 1` (box centres inside the window) the Taylor coefficient `a_pq` of the
+/// re-expansion is at most `sum_k |c_k| C(i_k, p) C(j_k, q)` in magnitude, so the terms of order
+/// two and more add at most `M2 = sum_{p+q>=2} du^p dw^q sum_k |c_k| C(i_k, p) C(j_k, q)`.
+#[derive(Debug, Clone, Copy)]
+pub struct CellBounds {
+    du: f64,
+    dw: f64,
+    m2: f64,
+}
+
+impl CellBounds {
+    pub fn new(mono: &[[u32; 2]], coef: &[f64], du: f64, dw: f64) -> Self {
+        let du_p = powers::<P>(du);
+        let dw_p = powers::<P>(dw);
+        let mut m2 = 0.0;
+        for (m, &c) in mono.iter().zip(coef) {
+            let (i, j) = (m[0] as usize, m[1] as usize);
+            for p in 0..=i {
+                for q in 0..=j {
+                    if p + q >= 2 {
+                        m2 += c.abs() * binom(i, p) * binom(j, q) * du_p[p] * dw_p[q];
+                    }
+                }
+            }
+        }
+        CellBounds {
+            du,
+            dw,
+            m2: m2 * (1.0 + 1e-12),
+        }
+    }
+
+    /// (lower, upper) over the box of half-widths (du, dw) centred at (uc, wc), `|uc|, |wc| <= 1`.
+    pub fn bound(&self, mono: &[[u32; 2]], coef: &[f64], uc: f64, wc: f64) -> (f64, f64) {
+        debug_assert!(uc.abs() <= 1.0 + 1e-9 && wc.abs() <= 1.0 + 1e-9);
+        let (h, g, _) = eval_d2(mono, coef, uc, wc);
+        let spread = g[0].abs() * self.du + g[1].abs() * self.dw + self.m2;
+        let eps = 1e-12 * (h.abs() + spread + 1.0);
+        (h - spread - eps, h + spread + eps)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -170,6 +215,10 @@ mod tests {
             }
             let c = eval(&m, &coef, uc, wc);
             prop_assert!((c - (lo + hi) / 2.0).abs() < 1e-9);
+            // The cheaper window-wide bound contains the exact one.
+            let cb = CellBounds::new(&m, &coef, du, dw);
+            let (lo2, hi2) = cb.bound(&m, &coef, uc, wc);
+            prop_assert!(lo2 <= lo + 1e-9 && hi2 >= hi - 1e-9, "[{lo2}, {hi2}] vs [{lo}, {hi}]");
         }
     }
 }

@@ -122,24 +122,25 @@ impl BarrierSet {
         }
     }
 
+    /// Indices (into `barriers`) of the barriers whose window contains `p`.
+    pub fn active_ids(&self, p: [f64; 2]) -> impl Iterator<Item = usize> + '_ {
+        let c = ((p[0] - self.origin[0]) / self.bucket_m).floor();
+        let r = ((p[1] - self.origin[1]) / self.bucket_m).floor();
+        // Off the indexed area the nearest bucket still lists every window reaching that far.
+        let c = c.clamp(0.0, self.cols.saturating_sub(1) as f64) as usize;
+        let r = r.clamp(0.0, self.rows.saturating_sub(1) as f64) as usize;
+        let list: &[u32] = self
+            .buckets
+            .get(r * self.cols + c)
+            .map_or(&[], |v| v.as_slice());
+        list.iter()
+            .map(|&k| k as usize)
+            .filter(move |&k| self.barriers[k].window.contains(p))
+    }
+
     /// Barriers whose window contains `p`.
     pub fn active(&self, p: [f64; 2]) -> impl Iterator<Item = &Barrier> + '_ {
-        let c = (p[0] - self.origin[0]) / self.bucket_m;
-        let r = (p[1] - self.origin[1]) / self.bucket_m;
-        let list: &[u32] =
-            if c >= 0.0 && r >= 0.0 && (c as usize) < self.cols && (r as usize) < self.rows {
-                &self.buckets[r as usize * self.cols + c as usize]
-            } else {
-                // Off the indexed area: a window touching its edge may still contain p.
-                let c = c.clamp(0.0, (self.cols - 1) as f64) as usize;
-                let r = r.clamp(0.0, (self.rows - 1) as f64) as usize;
-                self.buckets
-                    .get(r * self.cols + c)
-                    .map_or(&[], |v| v.as_slice())
-            };
-        list.iter()
-            .map(|&k| &self.barriers[k as usize])
-            .filter(move |b| b.window.contains(p))
+        self.active_ids(p).map(|k| &self.barriers[k])
     }
 
     /// The smallest `h` of the active barriers (`None`: no barrier is active).
@@ -345,10 +346,12 @@ impl Ctx<'_> {
             if cert.occupied_ok() || round == self.cfg.refits {
                 break;
             }
+            let cb = barrier.cell_bounds([g.resolution_m, g.resolution_m]);
             for (row, idx) in rows.iter_mut().zip(&which) {
                 for (n, &ci) in idx.iter().enumerate() {
                     let cell = &cells[ci];
-                    if cell.label == CellLabel::Occupied && barrier.bound(cell.lo, cell.hi).1 >= 0.0
+                    if cell.label == CellLabel::Occupied
+                        && barrier.upper_over_cell(&cb, cell.lo, cell.hi) >= 0.0
                     {
                         row.w[n] *= 4.0;
                     }
@@ -642,14 +645,19 @@ fn check_map(
     set: &BarrierSet,
     stats: &mut BarrierStats,
 ) {
+    let res = [grid.resolution_m, grid.resolution_m];
+    let bounders: Vec<_> = set.barriers.iter().map(|b| b.cell_bounds(res)).collect();
     for r in 0..grid.height {
         for c in 0..grid.width {
             let (lo, hi) = grid.cell_box(c, r);
             let mid = grid.cell_center(c, r);
             match labels[r * grid.width + c] {
                 CellLabel::Occupied => {
-                    let covered = set.active(mid).any(|b| {
-                        b.window.contains(lo) && b.window.contains(hi) && b.bound(lo, hi).1 < 0.0
+                    let covered = set.active_ids(mid).any(|k| {
+                        let b = &set.barriers[k];
+                        b.window.contains(lo)
+                            && b.window.contains(hi)
+                            && b.upper_over_cell(&bounders[k], lo, hi) < 0.0
                     });
                     if !covered {
                         stats.false_safe_cells += 1;

@@ -69,7 +69,10 @@ const TILE: i64 = 64;
 #[derive(Debug, Clone)]
 pub struct GridBuilder {
     pub cfg: GridConfig,
-    tiles: HashMap<(i64, i64), Box<[Stats]>>,
+    tiles: Vec<Box<[Stats]>>,
+    tile_index: HashMap<(i64, i64), usize>,
+    /// The tile used last: beams and clouds stay in one tile for many cells in a row.
+    last: Option<((i64, i64), usize)>,
     pub ground_points: usize,
     pub obstacle_points: usize,
 }
@@ -78,7 +81,9 @@ impl GridBuilder {
     pub fn new(cfg: GridConfig) -> Self {
         GridBuilder {
             cfg,
-            tiles: HashMap::new(),
+            tiles: Vec::new(),
+            tile_index: HashMap::new(),
+            last: None,
             ground_points: 0,
             obstacle_points: 0,
         }
@@ -86,11 +91,20 @@ impl GridBuilder {
 
     fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
         let key = (c.div_euclid(TILE), r.div_euclid(TILE));
-        let tile = self
-            .tiles
-            .entry(key)
-            .or_insert_with(|| vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice());
-        &mut tile[(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize]
+        let t = match self.last {
+            Some((k, t)) if k == key => t,
+            _ => {
+                let n = self.tiles.len();
+                let t = *self.tile_index.entry(key).or_insert(n);
+                if t == n {
+                    self.tiles
+                        .push(vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice());
+                }
+                self.last = Some((key, t));
+                t
+            }
+        };
+        &mut self.tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize]
     }
 
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
@@ -203,8 +217,8 @@ impl GridBuilder {
             }
             None => {
                 let mut b = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
-                for (&(tc, tr), tile) in &self.tiles {
-                    for (i, s) in tile.iter().enumerate() {
+                for (&(tc, tr), &t) in &self.tile_index {
+                    for (i, s) in self.tiles[t].iter().enumerate() {
                         if s.hits > 0 || s.ground > 0 || s.passes > 0 || s.footprint {
                             let (c, r) = (tc * TILE + i as i64 % TILE, tr * TILE + i as i64 / TILE);
                             b = (b.0.min(c), b.1.min(r), b.2.max(c), b.3.max(r));
@@ -228,8 +242,8 @@ impl GridBuilder {
         }
         let mut g =
             OccupancyGrid::new([c0 as f64 * res, r0 as f64 * res], res, w, h, Cell::Unknown);
-        for (&(tc, tr), tile) in &self.tiles {
-            for (i, s) in tile.iter().enumerate() {
+        for (&(tc, tr), &t) in &self.tile_index {
+            for (i, s) in self.tiles[t].iter().enumerate() {
                 let (c, r) = (
                     tc * TILE + i as i64 % TILE - c0,
                     tr * TILE + i as i64 / TILE - r0,
