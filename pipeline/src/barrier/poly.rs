@@ -146,10 +146,10 @@ impl CellBounds {
         let mut m2 = 0.0;
         for (m, &c) in mono.iter().zip(coef) {
             let (i, j) = (m[0] as usize, m[1] as usize);
-            for p in 0..=i {
-                for q in 0..=j {
+            for (p, dup) in du_p.iter().enumerate().take(i + 1) {
+                for (q, dwq) in dw_p.iter().enumerate().take(j + 1) {
                     if p + q >= 2 {
-                        m2 += c.abs() * binom(i, p) * binom(j, q) * du_p[p] * dw_p[q];
+                        m2 += c.abs() * binom(i, p) * binom(j, q) * dup * dwq;
                     }
                 }
             }
