@@ -66,6 +66,15 @@ pub struct ReplayArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Parameter preset: `default`, or `paper` (the paper's CBF gains k0 = 4, k1 = 2).
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// CBF-QP solver.
+    #[arg(long, value_enum)]
+    pub qp: Option<QpArg>,
+    /// Wall-clock cap on planning (the iteration budget alone is deterministic).
+    #[arg(long)]
+    pub time_budget_ms: Option<u64>,
     /// Output folder.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
@@ -102,6 +111,15 @@ pub struct PlanArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Parameter preset: `default`, or `paper` (the paper's CBF gains k0 = 4, k1 = 2).
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// CBF-QP solver.
+    #[arg(long, value_enum)]
+    pub qp: Option<QpArg>,
+    /// Wall-clock cap on planning (the iteration budget alone is deterministic).
+    #[arg(long)]
+    pub time_budget_ms: Option<u64>,
     /// Output folder.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
@@ -141,4 +159,10 @@ pub fn parse_pose(s: &str) -> Result<Pose, String> {
         }),
         _ => Err(format!("expected X,Y or X,Y,THETA, got {} values", v.len())),
     }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum QpArg {
+    ClosedForm,
+    Clarabel,
 }

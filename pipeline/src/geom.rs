@@ -220,6 +220,8 @@ mod tests {
     }
 
     proptest! {
+        // Seeded, like every random choice here: a failure reproduces on every machine.
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
         // Star-shaped polygons (random radii around a centre) are simple, often concave.
         #[test]
         fn star_polygons_triangulate_exactly(radii in proptest::collection::vec(0.2f64..2.0, 3..24)) {

@@ -11,6 +11,9 @@
 //! * [`grid`]: accumulation into an occupancy grid, inflation (exact EDT), segment traversal,
 //!   ROS map_server maps.
 //! * [`perception`]: stage one end to end (ingest -> ground -> grid), streaming.
+//! * [`barrier`]: stage two, polynomial barriers by logistic regression, certified.
+//! * [`plan`]: stage three, CBF-RRT* with CBF-QP steering and verified edges.
+//! * [`render`]: the plan figure.
 //! * [`msg`]: `sensor_msgs/PointCloud2` and `tf2_msgs/TFMessage` in ROS 2 CDR and ROS 1.
 //! * [`sim`]: the recording simulator (scenes, ray casting, sensors, MCAP writing).
 //! * [`geom`]: plane geometry shared by the stages.
@@ -24,6 +27,7 @@ pub mod ground;
 pub mod ingest;
 pub mod msg;
 pub mod perception;
+pub mod plan;
 pub mod render;
 pub mod sim;
 
@@ -36,6 +40,7 @@ pub struct Config {
     pub ground: ground::GroundConfig,
     pub grid: grid::GridConfig,
     pub barrier: barrier::BarrierConfig,
+    pub plan: plan::PlanConfig,
     /// Robot radius plus safety distance (0.25 + 0.15 m).
     pub inflation_m: f64,
 }
@@ -47,6 +52,7 @@ impl Default for Config {
             ground: Default::default(),
             grid: Default::default(),
             barrier: Default::default(),
+            plan: Default::default(),
             inflation_m: 0.4,
         }
     }

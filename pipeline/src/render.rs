@@ -16,6 +16,9 @@ pub struct Overlay<'a> {
     pub goal: Option<[f64; 2]>,
     /// Poses to mark small (the recorded trajectory).
     pub trail: &'a [[f64; 2]],
+    /// The search tree's edges (thin green) and the path (thick red).
+    pub tree: &'a [([f64; 2], [f64; 2])],
+    pub path: &'a [[f64; 2]],
 }
 
 /// Renders `scale` pixels per cell, north up.
@@ -99,7 +102,7 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             }
         }
     }
-    let mut dot = |p: [f64; 2], r: i64, c: Rgb<u8>| {
+    let dot = |img: &mut RgbImage, p: [f64; 2], r: i64, c: Rgb<u8>| {
         let px = ((p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s)) as i64;
         let py = h as i64 - 1 - ((p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s)) as i64;
         for dy in -r..=r {
@@ -111,14 +114,45 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             }
         }
     };
+    let to_px = |p: [f64; 2]| {
+        (
+            (p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s),
+            h as f64 - 1.0 - (p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s),
+        )
+    };
+    let line = |img: &mut RgbImage, a: [f64; 2], b: [f64; 2], c: Rgb<u8>, thick: i64| {
+        let (pa, pb) = (to_px(a), to_px(b));
+        let n = ((pb.0 - pa.0).abs().max((pb.1 - pa.1).abs()).ceil() as usize).max(1);
+        for k in 0..=n {
+            let t = k as f64 / n as f64;
+            let (x, y) = (
+                (pa.0 + t * (pb.0 - pa.0)) as i64,
+                (pa.1 + t * (pb.1 - pa.1)) as i64,
+            );
+            for dy in -thick..=thick {
+                for dx in -thick..=thick {
+                    let (xx, yy) = (x + dx, y + dy);
+                    if xx >= 0 && yy >= 0 && xx < w as i64 && yy < h as i64 {
+                        img.put_pixel(xx as u32, yy as u32, c);
+                    }
+                }
+            }
+        }
+    };
+    for &(a, b) in o.tree {
+        line(&mut img, a, b, Rgb([120, 190, 120]), 0);
+    }
+    for p in o.path.windows(2) {
+        line(&mut img, p[0], p[1], Rgb([220, 30, 30]), 1);
+    }
     for p in o.trail {
-        dot(*p, 1, Rgb([90, 140, 90]));
+        dot(&mut img, *p, 1, Rgb([90, 140, 90]));
     }
     if let Some(p) = o.start {
-        dot(p, 3 * i64::from(s), Rgb([30, 160, 30]));
+        dot(&mut img, p, 3 * i64::from(s), Rgb([30, 160, 30]));
     }
     if let Some(p) = o.goal {
-        dot(p, 3 * i64::from(s), Rgb([200, 30, 30]));
+        dot(&mut img, p, 3 * i64::from(s), Rgb([200, 30, 30]));
     }
     img
 }

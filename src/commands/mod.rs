@@ -41,6 +41,34 @@ pub fn load_config(path: Option<&Path>) -> anyhow::Result<pipeline::Config> {
     }
 }
 
+/// The config with the planning options of the command line applied.
+pub fn planning_config(
+    path: Option<&Path>,
+    preset: &str,
+    qp: Option<crate::cli::QpArg>,
+    budget_ms: Option<u64>,
+) -> anyhow::Result<pipeline::Config> {
+    let mut cfg = load_config(path)?;
+    match preset {
+        "default" => {}
+        "paper" => {
+            let p = pipeline::plan::PlanConfig::paper();
+            (cfg.plan.k0, cfg.plan.k1) = (p.k0, p.k1);
+        }
+        other => anyhow::bail!("unknown preset `{other}` (presets: default, paper)"),
+    }
+    if let Some(q) = qp {
+        cfg.plan.qp = match q {
+            crate::cli::QpArg::ClosedForm => pipeline::plan::QpKind::ClosedForm,
+            crate::cli::QpArg::Clarabel => pipeline::plan::QpKind::Clarabel,
+        };
+    }
+    if budget_ms.is_some() {
+        cfg.plan.time_budget_ms = budget_ms;
+    }
+    Ok(cfg)
+}
+
 pub fn open(path: &Path) -> anyhow::Result<std::io::BufReader<std::fs::File>> {
     let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     Ok(std::io::BufReader::with_capacity(1 << 20, f))

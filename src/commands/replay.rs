@@ -19,6 +19,9 @@ impl Args {
             topics: vec![],
             config: None,
             seed: 1,
+            preset: "default".into(),
+            qp: None,
+            time_budget_ms: None,
             out: PathBuf::from("out"),
         }
     }
@@ -53,7 +56,7 @@ fn scene_pose(
 
 pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
-    let mut cfg = super::load_config(a.config.as_deref())?;
+    let mut cfg = super::planning_config(a.config.as_deref(), &a.preset, a.qp, a.time_budget_ms)?;
     if !a.topics.is_empty() {
         cfg.ingest.topics = a.topics.clone();
     }

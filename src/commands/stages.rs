@@ -80,17 +80,81 @@ pub fn run(
         std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
-    let reason = match (&failure, &start, &goal) {
-        (Some(f), _, _) => f.clone(),
-        (None, None, _) | (None, _, None) => "no start and goal (give --start and --goal, or a recording with a digit-planner/scene record): stopped after stage two".to_string(),
-        (None, Some(_), Some(_)) => "stage three (planning) is not built yet: stopped after stage two".to_string(),
+    // Stage three.
+    let tp = Instant::now();
+    let mut planned: Option<pipeline::plan::Plan> = None;
+    let mut reason = match (&failure, &start, &goal) {
+        (Some(f), _, _) => Some(f.clone()),
+        (None, None, _) | (None, _, None) => Some("no start and goal (give --start and --goal, or a recording with a digit-planner/scene record): stopped after stage two".to_string()),
+        (None, Some(_), Some(_)) => None,
     };
+    if let (None, Some(set), Some(s), Some(gl)) = (&reason, &barriers, start, goal) {
+        let world = pipeline::plan::World {
+            grid,
+            traversable: &inflated.traversable,
+            barriers: set,
+            clearance_m: &inflated.clearance_to_occupied_m,
+            clearance_blocked_m: &inflated.clearance_to_blocked_m,
+        };
+        let theta = s.theta.unwrap_or_else(|| (gl.y - s.y).atan2(gl.x - s.x));
+        let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+        match pipeline::plan::plan(
+            &world,
+            pipeline::plan::State {
+                x: s.x,
+                y: s.y,
+                theta,
+            },
+            [gl.x, gl.y],
+            gl.theta,
+            &cfg.plan,
+            &mut rng,
+        ) {
+            Ok(p) if p.stats.solved => planned = Some(p),
+            Ok(p) => {
+                reason = Some(format!(
+                    "no path found within the budget ({} iterations)",
+                    p.stats.iterations
+                ));
+                planned = Some(p);
+            }
+            Err(e @ pipeline::plan::PlanError::Unreachable) => reason = Some(e.to_string()),
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let t_plan = tp.elapsed();
+    let solved = planned.as_ref().is_some_and(|p| p.stats.solved);
+    if let Some(p) = planned.as_ref().filter(|p| p.stats.solved) {
+        let wps: Vec<Value> = p
+            .waypoints
+            .iter()
+            .map(|w| json!({"x": w.x, "y": w.y, "theta": w.theta}))
+            .collect();
+        let path = out.join("path.json");
+        std::fs::write(
+            &path,
+            serde_json::to_string_pretty(
+                &json!({"frame_id": cfg.ingest.planning_frame, "waypoints": wps}),
+            )? + "\n",
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
+    } else {
+        // A stale path from an earlier run must not be mistaken for this one's.
+        let _ = std::fs::remove_file(out.join("path.json"));
+    }
+    let path_pts: Vec<[f64; 2]> = planned
+        .as_ref()
+        .filter(|p| p.stats.solved)
+        .map(|p| p.waypoints.iter().map(|w| [w.x, w.y]).collect())
+        .unwrap_or_default();
     let overlay = pipeline::render::Overlay {
         inflated: Some(&inflated),
         barriers: barriers.as_ref(),
         start: start.map(|p| [p.x, p.y]),
         goal: goal.map(|p| [p.x, p.y]),
         trail: before.trail,
+        tree: planned.as_ref().map_or(&[], |p| p.edges.as_slice()),
+        path: &path_pts,
     };
     let png = out.join("plan.png");
     pipeline::render::figure(grid, &overlay, 4)
@@ -98,9 +162,22 @@ pub fn run(
         .with_context(|| format!("writing {}", png.display()))?;
     let mut timings = before.timings;
     timings["barriers"] = json!(ms(t_barriers));
-    timings["plan"] = json!(0.0);
+    timings["plan"] = json!(ms(t_plan));
     timings["total"] = json!(ms(before.started.elapsed()));
     let pose = |p: &Option<Pose>| p.map(|p| json!({"x": p.x, "y": p.y, "theta": p.theta}));
+    let mut plan_json = match &planned {
+        Some(p) => serde_json::to_value(&p.stats)?,
+        None => {
+            json!({"solved": false, "iterations": 0, "tree_nodes": 0, "all_nodes": 0, "infeasible_steers": 0,
+                       "first_solution_ms": 0.0, "path_length_m": 0.0, "min_clearance_m": 0.0})
+        }
+    };
+    plan_json["reason"] = json!(reason);
+    plan_json["start"] = json!(pose(&start));
+    plan_json["goal"] = json!(pose(&goal));
+    plan_json["endpoints_in_inflated_margin"] = json!(margin);
+    plan_json["qp"] = json!(cfg.plan.qp);
+    plan_json["gains"] = json!({"k0": cfg.plan.k0, "k1": cfg.plan.k1});
     let report = json!({
         "version": env!("CARGO_PKG_VERSION"),
         "input": before.input,
@@ -114,9 +191,7 @@ pub fn run(
             "inflation_m": cfg.inflation_m,
         },
         "barriers": bstats,
-        "plan": {"solved": false, "reason": reason, "iterations": 0, "tree_nodes": 0, "all_nodes": 0,
-                 "infeasible_steers": 0, "first_solution_ms": 0.0, "path_length_m": 0.0, "min_clearance_m": 0.0,
-                 "start": pose(&start), "goal": pose(&goal), "endpoints_in_inflated_margin": margin},
+        "plan": plan_json,
     });
     let path = out.join("report.json");
     std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
@@ -135,11 +210,24 @@ pub fn run(
         ms(t_barriers),
         out.display()
     );
-    match failure {
-        Some(f) => {
-            eprintln!("no path: {f}");
+    if let Some(p) = planned.as_ref().filter(|p| p.stats.solved) {
+        println!(
+            "path: {} waypoints, {:.2} m, clearance {:.2} m; {} iterations, first solution in {:.1} ms, planning {:.1} ms",
+            p.waypoints.len(),
+            p.stats.path_length_m,
+            p.stats.min_clearance_m,
+            p.stats.iterations,
+            p.stats.first_solution_ms,
+            ms(t_plan)
+        );
+    }
+    match (&reason, solved) {
+        (_, true) => Ok(ExitCode::SUCCESS),
+        (Some(r), false) if start.is_some() && goal.is_some() => {
+            eprintln!("no path: {r}");
             Ok(ExitCode::from(2))
         }
-        None => Ok(ExitCode::SUCCESS),
+        // Without a start and goal, a map and barriers are the whole job.
+        _ => Ok(ExitCode::SUCCESS),
     }
 }

@@ -38,19 +38,29 @@ fn no_arguments_replays_the_default_recording_into_out() {
     for key in ["ingest", "ground", "grid", "barriers", "plan", "total"] {
         assert!(report["timings_ms"][key].is_number(), "timings_ms.{key}");
     }
-    assert_eq!(report["perception"]["clouds"], 11);
+    assert_eq!(report["perception"]["clouds"], 14);
     assert!(report["perception"]["ground_points"].as_u64().unwrap() > 10_000);
     assert!(report["perception"]["obstacle_points"].as_u64().unwrap() > 10_000);
     assert_eq!(report["grid"]["resolution_m"], 0.05);
     assert!(report["grid"]["occupied_cells"].as_u64().unwrap() > 1000);
     assert_eq!(report["barriers"]["false_safe_cells"], 0);
     assert!(report["barriers"]["barriers"].as_u64().unwrap() > 10);
-    assert_eq!(report["plan"]["solved"], false);
-    assert!(
-        report["plan"]["reason"]
-            .as_str()
-            .unwrap()
-            .contains("stage three")
+    assert_eq!(report["plan"]["solved"], true);
+    assert!(report["plan"]["path_length_m"].as_f64().unwrap() > 3.0);
+    assert!(report["plan"]["min_clearance_m"].as_f64().unwrap() >= 0.4 - 1e-9);
+    let path: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("out/path.json")).unwrap()).unwrap();
+    assert_eq!(path["frame_id"], "map");
+    let w = path["waypoints"].as_array().unwrap();
+    assert!(w.len() >= 3);
+    assert_eq!(
+        (w[0]["x"].as_f64().unwrap(), w[0]["y"].as_f64().unwrap()),
+        (6.5, 4.0)
+    );
+    let last = w.last().unwrap();
+    assert_eq!(
+        (last["x"].as_f64().unwrap(), last["y"].as_f64().unwrap()),
+        (3.6, 3.0)
     );
     let b: serde_json::Value =
         serde_json::from_slice(&std::fs::read(tmp.path().join("out/barriers.json")).unwrap())
@@ -163,7 +173,7 @@ fn info_lists_topics_counts_and_frames() {
     }
     let o = run(&root(), &["info", rec.to_str().unwrap(), "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(v["topics"].as_array().unwrap().len(), 5);
+    assert_eq!(v["topics"].as_array().unwrap().len(), 6);
 }
 
 #[test]

@@ -185,6 +185,8 @@ mod tests {
     }
 
     proptest! {
+        // Seeded, like every random choice here: a failure reproduces on every machine.
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
         #[test]
         fn derivatives_match_finite_differences(coef in proptest::collection::vec(-3.0f64..3.0, 15), u in -1.0f64..1.0, w in -1.0f64..1.0) {
             let m = monomials(4);

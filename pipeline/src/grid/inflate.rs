@@ -144,6 +144,8 @@ pub struct Inflated {
     pub traversable: Vec<bool>,
     /// Clearance of each cell to occupied cells only (metres).
     pub clearance_to_occupied_m: Vec<f64>,
+    /// Clearance of each cell to occupied, unknown and off-map cells (metres).
+    pub clearance_to_blocked_m: Vec<f64>,
 }
 
 /// Inflates the occupied cells, and for traversability the unknown ones and the outside too.
@@ -166,6 +168,7 @@ pub fn inflate(grid: &OccupancyGrid, radius_m: f64) -> Inflated {
             .map(|(&d, &c)| c == Cell::Free && d >= radius_m)
             .collect(),
         clearance_to_occupied_m,
+        clearance_to_blocked_m: clear_all,
     }
 }
 
@@ -187,6 +190,8 @@ mod tests {
     }
 
     proptest! {
+        // Seeded, like every random choice here: a failure reproduces on every machine.
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
         #[test]
         fn matches_brute_force(w in 1usize..14, h in 1usize..14, seed in proptest::collection::vec(0u8..10, 196)) {
             let blocked: Vec<bool> = (0..w * h).map(|i| seed[i] == 0).collect();

@@ -102,6 +102,8 @@ mod tests {
     }
 
     proptest! {
+        // Seeded, like every random choice here: a failure reproduces on every machine.
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
         /// Every point sampled densely along the segment lies in a visited cell, the walk is
         /// 4-connected (or a vertex step with both side cells), and it ends in b's cell.
         #[test]

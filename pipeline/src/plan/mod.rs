@@ -1,0 +1,22 @@
+//! Stage three: CBF-RRT* for a unicycle, every path verified.
+//!
+//! # Layout
+//! * `cbf`: the unicycle (exact arcs) and the HOCBF row of each active barrier.
+//! * `qp`: the scalar CBF-QP, by a closed form (interval intersection, the default) or by
+//!   clarabel, behind the `QpSolver` trait.
+//! * `check`: straight-edge checks against the traversability grid (every crossed cell) and
+//!   the barriers (sub-cell spacing); escape edges; the reachability flood fill.
+//! * `index`: kiddo k-d trees of `T_tree` and `T_all`.
+//! * `rrt_star`: Algorithms 1 and 2, anytime, with verification of the final path.
+
+mod cbf;
+mod check;
+mod index;
+mod qp;
+mod rrt_star;
+
+pub use cbf::{Row, State, hocbf_row};
+pub use check::{World, reachable};
+pub use index::NodeIndex;
+pub use qp::{Clarabel, ClosedForm, QpSolver, ZERO_COEFF};
+pub use rrt_star::{Plan, PlanConfig, PlanError, PlanStats, QpKind, plan};

@@ -1,0 +1,523 @@
+//! CBF-RRT* (the paper's Algorithms 1 and 2) with verified straight edges.
+//!
+//! * Sampling: uniform over traversable cells, with a goal bias.
+//! * Steering (Algorithm 1): from the nearest node of `T_tree`, heading reset towards the
+//!   sample, `steps` small steps; each solves the CBF-QP at the predicted state, turns by the
+//!   QP's omega and advances along the exact arc. An infeasible QP ends the extension
+//!   (`infeasible_steers`); so does a step whose chord fails the edge check (the heading reset
+//!   and the discrete steps void the continuous-time guarantee, so nothing is assumed).
+//! * Every small-step node enters `T_all` through ChooseParent (the cheapest near node, by
+//!   OMPL's RRT* radius, whose straight edge passes: candidates are checked cheapest first, so
+//!   most are never checked) and is followed by Rewire (cost changes passed on to every
+//!   descendant; an ancestor is never made a child, so there are no cycles). The last node of
+//!   the extension enters `T_tree`.
+//! * NearGoal within `goal_tolerance_m`, then a verified straight edge to the goal itself.
+//! * Anytime: grow until a first solution (at most `max_iterations`), then refine for
+//!   `refine_iterations` more; an optional wall-clock cap stops earlier and says so.
+//! * A start or goal in the inflated margin is joined by one escape edge along which the
+//!   clearance to raw obstacles never decreases. A flood fill decides reachability first.
+//!
+//! Every edge of the returned path is checked again before it leaves the planner.
+
+use std::time::Instant;
+
+use rand::RngExt;
+use rand::rngs::ChaCha8Rng;
+
+use super::cbf::{State, hocbf_row};
+use super::check::{World, reachable};
+use super::index::NodeIndex;
+use super::qp::{Clarabel, ClosedForm, QpSolver};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QpKind {
+    #[default]
+    ClosedForm,
+    Clarabel,
+}
+
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanConfig {
+    pub v_mps: f64,
+    pub dt_s: f64,
+    pub steps: usize,
+    pub omega_max: f64,
+    pub u_ref: f64,
+    pub k0: f64,
+    pub k1: f64,
+    pub goal_bias: f64,
+    pub goal_tolerance_m: f64,
+    pub max_iterations: usize,
+    pub refine_iterations: usize,
+    pub time_budget_ms: Option<u64>,
+    pub qp: QpKind,
+    /// Upper bound of the RRT* near radius.
+    pub max_near_radius_m: f64,
+    /// A new node closer than this to an existing one is dropped.
+    pub dedup_m: f64,
+    /// How far an escape edge may reach out of the inflated margin.
+    pub max_escape_m: f64,
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        PlanConfig {
+            v_mps: 0.2,
+            dt_s: 0.5,
+            steps: 4,
+            omega_max: 1.0,
+            u_ref: 0.0,
+            k0: 4.0,
+            k1: 4.0,
+            goal_bias: 0.05,
+            goal_tolerance_m: 0.25,
+            max_iterations: 50_000,
+            refine_iterations: 1000,
+            time_budget_ms: None,
+            qp: QpKind::ClosedForm,
+            max_near_radius_m: 1.0,
+            dedup_m: 0.01,
+            max_escape_m: 1.5,
+        }
+    }
+}
+
+impl PlanConfig {
+    /// The paper's values (Table I/II): gains k0 = 4, k1 = 2 (complex roots).
+    pub fn paper() -> Self {
+        PlanConfig {
+            k0: 4.0,
+            k1: 2.0,
+            ..Default::default()
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    #[error("the {0} is not in traversable space and no escape edge leaves it: {1}")]
+    Endpoint(&'static str, String),
+    #[error(
+        "the goal cannot be reached from the start: the traversable space does not connect them"
+    )]
+    Unreachable,
+    #[error("bug: a planned edge failed verification ({0}); no path is returned")]
+    Verification(String),
+    #[error("bad planner config: {0}")]
+    Config(String),
+}
+
+/// Figures of the `plan` key of `report.json`.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct PlanStats {
+    pub solved: bool,
+    pub iterations: usize,
+    pub tree_nodes: usize,
+    pub all_nodes: usize,
+    pub infeasible_steers: usize,
+    pub rejected_steps: usize,
+    pub first_solution_ms: f64,
+    pub first_solution_iteration: usize,
+    pub path_length_m: f64,
+    pub min_clearance_m: f64,
+    pub escape_start: bool,
+    pub escape_goal: bool,
+    /// The wall-clock cap stopped the search: the result depends on the machine.
+    pub time_capped: bool,
+    pub edge_checks: usize,
+}
+
+/// A planned path and how it was found.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Start, every node, goal; `theta` is the heading leaving each waypoint (the goal's: its
+    /// given heading or the arrival heading).
+    pub waypoints: Vec<State>,
+    pub stats: PlanStats,
+    /// Tree edges, for figures.
+    pub edges: Vec<([f64; 2], [f64; 2])>,
+}
+
+#[derive(Debug, Clone)]
+struct Node {
+    s: State,
+    parent: Option<u32>,
+    cost: f64,
+    children: Vec<u32>,
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// Where an endpoint joins the tree: itself, or the end of an escape edge.
+fn entry(
+    world: &World<'_>,
+    p: [f64; 2],
+    what: &'static str,
+    cfg: &PlanConfig,
+) -> Result<([f64; 2], bool), PlanError> {
+    if world.point_ok(p) {
+        return Ok((p, false));
+    }
+    let g = world.grid;
+    match g.cell_of(p).map(|(c, r)| g.get(c, r)) {
+        Some(crate::grid::Cell::Free) => {}
+        Some(crate::grid::Cell::Occupied) => {
+            return Err(PlanError::Endpoint(what, "it is inside an obstacle".into()));
+        }
+        Some(crate::grid::Cell::Unknown) => {
+            return Err(PlanError::Endpoint(what, "it is in unknown space".into()));
+        }
+        None => return Err(PlanError::Endpoint(what, "it is off the map".into())),
+    }
+    let step = g.resolution_m / 2.0;
+    let n = (cfg.max_escape_m / step).ceil() as usize;
+    for k in 1..=n {
+        let d = k as f64 * step;
+        for a in 0..64 {
+            let th = std::f64::consts::TAU * a as f64 / 64.0;
+            let q = [p[0] + d * th.cos(), p[1] + d * th.sin()];
+            if world.point_ok(q) && world.escape_ok(p, q) {
+                return Ok((q, true));
+            }
+        }
+    }
+    Err(PlanError::Endpoint(
+        what,
+        format!(
+            "no straight edge within {} m leaves the inflated margin with non-decreasing clearance",
+            cfg.max_escape_m
+        ),
+    ))
+}
+
+struct Tree {
+    nodes: Vec<Node>,
+    all: NodeIndex,
+    tree: NodeIndex,
+}
+
+impl Tree {
+    fn is_ancestor(&self, anc: u32, mut n: u32) -> bool {
+        loop {
+            if n == anc {
+                return true;
+            }
+            match self.nodes[n as usize].parent {
+                Some(p) => n = p,
+                None => return false,
+            }
+        }
+    }
+
+    fn reparent(&mut self, n: u32, new_parent: u32, new_cost: f64) {
+        if let Some(old) = self.nodes[n as usize].parent {
+            self.nodes[old as usize].children.retain(|&c| c != n);
+        }
+        self.nodes[n as usize].parent = Some(new_parent);
+        self.nodes[new_parent as usize].children.push(n);
+        let delta = new_cost - self.nodes[n as usize].cost;
+        let mut stack = vec![n];
+        while let Some(k) = stack.pop() {
+            self.nodes[k as usize].cost += delta;
+            stack.extend(self.nodes[k as usize].children.iter().copied());
+        }
+    }
+}
+
+/// Plans from `start` to `goal` (a goal heading is only reported, not enforced).
+pub fn plan(
+    world: &World<'_>,
+    start: State,
+    goal: [f64; 2],
+    goal_theta: Option<f64>,
+    cfg: &PlanConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<Plan, PlanError> {
+    if !(cfg.v_mps > 0.0
+        && cfg.dt_s > 0.0
+        && cfg.steps >= 1
+        && cfg.omega_max > 0.0
+        && cfg.goal_tolerance_m > 0.0)
+    {
+        return Err(PlanError::Config(
+            "v_mps, dt_s, omega_max, goal_tolerance_m must be positive and steps >= 1".into(),
+        ));
+    }
+    let t0 = Instant::now();
+    let (root_p, escape_start) = entry(world, start.p(), "start", cfg)?;
+    let (goal_p, escape_goal) = entry(world, goal, "goal", cfg)?;
+    let g = world.grid;
+    let (Some(rc), Some(gc)) = (g.cell_of(root_p), g.cell_of(goal_p)) else {
+        return Err(PlanError::Unreachable);
+    };
+    if !reachable(g, world.traversable, rc, gc) {
+        return Err(PlanError::Unreachable);
+    }
+    let free: Vec<usize> = (0..world.traversable.len())
+        .filter(|&i| world.traversable[i])
+        .collect();
+    let area = free.len() as f64 * g.resolution_m * g.resolution_m;
+    let gamma = 2.0 * (1.5f64).sqrt() * (area / std::f64::consts::PI).sqrt();
+    let mut qp_cf = ClosedForm;
+    let mut qp_cl = Clarabel::default();
+    let qp: &mut dyn QpSolver = match cfg.qp {
+        QpKind::ClosedForm => &mut qp_cf,
+        QpKind::Clarabel => &mut qp_cl,
+    };
+    let theta0 = if escape_start {
+        (root_p[1] - start.y).atan2(root_p[0] - start.x)
+    } else {
+        start.theta
+    };
+    let mut t = Tree {
+        nodes: vec![Node {
+            s: State {
+                x: root_p[0],
+                y: root_p[1],
+                theta: theta0,
+            },
+            parent: None,
+            cost: 0.0,
+            children: vec![],
+        }],
+        all: NodeIndex::default(),
+        tree: NodeIndex::default(),
+    };
+    t.all.add(root_p, 0);
+    t.tree.add(root_p, 0);
+    let mut stats = PlanStats::default();
+    let mut at_goal: Vec<u32> = Vec::new();
+    // The root itself may be near the goal.
+    if dist(root_p, goal_p) <= cfg.goal_tolerance_m && world.edge_ok(root_p, goal_p) {
+        at_goal.push(0);
+    }
+    let mut first: Option<usize> = if at_goal.is_empty() { None } else { Some(0) };
+    let step_len = cfg.v_mps * cfg.dt_s;
+    let mut it = 0;
+    loop {
+        match first {
+            Some(f) if it >= f + cfg.refine_iterations => break,
+            None if it >= cfg.max_iterations => break,
+            _ => {}
+        }
+        if let Some(ms) = cfg.time_budget_ms
+            && t0.elapsed().as_millis() as u64 >= ms
+        {
+            stats.time_capped = true;
+            break;
+        }
+        it += 1;
+        let sample = if rng.random::<f64>() < cfg.goal_bias {
+            goal_p
+        } else {
+            let i = free[rng.random_range(0..free.len())];
+            let (lo, _) = g.cell_box(i % g.width, i / g.width);
+            [
+                lo[0] + rng.random::<f64>() * g.resolution_m,
+                lo[1] + rng.random::<f64>() * g.resolution_m,
+            ]
+        };
+        let Some((near, d2)) = t.tree.nearest(sample) else {
+            break;
+        };
+        if d2 < 1e-12 {
+            continue;
+        }
+        let np = t.nodes[near as usize].s.p();
+        let mut s = State {
+            x: np[0],
+            y: np[1],
+            theta: (sample[1] - np[1]).atan2(sample[0] - np[0]),
+        };
+        let mut pred = near;
+        let mut last = None;
+        for _ in 0..cfg.steps {
+            let ahead = s.arc(cfg.v_mps, 0.0, cfg.dt_s);
+            let at = State {
+                x: ahead.x,
+                y: ahead.y,
+                theta: s.theta,
+            };
+            let rows: Vec<_> = world
+                .barriers
+                .active(at.p())
+                .map(|b| hocbf_row(&b.jet(at.p()), &at, cfg.v_mps, cfg.k0, cfg.k1))
+                .collect();
+            let Some(omega) = qp.solve(&rows, cfg.u_ref, [-cfg.omega_max, cfg.omega_max]) else {
+                stats.infeasible_steers += 1;
+                break;
+            };
+            let next = s.arc(cfg.v_mps, omega, cfg.dt_s);
+            stats.edge_checks += 1;
+            if !world.edge_ok(s.p(), next.p()) {
+                stats.rejected_steps += 1;
+                break;
+            }
+            if t.all
+                .nearest(next.p())
+                .is_some_and(|(_, d2)| d2 < cfg.dedup_m * cfg.dedup_m)
+            {
+                break;
+            }
+            // ChooseParent: the steering predecessor, or a cheaper near node with a clear edge.
+            let n = t.nodes.len() as f64;
+            let radius = (gamma * (n.ln() / n).sqrt()).clamp(1.5 * step_len, cfg.max_near_radius_m);
+            let near_set = t.all.within(next.p(), radius);
+            let mut parent = pred;
+            let mut cost = t.nodes[pred as usize].cost + dist(s.p(), next.p());
+            let mut cands: Vec<(f64, u32)> = near_set
+                .iter()
+                .map(|&(k, d2)| (t.nodes[k as usize].cost + d2.sqrt(), k))
+                .filter(|&(c, k)| k != pred && c < cost)
+                .collect();
+            cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for (c, k) in cands {
+                stats.edge_checks += 1;
+                if world.edge_ok(t.nodes[k as usize].s.p(), next.p()) {
+                    parent = k;
+                    cost = c;
+                    break;
+                }
+            }
+            let id = t.nodes.len() as u32;
+            t.nodes.push(Node {
+                s: next,
+                parent: Some(parent),
+                cost,
+                children: vec![],
+            });
+            t.nodes[parent as usize].children.push(id);
+            t.all.add(next.p(), id);
+            // Rewire the near nodes through the new one where that is shorter.
+            for &(k, d2) in &near_set {
+                let via = cost + d2.sqrt();
+                if k == parent || via >= t.nodes[k as usize].cost - 1e-12 || t.is_ancestor(k, id) {
+                    continue;
+                }
+                stats.edge_checks += 1;
+                if world.edge_ok(next.p(), t.nodes[k as usize].s.p()) {
+                    t.reparent(k, id, via);
+                }
+            }
+            if dist(next.p(), goal_p) <= cfg.goal_tolerance_m {
+                stats.edge_checks += 1;
+                if world.edge_ok(next.p(), goal_p) {
+                    at_goal.push(id);
+                    if first.is_none() {
+                        first = Some(it);
+                        stats.first_solution_ms = t0.elapsed().as_secs_f64() * 1e3;
+                        stats.first_solution_iteration = it;
+                    }
+                }
+            }
+            pred = id;
+            s = next;
+            last = Some(id);
+        }
+        if let Some(l) = last {
+            t.tree.add(t.nodes[l as usize].s.p(), l);
+        }
+    }
+    stats.iterations = it;
+    stats.all_nodes = t.nodes.len();
+    stats.tree_nodes = t.tree.len();
+    let edges = t
+        .nodes
+        .iter()
+        .filter_map(|n| n.parent.map(|p| (t.nodes[p as usize].s.p(), n.s.p())))
+        .collect();
+    let best = at_goal.iter().copied().min_by(|&a, &b| {
+        let ca = t.nodes[a as usize].cost + dist(t.nodes[a as usize].s.p(), goal_p);
+        let cb = t.nodes[b as usize].cost + dist(t.nodes[b as usize].s.p(), goal_p);
+        ca.total_cmp(&cb).then(a.cmp(&b))
+    });
+    let Some(best) = best else {
+        return Ok(Plan {
+            waypoints: Vec::new(),
+            stats,
+            edges,
+        });
+    };
+    // FinalPath through T_all.
+    let mut chain = vec![best];
+    while let Some(p) = t.nodes[*chain.last().unwrap_or(&0) as usize].parent {
+        chain.push(p);
+    }
+    chain.reverse();
+    let mut pts: Vec<[f64; 2]> = Vec::new();
+    if escape_start {
+        pts.push(start.p());
+    }
+    pts.extend(chain.iter().map(|&k| t.nodes[k as usize].s.p()));
+    if dist(*pts.last().unwrap_or(&goal_p), goal_p) > 1e-12 {
+        pts.push(goal_p);
+    }
+    if escape_goal {
+        pts.push(goal);
+    }
+    // Verification: every edge again, escape edges against the raw grid.
+    let n = pts.len();
+    let mut min_clear = f64::INFINITY;
+    for k in 0..n.saturating_sub(1) {
+        let (a, b) = (pts[k], pts[k + 1]);
+        let is_escape = (escape_start && k == 0) || (escape_goal && k == n - 2);
+        let ok = if is_escape {
+            if escape_goal && k == n - 2 {
+                world.escape_ok(b, a)
+            } else {
+                world.escape_ok(a, b)
+            }
+        } else {
+            world.edge_ok(a, b)
+        };
+        if !ok {
+            return Err(PlanError::Verification(format!(
+                "edge {k} ({:.3}, {:.3}) -> ({:.3}, {:.3})",
+                a[0], a[1], b[0], b[1]
+            )));
+        }
+        let m = (dist(a, b) / (g.resolution_m / 4.0)).ceil().max(1.0) as usize;
+        for j in 0..=m {
+            let s = j as f64 / m as f64;
+            min_clear = min_clear
+                .min(world.clearance([a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])]));
+        }
+    }
+    let mut waypoints: Vec<State> = Vec::with_capacity(n);
+    for k in 0..n {
+        let theta = if k + 1 < n {
+            (pts[k + 1][1] - pts[k][1]).atan2(pts[k + 1][0] - pts[k][0])
+        } else {
+            goal_theta.unwrap_or_else(|| {
+                if n >= 2 {
+                    (pts[k][1] - pts[k - 1][1]).atan2(pts[k][0] - pts[k - 1][0])
+                } else {
+                    start.theta
+                }
+            })
+        };
+        waypoints.push(State {
+            x: pts[k][0],
+            y: pts[k][1],
+            theta,
+        });
+    }
+    stats.solved = true;
+    stats.escape_start = escape_start;
+    stats.escape_goal = escape_goal;
+    stats.path_length_m = pts.windows(2).map(|w| dist(w[0], w[1])).sum();
+    stats.min_clearance_m = if min_clear.is_finite() {
+        min_clear
+    } else {
+        world.clearance(start.p())
+    };
+    Ok(Plan {
+        waypoints,
+        stats,
+        edges,
+    })
+}
