@@ -96,7 +96,7 @@ fn bundled_recordings_give_safe_maps() {
         let s = &p.summary.stats;
         assert_eq!(
             (s.clouds, s.skipped_no_tf, s.skipped_undecodable),
-            (11, 0, 0),
+            (14, 0, 0),
             "{name}"
         );
         assert!(p.summary.trajectory.len() > 700, "{name}: trajectory");
