@@ -1,1 +1,21 @@
-//! digit_bridge
+//! # digit_bridge
+//!
+//! Digit's JSON-over-websocket API: typed framing, a client, a waypoint follower and a mock
+//! Digit that runs without a robot (see `../shared/DIGIT_API.md` in the project for the
+//! protocol as far as it is public).
+//!
+//! # Layout
+//! * [`protocol`]: `[type, {fields}, refnum?]` frames (every field kept), poses in every
+//!   encoding, the requests the follower sends.
+//! * [`client`]: the connection: subprotocol, refnum routing, keepalive, retries, timeouts,
+//!   frame logging.
+//! * [`follow`]: privilege, mode check, one `action-goto` per waypoint inside
+//!   `action-timeout`, status rules, drift watch, stop on any fault.
+//! * [`mock`]: the mock server (`digit-planner mock-robot`), with faults on demand.
+
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod client;
+pub mod follow;
+pub mod mock;
+pub mod protocol;

@@ -1,0 +1,286 @@
+//! A client of Digit's JSON API over tokio-tungstenite.
+//!
+//! Subprotocol `json-v1-agility`; refnums unique per connection (from 1); replies and action
+//! statuses routed by refnum to whoever sent the message (a `warning` never ends a request);
+//! keepalive pings every second; connection with retries and capped backoff (0.04 s x 1.5, at
+//! most 1 s, as Agility's SDK); request timeouts. Every frame sent and received can be logged
+//! as JSON lines.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::Value;
+use tokio::sync::mpsc;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::http::HeaderValue;
+
+use crate::mock::SUBPROTOCOL;
+use crate::protocol::Frame;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    #[error("cannot connect to {url} after {attempts} attempts: {last}")]
+    Connect {
+        url: String,
+        attempts: usize,
+        last: String,
+    },
+    #[error("the connection to the robot is lost")]
+    Lost,
+    #[error("no reply to `{kind}` within {secs:.1} s")]
+    Timeout { kind: String, secs: f64 },
+    #[error("the robot answered `{kind}` with an error: {info}")]
+    Robot { kind: String, info: String },
+    #[error("log file: {0}")]
+    Log(String),
+}
+
+type Routes = Arc<Mutex<HashMap<u64, mpsc::UnboundedSender<Frame>>>>;
+
+/// A frame log shared by the reader and the writer.
+#[derive(Debug, Clone, Default)]
+pub struct FrameLog(Option<Arc<Mutex<std::fs::File>>>);
+
+impl FrameLog {
+    pub fn create(path: &std::path::Path) -> Result<Self, ClientError> {
+        let f = std::fs::File::create(path)
+            .map_err(|e| ClientError::Log(format!("{}: {e}", path.display())))?;
+        Ok(FrameLog(Some(Arc::new(Mutex::new(f)))))
+    }
+    fn write(&self, dir: &str, text: &str) {
+        if let Some(f) = &self.0
+            && let Ok(mut f) = f.lock()
+        {
+            let t = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64());
+            let frame: Value =
+                serde_json::from_str(text).unwrap_or(Value::String(text.to_string()));
+            let _ = writeln!(
+                f,
+                "{}",
+                serde_json::json!({"t": t, "dir": dir, "frame": frame})
+            );
+        }
+    }
+}
+
+/// Connection settings.
+#[derive(Debug, Clone)]
+pub struct ConnectOptions {
+    pub attempts: usize,
+    pub request_timeout: Duration,
+    pub log: FrameLog,
+}
+
+impl Default for ConnectOptions {
+    fn default() -> Self {
+        ConnectOptions {
+            attempts: 20,
+            request_timeout: Duration::from_secs(3),
+            log: FrameLog::default(),
+        }
+    }
+}
+
+/// A live connection.
+#[derive(Debug)]
+pub struct Client {
+    out: mpsc::UnboundedSender<Message>,
+    routes: Routes,
+    next: AtomicU64,
+    unsolicited: Mutex<mpsc::UnboundedReceiver<Frame>>,
+    lost: Arc<std::sync::atomic::AtomicBool>,
+    pub request_timeout: Duration,
+}
+
+impl Client {
+    /// Connects, retrying a refused connection with capped backoff.
+    pub async fn connect(url: &str, opts: ConnectOptions) -> Result<Client, ClientError> {
+        let mut delay = Duration::from_millis(40);
+        let mut last = String::new();
+        for attempt in 1..=opts.attempts.max(1) {
+            let mut req = match url.into_client_request() {
+                Ok(r) => r,
+                Err(e) => {
+                    return Err(ClientError::Connect {
+                        url: url.into(),
+                        attempts: attempt,
+                        last: e.to_string(),
+                    });
+                }
+            };
+            req.headers_mut().insert(
+                "Sec-WebSocket-Protocol",
+                HeaderValue::from_static(SUBPROTOCOL),
+            );
+            match tokio::time::timeout(
+                Duration::from_secs(5),
+                tokio_tungstenite::connect_async(req),
+            )
+            .await
+            {
+                Ok(Ok((ws, _))) => return Ok(Self::start(ws, opts)),
+                Ok(Err(e)) => last = e.to_string(),
+                Err(_) => last = "timed out".into(),
+            }
+            if attempt < opts.attempts {
+                tokio::time::sleep(delay).await;
+                delay = (delay.mul_f64(1.5)).min(Duration::from_secs(1));
+            }
+        }
+        Err(ClientError::Connect {
+            url: url.into(),
+            attempts: opts.attempts,
+            last,
+        })
+    }
+
+    fn start<S>(ws: tokio_tungstenite::WebSocketStream<S>, opts: ConnectOptions) -> Client
+    where
+        S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+    {
+        let (mut sink, mut source) = ws.split();
+        let (out, mut rx) = mpsc::unbounded_channel::<Message>();
+        let routes: Routes = Arc::new(Mutex::new(HashMap::new()));
+        let (uns_tx, uns_rx) = mpsc::unbounded_channel();
+        let log = opts.log.clone();
+        let wlog = log.clone();
+        tokio::spawn(async move {
+            let mut ping = tokio::time::interval(Duration::from_secs(1));
+            loop {
+                tokio::select! {
+                    m = rx.recv() => {
+                        let Some(m) = m else { break };
+                        if let Message::Text(t) = &m {
+                            wlog.write("sent", t.as_str());
+                        }
+                        if sink.send(m).await.is_err() { break }
+                    }
+                    _ = ping.tick() => {
+                        if sink.send(Message::Ping(Vec::new().into())).await.is_err() { break }
+                    }
+                }
+            }
+            let _ = sink.close().await;
+        });
+        let r2 = routes.clone();
+        let lost = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let lost2 = lost.clone();
+        tokio::spawn(async move {
+            while let Some(Ok(m)) = source.next().await {
+                let Message::Text(t) = m else { continue };
+                log.write("received", t.as_str());
+                match Frame::parse(t.as_str()) {
+                    Ok(f) => {
+                        if f.kind == "warning" {
+                            tracing::warn!(
+                                "robot warning (refnum {:?}): {}",
+                                f.refnum,
+                                f.str("info").unwrap_or("")
+                            );
+                            continue;
+                        }
+                        let route = f
+                            .refnum
+                            .and_then(|r| r2.lock().ok().and_then(|m| m.get(&r).cloned()));
+                        match route {
+                            Some(tx) => {
+                                let _ = tx.send(f);
+                            }
+                            None => {
+                                tracing::debug!("unsolicited {} {:?}", f.kind, f.refnum);
+                                let _ = uns_tx.send(f);
+                            }
+                        }
+                    }
+                    Err(e) => tracing::warn!("robot sent a frame we cannot read ({e}): {t}"),
+                }
+            }
+            // Lost: every waiting request sees its channel close, and no new one is taken.
+            if let Ok(mut m) = r2.lock() {
+                lost2.store(true, Ordering::SeqCst);
+                m.clear();
+            }
+        });
+        Client {
+            out,
+            routes,
+            next: AtomicU64::new(1),
+            unsolicited: Mutex::new(uns_rx),
+            lost,
+            request_timeout: opts.request_timeout,
+        }
+    }
+
+    /// Sends a message with a fresh refnum; every later message with that refnum (replies,
+    /// statuses, periodic results) arrives on the returned channel.
+    pub fn send(
+        &self,
+        kind: &str,
+        fields: Value,
+    ) -> Result<(u64, mpsc::UnboundedReceiver<Frame>), ClientError> {
+        let refnum = self.next.fetch_add(1, Ordering::Relaxed);
+        let (tx, rx) = mpsc::unbounded_channel();
+        {
+            let mut routes = self.routes.lock().map_err(|_| ClientError::Lost)?;
+            if self.lost.load(Ordering::SeqCst) {
+                return Err(ClientError::Lost);
+            }
+            routes.insert(refnum, tx);
+        }
+        let f = Frame::new(kind, fields, Some(refnum));
+        self.out
+            .send(Message::text(f.to_text()))
+            .map_err(|_| ClientError::Lost)?;
+        Ok((refnum, rx))
+    }
+
+    /// Sends without waiting for anything (no refnum).
+    pub fn notify(&self, kind: &str, fields: Value) -> Result<(), ClientError> {
+        self.out
+            .send(Message::text(Frame::new(kind, fields, None).to_text()))
+            .map_err(|_| ClientError::Lost)
+    }
+
+    /// Sends and waits for the reply (warnings do not count); an `error` reply is an error.
+    pub async fn request(&self, kind: &str, fields: Value) -> Result<Frame, ClientError> {
+        let (refnum, mut rx) = self.send(kind, fields)?;
+        let secs = self.request_timeout.as_secs_f64();
+        let r = tokio::time::timeout(self.request_timeout, rx.recv()).await;
+        self.forget(refnum);
+        match r {
+            Err(_) => Err(ClientError::Timeout {
+                kind: kind.into(),
+                secs,
+            }),
+            Ok(None) => Err(ClientError::Lost),
+            Ok(Some(f)) if f.kind == "error" => Err(ClientError::Robot {
+                kind: kind.into(),
+                info: f.str("info").unwrap_or("").into(),
+            }),
+            Ok(Some(f)) => Ok(f),
+        }
+    }
+
+    /// Stops routing a refnum.
+    pub fn forget(&self, refnum: u64) {
+        if let Ok(mut m) = self.routes.lock() {
+            m.remove(&refnum);
+        }
+    }
+
+    /// Messages nobody asked for.
+    pub fn try_unsolicited(&self) -> Option<Frame> {
+        self.unsolicited.lock().ok()?.try_recv().ok()
+    }
+
+    pub fn is_open(&self) -> bool {
+        !self.out.is_closed() && !self.lost.load(Ordering::SeqCst)
+    }
+}

@@ -1,0 +1,248 @@
+//! Walking Digit along verified waypoints.
+//!
+//! The privilege is acquired first (no action is ever sent before it is granted) and the
+//! operation mode checked; the base pose is watched through a periodic `query-group`. Each
+//! waypoint is one `action-goto` in the world frame, wrapped in `action-timeout` sized from the
+//! leg's length and a walking speed, so the robot bounds its own motion even if this client
+//! vanishes. Status follows the SDK's rule: `success` is done; a `failure` that lasts longer
+//! than `failure_grace` fails (a failure may turn back into `running`); `inactive` means
+//! cancelled (replaced, removed, privilege stolen); an `error` fails. On any fault, on drift
+//! off the leg beyond `drift_tolerance_m`, and on cancellation, the robot is stopped: stand,
+//! then `remove-action`.
+
+use std::time::{Duration, Instant};
+
+use serde_json::json;
+use tokio::sync::watch;
+
+use crate::client::{Client, ClientError};
+use crate::protocol::{self, Pose2, Status};
+
+#[derive(Debug, Clone)]
+pub struct FollowConfig {
+    pub position_tolerance_m: f64,
+    pub orientation_tolerance_rad: f64,
+    /// Sizes each leg's `action-timeout` (the paper walked Digit at 0.1 m/s).
+    pub speed_mps: f64,
+    pub timeout_margin_s: f64,
+    pub drift_tolerance_m: f64,
+    pub failure_grace: Duration,
+    pub poll_period_s: f64,
+    pub priority: i64,
+}
+
+impl Default for FollowConfig {
+    fn default() -> Self {
+        FollowConfig {
+            position_tolerance_m: 0.1,
+            orientation_tolerance_rad: 0.3,
+            speed_mps: 0.1,
+            timeout_margin_s: 10.0,
+            drift_tolerance_m: 0.15,
+            failure_grace: Duration::from_secs(1),
+            poll_period_s: 0.1,
+            priority: 0,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum FollowError {
+    #[error(
+        "the robot did not grant the change-action-command privilege (another client holds it with a higher priority?)"
+    )]
+    Privilege,
+    #[error("the robot is in operation mode `{0}`, not locomotion")]
+    Mode(String),
+    #[error("waypoint {index}: the goto failed: {info}")]
+    Failed { index: usize, info: String },
+    #[error(
+        "waypoint {index}: the goto was cancelled (replaced, removed or the privilege was taken): {info}"
+    )]
+    Cancelled { index: usize, info: String },
+    #[error(
+        "waypoint {index}: the robot is {off_m:.2} m off the verified leg (tolerance {tol_m:.2} m)"
+    )]
+    Drift {
+        index: usize,
+        off_m: f64,
+        tol_m: f64,
+    },
+    #[error("waypoint {index}: no success within {secs:.0} s")]
+    Timeout { index: usize, secs: f64 },
+    #[error(transparent)]
+    Client(#[from] ClientError),
+}
+
+/// Progress: waypoint `index` of `count`, distance left along the remaining legs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    pub index: usize,
+    pub count: usize,
+    pub remaining_m: f64,
+    pub pose: Pose2,
+}
+
+fn dist_to_segment(p: Pose2, a: Pose2, b: Pose2) -> f64 {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let l2 = dx * dx + dy * dy;
+    let s = if l2 > 0.0 {
+        (((p.x - a.x) * dx + (p.y - a.y) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p.x - a.x - s * dx).hypot(p.y - a.y - s * dy)
+}
+
+/// Stops the robot: stand, then remove the action. Best effort (the connection may be gone).
+pub async fn stop(client: &Client) {
+    if let Ok((r, _)) = client.send("action-stand", json!({})) {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let _ = client
+            .request("remove-action", json!({"reference-number": r}))
+            .await;
+        client.forget(r);
+    }
+}
+
+/// The robot's base pose in the world frame, once.
+pub async fn base_pose(client: &Client) -> Result<Pose2, FollowError> {
+    let f = client
+        .request("get-object-kinematics", protocol::base_kinematics())
+        .await?;
+    let t = f.get("transform").ok_or_else(|| ClientError::Robot {
+        kind: "get-object-kinematics".into(),
+        info: "reply without `transform`".into(),
+    })?;
+    protocol::read_pose(t).map_err(|e| {
+        FollowError::Client(ClientError::Robot {
+            kind: "get-object-kinematics".into(),
+            info: e.to_string(),
+        })
+    })
+}
+
+/// Walks `waypoints` (world frame; the first is where the robot stands now).
+pub async fn follow(
+    client: &Client,
+    waypoints: &[Pose2],
+    cfg: &FollowConfig,
+    mut progress: impl FnMut(Progress),
+) -> Result<Pose2, FollowError> {
+    let reply = client
+        .request(
+            "request-privilege",
+            protocol::request_privilege(cfg.priority),
+        )
+        .await?;
+    if !protocol::has_privilege(&reply) {
+        return Err(FollowError::Privilege);
+    }
+    let status = client.request("get-robot-status", json!({})).await?;
+    match status.str("operation-mode") {
+        Some("locomotion") | None => {}
+        Some(other) => return Err(FollowError::Mode(other.to_string())),
+    }
+    // Watch the pose.
+    let (query, mut results) = client.send("query-group", json!({"queries": [["get-object-kinematics", protocol::base_kinematics()]], "period": cfg.poll_period_s}))?;
+    let (pose_tx, pose_rx) = watch::channel(None::<Pose2>);
+    let watcher = tokio::spawn(async move {
+        while let Some(f) = results.recv().await {
+            let pose = f
+                .get("queries")
+                .and_then(|q| q.get(0))
+                .and_then(|q| q.get(1))
+                .and_then(|k| k.get("transform"))
+                .and_then(|t| protocol::read_pose(t).ok());
+            if let Some(p) = pose {
+                let _ = pose_tx.send(Some(p));
+            }
+        }
+    });
+    let out = walk(client, waypoints, cfg, pose_rx, &mut progress).await;
+    watcher.abort();
+    let _ = client.notify("cancel-query", json!({"reference-number": query}));
+    client.forget(query);
+    match out {
+        Ok(p) => Ok(p),
+        Err(e) => {
+            stop(client).await;
+            Err(e)
+        }
+    }
+}
+
+async fn walk(
+    client: &Client,
+    wps: &[Pose2],
+    cfg: &FollowConfig,
+    mut pose_rx: watch::Receiver<Option<Pose2>>,
+    progress: &mut impl FnMut(Progress),
+) -> Result<Pose2, FollowError> {
+    let n = wps.len();
+    let leg_len = |i: usize| (wps[i].x - wps[i - 1].x).hypot(wps[i].y - wps[i - 1].y);
+    let mut pose = wps.first().copied().unwrap_or(Pose2 {
+        x: 0.0,
+        y: 0.0,
+        yaw: 0.0,
+    });
+    for i in 1..n {
+        let len = leg_len(i);
+        let timeout_s = len / cfg.speed_mps.max(1e-3) + cfg.timeout_margin_s;
+        let goto = protocol::goto(
+            wps[i],
+            cfg.position_tolerance_m,
+            cfg.orientation_tolerance_rad,
+        );
+        let (refnum, mut statuses) = client.send(
+            "action-timeout",
+            protocol::with_timeout("action-goto", goto, timeout_s),
+        )?;
+        let deadline =
+            tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s + cfg.timeout_margin_s);
+        let mut failing_since: Option<Instant> = None;
+        let mut info = String::new();
+        let result = loop {
+            let grace = failing_since.map(|t| cfg.failure_grace.saturating_sub(t.elapsed()));
+            tokio::select! {
+                f = statuses.recv() => {
+                    let Some(f) = f else { break Err(FollowError::Client(ClientError::Lost)) };
+                    if f.kind == "error" {
+                        break Err(FollowError::Failed { index: i, info: f.str("info").unwrap_or("").into() });
+                    }
+                    if f.kind != "action-status-changed" { continue }
+                    info = f.str("info").unwrap_or("").to_string();
+                    match f.str("status").and_then(Status::parse) {
+                        Some(Status::Success) => break Ok(()),
+                        Some(Status::Running) => failing_since = None,
+                        Some(Status::Failure) => { failing_since.get_or_insert_with(Instant::now); }
+                        Some(Status::Inactive) => break Err(FollowError::Cancelled { index: i, info: info.clone() }),
+                        None => {}
+                    }
+                }
+                changed = pose_rx.changed() => {
+                    if changed.is_err() { break Err(FollowError::Client(ClientError::Lost)) }
+                    if let Some(p) = *pose_rx.borrow_and_update() {
+                        pose = p;
+                        let off = dist_to_segment(p, wps[i - 1], wps[i]);
+                        if off > cfg.drift_tolerance_m {
+                            break Err(FollowError::Drift { index: i, off_m: off, tol_m: cfg.drift_tolerance_m });
+                        }
+                        let here = (wps[i].x - p.x).hypot(wps[i].y - p.y);
+                        let rest: f64 = (i + 1..n).map(leg_len).sum();
+                        progress(Progress { index: i, count: n - 1, remaining_m: here + rest, pose: p });
+                    }
+                }
+                _ = async { match grace { Some(g) => tokio::time::sleep(g).await, None => std::future::pending().await } } => {
+                    break Err(FollowError::Failed { index: i, info: format!("failure lasting over {:.1} s: {info}", cfg.failure_grace.as_secs_f64()) });
+                }
+                _ = tokio::time::sleep_until(deadline) => break Err(FollowError::Timeout { index: i, secs: timeout_s + cfg.timeout_margin_s }),
+            }
+        };
+        client.forget(refnum);
+        result?;
+    }
+    // Done: leave no action behind.
+    let _ = client.request("remove-action", json!({})).await;
+    Ok(pose)
+}

@@ -1,0 +1,281 @@
+//! The client, the follower and the mock over real sockets on 127.0.0.1:0.
+
+#![allow(clippy::unwrap_used)]
+
+use std::time::Duration;
+
+use digit_bridge::client::{Client, ConnectOptions, FrameLog};
+use digit_bridge::follow::{FollowConfig, FollowError, base_pose, follow};
+use digit_bridge::mock::{self, Faults, MockConfig};
+use digit_bridge::protocol::Pose2;
+use serde_json::json;
+
+struct Mock {
+    url: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+}
+
+impl Drop for Mock {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+    }
+}
+
+async fn start(pose: Pose2, faults: &str) -> Mock {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let cfg = MockConfig {
+        pose,
+        faults: Faults::parse(faults).unwrap(),
+        time_scale: 20.0,
+        ..Default::default()
+    };
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    tokio::spawn(mock::run(listener, cfg, async move {
+        let _ = rx.await;
+    }));
+    Mock {
+        url: format!("ws://{addr}"),
+        stop: Some(tx),
+    }
+}
+
+fn p(x: f64, y: f64, yaw: f64) -> Pose2 {
+    Pose2 { x, y, yaw }
+}
+
+async fn connect(m: &Mock) -> Client {
+    Client::connect(&m.url, ConnectOptions::default())
+        .await
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn walks_the_mock_to_the_goal() {
+    let m = start(p(0.0, 0.0, 0.0), "").await;
+    let c = connect(&m).await;
+    let wps = [p(0.0, 0.0, 0.0), p(1.0, 0.0, 0.0), p(1.0, 1.0, 1.57)];
+    let mut seen = vec![];
+    let end = follow(&c, &wps, &FollowConfig::default(), |pr| seen.push(pr))
+        .await
+        .unwrap();
+    assert!((end.x - 1.0).hypot(end.y - 1.0) < 0.15, "{end:?}");
+    let now = base_pose(&c).await.unwrap();
+    assert!((now.x - 1.0).hypot(now.y - 1.0) <= 0.1 + 1e-9, "{now:?}");
+    assert!(seen.iter().any(|s| s.index == 2 && s.count == 2));
+    assert!(
+        seen.windows(2)
+            .all(|w| w[1].remaining_m <= w[0].remaining_m + 0.05)
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rides_out_a_transient_failure_and_fails_on_a_lasting_one() {
+    // 2 simulated seconds of failure are 0.1 s of real time: within the 1 s grace.
+    let m = start(p(0.0, 0.0, 0.0), "fail-goto=2").await;
+    let c = connect(&m).await;
+    follow(
+        &c,
+        &[p(0.0, 0.0, 0.0), p(0.5, 0.0, 0.0)],
+        &FollowConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap();
+    let m = start(p(0.0, 0.0, 0.0), "fail-goto=1000").await;
+    let c = connect(&m).await;
+    // At 20x simulated time the robot's own 15 s action-timeout is 0.75 s real: a shorter grace.
+    let cfg = FollowConfig {
+        failure_grace: Duration::from_millis(300),
+        ..Default::default()
+    };
+    let e = follow(&c, &[p(0.0, 0.0, 0.0), p(0.5, 0.0, 0.0)], &cfg, |_| {})
+        .await
+        .unwrap_err();
+    assert!(matches!(e, FollowError::Failed { index: 1, .. }), "{e}");
+    // It stopped the robot: it is where it started.
+    let now = base_pose(&c).await.unwrap();
+    assert!(now.x.abs() < 1e-9);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stolen_privilege_stops_the_walk() {
+    let m = start(p(0.0, 0.0, 0.0), "steal=3").await;
+    let c = connect(&m).await;
+    let e = follow(
+        &c,
+        &[p(0.0, 0.0, 0.0), p(5.0, 0.0, 0.0)],
+        &FollowConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap_err();
+    assert!(matches!(e, FollowError::Cancelled { index: 1, .. }), "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dropped_connection_is_reported_and_bounded_in_both_modes() {
+    for (mode, moves_on) in [("stand", false), ("keep", true)] {
+        let m = start(p(0.0, 0.0, 0.0), &format!("drop=2,disconnect={mode}")).await;
+        let c = connect(&m).await;
+        let e = follow(
+            &c,
+            &[p(0.0, 0.0, 0.0), p(3.0, 0.0, 0.0)],
+            &FollowConfig::default(),
+            |_| {},
+        )
+        .await
+        .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                FollowError::Client(digit_bridge::client::ClientError::Lost)
+            ),
+            "{mode}: {e}"
+        );
+        // Reconnect and look: standing, or still walking (bounded by its action-timeout).
+        let c2 = connect(&m).await;
+        let a = base_pose(&c2).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let b = base_pose(&c2).await.unwrap();
+        assert_eq!((b.x - a.x).abs() > 1e-6, moves_on, "{mode}: {a:?} -> {b:?}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn drift_off_the_leg_stops_the_robot() {
+    // The robot stands 0.5 m beside the first leg: walking to its end it leaves the corridor.
+    let m = start(p(0.0, 0.5, 0.0), "").await;
+    let c = connect(&m).await;
+    let e = follow(
+        &c,
+        &[p(0.0, 0.0, 0.0), p(2.0, 0.0, 0.0)],
+        &FollowConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap_err();
+    assert!(matches!(e, FollowError::Drift { index: 1, .. }), "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_action_is_sent_before_the_privilege_is_granted() {
+    let m = start(p(0.0, 0.0, 0.0), "warn").await;
+    let holder = connect(&m).await;
+    let r = holder
+        .request(
+            "request-privilege",
+            json!({"privilege": "change-action-command", "priority": 5}),
+        )
+        .await
+        .unwrap();
+    assert!(
+        digit_bridge::protocol::has_privilege(&r),
+        "warnings beside replies do not end requests"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("frames.jsonl");
+    let c = Client::connect(
+        &m.url,
+        ConnectOptions {
+            log: FrameLog::create(&log).unwrap(),
+            ..Default::default()
+        },
+    )
+    .await
+    .unwrap();
+    let e = follow(
+        &c,
+        &[p(0.0, 0.0, 0.0), p(1.0, 0.0, 0.0)],
+        &FollowConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap_err();
+    assert!(matches!(e, FollowError::Privilege), "{e}");
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let text = std::fs::read_to_string(&log).unwrap();
+    let sent: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["dir"] == "sent")
+        .collect();
+    assert!(!sent.is_empty());
+    assert!(
+        sent.iter()
+            .all(|v| !v["frame"][0].as_str().unwrap().starts_with("action-")),
+        "{text}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mock_checks_subprotocol_framing_and_privilege() {
+    let m = start(p(0.0, 0.0, 0.0), "").await;
+    // Without the subprotocol: refused.
+    assert!(
+        tokio_tungstenite::connect_async(m.url.as_str())
+            .await
+            .is_err()
+    );
+    let c = connect(&m).await;
+    let e = c.request("no-such-thing", json!({})).await.unwrap_err();
+    assert!(e.to_string().contains("unknown message type"), "{e}");
+    let e = c
+        .request("action-goto", json!({"target": {"xy": [1, 0]}}))
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("privilege"), "{e}");
+    c.request(
+        "request-privilege",
+        json!({"privilege": "change-action-command", "priority": 0}),
+    )
+    .await
+    .unwrap();
+    let e = c
+        .request("action-goto", json!({"target": {"polar": [1]}}))
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("encoding"), "{e}");
+    // A refusing robot: the client gives up after its attempts, with the reason.
+    let r = start(p(0.0, 0.0, 0.0), "refuse").await;
+    let e = Client::connect(
+        &r.url,
+        ConnectOptions {
+            attempts: 3,
+            ..Default::default()
+        },
+    )
+    .await
+    .unwrap_err();
+    assert!(e.to_string().contains("3 attempts"), "{e}");
+}
+
+#[test]
+fn fault_specs_parse_or_say_why() {
+    let f =
+        Faults::parse("drop=5, fail-goto=2,steal=3,warn,delay=40,disconnect=keep,refuse").unwrap();
+    assert_eq!(
+        (
+            f.drop_after_s,
+            f.fail_goto_s,
+            f.steal_after_s,
+            f.warn,
+            f.delay_ms,
+            f.keep_walking_on_disconnect,
+            f.refuse
+        ),
+        (Some(5.0), Some(2.0), Some(3.0), true, 40, true, true)
+    );
+    assert!(
+        Faults::parse("explode")
+            .unwrap_err()
+            .contains("unknown fault")
+    );
+    assert!(
+        Faults::parse("drop=x")
+            .unwrap_err()
+            .contains("not a number")
+    );
+}
