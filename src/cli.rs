@@ -38,6 +38,23 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Run stage two on a ROS map_server map (map.yaml beside its image).
     Plan(PlanArgs),
+    /// Run the mock Digit JSON API server (prints `listening on ADDR` once bound).
+    MockRobot {
+        /// Address to bind (port 0 picks a free one).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        listen: String,
+        /// The robot's initial pose X,Y,THETA in its world frame.
+        #[arg(long, allow_hyphen_values = true, value_parser = parse_pose, default_value = "0,0,0")]
+        pose: Pose,
+        /// Faults: refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand.
+        #[arg(long, default_value = "")]
+        faults: String,
+        /// Simulated seconds per real second.
+        #[arg(long, default_value_t = 1.0)]
+        time_scale: f64,
+    },
+    /// Plan from the robot's current pose and walk it to the goal through its JSON API.
+    Deploy(DeployArgs),
     /// What a recording holds: topics, types, counts, time range, TF tree, metadata.
     Info {
         recording: PathBuf,
@@ -165,4 +182,44 @@ pub fn parse_pose(s: &str) -> Result<Pose, String> {
 pub enum QpArg {
     ClosedForm,
     Clarabel,
+}
+
+#[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["recording", "map"])))]
+pub struct DeployArgs {
+    /// The robot, e.g. ws://10.10.1.1:8080.
+    #[arg(long)]
+    pub robot: String,
+    /// Build the map from this recording...
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+    /// ...or use this map_server map.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Goal X,Y[,THETA] in the planning frame.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
+    pub goal: Pose,
+    /// p_world = R(THETA) p_map + (X, Y); identity by default (same boot as the recording).
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose, default_value = "0,0,0")]
+    pub map_to_world: Pose,
+    /// Log every frame sent and received (JSON lines).
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Print the waypoints that would be sent, send nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// A TOML config overriding defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    #[arg(long, value_enum)]
+    pub qp: Option<QpArg>,
+    #[arg(long)]
+    pub time_budget_ms: Option<u64>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Walking speed used to size each leg's action-timeout.
+    #[arg(long, default_value_t = 0.1)]
+    pub speed_mps: f64,
 }

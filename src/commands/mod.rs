@@ -1,5 +1,6 @@
 //! One module per subcommand; each wires pipeline stages and adapters, nothing more.
 
+mod deploy;
 mod info;
 mod plan;
 mod replay;
@@ -24,6 +25,13 @@ pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Simulate { scene, out }) => simulate::simulate(&scene, &out),
         Some(Command::Replay(a)) => replay::run(&a),
         Some(Command::Plan(a)) => plan::run(&a),
+        Some(Command::MockRobot {
+            listen,
+            pose,
+            faults,
+            time_scale,
+        }) => deploy::mock_robot(&listen, pose, &faults, time_scale),
+        Some(Command::Deploy(a)) => deploy::run(&a),
         Some(Command::Info { recording, json }) => info::run(&recording, json),
     }
 }
