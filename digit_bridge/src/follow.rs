@@ -94,13 +94,12 @@ fn dist_to_segment(p: Pose2, a: Pose2, b: Pose2) -> f64 {
     (p.x - a.x - s * dx).hypot(p.y - a.y - s * dy)
 }
 
-/// Stops the robot: stand, then remove the action. Best effort (the connection may be gone).
+/// Stops the robot: stand, then remove the action. Best effort (the connection may be gone);
+/// neither waits for a reply (the API does not promise one for `remove-action`).
 pub async fn stop(client: &Client) {
     if let Ok((r, _)) = client.send("action-stand", json!({})) {
-        tokio::time::sleep(Duration::from_millis(50)).await;
-        let _ = client
-            .request("remove-action", json!({"reference-number": r}))
-            .await;
+        let _ = client.send("remove-action", json!({"reference-number": r}));
+        tokio::time::sleep(Duration::from_millis(20)).await;
         client.forget(r);
     }
 }
@@ -243,6 +242,25 @@ async fn walk(
         result?;
     }
     // Done: leave no action behind.
-    let _ = client.request("remove-action", json!({})).await;
+    let _ = client.send("remove-action", json!({}));
     Ok(pose)
+}
+
+/// After a lost connection nothing could be sent (the `action-timeout` bounded the motion):
+/// reconnect with backoff, take the privilege again and stand the robot. Returns where it
+/// stands, or why that could not be done.
+pub async fn recover(
+    url: &str,
+    opts: crate::client::ConnectOptions,
+    priority: i64,
+) -> Result<Pose2, FollowError> {
+    let client = Client::connect(url, opts).await?;
+    let reply = client
+        .request("request-privilege", protocol::request_privilege(priority))
+        .await?;
+    if !protocol::has_privilege(&reply) {
+        return Err(FollowError::Privilege);
+    }
+    stop(&client).await;
+    base_pose(&client).await
 }

@@ -141,6 +141,16 @@ async fn a_dropped_connection_is_reported_and_bounded_in_both_modes() {
         tokio::time::sleep(Duration::from_millis(100)).await;
         let b = base_pose(&c2).await.unwrap();
         assert_eq!((b.x - a.x).abs() > 1e-6, moves_on, "{mode}: {a:?} -> {b:?}");
+        // Recovery: reconnect, take the privilege, stand. Then it no longer moves.
+        let at = digit_bridge::follow::recover(&m.url, ConnectOptions::default(), 0)
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let later = base_pose(&c2).await.unwrap();
+        assert!(
+            (later.x - at.x).abs() < 1e-6,
+            "{mode}: still moving after recovery: {at:?} -> {later:?}"
+        );
     }
 }
 

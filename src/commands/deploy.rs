@@ -185,7 +185,17 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
                 bail!("interrupted: the robot was told to stand");
             }
         };
-        let end = end?;
+        let end = match end {
+            Ok(e) => e,
+            Err(follow::FollowError::Client(digit_bridge::client::ClientError::Lost)) => {
+                eprintln!("the connection to the robot was lost mid-walk (its action-timeout bounds the motion); reconnecting to stand it");
+                match follow::recover(&a.robot, ConnectOptions::default(), 0).await {
+                    Ok(p) => bail!("connection lost; reconnected and stood the robot at ({:.2}, {:.2})", p.x, p.y),
+                    Err(e) => bail!("connection lost, and the robot could not be stood: {e}"),
+                }
+            }
+            Err(e) => return Err(e.into()),
+        };
         let gw = to_world(&a.map_to_world, goal, 0.0);
         let off = (end.x - gw.x).hypot(end.y - gw.y);
         println!("at the goal: ({:.2}, {:.2}) in world, {:.2} m from it", end.x, end.y, off);

@@ -64,7 +64,12 @@ fn help_names_every_working_subcommand() {
     let o = run(&root(), &["--help"]);
     assert!(o.status.success());
     assert!(
-        text(&o).contains("simulate") && text(&o).contains("deploy") && text(&o).contains("mock-robot") && text(&o).contains("plan") && text(&o).contains("replay") && text(&o).contains("info")
+        text(&o).contains("simulate")
+            && text(&o).contains("deploy")
+            && text(&o).contains("mock-robot")
+            && text(&o).contains("plan")
+            && text(&o).contains("replay")
+            && text(&o).contains("info")
     );
     let o = run(&root(), &["simulate", "--help"]);
     assert!(o.status.success() && text(&o).contains("--out"));
