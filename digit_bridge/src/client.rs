@@ -141,6 +141,30 @@ impl Client {
         })
     }
 
+    /// A client over an already open byte stream (the websocket handshake is done here):
+    /// for tests over `tokio::io::duplex`, where tokio's paused clock is exact.
+    pub async fn over<S>(stream: S, opts: ConnectOptions) -> Result<Client, ClientError>
+    where
+        S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+    {
+        let bad = |e: String| ClientError::Connect {
+            url: "(stream)".into(),
+            attempts: 1,
+            last: e,
+        };
+        let mut req = "ws://robot/"
+            .into_client_request()
+            .map_err(|e| bad(e.to_string()))?;
+        req.headers_mut().insert(
+            "Sec-WebSocket-Protocol",
+            HeaderValue::from_static(SUBPROTOCOL),
+        );
+        let (ws, _) = tokio_tungstenite::client_async(req, stream)
+            .await
+            .map_err(|e| bad(e.to_string()))?;
+        Ok(Self::start(ws, opts))
+    }
+
     fn start<S>(ws: tokio_tungstenite::WebSocketStream<S>, opts: ConnectOptions) -> Client
     where
         S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,

@@ -10,7 +10,9 @@
 //! off the leg beyond `drift_tolerance_m`, and on cancellation, the robot is stopped: stand,
 //! then `remove-action`.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio::time::Instant;
 
 use serde_json::json;
 use tokio::sync::watch;

@@ -299,78 +299,125 @@ fn parse_motion(kind: &str, f: &Value) -> Result<Vec<Motion>, String> {
     }
 }
 
-/// Runs the server on a bound listener until `shutdown` completes (the mini-redis way: tests
-/// bind `127.0.0.1:0` and run it in-process).
-pub async fn run(listener: TcpListener, cfg: MockConfig, shutdown: impl Future<Output = ()>) {
-    let robot = Arc::new(Mutex::new(Robot {
-        pose: cfg.pose,
-        cfg: cfg.clone(),
-        t: 0.0,
-        action: None,
-        holder: None,
-        conns: BTreeMap::new(),
-        queries: Vec::new(),
-    }));
-    let tick = {
-        let robot = robot.clone();
-        tokio::spawn(async move {
+/// A running mock robot: its state and its simulation clock; connections are served with
+/// [`Mock::serve`] over any byte stream (a TCP socket, or `tokio::io::duplex` in tests).
+#[derive(Debug)]
+pub struct Mock {
+    robot: Arc<Mutex<Robot>>,
+    next_conn: std::sync::atomic::AtomicU64,
+    tick: tokio::task::JoinHandle<()>,
+}
+
+impl std::fmt::Debug for Robot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Robot")
+            .field("pose", &self.pose)
+            .field("t", &self.t)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Drop for Mock {
+    fn drop(&mut self) {
+        self.tick.abort();
+    }
+}
+
+impl Mock {
+    /// Starts the simulation clock (10 ms ticks of tokio time, scaled by `time_scale`).
+    pub fn start(cfg: MockConfig) -> Mock {
+        let robot = Arc::new(Mutex::new(Robot {
+            pose: cfg.pose,
+            cfg,
+            t: 0.0,
+            action: None,
+            holder: None,
+            conns: BTreeMap::new(),
+            queries: Vec::new(),
+        }));
+        let r = robot.clone();
+        let tick = tokio::spawn(async move {
             let mut iv = tokio::time::interval(Duration::from_millis(10));
             loop {
                 iv.tick().await;
-                let Ok(mut r) = robot.lock() else { return };
-                let dt = 0.01 * r.cfg.time_scale;
-                r.step(dt);
-                let t = r.t;
-                // Periodic queries.
-                let mut due = Vec::new();
-                for q in r.queries.iter_mut() {
-                    if t >= q.4 {
-                        q.4 = t + q.3;
-                        due.push((q.0, q.1, q.2.len()));
-                    }
-                }
-                for (conn, refnum, n) in due {
-                    let results: Vec<Value> = (0..n)
-                        .map(|_| json!(["object-kinematics", r.kinematics()]))
-                        .collect();
-                    r.send(
-                        conn,
-                        &Frame::new(
-                            "query-group-result",
-                            json!({"queries": results}),
-                            Some(refnum),
-                        ),
-                    );
-                }
-                // Injected drops.
-                if let Some(d) = r.cfg.faults.drop_after_s
-                    && let Some((holder, _, since)) = r.holder
-                    && t - since >= d
-                {
-                    for k in [holder] {
-                        if let Some((tx, _)) = r.conns.remove(&k) {
-                            let _ = tx.send(Message::Close(None));
-                        }
-                    }
-                }
+                let Ok(mut r) = r.lock() else { return };
+                tick(&mut r);
             }
-        })
-    };
-    let mut next_conn = 0u64;
+        });
+        Mock {
+            robot,
+            next_conn: std::sync::atomic::AtomicU64::new(1),
+            tick,
+        }
+    }
+
+    /// Serves one connection (the websocket handshake included).
+    pub fn serve<S>(&self, stream: S) -> tokio::task::JoinHandle<()>
+    where
+        S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+    {
+        let id = self
+            .next_conn
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        tokio::spawn(serve(stream, id, self.robot.clone()))
+    }
+
+    /// The robot's pose in its world frame.
+    pub fn pose(&self) -> Option<Pose2> {
+        self.robot.lock().ok().map(|r| r.pose)
+    }
+}
+
+fn tick(r: &mut Robot) {
+    let dt = 0.01 * r.cfg.time_scale;
+    r.step(dt);
+    let t = r.t;
+    // Periodic queries.
+    let mut due = Vec::new();
+    for q in r.queries.iter_mut() {
+        if t >= q.4 {
+            q.4 = t + q.3;
+            due.push((q.0, q.1, q.2.len()));
+        }
+    }
+    for (conn, refnum, n) in due {
+        let results: Vec<Value> = (0..n)
+            .map(|_| json!(["object-kinematics", r.kinematics()]))
+            .collect();
+        r.send(
+            conn,
+            &Frame::new(
+                "query-group-result",
+                json!({"queries": results}),
+                Some(refnum),
+            ),
+        );
+    }
+    // An injected drop of the commanding connection.
+    if let Some(d) = r.cfg.faults.drop_after_s
+        && let Some((holder, _, since)) = r.holder
+        && t - since >= d
+        && let Some((tx, _)) = r.conns.remove(&holder)
+    {
+        let _ = tx.send(Message::Close(None));
+    }
+}
+
+/// Runs the server on a bound listener until `shutdown` completes (the mini-redis way: tests
+/// bind `127.0.0.1:0` and run it in-process).
+pub async fn run(listener: TcpListener, cfg: MockConfig, shutdown: impl Future<Output = ()>) {
+    let mock = Mock::start(cfg);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             acc = listener.accept() => {
-                let Ok((stream, _)) = acc else { continue };
-                next_conn += 1;
-                let id = next_conn;
-                let robot = robot.clone();
-                tokio::spawn(async move { serve(stream, id, robot).await });
+                if let Ok((stream, _)) = acc {
+                    mock.serve(stream);
+                }
             }
         }
     }
-    tick.abort();
 }
 
 fn check_subprotocol(
@@ -402,7 +449,10 @@ fn check_subprotocol(
     }
 }
 
-async fn serve(stream: tokio::net::TcpStream, id: u64, robot: Arc<Mutex<Robot>>) {
+async fn serve<S>(stream: S, id: u64, robot: Arc<Mutex<Robot>>)
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+{
     let refuse = robot.lock().map(|r| r.cfg.faults.refuse).unwrap_or(true);
     let Ok(ws) = tokio_tungstenite::accept_hdr_async(stream, check_subprotocol(refuse)).await
     else {

@@ -289,3 +289,45 @@ fn fault_specs_parse_or_say_why() {
             .contains("not a number")
     );
 }
+
+/// The status-timing rule on tokio's paused clock over an in-memory duplex stream: exact and
+/// instant, whatever the machine's load.
+#[tokio::test(start_paused = true)]
+async fn failure_grace_on_a_paused_clock() {
+    for (fail_s, rides_out) in [(0.9, true), (1000.0, false)] {
+        let cfg = MockConfig {
+            faults: Faults {
+                fail_goto_s: Some(fail_s),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mock = digit_bridge::mock::Mock::start(cfg);
+        let (a, b) = tokio::io::duplex(1 << 16);
+        mock.serve(b);
+        let c = Client::over(a, ConnectOptions::default()).await.unwrap();
+        let t0 = tokio::time::Instant::now();
+        let r = follow(
+            &c,
+            &[p(0.0, 0.0, 0.0), p(0.3, 0.0, 0.0)],
+            &FollowConfig::default(),
+            |_| {},
+        )
+        .await;
+        let took = t0.elapsed().as_secs_f64();
+        if rides_out {
+            r.unwrap();
+            // 0.9 s of failure, then 0.2 m more at 0.5 m/s.
+            assert!((1.0..1.6).contains(&took), "took {took} s");
+            assert!((mock.pose().unwrap().x - 0.3).abs() <= 0.1);
+        } else {
+            assert!(matches!(r, Err(FollowError::Failed { .. })), "{r:?}");
+            // The 1 s grace, to within the 10 ms tick.
+            assert!((1.0..1.1).contains(&took), "took {took} s");
+            assert!(
+                mock.pose().unwrap().x.abs() < 1e-9,
+                "stopped where it stood"
+            );
+        }
+    }
+}
