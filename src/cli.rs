@@ -77,21 +77,8 @@ pub struct ReplayArgs {
     /// Point-cloud topics to use (default: all).
     #[arg(long, value_delimiter = ',')]
     pub topics: Vec<String>,
-    /// A TOML config overriding defaults ([ingest], [ground], [grid], inflation_m).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Parameter preset: `default`, or `paper` (the paper's CBF gains k0 = 4, k1 = 2).
-    #[arg(long, default_value = "default")]
-    pub preset: String,
-    /// CBF-QP solver.
-    #[arg(long, value_enum)]
-    pub qp: Option<QpArg>,
-    /// Wall-clock cap on planning (the iteration budget alone is deterministic).
-    #[arg(long)]
-    pub time_budget_ms: Option<u64>,
+    #[command(flatten)]
+    pub planning: PlanningArgs,
     /// Output folder.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
@@ -122,21 +109,8 @@ pub struct PlanArgs {
     /// Goal X,Y[,THETA].
     #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
     pub goal: Pose,
-    /// A TOML config overriding defaults ([barrier], inflation_m, ...).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Parameter preset: `default`, or `paper` (the paper's CBF gains k0 = 4, k1 = 2).
-    #[arg(long, default_value = "default")]
-    pub preset: String,
-    /// CBF-QP solver.
-    #[arg(long, value_enum)]
-    pub qp: Option<QpArg>,
-    /// Wall-clock cap on planning (the iteration budget alone is deterministic).
-    #[arg(long)]
-    pub time_budget_ms: Option<u64>,
+    #[command(flatten)]
+    pub planning: PlanningArgs,
     /// Output folder.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
@@ -208,18 +182,41 @@ pub struct DeployArgs {
     /// Print the waypoints that would be sent, send nothing.
     #[arg(long)]
     pub dry_run: bool,
-    /// A TOML config overriding defaults.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    #[arg(long, default_value = "default")]
-    pub preset: String,
-    #[arg(long, value_enum)]
-    pub qp: Option<QpArg>,
-    #[arg(long)]
-    pub time_budget_ms: Option<u64>,
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub planning: PlanningArgs,
     /// Walking speed used to size each leg's action-timeout.
     #[arg(long, default_value_t = 0.1)]
     pub speed_mps: f64,
+}
+
+/// The options every planning command takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlanningArgs {
+    /// A TOML config overriding defaults ([ingest], [ground], [grid], [barrier], [plan], inflation_m).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Parameter preset: `default`, or `paper` (the paper's CBF gains k0 = 4, k1 = 2).
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// CBF-QP solver.
+    #[arg(long, value_enum)]
+    pub qp: Option<QpArg>,
+    /// Wall-clock cap on planning (the iteration budget alone is deterministic).
+    #[arg(long)]
+    pub time_budget_ms: Option<u64>,
+}
+
+impl Default for PlanningArgs {
+    fn default() -> Self {
+        PlanningArgs {
+            config: None,
+            seed: 1,
+            preset: "default".into(),
+            qp: None,
+            time_budget_ms: None,
+        }
+    }
 }

@@ -110,11 +110,16 @@ fn choose(world: &World<'_>, path: &[State], escapes: (bool, bool), max_leg_m: f
 }
 
 pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
-    let cfg = super::planning_config(a.config.as_deref(), &a.preset, a.qp, a.time_budget_ms)?;
+    let cfg = super::planning_config(&a.planning)?;
     let grid = match (&a.recording, &a.map) {
         (Some(r), _) => {
-            pipeline::perception::perceive(super::open(r)?, &r.display().to_string(), &cfg, a.seed)?
-                .grid
+            pipeline::perception::perceive(
+                super::open(r)?,
+                &r.display().to_string(),
+                &cfg,
+                a.planning.seed,
+            )?
+            .grid
         }
         (None, Some(m)) => pipeline::grid::read_map(m)?,
         (None, None) => bail!("give --recording or --map"),
@@ -149,7 +154,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             Err(e) => return Err(e.into()),
         };
         let world = World { grid: &grid, traversable: &inflated.traversable, barriers: &barriers, clearance_m: &inflated.clearance_to_occupied_m, clearance_blocked_m: &inflated.clearance_to_blocked_m };
-        let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(a.seed);
+        let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(a.planning.seed);
         let planned = match pipeline::plan::plan(&world, State { x: start[0], y: start[1], theta: yaw }, goal, a.goal.theta, &cfg.plan, &mut rng) {
             Ok(p) if p.stats.solved => p,
             Ok(p) => {

@@ -50,13 +50,9 @@ pub fn load_config(path: Option<&Path>) -> anyhow::Result<pipeline::Config> {
 }
 
 /// The config with the planning options of the command line applied.
-pub fn planning_config(
-    path: Option<&Path>,
-    preset: &str,
-    qp: Option<crate::cli::QpArg>,
-    budget_ms: Option<u64>,
-) -> anyhow::Result<pipeline::Config> {
-    let mut cfg = load_config(path)?;
+pub fn planning_config(a: &crate::cli::PlanningArgs) -> anyhow::Result<pipeline::Config> {
+    let (preset, qp, budget_ms) = (a.preset.as_str(), a.qp, a.time_budget_ms);
+    let mut cfg = load_config(a.config.as_deref())?;
     match preset {
         "default" => {}
         "paper" => {

@@ -10,7 +10,7 @@ pub use crate::cli::PlanArgs as Args;
 
 pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
-    let cfg = super::planning_config(a.config.as_deref(), &a.preset, a.qp, a.time_budget_ms)?;
+    let cfg = super::planning_config(&a.planning)?;
     let grid = pipeline::grid::read_map(&a.map)?;
     let before = stages::Before {
         input: a.map.display().to_string(),
@@ -24,7 +24,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         &cfg,
         Some(a.start),
         Some(a.goal),
-        a.seed,
+        a.planning.seed,
         &a.out,
         before,
     )

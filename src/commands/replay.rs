@@ -17,11 +17,7 @@ impl Args {
             start: None,
             goal: None,
             topics: vec![],
-            config: None,
-            seed: 1,
-            preset: "default".into(),
-            qp: None,
-            time_budget_ms: None,
+            planning: Default::default(),
             out: PathBuf::from("out"),
         }
     }
@@ -56,12 +52,13 @@ fn scene_pose(
 
 pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
-    let mut cfg = super::planning_config(a.config.as_deref(), &a.preset, a.qp, a.time_budget_ms)?;
+    let mut cfg = super::planning_config(&a.planning)?;
     if !a.topics.is_empty() {
         cfg.ingest.topics = a.topics.clone();
     }
     let input = a.recording.display().to_string();
-    let p = pipeline::perception::perceive(super::open(&a.recording)?, &input, &cfg, a.seed)?;
+    let p =
+        pipeline::perception::perceive(super::open(&a.recording)?, &input, &cfg, a.planning.seed)?;
     let scene = p.summary.metadata.get(pipeline::sim::SCENE_METADATA);
     let start = match a.start {
         Some(s) => Some(s),
@@ -95,5 +92,5 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         perception,
         trail: &trail,
     };
-    stages::run(&p.grid, &cfg, start, goal, a.seed, &a.out, before)
+    stages::run(&p.grid, &cfg, start, goal, a.planning.seed, &a.out, before)
 }
