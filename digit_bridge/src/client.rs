@@ -304,6 +304,12 @@ impl Client {
         self.unsolicited.lock().ok()?.try_recv().ok()
     }
 
+    /// Closes the connection (after what was queued has been sent).
+    pub async fn close(self) {
+        let _ = self.out.send(Message::Close(None));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+
     pub fn is_open(&self) -> bool {
         !self.out.is_closed() && !self.lost.load(Ordering::SeqCst)
     }

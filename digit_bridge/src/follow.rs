@@ -266,3 +266,9 @@ pub async fn recover(
     stop(&client).await;
     base_pose(&client).await
 }
+
+/// A clean shutdown: stop the robot first (stand, remove the action), then close.
+pub async fn shutdown(client: Client) {
+    stop(&client).await;
+    client.close().await;
+}

@@ -204,6 +204,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         let gw = to_world(&a.map_to_world, goal, 0.0);
         let off = (end.x - gw.x).hypot(end.y - gw.y);
         println!("at the goal: ({:.2}, {:.2}) in world, {:.2} m from it", end.x, end.y, off);
+        follow::shutdown(client).await;
         Ok(ExitCode::SUCCESS)
     })
 }
