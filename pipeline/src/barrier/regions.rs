@@ -31,6 +31,8 @@ pub struct BarrierConfig {
     pub offset_margin: f64,
     /// Refits with heavier weights on the occupied cells that came out safe, before lowering.
     pub refits: usize,
+    /// How much heavier each refit weighs the occupied cells that came out safe.
+    pub refit_factor: f64,
     /// Worker threads for fitting windows (results do not depend on it).
     pub threads: usize,
 }
@@ -50,6 +52,7 @@ impl Default for BarrierConfig {
             max_false_unsafe: 0.05,
             offset_margin: 1e-3,
             refits: 8,
+            refit_factor: 4.0,
             threads: 2,
         }
     }
@@ -353,7 +356,7 @@ impl Ctx<'_> {
                     if cell.label == CellLabel::Occupied
                         && barrier.upper_over_cell(&cb, cell.lo, cell.hi) >= 0.0
                     {
-                        row.w[n] *= 4.0;
+                        row.w[n] *= self.cfg.refit_factor;
                     }
                 }
             }
