@@ -103,7 +103,7 @@ impl Problem<'_> {
                 let t = self.t(&q, u);
                 // One exponential for both the loss and the sigmoid.
                 let e = (-t.abs()).exp();
-                f += row.w[n] * (t.max(0.0) + e.ln_1p() - row.y[n] * t);
+                f += row.w[n] * (t.max(0.0) + if e < 1e-9 { e } else { e.ln_1p() } - row.y[n] * t);
                 let s = if t >= 0.0 {
                     1.0 / (1.0 + e)
                 } else {
