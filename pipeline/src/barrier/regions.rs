@@ -373,18 +373,15 @@ impl Ctx<'_> {
             && cert.point_violations == 0
             && cert.false_unsafe as f64 <= allowed;
         if !good && splittable {
-            if std::env::var_os("DP_DEBUG_SPLITS").is_some() {
-                eprintln!(
-                    "split {}x{} lowered {} fu {}/{} strip {} pts {}",
-                    w.w(),
-                    w.h(),
-                    lowered,
-                    cert.false_unsafe,
-                    cert.free_cells,
-                    cert.strip_violations,
-                    cert.point_violations
-                );
-            }
+            tracing::debug!(
+                "split {}x{} cells: lowered {lowered}, {} of {} free given up, {} strip, {} points",
+                w.w(),
+                w.h(),
+                cert.false_unsafe,
+                cert.free_cells,
+                cert.strip_violations,
+                cert.point_violations
+            );
             return Ok(Outcome::Split(self.halves(w)));
         }
         Ok(Outcome::Leaf(Box::new(Leaf {
