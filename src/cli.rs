@@ -86,8 +86,10 @@ pub struct ReplayArgs {
 
 pub fn init_logging(verbose: u8) {
     let default = match verbose {
-        0 => "warn",
-        1 => "info",
+        // kiddo logs an internal invariant note on some rebuilds ("leaf array should be
+        // contiguous"); it handles the case, and a test checks its answers stay exact.
+        0 => "warn,kiddo=error",
+        1 => "info,kiddo=error",
         _ => "debug",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
