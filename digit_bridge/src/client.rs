@@ -94,7 +94,6 @@ pub struct Client {
     out: mpsc::UnboundedSender<Message>,
     routes: Routes,
     next: AtomicU64,
-    unsolicited: Mutex<mpsc::UnboundedReceiver<Frame>>,
     lost: Arc<std::sync::atomic::AtomicBool>,
     pub request_timeout: Duration,
 }
@@ -172,7 +171,6 @@ impl Client {
         let (mut sink, mut source) = ws.split();
         let (out, mut rx) = mpsc::unbounded_channel::<Message>();
         let routes: Routes = Arc::new(Mutex::new(HashMap::new()));
-        let (uns_tx, uns_rx) = mpsc::unbounded_channel();
         let log = opts.log.clone();
         let wlog = log.clone();
         tokio::spawn(async move {
@@ -219,7 +217,6 @@ impl Client {
                             }
                             None => {
                                 tracing::debug!("unsolicited {} {:?}", f.kind, f.refnum);
-                                let _ = uns_tx.send(f);
                             }
                         }
                     }
@@ -236,7 +233,6 @@ impl Client {
             out,
             routes,
             next: AtomicU64::new(1),
-            unsolicited: Mutex::new(uns_rx),
             lost,
             request_timeout: opts.request_timeout,
         }
@@ -297,11 +293,6 @@ impl Client {
         if let Ok(mut m) = self.routes.lock() {
             m.remove(&refnum);
         }
-    }
-
-    /// Messages nobody asked for.
-    pub fn try_unsolicited(&self) -> Option<Frame> {
-        self.unsolicited.lock().ok()?.try_recv().ok()
     }
 
     /// Closes the connection (after what was queued has been sent).

@@ -460,15 +460,14 @@ where
     };
     let (mut sink, mut source) = ws.split();
     let (tx, mut rx) = mpsc::unbounded_channel::<Message>();
-    let (delay, t_now) = match robot.lock() {
+    let delay = match robot.lock() {
         Ok(mut r) => {
             let t = r.t;
             r.conns.insert(id, (tx.clone(), t));
-            (r.cfg.faults.delay_ms, t)
+            r.cfg.faults.delay_ms
         }
         Err(_) => return,
     };
-    let _ = t_now;
     let writer = tokio::spawn(async move {
         while let Some(m) = rx.recv().await {
             let close = matches!(m, Message::Close(_));

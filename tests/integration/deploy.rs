@@ -60,6 +60,22 @@ fn robot_pose(url: &str) -> (f64, f64) {
     })
 }
 
+/// Runs `deploy` on the default recording with `extra` options.
+fn deploy(dir: &std::path::Path, robot: &str, goal: &str, extra: &[&str]) -> std::process::Output {
+    let rec = root().join("recordings/lab_room.mcap");
+    let mut args = vec![
+        "deploy",
+        "--robot",
+        robot,
+        "--recording",
+        rec.to_str().unwrap(),
+        "--goal",
+        goal,
+    ];
+    args.extend_from_slice(extra);
+    run(dir, &args)
+}
+
 /// p_world = R(0.5) p_map + (1, -2).
 fn world(p: (f64, f64)) -> (f64, f64) {
     let (s, c) = 0.5f64.sin_cos();
@@ -70,24 +86,13 @@ fn world(p: (f64, f64)) -> (f64, f64) {
 fn deploy_walks_the_mock_robot_to_the_goal_through_a_non_identity_frame() {
     let start = world((6.5, 4.0));
     let robot = mock(&format!("{},{},{}", start.0, start.1, 3.0));
-    let rec = root().join("recordings/lab_room.mcap");
     let tmp = tempfile::tempdir().unwrap();
     let log = tmp.path().join("frames.jsonl");
-    let o = run(
+    let o = deploy(
         tmp.path(),
-        &[
-            "deploy",
-            "--robot",
-            &robot.url,
-            "--recording",
-            rec.to_str().unwrap(),
-            "--goal",
-            "3.6,3.0",
-            "--map-to-world",
-            "1,-2,0.5",
-            "--log",
-            log.to_str().unwrap(),
-        ],
+        &robot.url,
+        "3.6,3.0",
+        &["--map-to-world", "1,-2,0.5", "--log", log.to_str().unwrap()],
     );
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("waypoint 1 of"), "{}", text(&o));
@@ -104,21 +109,8 @@ fn deploy_walks_the_mock_robot_to_the_goal_through_a_non_identity_frame() {
 #[test]
 fn dry_run_sends_nothing_and_bad_poses_are_refused() {
     let robot = mock("6.5,4.0,3.0");
-    let rec = root().join("recordings/lab_room.mcap");
     let tmp = tempfile::tempdir().unwrap();
-    let o = run(
-        tmp.path(),
-        &[
-            "deploy",
-            "--robot",
-            &robot.url,
-            "--recording",
-            rec.to_str().unwrap(),
-            "--goal",
-            "3.6,3.0",
-            "--dry-run",
-        ],
-    );
+    let o = deploy(tmp.path(), &robot.url, "3.6,3.0", &["--dry-run"]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(
         text(&o).contains("dry run: nothing sent") && text(&o).contains("1: ("),
@@ -127,50 +119,20 @@ fn dry_run_sends_nothing_and_bad_poses_are_refused() {
     );
     assert_eq!(robot_pose(&robot.url), (6.5, 4.0));
     // A frame that puts the robot outside the map: refused, exit 1, nothing sent.
-    let o = run(
+    let o = deploy(
         tmp.path(),
-        &[
-            "deploy",
-            "--robot",
-            &robot.url,
-            "--recording",
-            rec.to_str().unwrap(),
-            "--goal",
-            "3.6,3.0",
-            "--map-to-world",
-            "20,0,0",
-        ],
+        &robot.url,
+        "3.6,3.0",
+        &["--map-to-world", "20,0,0"],
     );
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("refusing to move"), "{}", text(&o));
     assert_eq!(robot_pose(&robot.url), (6.5, 4.0));
     // A goal in an obstacle (a desk): exit 1.
-    let o = run(
-        tmp.path(),
-        &[
-            "deploy",
-            "--robot",
-            &robot.url,
-            "--recording",
-            rec.to_str().unwrap(),
-            "--goal",
-            "0.1,0.1",
-        ],
-    );
+    let o = deploy(tmp.path(), &robot.url, "0.1,0.1", &[]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     // No robot there: a clear error after the retries.
-    let o = run(
-        tmp.path(),
-        &[
-            "deploy",
-            "--robot",
-            "ws://127.0.0.1:1",
-            "--recording",
-            rec.to_str().unwrap(),
-            "--goal",
-            "3.6,3.0",
-        ],
-    );
+    let o = deploy(tmp.path(), "ws://127.0.0.1:1", "3.6,3.0", &[]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("cannot connect"), "{}", text(&o));
 }

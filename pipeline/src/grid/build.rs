@@ -178,13 +178,11 @@ impl GridBuilder {
         let end = self.index(p.xy);
         let (a, b) = (at(s0), at(s1));
         let res = self.cfg.resolution_m;
-        let mut cells = Vec::new();
-        for_each_cell(a, b, [0.0, 0.0], res, |c, r| cells.push((c, r)));
-        for (c, r) in cells {
+        for_each_cell(a, b, [0.0, 0.0], res, |c, r| {
             if (c, r) != end {
                 self.cell(c, r).passes += 1;
             }
-        }
+        });
     }
 
     /// Frees the cells whose centre lies within the robot's radius of `xy`.

@@ -27,11 +27,6 @@ impl Layout {
         max_align: 1,
         nul_terminated: false,
     };
-    pub const XCDR1_LE: Layout = Layout {
-        big_endian: false,
-        max_align: 8,
-        nul_terminated: true,
-    };
 }
 
 /// A bounds-checked cursor over one serialised message.
