@@ -2,11 +2,12 @@
 
 #![allow(clippy::unwrap_used, missing_docs)]
 
-use criterion::{Criterion, black_box, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group, criterion_main};
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::inflate;
 use pipeline::plan::{ClosedForm, PlanConfig, QpSolver, Row, State, World, hocbf_row, plan};
 use rand::SeedableRng;
+use std::hint::black_box;
 
 fn benches(c: &mut Criterion) {
     let rows: Vec<Row> = (0..10)

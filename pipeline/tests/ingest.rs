@@ -203,7 +203,7 @@ fn xcdr2_and_big_endian_clouds() {
             }
         };
         let pad = |b: &mut Vec<u8>| {
-            while (b.len() - 4) % 4 != 0 {
+            while !(b.len() - 4).is_multiple_of(4) {
                 b.push(0)
             }
         };
