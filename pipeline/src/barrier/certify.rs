@@ -14,10 +14,12 @@ pub enum CellLabel {
 }
 
 /// The outcome of checking a barrier over its window's cells.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Certificate {
     /// The largest upper bound of `h` over an occupied cell (must be < 0).
     pub worst_occupied: f64,
+    /// The occupied cells (indices into the checked cells) not proved negative.
+    pub missed: Vec<usize>,
     /// Free cells whose centre has `h <= 0`.
     pub false_unsafe: usize,
     pub free_cells: usize,
@@ -51,24 +53,24 @@ pub fn certify_window(b: &Barrier, cells: &[CellBox], points: &[[f64; 2]]) -> Ce
     let Some(first) = cells.first() else { return c };
     // Every cell of a window has the same size: one bounder serves them all.
     let cb = b.cell_bounds([first.hi[0] - first.lo[0], first.hi[1] - first.lo[1]]);
-    for cell in cells {
+    for (k, cell) in cells.iter().enumerate() {
+        let mid = [
+            (cell.lo[0] + cell.hi[0]) / 2.0,
+            (cell.lo[1] + cell.hi[1]) / 2.0,
+        ];
         match cell.label {
             CellLabel::Occupied => {
-                c.worst_occupied = c
-                    .worst_occupied
-                    .max(b.upper_over_cell(&cb, cell.lo, cell.hi));
+                let upper = b.upper_over_cell(&cb, cell.lo, cell.hi);
+                c.worst_occupied = c.worst_occupied.max(upper);
+                if upper >= 0.0 {
+                    c.missed.push(k);
+                }
             }
             CellLabel::Free => {
                 c.free_cells += 1;
-                let mid = [
-                    (cell.lo[0] + cell.hi[0]) / 2.0,
-                    (cell.lo[1] + cell.hi[1]) / 2.0,
-                ];
-                if b.h(mid) <= 0.0 {
+                if b.h_with(&cb, mid) <= 0.0 {
                     c.false_unsafe += 1;
-                }
-                if cell.strip && b.h(mid) <= 0.0 {
-                    c.strip_violations += 1;
+                    c.strip_violations += usize::from(cell.strip);
                 }
             }
             CellLabel::Unknown => {}

@@ -38,12 +38,12 @@ pub struct Row {
 pub struct Fit {
     pub beta: Vec<f64>,
     pub iterations: usize,
-    pub loss: f64,
 }
 
-#[cfg(test)]
 fn softplus(t: f64) -> f64 {
-    t.max(0.0) + (-t.abs()).exp().ln_1p()
+    // ln(1 + e) = e to double precision for e < 1e-9 (saves a log per far sample).
+    let e = (-t.abs()).exp();
+    t.max(0.0) + if e < 1e-9 { e } else { e.ln_1p() }
 }
 
 const D: usize = super::poly::MAX_DEGREE + 1;
@@ -74,7 +74,7 @@ impl Problem<'_> {
         t
     }
 
-    #[cfg(test)]
+    /// The loss.
     fn loss(&self, beta: &[f64]) -> f64 {
         let mut f = 0.5 * self.lambda * beta.iter().map(|b| b * b).sum::<f64>();
         for row in self.rows {
@@ -87,23 +87,40 @@ impl Problem<'_> {
         f
     }
 
-    /// The loss, its gradient, and with `hess` its Hessian, in one pass of per-row power sums.
-    fn derivatives(&self, beta: &[f64], hess: bool) -> (f64, DVector<f64>, Option<DMatrix<f64>>) {
+    /// The gradient, and with `hess` the Hessian, in one pass of per-row power sums. The loss
+    /// itself is not needed by the line search (see `step`) and costs a log per sample.
+    fn derivatives(&self, beta: &[f64], hess: bool) -> (DVector<f64>, Option<DMatrix<f64>>) {
+        // The per-sample loop is the hot spot: with the degree known at compile time it unrolls.
+        match self.degree {
+            1 => self.derivatives_of::<1>(beta, hess),
+            2 => self.derivatives_of::<2>(beta, hess),
+            3 => self.derivatives_of::<3>(beta, hess),
+            4 => self.derivatives_of::<4>(beta, hess),
+            5 => self.derivatives_of::<5>(beta, hess),
+            _ => self.derivatives_of::<6>(beta, hess),
+        }
+    }
+
+    fn derivatives_of<const DEG: usize>(
+        &self,
+        beta: &[f64],
+        hess: bool,
+    ) -> (DVector<f64>, Option<DMatrix<f64>>) {
+        debug_assert!(self.degree == DEG && DEG < D);
         let k = self.mono.len();
-        let d = self.degree;
         let mut g = DVector::from_iterator(k, beta.iter().map(|b| self.lambda * b));
         let mut h = hess.then(|| DMatrix::<f64>::identity(k, k) * self.lambda);
-        let mut f = 0.5 * self.lambda * beta.iter().map(|b| b * b).sum::<f64>();
         for row in self.rows {
             let q = self.q(beta, row.v);
             let mut r_sum = [0.0; D];
             let mut c_sum = [0.0; 2 * D];
             for n in 0..row.u.len() {
                 let u = row.u[n];
-                let t = self.t(&q, u);
-                // One exponential for both the loss and the sigmoid.
+                let mut t = 0.0;
+                for i in (0..=DEG).rev() {
+                    t = t * u + q[i];
+                }
                 let e = (-t.abs()).exp();
-                f += row.w[n] * (t.max(0.0) + if e < 1e-9 { e } else { e.ln_1p() } - row.y[n] * t);
                 let s = if t >= 0.0 {
                     1.0 / (1.0 + e)
                 } else {
@@ -112,8 +129,8 @@ impl Problem<'_> {
                 let r = row.w[n] * (s - row.y[n]);
                 let c = row.w[n] * s * (1.0 - s);
                 let mut p = 1.0;
-                for e in 0..=2 * d {
-                    if e <= d {
+                for e in 0..=2 * DEG {
+                    if e <= DEG {
                         r_sum[e] += r * p;
                     }
                     c_sum[e] += c * p;
@@ -137,23 +154,30 @@ impl Problem<'_> {
                 }
             }
         }
-        (f, g, h)
+        (g, h)
     }
 
-    /// Backtracking (Armijo) along `dir`: the accepted point with its loss and derivatives.
+    /// Backtracking (Armijo) along the descent direction `dir`: the accepted step length and
+    /// point with its derivatives.
+    ///
+    /// The loss is convex, so `f(b + a d) <= f(b) + a g(b + a d).d`: a candidate whose
+    /// directional derivative is already at most `c` times the starting one meets Armijo's
+    /// condition without evaluating the loss. Only when that test fails (the step overshot the
+    /// minimum along the line) is the loss itself compared.
     #[allow(clippy::type_complexity)]
     fn step(
         &self,
         beta: &[f64],
-        f0: f64,
         g: &DVector<f64>,
         dir: &DVector<f64>,
         hess: bool,
-    ) -> Option<(Vec<f64>, f64, DVector<f64>, Option<DMatrix<f64>>)> {
+    ) -> Option<(f64, Vec<f64>, DVector<f64>, Option<DMatrix<f64>>)> {
+        const C: f64 = 1e-4;
         let slope = g.dot(dir);
         if !(slope < 0.0) {
             return None;
         }
+        let mut f0 = None;
         let mut step = 1.0;
         for _ in 0..40 {
             let cand: Vec<f64> = beta
@@ -161,9 +185,13 @@ impl Problem<'_> {
                 .zip(dir.iter())
                 .map(|(b, d)| b + step * d)
                 .collect();
-            let (f, g, h) = self.derivatives(&cand, hess);
-            if f <= f0 + 1e-4 * step * slope {
-                return Some((cand, f, g, h));
+            let (g1, h1) = self.derivatives(&cand, hess);
+            if g1.dot(dir) <= C * slope {
+                return Some((step, cand, g1, h1));
+            }
+            let f0 = *f0.get_or_insert_with(|| self.loss(beta));
+            if self.loss(&cand) <= f0 + C * step * slope {
+                return Some((step, cand, g1, h1));
             }
             step *= 0.5;
         }
@@ -171,9 +199,27 @@ impl Problem<'_> {
     }
 }
 
+/// The loss `sum_n w_n (ln(1 + e^t_n) - y_n t_n) + lambda/2 |beta|^2` of `beta`.
+pub fn logistic_loss(rows: &[Row], mono: &[[u32; 2]], lambda: f64, beta: &[f64]) -> f64 {
+    let degree = mono
+        .iter()
+        .map(|m| (m[0] + m[1]) as usize)
+        .max()
+        .unwrap_or(0);
+    Problem {
+        rows,
+        mono,
+        degree: degree.min(D - 1),
+        lambda,
+    }
+    .loss(beta)
+}
+
 /// Fits the coefficients of `mono` (degree at most `MAX_DEGREE`) to the samples.
 /// `start` warm-starts the solver (a refit after reweighting); otherwise it starts from the
-/// constant that fits the label balance.
+/// constant that fits the label balance. The solver stops when a step lowers the loss, to first
+/// order, by at most 1e-10 (Newton) or 1e-17 (BFGS) of the total sample weight, or when the
+/// gradient vanishes to 1e-9 of it.
 pub fn fit_logistic(
     rows: &[Row],
     mono: &[[u32; 2]],
@@ -220,18 +266,18 @@ pub fn fit_logistic(
             b
         }
     };
-    let total_w: f64 = rows.iter().flat_map(|r| &r.w).sum();
-    let tol = 1e-9 * total_w.max(1.0);
+    let total_w: f64 = rows.iter().flat_map(|r| &r.w).sum::<f64>().max(1.0);
+    let tol = 1e-9 * total_w;
     let newton = solver == Solver::Newton;
-    let (mut f, mut g, mut h) = p.derivatives(&beta, newton);
-    let mut hinv = DMatrix::<f64>::identity(k, k) * (1.0 / total_w.max(1.0));
+    let tol_decrease = if newton { 1e-10 } else { 1e-17 } * total_w;
+    let (mut g, mut h) = p.derivatives(&beta, newton);
+    let mut hinv = DMatrix::<f64>::identity(k, k) * (1.0 / total_w);
     let max_iter = if newton { 50 } else { 5000 };
     for it in 1..=max_iter {
         if g.amax() < tol {
             return Ok(Fit {
                 beta,
                 iterations: it - 1,
-                loss: f,
             });
         }
         let dir = if newton {
@@ -242,11 +288,10 @@ pub fn fit_logistic(
         } else {
             -(&hinv * &g)
         };
-        let Some((b, fb, g_new, h_new)) = p.step(&beta, f, &g, &dir, newton) else {
+        let Some((alpha, b, g_new, h_new)) = p.step(&beta, &g, &dir, newton) else {
             return Ok(Fit {
                 beta,
                 iterations: it,
-                loss: f,
             });
         };
         if !newton {
@@ -262,20 +307,18 @@ pub fn fit_logistic(
                 hinv = &left * &hinv * &right + rho * &s * s.transpose();
             }
         }
-        let stop = (f - fb).abs() <= if newton { 1e-10 } else { 1e-15 } * f.abs().max(1.0);
-        (beta, f, g, h) = (b, fb, g_new, h_new);
+        let stop = -alpha * g.dot(&dir) <= tol_decrease;
+        (beta, g, h) = (b, g_new, h_new);
         if stop {
             return Ok(Fit {
                 beta,
                 iterations: it,
-                loss: f,
             });
         }
     }
     Ok(Fit {
         beta,
         iterations: max_iter,
-        loss: f,
     })
 }
 
@@ -310,12 +353,11 @@ mod tests {
         let rows = disc();
         let a = fit_logistic(&rows, &m, 1e-2, Solver::Newton, None).unwrap();
         let b = fit_logistic(&rows, &m, 1e-2, Solver::Bfgs, None).unwrap();
-        assert!(
-            (a.loss - b.loss).abs() < 1e-6 * a.loss,
-            "{} vs {}",
-            a.loss,
-            b.loss
+        let (la, lb) = (
+            logistic_loss(&rows, &m, 1e-2, &a.beta),
+            logistic_loss(&rows, &m, 1e-2, &b.beta),
         );
+        assert!((la - lb).abs() < 1e-6 * la, "{la} vs {lb}");
         let d = a
             .beta
             .iter()
@@ -344,7 +386,7 @@ mod tests {
             lambda: 0.1,
         };
         let beta: Vec<f64> = (0..15).map(|k| (k as f64 * 0.37).sin()).collect();
-        let (_, g, h) = p.derivatives(&beta, true);
+        let (g, h) = p.derivatives(&beta, true);
         let h = h.unwrap();
         let e = 1e-6;
         for a in 0..15 {
@@ -358,9 +400,8 @@ mod tests {
                 "g[{a}]: {fd} vs {}",
                 g[a]
             );
-            let (_, gp, _) = p.derivatives(&bp, false);
-            let (_, gm, _) = p.derivatives(&bm, false);
-            assert!((p.derivatives(&bp, false).0 - p.loss(&bp)).abs() < 1e-9 * p.loss(&bp));
+            let (gp, _) = p.derivatives(&bp, false);
+            let (gm, _) = p.derivatives(&bm, false);
             for b in 0..15 {
                 let fd = (gp[b] - gm[b]) / (2.0 * e);
                 assert!(

@@ -42,7 +42,7 @@ pub mod poly;
 mod regions;
 
 pub use certify::{CellLabel, Certificate, certify_window};
-pub use fit::{Fit, Row, Solver, fit_logistic};
+pub use fit::{Fit, Row, Solver, fit_logistic, logistic_loss};
 pub use regions::{BarrierConfig, BarrierError, BarrierSet, BarrierStats, build_barriers};
 
 /// One fitted barrier, with everything needed to evaluate it.
@@ -112,22 +112,23 @@ impl Barrier {
         )
     }
 
-    /// Bounds of `h` over a box of the bounder's size centred at `mid` (inside the window).
-    pub fn bound_with(&self, cb: &poly::CellBounds, mid: [f64; 2]) -> (f64, f64) {
-        let (u, w) = self.uw(mid);
-        cb.bound(&self.monomials, &self.coefficients, u, w)
-    }
-
     /// An upper bound of `h` over the cell `[lo, hi]` (of the bounder's size, inside the
     /// window): the cheap bound where it already proves `h < 0`, the exact one otherwise.
     pub fn upper_over_cell(&self, cb: &poly::CellBounds, lo: [f64; 2], hi: [f64; 2]) -> f64 {
         let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
-        let cheap = self.bound_with(cb, mid).1;
+        let (u, w) = self.uw(mid);
+        let cheap = cb.bound(u, w).1.1;
         if cheap < 0.0 {
             cheap
         } else {
             self.bound(lo, hi).1
         }
+    }
+
+    /// `h` at a point, by the bounder's faster evaluation.
+    pub fn h_with(&self, cb: &poly::CellBounds, p: [f64; 2]) -> f64 {
+        let (u, w) = self.uw(p);
+        cb.value(u, w)
     }
 
     /// Exact bounds of `h` over the axis-aligned box `[lo, hi]`.

@@ -126,6 +126,61 @@ pub fn bound_box(
     (a[0][0] - spread - eps, a[0][0] + spread + eps)
 }
 
+/// A polynomial as a dense triangle of coefficients `a[i][j]` of `u^i w^j`, for evaluating one
+/// polynomial at many points: nested Horner, no powers and no branches per term.
+#[derive(Debug, Clone, Copy)]
+pub struct Dense {
+    a: [[f64; P]; P],
+    degree: usize,
+}
+
+impl Dense {
+    pub fn new(mono: &[[u32; 2]], coef: &[f64]) -> Self {
+        let mut a = [[0.0; P]; P];
+        let mut degree = 0;
+        for (m, &c) in mono.iter().zip(coef) {
+            let (i, j) = (m[0] as usize, m[1] as usize);
+            a[i][j] += c;
+            degree = degree.max(i + j);
+        }
+        Dense { a, degree }
+    }
+
+    /// The value.
+    #[inline]
+    pub fn value(&self, u: f64, w: f64) -> f64 {
+        let d = self.degree;
+        let mut h = 0.0;
+        for i in (0..=d).rev() {
+            let mut q = 0.0;
+            for j in (0..=d - i).rev() {
+                q = q * w + self.a[i][j];
+            }
+            h = h * u + q;
+        }
+        h
+    }
+
+    /// The value and the gradient with respect to (u, w).
+    #[inline]
+    pub fn value_grad(&self, u: f64, w: f64) -> (f64, [f64; 2]) {
+        let d = self.degree;
+        // q_i(w) = sum_j a_ij w^j and its derivative, then Horner in u over the q_i.
+        let (mut h, mut hu, mut hw) = (0.0, 0.0, 0.0);
+        for i in (0..=d).rev() {
+            let (mut q, mut dq) = (0.0, 0.0);
+            for j in (0..=d - i).rev() {
+                dq = dq * w + q;
+                q = q * w + self.a[i][j];
+            }
+            hu = hu * u + h;
+            h = h * u + q;
+            hw = hw * u + dq;
+        }
+        (h, [hu, hw])
+    }
+}
+
 /// A cheaper bound for many small boxes of one polynomial: first-order terms exactly at each
 /// box centre, every higher-order term bounded once for the whole window.
 ///
@@ -134,6 +189,7 @@ pub fn bound_box(
 /// two and more add at most `M2 = sum_{p+q>=2} du^p dw^q sum_k |c_k| C(i_k, p) C(j_k, q)`.
 #[derive(Debug, Clone, Copy)]
 pub struct CellBounds {
+    dense: Dense,
     du: f64,
     dw: f64,
     m2: f64,
@@ -155,19 +211,26 @@ impl CellBounds {
             }
         }
         CellBounds {
+            dense: Dense::new(mono, coef),
             du,
             dw,
             m2: m2 * (1.0 + 1e-12),
         }
     }
 
-    /// (lower, upper) over the box of half-widths (du, dw) centred at (uc, wc), `|uc|, |wc| <= 1`.
-    pub fn bound(&self, mono: &[[u32; 2]], coef: &[f64], uc: f64, wc: f64) -> (f64, f64) {
+    /// The value at (u, w).
+    pub fn value(&self, u: f64, w: f64) -> f64 {
+        self.dense.value(u, w)
+    }
+
+    /// The value at the box centre (uc, wc), `|uc|, |wc| <= 1`, and (lower, upper) bounds over
+    /// the box of half-widths (du, dw) around it.
+    pub fn bound(&self, uc: f64, wc: f64) -> (f64, (f64, f64)) {
         debug_assert!(uc.abs() <= 1.0 + 1e-9 && wc.abs() <= 1.0 + 1e-9);
-        let (h, g, _) = eval_d2(mono, coef, uc, wc);
+        let (h, g) = self.dense.value_grad(uc, wc);
         let spread = g[0].abs() * self.du + g[1].abs() * self.dw + self.m2;
         let eps = 1e-12 * (h.abs() + spread + 1.0);
-        (h - spread - eps, h + spread + eps)
+        (h, (h - spread - eps, h + spread + eps))
     }
 }
 
@@ -192,6 +255,10 @@ mod tests {
             let m = monomials(4);
             let (h, g, [huu, huw, hww]) = eval_d2(&m, &coef, u, w);
             prop_assert!((h - eval(&m, &coef, u, w)).abs() < 1e-12);
+            let dense = Dense::new(&m, &coef);
+            let (hd, gd) = dense.value_grad(u, w);
+            prop_assert!((dense.value(u, w) - h).abs() < 1e-12);
+            prop_assert!((hd - h).abs() < 1e-12 && (gd[0] - g[0]).abs() < 1e-11 && (gd[1] - g[1]).abs() < 1e-11);
             let e = 1e-5;
             let f = |a: f64, b: f64| eval(&m, &coef, a, b);
             let gu = (f(u + e, w) - f(u - e, w)) / (2.0 * e);
@@ -219,7 +286,8 @@ mod tests {
             prop_assert!((c - (lo + hi) / 2.0).abs() < 1e-9);
             // The cheaper window-wide bound contains the exact one.
             let cb = CellBounds::new(&m, &coef, du, dw);
-            let (lo2, hi2) = cb.bound(&m, &coef, uc, wc);
+            let (mid, (lo2, hi2)) = cb.bound(uc, wc);
+            prop_assert!((mid - c).abs() < 1e-12 * (1.0 + c.abs()) * 100.0);
             prop_assert!(lo2 <= lo + 1e-9 && hi2 >= hi - 1e-9, "[{lo2}, {hi2}] vs [{lo}, {hi}]");
         }
     }

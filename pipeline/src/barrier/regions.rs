@@ -260,16 +260,16 @@ impl Ctx<'_> {
         ];
         let mono = poly::monomials(self.cfg.degree);
         let mut cells = Vec::with_capacity(w.w() * w.h());
-        // One row of samples per grid row; `which[n]` is the cell of sample n (in `cells`).
+        // One row of samples per grid row; `sample_of[k]` is where cell k's sample is: its row
+        // and its place in the row (unknown cells have none).
         let mut rows: Vec<Row> = Vec::with_capacity(w.h() + self.points.len());
-        let mut which: Vec<Vec<usize>> = Vec::with_capacity(w.h());
+        let mut sample_of: Vec<(usize, usize)> = Vec::with_capacity(w.w() * w.h());
         let (mut n_occ, mut n_free) = (0usize, 0usize);
         for r in w.r0..w.r1 {
             let mut row = Row {
                 v: (g.cell_center(0, r)[1] - center[1]) / scale[1],
                 ..Default::default()
             };
-            let mut idx = Vec::new();
             for c in w.c0..w.c1 {
                 let label = self.label(c, r);
                 let (lo, hi) = g.cell_box(c, r);
@@ -284,6 +284,7 @@ impl Ctx<'_> {
                     label,
                     strip,
                 });
+                sample_of.push((rows.len(), row.u.len()));
                 let y = match label {
                     CellLabel::Occupied => 0.0,
                     CellLabel::Free => 1.0,
@@ -296,10 +297,8 @@ impl Ctx<'_> {
                 }
                 row.u.push((g.cell_center(c, 0)[0] - center[0]) / scale[0]);
                 row.y.push(y);
-                idx.push(cells.len() - 1);
             }
             rows.push(row);
-            which.push(idx);
         }
         // Class weights balance the labels (occupied cells weigh `occupied_weight` times more);
         // the start and goal weigh like a hundred free cells.
@@ -340,7 +339,9 @@ impl Ctx<'_> {
         let mut cert = Certificate::default();
         // Fit; where occupied cells come out safe, weigh them more and fit again, a few times,
         // before the offset is lowered: that costs less free space than the lowering alone.
+        let mut rounds_used = 0;
         for round in 0..=self.cfg.refits {
+            rounds_used = round + 1;
             let warm = (round > 0).then_some(barrier.coefficients.as_slice());
             let fit = fit_logistic(&rows, &barrier.monomials, lambda, self.cfg.solver, warm)?;
             iterations += fit.iterations;
@@ -349,16 +350,14 @@ impl Ctx<'_> {
             if cert.occupied_ok() || round == self.cfg.refits {
                 break;
             }
-            let cb = barrier.cell_bounds([g.resolution_m, g.resolution_m]);
-            for (row, idx) in rows.iter_mut().zip(&which) {
-                for (n, &ci) in idx.iter().enumerate() {
-                    let cell = &cells[ci];
-                    if cell.label == CellLabel::Occupied
-                        && barrier.upper_over_cell(&cb, cell.lo, cell.hi) >= 0.0
-                    {
-                        row.w[n] *= self.cfg.refit_factor;
-                    }
-                }
+            // Refits weigh the occupied cells more and lowering the offset pushes h down: both
+            // only add to what already fails here, so a window that can be split is split now.
+            if splittable && !passes_free_side(&cert, self.cfg.max_false_unsafe) {
+                break;
+            }
+            for &ci in &cert.missed {
+                let (r, n) = sample_of[ci];
+                rows[r].w[n] *= self.cfg.refit_factor;
             }
         }
         let lowered = !cert.occupied_ok();
@@ -366,12 +365,15 @@ impl Ctx<'_> {
             barrier.coefficients[0] -= cert.worst_occupied + self.cfg.offset_margin;
             cert = certify_window(&barrier, &cells, &pts);
         }
-        // A couple of cells of slack: in a window with few free cells one cell is many percent.
-        let allowed = (self.cfg.max_false_unsafe * cert.free_cells as f64).max(2.0);
-        let good = cert.occupied_ok()
-            && cert.strip_violations == 0
-            && cert.point_violations == 0
-            && cert.false_unsafe as f64 <= allowed;
+        let good = cert.occupied_ok() && passes_free_side(&cert, self.cfg.max_false_unsafe);
+        tracing::trace!(
+            "window {}x{} cells: {rounds_used} fits, {iterations} iterations, lowered {lowered}, {} of {} free given up, {} strip, certified {good}",
+            w.w(),
+            w.h(),
+            cert.false_unsafe,
+            cert.free_cells,
+            cert.strip_violations
+        );
         if !good && splittable {
             tracing::debug!(
                 "split {}x{} cells: lowered {lowered}, {} of {} free given up, {} strip, {} points",
@@ -392,6 +394,14 @@ impl Ctx<'_> {
             forced: !good,
         })))
     }
+}
+
+/// The free side of a certificate: no strip cell, start or goal given up, and at most
+/// `max_false_unsafe` of the free cells (a couple of cells of slack: in a window with few free
+/// cells one cell is many percent).
+fn passes_free_side(cert: &Certificate, max_false_unsafe: f64) -> bool {
+    let allowed = (max_false_unsafe * cert.free_cells as f64).max(2.0);
+    cert.strip_violations == 0 && cert.point_violations == 0 && cert.false_unsafe as f64 <= allowed
 }
 
 /// 8-connected components of the occupied labels: their bounding boxes (ends exclusive).
