@@ -1,6 +1,6 @@
 //! Stage two on the bundled recordings, with its statistics: barriers, fits, splits, lowered
 //! offsets, solver iterations, false-safe and false-unsafe cells, and the median time of
-//! `REPS` runs (default 1). `RUST_LOG=pipeline::barrier=trace` adds one line per window.
+//! `REPS` runs (default 1) on `THREADS` threads (default 2). `RUST_LOG=pipeline::barrier=trace` adds one line per window.
 //!
 //! `REPS=20 cargo run --release -p pipeline --example barrier_stats`
 
@@ -17,6 +17,13 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(1);
+    let bcfg = BarrierConfig {
+        threads: std::env::var("THREADS")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(2),
+        ..BarrierConfig::default()
+    };
     for (name, start, goal) in [
         ("paper_single", [0.9, 0.8], [7.45, 6.8]),
         ("paper_three", [0.9, 0.8], [7.45, 6.8]),
@@ -35,9 +42,7 @@ fn main() {
         let mut st = None;
         for _ in 0..reps {
             let t = std::time::Instant::now();
-            let (_, s) =
-                build_barriers(&grid, &inflated, &[start, goal], &BarrierConfig::default())
-                    .unwrap();
+            let (_, s) = build_barriers(&grid, &inflated, &[start, goal], &bcfg).unwrap();
             times.push(t.elapsed().as_secs_f64() * 1e3);
             st = Some(s);
         }

@@ -27,11 +27,33 @@ pub struct Certificate {
     pub strip_violations: usize,
     /// Start or goal points in the window with `h <= 0`.
     pub point_violations: usize,
+    /// `h` at the centre of every free cell, and whether the cell is in the border strip.
+    pub free_h: Vec<(f64, bool)>,
+    /// `h` at the start and goal points in the window.
+    pub point_h: Vec<f64>,
 }
 
 impl Certificate {
     pub fn occupied_ok(&self) -> bool {
         self.worst_occupied < 0.0
+    }
+
+    /// What the certificate would say with the offset lowered by `shift`, from the values it
+    /// holds, without evaluating the barrier again (a forecast: the lowered barrier itself must
+    /// still be certified).
+    pub fn lowered_by(&self, shift: f64) -> Certificate {
+        let free_h: Vec<(f64, bool)> = self.free_h.iter().map(|&(h, s)| (h - shift, s)).collect();
+        let point_h: Vec<f64> = self.point_h.iter().map(|h| h - shift).collect();
+        Certificate {
+            worst_occupied: self.worst_occupied - shift,
+            missed: Vec::new(),
+            false_unsafe: free_h.iter().filter(|f| f.0 <= 0.0).count(),
+            free_cells: self.free_cells,
+            strip_violations: free_h.iter().filter(|f| f.0 <= 0.0 && f.1).count(),
+            point_violations: point_h.iter().filter(|&&h| h <= 0.0).count(),
+            free_h,
+            point_h,
+        }
     }
 }
 
@@ -68,17 +90,21 @@ pub fn certify_window(b: &Barrier, cells: &[CellBox], points: &[[f64; 2]]) -> Ce
             }
             CellLabel::Free => {
                 c.free_cells += 1;
-                if b.h_with(&cb, mid) <= 0.0 {
+                let h = b.h_with(&cb, mid);
+                if h <= 0.0 {
                     c.false_unsafe += 1;
                     c.strip_violations += usize::from(cell.strip);
                 }
+                c.free_h.push((h, cell.strip));
             }
             CellLabel::Unknown => {}
         }
     }
-    c.point_violations = points
+    c.point_h = points
         .iter()
-        .filter(|&&p| b.window.contains(p) && b.h(p) <= 0.0)
-        .count();
+        .filter(|&&p| b.window.contains(p))
+        .map(|&p| b.h(p))
+        .collect();
+    c.point_violations = c.point_h.iter().filter(|&&h| h <= 0.0).count();
     c
 }

@@ -38,6 +38,20 @@ pub struct Row {
 pub struct Fit {
     pub beta: Vec<f64>,
     pub iterations: usize,
+    /// The gradient and (Newton) Hessian at `beta`, for continuing after [`reweight`].
+    grad: DVector<f64>,
+    hess: Option<DMatrix<f64>>,
+}
+
+/// Where a fit starts.
+#[derive(Debug, Clone)]
+pub enum Start<'a> {
+    /// The constant that fits the label balance.
+    Balance,
+    /// Given coefficients (for example a fit over a larger window, re-expanded).
+    Coefficients(&'a [f64]),
+    /// Where an earlier fit on the same samples ended, after [`reweight`] if the weights changed.
+    Continue(Fit),
 }
 
 fn softplus(t: f64) -> f64 {
@@ -107,15 +121,15 @@ impl Problem<'_> {
         hess: bool,
     ) -> (DVector<f64>, Option<DMatrix<f64>>) {
         debug_assert!(self.degree == DEG && DEG < D);
-        let k = self.mono.len();
-        let mut g = DVector::from_iterator(k, beta.iter().map(|b| self.lambda * b));
-        let mut h = hess.then(|| DMatrix::<f64>::identity(k, k) * self.lambda);
+        // Moments `sum_n r_n u^a v^b` (a + b <= DEG) and `sum_n c_n u^a v^b` (a + b <= 2 DEG):
+        // every gradient and Hessian entry is one of them.
+        let mut r_mom = [[0.0; 2 * D]; 2 * D];
+        let mut c_mom = [[0.0; 2 * D]; 2 * D];
         for row in self.rows {
             let q = self.q(beta, row.v);
             let mut r_sum = [0.0; D];
             let mut c_sum = [0.0; 2 * D];
-            for n in 0..row.u.len() {
-                let u = row.u[n];
+            for ((&u, &y), &w) in row.u.iter().zip(&row.y).zip(&row.w) {
                 let mut t = 0.0;
                 for i in (0..=DEG).rev() {
                     t = t * u + q[i];
@@ -126,8 +140,8 @@ impl Problem<'_> {
                 } else {
                     e / (1.0 + e)
                 };
-                let r = row.w[n] * (s - row.y[n]);
-                let c = row.w[n] * s * (1.0 - s);
+                let r = w * (s - y);
+                let c = w * s * (1.0 - s);
                 let mut p = 1.0;
                 for e in 0..=2 * DEG {
                     if e <= DEG {
@@ -137,23 +151,32 @@ impl Problem<'_> {
                     p *= u;
                 }
             }
-            let pv = super::poly::powers::<{ 2 * D }>(row.v);
-            for (a, ma) in self.mono.iter().enumerate() {
-                g[a] += pv[ma[1] as usize] * r_sum[ma[0] as usize];
-                if let Some(h) = h.as_mut() {
-                    for (b, mb) in self.mono.iter().enumerate().skip(a) {
-                        h[(a, b)] += pv[(ma[1] + mb[1]) as usize] * c_sum[(ma[0] + mb[0]) as usize];
+            let mut pv = 1.0;
+            for b in 0..=2 * DEG {
+                for a in 0..=2 * DEG - b {
+                    c_mom[a][b] += pv * c_sum[a];
+                    if a + b <= DEG {
+                        r_mom[a][b] += pv * r_sum[a];
                     }
                 }
+                pv *= row.v;
             }
         }
-        if let Some(h) = h.as_mut() {
-            for a in 0..k {
-                for b in 0..a {
-                    h[(a, b)] = h[(b, a)];
-                }
-            }
-        }
+        let k = self.mono.len();
+        let g = DVector::from_iterator(
+            k,
+            self.mono
+                .iter()
+                .zip(beta)
+                .map(|(m, b)| self.lambda * b + r_mom[m[0] as usize][m[1] as usize]),
+        );
+        let h = hess.then(|| {
+            DMatrix::from_fn(k, k, |a, b| {
+                let (ma, mb) = (self.mono[a], self.mono[b]);
+                c_mom[(ma[0] + mb[0]) as usize][(ma[1] + mb[1]) as usize]
+                    + if a == b { self.lambda } else { 0.0 }
+            })
+        });
         (g, h)
     }
 
@@ -199,6 +222,40 @@ impl Problem<'_> {
     }
 }
 
+/// Multiplies the weights of `samples` (row, place in the row) by `factor` and updates the
+/// gradient and Hessian that `fit` ended with to match, so that a fit started from it with
+/// [`Start::Continue`] needs no pass over all samples first.
+pub fn reweight(
+    fit: &mut Fit,
+    rows: &mut [Row],
+    mono: &[[u32; 2]],
+    samples: &[(usize, usize)],
+    factor: f64,
+) {
+    for &(r, n) in samples {
+        let Some(row) = rows.get_mut(r) else { continue };
+        let (Some(&u), Some(&y), Some(w)) = (row.u.get(n), row.y.get(n), row.w.get_mut(n)) else {
+            continue;
+        };
+        let dw = *w * (factor - 1.0);
+        *w *= factor;
+        let phi: Vec<f64> = mono
+            .iter()
+            .map(|m| u.powi(m[0] as i32) * row.v.powi(m[1] as i32))
+            .collect();
+        let t: f64 = phi.iter().zip(&fit.beta).map(|(p, b)| p * b).sum();
+        let s = 1.0 / (1.0 + (-t).exp());
+        for (a, pa) in phi.iter().enumerate() {
+            fit.grad[a] += dw * (s - y) * pa;
+            if let Some(h) = fit.hess.as_mut() {
+                for (b, pb) in phi.iter().enumerate() {
+                    h[(a, b)] += dw * s * (1.0 - s) * pa * pb;
+                }
+            }
+        }
+    }
+}
+
 /// The loss `sum_n w_n (ln(1 + e^t_n) - y_n t_n) + lambda/2 |beta|^2` of `beta`.
 pub fn logistic_loss(rows: &[Row], mono: &[[u32; 2]], lambda: f64, beta: &[f64]) -> f64 {
     let degree = mono
@@ -215,17 +272,43 @@ pub fn logistic_loss(rows: &[Row], mono: &[[u32; 2]], lambda: f64, beta: &[f64])
     .loss(beta)
 }
 
-/// Fits the coefficients of `mono` (degree at most `MAX_DEGREE`) to the samples.
-/// `start` warm-starts the solver (a refit after reweighting); otherwise it starts from the
-/// constant that fits the label balance. The solver stops when a step lowers the loss, to first
-/// order, by at most 1e-10 (Newton) or 1e-17 (BFGS) of the total sample weight, or when the
-/// gradient vanishes to 1e-9 of it.
+/// How a fit runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitOptions {
+    pub solver: Solver,
+    /// Stop when a step lowers the loss, to first order, by at most this share of the total
+    /// sample weight (or when the gradient vanishes to 1e-9 of it).
+    pub tolerance: f64,
+    pub max_iterations: usize,
+}
+
+impl FitOptions {
+    /// The defaults of a solver. Newton converges quadratically, so a loose tolerance costs
+    /// little accuracy: a barrier is certified after the fit, not trusted for being optimal.
+    /// BFGS takes many small steps, and only a tight tolerance brings it near the optimum.
+    pub fn new(solver: Solver) -> Self {
+        match solver {
+            Solver::Newton => FitOptions {
+                solver,
+                tolerance: 1e-5,
+                max_iterations: 50,
+            },
+            Solver::Bfgs => FitOptions {
+                solver,
+                tolerance: 1e-17,
+                max_iterations: 5000,
+            },
+        }
+    }
+}
+
+/// Fits the coefficients of `mono` (degree at most `MAX_DEGREE`) to the samples, from `start`.
 pub fn fit_logistic(
     rows: &[Row],
     mono: &[[u32; 2]],
     lambda: f64,
-    solver: Solver,
-    start: Option<&[f64]>,
+    start: Start<'_>,
+    opts: &FitOptions,
 ) -> Result<Fit, String> {
     let n: usize = rows.iter().map(|r| r.u.len()).sum();
     let degree = mono
@@ -252,8 +335,15 @@ pub fn fit_logistic(
         lambda,
     };
     let k = mono.len();
-    let mut beta = match start {
-        Some(b) if b.len() == k => b.to_vec(),
+    let newton = opts.solver == Solver::Newton;
+    let (mut beta, mut g, mut h) = match start {
+        Start::Continue(f) if f.beta.len() == k && f.hess.is_some() == newton => {
+            (f.beta, f.grad, f.hess)
+        }
+        Start::Coefficients(b) if b.len() == k && b.iter().all(|x| x.is_finite()) => {
+            let (g, h) = p.derivatives(b, newton);
+            (b.to_vec(), g, h)
+        }
         _ => {
             // The constant that fits the label balance.
             let (sw, swy) = rows
@@ -263,21 +353,22 @@ pub fn fit_logistic(
             let pbar = (swy / sw).clamp(1e-6, 1.0 - 1e-6);
             let mut b = vec![0.0; k];
             b[0] = (pbar / (1.0 - pbar)).ln();
-            b
+            let (g, h) = p.derivatives(&b, newton);
+            (b, g, h)
         }
     };
     let total_w: f64 = rows.iter().flat_map(|r| &r.w).sum::<f64>().max(1.0);
     let tol = 1e-9 * total_w;
-    let newton = solver == Solver::Newton;
-    let tol_decrease = if newton { 1e-10 } else { 1e-17 } * total_w;
-    let (mut g, mut h) = p.derivatives(&beta, newton);
+    let tol_decrease = opts.tolerance * total_w;
     let mut hinv = DMatrix::<f64>::identity(k, k) * (1.0 / total_w);
-    let max_iter = if newton { 50 } else { 5000 };
+    let max_iter = opts.max_iterations;
     for it in 1..=max_iter {
         if g.amax() < tol {
             return Ok(Fit {
                 beta,
                 iterations: it - 1,
+                grad: g,
+                hess: h,
             });
         }
         let dir = if newton {
@@ -292,6 +383,8 @@ pub fn fit_logistic(
             return Ok(Fit {
                 beta,
                 iterations: it,
+                grad: g,
+                hess: h,
             });
         };
         if !newton {
@@ -313,12 +406,16 @@ pub fn fit_logistic(
             return Ok(Fit {
                 beta,
                 iterations: it,
+                grad: g,
+                hess: h,
             });
         }
     }
     Ok(Fit {
         beta,
         iterations: max_iter,
+        grad: g,
+        hess: h,
     })
 }
 
@@ -351,8 +448,14 @@ mod tests {
     fn newton_and_bfgs_reach_the_same_optimum() {
         let m = poly::monomials(4);
         let rows = disc();
-        let a = fit_logistic(&rows, &m, 1e-2, Solver::Newton, None).unwrap();
-        let b = fit_logistic(&rows, &m, 1e-2, Solver::Bfgs, None).unwrap();
+        // Both run to a tight tolerance here.
+        let newton = FitOptions {
+            tolerance: 1e-12,
+            ..FitOptions::new(Solver::Newton)
+        };
+        let a = fit_logistic(&rows, &m, 1e-2, Start::Balance, &newton).unwrap();
+        let bfgs = FitOptions::new(Solver::Bfgs);
+        let b = fit_logistic(&rows, &m, 1e-2, Start::Balance, &bfgs).unwrap();
         let (la, lb) = (
             logistic_loss(&rows, &m, 1e-2, &a.beta),
             logistic_loss(&rows, &m, 1e-2, &b.beta),
@@ -412,6 +515,40 @@ mod tests {
         }
     }
 
+    /// `reweight` leaves the fit's gradient and Hessian equal to a fresh pass over the samples.
+    #[test]
+    fn reweight_updates_the_derivatives_exactly() {
+        let m = poly::monomials(4);
+        let mut rows = disc();
+        let opts = FitOptions::new(Solver::Newton);
+        let mut fit = fit_logistic(&rows, &m, 1e-2, Start::Balance, &opts).unwrap();
+        let samples = [(3, 7), (20, 20), (20, 21), (40, 0)];
+        reweight(&mut fit, &mut rows, &m, &samples, 4.0);
+        assert_eq!(rows[20].w[20], 4.0);
+        let p = Problem {
+            rows: &rows,
+            mono: &m,
+            degree: 4,
+            lambda: 1e-2,
+        };
+        let (g, h) = p.derivatives(&fit.beta, true);
+        let scale = g.amax().max(1.0);
+        assert!((&g - &fit.grad).amax() < 1e-9 * scale, "gradient");
+        let h = h.unwrap();
+        assert!(
+            (&h - fit.hess.as_ref().unwrap()).amax() < 1e-9 * h.amax(),
+            "Hessian"
+        );
+        // Continuing from it converges like a fresh start on the new weights.
+        let a = fit_logistic(&rows, &m, 1e-2, Start::Continue(fit), &opts).unwrap();
+        let b = fit_logistic(&rows, &m, 1e-2, Start::Balance, &opts).unwrap();
+        let (la, lb) = (
+            logistic_loss(&rows, &m, 1e-2, &a.beta),
+            logistic_loss(&rows, &m, 1e-2, &b.beta),
+        );
+        assert!((la - lb).abs() < 1e-5 * la, "{la} vs {lb}");
+    }
+
     #[test]
     fn one_class_and_empty_inputs() {
         let m = poly::monomials(4);
@@ -419,8 +556,9 @@ mod tests {
         for r in &mut rows {
             r.y.fill(1.0);
         }
-        let f = fit_logistic(&rows, &m, 1e-2, Solver::Newton, None).unwrap();
+        let opts = FitOptions::new(Solver::Newton);
+        let f = fit_logistic(&rows, &m, 1e-2, Start::Balance, &opts).unwrap();
         assert!(f.beta.iter().all(|b| b.is_finite()) && f.beta[0] > 0.0);
-        assert!(fit_logistic(&[], &m, 1e-2, Solver::Newton, None).is_err());
+        assert!(fit_logistic(&[], &m, 1e-2, Start::Balance, &opts).is_err());
     }
 }

@@ -31,7 +31,19 @@
 //!   cells belong to a neighbouring window; unknown cells are exempt.
 //! * The start and the goal, where they lie in traversable cells, are strictly safe.
 //!
-//! A window whose lowered offset gives up more than `max_false_unsafe` of its free cells, or
+//! # The fit loop of one window
+//! The first fit runs to convergence (warm-started, for a half, from its parent window's first
+//! fit re-expanded in the half's coordinates). While occupied cells come out safe, up to
+//! `refits` refits weigh those cells `refit_factor` times more and take `refit_iterations`
+//! Newton steps from where the last fit ended (the weights change, so the gradient and
+//! Hessian are updated for those cells only). Every round yields a candidate: the fit itself if
+//! it is certified, otherwise the fit with its offset lowered. The window keeps the candidate
+//! that gives up the least, and stops early when lowering costs no free cell the fit has not
+//! already given up, or when the fit already fails the free side (refits only add to that) and
+//! the window can still be split. A window with no free cell and no start or goal gets the
+//! constant `h = -1` without a fit.
+//!
+//! A window whose best candidate gives up more than `max_false_unsafe` of its free cells, or
 //! breaks the strip or the start and goal, is split; one at the minimum size keeps its lowered
 //! offset, counts what it gives up as `false_unsafe_cells`, and warns. A window is never
 //! dropped.
@@ -42,7 +54,7 @@ pub mod poly;
 mod regions;
 
 pub use certify::{CellLabel, Certificate, certify_window};
-pub use fit::{Fit, Row, Solver, fit_logistic, logistic_loss};
+pub use fit::{Fit, FitOptions, Row, Solver, Start, fit_logistic, logistic_loss, reweight};
 pub use regions::{BarrierConfig, BarrierError, BarrierSet, BarrierStats, build_barriers};
 
 /// One fitted barrier, with everything needed to evaluate it.

@@ -126,6 +126,27 @@ pub fn bound_box(
     (a[0][0] - spread - eps, a[0][0] + spread + eps)
 }
 
+/// The coefficients, on the same monomials, of `q(u, w) = p(a_u + b_u u, a_w + b_w w)`: the
+/// polynomial `p` seen from another window (`a` is the new window's centre and `b` its half-size,
+/// both in `p`'s normalised coordinates).
+pub fn reexpand(mono: &[[u32; 2]], coef: &[f64], a: [f64; 2], b: [f64; 2]) -> Vec<f64> {
+    let (au, aw) = (powers::<P>(a[0]), powers::<P>(a[1]));
+    let (bu, bw) = (powers::<P>(b[0]), powers::<P>(b[1]));
+    let mut t = [[0.0f64; P]; P];
+    for (m, &c) in mono.iter().zip(coef) {
+        let (i, j) = (m[0] as usize, m[1] as usize);
+        for p in 0..=i {
+            let cu = c * binom(i, p) * au[i - p] * bu[p];
+            for q in 0..=j {
+                t[p][q] += cu * binom(j, q) * aw[j - q] * bw[q];
+            }
+        }
+    }
+    mono.iter()
+        .map(|m| t[m[0] as usize][m[1] as usize])
+        .collect()
+}
+
 /// A polynomial as a dense triangle of coefficients `a[i][j]` of `u^i w^j`, for evaluating one
 /// polynomial at many points: nested Horner, no powers and no branches per term.
 #[derive(Debug, Clone, Copy)]
@@ -268,6 +289,15 @@ mod tests {
             prop_assert!(((d(u + e, w)[0] - d(u - e, w)[0]) / (2.0 * e) - huu).abs() < 1e-5);
             prop_assert!(((d(u, w + e)[0] - d(u, w - e)[0]) / (2.0 * e) - huw).abs() < 1e-5);
             prop_assert!(((d(u, w + e)[1] - d(u, w - e)[1]) / (2.0 * e) - hww).abs() < 1e-5);
+        }
+
+        /// Re-expanding for another window gives the same values at the same points.
+        #[test]
+        fn reexpansion_keeps_the_values(coef in proptest::collection::vec(-3.0f64..3.0, 15), a in proptest::array::uniform2(-1.0f64..1.0), b in proptest::array::uniform2(0.1f64..1.0), u in -1.0f64..1.0, w in -1.0f64..1.0) {
+            let m = monomials(4);
+            let q = reexpand(&m, &coef, a, b);
+            let direct = eval(&m, &coef, a[0] + b[0] * u, a[1] + b[1] * w);
+            prop_assert!((eval(&m, &q, u, w) - direct).abs() < 1e-10 * (1.0 + direct.abs()));
         }
 
         /// The box bound contains every value sampled in the box, and is tight for small boxes.

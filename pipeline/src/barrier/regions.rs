@@ -1,9 +1,10 @@
 //! Windows, the split-until-certified loop, the whole-map check and the spatial index.
 
 use super::certify::{CellBox, CellLabel, Certificate, certify_window};
-use super::fit::{Row, Solver, fit_logistic};
+use super::fit::{FitOptions, Row, Solver, Start, fit_logistic, reweight};
 use super::{Barrier, Window, poly};
 use crate::grid::{Cell, Inflated, OccupancyGrid};
+use std::sync::Arc;
 
 #[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
@@ -33,6 +34,8 @@ pub struct BarrierConfig {
     pub refits: usize,
     /// How much heavier each refit weighs the occupied cells that came out safe.
     pub refit_factor: f64,
+    /// Solver iterations per refit (the first fit runs to convergence).
+    pub refit_iterations: usize,
     /// Worker threads for fitting windows (results do not depend on it).
     pub threads: usize,
 }
@@ -53,6 +56,7 @@ impl Default for BarrierConfig {
             offset_margin: 1e-3,
             refits: 8,
             refit_factor: 4.0,
+            refit_iterations: 2,
             threads: 2,
         }
     }
@@ -199,7 +203,8 @@ struct Leaf {
 
 enum Outcome {
     Leaf(Box<Leaf>),
-    Split(Vec<Rect>),
+    /// The halves, with the first fit of the window they came from (to warm-start theirs).
+    Split(Vec<Rect>, Option<Arc<Barrier>>),
 }
 
 impl Ctx<'_> {
@@ -243,10 +248,12 @@ impl Ctx<'_> {
         Window { min: lo, max: hi }
     }
 
-    fn process(&self, w: Rect) -> Result<Outcome, String> {
+    /// Fits and certifies window `w`, or splits it. `parent` is a fit over a window holding
+    /// `w`: re-expanded for `w`, it starts the first fit near its optimum.
+    fn process(&self, w: Rect, parent: Option<Arc<Barrier>>) -> Result<Outcome, String> {
         let splittable = w.w().max(w.h()) >= 2 * self.min_cells;
         if w.w().max(w.h()) > self.max_cells && splittable {
-            return Ok(Outcome::Split(self.halves(w)));
+            return Ok(Outcome::Split(self.halves(w), parent));
         }
         let g = self.grid;
         let window = self.window_of(w);
@@ -336,33 +343,102 @@ impl Ctx<'_> {
             monomials: mono,
             coefficients: Vec::new(),
         };
-        let mut cert = Certificate::default();
-        // Fit; where occupied cells come out safe, weigh them more and fit again, a few times,
-        // before the offset is lowered: that costs less free space than the lowering alone.
+        if n_free == 0 && pts.is_empty() {
+            // Nothing to keep safe: the constant -1 is the exact answer, no fit needed.
+            barrier.coefficients = vec![0.0; barrier.monomials.len()];
+            barrier.coefficients[0] = -1.0;
+            let cert = certify_window(&barrier, &cells, &pts);
+            return Ok(Outcome::Leaf(Box::new(Leaf {
+                forced: !cert.occupied_ok(),
+                barrier,
+                cert,
+                lowered: false,
+                iterations: 0,
+            })));
+        }
+        let from_parent = parent.as_ref().map(|p| {
+            let a = [
+                (center[0] - p.center[0]) / p.scale[0],
+                (center[1] - p.center[1]) / p.scale[1],
+            ];
+            let b = [scale[0] / p.scale[0], scale[1] / p.scale[1]];
+            poly::reexpand(&p.monomials, &p.coefficients, a, b)
+        });
+        let mut start = match &from_parent {
+            Some(c) => Start::Coefficients(c),
+            None => Start::Balance,
+        };
+        let mut first_fit = None;
+        // Fit; where occupied cells come out safe, weigh them more and fit again, a few times:
+        // that costs less free space than lowering the offset. Every round gives a certified
+        // candidate (lowered where it must be), and the window keeps the best.
+        let mut best: Option<(Barrier, Certificate, bool)> = None;
         let mut rounds_used = 0;
         for round in 0..=self.cfg.refits {
             rounds_used = round + 1;
-            let warm = (round > 0).then_some(barrier.coefficients.as_slice());
-            let fit = fit_logistic(&rows, &barrier.monomials, lambda, self.cfg.solver, warm)?;
+            // Refits need not converge: each only moves the boundary off the missed cells,
+            // and every round is certified.
+            let mut opts = FitOptions::new(self.cfg.solver);
+            if round > 0 {
+                opts.max_iterations = self.cfg.refit_iterations;
+            }
+            let fit = fit_logistic(&rows, &barrier.monomials, lambda, start, &opts)?;
             iterations += fit.iterations;
-            barrier.coefficients = fit.beta;
-            cert = certify_window(&barrier, &cells, &pts);
-            if cert.occupied_ok() || round == self.cfg.refits {
+            barrier.coefficients.clone_from(&fit.beta);
+            if round == 0 {
+                first_fit = Some(barrier.clone());
+            }
+            let cert = certify_window(&barrier, &cells, &pts);
+            let fits_as_is = cert.occupied_ok();
+            let candidate = if fits_as_is {
+                (barrier.clone(), cert.clone(), false)
+            } else {
+                // Forecast here, certified below once the window has chosen.
+                let shift = cert.worst_occupied + self.cfg.offset_margin;
+                let mut low = barrier.clone();
+                low.coefficients[0] -= shift;
+                (low, cert.lowered_by(shift), true)
+            };
+            // Lowering gives up nothing the fit has not given up already: refits cannot beat it.
+            let free_lowering = candidate.2
+                && candidate.1.false_unsafe <= cert.false_unsafe
+                && passes_free_side(&candidate.1, self.cfg.max_false_unsafe);
+            let rank = |c: &Certificate| {
+                (
+                    !passes_free_side(c, self.cfg.max_false_unsafe),
+                    c.point_violations + c.strip_violations,
+                    c.false_unsafe,
+                )
+            };
+            if best
+                .as_ref()
+                .is_none_or(|b| rank(&candidate.1) < rank(&b.1))
+            {
+                best = Some(candidate);
+            }
+            if fits_as_is || free_lowering || round == self.cfg.refits {
                 break;
             }
-            // Refits weigh the occupied cells more and lowering the offset pushes h down: both
-            // only add to what already fails here, so a window that can be split is split now.
+            // Refits weigh the occupied cells more and so only add to what already fails on the
+            // free side: a window that can be split is split now.
             if splittable && !passes_free_side(&cert, self.cfg.max_false_unsafe) {
                 break;
             }
-            for &ci in &cert.missed {
-                let (r, n) = sample_of[ci];
-                rows[r].w[n] *= self.cfg.refit_factor;
-            }
+            let missed: Vec<(usize, usize)> = cert.missed.iter().map(|&ci| sample_of[ci]).collect();
+            let mut fit = fit;
+            reweight(
+                &mut fit,
+                &mut rows,
+                &barrier.monomials,
+                &missed,
+                self.cfg.refit_factor,
+            );
+            start = Start::Continue(fit);
         }
-        let lowered = !cert.occupied_ok();
+        let Some((barrier, mut cert, lowered)) = best else {
+            return Err("fit: no refit round ran".into());
+        };
         if lowered {
-            barrier.coefficients[0] -= cert.worst_occupied + self.cfg.offset_margin;
             cert = certify_window(&barrier, &cells, &pts);
         }
         let good = cert.occupied_ok() && passes_free_side(&cert, self.cfg.max_false_unsafe);
@@ -384,7 +460,7 @@ impl Ctx<'_> {
                 cert.strip_violations,
                 cert.point_violations
             );
-            return Ok(Outcome::Split(self.halves(w)));
+            return Ok(Outcome::Split(self.halves(w), first_fit.map(Arc::new)));
         }
         Ok(Outcome::Leaf(Box::new(Leaf {
             barrier,
@@ -473,6 +549,7 @@ pub fn build_barriers(
             "margin_m, strip_m >= 0, 0 < min_window_m <= max_window_m, lambda > 0".into(),
         ));
     }
+    let t_start = std::time::Instant::now();
     let res = grid.resolution_m;
     let labels: Vec<CellLabel> = grid
         .cells
@@ -517,6 +594,7 @@ pub fn build_barriers(
     };
     // Depth-first over the split tree, in a fixed order: the output does not depend on threads.
     let t0 = std::time::Instant::now();
+    let t_prep = t0 - t_start;
     let leaves =
         run_tree(&ctx, roots, cfg.threads.max(1), &mut stats).map_err(BarrierError::Config)?;
     let t_tree = t0.elapsed();
@@ -547,8 +625,11 @@ pub fn build_barriers(
     let (_, hi) = grid.cell_box(grid.width.saturating_sub(1), grid.height.saturating_sub(1));
     let set = BarrierSet::new(barriers, lo, hi);
     let t1 = std::time::Instant::now();
-    check_map(grid, &ctx.labels, &set, &mut stats);
-    tracing::debug!("windows {t_tree:?}, whole-map check {:?}", t1.elapsed());
+    check_map(grid, &ctx.labels, &set, cfg.threads.max(1), &mut stats);
+    tracing::debug!(
+        "labels and roots {t_prep:?}, windows {t_tree:?}, whole-map check {:?}",
+        t1.elapsed()
+    );
     for w in &stats.warnings {
         tracing::info!("{w}");
     }
@@ -566,7 +647,7 @@ fn run_tree(
 ) -> Result<Vec<Leaf>, String> {
     use std::sync::{Condvar, Mutex};
     struct Queue {
-        todo: Vec<(Vec<u32>, Rect)>,
+        todo: Vec<(Vec<u32>, Rect, Option<Arc<Barrier>>)>,
         busy: usize,
         leaves: Vec<(Vec<u32>, Leaf)>,
         splits: usize,
@@ -577,7 +658,7 @@ fn run_tree(
             .into_iter()
             .enumerate()
             .rev()
-            .map(|(i, r)| (vec![i as u32], r))
+            .map(|(i, r)| (vec![i as u32], r, None))
             .collect(),
         busy: 0,
         leaves: Vec::new(),
@@ -591,7 +672,7 @@ fn run_tree(
             if g.error.is_some() {
                 break;
             }
-            let Some((key, rect)) = g.todo.pop() else {
+            let Some((key, rect, parent)) = g.todo.pop() else {
                 if g.busy == 0 {
                     break;
                 }
@@ -603,7 +684,7 @@ fn run_tree(
             };
             g.busy += 1;
             drop(g);
-            let out = ctx.process(rect);
+            let out = ctx.process(rect, parent);
             g = match q.lock() {
                 Ok(g) => g,
                 Err(_) => return,
@@ -611,12 +692,12 @@ fn run_tree(
             g.busy -= 1;
             match out {
                 Ok(Outcome::Leaf(l)) => g.leaves.push((key, *l)),
-                Ok(Outcome::Split(halves)) => {
+                Ok(Outcome::Split(halves, fit)) => {
                     g.splits += 1;
                     for (k, h) in halves.into_iter().enumerate().rev() {
                         let mut kk = key.clone();
                         kk.push(k as u32);
-                        g.todo.push((kk, h));
+                        g.todo.push((kk, h, fit.clone()));
                     }
                 }
                 Err(e) => g.error = Some(e),
@@ -649,42 +730,63 @@ fn run_tree(
 
 /// The whole-map check, independent of how the windows were made: an occupied cell is safe
 /// only if some barrier's window holds all of it and that barrier is proved negative over it.
+/// Rows are checked on `threads` workers.
 fn check_map(
     grid: &OccupancyGrid,
     labels: &[CellLabel],
     set: &BarrierSet,
+    threads: usize,
     stats: &mut BarrierStats,
 ) {
     let res = [grid.resolution_m, grid.resolution_m];
     let bounders: Vec<_> = set.barriers.iter().map(|b| b.cell_bounds(res)).collect();
-    for r in 0..grid.height {
-        for c in 0..grid.width {
-            let (lo, hi) = grid.cell_box(c, r);
-            let mid = grid.cell_center(c, r);
-            match labels[r * grid.width + c] {
-                CellLabel::Occupied => {
-                    let covered = set.active_ids(mid).any(|k| {
-                        let b = &set.barriers[k];
-                        b.window.contains(lo)
-                            && b.window.contains(hi)
-                            && b.upper_over_cell(&bounders[k], lo, hi) < 0.0
-                    });
-                    if !covered {
-                        stats.false_safe_cells += 1;
+    // (false safe, free cells in windows, false unsafe) over rows `r0..r1`.
+    let rows = |r0: usize, r1: usize| {
+        let mut n = (0, 0, 0);
+        for r in r0..r1 {
+            for c in 0..grid.width {
+                let (lo, hi) = grid.cell_box(c, r);
+                let mid = grid.cell_center(c, r);
+                match labels[r * grid.width + c] {
+                    CellLabel::Occupied => {
+                        let covered = set.active_ids(mid).any(|k| {
+                            let b = &set.barriers[k];
+                            b.window.contains(lo)
+                                && b.window.contains(hi)
+                                && b.upper_over_cell(&bounders[k], lo, hi) < 0.0
+                        });
+                        n.0 += usize::from(!covered);
                     }
-                }
-                CellLabel::Free => {
-                    let mut any = false;
-                    let mut unsafe_ = false;
-                    for b in set.active(mid) {
-                        any = true;
-                        unsafe_ |= b.h(mid) < 0.0;
+                    CellLabel::Free => {
+                        let mut any = false;
+                        let mut unsafe_ = false;
+                        for k in set.active_ids(mid) {
+                            any = true;
+                            unsafe_ |= set.barriers[k].h_with(&bounders[k], mid) < 0.0;
+                        }
+                        n.1 += usize::from(any);
+                        n.2 += usize::from(unsafe_);
                     }
-                    stats.free_cells_in_windows += usize::from(any);
-                    stats.false_unsafe_cells += usize::from(unsafe_);
+                    CellLabel::Unknown => {}
                 }
-                CellLabel::Unknown => {}
             }
         }
+        n
+    };
+    let chunk = grid.height.div_ceil(threads.max(1)).max(1);
+    let parts: Vec<(usize, usize, usize)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..grid.height)
+            .step_by(chunk)
+            .map(|r0| s.spawn(move || rows(r0, (r0 + chunk).min(grid.height))))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or((usize::MAX / 4, 0, 0)))
+            .collect()
+    });
+    for (a, b, c) in parts {
+        stats.false_safe_cells += a;
+        stats.free_cells_in_windows += b;
+        stats.false_unsafe_cells += c;
     }
 }
