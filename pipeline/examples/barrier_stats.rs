@@ -1,6 +1,6 @@
 //! Stage two on the bundled recordings, with its statistics: barriers, fits, splits, lowered
 //! offsets, solver iterations, false-safe and false-unsafe cells, and the median time of
-//! `REPS` runs (default 1) on `THREADS` threads (default 2). `RUST_LOG=pipeline::barrier=trace` adds one line per window.
+//! `REPS` runs (default 1) on `THREADS` threads (default 2); `MAP` picks one recording. `RUST_LOG=pipeline::barrier=trace` adds one line per window.
 //!
 //! `REPS=20 cargo run --release -p pipeline --example barrier_stats`
 
@@ -29,6 +29,9 @@ fn main() {
         ("paper_three", [0.9, 0.8], [7.45, 6.8]),
         ("lab_room", [6.5, 4.0], [3.6, 3.0]),
     ] {
+        if std::env::var("MAP").is_ok_and(|m| m != name) {
+            continue;
+        }
         let bytes = std::fs::read(format!(
             "{}/../recordings/{name}.mcap",
             env!("CARGO_MANIFEST_DIR")

@@ -62,6 +62,52 @@ fn softplus(t: f64) -> f64 {
 
 const D: usize = super::poly::MAX_DEGREE + 1;
 
+/// Weighted moments `sum_n r_n u^a v^b` (a + b <= degree) and `sum_n c_n u^a v^b`
+/// (a + b <= 2 degree) of residuals `r` and curvatures `c`: every gradient entry is one of the
+/// first, every Hessian entry one of the second.
+struct Moments<const DEG: usize> {
+    r: [[f64; 2 * D]; 2 * D],
+    c: [[f64; 2 * D]; 2 * D],
+}
+
+impl<const DEG: usize> Moments<DEG> {
+    fn new() -> Self {
+        Moments {
+            r: [[0.0; 2 * D]; 2 * D],
+            c: [[0.0; 2 * D]; 2 * D],
+        }
+    }
+
+    /// Adds one row of samples at `v`, given its power sums `sum r u^a` and `sum c u^a`.
+    #[inline]
+    fn add_row(&mut self, v: f64, r_sum: &[f64], c_sum: &[f64]) {
+        let mut pv = 1.0;
+        for b in 0..=2 * DEG {
+            for a in 0..=2 * DEG - b {
+                self.c[a][b] += pv * c_sum[a];
+                if a + b <= DEG {
+                    self.r[a][b] += pv * r_sum[a];
+                }
+            }
+            pv *= v;
+        }
+    }
+
+    fn gradient(&self, mono: &[[u32; 2]]) -> DVector<f64> {
+        DVector::from_iterator(
+            mono.len(),
+            mono.iter().map(|m| self.r[m[0] as usize][m[1] as usize]),
+        )
+    }
+
+    fn hessian(&self, mono: &[[u32; 2]]) -> DMatrix<f64> {
+        DMatrix::from_fn(mono.len(), mono.len(), |a, b| {
+            let (ma, mb) = (mono[a], mono[b]);
+            self.c[(ma[0] + mb[0]) as usize][(ma[1] + mb[1]) as usize]
+        })
+    }
+}
+
 struct Problem<'a> {
     rows: &'a [Row],
     mono: &'a [[u32; 2]],
@@ -121,10 +167,7 @@ impl Problem<'_> {
         hess: bool,
     ) -> (DVector<f64>, Option<DMatrix<f64>>) {
         debug_assert!(self.degree == DEG && DEG < D);
-        // Moments `sum_n r_n u^a v^b` (a + b <= DEG) and `sum_n c_n u^a v^b` (a + b <= 2 DEG):
-        // every gradient and Hessian entry is one of them.
-        let mut r_mom = [[0.0; 2 * D]; 2 * D];
-        let mut c_mom = [[0.0; 2 * D]; 2 * D];
+        let mut mom = Moments::<DEG>::new();
         for row in self.rows {
             let q = self.q(beta, row.v);
             let mut r_sum = [0.0; D];
@@ -151,31 +194,16 @@ impl Problem<'_> {
                     p *= u;
                 }
             }
-            let mut pv = 1.0;
-            for b in 0..=2 * DEG {
-                for a in 0..=2 * DEG - b {
-                    c_mom[a][b] += pv * c_sum[a];
-                    if a + b <= DEG {
-                        r_mom[a][b] += pv * r_sum[a];
-                    }
-                }
-                pv *= row.v;
-            }
+            mom.add_row(row.v, &r_sum, &c_sum);
         }
-        let k = self.mono.len();
-        let g = DVector::from_iterator(
-            k,
-            self.mono
-                .iter()
-                .zip(beta)
-                .map(|(m, b)| self.lambda * b + r_mom[m[0] as usize][m[1] as usize]),
-        );
+        let mut g = mom.gradient(self.mono);
+        for (g, b) in g.iter_mut().zip(beta) {
+            *g += self.lambda * b;
+        }
         let h = hess.then(|| {
-            DMatrix::from_fn(k, k, |a, b| {
-                let (ma, mb) = (self.mono[a], self.mono[b]);
-                c_mom[(ma[0] + mb[0]) as usize][(ma[1] + mb[1]) as usize]
-                    + if a == b { self.lambda } else { 0.0 }
-            })
+            let mut h = mom.hessian(self.mono);
+            h.set_diagonal(&(h.diagonal().add_scalar(self.lambda)));
+            h
         });
         (g, h)
     }
@@ -232,6 +260,30 @@ pub fn reweight(
     samples: &[(usize, usize)],
     factor: f64,
 ) {
+    match mono
+        .iter()
+        .map(|m| (m[0] + m[1]) as usize)
+        .max()
+        .unwrap_or(0)
+    {
+        0 | 1 => reweight_of::<1>(fit, rows, mono, samples, factor),
+        2 => reweight_of::<2>(fit, rows, mono, samples, factor),
+        3 => reweight_of::<3>(fit, rows, mono, samples, factor),
+        4 => reweight_of::<4>(fit, rows, mono, samples, factor),
+        5 => reweight_of::<5>(fit, rows, mono, samples, factor),
+        _ => reweight_of::<6>(fit, rows, mono, samples, factor),
+    }
+}
+
+fn reweight_of<const DEG: usize>(
+    fit: &mut Fit,
+    rows: &mut [Row],
+    mono: &[[u32; 2]],
+    samples: &[(usize, usize)],
+    factor: f64,
+) {
+    let mut mom = Moments::<DEG>::new();
+    let dense = super::poly::Dense::new(mono, &fit.beta);
     for &(r, n) in samples {
         let Some(row) = rows.get_mut(r) else { continue };
         let (Some(&u), Some(&y), Some(w)) = (row.u.get(n), row.y.get(n), row.w.get_mut(n)) else {
@@ -239,20 +291,15 @@ pub fn reweight(
         };
         let dw = *w * (factor - 1.0);
         *w *= factor;
-        let phi: Vec<f64> = mono
-            .iter()
-            .map(|m| u.powi(m[0] as i32) * row.v.powi(m[1] as i32))
-            .collect();
-        let t: f64 = phi.iter().zip(&fit.beta).map(|(p, b)| p * b).sum();
-        let s = 1.0 / (1.0 + (-t).exp());
-        for (a, pa) in phi.iter().enumerate() {
-            fit.grad[a] += dw * (s - y) * pa;
-            if let Some(h) = fit.hess.as_mut() {
-                for (b, pb) in phi.iter().enumerate() {
-                    h[(a, b)] += dw * s * (1.0 - s) * pa * pb;
-                }
-            }
-        }
+        let s = 1.0 / (1.0 + (-dense.value(u, row.v)).exp());
+        let pu = super::poly::powers::<{ 2 * D }>(u);
+        let r_sum = pu.map(|p| dw * (s - y) * p);
+        let c_sum = pu.map(|p| dw * s * (1.0 - s) * p);
+        mom.add_row(row.v, &r_sum, &c_sum);
+    }
+    fit.grad += mom.gradient(mono);
+    if let Some(h) = fit.hess.as_mut() {
+        *h += mom.hessian(mono);
     }
 }
 
