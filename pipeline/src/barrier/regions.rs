@@ -636,96 +636,80 @@ pub fn build_barriers(
     Ok((set, stats))
 }
 
-/// Processes the split tree on `threads` workers sharing one queue of windows. Each window
-/// carries its path in the tree (root index, then 0/1 per split), and the leaves are sorted by
-/// it, so the output does not depend on the number of threads or on timing.
+/// A rayon pool of `threads` workers, made once per size and kept (spawning threads for every
+/// map would cost more than fitting a small one).
+fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, String> {
+    static POOLS: std::sync::Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>> =
+        std::sync::Mutex::new(Vec::new());
+    let mut pools = POOLS
+        .lock()
+        .map_err(|_| "the thread pool list is poisoned")?;
+    if let Some((_, p)) = pools.iter().find(|(n, _)| *n == threads) {
+        return Ok(p.clone());
+    }
+    let p = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("barrier-{i}"))
+            .build()
+            .map_err(|e| format!("thread pool: {e}"))?,
+    );
+    pools.push((threads, p.clone()));
+    Ok(p)
+}
+
+/// Processes the split tree on `threads` workers: the two halves of a split are processed in
+/// parallel (`rayon::join`), and the leaves come back in the tree's depth-first order, so the
+/// output does not depend on the number of threads or on timing.
 fn run_tree(
     ctx: &Ctx<'_>,
     roots: Vec<Rect>,
     threads: usize,
     stats: &mut BarrierStats,
 ) -> Result<Vec<Leaf>, String> {
-    use std::sync::{Condvar, Mutex};
-    struct Queue {
-        todo: Vec<(Vec<u32>, Rect, Option<Arc<Barrier>>)>,
-        busy: usize,
-        leaves: Vec<(Vec<u32>, Leaf)>,
-        splits: usize,
-        error: Option<String>,
-    }
-    let q = Mutex::new(Queue {
-        todo: roots
-            .into_iter()
-            .enumerate()
-            .rev()
-            .map(|(i, r)| (vec![i as u32], r, None))
-            .collect(),
-        busy: 0,
-        leaves: Vec::new(),
-        splits: 0,
-        error: None,
-    });
-    let cv = Condvar::new();
-    let work = || {
-        let Ok(mut g) = q.lock() else { return };
-        loop {
-            if g.error.is_some() {
-                break;
-            }
-            let Some((key, rect, parent)) = g.todo.pop() else {
-                if g.busy == 0 {
-                    break;
-                }
-                match cv.wait(g) {
-                    Ok(next) => g = next,
-                    Err(_) => return,
-                }
-                continue;
-            };
-            g.busy += 1;
-            drop(g);
-            let out = ctx.process(rect, parent);
-            g = match q.lock() {
-                Ok(g) => g,
-                Err(_) => return,
-            };
-            g.busy -= 1;
-            match out {
-                Ok(Outcome::Leaf(l)) => g.leaves.push((key, *l)),
-                Ok(Outcome::Split(halves, fit)) => {
-                    g.splits += 1;
-                    for (k, h) in halves.into_iter().enumerate().rev() {
-                        let mut kk = key.clone();
-                        kk.push(k as u32);
-                        g.todo.push((kk, h, fit.clone()));
+    use rayon::prelude::*;
+    /// The leaves under `rect` and the number of splits made on the way.
+    fn solve(
+        ctx: &Ctx<'_>,
+        rect: Rect,
+        parent: Option<Arc<Barrier>>,
+    ) -> Result<(Vec<Leaf>, usize), String> {
+        match ctx.process(rect, parent)? {
+            Outcome::Leaf(l) => Ok((vec![*l], 0)),
+            Outcome::Split(halves, fit) => {
+                let parts = match halves.as_slice() {
+                    [a, b] => {
+                        let (pa, pb) = rayon::join(
+                            || solve(ctx, *a, fit.clone()),
+                            || solve(ctx, *b, fit.clone()),
+                        );
+                        vec![pa?, pb?]
                     }
-                }
-                Err(e) => g.error = Some(e),
+                    _ => halves
+                        .iter()
+                        .map(|h| solve(ctx, *h, fit.clone()))
+                        .collect::<Result<_, _>>()?,
+                };
+                let splits = 1 + parts.iter().map(|p| p.1).sum::<usize>();
+                Ok((parts.into_iter().flat_map(|p| p.0).collect(), splits))
             }
-            cv.notify_all();
         }
-        cv.notify_all();
-    };
-    if threads <= 1 {
-        work();
-    } else {
-        std::thread::scope(|s| {
-            for _ in 0..threads {
-                s.spawn(work);
-            }
-        });
     }
-    let q = q
-        .into_inner()
-        .map_err(|_| "a fitting thread panicked".to_string())?;
-    if let Some(e) = q.error {
-        return Err(e);
+    // Even one thread runs in its own pool: `rayon::join` outside a pool would use rayon's
+    // global one.
+    let trees: Vec<(Vec<Leaf>, usize)> = pool(threads.max(1))?.install(|| {
+        roots
+            .into_par_iter()
+            .map(|r| solve(ctx, r, None))
+            .collect::<Result<_, _>>()
+    })?;
+    let mut leaves = Vec::new();
+    for (l, splits) in trees {
+        stats.splits += splits;
+        leaves.extend(l);
     }
-    let mut leaves = q.leaves;
-    leaves.sort_by(|a, b| a.0.cmp(&b.0));
-    stats.splits += q.splits;
     stats.fits += leaves.len();
-    Ok(leaves.into_iter().map(|(_, l)| l).collect())
+    Ok(leaves)
 }
 
 /// The whole-map check, independent of how the windows were made: an occupied cell is safe
@@ -773,17 +757,16 @@ fn check_map(
         }
         n
     };
-    let chunk = grid.height.div_ceil(threads.max(1)).max(1);
-    let parts: Vec<(usize, usize, usize)> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..grid.height)
-            .step_by(chunk)
-            .map(|r0| s.spawn(move || rows(r0, (r0 + chunk).min(grid.height))))
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or((usize::MAX / 4, 0, 0)))
-            .collect()
-    });
+    let parts: Vec<(usize, usize, usize)> = match pool(threads.max(1)) {
+        Ok(p) => p.install(|| {
+            use rayon::prelude::*;
+            (0..grid.height)
+                .into_par_iter()
+                .map(|r| rows(r, r + 1))
+                .collect()
+        }),
+        Err(_) => vec![rows(0, grid.height)],
+    };
     for (a, b, c) in parts {
         stats.false_safe_cells += a;
         stats.free_cells_in_windows += b;
