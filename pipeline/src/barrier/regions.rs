@@ -562,12 +562,17 @@ pub fn build_barriers(
         })
         .collect();
     let cells = |m: f64| (m / res).ceil() as usize;
-    let occ: Vec<bool> = labels.iter().map(|&l| l == CellLabel::Occupied).collect();
-    let near_occupied: Vec<bool> =
-        crate::grid::clearance_m(&occ, grid.width, grid.height, res, false)
-            .iter()
-            .map(|&d| d < cfg.strip_exempt_m)
-            .collect();
+    let workers = pool(cfg.threads.max(1)).map_err(BarrierError::Config)?;
+    // The strip exemptions and the obstacle pieces do not depend on each other.
+    let (near_occupied, pieces) = workers.install(|| {
+        rayon::join(
+            || {
+                let occ: Vec<bool> = labels.iter().map(|&l| l == CellLabel::Occupied).collect();
+                crate::grid::within_m(&occ, grid.width, grid.height, res, cfg.strip_exempt_m)
+            },
+            || components(&labels, grid.width, grid.height),
+        )
+    });
     let ctx = Ctx {
         near_occupied,
         grid,
@@ -579,7 +584,7 @@ pub fn build_barriers(
         max_cells: cells(cfg.max_window_m).max(2),
         labels,
     };
-    let roots: Vec<Rect> = components(&ctx.labels, grid.width, grid.height)
+    let roots: Vec<Rect> = pieces
         .into_iter()
         .map(|b| Rect {
             c0: b.c0.saturating_sub(ctx.margin),

@@ -134,6 +134,65 @@ pub fn clearance_m(
     out
 }
 
+/// Cells whose square lies closer than `r_m` to the square of a blocked cell: the same as
+/// `clearance_m(blocked, w, h, res, false)[i] < r_m`, in time proportional to the radius in
+/// cells rather than by a whole distance transform (for small radii).
+pub fn within_m(blocked: &[bool], w: usize, h: usize, res: f64, r_m: f64) -> Vec<bool> {
+    let mut out = vec![false; w * h];
+    if !(r_m > 0.0 && res > 0.0) || blocked.len() != w * h {
+        return out;
+    }
+    // Offsets beyond `k` cells leave a gap of at least k - 1 cells >= r_m / res.
+    let k = ((r_m / res).ceil() as usize + 1).min(w.max(h));
+    // Per row, the column distance to the nearest blocked cell (capped past k).
+    let far = k + 1;
+    let mut across = vec![far; w * h];
+    for r in 0..h {
+        let row = &blocked[r * w..(r + 1) * w];
+        let d = &mut across[r * w..(r + 1) * w];
+        let mut last = None;
+        for c in 0..w {
+            if row[c] {
+                last = Some(c);
+            }
+            if let Some(l) = last {
+                d[c] = (c - l).min(far);
+            }
+        }
+        last = None;
+        for c in (0..w).rev() {
+            if row[c] {
+                last = Some(c);
+            }
+            if let Some(l) = last {
+                d[c] = d[c].min(l - c);
+            }
+        }
+    }
+    // The gap between two squares `d` cells apart, squared in cells, as `clearance_m` has it.
+    let gap2 = |cells: usize| cells.saturating_sub(1).pow(2);
+    for r in 0..h {
+        for dr in 0..=k.min(h) {
+            let gy = gap2(dr);
+            for rr in [
+                r.checked_sub(dr),
+                (dr > 0).then_some(r + dr).filter(|&x| x < h),
+            ]
+            .into_iter()
+            .flatten()
+            {
+                for c in 0..w {
+                    let dc = across[rr * w + c];
+                    if dc <= k && ((gap2(dc) + gy) as f64).sqrt() * res < r_m {
+                        out[r * w + c] = true;
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
 /// The grids the later stages check against.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Inflated {
@@ -196,6 +255,17 @@ mod tests {
         fn matches_brute_force(w in 1usize..14, h in 1usize..14, seed in proptest::collection::vec(0u8..10, 196)) {
             let blocked: Vec<bool> = (0..w * h).map(|i| seed[i] == 0).collect();
             prop_assert_eq!(squared_distance(&blocked, w, h), brute(&blocked, w, h));
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
+        /// The bounded dilation agrees with the distance transform's threshold.
+        #[test]
+        fn within_matches_the_clearance(w in 1usize..20, h in 1usize..20, r_m in 0.01f64..0.4, seed in proptest::collection::vec(0u8..12, 400)) {
+            let blocked: Vec<bool> = (0..w * h).map(|i| seed[i] == 0).collect();
+            let near: Vec<bool> = clearance_m(&blocked, w, h, 0.05, false).iter().map(|&d| d < r_m).collect();
+            prop_assert_eq!(within_m(&blocked, w, h, 0.05, r_m), near);
         }
     }
 

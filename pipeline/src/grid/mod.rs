@@ -10,7 +10,7 @@ mod map_io;
 mod trace;
 
 pub use build::{GridBuilder, GridConfig};
-pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance};
+pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance, within_m};
 pub use map_io::{MapError, read_map, write_map};
 pub use trace::for_each_cell;
 
