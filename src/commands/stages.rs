@@ -1,6 +1,7 @@
 //! Stage two (and, when it lands, stage three) after a grid exists, shared by `replay` and
 //! `plan`: endpoints checked, barriers built, outputs written.
 
+use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -38,7 +39,8 @@ fn check_endpoint(what: &str, p: &Pose, place: Place) -> anyhow::Result<bool> {
     }
 }
 
-/// Runs stage two on `grid` and writes `map.*`, `barriers.json`, `plan.png` and `report.json`.
+/// Runs stage two on `grid` and writes `map.*`, `barriers.json`, `plan.png`, `plan.mcap` and
+/// `report.json`.
 pub fn run(
     grid: &OccupancyGrid,
     cfg: &pipeline::Config,
@@ -160,6 +162,15 @@ pub fn run(
     pipeline::render::figure(grid, &overlay, 4)
         .save(&png)
         .with_context(|| format!("writing {}", png.display()))?;
+    let mcap_path = out.join("plan.mcap");
+    let file = std::io::BufWriter::new(
+        std::fs::File::create(&mcap_path)
+            .with_context(|| format!("creating {}", mcap_path.display()))?,
+    );
+    pipeline::render::write_plan_mcap(grid, &overlay, &cfg.ingest.planning_frame, file)
+        .with_context(|| format!("writing {}", mcap_path.display()))?
+        .flush()
+        .with_context(|| format!("writing {}", mcap_path.display()))?;
     let mut timings = before.timings;
     timings["barriers"] = json!(ms(t_barriers));
     timings["plan"] = json!(ms(t_plan));

@@ -17,6 +17,7 @@ fn no_arguments_replays_the_default_recording_into_out() {
         "map.pgm",
         "report.json",
         "plan.png",
+        "plan.mcap",
         "barriers.json",
     ] {
         assert!(tmp.path().join("out").join(f).is_file(), "{f}");
@@ -73,6 +74,39 @@ fn no_arguments_replays_the_default_recording_into_out() {
     // The map reads back as written.
     let g = pipeline::grid::read_map(&tmp.path().join("out/map.yaml")).unwrap();
     assert_eq!(serde_json::json!(g.width), report["grid"]["width"]);
+    // plan.mcap holds the same map, barriers and path as Foxglove messages.
+    let fox = std::fs::read(tmp.path().join("out/plan.mcap")).unwrap();
+    let mut topics = std::collections::BTreeMap::new();
+    for m in mcap::MessageStream::new(&fox).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap().name.clone();
+        let msg: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        topics.insert(m.channel.topic.clone(), (schema, msg));
+    }
+    let (schema, map) = &topics["/map"];
+    assert_eq!(schema, "foxglove.Grid");
+    assert_eq!(map["column_count"].as_u64().unwrap() as usize, g.width);
+    use base64::Engine;
+    let cells = base64::engine::general_purpose::STANDARD
+        .decode(map["data"].as_str().unwrap())
+        .unwrap();
+    assert_eq!(cells.len(), 2 * g.width * g.height);
+    let occupied = cells.chunks(2).filter(|c| c[0] == 100).count();
+    assert_eq!(occupied, g.count(pipeline::grid::Cell::Occupied));
+    let (schema, scene) = &topics["/barriers"];
+    assert_eq!(schema, "foxglove.SceneUpdate");
+    assert_eq!(
+        scene["entities"].as_array().unwrap().len(),
+        b["barriers"].as_array().unwrap().len()
+    );
+    let path_line = &topics["/path"].1["entities"][0]["lines"][0];
+    assert_eq!(path_line["points"].as_array().unwrap().len(), w.len());
+    assert!(
+        !topics["/tree"].1["entities"][0]["lines"][0]["points"]
+            .as_array()
+            .unwrap()
+            .is_empty()
+    );
 }
 
 #[test]

@@ -1,7 +1,10 @@
-//! Figures: the grid, its inflation, start and goal as a PNG (like the paper's Fig. 4/6/7;
-//! barrier curves, tree and path join as their stages land).
+//! Figures: the grid, its inflation, barrier curves, tree, path, start and goal as a PNG (like
+//! the paper's Fig. 4/6/7), and the same for Foxglove as `plan.mcap` ([`foxglove`]).
 
 use image::{Rgb, RgbImage};
+
+pub mod foxglove;
+pub use foxglove::write_plan_mcap;
 
 use crate::barrier::BarrierSet;
 use crate::grid::{Cell, Inflated, OccupancyGrid};
