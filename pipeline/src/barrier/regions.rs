@@ -36,7 +36,7 @@ pub struct BarrierConfig {
     pub refit_factor: f64,
     /// Solver iterations per refit (the first fit runs to convergence).
     pub refit_iterations: usize,
-    /// Worker threads for fitting windows (results do not depend on it).
+    /// Worker threads for fitting windows, 1 to 64 (results do not depend on it).
     pub threads: usize,
 }
 
@@ -562,7 +562,8 @@ pub fn build_barriers(
         })
         .collect();
     let cells = |m: f64| (m / res).ceil() as usize;
-    let workers = pool(cfg.threads.max(1)).map_err(BarrierError::Config)?;
+    let threads = cfg.threads.clamp(1, MAX_THREADS);
+    let workers = pool(threads).map_err(BarrierError::Config)?;
     // The strip exemptions and the obstacle pieces do not depend on each other.
     let (near_occupied, pieces) = workers.install(|| {
         rayon::join(
@@ -600,8 +601,7 @@ pub fn build_barriers(
     // Depth-first over the split tree, in a fixed order: the output does not depend on threads.
     let t0 = std::time::Instant::now();
     let t_prep = t0 - t_start;
-    let leaves =
-        run_tree(&ctx, roots, cfg.threads.max(1), &mut stats).map_err(BarrierError::Config)?;
+    let leaves = run_tree(&ctx, roots, threads, &mut stats).map_err(BarrierError::Config)?;
     let t_tree = t0.elapsed();
     let mut barriers = Vec::with_capacity(leaves.len());
     for leaf in leaves {
@@ -630,7 +630,7 @@ pub fn build_barriers(
     let (_, hi) = grid.cell_box(grid.width.saturating_sub(1), grid.height.saturating_sub(1));
     let set = BarrierSet::new(barriers, lo, hi);
     let t1 = std::time::Instant::now();
-    check_map(grid, &ctx.labels, &set, cfg.threads.max(1), &mut stats);
+    check_map(grid, &ctx.labels, &set, threads, &mut stats);
     tracing::debug!(
         "labels and roots {t_prep:?}, windows {t_tree:?}, whole-map check {:?}",
         t1.elapsed()
@@ -640,6 +640,9 @@ pub fn build_barriers(
     }
     Ok((set, stats))
 }
+
+/// More fitting threads than this are not started, whatever the config says.
+const MAX_THREADS: usize = 64;
 
 /// A rayon pool of `threads` workers, made once per size and kept (spawning threads for every
 /// map would cost more than fitting a small one).
