@@ -5,7 +5,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::inflate;
-use pipeline::plan::{ClosedForm, PlanConfig, QpSolver, Row, State, World, hocbf_row, plan};
+use pipeline::plan::{ClosedForm, PlanConfig, QpSolver, Row, State, World, cbf_step, plan};
 use rand::SeedableRng;
 use std::hint::black_box;
 
@@ -49,26 +49,51 @@ fn benches(c: &mut Criterion) {
             y: start[1],
             theta,
         };
-        // One small step: the rows of every active barrier at the predicted state, the QP, the arc.
+        // Steering as the planner does it: one small step (rows of every active barrier, the
+        // QP, the arc), and a whole 4-step steer, at the free state of the map where the most
+        // barriers are active.
         if name == "lab_room" {
-            let p = State {
-                x: 5.5,
-                y: 3.0,
-                theta: 2.5,
-            };
+            let mut busiest = (0, s0);
+            for i in (0..grid.width * grid.height).filter(|&i| inflated.traversable[i]) {
+                let p = grid.cell_center(i % grid.width, i / grid.width);
+                let n = barriers.active(p).count();
+                if n > busiest.0 {
+                    busiest = (
+                        n,
+                        State {
+                            x: p[0],
+                            y: p[1],
+                            theta: 0.0,
+                        },
+                    );
+                }
+            }
+            let (n, mut p) = busiest;
+            let cfg = PlanConfig::default();
+            // Head where the first step stays feasible.
+            p.theta = (0..16)
+                .map(|k| k as f64 * std::f64::consts::PI / 8.0)
+                .find(|&th| {
+                    cbf_step(&barriers, &State { theta: th, ..p }, &cfg, &mut ClosedForm).is_some()
+                })
+                .unwrap_or(0.0);
             println!(
-                "barriers active at the step bench point: {}",
-                barriers.active(p.p()).count()
+                "steer benches at ({:.2}, {:.2}), {n} barriers active",
+                p.x, p.y
             );
             c.bench_function("steer/one_small_step", |b| {
+                b.iter(|| cbf_step(&barriers, black_box(&p), &cfg, &mut ClosedForm))
+            });
+            c.bench_function("steer/four_steps", |b| {
                 b.iter(|| {
-                    let ahead = p.arc(0.2, 0.0, 0.5);
-                    let rows: Vec<Row> = barriers
-                        .active(ahead.p())
-                        .map(|bb| hocbf_row(&bb.jet(ahead.p()), &p, 0.2, 4.0, 4.0))
-                        .collect();
-                    let w = ClosedForm.solve(&rows, 0.0, [-1.0, 1.0]).unwrap_or(0.0);
-                    black_box(p.arc(0.2, w, 0.5))
+                    let mut s = *black_box(&p);
+                    for _ in 0..cfg.steps {
+                        match cbf_step(&barriers, &s, &cfg, &mut ClosedForm) {
+                            Some(n) => s = n,
+                            None => break,
+                        }
+                    }
+                    s
                 })
             });
         }

@@ -28,6 +28,7 @@ use super::cbf::{State, hocbf_row};
 use super::check::{World, reachable};
 use super::index::NodeIndex;
 use super::qp::{Clarabel, ClosedForm, QpSolver};
+use crate::barrier::BarrierSet;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -229,6 +230,29 @@ impl Tree {
 }
 
 /// Plans from `start` to `goal` (a goal heading is only reported, not enforced).
+/// One small step of the steering (Algorithm 1's inner loop): the HOCBF rows of every barrier
+/// active where the step would end with `u = 0`, the CBF-QP for the turn rate, and the exact
+/// arc under it. `None`: the QP is infeasible.
+pub fn cbf_step(
+    barriers: &BarrierSet,
+    s: &State,
+    cfg: &PlanConfig,
+    qp: &mut dyn QpSolver,
+) -> Option<State> {
+    let ahead = s.arc(cfg.v_mps, 0.0, cfg.dt_s);
+    let at = State {
+        x: ahead.x,
+        y: ahead.y,
+        theta: s.theta,
+    };
+    let rows: Vec<_> = barriers
+        .active(at.p())
+        .map(|b| hocbf_row(&b.jet(at.p()), &at, cfg.v_mps, cfg.k0, cfg.k1))
+        .collect();
+    let omega = qp.solve(&rows, cfg.u_ref, [-cfg.omega_max, cfg.omega_max])?;
+    Some(s.arc(cfg.v_mps, omega, cfg.dt_s))
+}
+
 pub fn plan(
     world: &World<'_>,
     start: State,
@@ -336,22 +360,10 @@ pub fn plan(
         let mut pred = near;
         let mut last = None;
         for _ in 0..cfg.steps {
-            let ahead = s.arc(cfg.v_mps, 0.0, cfg.dt_s);
-            let at = State {
-                x: ahead.x,
-                y: ahead.y,
-                theta: s.theta,
-            };
-            let rows: Vec<_> = world
-                .barriers
-                .active(at.p())
-                .map(|b| hocbf_row(&b.jet(at.p()), &at, cfg.v_mps, cfg.k0, cfg.k1))
-                .collect();
-            let Some(omega) = qp.solve(&rows, cfg.u_ref, [-cfg.omega_max, cfg.omega_max]) else {
+            let Some(next) = cbf_step(world.barriers, &s, cfg, qp) else {
                 stats.infeasible_steers += 1;
                 break;
             };
-            let next = s.arc(cfg.v_mps, omega, cfg.dt_s);
             stats.edge_checks += 1;
             if !world.edge_ok(s.p(), next.p()) {
                 stats.rejected_steps += 1;
