@@ -83,9 +83,11 @@ pub struct BarrierStats {
     pub false_safe_cells: usize,
     pub false_unsafe_cells: usize,
     pub free_cells_in_windows: usize,
+    /// Logistic fits run (first fits and refits), in kept and in split windows.
     pub fits: usize,
     pub splits: usize,
     pub lowered_offsets: usize,
+    /// Solver iterations over all those fits.
     pub solver_iterations: usize,
     pub warnings: Vec<String>,
 }
@@ -192,19 +194,37 @@ struct Ctx<'a> {
     max_cells: usize,
 }
 
-/// One window's outcome.
+/// One kept window.
 struct Leaf {
     barrier: Barrier,
     cert: Certificate,
     lowered: bool,
-    iterations: usize,
     forced: bool,
 }
 
+/// The fitting work done on windows.
+#[derive(Debug, Clone, Copy, Default)]
+struct Work {
+    fits: usize,
+    iterations: usize,
+    splits: usize,
+}
+
+impl std::ops::Add for Work {
+    type Output = Work;
+    fn add(self, o: Work) -> Work {
+        Work {
+            fits: self.fits + o.fits,
+            iterations: self.iterations + o.iterations,
+            splits: self.splits + o.splits,
+        }
+    }
+}
+
 enum Outcome {
-    Leaf(Box<Leaf>),
+    Leaf(Box<Leaf>, Work),
     /// The halves, with the first fit of the window they came from (to warm-start theirs).
-    Split(Vec<Rect>, Option<Arc<Barrier>>),
+    Split(Vec<Rect>, Option<Arc<Barrier>>, Work),
 }
 
 impl Ctx<'_> {
@@ -253,7 +273,11 @@ impl Ctx<'_> {
     fn process(&self, w: Rect, parent: Option<Arc<Barrier>>) -> Result<Outcome, String> {
         let splittable = w.w().max(w.h()) >= 2 * self.min_cells;
         if w.w().max(w.h()) > self.max_cells && splittable {
-            return Ok(Outcome::Split(self.halves(w), parent));
+            let split = Work {
+                splits: 1,
+                ..Work::default()
+            };
+            return Ok(Outcome::Split(self.halves(w), parent, split));
         }
         let g = self.grid;
         let window = self.window_of(w);
@@ -348,13 +372,15 @@ impl Ctx<'_> {
             barrier.coefficients = vec![0.0; barrier.monomials.len()];
             barrier.coefficients[0] = -1.0;
             let cert = certify_window(&barrier, &cells, &pts);
-            return Ok(Outcome::Leaf(Box::new(Leaf {
-                forced: !cert.occupied_ok(),
-                barrier,
-                cert,
-                lowered: false,
-                iterations: 0,
-            })));
+            return Ok(Outcome::Leaf(
+                Box::new(Leaf {
+                    forced: !cert.occupied_ok(),
+                    barrier,
+                    cert,
+                    lowered: false,
+                }),
+                Work::default(),
+            ));
         }
         let from_parent = parent.as_ref().map(|p| {
             let a = [
@@ -460,15 +486,31 @@ impl Ctx<'_> {
                 cert.strip_violations,
                 cert.point_violations
             );
-            return Ok(Outcome::Split(self.halves(w), first_fit.map(Arc::new)));
+            let work = Work {
+                fits: rounds_used,
+                iterations,
+                splits: 1,
+            };
+            return Ok(Outcome::Split(
+                self.halves(w),
+                first_fit.map(Arc::new),
+                work,
+            ));
         }
-        Ok(Outcome::Leaf(Box::new(Leaf {
-            barrier,
-            cert,
-            lowered,
+        let work = Work {
+            fits: rounds_used,
             iterations,
-            forced: !good,
-        })))
+            splits: 0,
+        };
+        Ok(Outcome::Leaf(
+            Box::new(Leaf {
+                barrier,
+                cert,
+                lowered,
+                forced: !good,
+            }),
+            work,
+        ))
     }
 }
 
@@ -605,7 +647,6 @@ pub fn build_barriers(
     let t_tree = t0.elapsed();
     let mut barriers = Vec::with_capacity(leaves.len());
     for leaf in leaves {
-        stats.solver_iterations += leaf.iterations;
         stats.lowered_offsets += usize::from(leaf.lowered);
         if leaf.forced {
             let c = &leaf.cert;
@@ -681,10 +722,10 @@ fn run_tree(
         ctx: &Ctx<'_>,
         rect: Rect,
         parent: Option<Arc<Barrier>>,
-    ) -> Result<(Vec<Leaf>, usize), String> {
+    ) -> Result<(Vec<Leaf>, Work), String> {
         match ctx.process(rect, parent)? {
-            Outcome::Leaf(l) => Ok((vec![*l], 0)),
-            Outcome::Split(halves, fit) => {
+            Outcome::Leaf(l, work) => Ok((vec![*l], work)),
+            Outcome::Split(halves, fit, work) => {
                 let parts = match halves.as_slice() {
                     [a, b] => {
                         let (pa, pb) = rayon::join(
@@ -698,25 +739,26 @@ fn run_tree(
                         .map(|h| solve(ctx, *h, fit.clone()))
                         .collect::<Result<_, _>>()?,
                 };
-                let splits = 1 + parts.iter().map(|p| p.1).sum::<usize>();
-                Ok((parts.into_iter().flat_map(|p| p.0).collect(), splits))
+                let work = parts.iter().fold(work, |a, p| a + p.1);
+                Ok((parts.into_iter().flat_map(|p| p.0).collect(), work))
             }
         }
     }
     // Even one thread runs in its own pool: `rayon::join` outside a pool would use rayon's
     // global one.
-    let trees: Vec<(Vec<Leaf>, usize)> = pool(threads.max(1))?.install(|| {
+    let trees: Vec<(Vec<Leaf>, Work)> = pool(threads.max(1))?.install(|| {
         roots
             .into_par_iter()
             .map(|r| solve(ctx, r, None))
             .collect::<Result<_, _>>()
     })?;
     let mut leaves = Vec::new();
-    for (l, splits) in trees {
-        stats.splits += splits;
+    for (l, work) in trees {
+        stats.splits += work.splits;
+        stats.fits += work.fits;
+        stats.solver_iterations += work.iterations;
         leaves.extend(l);
     }
-    stats.fits += leaves.len();
     Ok(leaves)
 }
 
