@@ -101,32 +101,24 @@ fn benches(c: &mut Criterion) {
             refine_iterations: 0,
             ..Default::default()
         };
-        c.bench_function(&format!("plan_first_solution/{name}"), |b| {
-            b.iter(|| {
-                plan(
-                    &world,
-                    s0,
-                    goal,
-                    None,
-                    &first_only,
-                    &mut rand::rngs::ChaCha8Rng::seed_from_u64(1),
-                )
-                .unwrap()
-            })
-        });
-        c.bench_function(&format!("plan_first_plus_1000/{name}"), |b| {
-            b.iter(|| {
-                plan(
-                    &world,
-                    s0,
-                    goal,
-                    None,
-                    &PlanConfig::default(),
-                    &mut rand::rngs::ChaCha8Rng::seed_from_u64(1),
-                )
-                .unwrap()
-            })
-        });
+        for (what, cfg) in [
+            ("plan_first_solution", first_only),
+            ("plan_first_plus_1000", PlanConfig::default()),
+        ] {
+            c.bench_function(&format!("{what}/{name}"), |b| {
+                b.iter(|| {
+                    plan(
+                        &world,
+                        s0,
+                        goal,
+                        None,
+                        &cfg,
+                        &mut rand::rngs::ChaCha8Rng::seed_from_u64(1),
+                    )
+                    .unwrap()
+                })
+            });
+        }
     }
 }
 

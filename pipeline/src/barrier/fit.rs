@@ -62,6 +62,25 @@ fn softplus(t: f64) -> f64 {
 
 const D: usize = super::poly::MAX_DEGREE + 1;
 
+/// The highest total degree of the monomials.
+fn degree_of(mono: &[[u32; 2]]) -> usize {
+    mono.iter()
+        .map(|m| (m[0] + m[1]) as usize)
+        .max()
+        .unwrap_or(0)
+}
+
+/// `1 / (1 + e^-t)` from one exponential of a non-positive number (no overflow).
+#[inline]
+fn sigmoid(t: f64) -> f64 {
+    let e = (-t.abs()).exp();
+    if t >= 0.0 {
+        1.0 / (1.0 + e)
+    } else {
+        e / (1.0 + e)
+    }
+}
+
 /// Weighted moments `sum_n r_n u^a v^b` (a + b <= degree) and `sum_n c_n u^a v^b`
 /// (a + b <= 2 degree) of residuals `r` and curvatures `c`: every gradient entry is one of the
 /// first, every Hessian entry one of the second.
@@ -177,12 +196,7 @@ impl Problem<'_> {
                 for i in (0..=DEG).rev() {
                     t = t * u + q[i];
                 }
-                let e = (-t.abs()).exp();
-                let s = if t >= 0.0 {
-                    1.0 / (1.0 + e)
-                } else {
-                    e / (1.0 + e)
-                };
+                let s = sigmoid(t);
                 let r = w * (s - y);
                 let c = w * s * (1.0 - s);
                 let mut p = 1.0;
@@ -260,12 +274,7 @@ pub fn reweight(
     samples: &[(usize, usize)],
     factor: f64,
 ) {
-    match mono
-        .iter()
-        .map(|m| (m[0] + m[1]) as usize)
-        .max()
-        .unwrap_or(0)
-    {
+    match degree_of(mono) {
         0 | 1 => reweight_of::<1>(fit, rows, mono, samples, factor),
         2 => reweight_of::<2>(fit, rows, mono, samples, factor),
         3 => reweight_of::<3>(fit, rows, mono, samples, factor),
@@ -291,7 +300,7 @@ fn reweight_of<const DEG: usize>(
         };
         let dw = *w * (factor - 1.0);
         *w *= factor;
-        let s = 1.0 / (1.0 + (-dense.value(u, row.v)).exp());
+        let s = sigmoid(dense.value(u, row.v));
         let pu = super::poly::powers::<{ 2 * D }>(u);
         let r_sum = pu.map(|p| dw * (s - y) * p);
         let c_sum = pu.map(|p| dw * s * (1.0 - s) * p);
@@ -305,11 +314,7 @@ fn reweight_of<const DEG: usize>(
 
 /// The loss `sum_n w_n (ln(1 + e^t_n) - y_n t_n) + lambda/2 |beta|^2` of `beta`.
 pub fn logistic_loss(rows: &[Row], mono: &[[u32; 2]], lambda: f64, beta: &[f64]) -> f64 {
-    let degree = mono
-        .iter()
-        .map(|m| (m[0] + m[1]) as usize)
-        .max()
-        .unwrap_or(0);
+    let degree = degree_of(mono);
     Problem {
         rows,
         mono,
@@ -358,11 +363,7 @@ pub fn fit_logistic(
     opts: &FitOptions,
 ) -> Result<Fit, String> {
     let n: usize = rows.iter().map(|r| r.u.len()).sum();
-    let degree = mono
-        .iter()
-        .map(|m| (m[0] + m[1]) as usize)
-        .max()
-        .unwrap_or(0);
+    let degree = degree_of(mono);
     if n == 0 || mono.is_empty() || degree >= D {
         return Err(format!(
             "fit: {n} samples, {} monomials of degree {degree}",

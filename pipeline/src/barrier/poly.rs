@@ -96,16 +96,7 @@ pub fn bound_box(
 ) -> (f64, f64) {
     let pu = powers::<P>(uc);
     let pw = powers::<P>(wc);
-    let mut a = [[0.0f64; P]; P];
-    for (m, &c) in mono.iter().zip(coef) {
-        let (i, j) = (m[0] as usize, m[1] as usize);
-        for p in 0..=i {
-            let cu = c * binom(i, p) * pu[i - p];
-            for q in 0..=j {
-                a[p][q] += cu * binom(j, q) * pw[j - q];
-            }
-        }
-    }
+    let a = reexpand_dense(mono, coef, [uc, wc], [1.0, 1.0]);
     let du_p = powers::<P>(du);
     let dw_p = powers::<P>(dw);
     let mut spread = 0.0;
@@ -130,6 +121,14 @@ pub fn bound_box(
 /// polynomial `p` seen from another window (`a` is the new window's centre and `b` its half-size,
 /// both in `p`'s normalised coordinates).
 pub fn reexpand(mono: &[[u32; 2]], coef: &[f64], a: [f64; 2], b: [f64; 2]) -> Vec<f64> {
+    let t = reexpand_dense(mono, coef, a, b);
+    mono.iter()
+        .map(|m| t[m[0] as usize][m[1] as usize])
+        .collect()
+}
+
+/// [`reexpand`] as a dense table `t[p][q]` of the coefficients of `u^p w^q`.
+fn reexpand_dense(mono: &[[u32; 2]], coef: &[f64], a: [f64; 2], b: [f64; 2]) -> [[f64; P]; P] {
     let (au, aw) = (powers::<P>(a[0]), powers::<P>(a[1]));
     let (bu, bw) = (powers::<P>(b[0]), powers::<P>(b[1]));
     let mut t = [[0.0f64; P]; P];
@@ -142,9 +141,7 @@ pub fn reexpand(mono: &[[u32; 2]], coef: &[f64], a: [f64; 2], b: [f64; 2]) -> Ve
             }
         }
     }
-    mono.iter()
-        .map(|m| t[m[0] as usize][m[1] as usize])
-        .collect()
+    t
 }
 
 /// A polynomial as a dense triangle of coefficients `a[i][j]` of `u^i w^j`, for evaluating one

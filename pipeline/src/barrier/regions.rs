@@ -408,7 +408,7 @@ impl Ctx<'_> {
             if round > 0 {
                 opts.max_iterations = self.cfg.refit_iterations;
             }
-            let fit = fit_logistic(&rows, &barrier.monomials, lambda, start, &opts)?;
+            let mut fit = fit_logistic(&rows, &barrier.monomials, lambda, start, &opts)?;
             iterations += fit.iterations;
             barrier.coefficients.clone_from(&fit.beta);
             if round == 0 {
@@ -451,7 +451,6 @@ impl Ctx<'_> {
                 break;
             }
             let missed: Vec<(usize, usize)> = cert.missed.iter().map(|&ci| sample_of[ci]).collect();
-            let mut fit = fit;
             reweight(
                 &mut fit,
                 &mut rows,
@@ -643,7 +642,7 @@ pub fn build_barriers(
     // Depth-first over the split tree, in a fixed order: the output does not depend on threads.
     let t0 = std::time::Instant::now();
     let t_prep = t0 - t_start;
-    let leaves = run_tree(&ctx, roots, threads, &mut stats).map_err(BarrierError::Config)?;
+    let leaves = run_tree(&ctx, roots, &workers, &mut stats).map_err(BarrierError::Config)?;
     let t_tree = t0.elapsed();
     let mut barriers = Vec::with_capacity(leaves.len());
     for leaf in leaves {
@@ -671,7 +670,7 @@ pub fn build_barriers(
     let (_, hi) = grid.cell_box(grid.width.saturating_sub(1), grid.height.saturating_sub(1));
     let set = BarrierSet::new(barriers, lo, hi);
     let t1 = std::time::Instant::now();
-    check_map(grid, &ctx.labels, &set, threads, &mut stats);
+    check_map(grid, &ctx.labels, &set, &workers, &mut stats);
     tracing::debug!(
         "labels and roots {t_prep:?}, windows {t_tree:?}, whole-map check {:?}",
         t1.elapsed()
@@ -707,17 +706,17 @@ fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, String> {
     Ok(p)
 }
 
-/// Processes the split tree on `threads` workers: the two halves of a split are processed in
+/// Processes the split tree on the pool's workers: the two halves of a split are processed in
 /// parallel (`rayon::join`), and the leaves come back in the tree's depth-first order, so the
 /// output does not depend on the number of threads or on timing.
 fn run_tree(
     ctx: &Ctx<'_>,
     roots: Vec<Rect>,
-    threads: usize,
+    workers: &rayon::ThreadPool,
     stats: &mut BarrierStats,
 ) -> Result<Vec<Leaf>, String> {
     use rayon::prelude::*;
-    /// The leaves under `rect` and the number of splits made on the way.
+    /// The leaves under `rect`, in depth-first order, and the work done on the way.
     fn solve(
         ctx: &Ctx<'_>,
         rect: Rect,
@@ -746,7 +745,7 @@ fn run_tree(
     }
     // Even one thread runs in its own pool: `rayon::join` outside a pool would use rayon's
     // global one.
-    let trees: Vec<(Vec<Leaf>, Work)> = pool(threads.max(1))?.install(|| {
+    let trees: Vec<(Vec<Leaf>, Work)> = workers.install(|| {
         roots
             .into_par_iter()
             .map(|r| solve(ctx, r, None))
@@ -764,62 +763,55 @@ fn run_tree(
 
 /// The whole-map check, independent of how the windows were made: an occupied cell is safe
 /// only if some barrier's window holds all of it and that barrier is proved negative over it.
-/// Rows are checked on `threads` workers.
+/// Rows are checked on the pool's workers.
 fn check_map(
     grid: &OccupancyGrid,
     labels: &[CellLabel],
     set: &BarrierSet,
-    threads: usize,
+    workers: &rayon::ThreadPool,
     stats: &mut BarrierStats,
 ) {
     let res = [grid.resolution_m, grid.resolution_m];
     let bounders: Vec<_> = set.barriers.iter().map(|b| b.cell_bounds(res)).collect();
-    // (false safe, free cells in windows, false unsafe) over rows `r0..r1`.
-    let rows = |r0: usize, r1: usize| {
+    // (false safe, free cells in windows, false unsafe) in row `r`.
+    let row = |r: usize| {
         let mut n = (0, 0, 0);
-        for r in r0..r1 {
-            for c in 0..grid.width {
-                let (lo, hi) = grid.cell_box(c, r);
-                let mid = grid.cell_center(c, r);
-                match labels[r * grid.width + c] {
-                    CellLabel::Occupied => {
-                        let covered = set.active_ids(mid).any(|k| {
-                            let b = &set.barriers[k];
-                            b.window.contains(lo)
-                                && b.window.contains(hi)
-                                && b.upper_over_cell(&bounders[k], lo, hi) < 0.0
-                        });
-                        n.0 += usize::from(!covered);
-                    }
-                    CellLabel::Free => {
-                        let mut any = false;
-                        let mut unsafe_ = false;
-                        for k in set.active_ids(mid) {
-                            any = true;
-                            unsafe_ |= set.barriers[k].h_with(&bounders[k], mid) < 0.0;
-                        }
-                        n.1 += usize::from(any);
-                        n.2 += usize::from(unsafe_);
-                    }
-                    CellLabel::Unknown => {}
+        for c in 0..grid.width {
+            let (lo, hi) = grid.cell_box(c, r);
+            let mid = grid.cell_center(c, r);
+            match labels[r * grid.width + c] {
+                CellLabel::Occupied => {
+                    let covered = set.active_ids(mid).any(|k| {
+                        let b = &set.barriers[k];
+                        b.window.contains(lo)
+                            && b.window.contains(hi)
+                            && b.upper_over_cell(&bounders[k], lo, hi) < 0.0
+                    });
+                    n.0 += usize::from(!covered);
                 }
+                CellLabel::Free => {
+                    let mut any = false;
+                    let mut unsafe_ = false;
+                    for k in set.active_ids(mid) {
+                        any = true;
+                        unsafe_ |= set.barriers[k].h_with(&bounders[k], mid) < 0.0;
+                    }
+                    n.1 += usize::from(any);
+                    n.2 += usize::from(unsafe_);
+                }
+                CellLabel::Unknown => {}
             }
         }
         n
     };
-    let parts: Vec<(usize, usize, usize)> = match pool(threads.max(1)) {
-        Ok(p) => p.install(|| {
-            use rayon::prelude::*;
-            (0..grid.height)
-                .into_par_iter()
-                .map(|r| rows(r, r + 1))
-                .collect()
-        }),
-        Err(_) => vec![rows(0, grid.height)],
-    };
-    for (a, b, c) in parts {
-        stats.false_safe_cells += a;
-        stats.free_cells_in_windows += b;
-        stats.false_unsafe_cells += c;
-    }
+    let (a, b, c) = workers.install(|| {
+        use rayon::prelude::*;
+        (0..grid.height)
+            .into_par_iter()
+            .map(row)
+            .reduce(|| (0, 0, 0), |x, y| (x.0 + y.0, x.1 + y.1, x.2 + y.2))
+    });
+    stats.false_safe_cells += a;
+    stats.free_cells_in_windows += b;
+    stats.false_unsafe_cells += c;
 }

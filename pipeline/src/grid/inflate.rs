@@ -135,8 +135,8 @@ pub fn clearance_m(
 }
 
 /// Cells whose square lies closer than `r_m` to the square of a blocked cell: the same as
-/// `clearance_m(blocked, w, h, res, false)[i] < r_m`, in time proportional to the radius in
-/// cells rather than by a whole distance transform (for small radii).
+/// `clearance_m(blocked, w, h, res, false)[i] < r_m`, for a radius of a few cells in time
+/// proportional to it rather than by a whole distance transform.
 pub fn within_m(blocked: &[bool], w: usize, h: usize, res: f64, r_m: f64) -> Vec<bool> {
     let mut out = vec![false; w * h];
     if !(r_m > 0.0 && res > 0.0) || blocked.len() != w * h {
@@ -144,6 +144,13 @@ pub fn within_m(blocked: &[bool], w: usize, h: usize, res: f64, r_m: f64) -> Vec
     }
     // Offsets beyond `k` cells leave a gap of at least k - 1 cells >= r_m / res.
     let k = ((r_m / res).ceil() as usize + 1).min(w.max(h));
+    if k > 16 {
+        // Past a few cells the distance transform is cheaper than scanning 2k + 1 rows.
+        return clearance_m(blocked, w, h, res, false)
+            .iter()
+            .map(|&d| d < r_m)
+            .collect();
+    }
     // Per row, the column distance to the nearest blocked cell (capped past k).
     let far = k + 1;
     let mut across = vec![far; w * h];
@@ -262,7 +269,7 @@ mod tests {
         #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
         /// The bounded dilation agrees with the distance transform's threshold.
         #[test]
-        fn within_matches_the_clearance(w in 1usize..20, h in 1usize..20, r_m in 0.01f64..0.4, seed in proptest::collection::vec(0u8..12, 400)) {
+        fn within_matches_the_clearance(w in 1usize..40, h in 1usize..40, r_m in 0.01f64..1.5, seed in proptest::collection::vec(0u8..12, 1600)) {
             let blocked: Vec<bool> = (0..w * h).map(|i| seed[i] == 0).collect();
             let near: Vec<bool> = clearance_m(&blocked, w, h, 0.05, false).iter().map(|&d| d < r_m).collect();
             prop_assert_eq!(within_m(&blocked, w, h, 0.05, r_m), near);

@@ -32,20 +32,20 @@ fn color(r: f64, g: f64, b: f64) -> Value {
     json!({"r": r, "g": g, "b": b, "a": 1.0})
 }
 
-const IDENTITY: fn() -> Value = || {
-    json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0},
-           "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
-};
+/// A `foxglove.Pose` at `p` (z = 0), not rotated.
+fn pose(p: [f64; 2]) -> Value {
+    json!({"position": point(p), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
+}
 
 /// A `foxglove.LinePrimitive`: `kind` 0 strip, 1 loop, 2 list.
 fn line(kind: u8, points: &[[f64; 2]], thickness: f64, c: Value) -> Value {
-    json!({"type": kind, "pose": IDENTITY(), "thickness": thickness, "scale_invariant": false,
+    json!({"type": kind, "pose": pose([0.0, 0.0]), "thickness": thickness, "scale_invariant": false,
            "points": points.iter().map(|&p| point(p)).collect::<Vec<_>>(),
            "color": c, "colors": [], "indices": []})
 }
 
 fn sphere(p: [f64; 2], d: f64, c: Value) -> Value {
-    json!({"pose": {"position": point(p), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+    json!({"pose": pose(p),
            "size": {"x": d, "y": d, "z": d}, "color": c})
 }
 
@@ -162,7 +162,7 @@ pub fn write_plan_mcap<W: Write + Seek>(
     }
     let map = json!({
         "timestamp": {"sec": 0, "nsec": 0}, "frame_id": frame_id,
-        "pose": {"position": point(grid.origin), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+        "pose": pose(grid.origin),
         "column_count": grid.width,
         "cell_size": {"x": grid.resolution_m, "y": grid.resolution_m},
         "row_stride": 2 * grid.width, "cell_stride": 2,
