@@ -78,10 +78,34 @@ pub struct ReplayArgs {
     #[arg(long, value_delimiter = ',')]
     pub topics: Vec<String>,
     #[command(flatten)]
+    pub reading: ReadingArgs,
+    #[command(flatten)]
     pub planning: PlanningArgs,
     /// Output folder.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+}
+
+/// How a recording is read (`replay` and `deploy --recording`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ReadingArgs {
+    /// The planning frame (default: `map` if the TF tree has it, else `odom`, else the root of
+    /// the tree holding the clouds' frames; the cloud's own frame with no TF at all).
+    #[arg(long)]
+    pub frame: Option<String>,
+    /// Refuse a damaged recording (cut short, corrupt chunk) instead of replaying what it holds.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+impl ReadingArgs {
+    /// Puts these flags over the config's `[ingest]`.
+    pub fn apply(&self, cfg: &mut pipeline::Config) {
+        if let Some(f) = &self.frame {
+            cfg.ingest.planning_frame = Some(f.clone());
+        }
+        cfg.ingest.strict |= self.strict;
+    }
 }
 
 pub fn init_logging(verbose: u8) {
@@ -186,6 +210,8 @@ pub struct DeployArgs {
     pub dry_run: bool,
     #[command(flatten)]
     pub planning: PlanningArgs,
+    #[command(flatten)]
+    pub reading: ReadingArgs,
     /// Walking speed used to size each leg's action-timeout.
     #[arg(long, default_value_t = 0.1)]
     pub speed_mps: f64,

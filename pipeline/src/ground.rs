@@ -3,9 +3,16 @@
 //!
 //! RANSAC over planes whose normal lies within `max_tilt_deg` of vertical (PCL's
 //! perpendicular-plane model), in the gravity-aligned planning frame. Only points near the
-//! floor's expected height (the TF prior: `prior_floor_z_m` +- `prior_tolerance_m`) are
-//! candidates, so a wall, a desk top or a vehicle's roof cannot win however many points it
-//! has. Hypotheses are scored on a subsample; the iteration count adapts to the best inlier
+//! floor's height (`prior_floor_z_m` +- `prior_tolerance_m`) are candidates, so a wall, a desk
+//! top or a vehicle's roof cannot win however many points it has.
+//!
+//! The floor's height is the config's `prior_floor_z_m` when set. Otherwise it is found, since
+//! in an odometry or sensor frame it is not known in advance (a LiDAR on a car roof has it 1.8 m
+//! below): in the first cloud that shows one, the floor is the lowest well-filled level of the
+//! points at least `min_drop_below_sensor_m` below the sensor ([`find_floor`]), so a desk top,
+//! a vehicle's bonnet or a step cannot beat the floor beneath it. Gravity is the planning
+//! frame's z. That height, to the nearest decimetre, centres the window in which each cloud's
+//! floor plane is then fitted. Hypotheses are scored on a subsample; the iteration count adapts to the best inlier
 //! ratio seen (`N = ln(1 - p) / ln(1 - w^3)`); the winner is refitted by least squares on all
 //! its inliers. A cloud with too little floor (indoors a VLP-16 sweep may hold a few percent)
 //! keeps the last good plane, or the prior. Without TF the candidates are the points at least
@@ -25,7 +32,8 @@ pub struct GroundConfig {
     pub inlier_threshold_m: f64,
     /// Points within this height of the plane are ground.
     pub ground_tolerance_m: f64,
-    pub prior_floor_z_m: f64,
+    /// The floor's height in the planning frame; unset: found from the first clouds.
+    pub prior_floor_z_m: Option<f64>,
     pub prior_tolerance_m: f64,
     pub min_drop_below_sensor_m: f64,
     pub no_tf_max_tilt_deg: f64,
@@ -41,7 +49,7 @@ impl Default for GroundConfig {
             max_tilt_deg: 10.0,
             inlier_threshold_m: 0.04,
             ground_tolerance_m: 0.05,
-            prior_floor_z_m: 0.0,
+            prior_floor_z_m: None,
             prior_tolerance_m: 0.3,
             min_drop_below_sensor_m: 0.3,
             no_tf_max_tilt_deg: 30.0,
@@ -95,7 +103,8 @@ pub struct Labelled {
 #[derive(Debug, Clone)]
 pub struct Segmented {
     pub topic: String,
-    pub organized: bool,
+    /// The sensor's marking and clearing range.
+    pub max_range_m: f64,
     /// The sensor: position and height above the floor.
     pub origin: Labelled,
     pub ground: Vec<Labelled>,
@@ -109,9 +118,17 @@ pub struct Segmented {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GroundError {
     #[error(
-        "{topic} message {index}: no ground plane found and no earlier plane or TF prior to fall back on"
+        "{topic} message {index}: no ground plane found and no earlier plane or floor height to fall back on"
     )]
     NoGround { topic: String, index: usize },
+}
+
+/// The floor's height in the planning frame, and where it came from (in `report.json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Floor {
+    pub z_m: f64,
+    /// `config`, or the cloud it was found in.
+    pub from: String,
 }
 
 /// Fits the floor cloud by cloud, remembering the last good plane.
@@ -119,6 +136,34 @@ pub enum GroundError {
 pub struct GroundEstimator {
     pub cfg: GroundConfig,
     last_good: Option<Plane>,
+    floor: Option<Floor>,
+}
+
+/// The floor's height among `pts` below `top`: the lowest 10 cm level holding at least
+/// `min_points` points and a twentieth of the fullest level's. Nothing is seen through a floor,
+/// so what lies below it is sparse noise; walls put more points in a level than a LiDAR's few
+/// floor returns do, so the floor need not be the fullest level.
+pub fn find_floor(pts: &[Vector3<f64>], top: f64, min_points: usize) -> Option<f64> {
+    const BIN: f64 = 0.05;
+    let below: Vec<f64> = pts.iter().map(|p| p.z).filter(|&z| z < top).collect();
+    let lo = below.iter().copied().fold(f64::INFINITY, f64::min);
+    if below.len() < min_points || !lo.is_finite() {
+        return None;
+    }
+    let n = (((top - lo) / BIN).floor() as usize + 1).min(100_000);
+    let mut bins = vec![0usize; n];
+    for z in &below {
+        bins[(((z - lo) / BIN) as usize).min(n - 1)] += 1;
+    }
+    // A level is two neighbouring bins, so a floor on a bin edge is not split in half.
+    let level = |i: usize| bins[i] + bins.get(i + 1).copied().unwrap_or(0);
+    let most = (0..n).map(level).max()?;
+    let need = min_points.max(most / 20);
+    let i = (0..n).find(|&i| level(i) >= need)?;
+    // The level's mean height.
+    let (a, b) = (lo + i as f64 * BIN, lo + (i + 2) as f64 * BIN);
+    let inside: Vec<f64> = below.iter().copied().filter(|&z| z >= a && z < b).collect();
+    Some(inside.iter().sum::<f64>() / inside.len() as f64)
 }
 
 fn plane_through(a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>) -> Option<Plane> {
@@ -167,10 +212,40 @@ fn refit(points: &[Vector3<f64>]) -> Option<Plane> {
 
 impl GroundEstimator {
     pub fn new(cfg: GroundConfig) -> Self {
+        let floor = cfg.prior_floor_z_m.map(|z| Floor {
+            z_m: z,
+            from: "config".into(),
+        });
         GroundEstimator {
             cfg,
             last_good: None,
+            floor,
         }
+    }
+
+    /// The floor's height, once known.
+    pub fn floor(&self) -> Option<&Floor> {
+        self.floor.as_ref()
+    }
+
+    /// The floor's height for a cloud with TF: known, or found in this cloud.
+    fn floor_z(&mut self, cloud: &SensorCloud, pts: &[Vector3<f64>]) -> Option<f64> {
+        if self.floor.is_none() {
+            let top = cloud.origin[2] - self.cfg.min_drop_below_sensor_m;
+            // The level only centres the window each cloud's plane is fitted in: to the nearest
+            // decimetre, so that a centimetre's change in the first cloud changes no map.
+            let z = (find_floor(pts, top, self.cfg.min_inliers)? * 10.0).round() / 10.0;
+            tracing::info!(
+                "floor at z = {z:.3} m in the planning frame, found in {} message {}",
+                cloud.topic,
+                cloud.index
+            );
+            self.floor = Some(Floor {
+                z_m: z,
+                from: format!("{} message {}", cloud.topic, cloud.index),
+            });
+        }
+        self.floor.as_ref().map(|f| f.z_m)
     }
 
     /// RANSAC over `cand` with the tilt limit; `None` if too few inliers.
@@ -240,40 +315,43 @@ impl GroundEstimator {
         let cfg = self.cfg.clone();
         let o = Vector3::from(cloud.origin);
         let pts: Vec<Vector3<f64>> = cloud.points.iter().map(|p| Vector3::from(*p)).collect();
-        let (cand, tilt): (Vec<Vector3<f64>>, f64) = if cloud.has_tf {
-            let lo = cfg.prior_floor_z_m - cfg.prior_tolerance_m;
-            let hi = cfg.prior_floor_z_m + cfg.prior_tolerance_m;
-            (
-                pts.iter()
-                    .filter(|p| p.z > lo && p.z < hi)
-                    .copied()
-                    .collect(),
-                cfg.max_tilt_deg,
-            )
+        let floor_z = if cloud.has_tf {
+            self.floor_z(cloud, &pts)
         } else {
-            let top = o.z - cfg.min_drop_below_sensor_m;
-            (
-                pts.iter().filter(|p| p.z < top).copied().collect(),
-                cfg.no_tf_max_tilt_deg,
-            )
+            None
+        };
+        let (cand, tilt): (Vec<Vector3<f64>>, f64) = match floor_z {
+            Some(z) => {
+                let (lo, hi) = (z - cfg.prior_tolerance_m, z + cfg.prior_tolerance_m);
+                (
+                    pts.iter()
+                        .filter(|p| p.z > lo && p.z < hi)
+                        .copied()
+                        .collect(),
+                    cfg.max_tilt_deg,
+                )
+            }
+            None if cloud.has_tf => (Vec::new(), cfg.max_tilt_deg),
+            None => {
+                let top = o.z - cfg.min_drop_below_sensor_m;
+                (
+                    pts.iter().filter(|p| p.z < top).copied().collect(),
+                    cfg.no_tf_max_tilt_deg,
+                )
+            }
         };
         let fitted = self.ransac(&cand, tilt, rng).filter(|(pl, _)| {
-            // With TF, the plane must pass near the prior under the sensor too.
-            !cloud.has_tf
-                || (pl.height([o.x, o.y, cfg.prior_floor_z_m])).abs() <= cfg.prior_tolerance_m
+            // With TF, the plane must pass near the floor under the sensor too.
+            floor_z.is_none_or(|z| pl.height([o.x, o.y, z]).abs() <= cfg.prior_tolerance_m)
         });
-        let (plane, source, inliers) = match (fitted, self.last_good, cloud.has_tf) {
+        let (plane, source, inliers) = match (fitted, self.last_good, floor_z) {
             (Some((pl, n)), _, _) => {
                 self.last_good = Some(pl);
                 (pl, PlaneSource::Fitted, n)
             }
             (None, Some(pl), _) => (pl, PlaneSource::LastGood, 0),
-            (None, None, true) => (
-                Plane::horizontal(cfg.prior_floor_z_m),
-                PlaneSource::Prior,
-                0,
-            ),
-            (None, None, false) => {
+            (None, None, Some(z)) => (Plane::horizontal(z), PlaneSource::Prior, 0),
+            (None, None, None) => {
                 return Err(GroundError::NoGround {
                     topic: cloud.topic.clone(),
                     index: cloud.index,
@@ -305,7 +383,7 @@ impl GroundEstimator {
         }
         Ok(Segmented {
             topic: cloud.topic.clone(),
-            organized: cloud.organized,
+            max_range_m: cloud.max_range_m,
             origin: label(&o),
             ground,
             rest,
@@ -329,7 +407,8 @@ mod tests {
             frame_id: "s".into(),
             points,
             origin: [0.0, 0.0, if has_tf { 1.3 } else { 0.0 }],
-            organized: false,
+            kind: crate::ingest::SensorKind::Lidar,
+            max_range_m: 12.0,
             has_tf,
         }
     }
@@ -382,9 +461,59 @@ mod tests {
             g.segment(&cloud(vec![[1.0, 1.0, 1.0]; 10], false), &mut rng)
                 .is_err()
         );
+        // With TF but no floor in sight and none configured: still an error...
+        assert!(
+            g.segment(&cloud(vec![[1.0, 1.0, 1.0]; 10], true), &mut rng)
+                .is_err()
+        );
+        // ...and with the floor's height configured, that height.
+        let mut g = GroundEstimator::new(GroundConfig {
+            prior_floor_z_m: Some(0.0),
+            ..Default::default()
+        });
         let with_tf = g
             .segment(&cloud(vec![[1.0, 1.0, 1.0]; 10], true), &mut rng)
             .unwrap();
         assert_eq!(with_tf.source, PlaneSource::Prior);
+    }
+
+    /// The floor is the lowest well-filled level below the sensor, not the fullest one: a wall
+    /// and a desk top hold more points than a LiDAR's sparse floor returns.
+    #[test]
+    fn finds_the_floor_beneath_walls_and_desks() {
+        let mut pts = vec![];
+        for i in 0..300 {
+            // Sparse floor returns 1.8 m below the sensor, a few noisy points under it.
+            pts.push(Vector3::new(
+                i as f64 * 0.03,
+                2.0,
+                -1.8 + 0.01 * ((i % 5) as f64 - 2.0),
+            ));
+        }
+        for i in 0..20 {
+            pts.push(Vector3::new(i as f64, 0.0, -2.4 - i as f64 * 0.05));
+        }
+        for i in 0..3000 {
+            pts.push(Vector3::new(
+                5.0,
+                i as f64 * 0.003,
+                -1.8 + (i % 170) as f64 * 0.01,
+            )); // wall
+            pts.push(Vector3::new(1.0 + (i % 50) as f64 * 0.02, 3.0, -1.05)); // desk top
+        }
+        let z = find_floor(&pts, -0.3, 150).unwrap();
+        assert!((z + 1.8).abs() < 0.02, "{z}");
+        assert_eq!(find_floor(&pts[..100], -0.3, 150), None, "too few points");
+        let mut g = GroundEstimator::new(GroundConfig::default());
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut c = cloud(pts.iter().map(|p| [p.x, p.y, p.z]).collect(), true);
+        c.origin = [0.0, 0.0, 0.0];
+        let s = g.segment(&c, &mut rng).unwrap();
+        assert_eq!(g.floor().map(|f| f.z_m), Some(-1.8));
+        assert!(
+            (s.plane.height([0.0, 2.0, -1.8])).abs() < 0.03,
+            "{:?}",
+            s.plane
+        );
     }
 }

@@ -29,8 +29,10 @@ pub struct Perception {
     pub summary: IngestSummary,
     pub ground_points: usize,
     pub obstacle_points: usize,
-    /// Clouds whose floor was fitted, fell back on the last good plane, or on the TF prior.
+    /// Clouds whose floor was fitted, fell back on the last good plane, or on the floor height.
     pub planes: [usize; 3],
+    /// The floor's height in the planning frame (clouds with TF), and where it came from.
+    pub floor: Option<crate::ground::Floor>,
     pub ingest: Duration,
     pub ground: Duration,
     pub grid_time: Duration,
@@ -75,8 +77,11 @@ pub fn perceive<R: Read>(
     if summary.stats.clouds == 0 || planes.iter().sum::<usize>() == 0 {
         let why = if summary.stats.skipped_no_tf > 0 {
             format!(
-                "{} cloud(s) had no transform to `{}`",
-                summary.stats.skipped_no_tf, cfg.ingest.planning_frame
+                "{} cloud(s) had no transform to the planning frame `{}` ({}; frames in the recording: {}); choose one with --frame NAME or [ingest] planning_frame",
+                summary.stats.skipped_no_tf,
+                summary.frames.planning,
+                summary.frames.planning_why,
+                summary.frames.in_recording.join(", ")
             )
         } else if let Some(e) = ground_errors.first() {
             e.clone()
@@ -107,6 +112,7 @@ pub fn perceive<R: Read>(
         ground_points: builder.ground_points,
         obstacle_points: builder.obstacle_points,
         planes,
+        floor: ground.floor().cloned(),
         ingest: total.saturating_sub(t_ground + t_grid),
         ground: t_ground,
         grid_time: t_grid,

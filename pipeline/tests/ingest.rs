@@ -23,8 +23,11 @@ struct Mcap {
 
 impl Mcap {
     fn new() -> Self {
+        Self::with_options(mcap::WriteOptions::new())
+    }
+    fn with_options(opts: mcap::WriteOptions) -> Self {
         Mcap {
-            w: mcap::Writer::new(Cursor::new(Vec::new())).unwrap(),
+            w: opts.create(Cursor::new(Vec::new())).unwrap(),
             channels: BTreeMap::new(),
             seq: 0,
         }
@@ -433,7 +436,8 @@ fn real_sweep_without_tf_is_levelled_by_its_ground() {
 
 #[test]
 fn truncated_and_foreign_files_are_clear_errors() {
-    let mut m = Mcap::new();
+    // Small chunks, so that a cut leaves whole chunks before it.
+    let mut m = Mcap::with_options(mcap::WriteOptions::new().chunk_size(Some(64)));
     m.msg(
         "/tf_static",
         "tf2_msgs/msg/TFMessage",
@@ -451,15 +455,46 @@ fn truncated_and_foreign_files_are_clear_errors() {
         );
     }
     let bytes = m.finish();
-    for cut in [10, bytes.len() / 3, bytes.len() - 10] {
-        let e = ingest(
+    // Nothing readable: an error naming the file.
+    let e = ingest(
+        Cursor::new(&bytes[..10]),
+        "cut.mcap",
+        &IngestConfig::default(),
+        |_| {},
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("cut.mcap"), "{e}");
+    // Cut short: what is complete is replayed, with one warning; --strict refuses it.
+    for (cut, clouds) in [(bytes.len() / 3, 1..=4), (bytes.len() - 10, 5..=5)] {
+        let mut n = 0;
+        let s = ingest(
             Cursor::new(&bytes[..cut]),
             "cut.mcap",
             &IngestConfig::default(),
-            |_| {},
+            |_| n += 1,
         )
-        .unwrap_err();
-        assert!(e.to_string().contains("cut.mcap"), "{e}");
+        .unwrap();
+        assert!(clouds.contains(&n), "cut at {cut}: {n} clouds");
+        assert_eq!(s.damage.len(), 1, "{:?}", s.damage);
+        let w: Vec<_> = s
+            .warnings
+            .iter()
+            .filter(|w| w.contains("damaged at byte"))
+            .collect();
+        assert_eq!(w.len(), 1, "{:?}", s.warnings);
+        assert!(
+            w[0].contains("cut.mcap") && w[0].contains("cut short"),
+            "{w:?}"
+        );
+        let strict = IngestConfig {
+            strict: true,
+            ..Default::default()
+        };
+        let e = ingest(Cursor::new(&bytes[..cut]), "cut.mcap", &strict, |_| {}).unwrap_err();
+        assert!(
+            e.to_string().contains("cut.mcap") && e.to_string().contains("--strict"),
+            "{e}"
+        );
     }
     let e = ingest(
         Cursor::new(b"not an mcap at all".to_vec()),

@@ -110,7 +110,8 @@ fn choose(world: &World<'_>, path: &[State], escapes: (bool, bool), max_leg_m: f
 }
 
 pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
-    let cfg = super::planning_config(&a.planning)?;
+    let mut cfg = super::planning_config(&a.planning)?;
+    a.reading.apply(&mut cfg);
     let grid = match (&a.recording, &a.map) {
         (Some(r), _) => {
             pipeline::perception::perceive(

@@ -14,6 +14,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let grid = pipeline::grid::read_map(&a.map)?;
     let before = stages::Before {
         input: a.map.display().to_string(),
+        frame: "map".into(),
         started,
         timings: json!({"ingest": 0.0, "ground": 0.0, "grid": 0.0}),
         perception: json!({"clouds": 0, "points_in": 0, "ground_points": 0, "obstacle_points": 0}),

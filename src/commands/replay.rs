@@ -17,6 +17,7 @@ impl Args {
             start: None,
             goal: None,
             topics: vec![],
+            reading: Default::default(),
             planning: Default::default(),
             out: PathBuf::from("out"),
         }
@@ -56,6 +57,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     if !a.topics.is_empty() {
         cfg.ingest.topics = a.topics.clone();
     }
+    a.reading.apply(&mut cfg);
     let input = a.recording.display().to_string();
     let p =
         pipeline::perception::perceive(super::open(&a.recording)?, &input, &cfg, a.planning.seed)?;
@@ -74,7 +76,14 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         "obstacle_points": p.obstacle_points, "points_valid": s.points_valid,
         "dropped_invalid": s.dropped_invalid, "skipped_no_tf": s.skipped_no_tf,
         "skipped_undecodable": s.skipped_undecodable, "tf_messages": s.tf_messages,
-        "planes": {"fitted": p.planes[0], "last_good": p.planes[1], "prior": p.planes[2]},
+        "planes": {"fitted": p.planes[0], "last_good": p.planes[1], "floor_height": p.planes[2]},
+        "floor": p.floor,
+        "frames": p.summary.frames,
+        "sensors": p.summary.sensors,
+        "damage": p.summary.damage,
+        "messages": s.messages,
+        "dropped_near": s.dropped_near,
+        "max_pending_clouds": s.max_pending,
         "trajectory_poses": p.summary.trajectory.len(),
         "warnings": p.summary.warnings,
     });
@@ -87,6 +96,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         .collect();
     let before = stages::Before {
         input,
+        frame: p.summary.frames.planning.clone(),
         started,
         timings,
         perception,

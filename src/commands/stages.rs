@@ -19,6 +19,8 @@ pub fn ms(d: Duration) -> f64 {
 /// What the caller did before stage two.
 pub struct Before<'a> {
     pub input: String,
+    /// The planning frame of the grid (and so of the path).
+    pub frame: String,
     pub started: Instant,
     pub timings: Value,
     pub perception: Value,
@@ -135,9 +137,8 @@ pub fn run(
         let path = out.join("path.json");
         std::fs::write(
             &path,
-            serde_json::to_string_pretty(
-                &json!({"frame_id": cfg.ingest.planning_frame, "waypoints": wps}),
-            )? + "\n",
+            serde_json::to_string_pretty(&json!({"frame_id": before.frame, "waypoints": wps}))?
+                + "\n",
         )
         .with_context(|| format!("writing {}", path.display()))?;
     } else {
@@ -167,7 +168,7 @@ pub fn run(
         std::fs::File::create(&mcap_path)
             .with_context(|| format!("creating {}", mcap_path.display()))?,
     );
-    pipeline::render::write_plan_mcap(grid, &overlay, &cfg.ingest.planning_frame, file)
+    pipeline::render::write_plan_mcap(grid, &overlay, &before.frame, file)
         .with_context(|| format!("writing {}", mcap_path.display()))?
         .flush()
         .with_context(|| format!("writing {}", mcap_path.display()))?;

@@ -115,9 +115,28 @@ fn replay_of_bad_input_is_a_clear_error() {
     let bytes = std::fs::read(root().join("recordings/paper_single.mcap")).unwrap();
     let cut = tmp.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    // Cut short (a writer that died): replayed from what it holds, with one warning; the
+    // scene metadata was at the end, so it stops after stage two.
     let o = run(tmp.path(), &["replay", cut.to_str().unwrap(), "--out", "o"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.matches("damaged at byte").count(), 1, "{err}");
+    assert!(err.contains("cut short"), "{err}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    assert!(report["perception"]["clouds"].as_u64().unwrap() >= 5);
+    assert_eq!(report["perception"]["damage"].as_array().unwrap().len(), 1);
+    // --strict refuses it, naming the file and the flag.
+    let o = run(
+        tmp.path(),
+        &["replay", cut.to_str().unwrap(), "--strict", "--out", "o2"],
+    );
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(text(&o).contains("cut.mcap"), "{}", text(&o));
+    assert!(
+        text(&o).contains("cut.mcap") && text(&o).contains("--strict"),
+        "{}",
+        text(&o)
+    );
     let o = run(tmp.path(), &["replay", "nope.mcap"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("nope.mcap"));

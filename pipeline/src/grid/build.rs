@@ -24,12 +24,6 @@ pub struct GridConfig {
     pub band_m: [f64; 2],
     pub clearing_height_m: f64,
     pub min_hits: u32,
-    /// Marking and clearing range of unorganised clouds (LiDAR).
-    pub lidar_max_range_m: f64,
-    /// Marking and clearing range of organised clouds (depth cameras; noise grows with range squared).
-    pub depth_max_range_m: f64,
-    /// Per-topic overrides of the two ranges above.
-    pub max_range_m: std::collections::BTreeMap<String, f64>,
     /// Footprint cleared along the robot's trajectory.
     pub robot_radius_m: f64,
     /// Fixed extents `[[min_x, min_y], [max_x, max_y]]`; empty: from the data.
@@ -45,9 +39,6 @@ impl Default for GridConfig {
             band_m: [0.05, 1.8],
             clearing_height_m: 0.3,
             min_hits: 2,
-            lidar_max_range_m: 12.0,
-            depth_max_range_m: 3.5,
-            max_range_m: Default::default(),
             robot_radius_m: 0.25,
             extents: None,
             max_cells: 50_000_000,
@@ -119,21 +110,10 @@ impl GridBuilder {
         }
     }
 
-    fn range_for(&self, seg: &Segmented) -> f64 {
-        self.cfg
-            .max_range_m
-            .get(&seg.topic)
-            .copied()
-            .unwrap_or(if seg.organized {
-                self.cfg.depth_max_range_m
-            } else {
-                self.cfg.lidar_max_range_m
-            })
-    }
-
     /// Adds one labelled cloud.
     pub fn add(&mut self, seg: &Segmented) {
-        let range = self.range_for(seg);
+        // The sensor's range (`[ingest]`, per kind or per topic), in the plane of the map.
+        let range = seg.max_range_m;
         let o = seg.origin;
         let near = |p: &Labelled| (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]) <= range;
         for p in &seg.ground {
@@ -271,7 +251,7 @@ mod tests {
     fn seg(origin: Labelled, ground: Vec<Labelled>, rest: Vec<Labelled>) -> Segmented {
         Segmented {
             topic: "/t".into(),
-            organized: false,
+            max_range_m: 12.0,
             origin,
             ground,
             rest,

@@ -1,30 +1,47 @@
 //! Stage one, first half: stream an MCAP recording and bring every point cloud into the
 //! planning frame.
 //!
-//! The file is read front to back through `mcap`'s sans-IO `LinearReader`, so memory holds the
-//! current chunk, the transform buffer and the clouds waiting for their transform, never the
-//! whole file. Clouds come from `sensor_msgs/msg/PointCloud2` (`cdr`, XCDR1 or XCDR2, either
+//! The file is read front to back ([`records`]), so memory holds the current chunk, the
+//! transform buffer and the clouds waiting for their transform, never the whole file. A file cut
+//! short or with a corrupt chunk replays from what can be read, with one warning (or an error
+//! with `strict`). Clouds come from `sensor_msgs/msg/PointCloud2` (`cdr`, XCDR1 or XCDR2, either
 //! byte order), `sensor_msgs/PointCloud2` (`ros1`) and `foxglove.PointCloud` (`json`); poses
 //! from `tf2_msgs/msg/TFMessage` (`cdr`), `tf2_msgs/TFMessage` / `tf/tfMessage` (`ros1`) and
 //! `foxglove.FrameTransform(s)` (`json`) on `/tf` and `/tf_static`.
 //!
+//! # Frames
+//! The planning frame is the config's (`--frame`), or else chosen once, at the first cloud,
+//! as a user expects: `map` when the TF tree has it; else `odom`; else the root of the tree
+//! that holds the cloud's frame. So that a `map` published a little after the first cloud is
+//! not missed, the choice waits until the cloud's chain reaches `map`, or the transforms run a
+//! second past the cloud, or the file ends. With no transform at all, clouds stay in their own
+//! frames (with a warning); the ground stage then levels them by their fitted floor. The base
+//! frame, whose trajectory clears the robot's footprint, is likewise the config's or
+//! `base_link`, else `base_footprint`, else none (with one warning).
+//!
 //! A cloud waits until the transform buffer holds a sample at or after its stamp on every
 //! moving link between its frame and the planning frame (or until the file ends), then is
 //! transformed at its header stamp. A cloud whose transform is missing is skipped and counted,
-//! never guessed. A recording without any transform is processed in each cloud's own frame
-//! (with a warning); the ground stage then levels it by its fitted floor.
+//! never guessed.
+//!
+//! # Sensors
+//! Each cloud topic is classified once as LiDAR or depth camera ([`sensor`]), which sets its
+//! marking range (applied by the grid); points nearer than its `min_range_m` are dropped here.
 
 mod decode;
+mod records;
+pub mod sensor;
 pub mod tf;
 
 use std::collections::{BTreeMap, VecDeque};
 use std::io::Read;
 
-use mcap::records::Record;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 use nalgebra::{Isometry3, Point3};
 
 pub use decode::Kind;
+pub use records::{Damage, MAX_RECORD_BYTES};
+use records::{Fatal, Item};
+pub use sensor::{SensorConfig, SensorInfo, SensorKind};
 pub use tf::{TfError, TfTree};
 
 #[derive(Debug, thiserror::Error)]
@@ -36,6 +53,10 @@ pub enum IngestError {
     },
     #[error("{path}: not a readable MCAP file: {msg}")]
     Mcap { path: String, msg: String },
+    #[error(
+        "{path}: damaged at {damage} (with --strict a damaged file is refused; without it, what can be read is replayed)"
+    )]
+    Damaged { path: String, damage: Damage },
     #[error("{path}: no point-cloud topic{which}")]
     NoClouds { path: String, which: String },
     #[error("{path}: topic `{topic}` {why}")]
@@ -50,29 +71,45 @@ pub enum IngestError {
 #[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IngestConfig {
-    /// The frame everything is brought into.
-    pub planning_frame: String,
-    /// The robot's base frame (its trajectory clears the cells under its footprint).
-    pub base_frame: String,
+    /// The frame everything is brought into (`--frame`); unset: chosen from the TF tree.
+    pub planning_frame: Option<String>,
+    /// The robot's base frame (its trajectory clears the cells under its footprint); unset:
+    /// `base_link`, else `base_footprint`.
+    pub base_frame: Option<String>,
     /// Topics to read; empty: every point-cloud topic.
     pub topics: Vec<String>,
     /// How far a lookup may reach past the first or last transform sample.
     pub tf_tolerance_s: f64,
     /// Clouds held while they wait for their transform.
     pub max_pending_clouds: usize,
+    /// Refuse a damaged file (cut short, corrupt chunk) instead of replaying what it holds.
+    pub strict: bool,
+    /// Marking and clearing range of LiDAR clouds.
+    pub lidar_max_range_m: f64,
+    /// Marking and clearing range of depth clouds (noise grows with range squared).
+    pub depth_max_range_m: f64,
+    /// Per-topic kind and ranges (`[[ingest.sensors]]`).
+    pub sensors: Vec<SensorConfig>,
 }
 
 impl Default for IngestConfig {
     fn default() -> Self {
         IngestConfig {
-            planning_frame: "map".into(),
-            base_frame: "base_link".into(),
+            planning_frame: None,
+            base_frame: None,
             topics: Vec::new(),
             tf_tolerance_s: 0.05,
             max_pending_clouds: 32,
+            strict: false,
+            lidar_max_range_m: 12.0,
+            depth_max_range_m: 3.5,
+            sensors: Vec::new(),
         }
     }
 }
+
+/// Base frames tried, in order, when the config names none.
+pub const BASE_FRAMES: [&str; 2] = ["base_link", "base_footprint"];
 
 /// One cloud in the planning frame.
 #[derive(Debug, Clone)]
@@ -82,12 +119,14 @@ pub struct SensorCloud {
     pub index: usize,
     pub stamp_ns: u64,
     pub frame_id: String,
-    /// Valid points, in the planning frame (or the cloud's own frame when there is no TF).
+    /// Valid points beyond the sensor's `min_range_m`, in the planning frame (or the cloud's own
+    /// frame when there is no TF).
     pub points: Vec<[f64; 3]>,
     /// The sensor's origin, in the same frame as the points.
     pub origin: [f64; 3],
-    /// `height > 1`: an image-like cloud (depth camera).
-    pub organized: bool,
+    pub kind: SensorKind,
+    /// Marking and clearing range, from the sensor in the horizontal plane.
+    pub max_range_m: f64,
     /// False when the recording has no transforms: points are in the cloud's own frame.
     pub has_tf: bool,
 }
@@ -99,11 +138,27 @@ pub struct IngestStats {
     pub points_in: usize,
     pub points_valid: usize,
     pub dropped_invalid: usize,
+    /// Valid points nearer their sensor than its `min_range_m`.
+    pub dropped_near: usize,
     pub skipped_no_tf: usize,
     pub skipped_undecodable: usize,
     pub tf_messages: usize,
     /// Most clouds held at once while waiting for their transforms.
     pub max_pending: usize,
+    /// Messages read from the file (all topics).
+    pub messages: usize,
+}
+
+/// The frames ingest chose, and why.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Frames {
+    /// The planning frame every point is in.
+    pub planning: String,
+    pub planning_why: String,
+    /// The base frame whose trajectory cleared the footprint, if any.
+    pub base: Option<String>,
+    /// Every frame the TF tree named.
+    pub in_recording: Vec<String>,
 }
 
 /// What ingest learnt besides the clouds.
@@ -111,93 +166,62 @@ pub struct IngestStats {
 pub struct IngestSummary {
     pub stats: IngestStats,
     pub tf: TfTree,
+    pub frames: Frames,
+    /// Per cloud topic: kind, why, ranges, counts.
+    pub sensors: BTreeMap<String, SensorInfo>,
+    /// Where the file was damaged (empty: read whole).
+    pub damage: Vec<Damage>,
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     pub warnings: Vec<String>,
     /// `planning_from_base` along the recorded trajectory (empty without one).
     pub trajectory: Vec<(u64, Isometry3<f64>)>,
 }
 
-struct Channel {
-    topic: String,
-    schema: String,
-    encoding: String,
-    kind: Kind,
-}
-
-/// One record of interest from the file.
-enum Item<'a> {
-    Message {
-        channel: &'a Channel,
-        log_time: u64,
-        data: &'a [u8],
-    },
-    Metadata {
-        name: String,
-        metadata: BTreeMap<String, String>,
-    },
-}
-
-/// Streams the file's messages and metadata records through `f`, in file order.
-fn stream<R: Read>(mut r: R, path: &str, mut f: impl FnMut(Item<'_>)) -> Result<(), IngestError> {
-    let mut reader = LinearReader::new();
-    let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
-    let mut channels: BTreeMap<u16, Channel> = BTreeMap::new();
-    let bad = |msg: String| IngestError::Mcap {
-        path: path.to_string(),
-        msg,
-    };
-    while let Some(event) = reader.next_event() {
-        match event.map_err(|e| bad(e.to_string()))? {
-            LinearReadEvent::ReadRequest(need) => {
-                let n = r
-                    .read(reader.insert(need))
-                    .map_err(|source| IngestError::Io {
-                        path: path.to_string(),
-                        source,
-                    })?;
-                reader.notify_read(n);
-            }
-            LinearReadEvent::Record { opcode, data } => {
-                match mcap::parse_record(opcode, data).map_err(|e| bad(e.to_string()))? {
-                    Record::Schema { header, .. } => {
-                        schemas.insert(header.id, (header.name, header.encoding));
-                    }
-                    Record::Channel(c) => {
-                        let schema = schemas
-                            .get(&c.schema_id)
-                            .map(|s| s.0.clone())
-                            .unwrap_or_default();
-                        let kind = Kind::of(&schema, &c.message_encoding);
-                        channels.insert(
-                            c.id,
-                            Channel {
-                                topic: c.topic,
-                                schema,
-                                encoding: c.message_encoding,
-                                kind,
-                            },
-                        );
-                    }
-                    Record::Message { header, data } => {
-                        let channel = channels.get(&header.channel_id).ok_or_else(|| {
-                            bad(format!("message on unknown channel {}", header.channel_id))
-                        })?;
-                        f(Item::Message {
-                            channel,
-                            log_time: header.log_time,
-                            data: &data,
-                        });
-                    }
-                    Record::Metadata(m) => f(Item::Metadata {
-                        name: m.name,
-                        metadata: m.metadata,
-                    }),
-                    _ => {}
-                }
-            }
+/// Reads the file, mapping what cannot be read at all to errors; one warning for damage.
+fn read_all<R: Read>(
+    r: R,
+    path: &str,
+    strict: bool,
+    f: impl FnMut(Item<'_>),
+) -> Result<records::Outcome, IngestError> {
+    let out = records::stream(r, f).map_err(|e| match e {
+        Fatal::Io(source) => IngestError::Io {
+            path: path.to_string(),
+            source,
+        },
+        Fatal::NotMcap(msg) => IngestError::Mcap {
+            path: path.to_string(),
+            msg,
+        },
+    })?;
+    if let Some(first) = out.damage.first() {
+        if strict {
+            return Err(IngestError::Damaged {
+                path: path.to_string(),
+                damage: first.clone(),
+            });
+        }
+        if out.messages == 0 {
+            return Err(IngestError::Mcap {
+                path: path.to_string(),
+                msg: format!("nothing readable: damaged at {first}"),
+            });
         }
     }
-    Ok(())
+    Ok(out)
+}
+
+/// The one warning for a damaged file.
+fn damage_warning(path: &str, out: &records::Outcome) -> Option<String> {
+    let first = out.damage.first()?;
+    let more = match out.damage.len() {
+        1 => String::new(),
+        n => format!(" and {} more place(s)", n - 1),
+    };
+    Some(format!(
+        "{path}: damaged at {first}{more}; replaying the {} message(s) that could be read (--strict refuses such a file)",
+        out.messages
+    ))
 }
 
 /// A topic's line in [`Info`].
@@ -220,6 +244,8 @@ pub struct Info {
     /// `(parent, child, static)` for every edge of the TF tree.
     pub tf_edges: Vec<(String, String, bool)>,
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Where the file was damaged (empty: read whole).
+    pub damage: Vec<Damage>,
 }
 
 /// Summarises a recording: topics, types, counts, time range and the TF tree.
@@ -227,7 +253,7 @@ pub fn info<R: Read>(r: R, path: &str) -> Result<Info, IngestError> {
     let mut topics: BTreeMap<String, TopicInfo> = BTreeMap::new();
     let mut tree = TfTree::new(0);
     let mut metadata = BTreeMap::new();
-    stream(r, path, |item| match item {
+    let out = read_all(r, path, false, |item| match item {
         Item::Message {
             channel,
             log_time,
@@ -262,6 +288,7 @@ pub fn info<R: Read>(r: R, path: &str) -> Result<Info, IngestError> {
         topics,
         tf_edges: tree.edges(),
         metadata,
+        damage: out.damage,
     })
 }
 
@@ -304,14 +331,20 @@ pub fn ingest<R: Read>(
         tree: TfTree::new(tol),
         stats: IngestStats::default(),
         warnings: Vec::new(),
-        warned_no_tf: false,
+        frame: None,
+        sensors: BTreeMap::new(),
     };
     let mut pending: VecDeque<Pending> = VecDeque::new();
     let mut per_topic: BTreeMap<String, usize> = BTreeMap::new();
     let mut cloud_topics: BTreeMap<String, String> = BTreeMap::new();
     let mut metadata = BTreeMap::new();
-    let mut base_times: Vec<u64> = Vec::new();
-    stream(r, path, |item| match item {
+    // Dynamic sample times of each candidate base frame.
+    let mut base_times: BTreeMap<String, Vec<u64>> = BTreeMap::new();
+    let base_candidates: Vec<String> = match &cfg.base_frame {
+        Some(b) => vec![b.clone()],
+        None => BASE_FRAMES.iter().map(|b| b.to_string()).collect(),
+    };
+    let out = read_all(r, path, cfg.strict, |item| match item {
         Item::Metadata { name, metadata: m } => {
             metadata.insert(name, m);
         }
@@ -324,14 +357,15 @@ pub fn ingest<R: Read>(
                         s.warn(format!("{}: {refused} transform(s) refused (empty frame or invalid quaternion)", channel.topic));
                     }
                     if !is_static_topic(&channel.topic) {
-                        base_times.extend(
-                            m.transforms
-                                .iter()
-                                .filter(|t| {
-                                    t.child_frame_id.trim_start_matches('/') == cfg.base_frame
-                                })
-                                .map(|t| t.header.stamp.as_nanos()),
-                        );
+                        for t in &m.transforms {
+                            let child = t.child_frame_id.trim_start_matches('/');
+                            if base_candidates.iter().any(|b| b == child) {
+                                base_times
+                                    .entry(child.to_string())
+                                    .or_default()
+                                    .push(t.header.stamp.as_nanos());
+                            }
+                        }
                     }
                 }
                 Err(e) => s.warn(format!(
@@ -361,11 +395,24 @@ pub fn ingest<R: Read>(
                     s.warn(format!("{} message {i}: {e}", channel.topic));
                 }
             }
+            s.stats.max_pending = s.stats.max_pending.max(pending.len());
             s.flush(&mut pending, false, &mut on_cloud);
         }
         Item::Message { .. } => {}
     })?;
     s.flush(&mut pending, true, &mut on_cloud);
+    s.stats.messages = out.messages;
+    if let Some(w) = damage_warning(path, &out) {
+        s.warn(w);
+    }
+    if s.stats.skipped_no_tf > 0 {
+        let frame = s.frame.as_ref().map_or("?", |f| f.planning.as_str());
+        s.warn(format!(
+            "{} cloud(s) skipped: no transform to the planning frame `{frame}` ({}); choose another with --frame NAME or [ingest] planning_frame",
+            s.stats.skipped_no_tf,
+            frames_list(&s.tree)
+        ));
+    }
     for t in &cfg.topics {
         if !cloud_topics.contains_key(t) {
             return Err(IngestError::Topic {
@@ -384,24 +431,55 @@ pub fn ingest<R: Read>(
             which: " (PointCloud2 in cdr or ros1, or foxglove.PointCloud in json)".into(),
         });
     }
-    base_times.sort_unstable();
-    base_times.dedup();
-    let trajectory = base_times
-        .into_iter()
-        .filter_map(|t| {
-            s.tree
-                .lookup(&cfg.planning_frame, &cfg.base_frame, t)
-                .ok()
-                .map(|p| (t, p))
-        })
-        .collect();
+    let mut frames = s.frame.take().unwrap_or_default();
+    frames.in_recording = s.tree.frames();
+    let mut trajectory = Vec::new();
+    if !s.tree.is_empty() {
+        frames.base = base_candidates
+            .iter()
+            .find(|b| s.tree.has_frame(b))
+            .cloned();
+        match &frames.base {
+            Some(base) => {
+                let mut times = base_times.remove(base).unwrap_or_default();
+                times.sort_unstable();
+                times.dedup();
+                trajectory = times
+                    .into_iter()
+                    .filter_map(|t| {
+                        s.tree
+                            .lookup(&frames.planning, base, t)
+                            .ok()
+                            .map(|p| (t, p))
+                    })
+                    .collect();
+            }
+            None => s.warn(format!(
+                "no base frame ({}) in the TF tree: the robot's footprint is not cleared (name one with [ingest] base_frame)",
+                base_candidates.join(" or ")
+            )),
+        }
+    }
     Ok(IngestSummary {
         stats: s.stats,
         tf: s.tree,
+        frames,
+        sensors: s.sensors,
+        damage: out.damage,
         metadata,
         warnings: s.warnings,
         trajectory,
     })
+}
+
+/// `a, b, c` for an error message.
+fn frames_list(tree: &TfTree) -> String {
+    let f = tree.frames();
+    if f.is_empty() {
+        "the recording has no transforms".into()
+    } else {
+        format!("frames in the recording: {}", f.join(", "))
+    }
 }
 
 struct State<'c> {
@@ -409,8 +487,14 @@ struct State<'c> {
     tree: TfTree,
     stats: IngestStats,
     warnings: Vec<String>,
-    warned_no_tf: bool,
+    /// The planning frame, once chosen.
+    frame: Option<Frames>,
+    sensors: BTreeMap<String, SensorInfo>,
 }
+
+/// How long past a cloud's stamp the transforms must run before the planning frame is chosen
+/// without `map` in sight.
+const FRAME_WAIT_NS: u64 = 1_000_000_000;
 
 impl State<'_> {
     fn warn(&mut self, w: String) {
@@ -421,16 +505,76 @@ impl State<'_> {
         }
     }
 
-    /// Whether the transform for `frame` at `stamp` can no longer improve.
+    /// Whether the transform for `frame` at `stamp` can no longer improve (and, before the
+    /// planning frame is chosen, whether it can be chosen now).
     fn ready(&self, frame: &str, stamp: u64) -> bool {
-        match self.tree.latest_ns(frame) {
-            Some(latest) => latest >= stamp,
-            // Only static links (or none yet): ready once the frame reaches the planning frame.
-            None => self
+        let Some(chosen) = &self.frame else {
+            if !self.tree.has_frame(frame) {
+                return false;
+            }
+            let reaches_map = self.tree.root_of(frame).as_deref() == Some("map");
+            let waited = self
                 .tree
-                .lookup(&self.cfg.planning_frame, frame, stamp)
-                .is_ok(),
+                .newest_ns()
+                .is_some_and(|t| t >= stamp.saturating_add(FRAME_WAIT_NS));
+            return (reaches_map && self.chain_ready(frame, stamp)) || waited;
+        };
+        self.chain_ready(frame, stamp)
+            && (self.tree.latest_ns(frame).is_some()
+                || self.tree.lookup(&chosen.planning, frame, stamp).is_ok())
+    }
+
+    fn chain_ready(&self, frame: &str, stamp: u64) -> bool {
+        // Only static links (or none yet): nothing later can change the transform.
+        self.tree
+            .latest_ns(frame)
+            .is_none_or(|latest| latest >= stamp)
+    }
+
+    /// Chooses the planning frame at the first cloud (in frame `cloud_frame`).
+    fn choose_frame(&mut self, cloud_frame: &str) {
+        if self.frame.is_some() {
+            return;
         }
+        let (planning, why) = if let Some(f) = &self.cfg.planning_frame {
+            (
+                f.clone(),
+                "set by --frame or [ingest] planning_frame".to_string(),
+            )
+        } else if self.tree.is_empty() {
+            (
+                cloud_frame.to_string(),
+                "the recording has no transforms: the cloud's own frame".to_string(),
+            )
+        } else if self.tree.has_frame("map") {
+            ("map".to_string(), "`map` is in the TF tree".to_string())
+        } else if self.tree.has_frame("odom") {
+            (
+                "odom".to_string(),
+                "no `map` in the TF tree; `odom` is".to_string(),
+            )
+        } else {
+            match self.tree.root_of(cloud_frame) {
+                Some(root) if self.tree.has_frame(cloud_frame) => (
+                    root.clone(),
+                    format!(
+                        "no `map` or `odom` in the TF tree; `{root}` is the root above `{cloud_frame}`"
+                    ),
+                ),
+                _ => (
+                    cloud_frame.to_string(),
+                    format!(
+                        "no `map` or `odom` in the TF tree, which does not hold `{cloud_frame}`: the cloud's own frame"
+                    ),
+                ),
+            }
+        };
+        tracing::info!("planning frame `{planning}`: {why}");
+        self.frame = Some(Frames {
+            planning,
+            planning_why: why,
+            ..Default::default()
+        });
     }
 
     /// Passes on the clouds whose transforms are complete; with `all` (end of file) every
@@ -461,28 +605,72 @@ impl State<'_> {
                 forced -= 1;
             }
             let Some(p) = pending.pop_front() else { break };
+            self.choose_frame(&frame);
             if let Some(c) = self.process(p, &frame) {
                 on_cloud(c);
             }
         }
     }
 
+    /// The topic's sensor, decided at its first cloud.
+    fn sensor(
+        &mut self,
+        topic: &str,
+        cloud: &crate::msg::PointCloud2,
+        local: &[[f64; 3]],
+    ) -> SensorInfo {
+        if let Some(s) = self.sensors.get(topic) {
+            return s.clone();
+        }
+        let set = self.cfg.sensors.iter().find(|s| s.topic == topic);
+        let (kind, why) = match set.and_then(|s| s.kind) {
+            Some(k) => (k, "set in [[ingest.sensors]]".to_string()),
+            None => sensor::classify(cloud, local),
+        };
+        let default_range = match kind {
+            SensorKind::Lidar => self.cfg.lidar_max_range_m,
+            SensorKind::Depth => self.cfg.depth_max_range_m,
+        };
+        let info = SensorInfo {
+            kind,
+            why,
+            max_range_m: set.and_then(|s| s.max_range_m).unwrap_or(default_range),
+            min_range_m: set.and_then(|s| s.min_range_m).unwrap_or(0.0),
+            clouds: 0,
+            points: 0,
+        };
+        tracing::info!(
+            "{topic}: {:?}, marking range {} m ({})",
+            info.kind,
+            info.max_range_m,
+            info.why
+        );
+        self.sensors.insert(topic.to_string(), info.clone());
+        info
+    }
+
     fn process(&mut self, p: Pending, frame: &str) -> Option<SensorCloud> {
         let c = &p.decoded.cloud;
         let stamp = c.header.stamp.as_nanos();
         self.stats.points_in += c.len();
+        let planning = self
+            .frame
+            .as_ref()
+            .map_or(frame, |f| f.planning.as_str())
+            .to_string();
         let (planning_from_frame, has_tf) = if self.tree.is_empty() {
-            if !self.warned_no_tf {
-                self.warned_no_tf = true;
+            if self.stats.clouds == 0 && self.stats.skipped_undecodable == 0 {
                 self.warn(format!("no transforms in the recording: clouds stay in their own frames (`{frame}`), levelled by their fitted ground"));
             }
             (Isometry3::identity(), false)
         } else {
-            match self.tree.lookup(&self.cfg.planning_frame, frame, stamp) {
+            match self.tree.lookup(&planning, frame, stamp) {
                 Ok(t) => (t, true),
                 Err(e) => {
                     self.stats.skipped_no_tf += 1;
-                    self.warn(format!("{} message {}: skipped: {e}", p.topic, p.index));
+                    if self.stats.skipped_no_tf <= 5 {
+                        self.warn(format!("{} message {}: skipped: {e}", p.topic, p.index));
+                    }
                     return None;
                 }
             }
@@ -491,7 +679,7 @@ impl State<'_> {
             Some(pose) => planning_from_frame * pose,
             None => planning_from_frame,
         };
-        let mut points = Vec::with_capacity(c.len());
+        let mut local = Vec::with_capacity(c.len());
         let mut invalid = 0;
         let res = c.for_each_point(["x", "y", "z"], |[x, y, z]| {
             if !(x.is_finite() && y.is_finite() && z.is_finite())
@@ -500,17 +688,34 @@ impl State<'_> {
                 invalid += 1;
                 return;
             }
-            let q = planning_from_cloud * Point3::new(x, y, z);
-            points.push([q.x, q.y, q.z]);
+            local.push([x, y, z]);
         });
         if let Err(e) = res {
             self.stats.skipped_undecodable += 1;
             self.warn(format!("{} message {}: {e}", p.topic, p.index));
             return None;
         }
+        let sensor = self.sensor(&p.topic, c, &local);
+        // Too near: the robot's own body. Too far is left to the grid, which marks and clears
+        // only within the range but keeps far floor returns for the ground fit.
+        let lo2 = sensor.min_range_m.powi(2);
+        let before = local.len();
+        let points: Vec<[f64; 3]> = local
+            .iter()
+            .filter(|q| q[0] * q[0] + q[1] * q[1] + q[2] * q[2] >= lo2)
+            .map(|&[x, y, z]| {
+                let q = planning_from_cloud * Point3::new(x, y, z);
+                [q.x, q.y, q.z]
+            })
+            .collect();
+        self.stats.dropped_near += before - points.len();
         self.stats.clouds += 1;
         self.stats.dropped_invalid += invalid;
         self.stats.points_valid += points.len();
+        if let Some(s) = self.sensors.get_mut(&p.topic) {
+            s.clouds += 1;
+            s.points += points.len();
+        }
         let o = planning_from_cloud.translation.vector;
         Some(SensorCloud {
             topic: p.topic,
@@ -519,7 +724,8 @@ impl State<'_> {
             frame_id: frame.to_string(),
             points,
             origin: [o.x, o.y, o.z],
-            organized: c.height > 1,
+            kind: sensor.kind,
+            max_range_m: sensor.max_range_m,
             has_tf,
         })
     }

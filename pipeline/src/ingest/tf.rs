@@ -109,6 +109,32 @@ impl TfTree {
         v
     }
 
+    /// Whether any transform names `frame`, as parent or child.
+    pub fn has_frame(&self, frame: &str) -> bool {
+        self.edges.contains_key(frame) || self.edges.values().any(|e| e.parent == frame)
+    }
+
+    /// The root of the tree holding `frame` (`frame` itself when nothing is above it; `None`
+    /// on a cycle).
+    pub fn root_of(&self, frame: &str) -> Option<String> {
+        let mut f = frame;
+        for _ in 0..=self.edges.len() {
+            match self.edges.get(f) {
+                Some(e) => f = &e.parent,
+                None => return Some(f.to_string()),
+            }
+        }
+        None
+    }
+
+    /// The newest sample of any dynamic edge.
+    pub fn newest_ns(&self) -> Option<u64> {
+        self.edges
+            .values()
+            .filter_map(|e| e.samples.last_key_value().map(|(&t, _)| t))
+            .max()
+    }
+
     /// The latest sample time of a dynamic edge on the chain from `frame` up to the root.
     pub fn latest_ns(&self, frame: &str) -> Option<u64> {
         let mut f = frame;
@@ -219,6 +245,10 @@ mod tests {
         ));
         assert_eq!(tf.latest_ns("lidar"), Some(1000));
         assert_eq!(tf.frames(), ["base", "lidar", "map"]);
+        assert_eq!(tf.root_of("lidar").as_deref(), Some("map"));
+        assert_eq!(tf.root_of("elsewhere").as_deref(), Some("elsewhere"));
+        assert!(tf.has_frame("map") && tf.has_frame("lidar") && !tf.has_frame("odom"));
+        assert_eq!(tf.newest_ns(), Some(1000));
     }
 
     #[test]

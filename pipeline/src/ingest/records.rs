@@ -1,0 +1,293 @@
+//! Reading an MCAP file's records front to back, and replaying what a damaged file still holds.
+//!
+//! The top level is framed here (magic, then `opcode: u8, length: u64 LE, body`), so a damaged
+//! chunk costs that chunk and no more: its length is known, and reading goes on with the next
+//! record. Each chunk is unpacked by `mcap`'s sans-IO `LinearReader` fed with that one record:
+//! an intact chunk is CRC-checked before any of its records is used; a chunk cut short (a writer
+//! that died) gives every complete record before the cut, as `mcap recover` does. A file cut
+//! short, a corrupt chunk, a record whose length runs past the end: each is a [`Damage`] with
+//! its byte offset, and what was read is still delivered. Memory holds one record (a chunk) at
+//! a time; a record that claims more than [`MAX_RECORD_BYTES`] ends the reading, so no length
+//! read from the file is ever allocated up front.
+
+use std::collections::BTreeMap;
+use std::io::Read;
+
+use mcap::records::{Record, op};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
+use super::decode::Kind;
+
+/// The largest record (a chunk, compressed or not) read.
+pub const MAX_RECORD_BYTES: u64 = 256 << 20;
+
+/// A place where the file could not be read as written.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Damage {
+    /// Byte offset of the damaged record (or of the end, for a file cut short).
+    pub offset: u64,
+    pub why: String,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "byte {}: {}", self.offset, self.why)
+    }
+}
+
+/// How a read ended.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    /// Messages delivered.
+    pub messages: usize,
+    /// Where the file was damaged, in file order (empty: read whole, footer included).
+    pub damage: Vec<Damage>,
+}
+
+pub(super) struct Channel {
+    pub topic: String,
+    pub schema: String,
+    pub encoding: String,
+    pub kind: Kind,
+}
+
+/// One record of interest from the file.
+pub(super) enum Item<'a> {
+    Message {
+        channel: &'a Channel,
+        log_time: u64,
+        data: &'a [u8],
+    },
+    Metadata {
+        name: String,
+        metadata: BTreeMap<String, String>,
+    },
+}
+
+/// Why the file cannot be read at all.
+#[derive(Debug)]
+pub(super) enum Fatal {
+    Io(std::io::Error),
+    NotMcap(String),
+}
+
+struct Counting<R> {
+    inner: R,
+    offset: u64,
+}
+
+impl<R: Read> Counting<R> {
+    /// Fills `buf` as far as the file goes; the count read.
+    fn fill(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let mut n = 0;
+        while n < buf.len() {
+            match self.inner.read(&mut buf[n..]) {
+                Ok(0) => break,
+                Ok(k) => n += k,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+        self.offset += n as u64;
+        Ok(n)
+    }
+
+    /// Up to `len` bytes, growing the buffer only as bytes arrive.
+    fn body(&mut self, len: u64) -> std::io::Result<Vec<u8>> {
+        let mut body = Vec::new();
+        (&mut self.inner).take(len).read_to_end(&mut body)?;
+        self.offset += body.len() as u64;
+        Ok(body)
+    }
+}
+
+struct Records<'f, F> {
+    channels: BTreeMap<u16, Channel>,
+    schemas: BTreeMap<u16, String>,
+    messages: usize,
+    f: &'f mut F,
+}
+
+impl<F: FnMut(Item<'_>)> Records<'_, F> {
+    /// Handles one record that is not a chunk.
+    fn record(&mut self, opcode: u8, body: &[u8]) -> Result<(), String> {
+        if !matches!(
+            opcode,
+            op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA
+        ) {
+            return Ok(());
+        }
+        match mcap::parse_record(opcode, body).map_err(|e| e.to_string())? {
+            Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, header.name);
+            }
+            Record::Channel(c) => {
+                let schema = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                let kind = Kind::of(&schema, &c.message_encoding);
+                self.channels.insert(
+                    c.id,
+                    Channel {
+                        topic: c.topic,
+                        schema,
+                        encoding: c.message_encoding,
+                        kind,
+                    },
+                );
+            }
+            Record::Message { header, data } => {
+                let channel = self
+                    .channels
+                    .get(&header.channel_id)
+                    .ok_or_else(|| format!("message on unknown channel {}", header.channel_id))?;
+                self.messages += 1;
+                (self.f)(Item::Message {
+                    channel,
+                    log_time: header.log_time,
+                    data: &data,
+                });
+            }
+            Record::Metadata(m) => (self.f)(Item::Metadata {
+                name: m.name,
+                metadata: m.metadata,
+            }),
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Unpacks one chunk record (`head` and `body` as in the file); a chunk cut short gives its
+    /// complete records, an intact one is CRC-checked first.
+    fn chunk(&mut self, head: &[u8; 9], body: &[u8], cut: bool) -> Result<(), String> {
+        let opts = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_record_length_limit(MAX_RECORD_BYTES as usize)
+            .with_validate_chunk_crcs(!cut)
+            .with_prevalidate_chunk_crcs(!cut);
+        let mut reader = LinearReader::new_with_options(opts);
+        let mut fed = 0usize;
+        let total = head.len() + body.len();
+        while let Some(event) = reader.next_event() {
+            match event.map_err(|e| e.to_string())? {
+                LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(total - fed);
+                    let buf = reader.insert(n);
+                    // The record as it stands in the file: the 9 header bytes, then the body.
+                    let mut k = 0;
+                    while k < n {
+                        let at = fed + k;
+                        let src = if at < head.len() {
+                            &head[at..]
+                        } else {
+                            &body[at - head.len()..]
+                        };
+                        let m = src.len().min(n - k);
+                        buf[k..k + m].copy_from_slice(&src[..m]);
+                        k += m;
+                    }
+                    fed += n;
+                    reader.notify_read(n);
+                }
+                LinearReadEvent::Record { opcode, data } => self.record(opcode, data)?,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Streams the file's messages and metadata records through `f`, in file order, past any
+/// damage that leaves later records readable.
+pub(super) fn stream<R: Read>(r: R, mut f: impl FnMut(Item<'_>)) -> Result<Outcome, Fatal> {
+    let mut r = Counting {
+        inner: r,
+        offset: 0,
+    };
+    let mut magic = [0u8; 8];
+    let n = r.fill(&mut magic).map_err(Fatal::Io)?;
+    if n < magic.len() || magic != *mcap::MAGIC {
+        return Err(Fatal::NotMcap(if n < magic.len() {
+            format!("only {n} bytes, shorter than the MCAP magic")
+        } else {
+            "bad magic (not an MCAP file)".into()
+        }));
+    }
+    let mut rec = Records {
+        channels: BTreeMap::new(),
+        schemas: BTreeMap::new(),
+        messages: 0,
+        f: &mut f,
+    };
+    let mut damage = Vec::new();
+    let mut data_ended = false;
+    loop {
+        let at = r.offset;
+        let mut head = [0u8; 9];
+        let n = r.fill(&mut head).map_err(Fatal::Io)?;
+        if n < head.len() {
+            damage.push(Damage {
+                offset: at,
+                why: if n == 0 {
+                    "the file ends without its footer (cut short)".into()
+                } else {
+                    "the file ends inside a record header (cut short)".into()
+                },
+            });
+            break;
+        }
+        let opcode = head[0];
+        let len = u64::from_le_bytes([
+            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
+        ]);
+        if len > MAX_RECORD_BYTES {
+            damage.push(Damage {
+                offset: at,
+                why: format!(
+                    "record (opcode 0x{opcode:02x}) claims {len} bytes, over the {MAX_RECORD_BYTES}-byte limit: the rest is unreadable"
+                ),
+            });
+            break;
+        }
+        let body = r.body(len).map_err(Fatal::Io)?;
+        let cut = (body.len() as u64) < len;
+        let res = match opcode {
+            op::FOOTER if !cut => break,
+            op::DATA_END => {
+                data_ended = true;
+                Ok(())
+            }
+            op::CHUNK => rec.chunk(&head, &body, cut),
+            // The summary repeats schemas and channels; nothing new lives there.
+            _ if data_ended => Ok(()),
+            _ if cut => Err("cut short".into()),
+            _ => rec.record(opcode, &body),
+        };
+        if cut {
+            // A chunk cut short ends in an error of its own; what matters is the cut.
+            let what = if opcode == op::CHUNK {
+                "the file ends inside a chunk (cut short); its complete records were read"
+            } else {
+                "the file ends inside a record (cut short)"
+            };
+            damage.push(Damage {
+                offset: at,
+                why: what.into(),
+            });
+            break;
+        }
+        if let Err(why) = res {
+            let what = if opcode == op::CHUNK {
+                "corrupt chunk, skipped"
+            } else {
+                "corrupt record, skipped"
+            };
+            damage.push(Damage {
+                offset: at,
+                why: format!("{what}: {why}"),
+            });
+        }
+    }
+    Ok(Outcome {
+        messages: rec.messages,
+        damage,
+    })
+}
