@@ -9,10 +9,12 @@
 //! The floor's height is the config's `prior_floor_z_m` when set. Otherwise it is found, since
 //! in an odometry or sensor frame it is not known in advance (a LiDAR on a car roof has it 1.8 m
 //! below): in the first cloud that shows one, the floor is the lowest well-filled level of the
-//! points at least `min_drop_below_sensor_m` below the sensor ([`find_floor`]), so a desk top,
-//! a vehicle's bonnet or a step cannot beat the floor beneath it. Gravity is the planning
-//! frame's z. That height, to the nearest decimetre, centres the window in which each cloud's
-//! floor plane is then fitted. Hypotheses are scored on a subsample; the iteration count adapts to the best inlier
+//! points at least `min_drop_below_sensor_m` below the sensor, refined by a plane fit
+//! ([`GroundEstimator::find_floor`]), so a desk top, a vehicle's bonnet or a step cannot beat
+//! the floor beneath it. Gravity is the planning frame's z. That height, to the nearest
+//! decimetre, centres the window in which each cloud's floor plane is then fitted.
+//!
+//! Hypotheses are scored on a subsample; the iteration count adapts to the best inlier
 //! ratio seen (`N = ln(1 - p) / ln(1 - w^3)`); the winner is refitted by least squares on all
 //! its inliers. A cloud with too little floor (indoors a VLP-16 sweep may hold a few percent)
 //! keeps the last good plane, or the prior. Without TF the candidates are the points at least
@@ -72,6 +74,11 @@ impl Plane {
     pub fn height(&self, p: [f64; 3]) -> f64 {
         self.normal[0] * p[0] + self.normal[1] * p[1] + self.normal[2] * p[2] + self.offset
     }
+    /// The plane's z above `(x, y)` (`None` for a vertical plane).
+    pub fn z_at(&self, x: f64, y: f64) -> Option<f64> {
+        let [a, b, c] = self.normal;
+        (c.abs() > 1e-9).then(|| -(a * x + b * y + self.offset) / c)
+    }
     pub fn tilt_deg(&self) -> f64 {
         self.normal[2].clamp(-1.0, 1.0).acos().to_degrees()
     }
@@ -126,9 +133,12 @@ pub enum GroundError {
 /// The floor's height in the planning frame, and where it came from (in `report.json`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Floor {
+    /// The centre of the window each cloud's floor plane is fitted in.
     pub z_m: f64,
     /// `config`, or the cloud it was found in.
     pub from: String,
+    /// The median height of the fitted floor planes under their sensors (set by stage one).
+    pub fitted_z_m: Option<f64>,
 }
 
 /// Fits the floor cloud by cloud, remembering the last good plane.
@@ -137,33 +147,6 @@ pub struct GroundEstimator {
     pub cfg: GroundConfig,
     last_good: Option<Plane>,
     floor: Option<Floor>,
-}
-
-/// The floor's height among `pts` below `top`: the lowest 10 cm level holding at least
-/// `min_points` points and a twentieth of the fullest level's. Nothing is seen through a floor,
-/// so what lies below it is sparse noise; walls put more points in a level than a LiDAR's few
-/// floor returns do, so the floor need not be the fullest level.
-pub fn find_floor(pts: &[Vector3<f64>], top: f64, min_points: usize) -> Option<f64> {
-    const BIN: f64 = 0.05;
-    let below: Vec<f64> = pts.iter().map(|p| p.z).filter(|&z| z < top).collect();
-    let lo = below.iter().copied().fold(f64::INFINITY, f64::min);
-    if below.len() < min_points || !lo.is_finite() {
-        return None;
-    }
-    let n = (((top - lo) / BIN).floor() as usize + 1).min(100_000);
-    let mut bins = vec![0usize; n];
-    for z in &below {
-        bins[(((z - lo) / BIN) as usize).min(n - 1)] += 1;
-    }
-    // A level is two neighbouring bins, so a floor on a bin edge is not split in half.
-    let level = |i: usize| bins[i] + bins.get(i + 1).copied().unwrap_or(0);
-    let most = (0..n).map(level).max()?;
-    let need = min_points.max(most / 20);
-    let i = (0..n).find(|&i| level(i) >= need)?;
-    // The level's mean height.
-    let (a, b) = (lo + i as f64 * BIN, lo + (i + 2) as f64 * BIN);
-    let inside: Vec<f64> = below.iter().copied().filter(|&z| z >= a && z < b).collect();
-    Some(inside.iter().sum::<f64>() / inside.len() as f64)
 }
 
 fn plane_through(a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>) -> Option<Plane> {
@@ -215,6 +198,7 @@ impl GroundEstimator {
         let floor = cfg.prior_floor_z_m.map(|z| Floor {
             z_m: z,
             from: "config".into(),
+            fitted_z_m: None,
         });
         GroundEstimator {
             cfg,
@@ -231,21 +215,80 @@ impl GroundEstimator {
     /// The floor's height for a cloud with TF: known, or found in this cloud.
     fn floor_z(&mut self, cloud: &SensorCloud, pts: &[Vector3<f64>]) -> Option<f64> {
         if self.floor.is_none() {
-            let top = cloud.origin[2] - self.cfg.min_drop_below_sensor_m;
-            // The level only centres the window each cloud's plane is fitted in: to the nearest
-            // decimetre, so that a centimetre's change in the first cloud changes no map.
-            let z = (find_floor(pts, top, self.cfg.min_inliers)? * 10.0).round() / 10.0;
+            // A stream of its own (fixed, so still deterministic), so that finding the floor
+            // changes no cloud's RANSAC draws.
+            let mut own = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0x0f100);
+            let z = self.find_floor(pts, cloud.origin, &mut own)?;
             tracing::info!(
                 "floor at z = {z:.3} m in the planning frame, found in {} message {}",
                 cloud.topic,
                 cloud.index
             );
+            // The level only centres the window each cloud's plane is fitted in: to the nearest
+            // decimetre, so that a centimetre's change in the first cloud changes no map.
             self.floor = Some(Floor {
-                z_m: z,
+                z_m: (z * 10.0).round() / 10.0,
                 from: format!("{} message {}", cloud.topic, cloud.index),
+                fitted_z_m: None,
             });
         }
         self.floor.as_ref().map(|f| f.z_m)
+    }
+
+    /// The floor's height under a sensor at `origin`. Its level is the lowest 10 cm band of the
+    /// points at least `min_drop_below_sensor_m` below the sensor that holds `min_inliers`
+    /// points and a twentieth of the fullest band's: nothing is seen through a floor, and
+    /// walls put more points in a band than a LiDAR's few floor returns do, so the floor is
+    /// neither the fullest band nor the lowest point. Where a plane fitted within
+    /// `prior_tolerance_m` of that level (within `max_tilt_deg` of the planning frame's z)
+    /// explains half as many points again as the level does flat, the floor is seen tilted, and
+    /// its height under the sensor is that plane's, not its far, low edge's.
+    pub fn find_floor(
+        &self,
+        pts: &[Vector3<f64>],
+        origin: [f64; 3],
+        rng: &mut ChaCha8Rng,
+    ) -> Option<f64> {
+        const BAND: f64 = 0.05;
+        let top = origin[2] - self.cfg.min_drop_below_sensor_m;
+        let below: Vec<Vector3<f64>> = pts.iter().filter(|p| p.z < top).copied().collect();
+        let lo = below.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+        if below.len() < self.cfg.min_inliers || !lo.is_finite() {
+            return None;
+        }
+        let n = (((top - lo) / BAND).floor() as usize + 1).min(100_000);
+        let mut bins = vec![0usize; n];
+        for p in &below {
+            bins[(((p.z - lo) / BAND) as usize).min(n - 1)] += 1;
+        }
+        // A level is two neighbouring bins, so a floor on a bin edge is not split in half.
+        let level = |i: usize| bins[i] + bins.get(i + 1).copied().unwrap_or(0);
+        let most = (0..n).map(level).max()?;
+        let need = self.cfg.min_inliers.max(most / 20);
+        let i = (0..n).find(|&i| level(i) >= need)?;
+        // The level's mean height.
+        let (a, b) = (lo + i as f64 * BAND, lo + (i + 2) as f64 * BAND);
+        let in_level: Vec<f64> = below
+            .iter()
+            .map(|p| p.z)
+            .filter(|&z| z >= a && z < b)
+            .collect();
+        let seed = in_level.iter().sum::<f64>() / in_level.len().max(1) as f64;
+        // A tilted plane through the level replaces it only if it explains clearly more points
+        // than the level does as a horizontal plane.
+        let thr = self.cfg.inlier_threshold_m;
+        let flat = below.iter().filter(|p| (p.z - seed).abs() < thr).count();
+        let tol = self.cfg.prior_tolerance_m;
+        let near: Vec<Vector3<f64>> = below
+            .into_iter()
+            .filter(|p| (p.z - seed).abs() < tol)
+            .collect();
+        Some(
+            self.ransac(&near, self.cfg.max_tilt_deg, rng)
+                .filter(|&(_, n)| 2 * n >= 3 * flat)
+                .and_then(|(pl, _)| pl.z_at(origin[0], origin[1]))
+                .unwrap_or(seed),
+        )
     }
 
     /// RANSAC over `cand` with the tilt limit; `None` if too few inliers.
@@ -484,14 +527,15 @@ mod tests {
         let mut pts = vec![];
         for i in 0..300 {
             // Sparse floor returns 1.8 m below the sensor, a few noisy points under it.
-            pts.push(Vector3::new(
-                i as f64 * 0.03,
-                2.0,
-                -1.8 + 0.01 * ((i % 5) as f64 - 2.0),
-            ));
+            let (x, y) = ((i % 20) as f64 * 0.4 - 4.0, (i / 20) as f64 * 0.4 - 3.0);
+            pts.push(Vector3::new(x, y, -1.8 + 0.01 * ((i % 5) as f64 - 2.0)));
         }
         for i in 0..20 {
-            pts.push(Vector3::new(i as f64, 0.0, -2.4 - i as f64 * 0.05));
+            pts.push(Vector3::new(
+                i as f64 * 0.37,
+                (i % 7) as f64 - 3.0,
+                -2.4 - i as f64 * 0.05,
+            ));
         }
         for i in 0..3000 {
             pts.push(Vector3::new(
@@ -499,13 +543,18 @@ mod tests {
                 i as f64 * 0.003,
                 -1.8 + (i % 170) as f64 * 0.01,
             )); // wall
-            pts.push(Vector3::new(1.0 + (i % 50) as f64 * 0.02, 3.0, -1.05)); // desk top
+            let (x, y) = (1.0 + (i % 50) as f64 * 0.02, 3.0 + (i / 50) as f64 * 0.02);
+            pts.push(Vector3::new(x, y, -1.05)); // desk top
         }
-        let z = find_floor(&pts, -0.3, 150).unwrap();
-        assert!((z + 1.8).abs() < 0.02, "{z}");
-        assert_eq!(find_floor(&pts[..100], -0.3, 150), None, "too few points");
         let mut g = GroundEstimator::new(GroundConfig::default());
         let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let z = g.find_floor(&pts, [0.0; 3], &mut rng).unwrap();
+        assert!((z + 1.8).abs() < 0.02, "{z}");
+        assert_eq!(
+            g.find_floor(&pts[..100], [0.0; 3], &mut rng),
+            None,
+            "too few points"
+        );
         let mut c = cloud(pts.iter().map(|p| [p.x, p.y, p.z]).collect(), true);
         c.origin = [0.0, 0.0, 0.0];
         let s = g.segment(&c, &mut rng).unwrap();

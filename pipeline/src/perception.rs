@@ -52,12 +52,19 @@ pub fn perceive<R: Read>(
     let (mut t_ground, mut t_grid) = (Duration::ZERO, Duration::ZERO);
     let mut planes = [0usize; 3];
     let mut ground_errors = Vec::new();
+    let mut floor_heights = Vec::new();
     let summary = ingest::ingest(r, path, &cfg.ingest, |cloud| {
         let t0 = Instant::now();
         let seg = ground.segment(&cloud, &mut rng);
         t_ground += t0.elapsed();
         match seg {
             Ok(seg) => {
+                if cloud.has_tf
+                    && seg.source == PlaneSource::Fitted
+                    && let Some(z) = seg.plane.z_at(cloud.origin[0], cloud.origin[1])
+                {
+                    floor_heights.push(z);
+                }
                 planes[match seg.source {
                     PlaneSource::Fitted => 0,
                     PlaneSource::LastGood => 1,
@@ -112,7 +119,11 @@ pub fn perceive<R: Read>(
         ground_points: builder.ground_points,
         obstacle_points: builder.obstacle_points,
         planes,
-        floor: ground.floor().cloned(),
+        floor: ground.floor().cloned().map(|mut f| {
+            floor_heights.sort_by(f64::total_cmp);
+            f.fitted_z_m = floor_heights.get(floor_heights.len() / 2).copied();
+            f
+        }),
         ingest: total.saturating_sub(t_ground + t_grid),
         ground: t_ground,
         grid_time: t_grid,

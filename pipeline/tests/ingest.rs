@@ -606,3 +606,65 @@ fn long_recordings_stream_with_few_clouds_pending() {
         s.stats.max_pending
     );
 }
+
+/// The real 32-ring sweep under a TF tree of static sensor frames only (as an Ouster driver
+/// publishes `os1_sensor -> os1_lidar`): planning frame the tree's root, chosen with no flags,
+/// and the floor found about 1 m below the sensor.
+#[test]
+fn real_sweep_under_static_sensor_frames_finds_its_floor() {
+    let frame = PointCloud2::from_cdr(REAL).unwrap().header.frame_id;
+    let mut m = Mcap::new();
+    m.msg(
+        "/tf_static",
+        "tf2_msgs/msg/TFMessage",
+        "cdr",
+        0,
+        &tf("os1_sensor", &frame, 0, [0.0, 0.0, 0.0]).to_cdr(),
+    );
+    m.msg("/os1/points", "sensor_msgs/msg/PointCloud2", "cdr", 0, REAL);
+    let (clouds, s) = run(&m.finish(), &IngestConfig::default());
+    assert_eq!(s.frames.planning, "os1_sensor", "{:?}", s.frames);
+    assert!(s.frames.planning_why.contains("root"), "{:?}", s.frames);
+    assert!(clouds[0].has_tf);
+    assert_eq!(
+        s.sensors["/os1/points"].kind,
+        pipeline::ingest::SensorKind::Lidar
+    );
+    let mut g = pipeline::ground::GroundEstimator::new(Default::default());
+    let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+    let seg = g.segment(&clouds[0], &mut rng).unwrap();
+    let below = seg.plane.height([0.0, 0.0, 0.0]);
+    assert!(
+        (0.95..1.1).contains(&below),
+        "floor {below} m below the sensor"
+    );
+    assert_eq!(g.floor().map(|f| f.z_m), Some(-1.0));
+    // Naming a frame the recording lacks: every cloud skipped, and the warning lists the
+    // recording's frames and the flag.
+    let cfg = IngestConfig {
+        planning_frame: Some("map".into()),
+        ..Default::default()
+    };
+    let (clouds, s) = run(&m_with_static(&frame), &cfg);
+    assert!(clouds.is_empty());
+    assert!(
+        s.warnings
+            .iter()
+            .any(|w| w.contains("skipped") && w.contains("os1_sensor") && w.contains("--frame")),
+        "{:?}",
+        s.warnings
+    );
+}
+
+fn m_with_static(frame: &str) -> Vec<u8> {
+    let mut m = Mcap::new();
+    m.msg(
+        "/tf_static",
+        "tf2_msgs/msg/TFMessage",
+        "cdr",
+        0,
+        &tf("os1_sensor", frame, 0, [0.0; 3]).to_cdr(),
+    );
+    m.msg("/os1/points", "sensor_msgs/msg/PointCloud2", "cdr", 0, REAL);
+    m.finish()
+}

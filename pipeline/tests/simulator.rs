@@ -343,3 +343,56 @@ fn same_scene_same_bytes_other_seed_other_bytes() {
     other.seed += 1;
     assert_ne!(a, record(&other));
 }
+
+/// `[recording] tf_root`: the same lab recorded under `odom` and under a drifting
+/// `map -> odom -> base_link` replays, with no flags, to the map the `map`-rooted one gives.
+#[test]
+fn tf_root_options_replay_to_the_same_map() {
+    let perceive = |root: &str| {
+        assert!(!LAB.contains("[recording]"));
+        let text = format!(
+            "{LAB}\n[recording]\ntf_root = \"{root}\"\nodom_drift = [0.02, -0.01, 0.004]\n"
+        );
+        let bytes = record(&scene(&text));
+        pipeline::perception::perceive(
+            std::io::Cursor::new(bytes),
+            root,
+            &pipeline::Config::default(),
+            1,
+        )
+        .unwrap()
+    };
+    let map = perceive("map");
+    let odom = perceive("odom");
+    let chained = perceive("map_odom");
+    assert_eq!(odom.summary.frames.planning, "odom");
+    assert_eq!(chained.summary.frames.planning, "map");
+    assert!(
+        chained
+            .summary
+            .frames
+            .in_recording
+            .contains(&"odom".to_string())
+    );
+    assert_eq!(odom.grid, map.grid, "only the root's name differs");
+    // The drifting chain interpolates two links instead of one: a cell or two may differ.
+    let differ = chained
+        .grid
+        .cells
+        .iter()
+        .zip(&map.grid.cells)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert_eq!(chained.grid.width, map.grid.width);
+    assert!(
+        differ * 1000 <= map.grid.cells.len(),
+        "{differ} cells differ"
+    );
+    assert!(
+        err(&format!(
+            "{MINIMAL}\n[recording]\nodom_drift = [2.0, 0.0, 0.0]"
+        ))
+        .contains("recording.odom_drift")
+    );
+    assert!(err(&format!("{MINIMAL}\n[recording]\ntf_root = \"world\"")).contains("tf_root"));
+}

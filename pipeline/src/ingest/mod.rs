@@ -127,7 +127,8 @@ pub struct SensorCloud {
     pub kind: SensorKind,
     /// Marking and clearing range, from the sensor in the horizontal plane.
     pub max_range_m: f64,
-    /// False when the recording has no transforms: points are in the cloud's own frame.
+    /// False when the recording has no transforms and the cloud no pose of its own: points are
+    /// in the cloud's own frame, whose z need not be up.
     pub has_tf: bool,
 }
 
@@ -658,11 +659,21 @@ impl State<'_> {
             .as_ref()
             .map_or(frame, |f| f.planning.as_str())
             .to_string();
+        // A cloud that carries its own pose (Foxglove's `PointCloud`) is placed in its frame,
+        // taken to be a world frame with z up, as a TF lookup would place it.
+        let placed = p
+            .decoded
+            .frame_from_cloud
+            .is_some_and(|pose| pose != Isometry3::identity());
         let (planning_from_frame, has_tf) = if self.tree.is_empty() {
             if self.stats.clouds == 0 && self.stats.skipped_undecodable == 0 {
-                self.warn(format!("no transforms in the recording: clouds stay in their own frames (`{frame}`), levelled by their fitted ground"));
+                if placed {
+                    self.warn(format!("no transforms in the recording: clouds are placed by their own poses in `{frame}`, taken as a world frame with z up"));
+                } else {
+                    self.warn(format!("no transforms in the recording: clouds stay in their own frames (`{frame}`), levelled by their fitted ground"));
+                }
             }
-            (Isometry3::identity(), false)
+            (Isometry3::identity(), placed)
         } else {
             match self.tree.lookup(&planning, frame, stamp) {
                 Ok(t) => (t, true),

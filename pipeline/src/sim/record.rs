@@ -5,7 +5,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 
-use super::scene::{Scene, Sensor};
+use super::scene::{Scene, Sensor, TfRoot};
 use super::sensors::{self, body_from_optical};
 use super::world::World;
 use crate::geom::wrap_angle;
@@ -29,7 +29,7 @@ pub enum SimError {
 pub struct Recording {
     /// `/tf_static`: base_link to every sensor (and optical) frame.
     pub tf_static: TfMessage,
-    /// `/tf`: map to base_link.
+    /// `/tf`: the root (`map` or `odom`, or `map -> odom`) to base_link.
     pub tf: Vec<TfMessage>,
     /// `(topic, cloud)`, in time order.
     pub clouds: Vec<(String, PointCloud2)>,
@@ -82,6 +82,42 @@ pub fn pose_at(scene: &Scene, t_s: f64) -> Isometry3<f64> {
     let roll = tr.sway_rad * phase.sin();
     let pitch = 0.5 * tr.sway_rad * (2.0 * phase).sin();
     iso([x, y, tr.base_height_m], [roll, pitch, wrap_angle(yaw)])
+}
+
+/// The frame the ground truth and the scene's start and goal are in.
+fn root_frame(scene: &Scene) -> &'static str {
+    match scene.recording.tf_root {
+        TfRoot::Map | TfRoot::MapOdom => "map",
+        TfRoot::Odom => "odom",
+    }
+}
+
+/// The `/tf` transforms above `base_link` at `t_s` (trajectory start `t0_s`), as the scene's
+/// `tf_root` says: `map -> base_link`, `odom -> base_link`, or `map -> odom` and a drifting
+/// `odom -> base_link` whose product is the truth.
+fn base_transforms(scene: &Scene, t_s: f64, t0_s: f64) -> Vec<TransformStamped> {
+    let at = |parent: &str, child: &str, t: &Isometry3<f64>| TransformStamped {
+        header: Header {
+            stamp: stamp(scene, t_s),
+            frame_id: parent.into(),
+        },
+        child_frame_id: child.into(),
+        transform: to_msg(t),
+    };
+    let map_from_base = pose_at(scene, t_s);
+    match scene.recording.tf_root {
+        TfRoot::Map => vec![at("map", "base_link", &map_from_base)],
+        TfRoot::Odom => vec![at("odom", "base_link", &map_from_base)],
+        TfRoot::MapOdom => {
+            let s = t_s - t0_s;
+            let [vx, vy, w] = scene.recording.odom_drift;
+            let odom_from_map = iso([vx * s, vy * s, 0.0], [0.0, 0.0, w * s]);
+            vec![
+                at("map", "odom", &odom_from_map.inverse()),
+                at("odom", "base_link", &(odom_from_map * map_from_base)),
+            ]
+        }
+    }
 }
 
 /// Where each sensor's published frame sits in `base_link`, and the static transforms.
@@ -153,14 +189,7 @@ pub fn simulate(scene: &Scene) -> Result<Recording, SimError> {
         .map(|i| {
             let t = t0 + i as f64 * dt;
             TfMessage {
-                transforms: vec![TransformStamped {
-                    header: Header {
-                        stamp: stamp(scene, t),
-                        frame_id: "map".into(),
-                    },
-                    child_frame_id: "base_link".into(),
-                    transform: to_msg(&pose_at(scene, t)),
-                }],
+                transforms: base_transforms(scene, t, t0),
             }
         })
         .collect();
@@ -204,7 +233,7 @@ pub fn simulate(scene: &Scene) -> Result<Recording, SimError> {
         ("scene".to_string(), scene.name.clone()),
         ("start".to_string(), fmt(&scene.planning.start)),
         ("goal".to_string(), fmt(&scene.planning.goal)),
-        ("frame_id".to_string(), "map".to_string()),
+        ("frame_id".to_string(), root_frame(scene).to_string()),
     ]);
     Ok(Recording {
         tf_static,

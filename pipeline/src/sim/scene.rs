@@ -284,6 +284,25 @@ pub struct Recording {
     pub start_stamp_s: u64,
     /// Ground-truth map resolution.
     pub gt_resolution_m: f64,
+    /// The root of the TF tree the recording publishes.
+    pub tf_root: TfRoot,
+    /// How fast odometry drifts from the truth with `tf_root = "map_odom"`: `[x m/s, y m/s,
+    /// yaw rad/s]`, in `map`.
+    pub odom_drift: [f64; 3],
+}
+
+/// The TF tree a recording publishes above `base_link`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TfRoot {
+    /// `map -> base_link`: a localised robot.
+    #[default]
+    Map,
+    /// `odom -> base_link`: odometry only, no localiser (taken as exact here).
+    Odom,
+    /// `map -> odom -> base_link`: odometry that drifts by `odom_drift`, and a localiser whose
+    /// `map -> odom` corrects it, so `map -> base_link` is the truth.
+    MapOdom,
 }
 
 impl Default for Recording {
@@ -294,6 +313,8 @@ impl Default for Recording {
             tf_rate_hz: 50.0,
             start_stamp_s: 1_700_000_000,
             gt_resolution_m: 0.05,
+            tf_root: TfRoot::Map,
+            odom_drift: [0.01, -0.005, 0.002],
         }
     }
 }
@@ -498,6 +519,12 @@ impl Scene {
         }
         if !(rec.tf_rate_hz > 0.0 && rec.tf_rate_hz <= 1000.0) {
             return Err(invalid("recording.tf_rate_hz", "must lie in (0, 1000]"));
+        }
+        if rec.odom_drift.iter().any(|v| !(v.abs() <= 1.0)) {
+            return Err(invalid(
+                "recording.odom_drift",
+                "each of [x m/s, y m/s, yaw rad/s] must be finite and at most 1 in size",
+            ));
         }
         if !(rec.gt_resolution_m >= 0.005) {
             return Err(invalid(
