@@ -42,6 +42,9 @@ pub fn run(path: &Path, json: bool) -> anyhow::Result<ExitCode> {
             if *is_static { " (static)" } else { "" }
         );
     }
+    for d in &info.damage {
+        println!("damaged at {d} (replay uses what can be read; --strict refuses the file)");
+    }
     for (name, m) in &info.metadata {
         println!("metadata {name}:");
         for (k, v) in m {

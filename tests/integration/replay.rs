@@ -109,6 +109,13 @@ fn no_arguments_replays_the_default_recording_into_out() {
     );
 }
 
+/// Writes `bytes` as a whole recording in `tmp`; its path.
+fn bytes_path(tmp: &tempfile::TempDir, bytes: &[u8]) -> String {
+    let p = tmp.path().join("whole.mcap");
+    std::fs::write(&p, bytes).unwrap();
+    p.to_string_lossy().into_owned()
+}
+
 #[test]
 fn replay_of_bad_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().unwrap();
@@ -136,6 +143,35 @@ fn replay_of_bad_input_is_a_clear_error() {
         text(&o).contains("cut.mcap") && text(&o).contains("--strict"),
         "{}",
         text(&o)
+    );
+    // A planning frame the recording lacks: the error lists the recording's frames and the
+    // flag; the report of a good run names the frame chosen and why.
+    let o = run(
+        tmp.path(),
+        &[
+            "replay",
+            bytes_path(&tmp, &bytes).as_str(),
+            "--frame",
+            "odom",
+            "--out",
+            "o3",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("`odom`")
+            && t.contains("base_link")
+            && t.contains("velodyne")
+            && t.contains("--frame"),
+        "{t}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    assert_eq!(report["perception"]["frames"]["planning"], "map");
+    assert_eq!(
+        report["perception"]["sensors"]["/velodyne_points"]["kind"],
+        "lidar"
     );
     let o = run(tmp.path(), &["replay", "nope.mcap"]);
     assert_eq!(o.status.code(), Some(1));
