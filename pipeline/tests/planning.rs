@@ -285,3 +285,58 @@ fn a_start_in_the_inflated_margin_leaves_by_an_escape_edge() {
     assert!(m.world().escape_ok(w[0].p(), w[1].p()));
     assert!(m.world().point_ok(w[1].p()));
 }
+
+/// A start a micrometre outside the inflation boundary, where no barrier can be strictly
+/// positive, is never refused where a deeper one (inside the margin) is accepted: the barriers
+/// are built without it and it joins the tree by a verified escape edge.
+#[test]
+fn a_start_just_outside_the_inflation_escapes_like_one_inside() {
+    let (name, s, g) = SCENES[1];
+    let base = perceived(name, s, g);
+    let grid = &base.grid;
+    let mut escaped = 0;
+    for k in 0..9 {
+        let y = 2.2 + 0.2 * k as f64;
+        // From inside the margin (x = 2.75, 0.25 m from the L's face at x = 3.0) outwards to
+        // the first traversable cell; the start sits 1 um inside it, at its edge.
+        let mut x = 2.75;
+        let (c, r) = loop {
+            let (c, r) = grid.cell_of([x, y]).unwrap();
+            if base.inflated.traversable[r * grid.width + c] {
+                break (c, r);
+            }
+            x -= grid.resolution_m;
+        };
+        let (_, hi) = grid.cell_box(c, r);
+        let start = [hi[0] - 1e-6, y];
+        assert_eq!(
+            base.inflated.place(grid, start),
+            pipeline::grid::Place::Traversable
+        );
+        let (barriers, stats) =
+            build_barriers(grid, &base.inflated, &[start, g], &BarrierConfig::default()).unwrap();
+        let m = Map {
+            grid: grid.clone(),
+            inflated: base.inflated.clone(),
+            barriers,
+            start,
+            goal: g,
+        };
+        let p = run(&m, &PlanConfig::default(), 1).unwrap();
+        assert!(p.stats.solved, "y = {y}: {:?}", p.stats);
+        let uncertified = stats.uncertified_points.contains(&start);
+        if uncertified {
+            escaped += 1;
+            assert!(p.stats.escape_start, "y = {y}: {:?}", p.stats);
+            let w = &p.waypoints;
+            assert!(m.world().escape_ok(w[0].p(), w[1].p()));
+            assert!(m.world().point_ok(w[1].p()));
+        } else {
+            assert!(m.barriers.is_safe(start));
+        }
+    }
+    assert!(
+        escaped > 0,
+        "no start was left uncertified: the case is not exercised"
+    );
+}

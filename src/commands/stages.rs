@@ -69,34 +69,25 @@ pub fn run(
         }
     }
     let tb = Instant::now();
-    let built = pipeline::barrier::build_barriers(grid, &inflated, &certified, &cfg.barrier);
+    let (set, bstats) =
+        pipeline::barrier::build_barriers(grid, &inflated, &certified, &cfg.barrier)?;
     let t_barriers = tb.elapsed();
-    let (barriers, bstats, failure) = match built {
-        Ok((b, s)) => (Some(b), s, None),
-        Err(e @ pipeline::barrier::BarrierError::Point { .. }) => {
-            (None, Default::default(), Some(e.to_string()))
-        }
-        Err(e) => return Err(e.into()),
-    };
-    if let Some(set) = &barriers {
-        let json = json!({"inflation_m": cfg.inflation_m, "barriers": set.barriers});
-        let path = out.join("barriers.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
+    let json = json!({"inflation_m": cfg.inflation_m, "barriers": set.barriers});
+    let path = out.join("barriers.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
     // Stage three.
     let tp = Instant::now();
     let mut planned: Option<pipeline::plan::Plan> = None;
-    let mut reason = match (&failure, &start, &goal) {
-        (Some(f), _, _) => Some(f.clone()),
-        (None, None, _) | (None, _, None) => Some("no start and goal (give --start and --goal, or a recording with a digit-planner/scene record): stopped after stage two".to_string()),
-        (None, Some(_), Some(_)) => None,
+    let mut reason = match (&start, &goal) {
+        (None, _) | (_, None) => Some("no start and goal (give --start and --goal, or a recording with a digit-planner/scene record): stopped after stage two".to_string()),
+        (Some(_), Some(_)) => None,
     };
-    if let (None, Some(set), Some(s), Some(gl)) = (&reason, &barriers, start, goal) {
+    if let (None, Some(s), Some(gl)) = (&reason, start, goal) {
         let world = pipeline::plan::World {
             grid,
             traversable: &inflated.traversable,
-            barriers: set,
+            barriers: &set,
             clearance_m: &inflated.clearance_to_occupied_m,
             clearance_blocked_m: &inflated.clearance_to_blocked_m,
         };
@@ -152,7 +143,7 @@ pub fn run(
         .unwrap_or_default();
     let overlay = pipeline::render::Overlay {
         inflated: Some(&inflated),
-        barriers: barriers.as_ref(),
+        barriers: Some(&set),
         start: start.map(|p| [p.x, p.y]),
         goal: goal.map(|p| [p.x, p.y]),
         trail: before.trail,

@@ -53,6 +53,8 @@ mod fit;
 pub mod poly;
 mod regions;
 
+pub mod segment;
+
 pub use certify::{CellLabel, Certificate, certify_window};
 pub use fit::{Fit, FitOptions, Row, Solver, Start, fit_logistic, logistic_loss, reweight};
 pub use regions::{BarrierConfig, BarrierError, BarrierSet, BarrierStats, build_barriers};
@@ -141,6 +143,33 @@ impl Barrier {
     pub fn h_with(&self, cb: &poly::CellBounds, p: [f64; 2]) -> f64 {
         let (u, w) = self.uw(p);
         cb.value(u, w)
+    }
+
+    /// `h` restricted to the part of the segment `[a, b]` inside the closed window, as Bernstein
+    /// coefficients on that part (`None`: the segment misses the window).
+    fn on_segment(&self, a: [f64; 2], b: [f64; 2]) -> Option<Vec<f64>> {
+        let (t0, t1) = segment::clip(&self.window, a, b)?;
+        let at = |t: f64| [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+        let (p, q) = (self.uw(at(t0)), self.uw(at(t1)));
+        let power = segment::restrict(
+            &self.monomials,
+            &self.coefficients,
+            (p.0, q.0 - p.0),
+            (p.1, q.1 - p.1),
+        );
+        Some(segment::bernstein(&power))
+    }
+
+    /// `h >= 0` at every point of the segment `[a, b]` where this barrier is active (window
+    /// edges included), decided exactly ([`segment`]).
+    pub fn safe_on_segment(&self, a: [f64; 2], b: [f64; 2]) -> bool {
+        self.on_segment(a, b).is_none_or(|bz| segment::nonneg(&bz))
+    }
+
+    /// A lower bound, within `1e-9`, of `h` along the part of `[a, b]` in the window.
+    pub fn min_on_segment(&self, a: [f64; 2], b: [f64; 2]) -> Option<f64> {
+        self.on_segment(a, b)
+            .map(|bz| segment::min_bound(&bz, 1e-9))
     }
 
     /// Exact bounds of `h` over the axis-aligned box `[lo, hi]`.

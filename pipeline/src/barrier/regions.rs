@@ -66,13 +66,6 @@ impl Default for BarrierConfig {
 pub enum BarrierError {
     #[error("barrier config: {0}")]
     Config(String),
-    #[error("the {what} at ({x:.2}, {y:.2}) cannot be made strictly safe: {why}")]
-    Point {
-        what: &'static str,
-        x: f64,
-        y: f64,
-        why: String,
-    },
 }
 
 /// The figures of `report.json`'s `barriers` key, and more.
@@ -89,6 +82,9 @@ pub struct BarrierStats {
     pub lowered_offsets: usize,
     /// Solver iterations over all those fits.
     pub solver_iterations: usize,
+    /// Start or goal points that no window could make strictly safe (too near an obstacle,
+    /// though outside its inflation): built without them, they join the tree by an escape edge.
+    pub uncertified_points: Vec<[f64; 2]>,
     pub warnings: Vec<String>,
 }
 
@@ -145,6 +141,52 @@ impl BarrierSet {
         list.iter()
             .map(|&k| k as usize)
             .filter(move |&k| self.barriers[k].window.contains(p))
+    }
+
+    /// Indices of the barriers whose window may meet the box `[lo, hi]` (a superset).
+    fn ids_near_box(&self, lo: [f64; 2], hi: [f64; 2]) -> Vec<usize> {
+        let at = |v: f64, o: f64, n: usize| {
+            (((v - o) / self.bucket_m).floor().max(0.0) as usize).min(n.saturating_sub(1))
+        };
+        let (c0, c1) = (
+            at(lo[0], self.origin[0], self.cols),
+            at(hi[0], self.origin[0], self.cols),
+        );
+        let (r0, r1) = (
+            at(lo[1], self.origin[1], self.rows),
+            at(hi[1], self.origin[1], self.rows),
+        );
+        let mut ids: Vec<usize> = (r0..=r1)
+            .flat_map(|r| (c0..=c1).map(move |c| (r, c)))
+            .filter_map(|(r, c)| self.buckets.get(r * self.cols + c))
+            .flatten()
+            .map(|&k| k as usize)
+            .collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    }
+
+    /// In the safe set all along the segment `[a, b]`: every barrier is `>= 0` wherever it is
+    /// active on it, decided exactly (the restriction to the segment is a univariate
+    /// polynomial, bounded by subdivision in the Bernstein basis), not at samples.
+    pub fn segment_safe(&self, a: [f64; 2], b: [f64; 2]) -> bool {
+        let lo = [a[0].min(b[0]), a[1].min(b[1])];
+        let hi = [a[0].max(b[0]), a[1].max(b[1])];
+        self.ids_near_box(lo, hi)
+            .into_iter()
+            .all(|k| self.barriers[k].safe_on_segment(a, b))
+    }
+
+    /// The smallest `h` of any barrier where it is active along `[a, b]` (a lower bound
+    /// within `1e-9`; `None`: no barrier is active on it).
+    pub fn min_h_on_segment(&self, a: [f64; 2], b: [f64; 2]) -> Option<f64> {
+        let lo = [a[0].min(b[0]), a[1].min(b[1])];
+        let hi = [a[0].max(b[0]), a[1].max(b[1])];
+        self.ids_near_box(lo, hi)
+            .into_iter()
+            .filter_map(|k| self.barriers[k].min_on_segment(a, b))
+            .reduce(f64::min)
     }
 
     /// Barriers whose window contains `p`.
@@ -566,7 +608,8 @@ fn components(labels: &[CellLabel], w: usize, h: usize) -> Vec<Rect> {
 }
 
 /// Builds and certifies the barriers of a map. `points` (start and goal, where traversable)
-/// come out strictly safe or the call fails.
+/// come out strictly safe, or are named in `uncertified_points` (and the barriers built
+/// without them) where no window can make them so.
 pub fn build_barriers(
     grid: &OccupancyGrid,
     inflated: &Inflated,
@@ -645,6 +688,7 @@ pub fn build_barriers(
     let leaves = run_tree(&ctx, roots, &workers, &mut stats).map_err(BarrierError::Config)?;
     let t_tree = t0.elapsed();
     let mut barriers = Vec::with_capacity(leaves.len());
+    let mut failed: Vec<[f64; 2]> = Vec::new();
     for leaf in leaves {
         stats.lowered_offsets += usize::from(leaf.lowered);
         if leaf.forced {
@@ -655,15 +699,33 @@ pub fn build_barriers(
                 wdw.min[0], wdw.min[1], wdw.max[0], wdw.max[1], c.false_unsafe, c.free_cells, c.strip_violations, c.point_violations
             ));
             if c.point_violations > 0 {
-                let p = points
-                    .iter()
-                    .find(|p| wdw.contains(**p) && leaf.barrier.h(**p) <= 0.0)
-                    .copied()
-                    .unwrap_or([f64::NAN; 2]);
-                return Err(BarrierError::Point { what: "start or goal", x: p[0], y: p[1], why: "it stays inside a barrier's unsafe set even in the smallest window (too close to an obstacle?)".into() });
+                failed.extend(
+                    points
+                        .iter()
+                        .filter(|p| wdw.contains(**p) && leaf.barrier.h(**p) <= 0.0)
+                        .copied(),
+                );
             }
         }
         barriers.push(leaf.barrier);
+    }
+    if !failed.is_empty() {
+        // Build again without them: an endpoint a barrier cannot keep strictly safe is never
+        // refused where a deeper one (in the margin) would be accepted; it escapes instead.
+        let rest: Vec<[f64; 2]> = points
+            .iter()
+            .filter(|p| !failed.contains(p))
+            .copied()
+            .collect();
+        let (set, mut again) = build_barriers(grid, inflated, &rest, cfg)?;
+        for p in &failed {
+            again.warnings.push(format!(
+                "({:.3}, {:.3}) cannot be made strictly safe (too near an obstacle): it joins the tree by an escape edge",
+                p[0], p[1]
+            ));
+        }
+        again.uncertified_points.extend(failed);
+        return Ok((set, again));
     }
     stats.barriers = barriers.len();
     let (lo, _) = grid.cell_box(0, 0);

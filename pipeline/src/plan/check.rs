@@ -1,5 +1,6 @@
 //! Edge checks: a straight segment against the traversability grid (every crossed cell) and
-//! the barriers (`h >= 0` at sub-cell spacing for every active barrier).
+//! the barriers (`h >= 0` at every point where a barrier is active, decided exactly by
+//! [`BarrierSet::segment_safe`]).
 
 use crate::barrier::BarrierSet;
 use crate::grid::{OccupancyGrid, for_each_cell};
@@ -35,15 +36,9 @@ impl World<'_> {
         ok
     }
 
-    /// `h >= 0` for every active barrier at points every quarter cell along the segment.
+    /// `h >= 0` for every barrier at every point of the segment where it is active (exact).
     pub fn segment_safe(&self, a: [f64; 2], b: [f64; 2]) -> bool {
-        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
-        let n = (len / (self.grid.resolution_m / 4.0)).ceil().max(1.0) as usize;
-        (0..=n).all(|k| {
-            let s = k as f64 / n as f64;
-            self.barriers
-                .is_safe([a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])])
-        })
+        self.barriers.segment_safe(a, b)
     }
 
     /// The full edge check.
