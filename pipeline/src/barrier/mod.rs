@@ -147,7 +147,7 @@ impl Barrier {
 
     /// `h` restricted to the part of the segment `[a, b]` inside the closed window, as Bernstein
     /// coefficients on that part (`None`: the segment misses the window).
-    fn on_segment(&self, a: [f64; 2], b: [f64; 2]) -> Option<Vec<f64>> {
+    fn on_segment(&self, a: [f64; 2], b: [f64; 2]) -> Option<segment::Uni> {
         let (t0, t1) = segment::clip(&self.window, a, b)?;
         let at = |t: f64| [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
         let (p, q) = (self.uw(at(t0)), self.uw(at(t1)));

@@ -143,8 +143,10 @@ impl BarrierSet {
             .filter(move |&k| self.barriers[k].window.contains(p))
     }
 
-    /// Indices of the barriers whose window may meet the box `[lo, hi]` (a superset).
-    fn ids_near_box(&self, lo: [f64; 2], hi: [f64; 2]) -> Vec<usize> {
+    /// Whether `f` holds for every barrier whose window may meet the box `[lo, hi]` (each
+    /// visited once: in the first bucket, in scan order, that both the box and its window
+    /// reach; no allocation).
+    fn all_near_box(&self, lo: [f64; 2], hi: [f64; 2], mut f: impl FnMut(&Barrier) -> bool) -> bool {
         let at = |v: f64, o: f64, n: usize| {
             (((v - o) / self.bucket_m).floor().max(0.0) as usize).min(n.saturating_sub(1))
         };
@@ -156,15 +158,22 @@ impl BarrierSet {
             at(lo[1], self.origin[1], self.rows),
             at(hi[1], self.origin[1], self.rows),
         );
-        let mut ids: Vec<usize> = (r0..=r1)
-            .flat_map(|r| (c0..=c1).map(move |c| (r, c)))
-            .filter_map(|(r, c)| self.buckets.get(r * self.cols + c))
-            .flatten()
-            .map(|&k| k as usize)
-            .collect();
-        ids.sort_unstable();
-        ids.dedup();
-        ids
+        for r in r0..=r1 {
+            for c in c0..=c1 {
+                let Some(list) = self.buckets.get(r * self.cols + c) else {
+                    continue;
+                };
+                for &k in list {
+                    let b = &self.barriers[k as usize];
+                    let wc = at(b.window.min[0], self.origin[0], self.cols).max(c0);
+                    let wr = at(b.window.min[1], self.origin[1], self.rows).max(r0);
+                    if (wc, wr) == (c, r) && !f(b) {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
     }
 
     /// In the safe set all along the segment `[a, b]`: every barrier is `>= 0` wherever it is
@@ -173,9 +182,18 @@ impl BarrierSet {
     pub fn segment_safe(&self, a: [f64; 2], b: [f64; 2]) -> bool {
         let lo = [a[0].min(b[0]), a[1].min(b[1])];
         let hi = [a[0].max(b[0]), a[1].max(b[1])];
-        self.ids_near_box(lo, hi)
-            .into_iter()
-            .all(|k| self.barriers[k].safe_on_segment(a, b))
+        self.all_near_box(lo, hi, |k| k.safe_on_segment(a, b))
+    }
+
+    /// In the safe set over the whole square `[lo, hi]`: every barrier whose closed window
+    /// meets it is `>= 0` over the intersection (exact box bound: conservative, never sampled).
+    pub fn square_safe(&self, lo: [f64; 2], hi: [f64; 2]) -> bool {
+        self.all_near_box(lo, hi, |k| {
+            let w = &k.window;
+            let a = [lo[0].max(w.min[0]), lo[1].max(w.min[1])];
+            let b = [hi[0].min(w.max[0]), hi[1].min(w.max[1])];
+            a[0] > b[0] || a[1] > b[1] || k.bound(a, b).0 >= 0.0
+        })
     }
 
     /// The smallest `h` of any barrier where it is active along `[a, b]` (a lower bound
@@ -183,10 +201,14 @@ impl BarrierSet {
     pub fn min_h_on_segment(&self, a: [f64; 2], b: [f64; 2]) -> Option<f64> {
         let lo = [a[0].min(b[0]), a[1].min(b[1])];
         let hi = [a[0].max(b[0]), a[1].max(b[1])];
-        self.ids_near_box(lo, hi)
-            .into_iter()
-            .filter_map(|k| self.barriers[k].min_on_segment(a, b))
-            .reduce(f64::min)
+        let mut m: Option<f64> = None;
+        self.all_near_box(lo, hi, |k| {
+            if let Some(v) = k.min_on_segment(a, b) {
+                m = Some(m.map_or(v, |x| x.min(v)));
+            }
+            true
+        });
+        m
     }
 
     /// Barriers whose window contains `p`.

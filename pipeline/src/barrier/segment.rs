@@ -42,71 +42,83 @@ pub fn clip(w: &Window, a: [f64; 2], b: [f64; 2]) -> Option<(f64, f64)> {
     Some((t0, t1))
 }
 
+/// Coefficients of a univariate polynomial of degree at most [`N`]` - 1` (fixed size, no
+/// allocation: this runs for every edge check).
+pub const N: usize = super::poly::MAX_DEGREE + 1;
+
+/// A univariate polynomial's coefficients and its degree.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Uni {
+    pub c: [f64; N],
+    pub degree: usize,
+}
+
 /// Power-basis coefficients in `s` of `sum_k c_k u(s)^i w(s)^j`, `u(s) = u0 + du s`,
-/// `w(s) = w0 + dw s` (length `degree + 1`).
+/// `w(s) = w0 + dw s`.
 pub fn restrict(
     mono: &[[u32; 2]],
     coef: &[f64],
     (u0, du): (f64, f64),
     (w0, dw): (f64, f64),
-) -> Vec<f64> {
+) -> Uni {
     let degree = mono
         .iter()
         .map(|m| (m[0] + m[1]) as usize)
         .max()
-        .unwrap_or(0);
-    // Powers of u(s) and w(s) as polynomials in s.
+        .unwrap_or(0)
+        .min(N - 1);
+    // Powers of u(s) and w(s) as polynomials in s: row k holds (c0 + c1 s)^k.
     let powers = |c0: f64, c1: f64| {
-        let mut p: Vec<Vec<f64>> = vec![vec![1.0]];
+        let mut p = [[0.0f64; N]; N];
+        p[0][0] = 1.0;
         for k in 1..=degree {
-            let prev = &p[k - 1];
-            let mut next = vec![0.0; prev.len() + 1];
-            for (i, &v) in prev.iter().enumerate() {
-                next[i] += v * c0;
-                next[i + 1] += v * c1;
+            for i in 0..k {
+                p[k][i] += p[k - 1][i] * c0;
+                p[k][i + 1] += p[k - 1][i] * c1;
             }
-            p.push(next);
         }
         p
     };
     let (pu, pw) = (powers(u0, du), powers(w0, dw));
-    let mut out = vec![0.0; degree + 1];
+    let mut out = [0.0; N];
     for (m, &c) in mono.iter().zip(coef) {
-        let (a, b) = (&pu[m[0] as usize], &pw[m[1] as usize]);
-        for (i, &x) in a.iter().enumerate() {
-            for (j, &y) in b.iter().enumerate() {
-                out[i + j] += c * x * y;
+        let (i, j) = (m[0] as usize, m[1] as usize);
+        if i + j > degree {
+            continue;
+        }
+        for a in 0..=i {
+            for b in 0..=j {
+                out[a + b] += c * pu[i][a] * pw[j][b];
             }
         }
     }
-    out
+    Uni { c: out, degree }
 }
 
 fn binomial(n: usize, k: usize) -> f64 {
     (0..k).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64)
 }
 
-/// Bernstein coefficients on `[0, 1]` of the polynomial with power coefficients `a`.
-pub fn bernstein(a: &[f64]) -> Vec<f64> {
-    let n = a.len().saturating_sub(1);
-    (0..=n)
-        .map(|i| {
-            (0..=i)
-                .map(|k| binomial(i, k) / binomial(n, k) * a[k])
-                .sum()
-        })
-        .collect()
+/// Bernstein coefficients on `[0, 1]` of the polynomial `a` (same degree).
+pub fn bernstein(a: &Uni) -> Uni {
+    let n = a.degree;
+    let mut out = [0.0; N];
+    for (i, o) in out.iter_mut().enumerate().take(n + 1) {
+        *o = (0..=i)
+            .map(|k| binomial(i, k) / binomial(n, k) * a.c[k])
+            .sum();
+    }
+    Uni { c: out, degree: n }
 }
 
 /// The two halves' Bernstein coefficients (de Casteljau at `s = 1/2`).
-fn split(b: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let n = b.len();
-    let mut work = b.to_vec();
-    let mut left = Vec::with_capacity(n);
-    let mut right = vec![0.0; n];
+fn split(b: &Uni) -> (Uni, Uni) {
+    let n = b.degree + 1;
+    let mut work = b.c;
+    let (mut left, mut right) = (*b, *b);
     for level in 0..n {
-        left.push(work[0]);
-        right[n - 1 - level] = work[n - 1 - level];
+        left.c[level] = work[0];
+        right.c[n - 1 - level] = work[n - 1 - level];
         for i in 0..n - 1 - level {
             work[i] = 0.5 * (work[i] + work[i + 1]);
         }
@@ -114,39 +126,43 @@ fn split(b: &[f64]) -> (Vec<f64>, Vec<f64>) {
     (left, right)
 }
 
+impl Uni {
+    fn coefs(&self) -> &[f64] {
+        &self.c[..=self.degree]
+    }
+}
+
 const MAX_DEPTH: u32 = 40;
 
 /// Whether the polynomial with Bernstein coefficients `b` is `>= 0` on all of `[0, 1]`
 /// (`false` also when undecided at the depth limit).
-pub fn nonneg(b: &[f64]) -> bool {
-    fn go(b: &[f64], depth: u32) -> bool {
-        if b.iter().all(|&x| x >= 0.0) {
+pub fn nonneg(b: &Uni) -> bool {
+    fn go(b: &Uni, depth: u32) -> bool {
+        let c = b.coefs();
+        if c.iter().all(|&x| x >= 0.0) {
             return true;
         }
-        if !(b[0] >= 0.0 && b[b.len() - 1] >= 0.0) || depth == 0 {
+        if !(c[0] >= 0.0 && c[c.len() - 1] >= 0.0) || depth == 0 {
             return false;
         }
         let (l, r) = split(b);
         go(&l, depth - 1) && go(&r, depth - 1)
     }
-    !b.is_empty() && go(b, MAX_DEPTH)
+    go(b, MAX_DEPTH)
 }
 
 /// A lower bound of the polynomial with Bernstein coefficients `b` on `[0, 1]`, within `tol`
 /// of its minimum.
-pub fn min_bound(b: &[f64], tol: f64) -> f64 {
-    fn go(b: &[f64], depth: u32, tol: f64, best_upper: &mut f64) -> f64 {
-        let lower = b.iter().copied().fold(f64::INFINITY, f64::min);
-        let ends = b[0].min(b[b.len() - 1]);
-        *best_upper = best_upper.min(ends);
+pub fn min_bound(b: &Uni, tol: f64) -> f64 {
+    fn go(b: &Uni, depth: u32, tol: f64, best_upper: &mut f64) -> f64 {
+        let c = b.coefs();
+        let lower = c.iter().copied().fold(f64::INFINITY, f64::min);
+        *best_upper = best_upper.min(c[0].min(c[c.len() - 1]));
         if lower >= *best_upper - tol || depth == 0 {
             return lower;
         }
         let (l, r) = split(b);
         go(&l, depth - 1, tol, best_upper).min(go(&r, depth - 1, tol, best_upper))
-    }
-    if b.is_empty() {
-        return f64::INFINITY;
     }
     let mut upper = f64::INFINITY;
     go(b, MAX_DEPTH, tol, &mut upper)
@@ -158,8 +174,17 @@ mod tests {
     use crate::barrier::poly;
     use proptest::prelude::*;
 
-    fn eval(a: &[f64], s: f64) -> f64 {
-        a.iter().rev().fold(0.0, |acc, c| acc * s + c)
+    fn eval(a: &Uni, s: f64) -> f64 {
+        a.coefs().iter().rev().fold(0.0, |acc, c| acc * s + c)
+    }
+
+    fn uni(c: &[f64]) -> Uni {
+        let mut u = Uni {
+            c: [0.0; N],
+            degree: c.len() - 1,
+        };
+        u.c[..c.len()].copy_from_slice(c);
+        u
     }
 
     #[test]
@@ -173,18 +198,19 @@ mod tests {
             let direct = poly::eval(&mono, &coef, 0.2 - 0.7 * s, -0.4 + 0.9 * s);
             assert!((eval(&a, s) - direct).abs() < 1e-12);
         }
-        assert!((b[0] - eval(&a, 0.0)).abs() < 1e-12);
-        assert!((b[4] - eval(&a, 1.0)).abs() < 1e-12);
+        assert_eq!(b.degree, 4);
+        assert!((b.c[0] - eval(&a, 0.0)).abs() < 1e-12);
+        assert!((b.c[4] - eval(&a, 1.0)).abs() < 1e-12);
         let (l, r) = split(&b);
-        assert!((l[4] - eval(&a, 0.5)).abs() < 1e-12 && (r[0] - l[4]).abs() < 1e-15);
+        assert!((l.c[4] - eval(&a, 0.5)).abs() < 1e-12 && (r.c[0] - l.c[4]).abs() < 1e-15);
     }
 
     #[test]
     fn a_thin_negative_dip_is_found() {
         // (s - 0.5)^2 - 1e-6: negative only on |s - 0.5| < 1e-3.
-        let a = [0.25 - 1e-6, -1.0, 1.0];
+        let a = uni(&[0.25 - 1e-6, -1.0, 1.0]);
         assert!(!nonneg(&bernstein(&a)));
-        assert!(nonneg(&bernstein(&[0.25 + 1e-9, -1.0, 1.0])));
+        assert!(nonneg(&bernstein(&uni(&[0.25 + 1e-9, -1.0, 1.0]))));
         assert!((min_bound(&bernstein(&a), 1e-9) + 1e-6).abs() < 2e-9);
     }
 

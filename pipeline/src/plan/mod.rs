@@ -5,12 +5,15 @@
 //! * `qp`: the scalar CBF-QP, by a closed form (interval intersection, the default) or by
 //!   clarabel, behind the `QpSolver` trait.
 //! * `check`: straight-edge checks against the traversability grid (every crossed cell) and
-//!   the barriers (sub-cell spacing); escape edges; the reachability flood fill.
+//!   the barriers (exact along the segment); escape edges; the reachability flood fill.
+//! * `guide`: the shortest chain of traversable, barrier-safe grid squares, which biases the
+//!   sampling and, where the sampler has not got through within a budget, joins the tree.
 //! * `index`: kiddo k-d trees of `T_tree` and `T_all`.
 //! * `rrt_star`: Algorithms 1 and 2, anytime, with verification of the final path.
 
 mod cbf;
 mod check;
+mod guide;
 mod index;
 mod qp;
 mod rrt_star;

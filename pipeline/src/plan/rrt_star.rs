@@ -60,6 +60,12 @@ pub struct PlanConfig {
     pub dedup_m: f64,
     /// How far an escape edge may reach out of the inflated margin.
     pub max_escape_m: f64,
+    /// Share of the samples drawn just ahead of the tree along the grid guide ([`super::guide`]).
+    pub guide_bias: f64,
+    /// Iterations after which, with no solution yet, the grid guide (string-pulled, every edge
+    /// verified) joins the tree as the first solution; refinement then goes on as usual.
+    /// `None`: never (the sampler alone, as in the paper).
+    pub guide_after_iterations: Option<usize>,
 }
 
 impl Default for PlanConfig {
@@ -81,16 +87,21 @@ impl Default for PlanConfig {
             max_near_radius_m: 1.0,
             dedup_m: 0.01,
             max_escape_m: 1.5,
+            guide_bias: 0.25,
+            guide_after_iterations: Some(1000),
         }
     }
 }
 
 impl PlanConfig {
-    /// The paper's values (Table I/II): gains k0 = 4, k1 = 2 (complex roots).
+    /// The paper's values (Table I/II): gains k0 = 4, k1 = 2 (complex roots), and the
+    /// sampler alone (no grid guide).
     pub fn paper() -> Self {
         PlanConfig {
             k0: 4.0,
             k1: 2.0,
+            guide_bias: 0.0,
+            guide_after_iterations: None,
             ..Default::default()
         }
     }
@@ -128,6 +139,10 @@ pub struct PlanStats {
     /// The wall-clock cap stopped the search: the result depends on the machine.
     pub time_capped: bool,
     pub edge_checks: usize,
+    /// Cells of the grid guide (0: no chain of traversable, barrier-safe squares exists).
+    pub guide_cells: usize,
+    /// The first solution came from the grid guide, not the sampler.
+    pub guide_solution: bool,
 }
 
 /// A planned path and how it was found.
@@ -281,6 +296,15 @@ pub fn plan(
     if !reachable(g, world.traversable, rc, gc) {
         return Err(PlanError::Unreachable);
     }
+    let guide = super::guide::chain(world, root_p, goal_p);
+    // Chain index of each cell on the guide, to follow the tree's progress along it.
+    let mut on_guide = std::collections::HashMap::new();
+    for (k, p) in guide.iter().flatten().enumerate() {
+        if let Some((c, r)) = g.cell_of(*p) {
+            on_guide.insert(r * g.width + c, k);
+        }
+    }
+    let mut progress = 0usize;
     let free: Vec<usize> = (0..world.traversable.len())
         .filter(|&i| world.traversable[i])
         .collect();
@@ -335,8 +359,57 @@ pub fn plan(
             break;
         }
         it += 1;
+        if first.is_none()
+            && let (Some(chain), Some(after)) = (&guide, cfg.guide_after_iterations)
+            && it > after
+        {
+            // The sampler has not got through: the pulled guide joins the tree.
+            let pulled = super::guide::pull(world, chain);
+            let mut parent = 0u32;
+            for w in pulled.windows(2) {
+                stats.edge_checks += 1;
+                if !world.edge_ok(w[0], w[1]) {
+                    return Err(PlanError::Verification(format!(
+                        "guide edge ({:.3}, {:.3}) -> ({:.3}, {:.3})",
+                        w[0][0], w[0][1], w[1][0], w[1][1]
+                    )));
+                }
+                let id = t.nodes.len() as u32;
+                let cost = t.nodes[parent as usize].cost + dist(w[0], w[1]);
+                let theta = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
+                t.nodes.push(Node {
+                    s: State {
+                        x: w[1][0],
+                        y: w[1][1],
+                        theta,
+                    },
+                    parent: Some(parent),
+                    cost,
+                    children: vec![],
+                });
+                t.nodes[parent as usize].children.push(id);
+                t.all.add(w[1], id);
+                t.tree.add(w[1], id);
+                parent = id;
+            }
+            at_goal.push(parent);
+            first = Some(it);
+            stats.guide_solution = true;
+            stats.first_solution_ms = t0.elapsed().as_secs_f64() * 1e3;
+            stats.first_solution_iteration = it;
+            continue;
+        }
         let sample = if rng.random::<f64>() < cfg.goal_bias {
             goal_p
+        } else if let Some(chain) = guide.as_ref().filter(|_| rng.random::<f64>() < cfg.guide_bias)
+        {
+            // Just ahead of the tree along the guide, within a cell of it.
+            let k = (progress + rng.random_range(1..=8usize)).min(chain.len() - 1);
+            let jitter = g.resolution_m;
+            [
+                chain[k][0] + (rng.random::<f64>() - 0.5) * 2.0 * jitter,
+                chain[k][1] + (rng.random::<f64>() - 0.5) * 2.0 * jitter,
+            ]
         } else {
             let i = free[rng.random_range(0..free.len())];
             let (lo, _) = g.cell_box(i % g.width, i / g.width);
@@ -404,6 +477,20 @@ pub fn plan(
             });
             t.nodes[parent as usize].children.push(id);
             t.all.add(next.p(), id);
+            if let Some((c, r)) = g.cell_of(next.p()) {
+                // The guide's cells within two of the new node: the tree has got that far.
+                for dr in -2i64..=2 {
+                    for dc in -2i64..=2 {
+                        let (cc, rr) = (c as i64 + dc, r as i64 + dr);
+                        if cc >= 0 && rr >= 0 {
+                            let key = rr as usize * g.width + cc as usize;
+                            if let Some(&k) = on_guide.get(&key) {
+                                progress = progress.max(k);
+                            }
+                        }
+                    }
+                }
+            }
             // Rewire the near nodes through the new one where that is shorter.
             for &(k, d2) in &near_set {
                 let via = cost + d2.sqrt();
@@ -435,6 +522,7 @@ pub fn plan(
         }
     }
     stats.iterations = it;
+    stats.guide_cells = guide.as_ref().map_or(0, |c| c.len());
     stats.all_nodes = t.nodes.len();
     stats.tree_nodes = t.tree.len();
     let edges = t

@@ -1,0 +1,178 @@
+//! The grid guide: the shortest 8-connected chain of cells (no corner cutting) whose whole
+//! squares are traversable and barrier-safe, from the cell of one point to the cell of another.
+//!
+//! A square is barrier-safe when every barrier whose closed window meets it has `h >= 0` over
+//! the whole intersection (the exact box bound of [`crate::barrier::Barrier::bound`]), so every
+//! point of a chain's squares is in the safe set. The straight segment between the centres of
+//! two neighbouring squares stays inside them (a diagonal step also needs both side squares, so
+//! it passes the shared corner with room on both sides): the chain is a verified path as it
+//! stands. It is shortened by string pulling (each leg reaches as far along the chain as a
+//! verified straight edge does), and serves the planner twice: its cells bias the sampling
+//! ahead of the tree, and where the sampler has not reached the goal within a budget the
+//! pulled chain joins the tree as a solution, so a path is found wherever such a chain exists
+//! (resolution completeness). Safety of squares is computed lazily, only for the cells A*
+//! touches.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use super::check::World;
+
+/// Lazily computed square safety: 0 not yet known, 1 safe, 2 not.
+struct Squares<'w, 'a> {
+    world: &'w World<'a>,
+    state: Vec<u8>,
+}
+
+impl Squares<'_, '_> {
+    fn safe(&mut self, c: i64, r: i64) -> bool {
+        let g = self.world.grid;
+        if c < 0 || r < 0 || c as usize >= g.width || r as usize >= g.height {
+            return false;
+        }
+        let i = r as usize * g.width + c as usize;
+        if self.state[i] == 0 {
+            let ok = self.world.traversable[i] && {
+                let (lo, hi) = g.cell_box(c as usize, r as usize);
+                self.world.barriers.square_safe(lo, hi)
+            };
+            self.state[i] = if ok { 1 } else { 2 };
+        }
+        self.state[i] == 1
+    }
+}
+
+/// The cells, as centres, of the shortest chain from a square holding or verifiably joined to
+/// `from` to one joined to `to`, with `from` and `to` at its ends; `None`: no chain exists.
+pub fn chain(world: &World<'_>, from: [f64; 2], to: [f64; 2]) -> Option<Vec<[f64; 2]>> {
+    let g = world.grid;
+    let res = g.resolution_m;
+    let w = g.width;
+    let mut sq = Squares {
+        world,
+        state: vec![0; g.width * g.height],
+    };
+    let center = |i: usize| g.cell_center(i % w, i / w);
+    // Squares an endpoint joins by a verified straight edge: its own, or one next to it.
+    let joins = |sq: &mut Squares<'_, '_>, p: [f64; 2]| -> Vec<usize> {
+        let Some((c, r)) = g.cell_of(p) else {
+            return vec![];
+        };
+        let (c, r) = (c as i64, r as i64);
+        if sq.safe(c, r) {
+            return vec![r as usize * w + c as usize];
+        }
+        let mut v = vec![];
+        for dr in -1..=1 {
+            for dc in -1..=1 {
+                let (cc, rr) = (c + dc, r + dr);
+                if sq.safe(cc, rr) {
+                    let i = rr as usize * w + cc as usize;
+                    if world.edge_ok(p, center(i)) {
+                        v.push(i);
+                    }
+                }
+            }
+        }
+        v
+    };
+    let starts = joins(&mut sq, from);
+    let goals = joins(&mut sq, to);
+    if starts.is_empty() || goals.is_empty() {
+        return None;
+    }
+    let goal_c: Vec<[f64; 2]> = goals.iter().map(|&i| center(i)).collect();
+    let h = |p: [f64; 2]| {
+        goal_c
+            .iter()
+            .map(|q| {
+                let (dx, dy) = ((p[0] - q[0]).abs(), (p[1] - q[1]).abs());
+                dx.max(dy) + (std::f64::consts::SQRT_2 - 1.0) * dx.min(dy)
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut dist = vec![f64::INFINITY; g.width * g.height];
+    let mut prev = vec![u32::MAX; g.width * g.height];
+    let mut heap = BinaryHeap::new();
+    // Keys in micrometres, so the heap orders integers.
+    let key = |f: f64| Reverse((f * 1e6) as u64);
+    for &s in &starts {
+        dist[s] = 0.0;
+        heap.push((key(h(center(s))), s));
+    }
+    let mut reached = None;
+    while let Some((Reverse(k), i)) = heap.pop() {
+        if goals.contains(&i) {
+            reached = Some(i);
+            break;
+        }
+        let d = dist[i];
+        if (k as f64) * 1e-6 > d + h(center(i)) + 1e-6 {
+            continue;
+        }
+        let (c, r) = ((i % w) as i64, (i / w) as i64);
+        for (dc, dr) in [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ] {
+            let (cc, rr) = (c + dc, r + dr);
+            if !sq.safe(cc, rr) {
+                continue;
+            }
+            let diagonal = dc != 0 && dr != 0;
+            if diagonal && !(sq.safe(c + dc, r) && sq.safe(c, r + dr)) {
+                continue;
+            }
+            let j = rr as usize * w + cc as usize;
+            let nd = d + if diagonal {
+                std::f64::consts::SQRT_2 * res
+            } else {
+                res
+            };
+            if nd < dist[j] {
+                dist[j] = nd;
+                prev[j] = i as u32;
+                heap.push((key(nd + h(center(j))), j));
+            }
+        }
+    }
+    let mut i = reached?;
+    let mut cells = vec![center(i)];
+    while prev[i] != u32::MAX {
+        i = prev[i] as usize;
+        cells.push(center(i));
+    }
+    cells.reverse();
+    let mut out = Vec::with_capacity(cells.len() + 2);
+    out.push(from);
+    out.extend(cells);
+    out.push(to);
+    out.dedup_by(|a, b| a == b);
+    Some(out)
+}
+
+/// String pulling: from each point, the farthest later point of `chain` that a verified
+/// straight edge reaches (the chain's own steps always pass, so this never fails).
+pub fn pull(world: &World<'_>, chain: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut out = Vec::new();
+    let Some(&first) = chain.first() else {
+        return out;
+    };
+    out.push(first);
+    let mut i = 0;
+    while i + 1 < chain.len() {
+        let mut j = i + 1;
+        while j + 1 < chain.len() && world.edge_ok(chain[i], chain[j + 1]) {
+            j += 1;
+        }
+        out.push(chain[j]);
+        i = j;
+    }
+    out
+}
