@@ -99,7 +99,9 @@ fn barriers_json_evaluates_without_this_code() {
     let f = |b: &serde_json::Value, k: &str, i: usize| b[k][i].as_f64().unwrap();
     let mut checked = 0;
     for (b, ours) in list.iter().zip(&set.barriers) {
-        assert_eq!(b["monomials"].as_array().unwrap().len(), 15);
+        // Degree 4 (15 monomials), or a constant window over inflated cells only.
+        let n = b["monomials"].as_array().unwrap().len();
+        assert!(n == 15 || n == 1, "{n} monomials");
         for k in 0..25 {
             let (x0, y0, x1, y1) = (
                 b["window"]["min"][0].as_f64().unwrap(),

@@ -286,15 +286,15 @@ fn a_start_in_the_inflated_margin_leaves_by_an_escape_edge() {
     assert!(m.world().point_ok(w[1].p()));
 }
 
-/// A start a micrometre outside the inflation boundary, where no barrier can be strictly
-/// positive, is never refused where a deeper one (inside the margin) is accepted: the barriers
-/// are built without it and it joins the tree by a verified escape edge.
+/// A start a micrometre outside the inflation boundary is never refused where a deeper one
+/// (inside the margin, by an escape edge) is accepted: the barriers keep it strictly safe (a
+/// window that cannot is split, and at the smallest size replaced by constant windows over its
+/// inflated cells only), and the planner starts from it.
 #[test]
-fn a_start_just_outside_the_inflation_escapes_like_one_inside() {
+fn a_start_just_outside_the_inflation_is_planned_from() {
     let (name, s, g) = SCENES[1];
     let base = perceived(name, s, g);
     let grid = &base.grid;
-    let mut escaped = 0;
     for k in 0..9 {
         let y = 2.2 + 0.2 * k as f64;
         // From inside the margin (x = 2.75, 0.25 m from the L's face at x = 3.0) outwards to
@@ -313,8 +313,12 @@ fn a_start_just_outside_the_inflation_escapes_like_one_inside() {
             base.inflated.place(grid, start),
             pipeline::grid::Place::Traversable
         );
-        let (barriers, stats) =
+        let (barriers, _) =
             build_barriers(grid, &base.inflated, &[start, g], &BarrierConfig::default()).unwrap();
+        assert!(
+            barriers.min_h(start).is_none_or(|h| h > 0.0),
+            "y = {y}: not strictly safe"
+        );
         let m = Map {
             grid: grid.clone(),
             inflated: base.inflated.clone(),
@@ -323,20 +327,11 @@ fn a_start_just_outside_the_inflation_escapes_like_one_inside() {
             goal: g,
         };
         let p = run(&m, &PlanConfig::default(), 1).unwrap();
-        assert!(p.stats.solved, "y = {y}: {:?}", p.stats);
-        let uncertified = stats.uncertified_points.contains(&start);
-        if uncertified {
-            escaped += 1;
-            assert!(p.stats.escape_start, "y = {y}: {:?}", p.stats);
-            let w = &p.waypoints;
-            assert!(m.world().escape_ok(w[0].p(), w[1].p()));
-            assert!(m.world().point_ok(w[1].p()));
-        } else {
-            assert!(m.barriers.is_safe(start));
-        }
+        assert!(
+            p.stats.solved && !p.stats.escape_start,
+            "y = {y}: {:?}",
+            p.stats
+        );
+        assert_eq!((p.waypoints[0].x, p.waypoints[0].y), (start[0], start[1]));
     }
-    assert!(
-        escaped > 0,
-        "no start was left uncertified: the case is not exercised"
-    );
 }

@@ -11,6 +11,10 @@ pub enum CellLabel {
     Free,
     /// Unknown (not inflated-occupied): exempt.
     Unknown,
+    /// Where a free cell beyond the tolerance band just outside the window touches it (the
+    /// window is closed): `h > 0` required over that edge, so that free space stays free
+    /// across the windows' shared edges.
+    Edge,
 }
 
 /// The outcome of checking a barrier over its window's cells.
@@ -31,6 +35,11 @@ pub struct Certificate {
     pub free_h: Vec<(f64, bool)>,
     /// `h` at the start and goal points in the window.
     pub point_h: Vec<f64>,
+    /// Core cells (free, beyond the tolerance band from the inflated set, or their edges on
+    /// the window's boundary) where `h > 0` is not proved over the whole cell.
+    pub core_violations: usize,
+    /// A lower bound of `h` over each core cell.
+    pub core_lo: Vec<f64>,
 }
 
 impl Certificate {
@@ -53,17 +62,21 @@ impl Certificate {
             point_violations: point_h.iter().filter(|&&h| h <= 0.0).count(),
             free_h,
             point_h,
+            core_violations: self.core_lo.iter().filter(|&&h| h - shift <= 0.0).count(),
+            core_lo: self.core_lo.iter().map(|h| h - shift).collect(),
         }
     }
 }
 
-/// One cell to check: its square, its label, whether it is in the border strip.
+/// One cell to check: its square, its label, whether it is in the border strip, whether it
+/// is core (free beyond the tolerance band: `h > 0` required over all of it).
 #[derive(Debug, Clone, Copy)]
 pub struct CellBox {
     pub lo: [f64; 2],
     pub hi: [f64; 2],
     pub label: CellLabel,
     pub strip: bool,
+    pub core: bool,
 }
 
 /// Checks `b` over `cells` and the `points` that must be strictly safe.
@@ -96,6 +109,16 @@ pub fn certify_window(b: &Barrier, cells: &[CellBox], points: &[[f64; 2]]) -> Ce
                     c.strip_violations += usize::from(cell.strip);
                 }
                 c.free_h.push((h, cell.strip));
+                if cell.core {
+                    let lower = b.lower_over_cell(&cb, cell.lo, cell.hi);
+                    c.core_violations += usize::from(lower <= 0.0);
+                    c.core_lo.push(lower);
+                }
+            }
+            CellLabel::Edge => {
+                let lower = b.bound(cell.lo, cell.hi).0;
+                c.core_violations += usize::from(lower <= 0.0);
+                c.core_lo.push(lower);
             }
             CellLabel::Unknown => {}
         }

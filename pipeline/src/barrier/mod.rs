@@ -139,6 +139,38 @@ impl Barrier {
         }
     }
 
+    /// A lower bound of `h` over the cell `[lo, hi]` (of the bounder's size, inside the
+    /// window): the cheap bound where it already proves `h > 0`, the exact one otherwise.
+    pub fn lower_over_cell(&self, cb: &poly::CellBounds, lo: [f64; 2], hi: [f64; 2]) -> f64 {
+        let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+        let (u, w) = self.uw(mid);
+        let cheap = cb.bound(u, w).1.0;
+        if cheap > 0.0 {
+            cheap
+        } else {
+            self.bound(lo, hi).0
+        }
+    }
+
+    /// The constant barrier `h = -1` over `window`: where no polynomial keeps the free space
+    /// of a window free, its inflated cells are covered by such windows instead, each holding
+    /// inflated cells only (exactly certified, and no free space given up).
+    pub fn constant(window: Window) -> Barrier {
+        Barrier {
+            window,
+            center: [
+                (window.min[0] + window.max[0]) / 2.0,
+                (window.min[1] + window.max[1]) / 2.0,
+            ],
+            scale: [
+                ((window.max[0] - window.min[0]) / 2.0).max(1e-9),
+                ((window.max[1] - window.min[1]) / 2.0).max(1e-9),
+            ],
+            monomials: vec![[0, 0]],
+            coefficients: vec![-1.0],
+        }
+    }
+
     /// `h` at a point, by the bounder's faster evaluation.
     pub fn h_with(&self, cb: &poly::CellBounds, p: [f64; 2]) -> f64 {
         let (u, w) = self.uw(p);

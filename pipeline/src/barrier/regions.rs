@@ -82,9 +82,11 @@ pub struct BarrierStats {
     pub lowered_offsets: usize,
     /// Solver iterations over all those fits.
     pub solver_iterations: usize,
-    /// Start or goal points that no window could make strictly safe (too near an obstacle,
-    /// though outside its inflation): built without them, they join the tree by an escape edge.
-    pub uncertified_points: Vec<[f64; 2]>,
+    /// Free cells beyond the tolerance band (`strip_exempt_m`) from the inflated set, in some
+    /// window, that are not barrier-safe over their whole square: passages the barriers close
+    /// (0 by construction: where a polynomial would, constant windows cover the inflated cells
+    /// instead).
+    pub core_cells_given_up: usize,
     pub warnings: Vec<String>,
 }
 
@@ -146,7 +148,12 @@ impl BarrierSet {
     /// Whether `f` holds for every barrier whose window may meet the box `[lo, hi]` (each
     /// visited once: in the first bucket, in scan order, that both the box and its window
     /// reach; no allocation).
-    fn all_near_box(&self, lo: [f64; 2], hi: [f64; 2], mut f: impl FnMut(&Barrier) -> bool) -> bool {
+    fn all_near_box(
+        &self,
+        lo: [f64; 2],
+        hi: [f64; 2],
+        mut f: impl FnMut(&Barrier) -> bool,
+    ) -> bool {
         let at = |v: f64, o: f64, n: usize| {
             (((v - o) / self.bucket_m).floor().max(0.0) as usize).min(n.saturating_sub(1))
         };
@@ -261,9 +268,7 @@ struct Ctx<'a> {
 /// One kept window.
 struct Leaf {
     barrier: Barrier,
-    cert: Certificate,
     lowered: bool,
-    forced: bool,
 }
 
 /// The fitting work done on windows.
@@ -287,6 +292,8 @@ impl std::ops::Add for Work {
 
 enum Outcome {
     Leaf(Box<Leaf>, Work),
+    /// Constant windows over the inflated cells, where no polynomial would do.
+    Cover(Vec<Leaf>, Work),
     /// The halves, with the first fit of the window they came from (to warm-start theirs).
     Split(Vec<Rect>, Option<Arc<Barrier>>, Work),
 }
@@ -372,18 +379,20 @@ impl Ctx<'_> {
                     || r < w.r0 + self.strip
                     || c + self.strip >= w.c1
                     || r + self.strip >= w.r1;
-                let strip = border && !self.near_occupied[r * g.width + c];
+                let beyond_band = !self.near_occupied[r * g.width + c];
+                let strip = border && beyond_band;
                 cells.push(CellBox {
                     lo,
                     hi,
                     label,
                     strip,
+                    core: label == CellLabel::Free && beyond_band,
                 });
                 sample_of.push((rows.len(), row.u.len()));
                 let y = match label {
                     CellLabel::Occupied => 0.0,
                     CellLabel::Free => 1.0,
-                    CellLabel::Unknown => continue,
+                    CellLabel::Unknown | CellLabel::Edge => continue,
                 };
                 if y == 0.0 {
                     n_occ += 1;
@@ -395,6 +404,8 @@ impl Ctx<'_> {
             }
             rows.push(row);
         }
+        // The core cells just outside the window touch its closed edges: `h > 0` there too.
+        cells.extend(self.edge_ring(w, &window));
         // Class weights balance the labels (occupied cells weigh `occupied_weight` times more);
         // the start and goal weigh like a hundred free cells.
         let n = (n_occ + n_free) as f64;
@@ -432,19 +443,10 @@ impl Ctx<'_> {
             coefficients: Vec::new(),
         };
         if n_free == 0 && pts.is_empty() {
-            // Nothing to keep safe: the constant -1 is the exact answer, no fit needed.
-            barrier.coefficients = vec![0.0; barrier.monomials.len()];
-            barrier.coefficients[0] = -1.0;
-            let cert = certify_window(&barrier, &cells, &pts);
-            return Ok(Outcome::Leaf(
-                Box::new(Leaf {
-                    forced: !cert.occupied_ok(),
-                    barrier,
-                    cert,
-                    lowered: false,
-                }),
-                Work::default(),
-            ));
+            // Nothing free inside to keep safe: constant windows over its inflated cells are
+            // the exact answer, no fit needed (and their edges touch no free space beyond the
+            // band outside).
+            return Ok(Outcome::Cover(self.cover(w), Work::default()));
         }
         let from_parent = parent.as_ref().map(|p| {
             let a = [
@@ -496,7 +498,7 @@ impl Ctx<'_> {
             let rank = |c: &Certificate| {
                 (
                     !passes_free_side(c, self.cfg.max_false_unsafe),
-                    c.point_violations + c.strip_violations,
+                    c.point_violations + c.strip_violations + c.core_violations,
                     c.false_unsafe,
                 )
             };
@@ -565,24 +567,102 @@ impl Ctx<'_> {
             iterations,
             splits: 0,
         };
-        Ok(Outcome::Leaf(
-            Box::new(Leaf {
-                barrier,
-                cert,
-                lowered,
-                forced: !good,
-            }),
-            work,
-        ))
+        if !good {
+            // No polynomial of this window keeps its free space free: cover its inflated
+            // cells with constant windows instead.
+            return Ok(Outcome::Cover(self.cover(w), work));
+        }
+        Ok(Outcome::Leaf(Box::new(Leaf { barrier, lowered }), work))
+    }
+
+    /// The cells just outside `w` (in the grid) that are free beyond the tolerance band, as
+    /// their edges on the closed window.
+    fn edge_ring(&self, w: Rect, window: &Window) -> Vec<CellBox> {
+        let g = self.grid;
+        let mut out = Vec::new();
+        let mut add = |c: i64, r: i64| {
+            if c < 0 || r < 0 || c as usize >= g.width || r as usize >= g.height {
+                return;
+            }
+            let (c, r) = (c as usize, r as usize);
+            let i = r * g.width + c;
+            if self.labels[i] != CellLabel::Free || self.near_occupied[i] {
+                return;
+            }
+            let (lo, hi) = g.cell_box(c, r);
+            let a = [lo[0].max(window.min[0]), lo[1].max(window.min[1])];
+            let b = [hi[0].min(window.max[0]), hi[1].min(window.max[1])];
+            if a[0] <= b[0] && a[1] <= b[1] {
+                out.push(CellBox {
+                    lo: a,
+                    hi: b,
+                    label: CellLabel::Edge,
+                    strip: false,
+                    core: true,
+                });
+            }
+        };
+        let (c0, r0, c1, r1) = (w.c0 as i64, w.r0 as i64, w.c1 as i64, w.r1 as i64);
+        for c in c0 - 1..=c1 {
+            add(c, r0 - 1);
+            add(c, r1);
+        }
+        for r in r0..r1 {
+            add(c0 - 1, r);
+            add(c1, r);
+        }
+        out
+    }
+
+    /// Constant windows (`h = -1`) covering exactly the inflated cells of `w`: maximal runs
+    /// along rows, stacked while the rows below repeat them.
+    fn cover(&self, w: Rect) -> Vec<Leaf> {
+        let g = self.grid;
+        let mut taken = vec![false; w.w() * w.h()];
+        let at = |c: usize, r: usize| (r - w.r0) * w.w() + (c - w.c0);
+        let mut out = Vec::new();
+        for r in w.r0..w.r1 {
+            for c in w.c0..w.c1 {
+                if taken[at(c, r)] || self.label(c, r) != CellLabel::Occupied {
+                    continue;
+                }
+                let mut c1 = c + 1;
+                while c1 < w.c1 && !taken[at(c1, r)] && self.label(c1, r) == CellLabel::Occupied {
+                    c1 += 1;
+                }
+                let mut r1 = r + 1;
+                while r1 < w.r1
+                    && (c..c1)
+                        .all(|k| !taken[at(k, r1)] && self.label(k, r1) == CellLabel::Occupied)
+                {
+                    r1 += 1;
+                }
+                for rr in r..r1 {
+                    for cc in c..c1 {
+                        taken[at(cc, rr)] = true;
+                    }
+                }
+                let (lo, _) = g.cell_box(c, r);
+                let (_, hi) = g.cell_box(c1 - 1, r1 - 1);
+                out.push(Leaf {
+                    barrier: Barrier::constant(Window { min: lo, max: hi }),
+                    lowered: false,
+                });
+            }
+        }
+        out
     }
 }
 
-/// The free side of a certificate: no strip cell, start or goal given up, and at most
+/// The free side of a certificate: no strip cell, core cell, start or goal given up, and at most
 /// `max_false_unsafe` of the free cells (a couple of cells of slack: in a window with few free
 /// cells one cell is many percent).
 fn passes_free_side(cert: &Certificate, max_false_unsafe: f64) -> bool {
     let allowed = (max_false_unsafe * cert.free_cells as f64).max(2.0);
-    cert.strip_violations == 0 && cert.point_violations == 0 && cert.false_unsafe as f64 <= allowed
+    cert.strip_violations == 0
+        && cert.point_violations == 0
+        && cert.core_violations == 0
+        && cert.false_unsafe as f64 <= allowed
 }
 
 /// 8-connected components of the occupied labels: their bounding boxes (ends exclusive).
@@ -630,8 +710,9 @@ fn components(labels: &[CellLabel], w: usize, h: usize) -> Vec<Rect> {
 }
 
 /// Builds and certifies the barriers of a map. `points` (start and goal, where traversable)
-/// come out strictly safe, or are named in `uncertified_points` (and the barriers built
-/// without them) where no window can make them so.
+/// come out strictly safe: a window whose polynomial cannot keep them (or its free space
+/// beyond the tolerance band) safe is split, and at the smallest size covered by constant
+/// windows over its inflated cells, which hold no free point.
 pub fn build_barriers(
     grid: &OccupancyGrid,
     inflated: &Inflated,
@@ -710,51 +791,23 @@ pub fn build_barriers(
     let leaves = run_tree(&ctx, roots, &workers, &mut stats).map_err(BarrierError::Config)?;
     let t_tree = t0.elapsed();
     let mut barriers = Vec::with_capacity(leaves.len());
-    let mut failed: Vec<[f64; 2]> = Vec::new();
     for leaf in leaves {
         stats.lowered_offsets += usize::from(leaf.lowered);
-        if leaf.forced {
-            let c = &leaf.cert;
-            let wdw = &leaf.barrier.window;
-            stats.warnings.push(format!(
-                "window [{:.2}, {:.2}]-[{:.2}, {:.2}] at the minimum size keeps a lowered offset: {} of {} free cells given up, {} strip cells not proved safe, {} start/goal violations",
-                wdw.min[0], wdw.min[1], wdw.max[0], wdw.max[1], c.false_unsafe, c.free_cells, c.strip_violations, c.point_violations
-            ));
-            if c.point_violations > 0 {
-                failed.extend(
-                    points
-                        .iter()
-                        .filter(|p| wdw.contains(**p) && leaf.barrier.h(**p) <= 0.0)
-                        .copied(),
-                );
-            }
-        }
         barriers.push(leaf.barrier);
-    }
-    if !failed.is_empty() {
-        // Build again without them: an endpoint a barrier cannot keep strictly safe is never
-        // refused where a deeper one (in the margin) would be accepted; it escapes instead.
-        let rest: Vec<[f64; 2]> = points
-            .iter()
-            .filter(|p| !failed.contains(p))
-            .copied()
-            .collect();
-        let (set, mut again) = build_barriers(grid, inflated, &rest, cfg)?;
-        for p in &failed {
-            again.warnings.push(format!(
-                "({:.3}, {:.3}) cannot be made strictly safe (too near an obstacle): it joins the tree by an escape edge",
-                p[0], p[1]
-            ));
-        }
-        again.uncertified_points.extend(failed);
-        return Ok((set, again));
     }
     stats.barriers = barriers.len();
     let (lo, _) = grid.cell_box(0, 0);
     let (_, hi) = grid.cell_box(grid.width.saturating_sub(1), grid.height.saturating_sub(1));
     let set = BarrierSet::new(barriers, lo, hi);
     let t1 = std::time::Instant::now();
-    check_map(grid, &ctx.labels, &set, &workers, &mut stats);
+    check_map(
+        grid,
+        &ctx.labels,
+        &ctx.near_occupied,
+        &set,
+        &workers,
+        &mut stats,
+    );
     tracing::debug!(
         "labels and roots {t_prep:?}, windows {t_tree:?}, whole-map check {:?}",
         t1.elapsed()
@@ -808,6 +861,7 @@ fn run_tree(
     ) -> Result<(Vec<Leaf>, Work), String> {
         match ctx.process(rect, parent)? {
             Outcome::Leaf(l, work) => Ok((vec![*l], work)),
+            Outcome::Cover(l, work) => Ok((l, work)),
             Outcome::Split(halves, fit, work) => {
                 let parts = match halves.as_slice() {
                     [a, b] => {
@@ -851,15 +905,16 @@ fn run_tree(
 fn check_map(
     grid: &OccupancyGrid,
     labels: &[CellLabel],
+    near_band: &[bool],
     set: &BarrierSet,
     workers: &rayon::ThreadPool,
     stats: &mut BarrierStats,
 ) {
     let res = [grid.resolution_m, grid.resolution_m];
     let bounders: Vec<_> = set.barriers.iter().map(|b| b.cell_bounds(res)).collect();
-    // (false safe, free cells in windows, false unsafe) in row `r`.
+    // (false safe, free cells in windows, false unsafe, core cells given up) in row `r`.
     let row = |r: usize| {
-        let mut n = (0, 0, 0);
+        let mut n = (0, 0, 0, 0);
         for c in 0..grid.width {
             let (lo, hi) = grid.cell_box(c, r);
             let mid = grid.cell_center(c, r);
@@ -882,20 +937,24 @@ fn check_map(
                     }
                     n.1 += usize::from(any);
                     n.2 += usize::from(unsafe_);
+                    if any && !near_band[r * grid.width + c] {
+                        n.3 += usize::from(!set.square_safe(lo, hi));
+                    }
                 }
-                CellLabel::Unknown => {}
+                CellLabel::Unknown | CellLabel::Edge => {}
             }
         }
         n
     };
-    let (a, b, c) = workers.install(|| {
+    let (a, b, c, d) = workers.install(|| {
         use rayon::prelude::*;
-        (0..grid.height)
-            .into_par_iter()
-            .map(row)
-            .reduce(|| (0, 0, 0), |x, y| (x.0 + y.0, x.1 + y.1, x.2 + y.2))
+        (0..grid.height).into_par_iter().map(row).reduce(
+            || (0, 0, 0, 0),
+            |x, y| (x.0 + y.0, x.1 + y.1, x.2 + y.2, x.3 + y.3),
+        )
     });
     stats.false_safe_cells += a;
     stats.free_cells_in_windows += b;
     stats.false_unsafe_cells += c;
+    stats.core_cells_given_up += d;
 }

@@ -401,7 +401,9 @@ pub fn plan(
         }
         let sample = if rng.random::<f64>() < cfg.goal_bias {
             goal_p
-        } else if let Some(chain) = guide.as_ref().filter(|_| rng.random::<f64>() < cfg.guide_bias)
+        } else if let Some(chain) = guide
+            .as_ref()
+            .filter(|_| rng.random::<f64>() < cfg.guide_bias)
         {
             // Just ahead of the tree along the guide, within a cell of it.
             let k = (progress + rng.random_range(1..=8usize)).min(chain.len() - 1);
