@@ -225,7 +225,13 @@ async fn walk(
                     if changed.is_err() { break Err(FollowError::Client(ClientError::Lost)) }
                     if let Some(p) = *pose_rx.borrow_and_update() {
                         pose = p;
-                        let off = dist_to_segment(p, wps[i - 1], wps[i]);
+                        // On the current leg or the one before: a pose sampled just before
+                        // the last goto ended may arrive after this one was sent, and both
+                        // legs were verified.
+                        let mut off = dist_to_segment(p, wps[i - 1], wps[i]);
+                        if i >= 2 {
+                            off = off.min(dist_to_segment(p, wps[i - 2], wps[i - 1]));
+                        }
                         if off > cfg.drift_tolerance_m {
                             break Err(FollowError::Drift { index: i, off_m: off, tol_m: cfg.drift_tolerance_m });
                         }
