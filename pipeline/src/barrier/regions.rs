@@ -152,7 +152,7 @@ impl BarrierSet {
         &self,
         lo: [f64; 2],
         hi: [f64; 2],
-        mut f: impl FnMut(&Barrier) -> bool,
+        mut f: impl FnMut(usize, &Barrier) -> bool,
     ) -> bool {
         let at = |v: f64, o: f64, n: usize| {
             (((v - o) / self.bucket_m).floor().max(0.0) as usize).min(n.saturating_sub(1))
@@ -174,7 +174,7 @@ impl BarrierSet {
                     let b = &self.barriers[k as usize];
                     let wc = at(b.window.min[0], self.origin[0], self.cols).max(c0);
                     let wr = at(b.window.min[1], self.origin[1], self.rows).max(r0);
-                    if (wc, wr) == (c, r) && !f(b) {
+                    if (wc, wr) == (c, r) && !f(k as usize, b) {
                         return false;
                     }
                 }
@@ -189,17 +189,35 @@ impl BarrierSet {
     pub fn segment_safe(&self, a: [f64; 2], b: [f64; 2]) -> bool {
         let lo = [a[0].min(b[0]), a[1].min(b[1])];
         let hi = [a[0].max(b[0]), a[1].max(b[1])];
-        self.all_near_box(lo, hi, |k| k.safe_on_segment(a, b))
+        self.all_near_box(lo, hi, |_, k| k.safe_on_segment(a, b))
     }
 
-    /// In the safe set over the whole square `[lo, hi]`: every barrier whose closed window
-    /// meets it is `>= 0` over the intersection (exact box bound: conservative, never sampled).
-    pub fn square_safe(&self, lo: [f64; 2], hi: [f64; 2]) -> bool {
-        self.all_near_box(lo, hi, |k| {
-            let w = &k.window;
+    /// Bounders for grid cells of side `res_m`, one per barrier, for [`Self::cell_safe`].
+    pub fn cell_bounders(&self, res_m: f64) -> Vec<crate::barrier::poly::CellBounds> {
+        self.barriers
+            .iter()
+            .map(|b| b.cell_bounds([res_m, res_m]))
+            .collect()
+    }
+
+    /// In the safe set over the whole grid cell `[lo, hi]`: every barrier whose closed window
+    /// meets it is `>= 0` over the intersection (box bounds: conservative, never sampled; the
+    /// cheap bound of `bounders`, from [`Self::cell_bounders`], where the window holds the
+    /// whole cell and it suffices).
+    pub fn cell_safe(
+        &self,
+        bounders: &[crate::barrier::poly::CellBounds],
+        lo: [f64; 2],
+        hi: [f64; 2],
+    ) -> bool {
+        self.all_near_box(lo, hi, |k, b| {
+            let w = &b.window;
+            if w.contains(lo) && w.contains(hi) {
+                return b.lower_over_cell(&bounders[k], lo, hi) >= 0.0;
+            }
             let a = [lo[0].max(w.min[0]), lo[1].max(w.min[1])];
-            let b = [hi[0].min(w.max[0]), hi[1].min(w.max[1])];
-            a[0] > b[0] || a[1] > b[1] || k.bound(a, b).0 >= 0.0
+            let c = [hi[0].min(w.max[0]), hi[1].min(w.max[1])];
+            a[0] > c[0] || a[1] > c[1] || b.bound(a, c).0 >= 0.0
         })
     }
 
@@ -209,7 +227,7 @@ impl BarrierSet {
         let lo = [a[0].min(b[0]), a[1].min(b[1])];
         let hi = [a[0].max(b[0]), a[1].max(b[1])];
         let mut m: Option<f64> = None;
-        self.all_near_box(lo, hi, |k| {
+        self.all_near_box(lo, hi, |_, k| {
             if let Some(v) = k.min_on_segment(a, b) {
                 m = Some(m.map_or(v, |x| x.min(v)));
             }
@@ -938,7 +956,7 @@ fn check_map(
                     n.1 += usize::from(any);
                     n.2 += usize::from(unsafe_);
                     if any && !near_band[r * grid.width + c] {
-                        n.3 += usize::from(!set.square_safe(lo, hi));
+                        n.3 += usize::from(!set.cell_safe(&bounders, lo, hi));
                     }
                 }
                 CellLabel::Unknown | CellLabel::Edge => {}

@@ -2,7 +2,7 @@
 //! squares are traversable and barrier-safe, from the cell of one point to the cell of another.
 //!
 //! A square is barrier-safe when every barrier whose closed window meets it has `h >= 0` over
-//! the whole intersection (the exact box bound of [`crate::barrier::Barrier::bound`]), so every
+//! the whole intersection ([`crate::barrier::BarrierSet::cell_safe`]'s box bounds), so every
 //! point of a chain's squares is in the safe set. The straight segment between the centres of
 //! two neighbouring squares stays inside them (a diagonal step also needs both side squares, so
 //! it passes the shared corner with room on both sides): the chain is a verified path as it
@@ -22,6 +22,7 @@ use super::check::World;
 struct Squares<'w, 'a> {
     world: &'w World<'a>,
     state: Vec<u8>,
+    bounders: Vec<crate::barrier::poly::CellBounds>,
 }
 
 impl Squares<'_, '_> {
@@ -34,7 +35,7 @@ impl Squares<'_, '_> {
         if self.state[i] == 0 {
             let ok = self.world.traversable[i] && {
                 let (lo, hi) = g.cell_box(c as usize, r as usize);
-                self.world.barriers.square_safe(lo, hi)
+                self.world.barriers.cell_safe(&self.bounders, lo, hi)
             };
             self.state[i] = if ok { 1 } else { 2 };
         }
@@ -51,6 +52,7 @@ pub fn chain(world: &World<'_>, from: [f64; 2], to: [f64; 2]) -> Option<Vec<[f64
     let mut sq = Squares {
         world,
         state: vec![0; g.width * g.height],
+        bounders: world.barriers.cell_bounders(res),
     };
     let center = |i: usize| g.cell_center(i % w, i / w);
     // Squares an endpoint joins by a verified straight edge: its own, or one next to it.

@@ -62,6 +62,9 @@ pub struct PlanConfig {
     pub max_escape_m: f64,
     /// Share of the samples drawn just ahead of the tree along the grid guide ([`super::guide`]).
     pub guide_bias: f64,
+    /// Iterations the sampler runs alone before the guide is computed (most maps are solved
+    /// by then, and a map with no chain costs the guide's whole search).
+    pub guide_from_iteration: usize,
     /// Iterations after which, with no solution yet, the grid guide (string-pulled, every edge
     /// verified) joins the tree as the first solution; refinement then goes on as usual.
     /// `None`: never (the sampler alone, as in the paper).
@@ -88,6 +91,7 @@ impl Default for PlanConfig {
             dedup_m: 0.01,
             max_escape_m: 1.5,
             guide_bias: 0.25,
+            guide_from_iteration: 200,
             guide_after_iterations: Some(1000),
         }
     }
@@ -244,7 +248,29 @@ impl Tree {
     }
 }
 
-/// Plans from `start` to `goal` (a goal heading is only reported, not enforced).
+/// The farthest guide index among the cells within two of cell `(c, r)`: how far along the
+/// guide a node there has got.
+fn guide_progress(
+    on_guide: &std::collections::HashMap<usize, usize>,
+    width: usize,
+    c: usize,
+    r: usize,
+) -> usize {
+    let mut best = 0;
+    for dr in -2i64..=2 {
+        for dc in -2i64..=2 {
+            let (cc, rr) = (c as i64 + dc, r as i64 + dr);
+            if cc >= 0
+                && rr >= 0
+                && let Some(&k) = on_guide.get(&(rr as usize * width + cc as usize))
+            {
+                best = best.max(k);
+            }
+        }
+    }
+    best
+}
+
 /// One small step of the steering (Algorithm 1's inner loop): the HOCBF rows of every barrier
 /// active where the step would end with `u = 0`, the CBF-QP for the turn rate, and the exact
 /// arc under it. `None`: the QP is infeasible.
@@ -268,6 +294,7 @@ pub fn cbf_step(
     Some(s.arc(cfg.v_mps, omega, cfg.dt_s))
 }
 
+/// Plans from `start` to `goal` (a goal heading is only reported, not enforced).
 pub fn plan(
     world: &World<'_>,
     start: State,
@@ -296,14 +323,10 @@ pub fn plan(
     if !reachable(g, world.traversable, rc, gc) {
         return Err(PlanError::Unreachable);
     }
-    let guide = super::guide::chain(world, root_p, goal_p);
-    // Chain index of each cell on the guide, to follow the tree's progress along it.
+    // The grid guide, once the sampler has run alone for a while; the chain index of each of
+    // its cells, to follow the tree's progress along it.
+    let mut guide: Option<Vec<[f64; 2]>> = None;
     let mut on_guide = std::collections::HashMap::new();
-    for (k, p) in guide.iter().flatten().enumerate() {
-        if let Some((c, r)) = g.cell_of(*p) {
-            on_guide.insert(r * g.width + c, k);
-        }
-    }
     let mut progress = 0usize;
     let free: Vec<usize> = (0..world.traversable.len())
         .filter(|&i| world.traversable[i])
@@ -359,6 +382,21 @@ pub fn plan(
             break;
         }
         it += 1;
+        let wants_guide = cfg.guide_bias > 0.0 || cfg.guide_after_iterations.is_some();
+        if it == cfg.guide_from_iteration.max(1) && first.is_none() && wants_guide {
+            guide = super::guide::chain(world, root_p, goal_p);
+            for (k, p) in guide.iter().flatten().enumerate() {
+                if let Some((c, r)) = g.cell_of(*p) {
+                    on_guide.insert(r * g.width + c, k);
+                }
+            }
+            // The tree's progress along it so far.
+            for n in &t.nodes {
+                if let Some((c, r)) = g.cell_of(n.s.p()) {
+                    progress = progress.max(guide_progress(&on_guide, g.width, c, r));
+                }
+            }
+        }
         if first.is_none()
             && let (Some(chain), Some(after)) = (&guide, cfg.guide_after_iterations)
             && it > after
@@ -479,19 +517,10 @@ pub fn plan(
             });
             t.nodes[parent as usize].children.push(id);
             t.all.add(next.p(), id);
-            if let Some((c, r)) = g.cell_of(next.p()) {
-                // The guide's cells within two of the new node: the tree has got that far.
-                for dr in -2i64..=2 {
-                    for dc in -2i64..=2 {
-                        let (cc, rr) = (c as i64 + dc, r as i64 + dr);
-                        if cc >= 0 && rr >= 0 {
-                            let key = rr as usize * g.width + cc as usize;
-                            if let Some(&k) = on_guide.get(&key) {
-                                progress = progress.max(k);
-                            }
-                        }
-                    }
-                }
+            if !on_guide.is_empty()
+                && let Some((c, r)) = g.cell_of(next.p())
+            {
+                progress = progress.max(guide_progress(&on_guide, g.width, c, r));
             }
             // Rewire the near nodes through the new one where that is shorter.
             for &(k, d2) in &near_set {
