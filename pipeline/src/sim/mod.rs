@@ -6,11 +6,14 @@
 //!   ground-truth footprint map.
 //! * `sensors`: a VLP-16 and RealSense-like depth cameras, with their drivers' point layouts.
 //! * `record`: the walk, the TF tree and the MCAP file (`ros2` profile, `cdr` messages).
+//! * `maps`: generated occupancy grids of benchmark kinds (mazes, rooms, clutter, streets,
+//!   walls, spirals), for planning tests and benches.
 //!
 //! Frames: `map` (z up) -> `base_link` (Digit's pelvis, on `/tf` at `tf_rate_hz` while the robot
 //! walks, swaying with the gait) -> each sensor's body frame (on `/tf_static`) -> for depth
 //! cameras, `<frame>_optical`. Each cloud is rendered from the sensor pose at its header stamp.
 
+pub mod maps;
 mod record;
 pub mod scene;
 mod sensors;

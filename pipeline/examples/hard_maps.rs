@@ -1,0 +1,177 @@
+//! The planner on generated maps of benchmark kinds (`pipeline::sim::maps`), and the cases for
+//! the side-by-side run against OMPL (`pipeline/benches/vs_ompl.py`):
+//!
+//! `cargo run --release -p pipeline --example hard_maps -- OUT_DIR [SEEDS]`
+//!
+//! For every case it writes `OUT_DIR/case_N.grid` (one byte per cell, row-major from the bottom
+//! row: 1 where the inflated grid is traversable) and `OUT_DIR/cases.json` (map size, origin,
+//! start, goal, inflation, our results per seed, and the length of the string-pulled shortest
+//! 8-connected path over traversable cells, an any-angle reference).
+
+#![allow(clippy::unwrap_used, missing_docs)]
+
+use std::collections::BinaryHeap;
+use std::time::Instant;
+
+use pipeline::barrier::{BarrierConfig, build_barriers};
+use pipeline::grid::inflate;
+use pipeline::plan::{PlanConfig, State, World, plan};
+use pipeline::sim::maps::{self, GeneratedMap};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+/// The shortest 8-connected path (no corner cutting) over traversable cells, string-pulled
+/// with the grid check: a close any-angle reference length.
+fn reference_length(world: &World<'_>, a: [f64; 2], b: [f64; 2]) -> Option<f64> {
+    let g = world.grid;
+    let w = g.width;
+    let ok = |c: i64, r: i64| {
+        c >= 0
+            && r >= 0
+            && (c as usize) < g.width
+            && (r as usize) < g.height
+            && world.traversable[r as usize * w + c as usize]
+    };
+    let (s, t) = (g.cell_of(a)?, g.cell_of(b)?);
+    let (s, t) = (s.1 * w + s.0, t.1 * w + t.0);
+    let mut dist = vec![u64::MAX; w * g.height];
+    let mut prev = vec![usize::MAX; w * g.height];
+    let mut heap = BinaryHeap::new();
+    dist[s] = 0;
+    heap.push(std::cmp::Reverse((0u64, s)));
+    while let Some(std::cmp::Reverse((d, i))) = heap.pop() {
+        if i == t {
+            break;
+        }
+        if d > dist[i] {
+            continue;
+        }
+        let (c, r) = ((i % w) as i64, (i / w) as i64);
+        for (dc, dr) in [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ] {
+            let diagonal = dc != 0 && dr != 0;
+            if !ok(c + dc, r + dr) || (diagonal && !(ok(c + dc, r) && ok(c, r + dr))) {
+                continue;
+            }
+            let j = (r + dr) as usize * w + (c + dc) as usize;
+            let nd = d + if diagonal { 1414 } else { 1000 };
+            if nd < dist[j] {
+                dist[j] = nd;
+                prev[j] = i;
+                heap.push(std::cmp::Reverse((nd, j)));
+            }
+        }
+    }
+    if dist[t] == u64::MAX {
+        return None;
+    }
+    let mut chain = vec![b];
+    let mut i = t;
+    while i != s {
+        chain.push(g.cell_center(i % w, i / w));
+        i = prev[i];
+    }
+    chain.push(a);
+    chain.reverse();
+    // String pulling with the grid check alone.
+    let mut len = 0.0;
+    let mut k = 0;
+    while k + 1 < chain.len() {
+        let mut j = k + 1;
+        while j + 1 < chain.len() && world.segment_on_grid(chain[k], chain[j + 1]) {
+            j += 1;
+        }
+        len += (chain[j][0] - chain[k][0]).hypot(chain[j][1] - chain[k][1]);
+        k = j;
+    }
+    Some(len)
+}
+
+fn cases() -> Vec<(GeneratedMap, f64)> {
+    let mut v = vec![];
+    for s in 1..=3 {
+        v.push((maps::maze(s, 6, 5, 1.0, 0.1), 0.35));
+        v.push((maps::maze(s, 5, 4, 2.0, 0.1), 0.4));
+        v.push((maps::rooms(s, 4, 3, 2.4, 0.1, 1.0), 0.35));
+        v.push((maps::clutter(s, 0.02), 0.25));
+        v.push((maps::streets(s, 4), 0.4));
+        v.push((maps::walls(s), 0.35));
+    }
+    v.push((maps::spiral(1.0), 0.35));
+    v
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let out = std::path::PathBuf::from(args.next().unwrap_or_else(|| "out/hard_maps".into()));
+    let seeds: u64 = args.next().map_or(5, |s| s.parse().unwrap());
+    std::fs::create_dir_all(&out).unwrap();
+    let mut list = vec![];
+    for (n, (m, inflation)) in cases().into_iter().enumerate() {
+        let g = &m.grid;
+        let inflated = inflate(g, inflation);
+        let t = Instant::now();
+        let (barriers, bstats) =
+            build_barriers(g, &inflated, &[m.start, m.goal], &BarrierConfig::default()).unwrap();
+        let barriers_ms = t.elapsed().as_secs_f64() * 1e3;
+        let world = World {
+            grid: g,
+            traversable: &inflated.traversable,
+            barriers: &barriers,
+            clearance_m: &inflated.clearance_to_occupied_m,
+            clearance_blocked_m: &inflated.clearance_to_blocked_m,
+        };
+        let reference = reference_length(&world, m.start, m.goal);
+        let mut runs = vec![];
+        for seed in 1..=seeds {
+            let theta = (m.goal[1] - m.start[1]).atan2(m.goal[0] - m.start[0]);
+            let r = plan(
+                &world,
+                State {
+                    x: m.start[0],
+                    y: m.start[1],
+                    theta,
+                },
+                m.goal,
+                None,
+                &PlanConfig::default(),
+                &mut ChaCha8Rng::seed_from_u64(seed),
+            );
+            runs.push(match r {
+                Ok(p) => serde_json::json!({
+                    "solved": p.stats.solved, "first_solution_ms": p.stats.first_solution_ms,
+                    "path_length_m": p.stats.path_length_m, "guide_solution": p.stats.guide_solution,
+                }),
+                Err(e) => serde_json::json!({"solved": false, "error": e.to_string()}),
+            });
+        }
+        let bytes: Vec<u8> = inflated.traversable.iter().map(|&t| u8::from(t)).collect();
+        std::fs::write(out.join(format!("case_{n}.grid")), bytes).unwrap();
+        println!(
+            "{n:2} {:8} {:4}x{:4} inflation {inflation}: barriers {barriers_ms:.1} ms ({} core cells given up), reference {:.2} m",
+            m.family,
+            g.width,
+            g.height,
+            bstats.core_cells_given_up,
+            reference.unwrap_or(f64::NAN)
+        );
+        list.push(serde_json::json!({
+            "case": n, "family": m.family, "width": g.width, "height": g.height,
+            "resolution_m": g.resolution_m, "origin": g.origin, "start": m.start, "goal": m.goal,
+            "inflation_m": inflation, "reference_length_m": reference, "ours": runs,
+        }));
+    }
+    std::fs::write(
+        out.join("cases.json"),
+        serde_json::to_string_pretty(&list).unwrap(),
+    )
+    .unwrap();
+}
