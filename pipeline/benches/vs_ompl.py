@@ -31,7 +31,7 @@ from ompl import geometric as og
 from ompl import util as ou
 
 
-def ompl_run(case, grid, seed):
+def ompl_run(case, grid):
     w, h, res = case["width"], case["height"], case["resolution_m"]
     ox, oy = case["origin"]
     space = ob.RealVectorStateSpace(2)
@@ -59,7 +59,11 @@ def ompl_run(case, grid, seed):
     planner.setRange(0.4)
     planner.setGoalBias(0.05)
     ss.setPlanner(planner)
-    ob.RNG.setSeed(seed)
+    # First-solution mode: RRT* stops once its path meets the objective's cost threshold,
+    # and an infinite threshold is met by the first solution.
+    objective = ob.PathLengthOptimizationObjective(si)
+    objective.setCostThreshold(ob.Cost(math.inf))
+    ss.setOptimizationObjective(objective)
     pdef = ss.getProblemDefinition()
     ptc = ob.plannerOrTerminationCondition(
         ob.timedPlannerTerminationCondition(5.0),
@@ -74,6 +78,8 @@ def ompl_run(case, grid, seed):
 
 def main():
     ou.setLogLevel(ou.LOG_WARN)
+    # OMPL takes one seed per process, before any sampling: the runs follow from it.
+    ou.RNG.setSeed(1)
     seeds = int(sys.argv[1]) if len(sys.argv) > 1 else 5
     root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
     out = tempfile.mkdtemp(prefix="vs_ompl_")
@@ -91,7 +97,7 @@ def main():
         for k, run in enumerate(case["ours"]):
             f["ours"].append((run["solved"], run.get("first_solution_ms", math.nan),
                               run.get("path_length_m", math.nan) / ref if ref else math.nan))
-            ok, ms, length = ompl_run(case, grid, k + 1)
+            ok, ms, length = ompl_run(case, grid)
             f["ompl"].append((ok, ms, length / ref if ref else math.nan))
     print(f"{'family':9} {'ours ok':>8} {'OMPL ok':>8} {'ours ms':>9} {'OMPL ms':>9} {'ratio':>7} {'ours len':>9} {'OMPL len':>9}")
     ratios = []

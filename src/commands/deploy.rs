@@ -152,7 +152,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         let planned = match pipeline::plan::plan(&world, State { x: start[0], y: start[1], theta: yaw }, goal, a.goal.theta, &cfg.plan, &mut rng) {
             Ok(p) if p.stats.solved => p,
             Ok(p) => {
-                eprintln!("no path within the budget ({} iterations); nothing sent", p.stats.iterations);
+                eprintln!("{}; nothing sent", p.stats.no_path_reason());
                 return Ok(ExitCode::from(2));
             }
             Err(e @ pipeline::plan::PlanError::Unreachable) => {

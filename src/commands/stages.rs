@@ -107,10 +107,7 @@ pub fn run(
         ) {
             Ok(p) if p.stats.solved => planned = Some(p),
             Ok(p) => {
-                reason = Some(format!(
-                    "no path found within the budget ({} iterations)",
-                    p.stats.iterations
-                ));
+                reason = Some(p.stats.no_path_reason());
                 planned = Some(p);
             }
             Err(e @ pipeline::plan::PlanError::Unreachable) => reason = Some(e.to_string()),

@@ -143,10 +143,31 @@ pub struct PlanStats {
     /// The wall-clock cap stopped the search: the result depends on the machine.
     pub time_capped: bool,
     pub edge_checks: usize,
-    /// Cells of the grid guide (0: no chain of traversable, barrier-safe squares exists).
+    /// The grid guide was searched for (the sampler had not solved it by
+    /// `guide_from_iteration`).
+    pub guide_searched: bool,
+    /// Cells of the grid guide (0: none, or no chain of traversable, barrier-safe squares).
     pub guide_cells: usize,
     /// The first solution came from the grid guide, not the sampler.
     pub guide_solution: bool,
+}
+
+impl PlanStats {
+    /// Why an unsolved search found no path: the barriers close every passage the grid leaves
+    /// (no chain of traversable, barrier-safe squares), or the budget ran out.
+    pub fn no_path_reason(&self) -> String {
+        if self.guide_searched && self.guide_cells == 0 {
+            format!(
+                "no path found in {} iterations, and none is certain to exist: the traversable grid connects start and goal, but no chain of squares that are traversable and barrier-safe over their whole area does (the passage is narrower than the barriers' 0.1 m tolerance band allows)",
+                self.iterations
+            )
+        } else {
+            format!(
+                "no path found within the budget ({} iterations)",
+                self.iterations
+            )
+        }
+    }
 }
 
 /// A planned path and how it was found.
@@ -385,6 +406,7 @@ pub fn plan(
         let wants_guide = cfg.guide_bias > 0.0 || cfg.guide_after_iterations.is_some();
         if it == cfg.guide_from_iteration.max(1) && first.is_none() && wants_guide {
             guide = super::guide::chain(world, root_p, goal_p);
+            stats.guide_searched = true;
             for (k, p) in guide.iter().flatten().enumerate() {
                 if let Some((c, r)) = g.cell_of(*p) {
                     on_guide.insert(r * g.width + c, k);
