@@ -47,28 +47,15 @@ fn reference_length(world: &World<'_>, a: [f64; 2], b: [f64; 2]) -> Option<f64> 
             continue;
         }
         let (c, r) = ((i % w) as i64, (i / w) as i64);
-        for (dc, dr) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let diagonal = dc != 0 && dr != 0;
-            if !ok(c + dc, r + dr) || (diagonal && !(ok(c + dc, r) && ok(c, r + dr))) {
-                continue;
-            }
-            let j = (r + dr) as usize * w + (c + dc) as usize;
+        pipeline::grid::steps8(c, r, ok, |cc, rr, diagonal| {
+            let j = rr as usize * w + cc as usize;
             let nd = d + if diagonal { 1414 } else { 1000 };
             if nd < dist[j] {
                 dist[j] = nd;
                 prev[j] = i;
                 heap.push(std::cmp::Reverse((nd, j)));
             }
-        }
+        });
     }
     if dist[t] == u64::MAX {
         return None;

@@ -138,15 +138,6 @@ fn iso(t: &Transform) -> Isometry3<f64> {
     pipeline::ingest::tf::isometry(t).unwrap()
 }
 
-fn to_msg(t: &Isometry3<f64>) -> Transform {
-    let q = t.rotation.quaternion();
-    let v = t.translation.vector;
-    Transform {
-        translation: [v.x, v.y, v.z],
-        rotation_xyzw: [q.i, q.j, q.k, q.w],
-    }
-}
-
 /// Agreement of a perceived grid with a reference (ground truth or another map), with a
 /// 1-cell tolerance; `to_ref` and `from_ref` map points between the perceived grid's frame and
 /// the reference's.
@@ -286,10 +277,10 @@ fn odom_rooted_copies_give_the_original_map() {
                 let odom_from_map = drift(stamp);
                 let mut ob = t.clone();
                 ob.header.frame_id = "odom".into();
-                ob.transform = to_msg(&(odom_from_map * iso(&t.transform)));
+                ob.transform = Transform::from_isometry(&(odom_from_map * iso(&t.transform)));
                 let mut mo = t.clone();
                 mo.child_frame_id = "odom".into();
-                mo.transform = to_msg(&odom_from_map.inverse());
+                mo.transform = Transform::from_isometry(&odom_from_map.inverse());
                 out.extend([mo, ob]);
             }
             tf.transforms = out;
@@ -366,7 +357,7 @@ fn a_standing_pose_with_static_frames_and_the_floor_far_below() {
                 frame_id: "rig".into(),
             },
             child_frame_id: plain.clone(),
-            transform: to_msg(&(map_from_rig.inverse() * map_from_sensor)),
+            transform: Transform::from_isometry(&(map_from_rig.inverse() * map_from_sensor)),
         });
         let mut c = cloud.clone();
         lower(&mut c, &map_from_sensor, drop_m);

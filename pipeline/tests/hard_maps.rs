@@ -117,26 +117,13 @@ fn core_connected(
         if (c, r) == sb {
             return true;
         }
-        for (dc, dr) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let (cc, rr) = (c + dc, r + dr);
-            if !core(cc, rr) || (dc != 0 && dr != 0 && !(core(c + dc, r) && core(c, r + dr))) {
-                continue;
-            }
+        pipeline::grid::steps8(c, r, core, |cc, rr, _| {
             let i = rr as usize * grid.width + cc as usize;
             if !seen[i] {
                 seen[i] = true;
                 stack.push((cc, rr));
             }
-        }
+        });
     }
     false
 }

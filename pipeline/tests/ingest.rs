@@ -613,16 +613,7 @@ fn long_recordings_stream_with_few_clouds_pending() {
 #[test]
 fn real_sweep_under_static_sensor_frames_finds_its_floor() {
     let frame = PointCloud2::from_cdr(REAL).unwrap().header.frame_id;
-    let mut m = Mcap::new();
-    m.msg(
-        "/tf_static",
-        "tf2_msgs/msg/TFMessage",
-        "cdr",
-        0,
-        &tf("os1_sensor", &frame, 0, [0.0, 0.0, 0.0]).to_cdr(),
-    );
-    m.msg("/os1/points", "sensor_msgs/msg/PointCloud2", "cdr", 0, REAL);
-    let (clouds, s) = run(&m.finish(), &IngestConfig::default());
+    let (clouds, s) = run(&m_with_static(&frame), &IngestConfig::default());
     assert_eq!(s.frames.planning, "os1_sensor", "{:?}", s.frames);
     assert!(s.frames.planning_why.contains("root"), "{:?}", s.frames);
     assert!(clouds[0].has_tf);
@@ -656,6 +647,7 @@ fn real_sweep_under_static_sensor_frames_finds_its_floor() {
     );
 }
 
+/// The real sweep in `frame`, under a static `os1_sensor -> frame` (identity) only.
 fn m_with_static(frame: &str) -> Vec<u8> {
     let mut m = Mcap::new();
     m.msg(

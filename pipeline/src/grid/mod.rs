@@ -14,6 +14,31 @@ pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance, withi
 pub use map_io::{MapError, read_map, write_map};
 pub use trace::for_each_cell;
 
+/// The 8-connected steps out of cell `(c, r)` into cells where `open` holds, without corner
+/// cutting (a diagonal step needs both cells beside it open): `step(c2, r2, diagonal)`.
+pub fn steps8(
+    c: i64,
+    r: i64,
+    mut open: impl FnMut(i64, i64) -> bool,
+    mut step: impl FnMut(i64, i64, bool),
+) {
+    for (dc, dr) in [
+        (1, 0),
+        (-1, 0),
+        (0, 1),
+        (0, -1),
+        (1, 1),
+        (1, -1),
+        (-1, 1),
+        (-1, -1),
+    ] {
+        let diagonal = dc != 0 && dr != 0;
+        if open(c + dc, r + dr) && (!diagonal || (open(c + dc, r) && open(c, r + dr))) {
+            step(c + dc, r + dr, diagonal);
+        }
+    }
+}
+
 /// What is known about a cell.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u8)]

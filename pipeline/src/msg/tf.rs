@@ -8,6 +8,18 @@ pub struct Transform {
     pub rotation_xyzw: [f64; 4],
 }
 
+impl Transform {
+    /// The message form of `parent_from_child`.
+    pub fn from_isometry(t: &nalgebra::Isometry3<f64>) -> Self {
+        let q = t.rotation.quaternion();
+        let v = t.translation.vector;
+        Transform {
+            translation: [v.x, v.y, v.z],
+            rotation_xyzw: [q.i, q.j, q.k, q.w],
+        }
+    }
+}
+
 impl Default for Transform {
     fn default() -> Self {
         Transform {

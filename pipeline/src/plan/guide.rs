@@ -113,24 +113,16 @@ pub fn chain(world: &World<'_>, from: [f64; 2], to: [f64; 2]) -> Option<Vec<[f64
             continue;
         }
         let (c, r) = ((i % w) as i64, (i / w) as i64);
-        for (dc, dr) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let (cc, rr) = (c + dc, r + dr);
-            if !sq.safe(cc, rr) {
-                continue;
-            }
-            let diagonal = dc != 0 && dr != 0;
-            if diagonal && !(sq.safe(c + dc, r) && sq.safe(c, r + dr)) {
-                continue;
-            }
+        let mut next = Vec::with_capacity(8);
+        crate::grid::steps8(
+            c,
+            r,
+            |cc, rr| sq.safe(cc, rr),
+            |cc, rr, diagonal| {
+                next.push((cc, rr, diagonal));
+            },
+        );
+        for (cc, rr, diagonal) in next {
             let j = rr as usize * w + cc as usize;
             let nd = d + if diagonal {
                 std::f64::consts::SQRT_2 * res

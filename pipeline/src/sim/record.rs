@@ -44,15 +44,6 @@ fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
     )
 }
 
-fn to_msg(t: &Isometry3<f64>) -> Transform {
-    let q = t.rotation.quaternion();
-    let v = t.translation.vector;
-    Transform {
-        translation: [v.x, v.y, v.z],
-        rotation_xyzw: [q.i, q.j, q.k, q.w],
-    }
-}
-
 fn stamp(scene: &Scene, t_s: f64) -> Time {
     let ns = scene.recording.start_stamp_s as f64 * 1e9 + (t_s * 1e9).round();
     Time::from_nanos(ns as u64)
@@ -102,7 +93,7 @@ fn base_transforms(scene: &Scene, t_s: f64, t0_s: f64) -> Vec<TransformStamped> 
             frame_id: parent.into(),
         },
         child_frame_id: child.into(),
-        transform: to_msg(t),
+        transform: Transform::from_isometry(t),
     };
     let map_from_base = pose_at(scene, t_s);
     match scene.recording.tf_root {
@@ -134,7 +125,7 @@ fn mounts(scene: &Scene) -> (Vec<Isometry3<f64>>, TfMessage, Time) {
                 frame_id: "base_link".into(),
             },
             child_frame_id: s.frame_id().to_string(),
-            transform: to_msg(&base_from_body),
+            transform: Transform::from_isometry(&base_from_body),
         });
         match s {
             Sensor::Vlp16 { .. } => base_from_published.push(base_from_body),
@@ -145,7 +136,7 @@ fn mounts(scene: &Scene) -> (Vec<Isometry3<f64>>, TfMessage, Time) {
                         frame_id: s.frame_id().to_string(),
                     },
                     child_frame_id: optical_frame(s),
-                    transform: to_msg(&body_from_optical()),
+                    transform: Transform::from_isometry(&body_from_optical()),
                 });
                 base_from_published.push(base_from_body * body_from_optical());
             }
