@@ -7,8 +7,10 @@
 //! h(x, y) = sum_k c_k u^i_k w^j_k,   u = (x - cx) / sx,   w = (y - cy) / sy
 //! ```
 //!
-//! active for states inside its window (an axis-aligned box, edges inclusive) and ignored
-//! outside it. The safe set is where every active barrier has `h >= 0`.
+//! active for states inside its window (an axis-aligned box, closed: edges inclusive, so a point
+//! on an edge two windows share is under both) and ignored outside it. The safe set is where
+//! every active barrier has `h >= 0`; along a segment that is decided exactly (`segment`), and
+//! `set` answers it at a point, along a segment and over a grid cell.
 //!
 //! # How windows are made (`regions`)
 //! The inflated obstacles (occupied cells grown by robot radius plus safety distance) are split
@@ -19,7 +21,7 @@
 //! window that cannot be certified at an acceptable cost is cut in two across its longer axis
 //! and each half, shrunk to its occupied cells plus the margin, is fitted again, down to
 //! `min_window_m`. Rings of wall and long walls end up as a chain of windows; every
-//! inflated-occupied cell of the map lies in exactly one leaf window.
+//! inflated-occupied cell of the map lies in a leaf window.
 //!
 //! # What certification guarantees (`certify`)
 //! * `h < 0` over the whole of every inflated-occupied cell of the window, proved by an exact
@@ -29,6 +31,9 @@
 //! * `h > 0` over the known-free cells (outside the inflation) of the window's border strip
 //!   (`strip_m` wide), so a barrier never switches on inside its own unsafe set. Occupied strip
 //!   cells belong to a neighbouring window; unknown cells are exempt.
+//! * `h > 0` over the whole square of every known-free cell more than `strip_exempt_m` (0.1 m)
+//!   beyond the inflated set (a core cell), and over the edge where a core cell just outside
+//!   the window touches it: passages the grid leaves open with that much room stay open.
 //! * The start and the goal, where they lie in traversable cells, are strictly safe.
 //!
 //! # The fit loop of one window
@@ -40,13 +45,13 @@
 //! it is certified, otherwise the fit with its offset lowered. The window keeps the candidate
 //! that gives up the least, and stops early when lowering costs no free cell the fit has not
 //! already given up, or when the fit already fails the free side (refits only add to that) and
-//! the window can still be split. A window with no free cell and no start or goal gets the
-//! constant `h = -1` without a fit.
+//! the window can still be split. A window with no free cell and no start or goal is covered
+//! without a fit (below).
 //!
 //! A window whose best candidate gives up more than `max_false_unsafe` of its free cells, or
-//! breaks the strip or the start and goal, is split; one at the minimum size keeps its lowered
-//! offset, counts what it gives up as `false_unsafe_cells`, and warns. A window is never
-//! dropped.
+//! breaks the strip, a core cell or the start and goal, is split; one at the minimum size is
+//! replaced by constant windows (`h = -1`, one monomial) covering exactly its inflated cells,
+//! row runs stacked into rectangles, which hold no free point. A window is never dropped.
 
 mod certify;
 mod fit;
@@ -54,10 +59,12 @@ pub mod poly;
 mod regions;
 
 pub mod segment;
+mod set;
 
 pub use certify::{CellLabel, Certificate, certify_window};
 pub use fit::{Fit, FitOptions, Row, Solver, Start, fit_logistic, logistic_loss, reweight};
-pub use regions::{BarrierConfig, BarrierError, BarrierSet, BarrierStats, build_barriers};
+pub use regions::{BarrierConfig, BarrierError, BarrierStats, build_barriers};
+pub use set::BarrierSet;
 
 /// One fitted barrier, with everything needed to evaluate it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

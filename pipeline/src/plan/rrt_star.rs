@@ -324,169 +324,260 @@ pub fn plan(
     cfg: &PlanConfig,
     rng: &mut ChaCha8Rng,
 ) -> Result<Plan, PlanError> {
-    if !(cfg.v_mps > 0.0
-        && cfg.dt_s > 0.0
-        && cfg.steps >= 1
-        && cfg.omega_max > 0.0
-        && cfg.goal_tolerance_m > 0.0)
-    {
-        return Err(PlanError::Config(
-            "v_mps, dt_s, omega_max, goal_tolerance_m must be positive and steps >= 1".into(),
-        ));
-    }
-    let t0 = Instant::now();
-    let (root_p, escape_start) = entry(world, start.p(), "start", cfg)?;
-    let (goal_p, escape_goal) = entry(world, goal, "goal", cfg)?;
-    let g = world.grid;
-    let (Some(rc), Some(gc)) = (g.cell_of(root_p), g.cell_of(goal_p)) else {
-        return Err(PlanError::Unreachable);
-    };
-    if !reachable(g, world.traversable, rc, gc) {
-        return Err(PlanError::Unreachable);
-    }
-    // The grid guide, once the sampler has run alone for a while; the chain index of each of
-    // its cells, to follow the tree's progress along it.
-    let mut guide: Option<Vec<[f64; 2]>> = None;
-    let mut on_guide = std::collections::HashMap::new();
-    let mut progress = 0usize;
-    let free: Vec<usize> = (0..world.traversable.len())
-        .filter(|&i| world.traversable[i])
-        .collect();
-    let area = free.len() as f64 * g.resolution_m * g.resolution_m;
-    let gamma = 2.0 * (1.5f64).sqrt() * (area / std::f64::consts::PI).sqrt();
+    let mut planner = Planner::new(world, start, goal, cfg)?;
     let mut qp_cf = ClosedForm;
     let mut qp_cl = Clarabel::default();
     let qp: &mut dyn QpSolver = match cfg.qp {
         QpKind::ClosedForm => &mut qp_cf,
         QpKind::Clarabel => &mut qp_cl,
     };
-    let theta0 = if escape_start {
-        (root_p[1] - start.y).atan2(root_p[0] - start.x)
-    } else {
-        start.theta
-    };
-    let mut t = Tree {
-        nodes: vec![Node {
-            s: State {
-                x: root_p[0],
-                y: root_p[1],
-                theta: theta0,
-            },
-            parent: None,
-            cost: 0.0,
-            children: vec![],
-        }],
-        all: NodeIndex::default(),
-        tree: NodeIndex::default(),
-    };
-    t.all.add(root_p, 0);
-    t.tree.add(root_p, 0);
-    let mut stats = PlanStats::default();
-    let mut at_goal: Vec<u32> = Vec::new();
-    // The root itself may be near the goal.
-    if dist(root_p, goal_p) <= cfg.goal_tolerance_m && world.edge_ok(root_p, goal_p) {
-        at_goal.push(0);
+    planner.grow(rng, qp)?;
+    planner.final_path(goal_theta)
+}
+
+/// One search: the tree, the endpoints as joined, the guide once it is computed, the figures.
+struct Planner<'p, 'a> {
+    world: &'p World<'a>,
+    cfg: &'p PlanConfig,
+    start: State,
+    goal: [f64; 2],
+    /// Where the endpoints join the tree (the end of an escape edge, or themselves).
+    root_p: [f64; 2],
+    goal_p: [f64; 2],
+    escape_start: bool,
+    escape_goal: bool,
+    /// Traversable cells, the uniform sampler's support.
+    free: Vec<usize>,
+    /// OMPL's RRT* radius constant for this free area.
+    gamma: f64,
+    t: Tree,
+    stats: PlanStats,
+    /// Nodes joined to the goal by a verified edge.
+    at_goal: Vec<u32>,
+    /// The iteration of the first solution.
+    first: Option<usize>,
+    /// The grid guide, once computed; the chain index of each of its cells; how far along it
+    /// the tree has got.
+    guide: Option<Vec<[f64; 2]>>,
+    on_guide: std::collections::HashMap<usize, usize>,
+    progress: usize,
+    t0: Instant,
+}
+
+impl<'p, 'a> Planner<'p, 'a> {
+    /// Checks the config, joins the endpoints (escape edges where they are in the margin),
+    /// decides reachability by a flood fill and plants the root.
+    fn new(
+        world: &'p World<'a>,
+        start: State,
+        goal: [f64; 2],
+        cfg: &'p PlanConfig,
+    ) -> Result<Self, PlanError> {
+        if !(cfg.v_mps > 0.0
+            && cfg.dt_s > 0.0
+            && cfg.steps >= 1
+            && cfg.omega_max > 0.0
+            && cfg.goal_tolerance_m > 0.0)
+        {
+            return Err(PlanError::Config(
+                "v_mps, dt_s, omega_max, goal_tolerance_m must be positive and steps >= 1".into(),
+            ));
+        }
+        let t0 = Instant::now();
+        let (root_p, escape_start) = entry(world, start.p(), "start", cfg)?;
+        let (goal_p, escape_goal) = entry(world, goal, "goal", cfg)?;
+        let g = world.grid;
+        let (Some(rc), Some(gc)) = (g.cell_of(root_p), g.cell_of(goal_p)) else {
+            return Err(PlanError::Unreachable);
+        };
+        if !reachable(g, world.traversable, rc, gc) {
+            return Err(PlanError::Unreachable);
+        }
+        let free: Vec<usize> = (0..world.traversable.len())
+            .filter(|&i| world.traversable[i])
+            .collect();
+        let area = free.len() as f64 * g.resolution_m * g.resolution_m;
+        let gamma = 2.0 * (1.5f64).sqrt() * (area / std::f64::consts::PI).sqrt();
+        let theta0 = if escape_start {
+            (root_p[1] - start.y).atan2(root_p[0] - start.x)
+        } else {
+            start.theta
+        };
+        let mut t = Tree {
+            nodes: vec![Node {
+                s: State {
+                    x: root_p[0],
+                    y: root_p[1],
+                    theta: theta0,
+                },
+                parent: None,
+                cost: 0.0,
+                children: vec![],
+            }],
+            all: NodeIndex::default(),
+            tree: NodeIndex::default(),
+        };
+        t.all.add(root_p, 0);
+        t.tree.add(root_p, 0);
+        let mut at_goal = Vec::new();
+        // The root itself may be near the goal.
+        if dist(root_p, goal_p) <= cfg.goal_tolerance_m && world.edge_ok(root_p, goal_p) {
+            at_goal.push(0);
+        }
+        let first = if at_goal.is_empty() { None } else { Some(0) };
+        Ok(Planner {
+            world,
+            cfg,
+            start,
+            goal,
+            root_p,
+            goal_p,
+            escape_start,
+            escape_goal,
+            free,
+            gamma,
+            t,
+            stats: PlanStats::default(),
+            at_goal,
+            first,
+            guide: None,
+            on_guide: std::collections::HashMap::new(),
+            progress: 0,
+            t0,
+        })
     }
-    let mut first: Option<usize> = if at_goal.is_empty() { None } else { Some(0) };
-    let step_len = cfg.v_mps * cfg.dt_s;
-    let mut it = 0;
-    loop {
-        match first {
-            Some(f) if it >= f + cfg.refine_iterations => break,
-            None if it >= cfg.max_iterations => break,
-            _ => {}
-        }
-        if let Some(ms) = cfg.time_budget_ms
-            && t0.elapsed().as_millis() as u64 >= ms
-        {
-            stats.time_capped = true;
-            break;
-        }
-        it += 1;
-        let wants_guide = cfg.guide_bias > 0.0 || cfg.guide_after_iterations.is_some();
-        if it == cfg.guide_from_iteration.max(1) && first.is_none() && wants_guide {
-            guide = super::guide::chain(world, root_p, goal_p);
-            stats.guide_searched = true;
-            for (k, p) in guide.iter().flatten().enumerate() {
-                if let Some((c, r)) = g.cell_of(*p) {
-                    on_guide.insert(r * g.width + c, k);
-                }
+
+    /// The anytime loop: grow until a first solution (or `max_iterations`), then refine for
+    /// `refine_iterations` more, or until the wall-clock cap.
+    fn grow(&mut self, rng: &mut ChaCha8Rng, qp: &mut dyn QpSolver) -> Result<(), PlanError> {
+        let cfg = self.cfg;
+        let mut it = 0;
+        loop {
+            match self.first {
+                Some(f) if it >= f + cfg.refine_iterations => break,
+                None if it >= cfg.max_iterations => break,
+                _ => {}
             }
-            // The tree's progress along it so far.
-            for n in &t.nodes {
-                if let Some((c, r)) = g.cell_of(n.s.p()) {
-                    progress = progress.max(guide_progress(&on_guide, g.width, c, r));
-                }
+            if let Some(ms) = cfg.time_budget_ms
+                && self.t0.elapsed().as_millis() as u64 >= ms
+            {
+                self.stats.time_capped = true;
+                break;
+            }
+            it += 1;
+            let wants_guide = cfg.guide_bias > 0.0 || cfg.guide_after_iterations.is_some();
+            if it == cfg.guide_from_iteration.max(1) && self.first.is_none() && wants_guide {
+                self.search_guide();
+            }
+            if self.first.is_none()
+                && self.guide.is_some()
+                && cfg.guide_after_iterations.is_some_and(|after| it > after)
+            {
+                self.join_guide(it)?;
+                continue;
+            }
+            let sample = self.sample(rng);
+            let Some((near, d2)) = self.t.tree.nearest(sample) else {
+                break;
+            };
+            if d2 < 1e-12 {
+                continue;
+            }
+            self.steer(near, sample, qp, it);
+        }
+        self.stats.iterations = it;
+        Ok(())
+    }
+
+    /// Computes the grid guide and how far along it the tree already is.
+    fn search_guide(&mut self) {
+        let g = self.world.grid;
+        self.guide = super::guide::chain(self.world, self.root_p, self.goal_p);
+        self.stats.guide_searched = true;
+        for (k, p) in self.guide.iter().flatten().enumerate() {
+            if let Some((c, r)) = g.cell_of(*p) {
+                self.on_guide.insert(r * g.width + c, k);
             }
         }
-        if first.is_none()
-            && let (Some(chain), Some(after)) = (&guide, cfg.guide_after_iterations)
-            && it > after
-        {
-            // The sampler has not got through: the pulled guide joins the tree.
-            let pulled = super::guide::pull(world, chain);
-            let mut parent = 0u32;
-            for w in pulled.windows(2) {
-                stats.edge_checks += 1;
-                if !world.edge_ok(w[0], w[1]) {
-                    return Err(PlanError::Verification(format!(
-                        "guide edge ({:.3}, {:.3}) -> ({:.3}, {:.3})",
-                        w[0][0], w[0][1], w[1][0], w[1][1]
-                    )));
-                }
-                let id = t.nodes.len() as u32;
-                let cost = t.nodes[parent as usize].cost + dist(w[0], w[1]);
-                let theta = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
-                t.nodes.push(Node {
-                    s: State {
-                        x: w[1][0],
-                        y: w[1][1],
-                        theta,
-                    },
-                    parent: Some(parent),
-                    cost,
-                    children: vec![],
-                });
-                t.nodes[parent as usize].children.push(id);
-                t.all.add(w[1], id);
-                t.tree.add(w[1], id);
-                parent = id;
+        for n in &self.t.nodes {
+            if let Some((c, r)) = g.cell_of(n.s.p()) {
+                self.progress = self
+                    .progress
+                    .max(guide_progress(&self.on_guide, g.width, c, r));
             }
-            at_goal.push(parent);
-            first = Some(it);
-            stats.guide_solution = true;
-            stats.first_solution_ms = t0.elapsed().as_secs_f64() * 1e3;
-            stats.first_solution_iteration = it;
-            continue;
         }
-        let sample = if rng.random::<f64>() < cfg.goal_bias {
-            goal_p
-        } else if let Some(chain) = guide
+    }
+
+    /// The sampler has not got through: the string-pulled guide joins the tree from the root,
+    /// every edge verified, as the first solution.
+    fn join_guide(&mut self, it: usize) -> Result<(), PlanError> {
+        let Some(chain) = &self.guide else {
+            return Ok(());
+        };
+        let pulled = super::guide::pull(self.world, chain);
+        let mut parent = 0u32;
+        for w in pulled.windows(2) {
+            self.stats.edge_checks += 1;
+            if !self.world.edge_ok(w[0], w[1]) {
+                return Err(PlanError::Verification(format!(
+                    "guide edge ({:.3}, {:.3}) -> ({:.3}, {:.3})",
+                    w[0][0], w[0][1], w[1][0], w[1][1]
+                )));
+            }
+            let theta = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
+            let cost = self.t.nodes[parent as usize].cost + dist(w[0], w[1]);
+            let id = self.add_node(
+                State {
+                    x: w[1][0],
+                    y: w[1][1],
+                    theta,
+                },
+                parent,
+                cost,
+            );
+            self.t.tree.add(w[1], id);
+            parent = id;
+        }
+        self.at_goal.push(parent);
+        self.stats.guide_solution = true;
+        self.first_solution(it);
+        Ok(())
+    }
+
+    /// A sample: the goal (goal bias), just ahead of the tree along the guide (guide bias,
+    /// once there is one), or uniform over the traversable cells.
+    fn sample(&self, rng: &mut ChaCha8Rng) -> [f64; 2] {
+        let cfg = self.cfg;
+        let res = self.world.grid.resolution_m;
+        if rng.random::<f64>() < cfg.goal_bias {
+            return self.goal_p;
+        }
+        if let Some(chain) = self
+            .guide
             .as_ref()
             .filter(|_| rng.random::<f64>() < cfg.guide_bias)
         {
-            // Just ahead of the tree along the guide, within a cell of it.
-            let k = (progress + rng.random_range(1..=8usize)).min(chain.len() - 1);
-            let jitter = g.resolution_m;
-            [
-                chain[k][0] + (rng.random::<f64>() - 0.5) * 2.0 * jitter,
-                chain[k][1] + (rng.random::<f64>() - 0.5) * 2.0 * jitter,
-            ]
-        } else {
-            let i = free[rng.random_range(0..free.len())];
-            let (lo, _) = g.cell_box(i % g.width, i / g.width);
-            [
-                lo[0] + rng.random::<f64>() * g.resolution_m,
-                lo[1] + rng.random::<f64>() * g.resolution_m,
-            ]
-        };
-        let Some((near, d2)) = t.tree.nearest(sample) else {
-            break;
-        };
-        if d2 < 1e-12 {
-            continue;
+            let k = (self.progress + rng.random_range(1..=8usize)).min(chain.len() - 1);
+            return [
+                chain[k][0] + (rng.random::<f64>() - 0.5) * 2.0 * res,
+                chain[k][1] + (rng.random::<f64>() - 0.5) * 2.0 * res,
+            ];
         }
-        let np = t.nodes[near as usize].s.p();
+        let g = self.world.grid;
+        let i = self.free[rng.random_range(0..self.free.len())];
+        let (lo, _) = g.cell_box(i % g.width, i / g.width);
+        [
+            lo[0] + rng.random::<f64>() * res,
+            lo[1] + rng.random::<f64>() * res,
+        ]
+    }
+
+    /// Algorithm 1: from node `near`, the heading reset towards `sample`, up to `steps` small
+    /// CBF-QP steps, each verified, each entering `T_all` through ChooseParent and Rewire; the
+    /// last enters `T_tree`.
+    fn steer(&mut self, near: u32, sample: [f64; 2], qp: &mut dyn QpSolver, it: usize) {
+        let (world, cfg) = (self.world, self.cfg);
+        let np = self.t.nodes[near as usize].s.p();
         let mut s = State {
             x: np[0],
             y: np[1],
@@ -496,181 +587,243 @@ pub fn plan(
         let mut last = None;
         for _ in 0..cfg.steps {
             let Some(next) = cbf_step(world.barriers, &s, cfg, qp) else {
-                stats.infeasible_steers += 1;
+                self.stats.infeasible_steers += 1;
                 break;
             };
-            stats.edge_checks += 1;
+            self.stats.edge_checks += 1;
             if !world.edge_ok(s.p(), next.p()) {
-                stats.rejected_steps += 1;
+                self.stats.rejected_steps += 1;
                 break;
             }
-            if t.all
+            if self
+                .t
+                .all
                 .nearest(next.p())
                 .is_some_and(|(_, d2)| d2 < cfg.dedup_m * cfg.dedup_m)
             {
                 break;
             }
-            // ChooseParent: the steering predecessor, or a cheaper near node with a clear edge.
-            let n = t.nodes.len() as f64;
-            let radius = (gamma * (n.ln() / n).sqrt()).clamp(1.5 * step_len, cfg.max_near_radius_m);
-            let near_set = t.all.within(next.p(), radius);
-            let mut parent = pred;
-            let mut cost = t.nodes[pred as usize].cost + dist(s.p(), next.p());
-            let mut cands: Vec<(f64, u32)> = near_set
-                .iter()
-                .map(|&(k, d2)| (t.nodes[k as usize].cost + d2.sqrt(), k))
-                .filter(|&(c, k)| k != pred && c < cost)
-                .collect();
-            cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            for (c, k) in cands {
-                stats.edge_checks += 1;
-                if world.edge_ok(t.nodes[k as usize].s.p(), next.p()) {
-                    parent = k;
-                    cost = c;
-                    break;
-                }
-            }
-            let id = t.nodes.len() as u32;
-            t.nodes.push(Node {
-                s: next,
-                parent: Some(parent),
-                cost,
-                children: vec![],
-            });
-            t.nodes[parent as usize].children.push(id);
-            t.all.add(next.p(), id);
-            if !on_guide.is_empty()
-                && let Some((c, r)) = g.cell_of(next.p())
-            {
-                progress = progress.max(guide_progress(&on_guide, g.width, c, r));
-            }
-            // Rewire the near nodes through the new one where that is shorter.
-            for &(k, d2) in &near_set {
-                let via = cost + d2.sqrt();
-                if k == parent || via >= t.nodes[k as usize].cost - 1e-12 || t.is_ancestor(k, id) {
-                    continue;
-                }
-                stats.edge_checks += 1;
-                if world.edge_ok(next.p(), t.nodes[k as usize].s.p()) {
-                    t.reparent(k, id, via);
-                }
-            }
-            if dist(next.p(), goal_p) <= cfg.goal_tolerance_m {
-                stats.edge_checks += 1;
-                if world.edge_ok(next.p(), goal_p) {
-                    at_goal.push(id);
-                    if first.is_none() {
-                        first = Some(it);
-                        stats.first_solution_ms = t0.elapsed().as_secs_f64() * 1e3;
-                        stats.first_solution_iteration = it;
-                    }
-                }
-            }
+            let near_set = self.near(next.p());
+            let (parent, cost) = self.choose_parent(pred, s.p(), next.p(), &near_set);
+            let id = self.add_node(next, parent, cost);
+            self.rewire(id, parent, &near_set);
+            self.try_goal(id, it);
             pred = id;
             s = next;
             last = Some(id);
         }
         if let Some(l) = last {
-            t.tree.add(t.nodes[l as usize].s.p(), l);
+            self.t.tree.add(self.t.nodes[l as usize].s.p(), l);
         }
     }
-    stats.iterations = it;
-    stats.guide_cells = guide.as_ref().map_or(0, |c| c.len());
-    stats.all_nodes = t.nodes.len();
-    stats.tree_nodes = t.tree.len();
-    let edges = t
-        .nodes
-        .iter()
-        .filter_map(|n| n.parent.map(|p| (t.nodes[p as usize].s.p(), n.s.p())))
-        .collect();
-    let best = at_goal.iter().copied().min_by(|&a, &b| {
-        let ca = t.nodes[a as usize].cost + dist(t.nodes[a as usize].s.p(), goal_p);
-        let cb = t.nodes[b as usize].cost + dist(t.nodes[b as usize].s.p(), goal_p);
-        ca.total_cmp(&cb).then(a.cmp(&b))
-    });
-    let Some(best) = best else {
-        return Ok(Plan {
-            waypoints: Vec::new(),
-            stats,
-            edges,
-        });
-    };
-    // FinalPath through T_all.
-    let mut chain = vec![best];
-    while let Some(p) = t.nodes[*chain.last().unwrap_or(&0) as usize].parent {
-        chain.push(p);
+
+    /// The nodes of `T_all` within OMPL's RRT* radius of `p`.
+    fn near(&self, p: [f64; 2]) -> Vec<(u32, f64)> {
+        let n = self.t.nodes.len() as f64;
+        let step_len = self.cfg.v_mps * self.cfg.dt_s;
+        let radius =
+            (self.gamma * (n.ln() / n).sqrt()).clamp(1.5 * step_len, self.cfg.max_near_radius_m);
+        self.t.all.within(p, radius)
     }
-    chain.reverse();
-    let mut pts: Vec<[f64; 2]> = Vec::new();
-    if escape_start {
-        pts.push(start.p());
-    }
-    pts.extend(chain.iter().map(|&k| t.nodes[k as usize].s.p()));
-    if dist(*pts.last().unwrap_or(&goal_p), goal_p) > 1e-12 {
-        pts.push(goal_p);
-    }
-    if escape_goal {
-        pts.push(goal);
-    }
-    // Verification: every edge again, escape edges against the raw grid.
-    let n = pts.len();
-    let mut min_clear = f64::INFINITY;
-    for k in 0..n.saturating_sub(1) {
-        let (a, b) = (pts[k], pts[k + 1]);
-        let is_escape = (escape_start && k == 0) || (escape_goal && k == n - 2);
-        let ok = if is_escape {
-            if escape_goal && k == n - 2 {
-                world.escape_ok(b, a)
-            } else {
-                world.escape_ok(a, b)
+
+    /// ChooseParent: the steering predecessor `pred` (at `from`), or a cheaper near node with
+    /// a verified straight edge to `to` (candidates cheapest first, so most are never checked).
+    fn choose_parent(
+        &mut self,
+        pred: u32,
+        from: [f64; 2],
+        to: [f64; 2],
+        near_set: &[(u32, f64)],
+    ) -> (u32, f64) {
+        let mut parent = pred;
+        let mut cost = self.t.nodes[pred as usize].cost + dist(from, to);
+        let mut cands: Vec<(f64, u32)> = near_set
+            .iter()
+            .map(|&(k, d2)| (self.t.nodes[k as usize].cost + d2.sqrt(), k))
+            .filter(|&(c, k)| k != pred && c < cost)
+            .collect();
+        cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (c, k) in cands {
+            self.stats.edge_checks += 1;
+            if self.world.edge_ok(self.t.nodes[k as usize].s.p(), to) {
+                parent = k;
+                cost = c;
+                break;
             }
-        } else {
-            world.edge_ok(a, b)
-        };
-        if !ok {
-            return Err(PlanError::Verification(format!(
-                "edge {k} ({:.3}, {:.3}) -> ({:.3}, {:.3})",
-                a[0], a[1], b[0], b[1]
-            )));
         }
-        let m = (dist(a, b) / (g.resolution_m / 4.0)).ceil().max(1.0) as usize;
-        for j in 0..=m {
-            let s = j as f64 / m as f64;
-            min_clear = min_clear
-                .min(world.clearance([a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])]));
-        }
+        (parent, cost)
     }
-    let mut waypoints: Vec<State> = Vec::with_capacity(n);
-    for k in 0..n {
-        let theta = if k + 1 < n {
-            (pts[k + 1][1] - pts[k][1]).atan2(pts[k + 1][0] - pts[k][0])
-        } else {
-            goal_theta.unwrap_or_else(|| {
-                if n >= 2 {
-                    (pts[k][1] - pts[k - 1][1]).atan2(pts[k][0] - pts[k - 1][0])
-                } else {
-                    start.theta
-                }
-            })
-        };
-        waypoints.push(State {
-            x: pts[k][0],
-            y: pts[k][1],
-            theta,
+
+    /// Adds a node to `T_all` under `parent`, and follows the tree's progress along the guide.
+    fn add_node(&mut self, s: State, parent: u32, cost: f64) -> u32 {
+        let id = self.t.nodes.len() as u32;
+        self.t.nodes.push(Node {
+            s,
+            parent: Some(parent),
+            cost,
+            children: vec![],
         });
+        self.t.nodes[parent as usize].children.push(id);
+        self.t.all.add(s.p(), id);
+        let g = self.world.grid;
+        if !self.on_guide.is_empty()
+            && let Some((c, r)) = g.cell_of(s.p())
+        {
+            self.progress = self
+                .progress
+                .max(guide_progress(&self.on_guide, g.width, c, r));
+        }
+        id
     }
-    stats.solved = true;
-    stats.escape_start = escape_start;
-    stats.escape_goal = escape_goal;
-    stats.path_length_m = pts.windows(2).map(|w| dist(w[0], w[1])).sum();
-    stats.min_clearance_m = if min_clear.is_finite() {
-        min_clear
-    } else {
-        world.clearance(start.p())
-    };
-    Ok(Plan {
-        waypoints,
-        stats,
-        edges,
-    })
+
+    /// Rewire: the near nodes go through `id` where that is shorter and the edge verifies
+    /// (cost changes pass on to every descendant; an ancestor is never made a child).
+    fn rewire(&mut self, id: u32, parent: u32, near_set: &[(u32, f64)]) {
+        let p = self.t.nodes[id as usize].s.p();
+        let cost = self.t.nodes[id as usize].cost;
+        for &(k, d2) in near_set {
+            let via = cost + d2.sqrt();
+            if k == parent
+                || via >= self.t.nodes[k as usize].cost - 1e-12
+                || self.t.is_ancestor(k, id)
+            {
+                continue;
+            }
+            self.stats.edge_checks += 1;
+            if self.world.edge_ok(p, self.t.nodes[k as usize].s.p()) {
+                self.t.reparent(k, id, via);
+            }
+        }
+    }
+
+    /// NearGoal: a node within the tolerance joins the goal by a verified straight edge.
+    fn try_goal(&mut self, id: u32, it: usize) {
+        let p = self.t.nodes[id as usize].s.p();
+        if dist(p, self.goal_p) <= self.cfg.goal_tolerance_m {
+            self.stats.edge_checks += 1;
+            if self.world.edge_ok(p, self.goal_p) {
+                self.at_goal.push(id);
+                if self.first.is_none() {
+                    self.first_solution(it);
+                }
+            }
+        }
+    }
+
+    fn first_solution(&mut self, it: usize) {
+        self.first = Some(it);
+        self.stats.first_solution_ms = self.t0.elapsed().as_secs_f64() * 1e3;
+        self.stats.first_solution_iteration = it;
+    }
+
+    /// FinalPath through `T_all` to the cheapest goal node, with the escape edges, verified
+    /// again edge by edge; an unsolved search returns its figures and tree.
+    fn final_path(mut self, goal_theta: Option<f64>) -> Result<Plan, PlanError> {
+        let t = &self.t;
+        self.stats.all_nodes = t.nodes.len();
+        self.stats.tree_nodes = t.tree.len();
+        self.stats.guide_cells = self.guide.as_ref().map_or(0, |c| c.len());
+        let edges = t
+            .nodes
+            .iter()
+            .filter_map(|n| n.parent.map(|p| (t.nodes[p as usize].s.p(), n.s.p())))
+            .collect();
+        let goal_p = self.goal_p;
+        let best = self.at_goal.iter().copied().min_by(|&a, &b| {
+            let ca = t.nodes[a as usize].cost + dist(t.nodes[a as usize].s.p(), goal_p);
+            let cb = t.nodes[b as usize].cost + dist(t.nodes[b as usize].s.p(), goal_p);
+            ca.total_cmp(&cb).then(a.cmp(&b))
+        });
+        let Some(best) = best else {
+            return Ok(Plan {
+                waypoints: Vec::new(),
+                stats: self.stats,
+                edges,
+            });
+        };
+        let mut chain = vec![best];
+        while let Some(p) = t.nodes[*chain.last().unwrap_or(&0) as usize].parent {
+            chain.push(p);
+        }
+        chain.reverse();
+        let mut pts: Vec<[f64; 2]> = Vec::new();
+        if self.escape_start {
+            pts.push(self.start.p());
+        }
+        pts.extend(chain.iter().map(|&k| t.nodes[k as usize].s.p()));
+        if dist(*pts.last().unwrap_or(&goal_p), goal_p) > 1e-12 {
+            pts.push(goal_p);
+        }
+        if self.escape_goal {
+            pts.push(self.goal);
+        }
+        let min_clear = self.verify(&pts)?;
+        let n = pts.len();
+        let mut waypoints: Vec<State> = Vec::with_capacity(n);
+        for k in 0..n {
+            let theta = if k + 1 < n {
+                (pts[k + 1][1] - pts[k][1]).atan2(pts[k + 1][0] - pts[k][0])
+            } else {
+                goal_theta.unwrap_or_else(|| {
+                    if n >= 2 {
+                        (pts[k][1] - pts[k - 1][1]).atan2(pts[k][0] - pts[k - 1][0])
+                    } else {
+                        self.start.theta
+                    }
+                })
+            };
+            waypoints.push(State {
+                x: pts[k][0],
+                y: pts[k][1],
+                theta,
+            });
+        }
+        let stats = &mut self.stats;
+        stats.solved = true;
+        stats.escape_start = self.escape_start;
+        stats.escape_goal = self.escape_goal;
+        stats.path_length_m = pts.windows(2).map(|w| dist(w[0], w[1])).sum();
+        stats.min_clearance_m = if min_clear.is_finite() {
+            min_clear
+        } else {
+            self.world.clearance(self.start.p())
+        };
+        Ok(Plan {
+            waypoints,
+            stats: self.stats,
+            edges,
+        })
+    }
+
+    /// Every edge of the path again (escape edges against the raw grid); the smallest
+    /// clearance to raw obstacles along it.
+    fn verify(&self, pts: &[[f64; 2]]) -> Result<f64, PlanError> {
+        let world = self.world;
+        let res = world.grid.resolution_m;
+        let n = pts.len();
+        let mut min_clear = f64::INFINITY;
+        for k in 0..n.saturating_sub(1) {
+            let (a, b) = (pts[k], pts[k + 1]);
+            let ok = if self.escape_goal && k == n - 2 {
+                world.escape_ok(b, a)
+            } else if self.escape_start && k == 0 {
+                world.escape_ok(a, b)
+            } else {
+                world.edge_ok(a, b)
+            };
+            if !ok {
+                return Err(PlanError::Verification(format!(
+                    "edge {k} ({:.3}, {:.3}) -> ({:.3}, {:.3})",
+                    a[0], a[1], b[0], b[1]
+                )));
+            }
+            let m = (dist(a, b) / (res / 4.0)).ceil().max(1.0) as usize;
+            for j in 0..=m {
+                let s = j as f64 / m as f64;
+                min_clear = min_clear
+                    .min(world.clearance([a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])]));
+            }
+        }
+        Ok(min_clear)
+    }
 }
