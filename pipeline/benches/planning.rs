@@ -116,6 +116,8 @@ fn benches(c: &mut Criterion) {
                         &mut rand::rngs::ChaCha8Rng::seed_from_u64(1),
                     )
                     .unwrap()
+                    .into_plan()
+                    .unwrap()
                 })
             });
         }

@@ -132,12 +132,12 @@ fn main() {
                 &PlanConfig::default(),
                 &mut ChaCha8Rng::seed_from_u64(seed),
             );
-            runs.push(match r {
-                Ok(p) => serde_json::json!({
-                    "solved": p.stats.solved, "first_solution_ms": p.stats.first_solution_ms,
+            runs.push(match r.unwrap() {
+                pipeline::plan::Outcome::Solved(p) => serde_json::json!({
+                    "solved": true, "first_solution_ms": p.stats.first_solution_ms,
                     "path_length_m": p.stats.path_length_m, "guide_solution": p.stats.guide_solution,
                 }),
-                Err(e) => serde_json::json!({"solved": false, "error": e.to_string()}),
+                other => serde_json::json!({"solved": false, "outcome": format!("{other:?}")}),
             });
         }
         let bytes: Vec<u8> = inflated.traversable.iter().map(|&t| u8::from(t)).collect();

@@ -162,10 +162,10 @@ fn every_edge_of_paths_on_generated_clutter_is_safe_at_every_point() {
                 &PlanConfig::default(),
                 &mut ChaCha8Rng::seed_from_u64(seed),
             );
-            let p = match p {
-                Ok(p) if p.stats.solved => p,
+            let p = match p.unwrap() {
+                pipeline::plan::Outcome::Solved(p) => p,
                 other => {
-                    println!("map {map_seed} seed {seed}: {:?}", other.map(|p| p.stats));
+                    println!("map {map_seed} seed {seed}: {other:?}");
                     continue;
                 }
             };

@@ -42,8 +42,8 @@ fn solve(
         &PlanConfig::default(),
         &mut ChaCha8Rng::seed_from_u64(seed),
     );
-    match p {
-        Ok(p) if p.stats.solved => {
+    match p.unwrap() {
+        pipeline::plan::Outcome::Solved(p) => {
             for e in p.waypoints.windows(2) {
                 assert!(
                     world.edge_ok(e[0].p(), e[1].p())
@@ -54,8 +54,11 @@ fn solve(
             let s = format!("{:?}", p.stats);
             (Some(p), s)
         }
-        Ok(p) => (None, format!("unsolved {:?}; barriers {bstats:?}", p.stats)),
-        Err(e) => (None, format!("{e}")),
+        pipeline::plan::Outcome::NoPath { why, stats, .. } => (
+            None,
+            format!("{}: {stats:?}; barriers {bstats:?}", why.explain(&stats)),
+        ),
+        other => (None, format!("{other:?}")),
     }
 }
 

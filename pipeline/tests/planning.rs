@@ -6,7 +6,7 @@ use std::collections::BinaryHeap;
 
 use pipeline::barrier::{BarrierConfig, BarrierSet, build_barriers};
 use pipeline::grid::{Inflated, OccupancyGrid, inflate};
-use pipeline::plan::{PlanConfig, PlanError, State, World, plan};
+use pipeline::plan::{NoPath, Outcome, Plan, PlanConfig, State, World, plan};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 
@@ -119,7 +119,7 @@ fn grid_shortest(m: &Map, from: [f64; 2], to: [f64; 2]) -> f64 {
     f64::INFINITY
 }
 
-fn run(m: &Map, cfg: &PlanConfig, seed: u64) -> Result<pipeline::plan::Plan, PlanError> {
+fn run(m: &Map, cfg: &PlanConfig, seed: u64) -> Outcome {
     let theta = (m.goal[1] - m.start[1]).atan2(m.goal[0] - m.start[0]);
     plan(
         &m.world(),
@@ -133,6 +133,15 @@ fn run(m: &Map, cfg: &PlanConfig, seed: u64) -> Result<pipeline::plan::Plan, Pla
         cfg,
         &mut ChaCha8Rng::seed_from_u64(seed),
     )
+    .unwrap()
+}
+
+/// The path of a search that must succeed.
+fn solved(o: Outcome) -> Plan {
+    match o {
+        Outcome::Solved(p) => p,
+        other => panic!("not solved: {other:?}"),
+    }
 }
 
 #[test]
@@ -142,7 +151,7 @@ fn twenty_seeds_solve_every_bundled_map_near_the_shortest_grid_path() {
         let mut ratios = vec![];
         let mut best = 0.0;
         for seed in 1..=20 {
-            let p = run(&m, &PlanConfig::default(), seed).unwrap();
+            let p = solved(run(&m, &PlanConfig::default(), seed));
             // Endpoints in the inflated margin join by escape edges: compare the rest.
             let w = &p.waypoints;
             let (i0, i1) = (
@@ -192,10 +201,10 @@ fn twenty_seeds_solve_every_bundled_map_near_the_shortest_grid_path() {
 fn same_seed_same_path() {
     let (name, s, g) = SCENES[2];
     let m = perceived(name, s, g);
-    let a = run(&m, &PlanConfig::default(), 5).unwrap();
-    let b = run(&m, &PlanConfig::default(), 5).unwrap();
+    let a = solved(run(&m, &PlanConfig::default(), 5));
+    let b = solved(run(&m, &PlanConfig::default(), 5));
     assert_eq!(a.waypoints, b.waypoints);
-    let c = run(&m, &PlanConfig::default(), 6).unwrap();
+    let c = solved(run(&m, &PlanConfig::default(), 6));
     assert_ne!(a.waypoints, c.waypoints);
 }
 
@@ -205,7 +214,7 @@ fn accepted_steps_never_enter_inflated_obstacles_with_either_gains() {
     let (name, s, g) = SCENES[0];
     let m = perceived(name, s, g);
     for cfg in [PlanConfig::default(), PlanConfig::paper()] {
-        let p = run(&m, &cfg, 3).unwrap();
+        let p = solved(run(&m, &cfg, 3));
         assert!(p.stats.solved && !p.edges.is_empty());
         for (a, b) in &p.edges {
             let mut inside = false;
@@ -231,12 +240,12 @@ fn unreachable_goals_and_bad_endpoints() {
     m.goal = [4.0, 3.0];
     assert!(matches!(
         run(&m, &PlanConfig::default(), 1),
-        Err(PlanError::Endpoint("goal", _))
+        Outcome::BadEndpoint { which: "goal", .. }
     ));
     m.goal = [40.0, 3.0];
     assert!(matches!(
         run(&m, &PlanConfig::default(), 1),
-        Err(PlanError::Endpoint("goal", _))
+        Outcome::BadEndpoint { which: "goal", .. }
     ));
     // A goal walled off: box it in with occupied cells and re-inflate.
     let goal = [7.45, 6.8];
@@ -262,10 +271,13 @@ fn unreachable_goals_and_bad_endpoints() {
         goal,
     };
     let t = std::time::Instant::now();
-    assert_eq!(
-        run(&boxed, &PlanConfig::default(), 1).unwrap_err(),
-        PlanError::Unreachable
-    );
+    assert!(matches!(
+        run(&boxed, &PlanConfig::default(), 1),
+        Outcome::NoPath {
+            why: NoPath::Grid,
+            ..
+        }
+    ));
     assert!(
         t.elapsed().as_millis() < 1000,
         "the flood fill answers at once"
@@ -278,7 +290,7 @@ fn a_start_in_the_inflated_margin_leaves_by_an_escape_edge() {
     let mut m = perceived(name, s, g);
     // 0.25 m from the L's left face (x = 3.0): inside the 0.4 m margin, outside the obstacle.
     m.start = [2.75, 3.0];
-    let p = run(&m, &PlanConfig::default(), 1).unwrap();
+    let p = solved(run(&m, &PlanConfig::default(), 1));
     assert!(p.stats.solved && p.stats.escape_start, "{:?}", p.stats);
     let w = &p.waypoints;
     assert_eq!((w[0].x, w[0].y), (2.75, 3.0));
@@ -326,7 +338,7 @@ fn a_start_just_outside_the_inflation_is_planned_from() {
             start,
             goal: g,
         };
-        let p = run(&m, &PlanConfig::default(), 1).unwrap();
+        let p = solved(run(&m, &PlanConfig::default(), 1));
         assert!(
             p.stats.solved && !p.stats.escape_start,
             "y = {y}: {:?}",

@@ -7,7 +7,7 @@ use digit_bridge::client::{Client, ConnectOptions, FrameLog};
 use digit_bridge::follow::{self, FollowConfig};
 use digit_bridge::protocol::Pose2;
 use pipeline::grid::Place;
-use pipeline::plan::{State, World};
+use pipeline::plan::{Outcome, State, World};
 
 use crate::cli::{DeployArgs, Pose};
 
@@ -149,17 +149,13 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         let (barriers, _) = pipeline::barrier::build_barriers(&grid, &inflated, &certified, &cfg.barrier)?;
         let world = World { grid: &grid, traversable: &inflated.traversable, barriers: &barriers, clearance_m: &inflated.clearance_to_occupied_m, clearance_blocked_m: &inflated.clearance_to_blocked_m };
         let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(a.planning.seed);
-        let planned = match pipeline::plan::plan(&world, State { x: start[0], y: start[1], theta: yaw }, goal, a.goal.theta, &cfg.plan, &mut rng) {
-            Ok(p) if p.stats.solved => p,
-            Ok(p) => {
-                eprintln!("{}; nothing sent", p.stats.no_path_reason());
+        let planned = match pipeline::plan::plan(&world, State { x: start[0], y: start[1], theta: yaw }, goal, a.goal.theta, &cfg.plan, &mut rng)? {
+            Outcome::Solved(p) => p,
+            Outcome::NoPath { why, stats, .. } => {
+                eprintln!("no path: {}; nothing sent", why.explain(&stats));
                 return Ok(ExitCode::from(2));
             }
-            Err(e @ pipeline::plan::PlanError::Unreachable) => {
-                eprintln!("no path: {e}; nothing sent");
-                return Ok(ExitCode::from(2));
-            }
-            Err(e) => return Err(e.into()),
+            Outcome::BadEndpoint { which, why } => bail!("the {which}: {why}; nothing sent"),
         };
         let legs = choose(&world, &planned.waypoints, (planned.stats.escape_start, planned.stats.escape_goal), 1.0);
         let wps: Vec<Pose2> = legs.iter().map(|s| to_world(&a.map_to_world, s.p(), s.theta)).collect();

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use pipeline::grid::{Cell, OccupancyGrid, Place};
+use pipeline::plan::Outcome;
 use serde_json::{Value, json};
 
 use crate::cli::Pose;
@@ -104,14 +105,20 @@ pub fn run(
             gl.theta,
             &cfg.plan,
             &mut rng,
-        ) {
-            Ok(p) if p.stats.solved => planned = Some(p),
-            Ok(p) => {
-                reason = Some(p.stats.no_path_reason());
-                planned = Some(p);
+        )? {
+            Outcome::Solved(p) => planned = Some(p),
+            Outcome::NoPath { why, stats, edges } => {
+                reason = Some(why.explain(&stats));
+                // The search's figures and tree still go to the report and the figures.
+                if why != pipeline::plan::NoPath::Grid {
+                    planned = Some(pipeline::plan::Plan {
+                        waypoints: Vec::new(),
+                        stats,
+                        edges,
+                    });
+                }
             }
-            Err(e @ pipeline::plan::PlanError::Unreachable) => reason = Some(e.to_string()),
-            Err(e) => return Err(e.into()),
+            Outcome::BadEndpoint { which, why } => bail!("the {which}: {why}"),
         }
     }
     let t_plan = tp.elapsed();

@@ -22,4 +22,6 @@ pub use cbf::{Row, State, hocbf_row};
 pub use check::{World, reachable};
 pub use index::NodeIndex;
 pub use qp::{Clarabel, ClosedForm, QpSolver, ZERO_COEFF};
-pub use rrt_star::{Plan, PlanConfig, PlanError, PlanStats, QpKind, cbf_step, plan};
+pub use rrt_star::{
+    NoPath, Outcome, Plan, PlanConfig, PlanError, PlanStats, QpKind, cbf_step, plan,
+};

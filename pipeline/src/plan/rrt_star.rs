@@ -111,18 +111,83 @@ impl PlanConfig {
     }
 }
 
+/// A planner that could not do its job: a bad config, or a bug caught by verification.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
-    #[error("the {0} is not in traversable space and no escape edge leaves it: {1}")]
-    Endpoint(&'static str, String),
-    #[error(
-        "the goal cannot be reached from the start: the traversable space does not connect them"
-    )]
-    Unreachable,
     #[error("bug: a planned edge failed verification ({0}); no path is returned")]
     Verification(String),
     #[error("bad planner config: {0}")]
     Config(String),
+}
+
+/// How a search ended.
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    /// A verified path.
+    Solved(Plan),
+    /// No path, and why; the search's figures and tree, for the report and the figures.
+    NoPath {
+        why: NoPath,
+        stats: PlanStats,
+        edges: Vec<([f64; 2], [f64; 2])>,
+    },
+    /// The start or the goal (`which`) cannot be planned from or to.
+    BadEndpoint { which: &'static str, why: String },
+}
+
+/// Why there is no path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoPath {
+    /// The traversable grid does not connect start and goal (a flood fill says so at once).
+    Grid,
+    /// The grid connects them, but no chain of squares traversable and barrier-safe over their
+    /// whole area does, and the sampler found no way either.
+    Barriers,
+    /// The iteration budget (or the wall-clock cap) ran out.
+    Budget,
+}
+
+impl NoPath {
+    /// What to tell the user, with the search's figures.
+    pub fn explain(self, stats: &PlanStats) -> String {
+        match self {
+            NoPath::Grid => "the goal cannot be reached from the start: the traversable space does not connect them".into(),
+            NoPath::Barriers => format!(
+                "no path found in {} iterations, and none is certain to exist: the traversable grid connects start and goal, but no chain of squares that are traversable and barrier-safe over their whole area does (the passage is narrower than the barriers' 0.1 m tolerance band allows)",
+                stats.iterations
+            ),
+            NoPath::Budget => format!(
+                "no path found within the budget ({} iterations{})",
+                stats.iterations,
+                if stats.time_capped { ", stopped by the wall-clock cap" } else { "" }
+            ),
+        }
+    }
+}
+
+impl Outcome {
+    /// The path, if solved.
+    pub fn plan(&self) -> Option<&Plan> {
+        match self {
+            Outcome::Solved(p) => Some(p),
+            _ => None,
+        }
+    }
+
+    /// The path, if solved.
+    pub fn into_plan(self) -> Option<Plan> {
+        match self {
+            Outcome::Solved(p) => Some(p),
+            _ => None,
+        }
+    }
+}
+
+/// A search that ends before it starts: with an outcome, or with an error.
+enum Early {
+    Done(Box<Outcome>),
+    Failed(PlanError),
 }
 
 /// Figures of the `plan` key of `report.json`.
@@ -150,24 +215,6 @@ pub struct PlanStats {
     pub guide_cells: usize,
     /// The first solution came from the grid guide, not the sampler.
     pub guide_solution: bool,
-}
-
-impl PlanStats {
-    /// Why an unsolved search found no path: the barriers close every passage the grid leaves
-    /// (no chain of traversable, barrier-safe squares), or the budget ran out.
-    pub fn no_path_reason(&self) -> String {
-        if self.guide_searched && self.guide_cells == 0 {
-            format!(
-                "no path found in {} iterations, and none is certain to exist: the traversable grid connects start and goal, but no chain of squares that are traversable and barrier-safe over their whole area does (the passage is narrower than the barriers' 0.1 m tolerance band allows)",
-                self.iterations
-            )
-        } else {
-            format!(
-                "no path found within the budget ({} iterations)",
-                self.iterations
-            )
-        }
-    }
 }
 
 /// A planned path and how it was found.
@@ -199,20 +246,17 @@ fn entry(
     p: [f64; 2],
     what: &'static str,
     cfg: &PlanConfig,
-) -> Result<([f64; 2], bool), PlanError> {
+) -> Result<([f64; 2], bool), Early> {
+    let bad = |why: String| Early::Done(Box::new(Outcome::BadEndpoint { which: what, why }));
     if world.point_ok(p) {
         return Ok((p, false));
     }
     let g = world.grid;
     match g.cell_of(p).map(|(c, r)| g.get(c, r)) {
         Some(crate::grid::Cell::Free) => {}
-        Some(crate::grid::Cell::Occupied) => {
-            return Err(PlanError::Endpoint(what, "it is inside an obstacle".into()));
-        }
-        Some(crate::grid::Cell::Unknown) => {
-            return Err(PlanError::Endpoint(what, "it is in unknown space".into()));
-        }
-        None => return Err(PlanError::Endpoint(what, "it is off the map".into())),
+        Some(crate::grid::Cell::Occupied) => return Err(bad("it is inside an obstacle".into())),
+        Some(crate::grid::Cell::Unknown) => return Err(bad("it is in unknown space".into())),
+        None => return Err(bad("it is off the map".into())),
     }
     let step = g.resolution_m / 2.0;
     let n = (cfg.max_escape_m / step).ceil() as usize;
@@ -226,13 +270,10 @@ fn entry(
             }
         }
     }
-    Err(PlanError::Endpoint(
-        what,
-        format!(
-            "no straight edge within {} m leaves the inflated margin with non-decreasing clearance",
-            cfg.max_escape_m
-        ),
-    ))
+    Err(bad(format!(
+        "it is not in traversable space and no straight edge within {} m leaves the inflated margin with non-decreasing clearance",
+        cfg.max_escape_m
+    )))
 }
 
 struct Tree {
@@ -323,8 +364,12 @@ pub fn plan(
     goal_theta: Option<f64>,
     cfg: &PlanConfig,
     rng: &mut ChaCha8Rng,
-) -> Result<Plan, PlanError> {
-    let mut planner = Planner::new(world, start, goal, cfg)?;
+) -> Result<Outcome, PlanError> {
+    let mut planner = match Planner::new(world, start, goal, cfg) {
+        Ok(p) => p,
+        Err(Early::Done(o)) => return Ok(*o),
+        Err(Early::Failed(e)) => return Err(e),
+    };
     let mut qp_cf = ClosedForm;
     let mut qp_cl = Clarabel::default();
     let qp: &mut dyn QpSolver = match cfg.qp {
@@ -372,26 +417,33 @@ impl<'p, 'a> Planner<'p, 'a> {
         start: State,
         goal: [f64; 2],
         cfg: &'p PlanConfig,
-    ) -> Result<Self, PlanError> {
+    ) -> Result<Self, Early> {
         if !(cfg.v_mps > 0.0
             && cfg.dt_s > 0.0
             && cfg.steps >= 1
             && cfg.omega_max > 0.0
             && cfg.goal_tolerance_m > 0.0)
         {
-            return Err(PlanError::Config(
+            return Err(Early::Failed(PlanError::Config(
                 "v_mps, dt_s, omega_max, goal_tolerance_m must be positive and steps >= 1".into(),
-            ));
+            )));
         }
         let t0 = Instant::now();
         let (root_p, escape_start) = entry(world, start.p(), "start", cfg)?;
         let (goal_p, escape_goal) = entry(world, goal, "goal", cfg)?;
         let g = world.grid;
+        let grid_only = || {
+            Early::Done(Box::new(Outcome::NoPath {
+                why: NoPath::Grid,
+                stats: PlanStats::default(),
+                edges: Vec::new(),
+            }))
+        };
         let (Some(rc), Some(gc)) = (g.cell_of(root_p), g.cell_of(goal_p)) else {
-            return Err(PlanError::Unreachable);
+            return Err(grid_only());
         };
         if !reachable(g, world.traversable, rc, gc) {
-            return Err(PlanError::Unreachable);
+            return Err(grid_only());
         }
         let free: Vec<usize> = (0..world.traversable.len())
             .filter(|&i| world.traversable[i])
@@ -717,8 +769,8 @@ impl<'p, 'a> Planner<'p, 'a> {
     }
 
     /// FinalPath through `T_all` to the cheapest goal node, with the escape edges, verified
-    /// again edge by edge; an unsolved search returns its figures and tree.
-    fn final_path(mut self, goal_theta: Option<f64>) -> Result<Plan, PlanError> {
+    /// again edge by edge; an unsolved search says why, with its figures and tree.
+    fn final_path(mut self, goal_theta: Option<f64>) -> Result<Outcome, PlanError> {
         let t = &self.t;
         self.stats.all_nodes = t.nodes.len();
         self.stats.tree_nodes = t.tree.len();
@@ -735,8 +787,13 @@ impl<'p, 'a> Planner<'p, 'a> {
             ca.total_cmp(&cb).then(a.cmp(&b))
         });
         let Some(best) = best else {
-            return Ok(Plan {
-                waypoints: Vec::new(),
+            let why = if self.stats.guide_searched && self.stats.guide_cells == 0 {
+                NoPath::Barriers
+            } else {
+                NoPath::Budget
+            };
+            return Ok(Outcome::NoPath {
+                why,
                 stats: self.stats,
                 edges,
             });
@@ -788,11 +845,11 @@ impl<'p, 'a> Planner<'p, 'a> {
         } else {
             self.world.clearance(self.start.p())
         };
-        Ok(Plan {
+        Ok(Outcome::Solved(Plan {
             waypoints,
             stats: self.stats,
             edges,
-        })
+        }))
     }
 
     /// Every edge of the path again (escape edges against the raw grid); the smallest
