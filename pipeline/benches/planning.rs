@@ -36,13 +36,7 @@ fn benches(c: &mut Criterion) {
         let inflated = inflate(&grid, 0.4);
         let (barriers, _) =
             build_barriers(&grid, &inflated, &[start, goal], &BarrierConfig::default()).unwrap();
-        let world = World {
-            grid: &grid,
-            traversable: &inflated.traversable,
-            barriers: &barriers,
-            clearance_m: &inflated.clearance_to_occupied_m,
-            clearance_blocked_m: &inflated.clearance_to_blocked_m,
-        };
+        let world = World::new(&grid, &inflated, &barriers);
         let theta = (goal[1] - start[1]).atan2(goal[0] - start[0]);
         let s0 = State {
             x: start[0],

@@ -109,13 +109,7 @@ fn main() {
         let (barriers, bstats) =
             build_barriers(g, &inflated, &[m.start, m.goal], &BarrierConfig::default()).unwrap();
         let barriers_ms = t.elapsed().as_secs_f64() * 1e3;
-        let world = World {
-            grid: g,
-            traversable: &inflated.traversable,
-            barriers: &barriers,
-            clearance_m: &inflated.clearance_to_occupied_m,
-            clearance_blocked_m: &inflated.clearance_to_blocked_m,
-        };
+        let world = World::new(g, &inflated, &barriers);
         let reference = reference_length(&world, m.start, m.goal);
         let mut runs = vec![];
         for seed in 1..=seeds {

@@ -141,13 +141,7 @@ fn every_edge_of_paths_on_generated_clutter_is_safe_at_every_point() {
         let inflated = inflate(&grid, 0.25);
         let (barriers, _) =
             build_barriers(&grid, &inflated, &[start, goal], &BarrierConfig::default()).unwrap();
-        let world = World {
-            grid: &grid,
-            traversable: &inflated.traversable,
-            barriers: &barriers,
-            clearance_m: &inflated.clearance_to_occupied_m,
-            clearance_blocked_m: &inflated.clearance_to_blocked_m,
-        };
+        let world = World::new(&grid, &inflated, &barriers);
         for seed in 1..=3 {
             let theta = (goal[1] - start[1]).atan2(goal[0] - start[0]);
             let p = plan(

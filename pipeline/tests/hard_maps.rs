@@ -22,13 +22,7 @@ fn solve(
     let inflated = inflate(grid, inflation_m);
     let (barriers, bstats) =
         build_barriers(grid, &inflated, &[start, goal], &BarrierConfig::default()).unwrap();
-    let world = World {
-        grid,
-        traversable: &inflated.traversable,
-        barriers: &barriers,
-        clearance_m: &inflated.clearance_to_occupied_m,
-        clearance_blocked_m: &inflated.clearance_to_blocked_m,
-    };
+    let world = World::new(grid, &inflated, &barriers);
     let theta = (goal[1] - start[1]).atan2(goal[0] - start[0]);
     let p = plan(
         &world,

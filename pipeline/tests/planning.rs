@@ -24,13 +24,7 @@ struct Map {
 
 impl Map {
     fn world(&self) -> World<'_> {
-        World {
-            grid: &self.grid,
-            traversable: &self.inflated.traversable,
-            barriers: &self.barriers,
-            clearance_m: &self.inflated.clearance_to_occupied_m,
-            clearance_blocked_m: &self.inflated.clearance_to_blocked_m,
-        }
+        World::new(&self.grid, &self.inflated, &self.barriers)
     }
 }
 

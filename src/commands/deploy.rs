@@ -147,7 +147,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         }
         let certified: Vec<[f64; 2]> = [start, goal].into_iter().filter(|p| inflated.place(&grid, *p) == Place::Traversable).collect();
         let (barriers, _) = pipeline::barrier::build_barriers(&grid, &inflated, &certified, &cfg.barrier)?;
-        let world = World { grid: &grid, traversable: &inflated.traversable, barriers: &barriers, clearance_m: &inflated.clearance_to_occupied_m, clearance_blocked_m: &inflated.clearance_to_blocked_m };
+        let world = World::new(&grid, &inflated, &barriers);
         let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(a.planning.seed);
         let planned = match pipeline::plan::plan(&world, State { x: start[0], y: start[1], theta: yaw }, goal, a.goal.theta, &cfg.plan, &mut rng)? {
             Outcome::Solved(p) => p,

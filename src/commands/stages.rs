@@ -85,13 +85,7 @@ pub fn run(
         (Some(_), Some(_)) => None,
     };
     if let (None, Some(s), Some(gl)) = (&reason, start, goal) {
-        let world = pipeline::plan::World {
-            grid,
-            traversable: &inflated.traversable,
-            barriers: &set,
-            clearance_m: &inflated.clearance_to_occupied_m,
-            clearance_blocked_m: &inflated.clearance_to_blocked_m,
-        };
+        let world = pipeline::plan::World::new(grid, &inflated, &set);
         let theta = s.theta.unwrap_or_else(|| (gl.y - s.y).atan2(gl.x - s.x));
         let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
         match pipeline::plan::plan(

@@ -18,7 +18,22 @@ pub struct World<'a> {
     pub clearance_blocked_m: &'a [f64],
 }
 
-impl World<'_> {
+impl<'a> World<'a> {
+    /// What edges are checked against, from the grid, its inflation and its barriers.
+    pub fn new(
+        grid: &'a OccupancyGrid,
+        inflated: &'a crate::grid::Inflated,
+        barriers: &'a BarrierSet,
+    ) -> Self {
+        World {
+            grid,
+            traversable: &inflated.traversable,
+            barriers,
+            clearance_m: &inflated.clearance_to_occupied_m,
+            clearance_blocked_m: &inflated.clearance_to_blocked_m,
+        }
+    }
+
     fn cell_ok(&self, c: i64, r: i64) -> bool {
         c >= 0
             && r >= 0
