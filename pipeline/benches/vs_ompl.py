@@ -5,9 +5,12 @@
     python3 pipeline/benches/vs_ompl.py [SEEDS]
 
 Not run in CI. It first runs `cargo run --release -p pipeline --example hard_maps -- DIR SEEDS`,
-which generates the maps (mazes with 1 m and 2 m corridors, rooms joined by 1 m doors, 2 %
-clutter, city streets, thin and diagonal walls, a spiral), plans on each with our defaults and
-writes each case's inflated traversability grid. Then, for the same cases and the same number of
+which generates the maps (mazes with corridors of 0.9, 1.0, 1.5 and 2 m; 8 x 8 rooms like Moving
+AI's 64room maps with doors of 0.9, 1.0 and 1.2 m; clutter of 5, 10, 20 and 30 %; city streets;
+thin and diagonal walls; a spiral), two start/goal pairs per map on opposite diagonals, plans on
+each with our defaults and writes each case's inflated traversability grid. A case where no
+8-connected chain of whole traversable, barrier-safe squares joins start and goal is counted
+under "chains" and not timed (our planner answers exit 2 for it at once). Then, for the same cases and the same number of
 seeds, OMPL's RRT* plans a point in the plane with range 0.4 m and goal bias 0.05, in
 first-solution mode (it stops at its first exact solution or after 5 s). Its state validity
 checker is one array lookup in the precomputed boolean grid and its motion check steps at the
@@ -93,26 +96,33 @@ def main():
     for case in cases:
         grid = open(os.path.join(out, f"case_{case['case']}.grid"), "rb").read()
         ref = case["reference_length_m"]
-        f = families.setdefault(case["family"], {"ours": [], "ompl": []})
-        for k, run in enumerate(case["ours"]):
+        f = families.setdefault(case["family"], {"ours": [], "ompl": [], "chains": 0, "cases": 0})
+        f["cases"] += 1
+        if not case["chain_exists"]:
+            # No chain of whole traversable, barrier-safe squares: the success bar does not
+            # apply, and OMPL would only spend its 5 s; counted, not timed.
+            continue
+        f["chains"] += 1
+        for run in case["ours"]:
             f["ours"].append((run["solved"], run.get("first_solution_ms", math.nan),
                               run.get("path_length_m", math.nan) / ref if ref else math.nan))
             ok, ms, length = ompl_run(case, grid)
             f["ompl"].append((ok, ms, length / ref if ref else math.nan))
-    print(f"{'family':9} {'ours ok':>8} {'OMPL ok':>8} {'ours ms':>9} {'OMPL ms':>9} {'ratio':>7} {'ours len':>9} {'OMPL len':>9}")
+    print(f"{'family':12} {'chains':>7} {'ours ok':>8} {'OMPL ok':>8} {'ours ms':>9} {'OMPL ms':>9} {'ratio':>7} {'ours len':>9} {'OMPL len':>9}")
     ratios = []
-    for name, f in families.items():
+    for name, f in sorted(families.items()):
         def med(runs, i):
             vals = [r[i] for r in runs if r[0]]
             return statistics.median(vals) if vals else math.nan
         ours_ms, ompl_ms = med(f["ours"], 1), med(f["ompl"], 1)
-        ratio = ours_ms / ompl_ms
+        ratio = ours_ms / ompl_ms if f["ours"] else math.nan
         ratios.append(ratio)
         rate = lambda runs: f"{sum(r[0] for r in runs)}/{len(runs)}"
-        print(f"{name:9} {rate(f['ours']):>8} {rate(f['ompl']):>8} {ours_ms:9.2f} {ompl_ms:9.2f} {ratio:7.2f} "
+        print(f"{name:12} {f['chains']:>3}/{f['cases']:<3} {rate(f['ours']):>8} {rate(f['ompl']):>8} {ours_ms:9.2f} {ompl_ms:9.2f} {ratio:7.2f} "
               f"{med(f['ours'], 2):9.3f} {med(f['ompl'], 2):9.3f}")
     good = [r for r in ratios if r > 0 and math.isfinite(r)]
-    print(f"geometric mean of the time ratios: {math.exp(sum(map(math.log, good)) / len(good)):.2f}")
+    print(f"geometric mean of the time ratios: {math.exp(sum(map(math.log, good)) / len(good)):.2f}; "
+          f"worst family ratio {max(good):.2f}")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::inflate;
-use pipeline::plan::{PlanConfig, State, World, plan};
+use pipeline::plan::{PlanConfig, State, World, plan, safe_chain};
 use pipeline::sim::maps::{self, GeneratedMap};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
@@ -82,17 +82,49 @@ fn reference_length(world: &World<'_>, a: [f64; 2], b: [f64; 2]) -> Option<f64> 
     Some(len)
 }
 
-fn cases() -> Vec<(GeneratedMap, f64)> {
+/// The bench's families: (name, map, inflation).
+fn cases() -> Vec<(String, GeneratedMap, f64)> {
     let mut v = vec![];
     for s in 1..=3 {
-        v.push((maps::maze(s, 6, 5, 1.0, 0.1), 0.35));
-        v.push((maps::maze(s, 5, 4, 2.0, 0.1), 0.4));
-        v.push((maps::rooms(s, 4, 3, 2.4, 0.1, 1.0), 0.35));
-        v.push((maps::clutter(s, 0.02), 0.25));
-        v.push((maps::streets(s, 4), 0.4));
-        v.push((maps::walls(s), 0.35));
+        for (corridor, cols, rows, inflation) in [
+            (0.9, 6, 5, 0.35),
+            (1.0, 6, 5, 0.35),
+            (1.5, 6, 5, 0.4),
+            (2.0, 5, 4, 0.4),
+        ] {
+            v.push((
+                format!("maze {corridor:.1}"),
+                maps::maze(s, cols, rows, corridor, 0.1),
+                inflation,
+            ));
+        }
+        // Moving AI's "64room" maps: 8 x 8 rooms of 64 cells; here 3.1 m rooms, 0.1 m walls.
+        for door in [0.9, 1.0, 1.2] {
+            v.push((
+                format!("rooms {door:.1}"),
+                maps::rooms(s, 8, 8, 3.1, 0.1, door),
+                0.35,
+            ));
+        }
+        v.push(("streets".into(), maps::streets(s, 4), 0.4));
+        v.push(("walls".into(), maps::walls(s), 0.35));
     }
-    v.push((maps::spiral(1.0), 0.35));
+    // Dense clutter often closes every passage: six maps a density, so that several connect.
+    for s in 1..=6 {
+        for (share, box_m) in [
+            (0.05, (0.05, 0.4)),
+            (0.1, (0.1, 0.6)),
+            (0.2, (0.4, 1.2)),
+            (0.3, (0.8, 2.0)),
+        ] {
+            v.push((
+                format!("clutter {:.0}%", share * 100.0),
+                maps::clutter(s, share, box_m),
+                0.25,
+            ));
+        }
+    }
+    v.push(("spiral".into(), maps::spiral(1.0), 0.35));
     v
 }
 
@@ -102,53 +134,61 @@ fn main() {
     let seeds: u64 = args.next().map_or(5, |s| s.parse().unwrap());
     std::fs::create_dir_all(&out).unwrap();
     let mut list = vec![];
-    for (n, (m, inflation)) in cases().into_iter().enumerate() {
+    let mut n = 0;
+    for (family, m, inflation) in cases() {
         let g = &m.grid;
         let inflated = inflate(g, inflation);
+        let pairs = m.pairs();
+        let points: Vec<[f64; 2]> = pairs.iter().flatten().copied().collect();
         let t = Instant::now();
         let (barriers, bstats) =
-            build_barriers(g, &inflated, &[m.start, m.goal], &BarrierConfig::default()).unwrap();
+            build_barriers(g, &inflated, &points, &BarrierConfig::default()).unwrap();
         let barriers_ms = t.elapsed().as_secs_f64() * 1e3;
         let world = World::new(g, &inflated, &barriers);
-        let reference = reference_length(&world, m.start, m.goal);
-        let mut runs = vec![];
-        for seed in 1..=seeds {
-            let theta = (m.goal[1] - m.start[1]).atan2(m.goal[0] - m.start[0]);
-            let r = plan(
-                &world,
-                State {
-                    x: m.start[0],
-                    y: m.start[1],
-                    theta,
-                },
-                m.goal,
-                None,
-                &PlanConfig::default(),
-                &mut ChaCha8Rng::seed_from_u64(seed),
-            );
-            runs.push(match r.unwrap() {
-                pipeline::plan::Outcome::Solved(p) => serde_json::json!({
-                    "solved": true, "first_solution_ms": p.stats.first_solution_ms,
-                    "path_length_m": p.stats.path_length_m, "guide_solution": p.stats.guide_solution,
-                }),
-                other => serde_json::json!({"solved": false, "outcome": format!("{other:?}")}),
-            });
-        }
         let bytes: Vec<u8> = inflated.traversable.iter().map(|&t| u8::from(t)).collect();
-        std::fs::write(out.join(format!("case_{n}.grid")), bytes).unwrap();
-        println!(
-            "{n:2} {:8} {:4}x{:4} inflation {inflation}: barriers {barriers_ms:.1} ms ({} core cells given up), reference {:.2} m",
-            m.family,
-            g.width,
-            g.height,
-            bstats.core_cells_given_up,
-            reference.unwrap_or(f64::NAN)
-        );
-        list.push(serde_json::json!({
-            "case": n, "family": m.family, "width": g.width, "height": g.height,
-            "resolution_m": g.resolution_m, "origin": g.origin, "start": m.start, "goal": m.goal,
-            "inflation_m": inflation, "reference_length_m": reference, "ours": runs,
-        }));
+        for [start, goal] in pairs {
+            let reference = reference_length(&world, start, goal);
+            let chain_exists = safe_chain(&world, start, goal).is_some();
+            let mut runs = vec![];
+            for seed in 1..=seeds {
+                let theta = (goal[1] - start[1]).atan2(goal[0] - start[0]);
+                let r = plan(
+                    &world,
+                    State {
+                        x: start[0],
+                        y: start[1],
+                        theta,
+                    },
+                    goal,
+                    None,
+                    &PlanConfig::default(),
+                    &mut ChaCha8Rng::seed_from_u64(seed),
+                );
+                runs.push(match r.unwrap() {
+                    pipeline::plan::Outcome::Solved(p) => serde_json::json!({
+                        "solved": true, "first_solution_ms": p.stats.first_solution_ms,
+                        "path_length_m": p.stats.path_length_m,
+                        "guide_solution": p.stats.guide_solution,
+                    }),
+                    other => serde_json::json!({"solved": false, "outcome": format!("{other:?}")}),
+                });
+            }
+            std::fs::write(out.join(format!("case_{n}.grid")), &bytes).unwrap();
+            println!(
+                "{n:3} {family:12} {:4}x{:4} inflation {inflation}: barriers {barriers_ms:.1} ms ({} core cells given up), chain {chain_exists}, reference {:.2} m",
+                g.width,
+                g.height,
+                bstats.core_cells_given_up,
+                reference.unwrap_or(f64::NAN)
+            );
+            list.push(serde_json::json!({
+                "case": n, "family": family, "width": g.width, "height": g.height,
+                "resolution_m": g.resolution_m, "origin": g.origin, "start": start, "goal": goal,
+                "inflation_m": inflation, "reference_length_m": reference,
+                "chain_exists": chain_exists, "ours": runs,
+            }));
+            n += 1;
+        }
     }
     std::fs::write(
         out.join("cases.json"),

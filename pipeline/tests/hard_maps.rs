@@ -175,3 +175,37 @@ fn narrow_corridors_are_planned_with_turns_in_place() {
     }
     assert_eq!(solved, 5);
 }
+
+/// The bench's clutter (5 % and 10 % of cells in boxes of 0.05-0.6 m, inflation 0.25, both
+/// diagonals): wherever cells 0.1 m beyond the inflation join start and goal, a chain of whole
+/// barrier-safe squares joins them too (the barriers seal no pocket) and the planner solves it.
+#[test]
+fn generated_clutter_keeps_every_open_passage() {
+    let mut connected = 0;
+    for (share, box_m) in [(0.05, (0.05, 0.4)), (0.1, (0.1, 0.6))] {
+        for seed in 1..=4u64 {
+            let m = maps::clutter(seed, share, box_m);
+            let inflated = inflate(&m.grid, 0.25);
+            let points: Vec<[f64; 2]> = m.pairs().into_iter().flatten().collect();
+            let (barriers, _) =
+                build_barriers(&m.grid, &inflated, &points, &BarrierConfig::default()).unwrap();
+            let world = World::new(&m.grid, &inflated, &barriers);
+            for [start, goal] in m.pairs() {
+                if !core_connected(&m.grid, 0.25, 0.1, start, goal) {
+                    continue;
+                }
+                connected += 1;
+                assert!(
+                    pipeline::plan::safe_chain(&world, start, goal).is_some(),
+                    "clutter {share} seed {seed}: the grid leaves a passage the barriers close"
+                );
+                let (p, why) = solve(&m.grid, 0.25, start, goal, seed);
+                assert!(p.is_some(), "clutter {share} seed {seed}: {why}");
+            }
+        }
+    }
+    assert!(
+        connected >= 8,
+        "only {connected} of 16 queries leave a passage: the test says little"
+    );
+}

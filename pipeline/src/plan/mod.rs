@@ -20,6 +20,7 @@ mod rrt_star;
 
 pub use cbf::{Row, State, hocbf_row};
 pub use check::{World, reachable};
+pub use guide::chain as safe_chain;
 pub use index::NodeIndex;
 pub use qp::{Clarabel, ClosedForm, QpSolver, ZERO_COEFF};
 pub use rrt_star::{

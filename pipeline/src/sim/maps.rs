@@ -18,6 +18,18 @@ pub struct GeneratedMap {
     pub grid: OccupancyGrid,
     pub start: [f64; 2],
     pub goal: [f64; 2],
+    /// Further start/goal pairs far apart (the other diagonal, say), for benches that plan
+    /// several queries on one map.
+    pub more: Vec<[[f64; 2]; 2]>,
+}
+
+impl GeneratedMap {
+    /// Every start/goal pair: `(start, goal)` first, then `more`.
+    pub fn pairs(&self) -> Vec<[[f64; 2]; 2]> {
+        let mut v = vec![[self.start, self.goal]];
+        v.extend_from_slice(&self.more);
+        v
+    }
 }
 
 fn cells(m: f64) -> usize {
@@ -85,6 +97,10 @@ pub fn maze(seed: u64, w: usize, h: usize, corridor_m: f64, wall_m: f64) -> Gene
         grid: g,
         start: [lo(0) + mid, lo(0) + mid],
         goal: [lo(w - 1) + mid, lo(h - 1) + mid],
+        more: vec![[
+            [lo(w - 1) + mid, lo(0) + mid],
+            [lo(0) + mid, lo(h - 1) + mid],
+        ]],
     }
 }
 
@@ -139,19 +155,25 @@ pub fn rooms(
         grid: g,
         start: [c, c],
         goal: [(nx - 1) as f64 * pitch + c, (ny - 1) as f64 * pitch + c],
+        more: vec![[
+            [(nx - 1) as f64 * pitch + c, c],
+            [c, (ny - 1) as f64 * pitch + c],
+        ]],
     }
 }
 
-/// Random clutter: `share` of an 8 m x 6 m room's cells occupied by boxes of 1 to 3 cells, the
-/// corners where start and goal stand kept clear.
-pub fn clutter(seed: u64, share: f64) -> GeneratedMap {
-    let (w, h) = (160usize, 120usize);
+/// Random clutter: `share` of a 12 m x 9 m room's cells occupied by square boxes whose sides
+/// are drawn from `box_m` (metres, at least one cell), the four corners kept clear 1 m across;
+/// start and goal in opposite corners, the other diagonal as a second pair.
+pub fn clutter(seed: u64, share: f64, box_m: (f64, f64)) -> GeneratedMap {
+    let (w, h) = (240usize, 180usize);
     let mut g = OccupancyGrid::new([0.0, 0.0], RES_M, w, h, Cell::Free);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (lo, hi) = (cells(box_m.0).max(1), cells(box_m.1).max(1));
     let target = (share * (w * h) as f64) as usize;
     let mut placed = 0;
     while placed < target {
-        let s = rng.random_range(1..=3usize);
+        let s = rng.random_range(lo..=hi);
         let (c, r) = (rng.random_range(0..w - s), rng.random_range(0..h - s));
         for dc in 0..s {
             for dr in 0..s {
@@ -162,13 +184,21 @@ pub fn clutter(seed: u64, share: f64) -> GeneratedMap {
             }
         }
     }
-    fill(&mut g, 0.2, 0.2, 1.0, 1.0, Cell::Free);
-    fill(&mut g, 7.0, 5.0, 7.8, 5.8, Cell::Free);
+    let (wm, hm) = (w as f64 * RES_M, h as f64 * RES_M);
+    for (x, y) in [
+        (0.0, 0.0),
+        (wm - 1.0, 0.0),
+        (0.0, hm - 1.0),
+        (wm - 1.0, hm - 1.0),
+    ] {
+        fill(&mut g, x, y, x + 1.0, y + 1.0, Cell::Free);
+    }
     GeneratedMap {
         family: "clutter",
         grid: g,
-        start: [0.6, 0.6],
-        goal: [7.4, 5.4],
+        start: [0.5, 0.5],
+        goal: [wm - 0.5, hm - 0.5],
+        more: vec![[[wm - 0.5, 0.5], [0.5, hm - 0.5]]],
     }
 }
 
@@ -197,6 +227,7 @@ pub fn streets(seed: u64, n: usize) -> GeneratedMap {
         grid: g,
         start: [0.8, 0.8],
         goal: [size - 1.0, size - 1.0],
+        more: vec![[[size - 1.0, 0.8], [0.8, size - 1.0]]],
     }
 }
 
@@ -228,6 +259,7 @@ pub fn walls(seed: u64) -> GeneratedMap {
         grid: g,
         start: [0.6, 4.0],
         goal: [9.4, 4.0],
+        more: vec![[[0.6, 7.4], [9.4, 0.6]]],
     }
 }
 
@@ -264,5 +296,6 @@ pub fn spiral(corridor_m: f64) -> GeneratedMap {
         grid: g,
         start: [c, c],
         goal: [0.4, 0.4],
+        more: vec![[[size - 0.4, size - 0.4], [c, c]]],
     }
 }
