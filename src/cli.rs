@@ -55,6 +55,12 @@ pub enum Command {
     },
     /// Plan from the robot's current pose and walk it to the goal through its JSON API.
     Deploy(DeployArgs),
+    /// Print the full config (defaults, or the preset's) as commented TOML.
+    Config {
+        /// `default` or `paper`.
+        #[arg(long, default_value = "default")]
+        preset: String,
+    },
     /// What a recording holds: topics, types, counts, time range, TF tree, metadata.
     Info {
         recording: PathBuf,
@@ -80,10 +86,21 @@ pub struct ReplayArgs {
     #[command(flatten)]
     pub reading: ReadingArgs,
     #[command(flatten)]
+    pub view: ViewArgs,
+    #[command(flatten)]
     pub planning: PlanningArgs,
     /// Output folder.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+}
+
+/// The live Foxglove view.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ViewArgs {
+    /// Serve the scene live to Foxglove (Foxglove WebSocket protocol) on ADDR, loopback by
+    /// default; another interface only when given. Stays up until Ctrl-C.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub view: Option<String>,
 }
 
 /// How a recording is read (`replay` and `deploy --recording`).
@@ -126,6 +143,11 @@ pub fn init_logging(verbose: u8) {
 
 #[derive(Debug, clap::Args)]
 pub struct PlanArgs {
+    /// Stamp of the outputs, seconds since the epoch (default: the map file's modification time).
+    #[arg(long, value_parser = parse_stamp)]
+    pub stamp: Option<u64>,
+    #[command(flatten)]
+    pub view: ViewArgs,
     /// The map (ROS map_server YAML).
     #[arg(long)]
     pub map: PathBuf,
@@ -143,11 +165,24 @@ pub struct PlanArgs {
 }
 
 /// A planar pose; THETA (radians, counter-clockwise from +x) is optional.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose {
-    pub x: f64,
-    pub y: f64,
-    pub theta: Option<f64>,
+pub type Pose = pipeline::run::Endpoint;
+
+/// Parses SECONDS[.FRACTION] since the epoch into nanoseconds, exactly.
+pub fn parse_stamp(s: &str) -> Result<u64, String> {
+    let bad = || format!("`{s}`: expected seconds since the epoch, e.g. 1700000000.25");
+    let (secs, frac) = s.split_once('.').unwrap_or((s, ""));
+    if secs.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(bad());
+    }
+    let secs: u64 = secs.parse().map_err(|_| bad())?;
+    let nanos: u64 = if frac.is_empty() {
+        0
+    } else {
+        format!("{frac:0<9}").parse().map_err(|_| bad())?
+    };
+    secs.checked_mul(1_000_000_000)
+        .and_then(|n| n.checked_add(nanos))
+        .ok_or_else(bad)
 }
 
 /// Parses `X,Y` or `X,Y,THETA` (negative values welcome: `-5.1,-5.7`).
@@ -212,6 +247,8 @@ pub struct DeployArgs {
     pub planning: PlanningArgs,
     #[command(flatten)]
     pub reading: ReadingArgs,
+    #[command(flatten)]
+    pub view: ViewArgs,
     /// Walking speed used to size each leg's action-timeout.
     #[arg(long, default_value_t = 0.1)]
     pub speed_mps: f64,

@@ -17,10 +17,13 @@
 //! * [`msg`]: `sensor_msgs/PointCloud2` and `tf2_msgs/TFMessage` in ROS 2 CDR and ROS 1.
 //! * [`sim`]: the recording simulator (scenes, ray casting, sensors, MCAP writing).
 //! * [`geom`]: plane geometry shared by the stages.
+//! * [`config`]: every stage's settings, checked once where they enter.
+//! * [`run`]: the whole run (perceive or load a map; barriers; endpoints; plan) as one call.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod barrier;
+pub mod config;
 pub mod geom;
 pub mod grid;
 pub mod ground;
@@ -29,37 +32,7 @@ pub mod msg;
 pub mod perception;
 pub mod plan;
 pub mod render;
+pub mod run;
 pub mod sim;
 
-/// Every stage's settings; a TOML file with any subset of these sections and keys overrides
-/// the defaults (unknown keys are refused, naming key and line).
-#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Config {
-    pub ingest: ingest::IngestConfig,
-    pub ground: ground::GroundConfig,
-    pub grid: grid::GridConfig,
-    pub barrier: barrier::BarrierConfig,
-    pub plan: plan::PlanConfig,
-    /// Robot radius plus safety distance (0.25 + 0.15 m).
-    pub inflation_m: f64,
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Config {
-            ingest: Default::default(),
-            ground: Default::default(),
-            grid: Default::default(),
-            barrier: Default::default(),
-            plan: Default::default(),
-            inflation_m: 0.4,
-        }
-    }
-}
-
-impl Config {
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        toml::from_str(text).map_err(|e| e.to_string())
-    }
-}
+pub use config::{Config, ConfigError};

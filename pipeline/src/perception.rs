@@ -29,6 +29,11 @@ pub struct Perception {
     pub summary: IngestSummary,
     pub ground_points: usize,
     pub obstacle_points: usize,
+    /// The non-ground points in the height band, one per 0.1 m voxel (x, y, height above the
+    /// floor), for the Foxglove scene.
+    pub obstacle_sample: Vec<[f32; 3]>,
+    /// The stamp of the last cloud used (nanoseconds since the epoch): the outputs' time.
+    pub last_cloud_ns: u64,
     /// Clouds whose floor was fitted, fell back on the last good plane, or on the floor height.
     pub planes: [usize; 3],
     /// The floor's height in the planning frame (clouds with TF), and where it came from.
@@ -53,6 +58,7 @@ pub fn perceive<R: Read>(
     let mut planes = [0usize; 3];
     let mut ground_errors = Vec::new();
     let mut floor_heights = Vec::new();
+    let mut last_cloud_ns = 0u64;
     let summary = ingest::ingest(r, path, &cfg.ingest, |cloud| {
         let t0 = Instant::now();
         let seg = ground.segment(&cloud, &mut rng);
@@ -70,6 +76,7 @@ pub fn perceive<R: Read>(
                     PlaneSource::LastGood => 1,
                     PlaneSource::Prior => 2,
                 }] += 1;
+                last_cloud_ns = last_cloud_ns.max(cloud.stamp_ns);
                 let t1 = Instant::now();
                 builder.add(&seg);
                 t_grid += t1.elapsed();
@@ -118,6 +125,8 @@ pub fn perceive<R: Read>(
         grid,
         ground_points: builder.ground_points,
         obstacle_points: builder.obstacle_points,
+        obstacle_sample: std::mem::take(&mut builder.obstacle_sample),
+        last_cloud_ns,
         planes,
         floor: ground.floor().cloned().map(|mut f| {
             floor_heights.sort_by(f64::total_cmp);

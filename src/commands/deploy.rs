@@ -6,18 +6,10 @@ use anyhow::{Context, bail};
 use digit_bridge::client::{Client, ConnectOptions, FrameLog};
 use digit_bridge::follow::{self, FollowConfig};
 use digit_bridge::protocol::Pose2;
-use pipeline::grid::Place;
-use pipeline::plan::{Outcome, State, World};
+use pipeline::render::Scene;
+use pipeline::run::{Run, RunError, RunOutcome, Source};
 
 use crate::cli::{DeployArgs, Pose};
-
-fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the async runtime")
-}
 
 pub fn mock_robot(
     listen: &str,
@@ -40,7 +32,7 @@ pub fn mock_robot(
         time_scale,
         ..Default::default()
     };
-    runtime()?.block_on(async {
+    super::runtime()?.block_on(async {
         let listener = tokio::net::TcpListener::bind(listen)
             .await
             .with_context(|| format!("binding {listen}"))?;
@@ -76,57 +68,12 @@ fn to_map(m: &Pose, w: Pose2) -> ([f64; 2], f64) {
     )
 }
 
-/// Chooses the waypoints Digit walks to: from each kept waypoint, the farthest later one
-/// (at most `max_leg_m` away) whose straight leg passes the edge check again, because Digit
-/// walks the legs straight. Escape edges are kept as they are.
-fn choose(world: &World<'_>, path: &[State], escapes: (bool, bool), max_leg_m: f64) -> Vec<State> {
-    let n = path.len();
-    let mut out = vec![path[0]];
-    let mut i = 0;
-    while i + 1 < n {
-        let escape_leg = (escapes.0 && i == 0) || (escapes.1 && i + 2 == n);
-        let mut j = i + 1;
-        if !escape_leg {
-            let mut k = i + 1;
-            while k < n && !(escapes.1 && k + 1 == n) {
-                let d = (path[k].x - path[i].x).hypot(path[k].y - path[i].y);
-                if d > max_leg_m || !world.edge_ok(path[i].p(), path[k].p()) {
-                    break;
-                }
-                j = k;
-                k += 1;
-            }
-        }
-        let mut w = path[j];
-        w.theta = if j + 1 < n {
-            w.theta
-        } else {
-            path[n - 1].theta
-        };
-        out.push(w);
-        i = j;
-    }
-    out
-}
-
 pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
-    let mut cfg = super::planning_config(&a.planning)?;
-    a.reading.apply(&mut cfg);
-    let grid = match (&a.recording, &a.map) {
-        (Some(r), _) => {
-            pipeline::perception::perceive(
-                super::open(r)?,
-                &r.display().to_string(),
-                &cfg,
-                a.planning.seed,
-            )?
-            .grid
-        }
-        (None, Some(m)) => pipeline::grid::read_map(m)?,
-        (None, None) => bail!("give --recording or --map"),
-    };
-    let inflated = pipeline::grid::inflate(&grid, cfg.inflation_m);
-    let rt = runtime()?;
+    let cfg = super::config(&a.planning, |cfg| a.reading.apply(cfg))?;
+    if let Some(addr) = &a.view.view {
+        super::outputs::split_addr(addr)?;
+    }
+    let rt = super::runtime()?;
     rt.block_on(async {
         let log = match &a.log {
             Some(p) => FrameLog::create(p)?,
@@ -136,28 +83,32 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         let world_pose = follow::base_pose(&client).await?;
         let (start, yaw) = to_map(&a.map_to_world, world_pose);
         println!("robot at ({:.2}, {:.2}, {:.2}) in world = ({:.2}, {:.2}, {:.2}) in map", world_pose.x, world_pose.y, world_pose.yaw, start[0], start[1], yaw);
-        match inflated.place(&grid, start) {
-            Place::Traversable | Place::Margin => {}
-            other => bail!("refusing to move the robot: its pose ({:.2}, {:.2}) in the map is not known free space ({other:?}); check --map-to-world", start[0], start[1]),
-        }
+        let start = Pose { x: start[0], y: start[1], theta: Some(yaw) };
+        let (name, source) = match (&a.recording, &a.map) {
+            (Some(r), _) => (r.display().to_string(), Source::Recording(super::open(r)?)),
+            (None, Some(m)) => (m.display().to_string(), Source::Map { grid: pipeline::grid::read_map(m)?, frame: "map".into() }),
+            (None, None) => bail!("give --recording or --map"),
+        };
+        let run = match pipeline::run::run(&name, source, &cfg, Some(start), Some(a.goal), a.planning.seed) {
+            Ok(r) => r,
+            Err(e @ RunError::Endpoint { which: "start", .. }) => bail!("refusing to move the robot: {e}; check --map-to-world"),
+            Err(e) => bail!("{e}; nothing sent"),
+        };
         let goal = [a.goal.x, a.goal.y];
-        match inflated.place(&grid, goal) {
-            Place::Traversable | Place::Margin => {}
-            other => bail!("the goal ({:.2}, {:.2}) is not known free space ({other:?})", goal[0], goal[1]),
-        }
-        let certified: Vec<[f64; 2]> = [start, goal].into_iter().filter(|p| inflated.place(&grid, *p) == Place::Traversable).collect();
-        let (barriers, _) = pipeline::barrier::build_barriers(&grid, &inflated, &certified, &cfg.barrier)?;
-        let world = World::new(&grid, &inflated, &barriers);
-        let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(a.planning.seed);
-        let planned = match pipeline::plan::plan(&world, State { x: start[0], y: start[1], theta: yaw }, goal, a.goal.theta, &cfg.plan, &mut rng)? {
-            Outcome::Solved(p) => p,
-            Outcome::NoPath { why, stats, .. } => {
-                eprintln!("no path: {}; nothing sent", why.explain(&stats));
+        let world = run.world();
+        let planned = match &run.outcome {
+            RunOutcome::Solved(p) => p,
+            RunOutcome::NoPath { reason, .. } => {
+                eprintln!("no path: {reason}; nothing sent");
                 return Ok(ExitCode::from(2));
             }
-            Outcome::BadEndpoint { which, why } => bail!("the {which}: {why}; nothing sent"),
+            RunOutcome::NotAsked => unreachable!("deploy always asks for a path"),
         };
-        let legs = choose(&world, &planned.waypoints, (planned.stats.escape_start, planned.stats.escape_goal), 1.0);
+        let view = match &a.view.view {
+            Some(addr) => Some(LiveView::start(addr, &run).await?),
+            None => None,
+        };
+        let legs = pipeline::run::legs(&world, planned, 1.0);
         let wps: Vec<Pose2> = legs.iter().map(|s| to_world(&a.map_to_world, s.p(), s.theta)).collect();
         println!("path {:.2} m: {} waypoints to send (world frame):", planned.stats.path_length_m, wps.len() - 1);
         for (k, w) in wps.iter().enumerate().skip(1) {
@@ -172,6 +123,9 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         wps_from_here[0] = world_pose;
         let walk = follow::follow(&client, &wps_from_here, &fcfg, |p| {
             println!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m);
+            if let Some(v) = &view {
+                v.progress(&a.map_to_world, &p);
+            }
         });
         let end = tokio::select! {
             r = walk => r,
@@ -197,4 +151,56 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         follow::shutdown(client).await;
         Ok(ExitCode::SUCCESS)
     })
+}
+
+/// `deploy --view`: the plan's scene, the robot's pose and the deploy's state, live.
+struct LiveView {
+    scene: Scene,
+    frame: String,
+    _server: foxglove::WebSocketServerHandle,
+}
+
+impl LiveView {
+    async fn start(addr: &str, run: &Run) -> anyhow::Result<Self> {
+        let ctx = foxglove::Context::new();
+        let scene = Scene::new(&ctx)?;
+        let (host, port) = super::outputs::split_addr(addr)?;
+        let server = ctx
+            .websocket_server()
+            .name("digit-planner deploy")
+            .bind(host.clone(), port)
+            .start()
+            .await
+            .with_context(|| format!("starting the live view on {addr}"))?;
+        println!(
+            "live view: ws://{host}:{} (Foxglove: Open connection, Foxglove WebSocket)",
+            server.port()
+        );
+        super::outputs::log_scene(&scene, run, now_ns());
+        Ok(LiveView {
+            scene,
+            frame: run.frame.clone(),
+            _server: server,
+        })
+    }
+
+    fn progress(&self, map_to_world: &Pose, p: &follow::Progress) {
+        let t = now_ns();
+        let (xy, yaw) = to_map(map_to_world, p.pose);
+        self.scene.log_pose(&self.frame, t, [xy[0], xy[1], yaw]);
+        self.scene.log_state(
+            t,
+            &format!(
+                "waypoint {} of {}, {:.2} m left",
+                p.index, p.count, p.remaining_m
+            ),
+            false,
+        );
+    }
+}
+
+fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }

@@ -2,10 +2,10 @@
 
 mod deploy;
 mod info;
+mod outputs;
 mod plan;
 mod replay;
 mod simulate;
-mod stages;
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -33,51 +33,55 @@ pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
         }) => deploy::mock_robot(&listen, pose, &faults, time_scale),
         Some(Command::Deploy(a)) => deploy::run(&a),
         Some(Command::Info { recording, json }) => info::run(&recording, json),
+        Some(Command::Config { preset }) => {
+            let cfg = pipeline::Config::preset(&preset).map_err(|e| anyhow::anyhow!("{e}"))?;
+            print!("{}", cfg.to_commented_toml());
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 
-/// Loads the config file, if any, over the defaults.
-pub fn load_config(path: Option<&Path>) -> anyhow::Result<pipeline::Config> {
-    match path {
-        None => Ok(pipeline::Config::default()),
+/// The config: the preset, the file (if any) over it, then the command line's options
+/// (`also` puts the command's own); every value checked once, before any work.
+pub fn config(
+    a: &crate::cli::PlanningArgs,
+    also: impl FnOnce(&mut pipeline::Config),
+) -> anyhow::Result<pipeline::Config> {
+    let base = pipeline::Config::preset(&a.preset).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut cfg = match a.config.as_deref() {
+        None => base,
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("reading config {}", p.display()))?;
-            pipeline::Config::from_toml(&text)
-                .map_err(|e| anyhow::anyhow!("config {}: {e}", p.display()))
+            pipeline::Config::from_toml_over(&base, &text)
+                .map_err(|e| anyhow::anyhow!("config {}: {e}", p.display()))?
         }
-    }
-}
-
-/// The config with the planning options of the command line applied.
-pub fn planning_config(a: &crate::cli::PlanningArgs) -> anyhow::Result<pipeline::Config> {
-    let (preset, qp, budget_ms) = (a.preset.as_str(), a.qp, a.time_budget_ms);
-    let mut cfg = load_config(a.config.as_deref())?;
-    match preset {
-        "default" => {}
-        "paper" => {
-            let p = pipeline::plan::PlanConfig::paper();
-            (cfg.plan.k0, cfg.plan.k1) = (p.k0, p.k1);
-        }
-        other => anyhow::bail!("unknown preset `{other}` (presets: default, paper)"),
-    }
-    if let Some(q) = qp {
+    };
+    if let Some(q) = a.qp {
         cfg.plan.qp = match q {
             crate::cli::QpArg::ClosedForm => pipeline::plan::QpKind::ClosedForm,
             crate::cli::QpArg::Clarabel => pipeline::plan::QpKind::Clarabel,
         };
     }
-    if budget_ms.is_some() {
-        cfg.plan.time_budget_ms = budget_ms;
+    if a.time_budget_ms.is_some() {
+        cfg.plan.time_budget_ms = a.time_budget_ms;
     }
+    also(&mut cfg);
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("config (after the command line): {e}"))?;
     Ok(cfg)
+}
+
+/// The async runtime of `deploy`, `mock-robot` and the live view: two workers.
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
 }
 
 pub fn open(path: &Path) -> anyhow::Result<std::io::BufReader<std::fs::File>> {
     let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     Ok(std::io::BufReader::with_capacity(1 << 20, f))
-}
-
-pub fn create_dir(dir: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
 }

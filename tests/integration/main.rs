@@ -3,6 +3,8 @@
 #![allow(clippy::unwrap_used)]
 
 mod deploy;
+mod foxglove;
+mod outputs;
 mod replay;
 mod simulate;
 

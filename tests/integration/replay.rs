@@ -46,9 +46,10 @@ fn no_arguments_replays_the_default_recording_into_out() {
     assert!(report["grid"]["occupied_cells"].as_u64().unwrap() > 1000);
     assert_eq!(report["barriers"]["false_safe_cells"], 0);
     assert!(report["barriers"]["barriers"].as_u64().unwrap() > 10);
-    assert_eq!(report["plan"]["solved"], true);
-    assert!(report["plan"]["path_length_m"].as_f64().unwrap() > 3.0);
-    assert!(report["plan"]["min_clearance_m"].as_f64().unwrap() >= 0.4 - 1e-9);
+    assert_eq!(report["plan"]["status"], "solved");
+    assert_eq!(report["plan"]["stats"]["solved"], true);
+    assert!(report["plan"]["stats"]["path_length_m"].as_f64().unwrap() > 3.0);
+    assert!(report["plan"]["stats"]["min_clearance_m"].as_f64().unwrap() >= 0.4 - 1e-9);
     let path: serde_json::Value =
         serde_json::from_slice(&std::fs::read(tmp.path().join("out/path.json")).unwrap()).unwrap();
     assert_eq!(path["frame_id"], "map");
@@ -74,35 +75,25 @@ fn no_arguments_replays_the_default_recording_into_out() {
     // The map reads back as written.
     let g = pipeline::grid::read_map(&tmp.path().join("out/map.yaml")).unwrap();
     assert_eq!(serde_json::json!(g.width), report["grid"]["width"]);
-    // plan.mcap holds the same map, barriers and path as Foxglove messages.
-    let fox = std::fs::read(tmp.path().join("out/plan.mcap")).unwrap();
-    let mut topics = std::collections::BTreeMap::new();
-    for m in mcap::MessageStream::new(&fox).unwrap() {
-        let m = m.unwrap();
-        let schema = m.channel.schema.as_ref().unwrap().name.clone();
-        let msg: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-        topics.insert(m.channel.topic.clone(), (schema, msg));
-    }
-    let (schema, map) = &topics["/map"];
+    // plan.mcap holds the same map, barriers and path, in the official Foxglove schemas.
+    let topics = super::foxglove::decode_file(&tmp.path().join("out/plan.mcap"));
+    let (schema, map, _) = &topics["/map"][0];
     assert_eq!(schema, "foxglove.Grid");
     assert_eq!(map["column_count"].as_u64().unwrap() as usize, g.width);
-    use base64::Engine;
-    let cells = base64::engine::general_purpose::STANDARD
-        .decode(map["data"].as_str().unwrap())
-        .unwrap();
-    assert_eq!(cells.len(), 2 * g.width * g.height);
-    let occupied = cells.chunks(2).filter(|c| c[0] == 100).count();
+    let cells = super::foxglove::bytes(&map["data"]);
+    assert_eq!(cells.len(), 6 * g.width * g.height);
+    let occupied = cells.chunks(6).filter(|c| c[4] == 100).count();
     assert_eq!(occupied, g.count(pipeline::grid::Cell::Occupied));
-    let (schema, scene) = &topics["/barriers"];
+    let (schema, scene, _) = &topics["/barriers"][0];
     assert_eq!(schema, "foxglove.SceneUpdate");
     assert_eq!(
         scene["entities"].as_array().unwrap().len(),
         b["barriers"].as_array().unwrap().len()
     );
-    let path_line = &topics["/path"].1["entities"][0]["lines"][0];
+    let path_line = &topics["/path"][0].1["entities"][0]["lines"][0];
     assert_eq!(path_line["points"].as_array().unwrap().len(), w.len());
     assert!(
-        !topics["/tree"].1["entities"][0]["lines"][0]["points"]
+        !topics["/tree"][0].1["entities"][0]["lines"][0]["points"]
             .as_array()
             .unwrap()
             .is_empty()

@@ -66,7 +66,14 @@ pub struct GridBuilder {
     last: Option<((i64, i64), usize)>,
     pub ground_points: usize,
     pub obstacle_points: usize,
+    /// One obstacle point per 0.1 m voxel (x, y, height above the floor), for the Foxglove
+    /// scene; bounded by the voxels the band holds.
+    pub obstacle_sample: Vec<[f32; 3]>,
+    voxels: std::collections::HashSet<(i64, i64, i64)>,
 }
+
+/// The decimation voxel of `obstacle_sample` (metres).
+const SAMPLE_VOXEL_M: f64 = 0.1;
 
 impl GridBuilder {
     pub fn new(cfg: GridConfig) -> Self {
@@ -77,6 +84,8 @@ impl GridBuilder {
             last: None,
             ground_points: 0,
             obstacle_points: 0,
+            obstacle_sample: Vec::new(),
+            voxels: Default::default(),
         }
     }
 
@@ -135,6 +144,11 @@ impl GridBuilder {
                 self.obstacle_points += 1;
                 let (c, r) = self.index(p.xy);
                 self.cell(c, r).hits += 1;
+                let v = |x: f64| (x / SAMPLE_VOXEL_M).floor() as i64;
+                if self.voxels.insert((v(p.xy[0]), v(p.xy[1]), v(p.h))) {
+                    self.obstacle_sample
+                        .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
+                }
             }
         }
     }

@@ -103,6 +103,25 @@ pub fn read_map(yaml_path: &Path) -> Result<OccupancyGrid, MapError> {
     let negate = num("negate", Some(0.0))?;
     let occ_t = num("occupied_thresh", Some(0.65))?;
     let free_t = num("free_thresh", Some(0.196))?;
+    let line_of = |key| need(key).map_or(0, |(_, l)| l);
+    if !(occ_t > 0.0 && occ_t <= 1.0) {
+        return Err(bad(
+            line_of("occupied_thresh"),
+            format!("occupied_thresh must be in (0, 1], got {occ_t}"),
+        ));
+    }
+    if !(free_t >= 0.0 && free_t < occ_t) {
+        return Err(bad(
+            line_of("free_thresh"),
+            format!("free_thresh must be >= 0 and below occupied_thresh ({occ_t}), got {free_t}"),
+        ));
+    }
+    if !(negate == 0.0 || negate == 1.0) {
+        return Err(bad(
+            line_of("negate"),
+            format!("negate must be 0 or 1, got {negate}"),
+        ));
+    }
     let mode = need("mode")
         .map(|(v, _)| v.to_string())
         .unwrap_or_else(|_| "trinary".into());

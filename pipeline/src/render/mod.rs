@@ -4,7 +4,7 @@
 use image::{Rgb, RgbImage};
 
 pub mod foxglove;
-pub use foxglove::write_plan_mcap;
+pub use self::foxglove::{GRID_COLOURS, Scene, SceneInfo, write_plan_mcap};
 
 use crate::barrier::BarrierSet;
 use crate::grid::{Cell, Inflated, OccupancyGrid};

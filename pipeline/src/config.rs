@@ -1,0 +1,630 @@
+//! Every stage's settings in one TOML-readable struct, checked once where they enter: a bad
+//! value is refused before any work or output, with the key that holds it and why.
+
+use crate::{barrier, grid, ground, ingest, plan};
+
+/// Every stage's settings; a TOML file with any subset of these sections and keys overrides
+/// the defaults (unknown keys are refused, naming key and line).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub ingest: ingest::IngestConfig,
+    pub ground: ground::GroundConfig,
+    pub grid: grid::GridConfig,
+    pub barrier: barrier::BarrierConfig,
+    pub plan: plan::PlanConfig,
+    /// Robot radius plus safety distance (0.25 + 0.15 m).
+    pub inflation_m: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            ingest: Default::default(),
+            ground: Default::default(),
+            grid: Default::default(),
+            barrier: Default::default(),
+            plan: Default::default(),
+            inflation_m: 0.4,
+        }
+    }
+}
+
+/// A config value that cannot be used: its dotted key (`grid.resolution_m`) and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{key}`: {why}")]
+pub struct ConfigError {
+    pub key: String,
+    pub why: String,
+}
+
+/// One rule: the key it checks, what a good value is, and whether the value is one.
+struct Rule {
+    key: String,
+    want: &'static str,
+    ok: bool,
+}
+
+fn pos(v: f64) -> bool {
+    v > 0.0 && v.is_finite()
+}
+
+fn nonneg(v: f64) -> bool {
+    v >= 0.0 && v.is_finite()
+}
+
+fn unit_open(v: f64) -> bool {
+    v > 0.0 && v < 1.0
+}
+
+/// Every rule, in the order of the struct's fields.
+fn rules(c: &Config) -> Vec<Rule> {
+    let mut v = Vec::new();
+    let mut r = |key: &str, want: &'static str, ok: bool| {
+        v.push(Rule {
+            key: key.to_string(),
+            want,
+            ok,
+        })
+    };
+    let i = &c.ingest;
+    r(
+        "ingest.planning_frame",
+        "a frame name, not empty",
+        i.planning_frame
+            .as_ref()
+            .is_none_or(|f| !f.trim().is_empty()),
+    );
+    r(
+        "ingest.base_frame",
+        "a frame name, not empty",
+        i.base_frame.as_ref().is_none_or(|f| !f.trim().is_empty()),
+    );
+    r(
+        "ingest.topics",
+        "topic names, none empty",
+        i.topics.iter().all(|t| !t.trim().is_empty()),
+    );
+    r(
+        "ingest.tf_tolerance_s",
+        "seconds, > 0 and finite",
+        pos(i.tf_tolerance_s),
+    );
+    r(
+        "ingest.max_pending_clouds",
+        "at least 1",
+        i.max_pending_clouds >= 1,
+    );
+    r(
+        "ingest.lidar_max_range_m",
+        "metres, > 0 and finite",
+        pos(i.lidar_max_range_m),
+    );
+    r(
+        "ingest.depth_max_range_m",
+        "metres, > 0 and finite",
+        pos(i.depth_max_range_m),
+    );
+    for (k, s) in i.sensors.iter().enumerate() {
+        r(
+            &format!("ingest.sensors[{k}].topic"),
+            "a topic name, not empty",
+            !s.topic.trim().is_empty(),
+        );
+        r(
+            &format!("ingest.sensors[{k}].max_range_m"),
+            "metres, > 0 and finite",
+            s.max_range_m.is_none_or(pos),
+        );
+        r(
+            &format!("ingest.sensors[{k}].min_range_m"),
+            "metres, >= 0, finite and below max_range_m",
+            s.min_range_m
+                .is_none_or(|m| nonneg(m) && m < s.max_range_m.unwrap_or(f64::INFINITY)),
+        );
+    }
+    let g = &c.ground;
+    r(
+        "ground.max_tilt_deg",
+        "degrees, > 0 and < 90",
+        g.max_tilt_deg > 0.0 && g.max_tilt_deg < 90.0,
+    );
+    r(
+        "ground.inlier_threshold_m",
+        "metres, > 0 and finite",
+        pos(g.inlier_threshold_m),
+    );
+    r(
+        "ground.ground_tolerance_m",
+        "metres, > 0 and finite",
+        pos(g.ground_tolerance_m),
+    );
+    r(
+        "ground.prior_floor_z_m",
+        "metres, finite",
+        g.prior_floor_z_m.is_none_or(f64::is_finite),
+    );
+    r(
+        "ground.prior_tolerance_m",
+        "metres, > 0 and finite",
+        pos(g.prior_tolerance_m),
+    );
+    r(
+        "ground.min_drop_below_sensor_m",
+        "metres, >= 0 and finite",
+        nonneg(g.min_drop_below_sensor_m),
+    );
+    r(
+        "ground.no_tf_max_tilt_deg",
+        "degrees, > 0 and < 90",
+        g.no_tf_max_tilt_deg > 0.0 && g.no_tf_max_tilt_deg < 90.0,
+    );
+    r("ground.max_iterations", "at least 1", g.max_iterations >= 1);
+    r(
+        "ground.confidence",
+        "a probability, > 0 and < 1",
+        unit_open(g.confidence),
+    );
+    r(
+        "ground.score_subsample",
+        "at least 3",
+        g.score_subsample >= 3,
+    );
+    r("ground.min_inliers", "at least 3", g.min_inliers >= 3);
+    let gr = &c.grid;
+    r(
+        "grid.resolution_m",
+        "metres per cell, >= 0.005, <= 1 and finite",
+        gr.resolution_m >= 0.005 && gr.resolution_m <= 1.0,
+    );
+    r(
+        "grid.band_m",
+        "[lower, upper] heights above the floor, finite, lower < upper",
+        gr.band_m.iter().all(|b| b.is_finite()) && gr.band_m[0] < gr.band_m[1],
+    );
+    r(
+        "grid.clearing_height_m",
+        "metres, > 0 and finite",
+        pos(gr.clearing_height_m),
+    );
+    r("grid.min_hits", "at least 1", gr.min_hits >= 1);
+    r(
+        "grid.robot_radius_m",
+        "metres, >= 0 and finite",
+        nonneg(gr.robot_radius_m),
+    );
+    r(
+        "grid.extents",
+        "[[x0, y0], [x1, y1]], finite, x0 < x1 and y0 < y1",
+        gr.extents.is_none_or(|[lo, hi]| {
+            lo.iter().chain(&hi).all(|v| v.is_finite()) && lo[0] < hi[0] && lo[1] < hi[1]
+        }),
+    );
+    r("grid.max_cells", "at least 1", gr.max_cells >= 1);
+    let b = &c.barrier;
+    r(
+        "barrier.degree",
+        "2 to 6 (the supported degrees)",
+        (2..=barrier::MAX_DEGREE as u32).contains(&b.degree),
+    );
+    r("barrier.lambda", ">= 0 and finite", nonneg(b.lambda));
+    r(
+        "barrier.margin_m",
+        "metres, > 0 and finite",
+        pos(b.margin_m),
+    );
+    r(
+        "barrier.strip_m",
+        "metres, >= 0 and finite",
+        nonneg(b.strip_m),
+    );
+    r(
+        "barrier.strip_exempt_m",
+        "metres, >= 0 and finite",
+        nonneg(b.strip_exempt_m),
+    );
+    r(
+        "barrier.occupied_weight",
+        "> 0 and finite",
+        pos(b.occupied_weight),
+    );
+    r(
+        "barrier.min_window_m",
+        "metres, > 0 and finite",
+        pos(b.min_window_m),
+    );
+    r(
+        "barrier.max_window_m",
+        "metres, finite and >= min_window_m",
+        b.max_window_m.is_finite() && b.max_window_m >= b.min_window_m,
+    );
+    r(
+        "barrier.max_false_unsafe",
+        "a share, >= 0 and <= 1",
+        (0.0..=1.0).contains(&b.max_false_unsafe),
+    );
+    r(
+        "barrier.offset_margin",
+        ">= 0 and finite",
+        nonneg(b.offset_margin),
+    );
+    r(
+        "barrier.refit_factor",
+        "> 1 and finite",
+        b.refit_factor > 1.0 && b.refit_factor.is_finite(),
+    );
+    r(
+        "barrier.refit_iterations",
+        "at least 1",
+        b.refit_iterations >= 1,
+    );
+    let p = &c.plan;
+    r("plan.v_mps", "m/s, > 0 and finite", pos(p.v_mps));
+    r("plan.dt_s", "seconds, > 0 and finite", pos(p.dt_s));
+    r("plan.steps", "at least 1", p.steps >= 1);
+    r("plan.omega_max", "rad/s, > 0 and finite", pos(p.omega_max));
+    r(
+        "plan.u_ref",
+        "rad/s, finite and within omega_max",
+        p.u_ref.is_finite() && p.u_ref.abs() <= p.omega_max,
+    );
+    r("plan.k0", "> 0 and finite", pos(p.k0));
+    r("plan.k1", "> 0 and finite", pos(p.k1));
+    r(
+        "plan.goal_bias",
+        "a probability, >= 0 and < 1",
+        (0.0..1.0).contains(&p.goal_bias),
+    );
+    r(
+        "plan.goal_tolerance_m",
+        "metres, > 0 and finite",
+        pos(p.goal_tolerance_m),
+    );
+    r("plan.max_iterations", "at least 1", p.max_iterations >= 1);
+    r(
+        "plan.time_budget_ms",
+        "milliseconds, at least 1",
+        p.time_budget_ms.is_none_or(|t| t >= 1),
+    );
+    r(
+        "plan.max_near_radius_m",
+        "metres, > 0 and finite",
+        pos(p.max_near_radius_m),
+    );
+    r("plan.dedup_m", "metres, >= 0 and finite", nonneg(p.dedup_m));
+    r(
+        "plan.max_escape_m",
+        "metres, >= 0 and finite",
+        nonneg(p.max_escape_m),
+    );
+    r(
+        "plan.guide_bias",
+        "a probability, >= 0 and < 1",
+        (0.0..1.0).contains(&p.guide_bias) && p.guide_bias + p.goal_bias < 1.0,
+    );
+    r(
+        "inflation_m",
+        "metres, >= 0 and finite",
+        nonneg(c.inflation_m),
+    );
+    v
+}
+
+/// The value at a dotted key (`ingest.sensors[0].topic`), as TOML, for messages.
+fn value_at(c: &Config, key: &str) -> String {
+    let Ok(mut v) = toml::Value::try_from(c) else {
+        return "?".into();
+    };
+    for part in key.split('.') {
+        let (name, index) = match part.split_once('[') {
+            Some((n, i)) => (n, i.trim_end_matches(']').parse::<usize>().ok()),
+            None => (part, None),
+        };
+        v = match v.get(name) {
+            Some(x) => x.clone(),
+            None => return "none".into(),
+        };
+        if let Some(i) = index {
+            v = match v.get(i) {
+                Some(x) => x.clone(),
+                None => return "none".into(),
+            };
+        }
+    }
+    v.to_string()
+}
+
+impl Config {
+    /// Parses TOML over the defaults and checks every value.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        Self::from_toml_over(&Config::default(), text)
+    }
+
+    /// The preset `name`: `default`, or `paper` (the paper's Table I/II planner values).
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
+        match name {
+            "default" => Ok(Config::default()),
+            "paper" => Ok(Config {
+                plan: plan::PlanConfig::paper(),
+                ..Config::default()
+            }),
+            other => Err(ConfigError {
+                key: "--preset".into(),
+                why: format!("unknown preset `{other}` (presets: default, paper)"),
+            }),
+        }
+    }
+
+    /// Parses TOML over `base` (a preset), key by key, and checks every value.
+    pub fn from_toml_over(base: &Config, text: &str) -> Result<Self, ConfigError> {
+        let file: toml::Table = toml::from_str(text).map_err(|e| parse_error(text, &e))?;
+        let mut merged = toml::Table::try_from(base).map_err(|e| ConfigError {
+            key: "config".into(),
+            why: e.to_string(),
+        })?;
+        merge(&mut merged, file);
+        let merged = toml::to_string(&merged).map_err(|e| ConfigError {
+            key: "config".into(),
+            why: e.to_string(),
+        })?;
+        let c: Config = toml::from_str(&merged).map_err(|e| {
+            // Report against the user's text where the key is found there.
+            match toml::from_str::<Config>(text) {
+                Err(e2) => parse_error(text, &e2),
+                Ok(_) => parse_error(&merged, &e),
+            }
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Every value checked: the first bad one named with its key, its value and what it must be.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        match rules(self).into_iter().find(|r| !r.ok) {
+            None => Ok(()),
+            Some(r) => Err(ConfigError {
+                why: format!("must be {}, got {}", r.want, value_at(self, &r.key)),
+                key: r.key,
+            }),
+        }
+    }
+
+    /// The config as TOML, each key preceded by what a good value is (the default config,
+    /// printed by `digit-planner config`).
+    pub fn to_commented_toml(&self) -> String {
+        let wants: std::collections::HashMap<String, &'static str> =
+            rules(self).into_iter().map(|r| (r.key, r.want)).collect();
+        let text = toml::to_string_pretty(self).unwrap_or_default();
+        let mut out = String::from(
+            "# digit-planner config: every key with its value; a file may hold any subset.\n",
+        );
+        let mut section = String::new();
+        for line in text.lines() {
+            let t = line.trim();
+            if t.starts_with('[') {
+                section = t.trim_matches(|c| c == '[' || c == ']').to_string();
+                out.push('\n');
+            } else if let Some((k, _)) = t.split_once(" = ") {
+                let key = if section.is_empty() {
+                    k.to_string()
+                } else {
+                    format!("{section}.{k}")
+                };
+                if let Some(w) = wants.get(&key) {
+                    out.push_str(&format!("# {w}\n"));
+                }
+            }
+            out.push_str(line);
+            out.push('\n');
+        }
+        out.push_str(
+            "\n# Optional keys, unset by default: ingest.planning_frame, ingest.base_frame, ground.prior_floor_z_m,\n\
+             # grid.extents = [[x0, y0], [x1, y1]], plan.time_budget_ms; per-topic sensor rules:\n\
+             # [[ingest.sensors]]\n# topic = \"/lidar/points\"\n# kind = \"lidar\"   # or \"depth\"\n# max_range_m = 12.0\n# min_range_m = 0.3\n",
+        );
+        out
+    }
+}
+
+/// `over`'s keys put into `base`, tables merged key by key.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn parse_error(text: &str, e: &toml::de::Error) -> ConfigError {
+    let key = e.span().and_then(|s| text.get(..s.start)).map_or_else(
+        || "config".to_string(),
+        |before| key_before(text, before.len()),
+    );
+    let line = e
+        .span()
+        .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+    ConfigError {
+        key,
+        why: match line {
+            Some(l) => format!("{} (line {l})", e.message()),
+            None => e.message().to_string(),
+        },
+    }
+}
+
+/// The dotted key of the `key = value` line holding byte `at` of `text` (or `config`).
+fn key_before(text: &str, at: usize) -> String {
+    let mut section = String::new();
+    let mut key = String::new();
+    let mut pos = 0;
+    for line in text.split_inclusive('\n') {
+        let t = line.trim();
+        if t.starts_with('[') {
+            section = t.trim_matches(|c| c == '[' || c == ']').to_string();
+            key.clear();
+        } else if let Some((k, _)) = t.split_once('=') {
+            key = k.trim().to_string();
+        }
+        pos += line.len();
+        if pos > at {
+            break;
+        }
+    }
+    match (section.is_empty(), key.is_empty()) {
+        (_, true) if section.is_empty() => "config".into(),
+        (_, true) => section,
+        (true, false) => key,
+        (false, false) => format!("{section}.{key}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_and_the_paper_preset_pass() {
+        Config::default().validate().unwrap();
+        Config::preset("paper").unwrap().validate().unwrap();
+    }
+
+    /// A bad value for every key the rules check: each is refused and named.
+    #[test]
+    fn every_bad_value_is_refused_with_its_key() {
+        let cases: &[(&str, &str)] = &[
+            ("ingest.planning_frame", "[ingest]\nplanning_frame = \" \""),
+            ("ingest.base_frame", "[ingest]\nbase_frame = \"\""),
+            ("ingest.topics", "[ingest]\ntopics = [\"\"]"),
+            ("ingest.tf_tolerance_s", "[ingest]\ntf_tolerance_s = 0.0"),
+            (
+                "ingest.max_pending_clouds",
+                "[ingest]\nmax_pending_clouds = 0",
+            ),
+            (
+                "ingest.lidar_max_range_m",
+                "[ingest]\nlidar_max_range_m = nan",
+            ),
+            (
+                "ingest.depth_max_range_m",
+                "[ingest]\ndepth_max_range_m = -1.0",
+            ),
+            (
+                "ingest.sensors[0].topic",
+                "[[ingest.sensors]]\ntopic = \"\"",
+            ),
+            (
+                "ingest.sensors[0].max_range_m",
+                "[[ingest.sensors]]\ntopic = \"/a\"\nmax_range_m = inf",
+            ),
+            (
+                "ingest.sensors[0].min_range_m",
+                "[[ingest.sensors]]\ntopic = \"/a\"\nmax_range_m = 2.0\nmin_range_m = 3.0",
+            ),
+            ("ground.max_tilt_deg", "[ground]\nmax_tilt_deg = 90.0"),
+            (
+                "ground.inlier_threshold_m",
+                "[ground]\ninlier_threshold_m = 0.0",
+            ),
+            (
+                "ground.ground_tolerance_m",
+                "[ground]\nground_tolerance_m = -0.1",
+            ),
+            ("ground.prior_floor_z_m", "[ground]\nprior_floor_z_m = nan"),
+            (
+                "ground.prior_tolerance_m",
+                "[ground]\nprior_tolerance_m = 0.0",
+            ),
+            (
+                "ground.min_drop_below_sensor_m",
+                "[ground]\nmin_drop_below_sensor_m = -0.5",
+            ),
+            (
+                "ground.no_tf_max_tilt_deg",
+                "[ground]\nno_tf_max_tilt_deg = 0.0",
+            ),
+            ("ground.max_iterations", "[ground]\nmax_iterations = 0"),
+            ("ground.confidence", "[ground]\nconfidence = 1.0"),
+            ("ground.score_subsample", "[ground]\nscore_subsample = 1"),
+            ("ground.min_inliers", "[ground]\nmin_inliers = 2"),
+            ("grid.resolution_m", "[grid]\nresolution_m = 0.0"),
+            ("grid.resolution_m", "[grid]\nresolution_m = -0.05"),
+            ("grid.band_m", "[grid]\nband_m = [1.8, 0.05]"),
+            ("grid.band_m", "[grid]\nband_m = [0.05, nan]"),
+            ("grid.clearing_height_m", "[grid]\nclearing_height_m = 0.0"),
+            ("grid.min_hits", "[grid]\nmin_hits = 0"),
+            ("grid.robot_radius_m", "[grid]\nrobot_radius_m = -0.25"),
+            ("grid.extents", "[grid]\nextents = [[1.0, 0.0], [0.0, 1.0]]"),
+            ("grid.max_cells", "[grid]\nmax_cells = 0"),
+            ("barrier.degree", "[barrier]\ndegree = 9"),
+            ("barrier.degree", "[barrier]\ndegree = 1"),
+            ("barrier.lambda", "[barrier]\nlambda = -1.0"),
+            ("barrier.margin_m", "[barrier]\nmargin_m = 0.0"),
+            ("barrier.strip_m", "[barrier]\nstrip_m = -0.1"),
+            ("barrier.strip_exempt_m", "[barrier]\nstrip_exempt_m = nan"),
+            (
+                "barrier.occupied_weight",
+                "[barrier]\noccupied_weight = 0.0",
+            ),
+            ("barrier.min_window_m", "[barrier]\nmin_window_m = 0.0"),
+            ("barrier.max_window_m", "[barrier]\nmax_window_m = 0.2"),
+            (
+                "barrier.max_false_unsafe",
+                "[barrier]\nmax_false_unsafe = 1.5",
+            ),
+            ("barrier.offset_margin", "[barrier]\noffset_margin = -1e-3"),
+            ("barrier.refit_factor", "[barrier]\nrefit_factor = 1.0"),
+            (
+                "barrier.refit_iterations",
+                "[barrier]\nrefit_iterations = 0",
+            ),
+            ("plan.v_mps", "[plan]\nv_mps = 0.0"),
+            ("plan.dt_s", "[plan]\ndt_s = -0.5"),
+            ("plan.steps", "[plan]\nsteps = 0"),
+            ("plan.omega_max", "[plan]\nomega_max = inf"),
+            ("plan.u_ref", "[plan]\nu_ref = 2.0"),
+            ("plan.k0", "[plan]\nk0 = 0.0"),
+            ("plan.k1", "[plan]\nk1 = -4.0"),
+            ("plan.goal_bias", "[plan]\ngoal_bias = 1.0"),
+            ("plan.goal_tolerance_m", "[plan]\ngoal_tolerance_m = 0.0"),
+            ("plan.max_iterations", "[plan]\nmax_iterations = 0"),
+            ("plan.time_budget_ms", "[plan]\ntime_budget_ms = 0"),
+            ("plan.max_near_radius_m", "[plan]\nmax_near_radius_m = 0.0"),
+            ("plan.dedup_m", "[plan]\ndedup_m = -0.01"),
+            ("plan.max_escape_m", "[plan]\nmax_escape_m = nan"),
+            ("plan.guide_bias", "[plan]\nguide_bias = 0.99"),
+            ("inflation_m", "inflation_m = -0.1"),
+            ("inflation_m", "inflation_m = nan"),
+            // Not a value rule: a wrong type and an unknown key are named too.
+            ("grid.resolution_m", "[grid]\nresolution_m = \"fine\""),
+            ("grid.resolutoin_m", "[grid]\nresolutoin_m = 0.05"),
+        ];
+        for (key, text) in cases {
+            let e = Config::from_toml(text).expect_err(text);
+            assert_eq!(&e.key, key, "{text}: {e}");
+        }
+        // Every rule has a case (the sensor rules need a [[ingest.sensors]] entry).
+        let mut c = Config::default();
+        c.ingest.sensors.push(Default::default());
+        for r in rules(&c) {
+            assert!(
+                cases.iter().any(|(k, _)| *k == r.key),
+                "no bad-value case for `{}`",
+                r.key
+            );
+        }
+    }
+
+    #[test]
+    fn the_commented_default_reads_back_as_the_default() {
+        let text = Config::default().to_commented_toml();
+        assert!(text.contains("# metres per cell"), "{text}");
+        let back = Config::from_toml(&text).unwrap();
+        assert_eq!(
+            toml::to_string(&back).unwrap(),
+            toml::to_string(&Config::default()).unwrap()
+        );
+    }
+}

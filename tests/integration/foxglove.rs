@@ -1,0 +1,474 @@
+//! `plan.mcap` and the live view as Foxglove reads them: every message decoded with the schema
+//! the file (or the server's advertisement) carries — a protobuf descriptor set, as Foxglove
+//! does, or a JSON schema — and checked against the official Foxglove definitions (message
+//! names and field numbers, from the published `foxglove/schemas` .proto files).
+
+use std::collections::BTreeMap;
+use std::io::BufRead;
+use std::path::Path;
+
+use base64::Engine;
+use prost_reflect::{DescriptorPool, DynamicMessage, SerializeOptions};
+
+use super::{root, run, text};
+
+/// The official field numbers of the schemas we write (foxglove/schemas, proto).
+const OFFICIAL: &[(&str, &[(&str, u32)])] = &[
+    (
+        "foxglove.Grid",
+        &[
+            ("timestamp", 1),
+            ("frame_id", 2),
+            ("pose", 3),
+            ("column_count", 4),
+            ("cell_size", 5),
+            ("row_stride", 6),
+            ("cell_stride", 7),
+            ("fields", 8),
+            ("data", 9),
+        ],
+    ),
+    ("foxglove.SceneUpdate", &[("deletions", 1), ("entities", 2)]),
+    (
+        "foxglove.SceneEntity",
+        &[
+            ("timestamp", 1),
+            ("frame_id", 2),
+            ("id", 3),
+            ("lifetime", 4),
+            ("frame_locked", 5),
+            ("metadata", 6),
+            ("arrows", 7),
+            ("cubes", 8),
+            ("spheres", 9),
+            ("cylinders", 10),
+            ("lines", 11),
+            ("triangles", 12),
+            ("texts", 13),
+            ("models", 14),
+        ],
+    ),
+    (
+        "foxglove.LinePrimitive",
+        &[
+            ("type", 1),
+            ("pose", 2),
+            ("thickness", 3),
+            ("scale_invariant", 4),
+            ("points", 5),
+            ("color", 6),
+            ("colors", 7),
+            ("indices", 8),
+        ],
+    ),
+    (
+        "foxglove.PointCloud",
+        &[
+            ("timestamp", 1),
+            ("frame_id", 2),
+            ("pose", 3),
+            ("point_stride", 4),
+            ("fields", 5),
+            ("data", 6),
+        ],
+    ),
+    ("foxglove.FrameTransforms", &[("transforms", 1)]),
+    (
+        "foxglove.FrameTransform",
+        &[
+            ("timestamp", 1),
+            ("parent_frame_id", 2),
+            ("child_frame_id", 3),
+            ("translation", 4),
+            ("rotation", 5),
+        ],
+    ),
+    (
+        "foxglove.PoseInFrame",
+        &[("timestamp", 1), ("frame_id", 2), ("pose", 3)],
+    ),
+    (
+        "foxglove.PackedElementField",
+        &[("name", 1), ("offset", 2), ("type", 3)],
+    ),
+    (
+        "foxglove.SpherePrimitive",
+        &[("pose", 1), ("size", 2), ("color", 3)],
+    ),
+];
+
+/// Decodes one message with its channel's schema, as Foxglove would; checks the schema against
+/// the official definitions. The message as JSON (proto field names, defaults included).
+pub fn decode(schema_name: &str, encoding: &str, schema: &[u8], data: &[u8]) -> serde_json::Value {
+    match encoding {
+        "protobuf" => {
+            let pool = DescriptorPool::decode(schema).unwrap_or_else(|e| {
+                panic!("{schema_name}: the descriptor set does not parse: {e}")
+            });
+            for (name, fields) in OFFICIAL {
+                if let Some(m) = pool.get_message_by_name(name) {
+                    for (field, number) in *fields {
+                        let f = m
+                            .get_field_by_name(field)
+                            .unwrap_or_else(|| panic!("{name} has no field `{field}`"));
+                        assert_eq!(f.number(), *number, "{name}.{field}");
+                    }
+                }
+            }
+            let desc = pool
+                .get_message_by_name(schema_name)
+                .unwrap_or_else(|| panic!("the descriptor set lacks {schema_name}"));
+            assert!(
+                OFFICIAL.iter().any(|(n, _)| *n == schema_name),
+                "{schema_name} is not one of the checked official schemas"
+            );
+            let msg = DynamicMessage::decode(desc, data)
+                .unwrap_or_else(|e| panic!("{schema_name}: a message does not decode: {e}"));
+            let opts = SerializeOptions::new()
+                .use_proto_field_name(true)
+                .skip_default_fields(false);
+            msg.serialize_with_options(serde_json::value::Serializer, &opts)
+                .unwrap()
+        }
+        "jsonschema" => {
+            let schema: serde_json::Value = serde_json::from_slice(schema).unwrap();
+            let msg: serde_json::Value = serde_json::from_slice(data).unwrap();
+            // Foxglove's JSON-schema parser needs `properties`; every one given must be there.
+            let props = schema["properties"].as_object().expect("properties");
+            for (k, p) in props {
+                let v = &msg[k];
+                let ok = match &p["type"] {
+                    serde_json::Value::String(t) => json_type(v) == t,
+                    serde_json::Value::Array(ts) => ts.iter().any(|t| t == json_type(v)),
+                    _ => true,
+                };
+                assert!(ok, "{schema_name}.{k} = {v} is not {}", p["type"]);
+            }
+            msg
+        }
+        other => panic!("{schema_name}: schema encoding `{other}`"),
+    }
+}
+
+fn json_type(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "boolean",
+        serde_json::Value::Number(n) if n.is_i64() || n.is_u64() => "integer",
+        serde_json::Value::Number(_) => "number",
+        serde_json::Value::String(_) => "string",
+        serde_json::Value::Array(_) => "array",
+        serde_json::Value::Object(_) => "object",
+    }
+}
+
+/// Every message of an MCAP file, decoded, by topic: (schema name, message, log time).
+pub fn decode_file(path: &Path) -> BTreeMap<String, Vec<(String, serde_json::Value, u64)>> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut topics: BTreeMap<String, Vec<_>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let s = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        let msg = decode(&s.name, &s.encoding, &s.data, &m.data);
+        topics
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push((s.name.clone(), msg, m.log_time));
+    }
+    topics
+}
+
+/// A protobuf `bytes` field as JSON (base64) back to bytes.
+pub fn bytes(v: &serde_json::Value) -> Vec<u8> {
+    base64::engine::general_purpose::STANDARD
+        .decode(v.as_str().unwrap())
+        .unwrap()
+}
+
+fn stamp_ns(msg: &serde_json::Value) -> u64 {
+    // proto3 JSON renders a Timestamp as an RFC 3339 string; decode its seconds and nanos.
+    let s = msg["timestamp"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no timestamp in {msg}"));
+    let (date, time) = s.trim_end_matches('Z').split_once('T').unwrap();
+    let d: Vec<i64> = date.split('-').map(|x| x.parse().unwrap()).collect();
+    let (hms, frac) = time.split_once('.').unwrap_or((time, "0"));
+    let t: Vec<i64> = hms.split(':').map(|x| x.parse().unwrap()).collect();
+    // Days from the civil date (Howard Hinnant's algorithm).
+    let (y, m) = if d[1] <= 2 {
+        (d[0] - 1, d[1] + 9)
+    } else {
+        (d[0], d[1] - 3)
+    };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * m + 2) / 5 + d[2] - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    let nanos: i64 = format!("{frac:0<9}")[..9].parse().unwrap();
+    ((days * 86_400 + t[0] * 3600 + t[1] * 60 + t[2]) * 1_000_000_000 + nanos) as u64
+}
+
+#[test]
+fn plan_mcap_loads_every_channel_on_the_recordings_timeline() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/paper_single.mcap");
+    let o = run(tmp.path(), &["replay", rec.to_str().unwrap(), "--out", "o"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    let stamp = report["stamp_ns"].as_u64().unwrap();
+    // The recording's last cloud: inside its time range, not time 0.
+    let info = run(tmp.path(), &["info", rec.to_str().unwrap(), "--json"]);
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert!(stamp > 1_000_000_000_000_000_000, "stamp {stamp}");
+    assert_eq!(
+        stamp,
+        report["perception"]["last_cloud_ns"].as_u64().unwrap()
+    );
+    let last = info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["last_ns"].as_u64().unwrap())
+        .max()
+        .unwrap();
+    assert!(stamp <= last, "{stamp} after the recording's end {last}");
+    let topics = decode_file(&tmp.path().join("o/plan.mcap"));
+    let names: Vec<&str> = topics.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        [
+            "/barriers",
+            "/map",
+            "/path",
+            "/points",
+            "/tf",
+            "/trajectory",
+            "/tree"
+        ],
+        "channels"
+    );
+    for (topic, msgs) in &topics {
+        for (schema, msg, log_time) in msgs {
+            assert_eq!(*log_time, stamp, "{topic} log time");
+            if schema == "foxglove.SceneUpdate" {
+                for e in msg["entities"].as_array().unwrap() {
+                    assert_eq!(stamp_ns(e), stamp, "{topic} entity stamp");
+                    let prims: usize = ["lines", "spheres", "arrows", "cubes", "texts"]
+                        .iter()
+                        .map(|k| e[k].as_array().map_or(0, Vec::len))
+                        .sum();
+                    assert!(prims > 0, "{topic}: empty entity {}", e["id"]);
+                    for l in e["lines"].as_array().unwrap() {
+                        assert!(
+                            l["points"].as_array().unwrap().len() >= 2,
+                            "{topic}: empty line"
+                        );
+                    }
+                }
+            } else if schema == "foxglove.FrameTransforms" {
+                let t = &msg["transforms"][0];
+                assert_eq!(t["parent_frame_id"], "map");
+                assert_eq!(stamp_ns(t), stamp);
+            } else {
+                assert_eq!(stamp_ns(msg), stamp, "{topic} stamp");
+            }
+        }
+    }
+    // The grid colours itself: separate red/green/blue/alpha fields (Foxglove picks its
+    // "RGBA (separate fields)" mode for them), four distinct colours for the four cell kinds.
+    let map = &topics["/map"][0].1;
+    let fields: Vec<&str> = map["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(&fields[..4], ["red", "green", "blue", "alpha"]);
+    let data = bytes(&map["data"]);
+    let stride = map["cell_stride"].as_u64().unwrap() as usize;
+    let mut colours = std::collections::BTreeSet::new();
+    for c in data.chunks(stride) {
+        colours.insert([c[0], c[1], c[2], c[3]]);
+    }
+    let expected: std::collections::BTreeSet<[u8; 4]> =
+        pipeline::render::GRID_COLOURS.into_iter().collect();
+    assert_eq!(
+        colours, expected,
+        "free, unknown, occupied and inflated cells"
+    );
+    let points = &topics["/points"][0].1;
+    let n = bytes(&points["data"]).len() / points["point_stride"].as_u64().unwrap() as usize;
+    assert!(n > 500, "{n} decimated obstacle points");
+    assert!(
+        topics["/trajectory"][0].1["entities"][0]["lines"][0]["points"]
+            .as_array()
+            .unwrap()
+            .len()
+            > 5
+    );
+}
+
+#[test]
+fn plan_on_a_map_stamps_from_the_flag_or_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let o = run(tmp.path(), &["replay", rec.to_str().unwrap(), "--out", "r"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let args = |out: &'static str| {
+        vec![
+            "plan",
+            "--map",
+            "r/map.yaml",
+            "--start",
+            "6.5,4",
+            "--goal",
+            "3.6,3",
+            "--out",
+            out,
+        ]
+    };
+    let mut a = args("a");
+    a.extend(["--stamp", "1700000000.25"]);
+    let o = run(tmp.path(), &a);
+    assert!(o.status.success(), "{}", text(&o));
+    for msgs in decode_file(&tmp.path().join("a/plan.mcap")).values() {
+        assert!(msgs.iter().all(|m| m.2 == 1_700_000_000_250_000_000));
+    }
+    // Without --stamp: the map file's modification time, the same on a second run.
+    let o = run(tmp.path(), &args("b"));
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run(tmp.path(), &args("c"));
+    assert!(o.status.success(), "{}", text(&o));
+    let mtime = std::fs::metadata(tmp.path().join("r/map.yaml"))
+        .unwrap()
+        .modified()
+        .unwrap()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    let (b, c) = (
+        std::fs::read(tmp.path().join("b/plan.mcap")).unwrap(),
+        std::fs::read(tmp.path().join("c/plan.mcap")).unwrap(),
+    );
+    assert_eq!(b, c, "the same map gives the same plan.mcap");
+    for msgs in decode_file(&tmp.path().join("b/plan.mcap")).values() {
+        assert!(msgs.iter().all(|m| m.2 == mtime));
+    }
+}
+
+/// `replay --view 127.0.0.1:0`: a WebSocket client (the Foxglove protocol, as the app speaks
+/// it) subscribes and receives the map and the robot's pose, decoded with the advertised schemas.
+#[test]
+fn live_view_serves_the_map_and_a_pose() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/paper_single.mcap");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+        .args([
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            "o",
+            "--view",
+            "127.0.0.1:0",
+        ])
+        .current_dir(tmp.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    struct Kill(std::process::Child);
+    impl Drop for Kill {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let stdout = child.stdout.take().unwrap();
+    let _guard = Kill(child);
+    let mut url = None;
+    for line in std::io::BufReader::new(stdout).lines() {
+        let line = line.unwrap();
+        if let Some(rest) = line.strip_prefix("live view: ") {
+            url = Some(rest.split_whitespace().next().unwrap().to_string());
+            break;
+        }
+    }
+    let url = url.expect("the binary prints the live view's address");
+    assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let mut req = url.as_str().into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        let mut channels: BTreeMap<u64, (String, String, String, Vec<u8>)> = BTreeMap::new();
+        let mut subs: BTreeMap<u32, u64> = BTreeMap::new();
+        let mut got: BTreeMap<String, serde_json::Value> = BTreeMap::new();
+        let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(20);
+        while got.len() < 2 {
+            let msg = tokio::time::timeout_at(deadline, ws.next())
+                .await
+                .expect("map and pose within 20 s")
+                .unwrap()
+                .unwrap();
+            match msg {
+                Message::Text(t) => {
+                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                    if v["op"] == "advertise" {
+                        let mut want = vec![];
+                        for c in v["channels"].as_array().unwrap() {
+                            let id = c["id"].as_u64().unwrap();
+                            let topic = c["topic"].as_str().unwrap().to_string();
+                            // Protobuf schemas come base64-encoded, JSON schemas as text.
+                            let schema = match c["schemaEncoding"].as_str() {
+                                Some("protobuf") => bytes(&c["schema"]),
+                                _ => c["schema"].as_str().unwrap().as_bytes().to_vec(),
+                            };
+                            channels.insert(
+                                id,
+                                (
+                                    topic.clone(),
+                                    c["schemaName"].as_str().unwrap().to_string(),
+                                    c["schemaEncoding"].as_str().unwrap().to_string(),
+                                    schema,
+                                ),
+                            );
+                            if topic == "/map" || topic == "/robot/pose" {
+                                let sub = subs.len() as u32 + 1;
+                                subs.insert(sub, id);
+                                want.push(serde_json::json!({"id": sub, "channelId": id}));
+                            }
+                        }
+                        if !want.is_empty() {
+                            let s = serde_json::json!({"op": "subscribe", "subscriptions": want});
+                            ws.send(Message::Text(s.to_string().into())).await.unwrap();
+                        }
+                    }
+                }
+                Message::Binary(b) if b.first() == Some(&1) => {
+                    let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                    let (topic, name, enc, schema) = &channels[&subs[&sub]];
+                    let msg = decode(name, enc, schema, &b[13..]);
+                    got.insert(topic.clone(), msg);
+                }
+                _ => {}
+            }
+        }
+        assert!(got["/map"]["column_count"].as_u64().unwrap() > 10);
+        assert_eq!(got["/robot/pose"]["frame_id"], "map");
+        let x = got["/robot/pose"]["pose"]["position"]["x"]
+            .as_f64()
+            .unwrap();
+        assert!(x.is_finite());
+    });
+}
