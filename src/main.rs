@@ -24,8 +24,21 @@ fn main() -> ExitCode {
     match commands::run(args) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::from(1)
         }
     }
+}
+
+/// The error and its causes, each said once: a cause whose text its parent already shows
+/// (`#[error("...: {0}")]` beside `#[source]`) is not repeated.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if !out.iter().any(|o| o.contains(&s)) {
+            out.push(s);
+        }
+    }
+    out.join(": ")
 }

@@ -40,6 +40,14 @@ fn stages(c: &mut Criterion) {
                 build_barriers(&grid, &inflated, &[start, goal], &BarrierConfig::default()).unwrap()
             })
         });
+        // The whole run as replay does it (perceive, endpoints, barriers, plan), the
+        // recording's own start and goal.
+        c.bench_function(&format!("end_to_end/{name}"), |b| {
+            b.iter(|| {
+                let source = pipeline::run::Source::Recording(std::io::Cursor::new(&bytes));
+                pipeline::run::run(name, source, &cfg, None, None, 1).unwrap()
+            })
+        });
     }
 }
 

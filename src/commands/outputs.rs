@@ -132,8 +132,15 @@ fn write_all(dir: &Path, run: &Run, report: &pipeline::run::Report) -> anyhow::R
         .plan()
         .map(|p| p.waypoints.iter().map(|w| w.p()).collect())
         .unwrap_or_default();
+    let title = pipeline::render::Title {
+        input: &report.input.name,
+        barriers: run.barrier_stats.barriers,
+        path_length_m: run.plan().map(|p| p.stats.path_length_m),
+        barriers_ms: run.timings.barriers,
+        plan_ms: run.timings.plan,
+    };
     let png = dir.join("plan.png");
-    pipeline::render::figure(&run.grid, &overlay(run, &trail, &path), 4)
+    pipeline::render::annotated(&run.grid, &overlay(run, &trail, &path), &title, 4)
         .save(&png)
         .with_context(|| format!("writing {}", png.display()))?;
     let mcap = dir.join("plan.mcap");

@@ -261,3 +261,26 @@ fn config_prints_the_defaults_and_bad_values_stop_before_any_output() {
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("free_thresh"), "{}", text(&o));
 }
+
+/// Errors are said once, and logs redirected to a file carry no colour codes.
+#[test]
+fn errors_are_said_once_and_redirected_logs_have_no_colour() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir(tmp.path().join("dir.mcap")).unwrap();
+    let o = run(tmp.path(), &["replay", "dir.mcap", "--out", "o"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.matches("os error").count(), 1, "{err}");
+    assert!(err.contains("dir.mcap"), "{err}");
+    let rec = root().join("recordings/paper_single.mcap");
+    let o = run(
+        tmp.path(),
+        &["-v", "replay", rec.to_str().unwrap(), "--out", "o"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(!o.stderr.is_empty(), "info logs at -v");
+    assert!(
+        !o.stderr.contains(&0x1b),
+        "escape codes in redirected stderr"
+    );
+}

@@ -185,7 +185,11 @@ impl Problem<'_> {
         beta: &[f64],
         hess: bool,
     ) -> (DVector<f64>, Option<DMatrix<f64>>) {
-        debug_assert!(self.degree == DEG && DEG < D);
+        assert!(
+            self.degree == DEG && DEG < D,
+            "moments dispatched at degree {DEG} for a degree-{} fit",
+            self.degree
+        );
         let mut mom = Moments::<DEG>::new();
         for row in self.rows {
             let q = self.q(beta, row.v);

@@ -244,8 +244,12 @@ impl CellBounds {
     /// The value at the box centre (uc, wc), `|uc|, |wc| <= 1`, and (lower, upper) bounds over
     /// the box of half-widths (du, dw) around it.
     pub fn bound(&self, uc: f64, wc: f64) -> (f64, (f64, f64)) {
-        debug_assert!(uc.abs() <= 1.0 + 1e-9 && wc.abs() <= 1.0 + 1e-9);
         let (h, g) = self.dense.value_grad(uc, wc);
+        // The remainder bound holds inside the window only: outside it, claim nothing (a
+        // check in every build, so the release-built tests keep it).
+        if !(uc.abs() <= 1.0 + 1e-9 && wc.abs() <= 1.0 + 1e-9) {
+            return (h, (f64::NEG_INFINITY, f64::INFINITY));
+        }
         let spread = g[0].abs() * self.du + g[1].abs() * self.dw + self.m2;
         let eps = 1e-12 * (h.abs() + spread + 1.0);
         (h, (h - spread - eps, h + spread + eps))

@@ -3,8 +3,50 @@
 
 use image::{Rgb, RgbImage};
 
+mod annotate;
 pub mod foxglove;
+pub use self::annotate::{Title, annotated};
 pub use self::foxglove::{GRID_COLOURS, Scene, SceneInfo, write_plan_mcap};
+
+/// The figure's colours, in one place for the drawing and its legend.
+pub mod palette {
+    pub const FREE: [u8; 3] = [250, 250, 250];
+    pub const OCCUPIED: [u8; 3] = [20, 20, 20];
+    pub const UNKNOWN: [u8; 3] = [170, 180, 200];
+    pub const INFLATED: [u8; 3] = [240, 170, 160];
+    pub const NEAR_UNKNOWN: [u8; 3] = [225, 215, 235];
+    pub const WINDOW: [u8; 3] = [150, 150, 150];
+    pub const ZERO_LEVEL: [u8; 3] = [30, 60, 220];
+    pub const TREE: [u8; 3] = [120, 190, 120];
+    pub const PATH: [u8; 3] = [220, 30, 30];
+    pub const TRAIL: [u8; 3] = [90, 140, 90];
+    pub const START: [u8; 3] = [30, 160, 30];
+    pub const GOAL: [u8; 3] = [200, 30, 30];
+
+    /// How a legend row shows its colour.
+    #[derive(Debug, Clone, Copy)]
+    pub enum Mark {
+        Area,
+        Line,
+        Dot,
+    }
+
+    /// Every colour `figure` draws, with its name.
+    pub const LEGEND: &[([u8; 3], &str, Mark)] = &[
+        (FREE, "free", Mark::Area),
+        (OCCUPIED, "occupied", Mark::Area),
+        (UNKNOWN, "unknown", Mark::Area),
+        (INFLATED, "inflated (obstacle)", Mark::Area),
+        (NEAR_UNKNOWN, "inflated (unknown)", Mark::Area),
+        (WINDOW, "barrier window", Mark::Line),
+        (ZERO_LEVEL, "barrier h = 0", Mark::Line),
+        (TREE, "search tree", Mark::Line),
+        (PATH, "path", Mark::Line),
+        (TRAIL, "recorded trajectory", Mark::Dot),
+        (START, "start", Mark::Dot),
+        (GOAL, "goal", Mark::Dot),
+    ];
+}
 
 use crate::barrier::BarrierSet;
 use crate::grid::{Cell, Inflated, OccupancyGrid};
@@ -33,17 +75,17 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
         for col in 0..grid.width {
             let i = row * grid.width + col;
             let mut c = match grid.cells[i] {
-                Cell::Occupied => Rgb([20, 20, 20]),
-                Cell::Free => Rgb([250, 250, 250]),
-                Cell::Unknown => Rgb([170, 180, 200]),
+                Cell::Occupied => Rgb(palette::OCCUPIED),
+                Cell::Free => Rgb(palette::FREE),
+                Cell::Unknown => Rgb(palette::UNKNOWN),
             };
             if let Some(inf) = o.inflated
                 && grid.cells[i] == Cell::Free
             {
                 if inf.occupied[i] {
-                    c = Rgb([240, 170, 160]);
+                    c = Rgb(palette::INFLATED);
                 } else if !inf.traversable[i] {
-                    c = Rgb([225, 215, 235]);
+                    c = Rgb(palette::NEAR_UNKNOWN);
                 }
             }
             let y0 = (grid.height - 1 - row) as u32 * s;
@@ -82,12 +124,12 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             );
             for x in x0..=x1 {
                 for y in [y0, y1] {
-                    img.put_pixel(x, y, Rgb([150, 150, 150]));
+                    img.put_pixel(x, y, Rgb(palette::WINDOW));
                 }
             }
             for y in y0..=y1 {
                 for x in [x0, x1] {
-                    img.put_pixel(x, y, Rgb([150, 150, 150]));
+                    img.put_pixel(x, y, Rgb(palette::WINDOW));
                 }
             }
             let cols = (x1 - x0 + 1) as usize;
@@ -100,7 +142,7 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
                 let right = cx + 1 < cols && vals[k + 1] != v;
                 let down = k + cols < vals.len() && vals[k + cols] != v;
                 if right || down {
-                    img.put_pixel(x0 + cx as u32, y0 + cy as u32, Rgb([30, 60, 220]));
+                    img.put_pixel(x0 + cx as u32, y0 + cy as u32, Rgb(palette::ZERO_LEVEL));
                 }
             }
         }
@@ -143,19 +185,19 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
         }
     };
     for &(a, b) in o.tree {
-        line(&mut img, a, b, Rgb([120, 190, 120]), 0);
+        line(&mut img, a, b, Rgb(palette::TREE), 0);
     }
     for p in o.path.windows(2) {
-        line(&mut img, p[0], p[1], Rgb([220, 30, 30]), 1);
+        line(&mut img, p[0], p[1], Rgb(palette::PATH), 1);
     }
     for p in o.trail {
-        dot(&mut img, *p, 1, Rgb([90, 140, 90]));
+        dot(&mut img, *p, 1, Rgb(palette::TRAIL));
     }
     if let Some(p) = o.start {
-        dot(&mut img, p, 3 * i64::from(s), Rgb([30, 160, 30]));
+        dot(&mut img, p, 3 * i64::from(s), Rgb(palette::START));
     }
     if let Some(p) = o.goal {
-        dot(&mut img, p, 3 * i64::from(s), Rgb([200, 30, 30]));
+        dot(&mut img, p, 3 * i64::from(s), Rgb(palette::GOAL));
     }
     img
 }
