@@ -19,8 +19,7 @@ use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::http::HeaderValue;
 
-use crate::mock::SUBPROTOCOL;
-use crate::protocol::Frame;
+use crate::protocol::{Frame, SUBPROTOCOL};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
@@ -52,6 +51,22 @@ impl FrameLog {
             .map_err(|e| ClientError::Log(format!("{}: {e}", path.display())))?;
         Ok(FrameLog(Some(Arc::new(Mutex::new(f)))))
     }
+    /// A record of the client's own (a control tick, say) beside the frames.
+    pub fn note(&self, v: &Value) {
+        if let Some(f) = &self.0
+            && let Ok(mut f) = f.lock()
+        {
+            let t = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64());
+            let _ = writeln!(
+                f,
+                "{}",
+                serde_json::json!({"t": t, "dir": "note", "note": v})
+            );
+        }
+    }
+
     fn write(&self, dir: &str, text: &str) {
         if let Some(f) = &self.0
             && let Ok(mut f) = f.lock()
@@ -75,6 +90,11 @@ impl FrameLog {
 pub struct ConnectOptions {
     pub attempts: usize,
     pub request_timeout: Duration,
+    /// Time allowed for one connection attempt (TCP and websocket handshake).
+    pub connect_timeout: Duration,
+    /// No frame (not even a pong to the 1 s pings) for this long: the link is lost. The SDK's
+    /// figure is 3 s.
+    pub liveness_timeout: Duration,
     pub log: FrameLog,
 }
 
@@ -83,6 +103,8 @@ impl Default for ConnectOptions {
         ConnectOptions {
             attempts: 20,
             request_timeout: Duration::from_secs(3),
+            connect_timeout: Duration::from_secs(5),
+            liveness_timeout: Duration::from_secs(3),
             log: FrameLog::default(),
         }
     }
@@ -95,6 +117,7 @@ pub struct Client {
     routes: Routes,
     next: AtomicU64,
     lost: Arc<std::sync::atomic::AtomicBool>,
+    log: FrameLog,
     pub request_timeout: Duration,
 }
 
@@ -118,15 +141,34 @@ impl Client {
                 "Sec-WebSocket-Protocol",
                 HeaderValue::from_static(SUBPROTOCOL),
             );
-            match tokio::time::timeout(
-                Duration::from_secs(5),
-                tokio_tungstenite::connect_async(req),
-            )
-            .await
+            match tokio::time::timeout(opts.connect_timeout, tokio_tungstenite::connect_async(req))
+                .await
             {
                 Ok(Ok((ws, _))) => return Ok(Self::start(ws, opts)),
-                Ok(Err(e)) => last = e.to_string(),
-                Err(_) => last = "timed out".into(),
+                Ok(Err(e)) => {
+                    // Errors a retry cannot heal end the attempts at once.
+                    use tokio_tungstenite::tungstenite::Error as E;
+                    // (A 4xx answer, a bad URL, a broken handshake; a busy 5xx may pass.)
+                    let permanent = match &e {
+                        E::Url(_) | E::HttpFormat(_) | E::Protocol(_) => true,
+                        E::Http(r) => r.status().is_client_error(),
+                        _ => false,
+                    };
+                    last = e.to_string();
+                    if permanent {
+                        return Err(ClientError::Connect {
+                            url: url.into(),
+                            attempts: attempt,
+                            last,
+                        });
+                    }
+                }
+                Err(_) => {
+                    last = format!(
+                        "timed out after {:.1} s",
+                        opts.connect_timeout.as_secs_f64()
+                    )
+                }
             }
             if attempt < opts.attempts {
                 tokio::time::sleep(delay).await;
@@ -173,8 +215,15 @@ impl Client {
         let routes: Routes = Arc::new(Mutex::new(HashMap::new()));
         let log = opts.log.clone();
         let wlog = log.clone();
+        // When the last frame arrived: a pong deadline and a read timeout in one.
+        let heard = Arc::new(Mutex::new(tokio::time::Instant::now()));
+        let heard_w = heard.clone();
+        let liveness = opts.liveness_timeout;
+        let lost = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (dead_tx, mut dead_rx) = tokio::sync::oneshot::channel::<()>();
         tokio::spawn(async move {
             let mut ping = tokio::time::interval(Duration::from_secs(1));
+            let mut dead_tx = Some(dead_tx);
             loop {
                 tokio::select! {
                     m = rx.recv() => {
@@ -185,6 +234,14 @@ impl Client {
                         if sink.send(m).await.is_err() { break }
                     }
                     _ = ping.tick() => {
+                        let silent = heard_w.lock().map_or(Duration::ZERO, |h| h.elapsed());
+                        if silent > liveness {
+                            tracing::warn!("no frame from the robot for {:.1} s: the link is lost", silent.as_secs_f64());
+                            if let Some(tx) = dead_tx.take() {
+                                let _ = tx.send(());
+                            }
+                            break;
+                        }
                         if sink.send(Message::Ping(Vec::new().into())).await.is_err() { break }
                     }
                 }
@@ -192,10 +249,17 @@ impl Client {
             let _ = sink.close().await;
         });
         let r2 = routes.clone();
-        let lost = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let lost2 = lost.clone();
         tokio::spawn(async move {
-            while let Some(Ok(m)) = source.next().await {
+            loop {
+                let m = tokio::select! {
+                    m = source.next() => m,
+                    _ = &mut dead_rx => None,
+                };
+                let Some(Ok(m)) = m else { break };
+                if let Ok(mut h) = heard.lock() {
+                    *h = tokio::time::Instant::now();
+                }
                 let Message::Text(t) = m else { continue };
                 log.write("received", t.as_str());
                 match Frame::parse(t.as_str()) {
@@ -234,8 +298,14 @@ impl Client {
             routes,
             next: AtomicU64::new(1),
             lost,
+            log: opts.log,
             request_timeout: opts.request_timeout,
         }
+    }
+
+    /// Writes a record of the client's own to the frame log (if any).
+    pub fn note(&self, v: &Value) {
+        self.log.note(v);
     }
 
     /// Sends a message with a fresh refnum; every later message with that refnum (replies,

@@ -72,6 +72,14 @@ pub enum FollowError {
     },
     #[error("waypoint {index}: no success within {secs:.0} s")]
     Timeout { index: usize, secs: f64 },
+    #[error("the robot's pose is {age_s:.2} s old (no fresh pose): stopped")]
+    StalePose { age_s: f64 },
+    #[error("the way is blocked: the motion has reported failure for {secs:.1} s")]
+    Blocked { secs: f64 },
+    #[error("the goto succeeded but the robot's fresh pose is {off_m:.2} m from the goal")]
+    NotArrived { off_m: f64 },
+    #[error("follower settings: {0}")]
+    Config(String),
     #[error(transparent)]
     Client(#[from] ClientError),
 }
@@ -96,13 +104,48 @@ fn dist_to_segment(p: Pose2, a: Pose2, b: Pose2) -> f64 {
     (p.x - a.x - s * dx).hypot(p.y - a.y - s * dy)
 }
 
-/// Stops the robot: stand, then remove the action. Best effort (the connection may be gone);
-/// neither waits for a reply (the API does not promise one for `remove-action`).
-pub async fn stop(client: &Client) {
-    if let Ok((r, _)) = client.send("action-stand", json!({})) {
-        let _ = client.send("remove-action", json!({"reference-number": r}));
-        tokio::time::sleep(Duration::from_millis(20)).await;
-        client.forget(r);
+/// Stops the robot: `action-stand`, then waits (at most 1 s) to see it running. The stand is
+/// left as the current action (removing it would leave the robot with no action, which the
+/// API does not define). Whether the stand was seen running; best effort (the link may be gone).
+pub async fn stop(client: &Client) -> bool {
+    let Ok((r, mut statuses)) = client.send("action-stand", json!({})) else {
+        return false;
+    };
+    let seen = tokio::time::timeout(Duration::from_secs(1), async {
+        while let Some(f) = statuses.recv().await {
+            if f.kind == "action-status-changed"
+                && matches!(
+                    f.str("status").and_then(Status::parse),
+                    Some(Status::Running | Status::Success)
+                )
+            {
+                return true;
+            }
+            if f.kind == "error" {
+                return false;
+            }
+        }
+        false
+    })
+    .await
+    .unwrap_or(false);
+    client.forget(r);
+    seen
+}
+
+/// Takes the `change-action-command` privilege at `priority` and checks the operation mode:
+/// nothing moves before both.
+pub async fn take_control(client: &Client, priority: i64) -> Result<(), FollowError> {
+    let reply = client
+        .request("request-privilege", protocol::request_privilege(priority))
+        .await?;
+    if !protocol::has_privilege(&reply) {
+        return Err(FollowError::Privilege);
+    }
+    let status = client.request("get-robot-status", json!({})).await?;
+    match status.str("operation-mode") {
+        Some("locomotion") | None => Ok(()),
+        Some(other) => Err(FollowError::Mode(other.to_string())),
     }
 }
 
@@ -130,20 +173,7 @@ pub async fn follow(
     cfg: &FollowConfig,
     mut progress: impl FnMut(Progress),
 ) -> Result<Pose2, FollowError> {
-    let reply = client
-        .request(
-            "request-privilege",
-            protocol::request_privilege(cfg.priority),
-        )
-        .await?;
-    if !protocol::has_privilege(&reply) {
-        return Err(FollowError::Privilege);
-    }
-    let status = client.request("get-robot-status", json!({})).await?;
-    match status.str("operation-mode") {
-        Some("locomotion") | None => {}
-        Some(other) => return Err(FollowError::Mode(other.to_string())),
-    }
+    take_control(client, cfg.priority).await?;
     // Watch the pose.
     let (query, mut results) = client.send("query-group", json!({"queries": [["get-object-kinematics", protocol::base_kinematics()]], "period": cfg.poll_period_s}))?;
     let (pose_tx, pose_rx) = watch::channel(None::<Pose2>);
@@ -249,8 +279,7 @@ async fn walk(
         client.forget(refnum);
         result?;
     }
-    // Done: leave no action behind.
-    let _ = client.send("remove-action", json!({}));
+    // Done: the last goto succeeded and is over; the robot stands where it ended.
     Ok(pose)
 }
 
@@ -273,7 +302,7 @@ pub async fn recover(
     base_pose(&client).await
 }
 
-/// A clean shutdown: stop the robot first (stand, remove the action), then close.
+/// A clean shutdown: stop the robot first (a stand, left in place), then close.
 pub async fn shutdown(client: Client) {
     stop(&client).await;
     client.close().await;

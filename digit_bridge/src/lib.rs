@@ -11,6 +11,8 @@
 //!   frame logging.
 //! * [`follow`]: privilege, mode check, one `action-goto` per waypoint inside
 //!   `action-timeout`, status rules, drift watch, stop on any fault.
+//! * [`velocity`]: velocity following at a fixed rate under a safety filter, settling with
+//!   one goto.
 //! * [`mock`]: the mock server (`digit-planner mock-robot`), with faults on demand.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
@@ -19,3 +21,4 @@ pub mod client;
 pub mod follow;
 pub mod mock;
 pub mod protocol;
+pub mod velocity;

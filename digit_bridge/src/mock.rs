@@ -24,9 +24,11 @@ use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::handshake::server::{ErrorResponse, Request, Response};
 use tokio_tungstenite::tungstenite::http;
 
-use crate::protocol::{CHANGE_ACTION, Frame, Pose2, Status, read_pose};
+use rand::rngs::ChaCha8Rng;
+use rand::{RngExt, SeedableRng};
 
-pub const SUBPROTOCOL: &str = "json-v1-agility";
+pub use crate::protocol::SUBPROTOCOL;
+use crate::protocol::{CHANGE_ACTION, Frame, Pose2, Status, read_pose};
 
 /// Faults to inject. Parsed from `--faults` as comma-separated items: `refuse`, `drop=S`
 /// (close the commanding connection S seconds of simulated time after it was granted the
@@ -34,7 +36,12 @@ pub const SUBPROTOCOL: &str = "json-v1-agility";
 /// goto reports `failure` for its first S seconds, then runs), `steal=S` (another client takes
 /// the privilege S seconds after it was granted), `warn` (a warning beside every reply),
 /// `delay=MS` (replies wait MS real milliseconds), `disconnect=keep|stand` (what the robot does
-/// when the commanding client goes away; default stand).
+/// when the commanding client goes away; default stand), `half-open=S` (S seconds after the
+/// grant, the commanding connection stops reading and writing but stays open), `stall=S` (the
+/// periodic pose results stop S seconds after the grant), `block=S:D` (from S seconds after the
+/// grant, for D seconds, the way is blocked: motions report `failure` and the robot stands,
+/// then they resume by themselves), `mode=NAME` (an operation mode other than `locomotion`, in
+/// which motions are refused).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Faults {
     pub refuse: bool,
@@ -44,6 +51,10 @@ pub struct Faults {
     pub warn: bool,
     pub delay_ms: u64,
     pub keep_walking_on_disconnect: bool,
+    pub half_open_after_s: Option<f64>,
+    pub stall_after_s: Option<f64>,
+    pub block: Option<(f64, f64)>,
+    pub mode: Option<String>,
 }
 
 impl Faults {
@@ -62,6 +73,19 @@ impl Faults {
                 "steal" => f.steal_after_s = Some(num()?),
                 "warn" => f.warn = true,
                 "delay" => f.delay_ms = num()? as u64,
+                "half-open" => f.half_open_after_s = Some(num()?),
+                "stall" => f.stall_after_s = Some(num()?),
+                "block" => {
+                    let (a, b) = v
+                        .split_once(':')
+                        .ok_or_else(|| format!("fault `{item}`: block=START:DURATION"))?;
+                    let n = |x: &str| {
+                        x.parse::<f64>()
+                            .map_err(|_| format!("fault `{item}`: `{x}` is not a number"))
+                    };
+                    f.block = Some((n(a)?, n(b)?));
+                }
+                "mode" if !v.is_empty() => f.mode = Some(v.to_string()),
                 "disconnect" => match v {
                     "keep" => f.keep_walking_on_disconnect = true,
                     "stand" => f.keep_walking_on_disconnect = false,
@@ -73,12 +97,47 @@ impl Faults {
                 },
                 _ => {
                     return Err(format!(
-                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand)"
+                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME)"
                     ));
                 }
             }
         }
         Ok(f)
+    }
+}
+
+/// What makes the mock as hard as a robot (`mock-robot --realism`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Realism {
+    /// Standard deviation of the reported position (m) and yaw (rad).
+    pub pose_noise_m: f64,
+    pub yaw_noise_rad: f64,
+    /// Age of every reported pose (s).
+    pub latency_s: f64,
+    /// Lateral sway of the pelvis while walking (amplitude, m) at the step frequency (Hz).
+    pub sway_m: f64,
+    pub step_hz: f64,
+    /// Acceleration limits (m/s^2, rad/s^2).
+    pub max_accel: f64,
+    pub max_turn_accel: f64,
+    /// A goto succeeds only after standing still this long (s).
+    pub settle_s: f64,
+    pub seed: u64,
+}
+
+impl Default for Realism {
+    fn default() -> Self {
+        Realism {
+            pose_noise_m: 0.01,
+            yaw_noise_rad: 0.3_f64.to_radians(),
+            latency_s: 0.05,
+            sway_m: 0.02,
+            step_hz: 1.0,
+            max_accel: 0.5,
+            max_turn_accel: 2.0,
+            settle_s: 0.3,
+            seed: 7,
+        }
     }
 }
 
@@ -91,6 +150,8 @@ pub struct MockConfig {
     pub time_scale: f64,
     pub max_speed_mps: f64,
     pub max_turn_rps: f64,
+    /// `None`: a perfect robot (exact poses, instant speed changes).
+    pub realism: Option<Realism>,
 }
 
 impl Default for MockConfig {
@@ -105,6 +166,7 @@ impl Default for MockConfig {
             time_scale: 1.0,
             max_speed_mps: 0.5,
             max_turn_rps: 0.8,
+            realism: None,
         }
     }
 }
@@ -134,20 +196,54 @@ struct Action {
     status: Status,
 }
 
+/// The privilege holder.
+#[derive(Debug, Clone, Copy)]
+struct Holder {
+    conn: u64,
+    priority: i64,
+    since: f64,
+}
+
+/// A client connection: where its frames go, whether a fault froze it.
+#[derive(Debug)]
+struct Conn {
+    tx: mpsc::UnboundedSender<Message>,
+    frozen: Arc<std::sync::atomic::AtomicBool>,
+}
+
+/// A periodic `query-group`.
+#[derive(Debug, Clone)]
+struct Query {
+    conn: u64,
+    refnum: u64,
+    queries: Vec<Value>,
+    period: f64,
+    next: f64,
+}
+
 struct Robot {
     cfg: MockConfig,
+    /// The base's true pose (the pelvis: with the gait's sway).
     pose: Pose2,
+    /// Forward speed and turn rate (realism: limited in acceleration).
+    vel: (f64, f64),
+    /// Recent true poses, for reported poses with latency.
+    history: VecDeque<(f64, Pose2)>,
+    /// The sway offset now part of `pose`.
+    sway: f64,
+    still_since: Option<f64>,
+    rng: ChaCha8Rng,
     t: f64,
     action: Option<Action>,
-    holder: Option<(u64, i64, f64)>,
-    conns: BTreeMap<u64, (mpsc::UnboundedSender<Message>, f64)>,
-    queries: Vec<(u64, u64, Vec<Value>, f64, f64)>,
+    holder: Option<Holder>,
+    conns: BTreeMap<u64, Conn>,
+    queries: Vec<Query>,
 }
 
 impl Robot {
     fn send(&self, conn: u64, f: &Frame) {
-        if let Some((tx, _)) = self.conns.get(&conn) {
-            let _ = tx.send(Message::text(f.to_text()));
+        if let Some(c) = self.conns.get(&conn) {
+            let _ = c.tx.send(Message::text(f.to_text()));
         }
     }
 
@@ -173,8 +269,73 @@ impl Robot {
         self.action = None;
     }
 
-    fn kinematics(&self) -> Value {
-        json!({"transform": {"rpyxyz": [0.0, 0.0, self.pose.yaw, self.pose.x, self.pose.y, 0.95]}, "velocity": {"rpyxyz": [0, 0, 0, 0, 0, 0]}})
+    /// Seconds since the privilege was granted (faults count from there).
+    fn since_grant(&self) -> Option<f64> {
+        self.holder.map(|h| self.t - h.since)
+    }
+
+    fn operation_mode(&self) -> &str {
+        self.cfg.faults.mode.as_deref().unwrap_or("locomotion")
+    }
+
+    /// The pose the robot reports: the true pose `latency_s` ago, with noise (realism).
+    fn reported_pose(&mut self) -> Pose2 {
+        let Some(re) = self.cfg.realism.clone() else {
+            return self.pose;
+        };
+        let at = self.t - re.latency_s;
+        let p = self
+            .history
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= at)
+            .or(self.history.front())
+            .map_or(self.pose, |(_, p)| *p);
+        let mut gauss = |sd: f64| {
+            // Box-Muller from two uniforms.
+            let (u1, u2): (f64, f64) = (self.rng.random_range(1e-12..1.0), self.rng.random());
+            sd * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        };
+        Pose2 {
+            x: p.x + gauss(re.pose_noise_m),
+            y: p.y + gauss(re.pose_noise_m),
+            yaw: wrap(p.yaw + gauss(re.yaw_noise_rad)),
+        }
+    }
+
+    /// `object-kinematics` in the representation asked for (rpyxyz by default).
+    fn kinematics(&mut self, representation: &str) -> Result<Value, String> {
+        let p = self.reported_pose();
+        let (v, w) = self.vel;
+        let (t, vel) = match representation {
+            "rpyxyz" => (
+                json!({"rpyxyz": [0.0, 0.0, p.yaw, p.x, p.y, 0.95]}),
+                json!({"rpyxyz": [0.0, 0.0, w, v, 0.0, 0.0]}),
+            ),
+            "rpyxy" => (
+                json!({"rpyxy": [0.0, 0.0, p.yaw, p.x, p.y]}),
+                json!({"rpyxy": [0.0, 0.0, w, v, 0.0]}),
+            ),
+            "axy" => (
+                json!({"axy": [p.yaw, p.x, p.y]}),
+                json!({"axy": [w, v, 0.0]}),
+            ),
+            "xy" => (json!({"xy": [p.x, p.y]}), json!({"xy": [v, 0.0]})),
+            other => {
+                return Err(format!(
+                    "representation `{other}` is not supported by the mock (rpyxyz, rpyxy, axy, xy)"
+                ));
+            }
+        };
+        Ok(json!({"transform": t, "velocity": vel}))
+    }
+
+    /// Whether a blockage fault holds the robot now.
+    fn blocked(&self) -> bool {
+        match (self.cfg.faults.block, self.since_grant()) {
+            (Some((start, dur)), Some(t)) => t >= start && t < start + dur,
+            _ => false,
+        }
     }
 
     fn step(&mut self, dt: f64) {
@@ -182,45 +343,98 @@ impl Robot {
         let t = self.t;
         // Faults that fire on time.
         if let Some(s) = self.cfg.faults.steal_after_s
-            && let Some((_, _, since)) = self.holder
-            && t - since >= s
+            && self.since_grant().is_some_and(|g| g >= s)
         {
             self.holder = None;
             self.cancel("privilege taken by another client");
         }
-        let Some(a) = self.action.as_mut() else {
-            return;
-        };
-        if a.deadline.is_some_and(|d| t >= d) {
+        if self
+            .action
+            .as_ref()
+            .is_some_and(|a| a.deadline.is_some_and(|d| t >= d))
+        {
             // The robot bounds the action itself: it stops, and the action ends.
             self.cancel("timeout");
-            return;
         }
+        let (v_d, w_d, lateral) = self.desired(t);
+        match self.cfg.realism.clone() {
+            None => self.vel = (v_d, w_d),
+            Some(re) => {
+                let (v, w) = self.vel;
+                let dv = (v_d - v).clamp(-re.max_accel * dt, re.max_accel * dt);
+                let dw = (w_d - w).clamp(-re.max_turn_accel * dt, re.max_turn_accel * dt);
+                self.vel = (v + dv, w + dw);
+            }
+        }
+        let (v, w) = self.vel;
+        let (sn, c) = self.pose.yaw.sin_cos();
+        self.pose.x += (c * v - sn * lateral) * dt;
+        self.pose.y += (sn * v + c * lateral) * dt;
+        self.pose.yaw = wrap(self.pose.yaw + w * dt);
+        if let Some(re) = &self.cfg.realism {
+            // The pelvis sways sideways at the step frequency while the legs move.
+            let walking = v.abs() > 0.02 || w.abs() > 0.05;
+            let sway = if walking {
+                re.sway_m * (std::f64::consts::TAU * re.step_hz * t).sin()
+            } else {
+                0.0
+            };
+            let d = sway - self.sway;
+            self.pose.x -= sn * d;
+            self.pose.y += c * d;
+            self.sway = sway;
+            self.history.push_back((t, self.pose));
+            while self.history.len() > 2 && self.history[1].0 < t - 1.0 {
+                self.history.pop_front();
+            }
+        }
+        let still = v.abs() < 0.01 && w.abs() < 0.02;
+        self.still_since = match (still, self.still_since) {
+            (true, Some(s)) => Some(s),
+            (true, None) => Some(t),
+            (false, _) => None,
+        };
+    }
+
+    /// The speed, turn rate and sideways speed the current action asks for now, and its status.
+    fn desired(&mut self, t: f64) -> (f64, f64, f64) {
+        let Some(a) = self.action.as_ref() else {
+            return (0.0, 0.0, 0.0);
+        };
         let (max_v, max_w) = (self.cfg.max_speed_mps, self.cfg.max_turn_rps);
-        let fail_for = self.cfg.faults.fail_goto_s;
         let started = a.started;
-        match a.queue.front().cloned() {
-            None => {}
-            Some(Motion::Stand) => {}
+        let motion = a.queue.front().cloned();
+        if self.blocked() && !matches!(motion, None | Some(Motion::Stand)) {
+            self.status(Status::Failure, "the way is blocked (injected)");
+            return (0.0, 0.0, 0.0);
+        }
+        match motion {
+            None | Some(Motion::Stand) => (0.0, 0.0, 0.0),
             Some(Motion::Move { vx, vy, wz }) => {
-                let (s, c) = self.pose.yaw.sin_cos();
-                self.pose.x += (c * vx - s * vy) * dt;
-                self.pose.y += (s * vx + c * vy) * dt;
-                self.pose.yaw = wrap(self.pose.yaw + wz * dt);
+                self.status(Status::Running, "");
+                (
+                    vx.clamp(-max_v, max_v),
+                    wz.clamp(-max_w, max_w),
+                    vy.clamp(-max_v, max_v),
+                )
             }
             Some(Motion::Goto {
                 target,
                 pos_tol,
                 ori_tol,
             }) => {
-                if fail_for.is_some_and(|f| t - started < f) {
+                if self.cfg.faults.fail_goto_s.is_some_and(|f| t - started < f) {
                     self.status(Status::Failure, "cannot reach the target (injected)");
-                    return;
+                    return (0.0, 0.0, 0.0);
                 }
                 let (dx, dy) = (target.x - self.pose.x, target.y - self.pose.y);
                 let d = dx.hypot(dy);
                 let dyaw = wrap(target.yaw - self.pose.yaw);
-                if d <= pos_tol && dyaw.abs() <= ori_tol {
+                let settled = match &self.cfg.realism {
+                    None => true,
+                    Some(re) => self.still_since.is_some_and(|s| t - s >= re.settle_s),
+                };
+                if d <= pos_tol && dyaw.abs() <= ori_tol && settled {
                     let more = self.action.as_mut().map(|a| {
                         a.queue.pop_front();
                         !a.queue.is_empty()
@@ -228,15 +442,37 @@ impl Robot {
                     if more != Some(true) {
                         self.status(Status::Success, "");
                     }
-                    return;
+                    return (0.0, 0.0, 0.0);
                 }
                 self.status(Status::Running, "");
-                let stepv = (max_v * dt).min(d);
-                if d > 1e-9 {
-                    self.pose.x += dx / d * stepv;
-                    self.pose.y += dy / d * stepv;
+                if self.cfg.realism.is_none() {
+                    // A perfect robot: straight at the target at full speed, turning meanwhile.
+                    let step = self.cfg.time_scale * 0.01;
+                    let v = if d > 1e-9 { (max_v).min(d / step) } else { 0.0 };
+                    let heading = if d > 1e-9 {
+                        dy.atan2(dx)
+                    } else {
+                        self.pose.yaw
+                    };
+                    // Walk along the heading to the target, whatever the yaw (the old mock).
+                    let (sn, c) = self.pose.yaw.sin_cos();
+                    let (fx, fy) = (heading.cos() * v, heading.sin() * v);
+                    let (fwd, lat) = (c * fx + sn * fy, -sn * fx + c * fy);
+                    let w = (dyaw / step).clamp(-max_w, max_w);
+                    return (fwd, w, lat);
                 }
-                self.pose.yaw = wrap(self.pose.yaw + dyaw.clamp(-max_w * dt, max_w * dt));
+                if d > pos_tol {
+                    let e = wrap(dy.atan2(dx) - self.pose.yaw);
+                    let w = (2.0 * e).clamp(-max_w, max_w);
+                    let v = if e.abs() > 0.5 {
+                        0.0
+                    } else {
+                        max_v.min(0.8 * d) * e.cos()
+                    };
+                    (v, w, 0.0)
+                } else {
+                    (0.0, (2.0 * dyaw).clamp(-max_w, max_w), 0.0)
+                }
             }
         }
     }
@@ -256,6 +492,16 @@ fn parse_motion(kind: &str, f: &Value) -> Result<Vec<Motion>, String> {
         "action-goto" => {
             let target = read_pose(f.get("target").ok_or("action-goto needs `target`")?)
                 .map_err(|e| e.to_string())?;
+            match f.get("reference-frame") {
+                None | Some(Value::Null) => {}
+                Some(fr) if *fr == json!({"special-frame": "world"}) => {}
+                Some(fr) => {
+                    return Err(format!(
+                        "reference-frame {fr} is not supported by the mock (only {{\"special-frame\": \"world\"}})"
+                    ));
+                }
+            }
+            check_mobility(f)?;
             let num = |k: &str, d: f64| f.get(k).and_then(Value::as_f64).unwrap_or(d);
             Ok(vec![Motion::Goto {
                 target,
@@ -264,6 +510,7 @@ fn parse_motion(kind: &str, f: &Value) -> Result<Vec<Motion>, String> {
             }])
         }
         "action-move" => {
+            check_mobility(f)?;
             let v = f
                 .get("velocity")
                 .and_then(|v| v.get("axy"))
@@ -299,6 +546,52 @@ fn parse_motion(kind: &str, f: &Value) -> Result<Vec<Motion>, String> {
     }
 }
 
+/// `mobility-parameters`: honoured or refused, never ignored. The mock walks without obstacle
+/// avoidance, so `avoid-obstacles` may only be false; other keys are refused.
+fn check_mobility(f: &Value) -> Result<(), String> {
+    match f.get("mobility-parameters") {
+        None | Some(Value::Null) => Ok(()),
+        Some(Value::Object(m)) => {
+            for (k, v) in m {
+                match (k.as_str(), v) {
+                    ("avoid-obstacles", Value::Bool(false)) => {}
+                    ("avoid-obstacles", _) => {
+                        return Err("mobility-parameters avoid-obstacles: the mock does not avoid obstacles (false only)".into());
+                    }
+                    (other, _) => {
+                        return Err(format!(
+                            "mobility-parameters `{other}` is not supported by the mock"
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        }
+        Some(other) => Err(format!(
+            "mobility-parameters must be an object, got {other}"
+        )),
+    }
+}
+
+/// A kinematics request the mock can answer: the base, relative to the world.
+fn check_kinematics_request(f: &Value) -> Result<(), String> {
+    let object = f.get("object");
+    if object.is_some_and(|o| *o != json!({"robot-frame": "base"})) {
+        return Err(format!(
+            "object {} is not supported by the mock (only {{\"robot-frame\": \"base\"}})",
+            object.unwrap_or(&Value::Null)
+        ));
+    }
+    let rel = f.get("relative-to");
+    if rel.is_some_and(|o| *o != json!({"special-frame": "world"})) {
+        return Err(format!(
+            "relative-to {} is not supported by the mock (only the world frame)",
+            rel.unwrap_or(&Value::Null)
+        ));
+    }
+    Ok(())
+}
+
 /// A running mock robot: its state and its simulation clock; connections are served with
 /// [`Mock::serve`] over any byte stream (a TCP socket, or `tokio::io::duplex` in tests).
 #[derive(Debug)]
@@ -326,8 +619,14 @@ impl Drop for Mock {
 impl Mock {
     /// Starts the simulation clock (10 ms ticks of tokio time, scaled by `time_scale`).
     pub fn start(cfg: MockConfig) -> Mock {
+        let seed = cfg.realism.as_ref().map_or(0, |r| r.seed);
         let robot = Arc::new(Mutex::new(Robot {
             pose: cfg.pose,
+            vel: (0.0, 0.0),
+            history: VecDeque::new(),
+            sway: 0.0,
+            still_since: None,
+            rng: ChaCha8Rng::seed_from_u64(seed),
             cfg,
             t: 0.0,
             action: None,
@@ -362,9 +661,30 @@ impl Mock {
         tokio::spawn(serve(stream, id, self.robot.clone()))
     }
 
-    /// The robot's pose in its world frame.
+    /// The robot's true pose in its world frame.
     pub fn pose(&self) -> Option<Pose2> {
         self.robot.lock().ok().map(|r| r.pose)
+    }
+
+    /// The robot's true forward speed and turn rate.
+    pub fn velocity(&self) -> Option<(f64, f64)> {
+        self.robot.lock().ok().map(|r| r.vel)
+    }
+
+    /// Simulated seconds since the start.
+    pub fn time(&self) -> Option<f64> {
+        self.robot.lock().ok().map(|r| r.t)
+    }
+
+    /// The current action's kind (`stand`, `move`, `goto`) or `None`.
+    pub fn action(&self) -> Option<&'static str> {
+        let r = self.robot.lock().ok()?;
+        let a = r.action.as_ref()?;
+        Some(match a.queue.front() {
+            Some(Motion::Goto { .. }) => "goto",
+            Some(Motion::Move { .. }) => "move",
+            Some(Motion::Stand) | None => "stand",
+        })
     }
 }
 
@@ -372,34 +692,57 @@ fn tick(r: &mut Robot) {
     let dt = 0.01 * r.cfg.time_scale;
     r.step(dt);
     let t = r.t;
-    // Periodic queries.
+    // Periodic queries (a stall fault stops them).
+    let stalled = r
+        .cfg
+        .faults
+        .stall_after_s
+        .is_some_and(|s| r.since_grant().is_some_and(|g| g >= s));
     let mut due = Vec::new();
     for q in r.queries.iter_mut() {
-        if t >= q.4 {
-            q.4 = t + q.3;
-            due.push((q.0, q.1, q.2.len()));
+        if t >= q.next {
+            q.next = t + q.period;
+            due.push((q.conn, q.refnum, q.queries.clone()));
         }
     }
-    for (conn, refnum, n) in due {
-        let results: Vec<Value> = (0..n)
-            .map(|_| json!(["object-kinematics", r.kinematics()]))
-            .collect();
-        r.send(
-            conn,
-            &Frame::new(
-                "query-group-result",
-                json!({"queries": results}),
-                Some(refnum),
-            ),
-        );
+    if !stalled {
+        for (conn, refnum, queries) in due {
+            let results: Vec<Value> = queries
+                .iter()
+                .map(|q| {
+                    let rep = q
+                        .get(1)
+                        .and_then(|f| f.get("representation"))
+                        .and_then(Value::as_str)
+                        .unwrap_or("rpyxyz");
+                    match r.kinematics(rep) {
+                        Ok(k) => json!(["object-kinematics", k]),
+                        Err(e) => json!(["error", {"info": e}]),
+                    }
+                })
+                .collect();
+            // The type the SDK's monitors read for a periodic result.
+            r.send(
+                conn,
+                &Frame::new("query-group", json!({"queries": results}), Some(refnum)),
+            );
+        }
     }
     // An injected drop of the commanding connection.
     if let Some(d) = r.cfg.faults.drop_after_s
-        && let Some((holder, _, since)) = r.holder
-        && t - since >= d
-        && let Some((tx, _)) = r.conns.remove(&holder)
+        && let Some(h) = r.holder
+        && t - h.since >= d
+        && let Some(c) = r.conns.remove(&h.conn)
     {
-        let _ = tx.send(Message::Close(None));
+        let _ = c.tx.send(Message::Close(None));
+    }
+    // An injected half-open link: the commanding connection stops reading and writing.
+    if let Some(d) = r.cfg.faults.half_open_after_s
+        && let Some(h) = r.holder
+        && t - h.since >= d
+        && let Some(c) = r.conns.get(&h.conn)
+    {
+        c.frozen.store(true, std::sync::atomic::Ordering::SeqCst);
     }
 }
 
@@ -460,16 +803,31 @@ where
     };
     let (mut sink, mut source) = ws.split();
     let (tx, mut rx) = mpsc::unbounded_channel::<Message>();
+    let frozen = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let delay = match robot.lock() {
         Ok(mut r) => {
-            let t = r.t;
-            r.conns.insert(id, (tx.clone(), t));
+            r.conns.insert(
+                id,
+                Conn {
+                    tx: tx.clone(),
+                    frozen: frozen.clone(),
+                },
+            );
             r.cfg.faults.delay_ms
         }
         Err(_) => return,
     };
+    let is_frozen = {
+        let f = frozen.clone();
+        move || f.load(std::sync::atomic::Ordering::SeqCst)
+    };
+    let wfrozen = is_frozen.clone();
     let writer = tokio::spawn(async move {
         while let Some(m) = rx.recv().await {
+            if wfrozen() {
+                // Half-open: nothing more goes out, and the socket stays open.
+                std::future::pending::<()>().await;
+            }
             let close = matches!(m, Message::Close(_));
             if sink.send(m).await.is_err() || close {
                 break;
@@ -477,7 +835,21 @@ where
         }
         let _ = sink.close().await;
     });
-    while let Some(Ok(msg)) = source.next().await {
+    loop {
+        // Half-open: stop reading (so not even pings are answered), keep the socket open
+        // until the server shuts down.
+        let next = tokio::select! {
+            m = source.next() => m,
+            _ = async {
+                while !is_frozen() {
+                    tokio::time::sleep(Duration::from_millis(10)).await;
+                }
+            } => {
+                std::future::pending::<()>().await;
+                None
+            }
+        };
+        let Some(Ok(msg)) = next else { break };
         let text = match msg {
             Message::Text(t) => t.to_string(),
             Message::Close(_) => break,
@@ -494,8 +866,8 @@ where
     }
     if let Ok(mut r) = robot.lock() {
         r.conns.remove(&id);
-        r.queries.retain(|q| q.0 != id);
-        if r.holder.is_some_and(|h| h.0 == id) {
+        r.queries.retain(|q| q.conn != id);
+        if r.holder.is_some_and(|h| h.conn == id) {
             r.holder = None;
             if !r.cfg.faults.keep_walking_on_disconnect
                 && r.action.as_ref().is_some_and(|a| a.conn == id)
@@ -548,14 +920,18 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
             let prio = f.get("priority").and_then(Value::as_i64).unwrap_or(0);
             let granted = match r.holder {
                 None => true,
-                Some((h, _, _)) if h == conn => true,
-                Some((_, p, _)) => prio >= p,
+                Some(h) if h.conn == conn => true,
+                Some(h) => prio >= h.priority,
             };
             if granted {
-                if r.holder.is_some_and(|h| h.0 != conn) {
+                if r.holder.is_some_and(|h| h.conn != conn) {
                     r.cancel("privilege taken by another client");
                 }
-                r.holder = Some((conn, prio, r.t));
+                r.holder = Some(Holder {
+                    conn,
+                    priority: prio,
+                    since: r.t,
+                });
             }
             reply(
                 r,
@@ -564,7 +940,7 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
             );
         }
         "drop-privilege" => {
-            if r.holder.is_some_and(|h| h.0 == conn) {
+            if r.holder.is_some_and(|h| h.conn == conn) {
                 r.holder = None;
             }
             reply(
@@ -574,7 +950,7 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
             );
         }
         "get-privileges" => {
-            let has = r.holder.is_some_and(|h| h.0 == conn);
+            let has = r.holder.is_some_and(|h| h.conn == conn);
             reply(
                 r,
                 "privileges",
@@ -582,18 +958,38 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
             );
         }
         "get-object-kinematics" => {
-            let k = r.kinematics();
-            reply(r, "object-kinematics", k);
+            if let Err(e) = check_kinematics_request(&fields) {
+                return error(r, e);
+            }
+            let rep = f.str("representation").unwrap_or("rpyxyz");
+            match r.kinematics(rep) {
+                Ok(k) => reply(r, "object-kinematics", k),
+                Err(e) => error(r, e),
+            }
         }
-        "get-robot-status" => reply(
-            r,
-            "robot-status",
-            json!({"operation-mode": "locomotion", "status": "ok"}),
-        ),
+        "get-robot-status" => {
+            let mode = r.operation_mode().to_string();
+            reply(
+                r,
+                "robot-status",
+                json!({"operation-mode": mode, "status": "ok"}),
+            )
+        }
         "query-group" => {
             let Some(qs) = f.get("queries").and_then(Value::as_array).cloned() else {
                 return error(r, "query-group needs `queries`".into());
             };
+            for q in &qs {
+                if q.get(0).and_then(Value::as_str) != Some("get-object-kinematics") {
+                    return error(
+                        r,
+                        "the mock answers periodic get-object-kinematics only".into(),
+                    );
+                }
+                if let Err(e) = check_kinematics_request(q.get(1).unwrap_or(&Value::Null)) {
+                    return error(r, e);
+                }
+            }
             let period = f
                 .get("period")
                 .and_then(Value::as_f64)
@@ -603,33 +999,44 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
                 return error(r, "query-group needs a refnum".into());
             };
             let t = r.t;
-            r.queries.push((conn, refnum, qs, period, t));
+            r.queries.push(Query {
+                conn,
+                refnum,
+                queries: qs,
+                period,
+                next: t,
+            });
         }
         "cancel-query" => {
             let target = f.get("reference-number").and_then(Value::as_u64);
-            r.queries.retain(|q| !(q.0 == conn && Some(q.1) == target));
+            r.queries
+                .retain(|q| !(q.conn == conn && Some(q.refnum) == target));
         }
         "remove-action" => {
-            if r.holder.is_none_or(|h| h.0 != conn) {
+            if r.holder.is_none_or(|h| h.conn != conn) {
                 return error(
                     r,
                     "remove-action needs the change-action-command privilege".into(),
                 );
             }
-            let target = f.get("reference-number").and_then(Value::as_u64);
-            if r.action
-                .as_ref()
-                .is_some_and(|a| a.refnum == target || target.is_none())
-            {
+            // The SDK always names the action; so does the mock require it.
+            let Some(target) = f.get("reference-number").and_then(Value::as_u64) else {
+                return error(r, "remove-action needs `reference-number`".into());
+            };
+            if r.action.as_ref().is_some_and(|a| a.refnum == Some(target)) {
                 r.cancel("removed");
             }
         }
         kind if kind.starts_with("action-") => {
-            if r.holder.is_none_or(|h| h.0 != conn) {
+            if r.holder.is_none_or(|h| h.conn != conn) {
                 return error(
                     r,
                     format!("{kind} needs the change-action-command privilege"),
                 );
+            }
+            if r.operation_mode() != "locomotion" {
+                let mode = r.operation_mode().to_string();
+                return error(r, format!("{kind} refused: operation mode is `{mode}`"));
             }
             // Wrappers: the robot bounds the wrapped action itself.
             let (inner_kind, inner, bound) =

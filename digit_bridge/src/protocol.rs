@@ -7,6 +7,9 @@
 
 use serde_json::{Map, Value, json};
 
+/// The WebSocket subprotocol Digit's JSON API requires.
+pub const SUBPROTOCOL: &str = "json-v1-agility";
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ProtocolError {
     #[error("not JSON: {0}")]

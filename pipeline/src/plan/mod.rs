@@ -9,10 +9,12 @@
 //! * `guide`: the shortest chain of traversable, barrier-safe grid squares, which biases the
 //!   sampling and, where the sampler has not got through within a budget, joins the tree.
 //! * `index`: kiddo k-d trees of `T_tree` and `T_all`.
+//! * `filter`: the follower's CBF safety filter (speed and turn rate), checked exactly ahead.
 //! * `rrt_star`: Algorithms 1 and 2, anytime, with verification of the final path.
 
 mod cbf;
 mod check;
+pub mod filter;
 mod guide;
 mod index;
 mod qp;

@@ -1,0 +1,278 @@
+//! The CBF safety filter of the follower: a reference (forward speed, turn rate) from the path
+//! tracker becomes the command closest to it that keeps the robot in the certified safe set.
+//!
+//! Controls are the forward speed `v` and the turn rate `omega` (speed is a control: a
+//! constant-speed filter cannot brake). For each barrier active at the robot, `h` has relative
+//! degree one in `v`: `dh/dt = (grad h . e(theta)) v`, and the constraint
+//! `(grad h . e(theta)) v >= -alpha h` (hard) keeps `h >= 0`; `v = 0` always satisfies it, so the
+//! filter can always stop. For turning, the same constraint at a point `lookahead_m` ahead of
+//! the robot, `p = x + l e(theta)`, involves both controls (`dp/dt = e(theta) v + l e'(theta)
+//! omega`) and is kept softly (a slack with a large weight). The QP, `min (v - v_ref)^2 +
+//! w_turn (omega - omega_ref)^2 + w_slack s^2` over box limits, is solved by clarabel.
+//!
+//! The continuous-time constraint does not cover the time between ticks, so the command is
+//! then checked exactly: the arc it drives over `horizon_s` (the `action-duration` that bounds
+//! it on the robot), as chords, must pass the grid and the exact barrier check; if it does not,
+//! the speed is halved until it does or the robot stops (`v = 0`, turning in place only if the
+//! footprint stays safe, which it does: the position does not move).
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SupportedConeT};
+
+use super::State;
+use super::check::World;
+
+/// The filter's settings.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FilterConfig {
+    /// Class-K gain of the barrier condition (1/s).
+    pub alpha: f64,
+    /// Distance of the steering point ahead of the robot (m).
+    pub lookahead_m: f64,
+    pub v_max: f64,
+    pub omega_max: f64,
+    /// Weight of the turn-rate deviation against the speed's.
+    pub turn_weight: f64,
+    /// Weight of the steering point's slack.
+    pub slack_weight: f64,
+    /// How far ahead each command is checked exactly (its `action-duration`), seconds.
+    pub horizon_s: f64,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        FilterConfig {
+            alpha: 1.5,
+            lookahead_m: 0.15,
+            v_max: 0.5,
+            omega_max: 1.0,
+            turn_weight: 0.1,
+            slack_weight: 1e3,
+            horizon_s: 0.3,
+        }
+    }
+}
+
+/// One tick's filtered command and what the filter saw.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Filtered {
+    pub v: f64,
+    pub omega: f64,
+    /// Barriers active at the robot.
+    pub active: usize,
+    /// The smallest `h` among them (`None`: none active).
+    pub min_h: Option<f64>,
+    /// Whether the exact check cut the QP's speed.
+    pub braked: bool,
+}
+
+/// The filter over a world (grid, inflation, certified barriers).
+#[derive(Debug)]
+pub struct SafetyFilter<'w> {
+    world: &'w World<'w>,
+    pub cfg: FilterConfig,
+}
+
+impl<'w> SafetyFilter<'w> {
+    pub fn new(world: &'w World<'w>, cfg: FilterConfig) -> Self {
+        SafetyFilter { world, cfg }
+    }
+
+    /// The smallest `h` of the barriers active at `p`.
+    pub fn min_h(&self, p: [f64; 2]) -> Option<f64> {
+        self.world.barriers.min_h(p)
+    }
+
+    /// Whether the robot may stand at `p`: traversable and every active barrier `>= 0`.
+    pub fn safe(&self, p: [f64; 2]) -> bool {
+        self.world.point_ok(p)
+    }
+
+    /// The command for a robot at `s` asked for (`v_ref`, `omega_ref`).
+    pub fn filter(&self, s: State, v_ref: f64, omega_ref: f64) -> Filtered {
+        let c = &self.cfg;
+        let v_ref = v_ref.clamp(0.0, c.v_max);
+        let omega_ref = omega_ref.clamp(-c.omega_max, c.omega_max);
+        let (sin, cos) = s.theta.sin_cos();
+        let e = [cos, sin];
+        let de = [-sin, cos];
+        // Rows a . [v, omega, slack] >= b.
+        let mut rows: Vec<([f64; 3], f64)> = Vec::new();
+        let mut min_h: Option<f64> = None;
+        let mut active = 0;
+        for b in self.world.barriers.active(s.p()) {
+            let j = b.jet(s.p());
+            active += 1;
+            min_h = Some(min_h.map_or(j.h, |m: f64| m.min(j.h)));
+            let a_v = j.grad[0] * e[0] + j.grad[1] * e[1];
+            rows.push(([a_v, 0.0, 0.0], -c.alpha * j.h));
+        }
+        let ahead = [s.x + c.lookahead_m * cos, s.y + c.lookahead_m * sin];
+        for b in self.world.barriers.active(ahead) {
+            let j = b.jet(ahead);
+            let a_v = j.grad[0] * e[0] + j.grad[1] * e[1];
+            let a_w = c.lookahead_m * (j.grad[0] * de[0] + j.grad[1] * de[1]);
+            rows.push(([a_v, a_w, 1.0], -c.alpha * j.h));
+        }
+        let (mut v, omega) = self
+            .solve(&rows, v_ref, omega_ref)
+            .unwrap_or((0.0, omega_ref));
+        // The exact check of the arc the command drives until its action-duration ends.
+        let mut braked = false;
+        while v > 1e-4 && !self.arc_ok(s, v, omega) {
+            v /= 2.0;
+            braked = true;
+        }
+        if v <= 1e-4 {
+            v = 0.0;
+        }
+        Filtered {
+            v,
+            omega,
+            active,
+            min_h,
+            braked,
+        }
+    }
+
+    /// The arc from `s` at (v, omega) over the horizon, as 4 chords, passes the exact checks.
+    /// (A chord's sagitta is at most v^2 dt^2 |omega| / 8 with dt the horizon / 4: under a
+    /// millimetre at Digit's speeds.)
+    pub fn arc_ok(&self, s: State, v: f64, omega: f64) -> bool {
+        let n = 4;
+        let dt = self.cfg.horizon_s / f64::from(n);
+        let mut a = s;
+        for _ in 0..n {
+            let b = a.arc(v, omega, dt);
+            if !self.world.edge_ok(a.p(), b.p()) {
+                return false;
+            }
+            a = b;
+        }
+        true
+    }
+
+    fn solve(&self, rows: &[([f64; 3], f64)], v_ref: f64, omega_ref: f64) -> Option<(f64, f64)> {
+        let c = &self.cfg;
+        // P = diag(2, 2 w_turn, 2 w_slack) (upper triangle), q = -2 [v_ref, w_turn omega_ref, 0].
+        let p = CscMatrix::new(
+            3,
+            3,
+            vec![0, 1, 2, 3],
+            vec![0, 1, 2],
+            vec![2.0, 2.0 * c.turn_weight, 2.0 * c.slack_weight],
+        );
+        let q = [-2.0 * v_ref, -2.0 * c.turn_weight * omega_ref, 0.0];
+        // Constraints A x + s = b, s >= 0: -a . x + s = -b_row, then the box.
+        let mut dense: Vec<[f64; 3]> = rows.iter().map(|(a, _)| [-a[0], -a[1], -a[2]]).collect();
+        let mut b: Vec<f64> = rows.iter().map(|(_, r)| -r).collect();
+        for (row, rhs) in [
+            ([1.0, 0.0, 0.0], c.v_max),
+            ([-1.0, 0.0, 0.0], 0.0),
+            ([0.0, 1.0, 0.0], c.omega_max),
+            ([0.0, -1.0, 0.0], c.omega_max),
+            ([0.0, 0.0, -1.0], 0.0),
+        ] {
+            dense.push(row);
+            b.push(rhs);
+        }
+        let m = dense.len();
+        let (mut colptr, mut rowval, mut nzval) = (vec![0], vec![], vec![]);
+        for col in 0..3 {
+            for (r, row) in dense.iter().enumerate() {
+                if row[col] != 0.0 {
+                    rowval.push(r);
+                    nzval.push(row[col]);
+                }
+            }
+            colptr.push(rowval.len());
+        }
+        let a = CscMatrix::new(m, 3, colptr, rowval, nzval);
+        let cones = [SupportedConeT::NonnegativeConeT(m)];
+        let settings = DefaultSettings {
+            verbose: false,
+            ..DefaultSettings::default()
+        };
+        let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).ok()?;
+        solver.solve();
+        let x = &solver.solution.x;
+        match solver.solution.status {
+            clarabel::solver::SolverStatus::Solved
+            | clarabel::solver::SolverStatus::AlmostSolved => Some((x[0], x[1])),
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::barrier::{BarrierConfig, build_barriers};
+    use crate::grid::{Cell, OccupancyGrid, inflate};
+
+    fn wall_world() -> (
+        OccupancyGrid,
+        crate::grid::Inflated,
+        crate::barrier::BarrierSet,
+    ) {
+        // A room 6 m x 4 m with a wall at x = 4 m.
+        let mut g = OccupancyGrid::new([0.0, 0.0], 0.05, 120, 80, Cell::Free);
+        for r in 0..80 {
+            for c in 80..84 {
+                g.set(c, r, Cell::Occupied);
+            }
+        }
+        let inf = inflate(&g, 0.4);
+        let (b, _) = build_barriers(&g, &inf, &[[1.0, 2.0]], &BarrierConfig::default()).unwrap();
+        (g, inf, b)
+    }
+
+    /// Driving straight at a wall, the filter brakes to a stop and never leaves the safe set.
+    #[test]
+    fn driving_at_a_wall_brakes_to_a_stop_inside_the_safe_set() {
+        let (g, inf, b) = wall_world();
+        let world = World::new(&g, &inf, &b);
+        let f = SafetyFilter::new(&world, FilterConfig::default());
+        let mut s = State {
+            x: 1.0,
+            y: 2.0,
+            theta: 0.0,
+        };
+        let dt = 0.1;
+        let mut stopped_at = None;
+        for k in 0..400 {
+            let out = f.filter(s, 0.5, 0.0);
+            s = s.arc(out.v, out.omega, dt);
+            assert!(
+                world.point_ok(s.p()),
+                "tick {k}: left the safe set at {:?}",
+                s.p()
+            );
+            if out.v == 0.0 && stopped_at.is_none() {
+                stopped_at = Some(s.x);
+            }
+        }
+        let x = stopped_at.expect("it stops");
+        // The inflated wall starts at 4.0 - 0.4 = 3.6 m.
+        assert!(x < 3.6 && x > 2.8, "stopped at x = {x}");
+    }
+
+    /// Away from obstacles the reference passes unchanged.
+    #[test]
+    fn in_the_open_the_reference_passes() {
+        let (g, inf, b) = wall_world();
+        let world = World::new(&g, &inf, &b);
+        let f = SafetyFilter::new(&world, FilterConfig::default());
+        let s = State {
+            x: 1.0,
+            y: 2.0,
+            theta: std::f64::consts::PI,
+        };
+        let out = f.filter(s, 0.3, 0.2);
+        assert!(
+            (out.v - 0.3).abs() < 1e-3 && (out.omega - 0.2).abs() < 1e-3,
+            "{out:?}"
+        );
+        assert!(!out.braked);
+    }
+}
