@@ -46,12 +46,17 @@ pub enum Command {
         /// The robot's initial pose X,Y,THETA in its world frame.
         #[arg(long, allow_hyphen_values = true, value_parser = parse_pose, default_value = "0,0,0")]
         pose: Pose,
-        /// Faults: refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand.
+        /// Faults: refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand,
+        /// half-open=S, stall=S, block=S:D, mode=NAME.
         #[arg(long, default_value = "")]
         faults: String,
         /// Simulated seconds per real second.
         #[arg(long, default_value_t = 1.0)]
         time_scale: f64,
+        /// As hard as a robot: pose noise (1 cm, 0.3 deg), 50 ms pose latency, +-2 cm gait
+        /// sway, speed and acceleration limits, goto success only after standing still.
+        #[arg(long)]
+        realism: bool,
     },
     /// Plan from the robot's current pose and walk it to the goal through its JSON API.
     Deploy(DeployArgs),
@@ -123,6 +128,16 @@ impl ReadingArgs {
         }
         cfg.ingest.strict |= self.strict;
     }
+}
+
+/// A progress line on a terminal (indicatif); `None` when stderr is not one.
+pub fn progress_bar() -> Option<indicatif::ProgressBar> {
+    if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        return None;
+    }
+    let pb = indicatif::ProgressBar::new_spinner();
+    pb.enable_steady_tick(std::time::Duration::from_millis(200));
+    Some(pb)
 }
 
 pub fn init_logging(verbose: u8) {
@@ -226,9 +241,19 @@ pub enum QpArg {
 #[derive(Debug, clap::Args)]
 #[command(group(clap::ArgGroup::new("source").required(true).args(["recording", "map"])))]
 pub struct DeployArgs {
-    /// The robot, e.g. ws://10.10.1.1:8080.
-    #[arg(long)]
-    pub robot: String,
+    /// The robot, ws://HOST:PORT (e.g. ws://10.10.1.1:8080); not needed with --dry-run --pose.
+    #[arg(long, value_parser = parse_robot_url, required_unless_present = "pose")]
+    pub robot: Option<String>,
+    /// With --dry-run: plan from this pose X,Y,THETA (world frame) instead of the robot's.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose, requires = "dry_run")]
+    pub pose: Option<Pose>,
+    /// `velocity` (streamed action-move under the CBF filter, then one settling goto) or
+    /// `goto` (one action-goto per waypoint).
+    #[arg(long, value_enum, default_value = "velocity")]
+    pub follow: FollowMode,
+    /// Control rate of velocity following (Hz, 5 to 50).
+    #[arg(long, default_value_t = 10.0)]
+    pub rate_hz: f64,
     /// Build the map from this recording...
     #[arg(long)]
     pub recording: Option<PathBuf>,
@@ -253,9 +278,38 @@ pub struct DeployArgs {
     pub reading: ReadingArgs,
     #[command(flatten)]
     pub view: ViewArgs,
-    /// Walking speed used to size each leg's action-timeout.
-    #[arg(long, default_value_t = 0.1)]
+    /// Walking speed: the velocity follower's forward speed; in goto mode it sizes each leg's
+    /// action-timeout.
+    #[arg(long, default_value_t = 0.3)]
     pub speed_mps: f64,
+    /// Paths to follow are planned this much further from obstacles than the inflation, so
+    /// that pose noise, gait sway and tracking error have room before the filter brakes (m).
+    #[arg(long, default_value_t = 0.1)]
+    pub follow_margin_m: f64,
+    /// Priority of the change-action-command privilege (also when reconnecting).
+    #[arg(long, default_value_t = 0)]
+    pub priority: i64,
+}
+
+/// How `deploy` walks the path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FollowMode {
+    Velocity,
+    Goto,
+}
+
+/// `ws://HOST:PORT` only: anything else is refused at once, with the right form.
+pub fn parse_robot_url(s: &str) -> Result<String, String> {
+    let bad = || {
+        format!("`{s}`: the robot is ws://HOST:PORT, e.g. ws://10.10.1.1:8080 (no TLS, no path)")
+    };
+    let rest = s.strip_prefix("ws://").ok_or_else(bad)?;
+    let hostport = rest.trim_end_matches('/');
+    let (host, port) = hostport.rsplit_once(':').ok_or_else(bad)?;
+    if host.is_empty() || hostport.contains('/') || port.parse::<u16>().is_err() {
+        return Err(bad());
+    }
+    Ok(s.trim_end_matches('/').to_string())
 }
 
 /// The options every planning command takes.

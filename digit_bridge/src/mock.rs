@@ -133,7 +133,7 @@ impl Default for Realism {
             latency_s: 0.05,
             sway_m: 0.02,
             step_hz: 1.0,
-            max_accel: 0.5,
+            max_accel: 1.0,
             max_turn_accel: 2.0,
             settle_s: 0.3,
             seed: 7,

@@ -33,7 +33,14 @@ pub struct Command {
 
 /// Keeps commands safe: given a pose (world frame) and a reference, the command to send.
 pub trait SafetyFilter: Send + Sync {
-    fn filter(&self, pose: Pose2, v_ref: f64, omega_ref: f64) -> Command;
+    /// At `pose` (world frame), moving at `current` (forward speed, turn rate) if known.
+    fn filter(
+        &self,
+        pose: Pose2,
+        current: Option<(f64, f64)>,
+        v_ref: f64,
+        omega_ref: f64,
+    ) -> Command;
 }
 
 /// Settings of the velocity follower.
@@ -59,6 +66,10 @@ pub struct VelocityConfig {
     /// A pose older than this many periods stops the robot.
     pub stale_periods: f64,
     pub failure_grace: Duration,
+    /// A blocked way (motions failing beyond the grace): stand and wait this long for it to
+    /// clear, probing with the motion every `probe_every`, before giving up.
+    pub clear_wait: Duration,
+    pub probe_every: Duration,
     pub priority: i64,
     /// Budget of the settling goto (s).
     pub settle_timeout_s: f64,
@@ -73,13 +84,15 @@ impl Default for VelocityConfig {
             lookahead_m: 0.4,
             pose_latency_s: 0.05,
             duration_periods: 3.0,
-            turn_in_place_rad: 0.8,
+            turn_in_place_rad: 1.0,
             turn_gain: 1.5,
-            settle_radius_m: 0.2,
+            settle_radius_m: 0.08,
             position_tolerance_m: 0.05,
             orientation_tolerance_rad: 0.2,
             stale_periods: 3.0,
             failure_grace: Duration::from_secs(1),
+            clear_wait: Duration::from_secs(10),
+            probe_every: Duration::from_secs(1),
             priority: 0,
             settle_timeout_s: 30.0,
         }
@@ -148,7 +161,21 @@ struct Tracker<'a> {
     seg: usize,
 }
 
+/// A turn sharper than this at a waypoint is not cut (rad).
+const SHARP_RAD: f64 = 1.2;
+
 impl Tracker<'_> {
+    /// The turn at waypoint `i` (between the segments meeting there), radians.
+    fn turn_at(&self, i: usize) -> f64 {
+        if i == 0 || i + 1 >= self.path.len() {
+            return 0.0;
+        }
+        let (a, b, c) = (self.path[i - 1], self.path[i], self.path[i + 1]);
+        let h1 = (b.y - a.y).atan2(b.x - a.x);
+        let h2 = (c.y - b.y).atan2(c.x - b.x);
+        wrap(h2 - h1).abs()
+    }
+
     fn len(&self, i: usize) -> f64 {
         (self.path[i + 1].x - self.path[i].x).hypot(self.path[i + 1].y - self.path[i].y)
     }
@@ -164,14 +191,15 @@ impl Tracker<'_> {
                 (best, s, self.seg) = (d, sk, k);
             }
         }
-        // Walk `lookahead` along the path from the projection.
+        // Walk `lookahead` along the path from the projection, stopping at a sharp corner (so
+        // that the robot does not cut it: it turns there instead).
         let mut left = lookahead;
         let mut i = self.seg;
         let mut t = s;
         let target = loop {
             let l = self.len(i);
             let rest = l * (1.0 - t);
-            if rest >= left || i + 2 >= n {
+            if rest >= left || i + 2 >= n || self.turn_at(i + 1) > SHARP_RAD {
                 let u = if l > 0.0 {
                     (t + left / l).min(1.0)
                 } else {
@@ -218,7 +246,7 @@ fn wrap(a: f64) -> f64 {
 }
 
 /// The latest pose and when it arrived.
-type PoseWatch = watch::Receiver<Option<(Pose2, Instant)>>;
+type PoseWatch = watch::Receiver<Option<(Pose2, Option<(f64, f64)>, Instant)>>;
 
 /// A periodic pose query: its refnum, the latest pose, the task that reads the results.
 fn stamped_pose_watch(
@@ -232,14 +260,21 @@ fn stamped_pose_watch(
     let (tx, rx) = watch::channel(None);
     let task = tokio::spawn(async move {
         while let Some(f) = results.recv().await {
-            let pose = f
+            let k = f
                 .get("queries")
                 .and_then(|q| q.get(0))
-                .and_then(|q| q.get(1))
+                .and_then(|q| q.get(1));
+            let pose = k
                 .and_then(|k| k.get("transform"))
                 .and_then(|t| protocol::read_pose(t).ok());
+            // The velocity in the body frame: forward and left speed, turn rate (a pose
+            // object read the same way: x forward, y left, yaw the rate).
+            let vel = k
+                .and_then(|k| k.get("velocity"))
+                .and_then(|v| protocol::read_pose(v).ok())
+                .map(|v| (v.x, v.yaw));
             if let Some(p) = pose {
-                let _ = tx.send(Some((p, Instant::now())));
+                let _ = tx.send(Some((p, vel, Instant::now())));
             }
         }
     });
@@ -295,11 +330,15 @@ async fn drive(
     let mut last_cmd = (0.0, 0.0);
     let mut latest: Option<(u64, tokio::sync::mpsc::UnboundedReceiver<protocol::Frame>)> = None;
     let mut failing_since: Option<Instant> = None;
+    // Blocked: since when, and when the motion was last tried.
+    let mut blocked: Option<(Instant, Instant)> = None;
+    let duration = cfg.duration_periods / cfg.rate_hz;
+    let mut latest_sent = Instant::now();
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         ticker.tick().await;
-        let Some((pose, at)) = *pose_rx.borrow() else {
+        let Some((pose, measured_vel, at)) = *pose_rx.borrow() else {
             return Err(ClientError::Lost.into());
         };
         let age = at.elapsed();
@@ -308,8 +347,10 @@ async fn drive(
                 age_s: age.as_secs_f64(),
             });
         }
-        // Statuses of the command in force.
+        // Statuses of the command in force: the last one seen decides (a command that fails
+        // is first reported running, and each tick sends a new one).
         if let Some((_, rx)) = latest.as_mut() {
+            let mut last = None;
             while let Ok(f) = rx.try_recv() {
                 if f.kind == "error" {
                     return Err(FollowError::Failed {
@@ -318,32 +359,74 @@ async fn drive(
                     });
                 }
                 match f.str("status").and_then(Status::parse) {
-                    Some(Status::Failure) => {
-                        failing_since.get_or_insert_with(Instant::now);
-                    }
-                    Some(Status::Running) => failing_since = None,
                     Some(Status::Inactive) => {
-                        let info = f.str("info").unwrap_or("").to_string();
-                        if info != "replaced" {
+                        // The command in force ended: its action-duration ran out (expected
+                        // while waiting out a blockage, or after a late tick), or someone
+                        // else ended it (a stolen privilege, a removal): cancelled.
+                        let expired = latest_sent.elapsed().as_secs_f64() >= duration - 1e-3;
+                        if !(expired || blocked.is_some()) {
                             return Err(FollowError::Cancelled {
                                 index: tracker.seg + 1,
-                                info,
+                                info: f.str("info").unwrap_or("").to_string(),
                             });
                         }
                     }
-                    _ => {}
+                    Some(st) => last = Some(st),
+                    None => {}
                 }
+            }
+            match last {
+                Some(Status::Failure) => {
+                    failing_since.get_or_insert_with(Instant::now);
+                }
+                Some(Status::Running) => failing_since = None,
+                _ => {}
             }
         }
         if let Some(since) = failing_since
             && since.elapsed() > cfg.failure_grace
+            && blocked.is_none()
         {
-            return Err(FollowError::Blocked {
-                secs: since.elapsed().as_secs_f64(),
-            });
+            // The way is blocked: stand, then wait for it to clear.
+            tracing::warn!(
+                "the way is blocked: standing, waiting up to {:.0} s for it to clear",
+                cfg.clear_wait.as_secs_f64()
+            );
+            client.note(&json!({"event": "blocked", "after_s": since.elapsed().as_secs_f64()}));
+            follow::stop(client).await;
+            if let Some((old, _)) = latest.take() {
+                client.forget(old);
+            }
+            blocked = Some((Instant::now(), Instant::now()));
+            last_cmd = (0.0, 0.0);
+            continue;
         }
+        if let Some((since, probed)) = blocked {
+            if failing_since.is_none() && latest.is_some() {
+                // The probe runs: the way is clear again.
+                tracing::info!(
+                    "the way is clear after {:.1} s: following again",
+                    since.elapsed().as_secs_f64()
+                );
+                client.note(&json!({"event": "cleared", "after_s": since.elapsed().as_secs_f64()}));
+                blocked = None;
+            } else if since.elapsed() > cfg.clear_wait {
+                return Err(FollowError::Blocked {
+                    secs: since.elapsed().as_secs_f64(),
+                });
+            } else if probed.elapsed() < cfg.probe_every {
+                continue;
+            } else {
+                // Probe: send the motion once more (below), and see what the robot says.
+                blocked = Some((since, Instant::now()));
+                failing_since = None;
+            }
+        }
+        // Predict over the pose's latency and age at the measured velocity (the robot's speed
+        // lags the command), else at the last command.
         let lag = cfg.pose_latency_s + age.as_secs_f64();
-        let predicted = predict(pose, last_cmd.0, last_cmd.1, lag);
+        let (pv, pw) = measured_vel.unwrap_or(last_cmd);
+        let predicted = predict(pose, pv, pw, lag);
         let to_goal = (goal.x - predicted.x).hypot(goal.y - predicted.y);
         let (cross, target, remaining) =
             tracker.update([predicted.x, predicted.y], cfg.lookahead_m);
@@ -357,17 +440,19 @@ async fn drive(
                 (cfg.turn_gain * alpha).clamp(-cfg.omega_max, cfg.omega_max),
             )
         } else {
-            let v = cfg.speed_mps * alpha.cos().max(0.0);
+            // Slower in turns, and on a braking curve into the goal (0.5 m/s^2).
+            let brake = (2.0 * 0.5 * to_goal).sqrt();
+            let v = cfg.speed_mps.min(brake) * alpha.cos().max(0.0);
             let w = 2.0 * v * alpha.sin() / cfg.lookahead_m + 0.5 * cfg.turn_gain * alpha;
             (v, w.clamp(-cfg.omega_max, cfg.omega_max))
         };
-        let cmd = filter.filter(predicted, v_ref, w_ref);
-        let duration = cfg.duration_periods / cfg.rate_hz;
+        let cmd = filter.filter(predicted, measured_vel, v_ref, w_ref);
         let mv = json!({"velocity": {"axy": [cmd.omega, cmd.v, 0.0]}, "mobility-parameters": {"avoid-obstacles": false}});
         let (refnum, rx) = client.send(
             "action-duration",
             json!({"action": ["action-move", mv], "duration": duration}),
         )?;
+        latest_sent = Instant::now();
         if let Some((old, _)) = latest.replace((refnum, rx)) {
             client.forget(old);
         }
@@ -438,14 +523,14 @@ async fn settle(
     let after = Instant::now();
     let fresh = tokio::time::timeout(
         stale.max(Duration::from_secs(1)),
-        pose_rx.wait_for(|p| p.is_some_and(|(_, at)| at >= after)),
+        pose_rx.wait_for(|p| p.is_some_and(|(_, _, at)| at >= after)),
     )
     .await
     .map_err(|_| FollowError::StalePose {
         age_s: stale.as_secs_f64(),
     })?
     .map_err(|_| ClientError::Lost)?
-    .map(|(p, _)| p);
+    .map(|(p, _, _)| p);
     let p = fresh.ok_or(ClientError::Lost)?;
     let off = (p.x - goal.x).hypot(p.y - goal.y);
     // The reported pose carries noise and sway: allow them on top of the goto's tolerance.

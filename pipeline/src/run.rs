@@ -297,6 +297,35 @@ pub fn run<R: Read>(
     })
 }
 
+/// The world a follower's safety filter checks against: the run's map inflated by
+/// `inflation_m` and barriers certified for it. A path to follow is planned `margin` further
+/// out (a run at `inflation_m + margin`), so that pose noise, gait sway and tracking error have
+/// room before the filter must brake.
+#[derive(Debug)]
+pub struct FilterWorld {
+    pub inflated: Inflated,
+    pub barriers: BarrierSet,
+}
+
+impl FilterWorld {
+    pub fn new(run: &Run, inflation_m: f64, cfg: &Config) -> Result<Self, RunError> {
+        let inflated = crate::grid::inflate(&run.grid, inflation_m);
+        let points: Vec<[f64; 2]> = [run.start, run.goal]
+            .into_iter()
+            .flatten()
+            .map(|e| e.p())
+            .filter(|p| inflated.place(&run.grid, *p) == Place::Traversable)
+            .collect();
+        let (barriers, _) =
+            crate::barrier::build_barriers(&run.grid, &inflated, &points, &cfg.barrier)?;
+        Ok(FilterWorld { inflated, barriers })
+    }
+
+    pub fn world<'a>(&'a self, run: &'a Run) -> World<'a> {
+        World::new(&run.grid, &self.inflated, &self.barriers)
+    }
+}
+
 /// The waypoints Digit walks to: from each kept waypoint, the farthest later one (at most
 /// `max_leg_m` away) whose straight leg passes the edge check again, because Digit walks the
 /// legs straight. Escape edges are kept as they are.

@@ -30,7 +30,8 @@ pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
             pose,
             faults,
             time_scale,
-        }) => deploy::mock_robot(&listen, pose, &faults, time_scale),
+            realism,
+        }) => deploy::mock_robot(&listen, pose, &faults, time_scale, realism),
         Some(Command::Deploy(a)) => deploy::run(&a),
         Some(Command::Info { recording, json }) => info::run(&recording, json),
         Some(Command::Config { preset }) => {

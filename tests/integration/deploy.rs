@@ -17,16 +17,14 @@ impl Drop for MockRobot {
 }
 
 fn mock(pose: &str) -> MockRobot {
+    mock_with(pose, &["--time-scale", "20"])
+}
+
+fn mock_with(pose: &str, extra: &[&str]) -> MockRobot {
+    let mut args = vec!["mock-robot", "--listen", "127.0.0.1:0", "--pose", pose];
+    args.extend_from_slice(extra);
     let mut child = Command::new(env!("CARGO_BIN_EXE_digit-planner"))
-        .args([
-            "mock-robot",
-            "--listen",
-            "127.0.0.1:0",
-            "--pose",
-            pose,
-            "--time-scale",
-            "20",
-        ])
+        .args(&args)
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
@@ -92,7 +90,16 @@ fn deploy_walks_the_mock_robot_to_the_goal_through_a_non_identity_frame() {
         tmp.path(),
         &robot.url,
         "3.6,3.0",
-        &["--map-to-world", "1,-2,0.5", "--log", log.to_str().unwrap()],
+        &[
+            "--map-to-world",
+            "1,-2,0.5",
+            "--log",
+            log.to_str().unwrap(),
+            "--follow",
+            "goto",
+            "--speed-mps",
+            "0.1",
+        ],
     );
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("waypoint 1 of"), "{}", text(&o));
@@ -104,6 +111,103 @@ fn deploy_walks_the_mock_robot_to_the_goal_through_a_non_identity_frame() {
     );
     let frames = std::fs::read_to_string(&log).unwrap();
     assert!(frames.contains("action-goto") && frames.contains("request-privilege"));
+    // Every remove-action names its action; the end leaves the stand in place.
+    for l in frames.lines().filter(|l| l.contains("remove-action")) {
+        assert!(l.contains("reference-number"), "{l}");
+    }
+}
+
+/// The default mode against the realistic mock (real time, a short walk): streamed
+/// action-move inside action-duration, the filter's numbers in the frame log, then a settling
+/// goto; the final pose printed is the robot's.
+#[test]
+fn deploy_follows_by_velocity_against_the_realistic_mock() {
+    let robot = mock_with("5.4,4.3,3.0", &["--realism"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("frames.jsonl");
+    let o = deploy(
+        tmp.path(),
+        &robot.url,
+        "4.4,4.4",
+        &["--log", log.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let end = robot_pose(&robot.url);
+    assert!((end.0 - 4.4).hypot(end.1 - 4.4) < 0.15, "robot at {end:?}");
+    assert!(text(&o).contains("the robot reports"), "{}", text(&o));
+    let frames = std::fs::read_to_string(&log).unwrap();
+    assert!(frames.contains("action-duration") && frames.contains("action-move"));
+    assert!(
+        frames.contains("\"tick\"") && frames.contains("min_h"),
+        "filter numbers logged"
+    );
+    assert!(frames.contains("action-goto"), "the settling goto");
+}
+
+/// SIGTERM mid-walk: a stand is sent and seen running, never removed; exit non-zero.
+#[cfg(unix)]
+#[test]
+fn a_signal_stands_the_robot_and_leaves_it_standing() {
+    let robot = mock_with("6.5,4.0,3.0", &["--realism"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("frames.jsonl");
+    let rec = root().join("recordings/lab_room.mcap");
+    let child = Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+        .args([
+            "deploy",
+            "--robot",
+            &robot.url,
+            "--recording",
+            rec.to_str().unwrap(),
+            "--goal",
+            "3.6,3.0",
+            "--log",
+            log.to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until it streams motion, then send SIGTERM.
+    let t0 = std::time::Instant::now();
+    while !std::fs::read_to_string(&log)
+        .unwrap_or_default()
+        .contains("action-move")
+    {
+        assert!(t0.elapsed().as_secs() < 20, "no motion within 20 s");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let t1 = std::time::Instant::now();
+    let out = child.wait_with_output().unwrap();
+    assert!(t1.elapsed().as_secs_f64() < 3.0, "exits within the bound");
+    assert_ne!(out.status.code(), Some(0));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("SIGTERM") && err.contains("stand"), "{err}");
+    let frames = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<&str> = frames.lines().collect();
+    let stand = lines
+        .iter()
+        .rposition(|l| l.contains("action-stand"))
+        .expect("a stand was sent");
+    assert!(
+        lines[stand..].iter().any(|l| l.contains("running")),
+        "the stand was seen running"
+    );
+    assert!(
+        !lines[stand..].iter().any(|l| l.contains("remove-action")),
+        "the stand is left"
+    );
+    // The robot has stopped: two reads 0.5 s apart agree.
+    let a = robot_pose(&robot.url);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let b = robot_pose(&robot.url);
+    assert!(
+        (a.0 - b.0).hypot(a.1 - b.1) < 0.03,
+        "still moving: {a:?} -> {b:?}"
+    );
 }
 
 #[test]
@@ -135,4 +239,34 @@ fn dry_run_sends_nothing_and_bad_poses_are_refused() {
     let o = deploy(tmp.path(), "ws://127.0.0.1:1", "3.6,3.0", &[]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("cannot connect"), "{}", text(&o));
+    // Not ws://HOST:PORT: refused at once, with the right form.
+    for bad in [
+        "http://127.0.0.1:8080",
+        "127.0.0.1:8080",
+        "ws://host",
+        "wss://h:1",
+    ] {
+        let t = std::time::Instant::now();
+        let o = deploy(tmp.path(), bad, "3.6,3.0", &[]);
+        assert_eq!(o.status.code(), Some(1), "{bad}");
+        assert!(text(&o).contains("ws://HOST:PORT"), "{bad}: {}", text(&o));
+        assert!(t.elapsed().as_secs_f64() < 2.0, "{bad}: not retried");
+    }
+    // A dry run from a given pose needs no robot at all.
+    let rec = root().join("recordings/lab_room.mcap");
+    let o = run(
+        tmp.path(),
+        &[
+            "deploy",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--goal",
+            "3.6,3.0",
+            "--dry-run",
+            "--pose",
+            "6.5,4.0,3.0",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("dry run: nothing sent"), "{}", text(&o));
 }

@@ -37,6 +37,10 @@ pub struct FilterConfig {
     pub slack_weight: f64,
     /// How far ahead each command is checked exactly (its `action-duration`), seconds.
     pub horizon_s: f64,
+    /// The checked arc is a tube this wide on each side (pose noise and gait sway), metres.
+    pub tube_m: f64,
+    /// The robot's braking deceleration (m/s^2): the check covers the stop after the horizon.
+    pub decel_mps2: f64,
 }
 
 impl Default for FilterConfig {
@@ -49,6 +53,8 @@ impl Default for FilterConfig {
             turn_weight: 0.1,
             slack_weight: 1e3,
             horizon_s: 0.3,
+            tube_m: 0.02,
+            decel_mps2: 1.0,
         }
     }
 }
@@ -88,8 +94,15 @@ impl<'w> SafetyFilter<'w> {
         self.world.point_ok(p)
     }
 
-    /// The command for a robot at `s` asked for (`v_ref`, `omega_ref`).
-    pub fn filter(&self, s: State, v_ref: f64, omega_ref: f64) -> Filtered {
+    /// The command for a robot at `s`, moving at `current` (forward speed, turn rate) if
+    /// known, asked for (`v_ref`, `omega_ref`).
+    pub fn filter(
+        &self,
+        s: State,
+        current: Option<(f64, f64)>,
+        v_ref: f64,
+        omega_ref: f64,
+    ) -> Filtered {
         let c = &self.cfg;
         let v_ref = v_ref.clamp(0.0, c.v_max);
         let omega_ref = omega_ref.clamp(-c.omega_max, c.omega_max);
@@ -119,7 +132,7 @@ impl<'w> SafetyFilter<'w> {
             .unwrap_or((0.0, omega_ref));
         // The exact check of the arc the command drives until its action-duration ends.
         let mut braked = false;
-        while v > 1e-4 && !self.arc_ok(s, v, omega) {
+        while v > 1e-4 && !self.fan_ok(s, current, v, omega) {
             v /= 2.0;
             braked = true;
         }
@@ -135,17 +148,41 @@ impl<'w> SafetyFilter<'w> {
         }
     }
 
-    /// The arc from `s` at (v, omega) over the horizon, as 4 chords, passes the exact checks.
+    /// The robot does not change speed and turn rate at once: between its current motion and
+    /// the command, it drives within the fan of arcs from the current turn rate to the
+    /// commanded one, at the larger of the two speeds. The fan's two edges and its middle are
+    /// checked.
+    pub fn fan_ok(&self, s: State, current: Option<(f64, f64)>, v: f64, omega: f64) -> bool {
+        let Some((v0, w0)) = current else {
+            return self.arc_ok(s, v, omega);
+        };
+        let vc = v.max(v0.max(0.0));
+        [omega, w0, (omega + w0) / 2.0]
+            .into_iter()
+            .all(|w| self.arc_ok(s, vc, w))
+    }
+
+    /// The arc from `s` at (v, omega) over the horizon, as 4 chords, each with its two sides
+    /// `tube_m` away, passes the exact checks.
     /// (A chord's sagitta is at most v^2 dt^2 |omega| / 8 with dt the horizon / 4: under a
     /// millimetre at Digit's speeds.)
     pub fn arc_ok(&self, s: State, v: f64, omega: f64) -> bool {
         let n = 4;
-        let dt = self.cfg.horizon_s / f64::from(n);
+        // The horizon, then the braking: v / (2 a) more at speed v covers v^2 / (2 a).
+        let t = self.cfg.horizon_s + v / (2.0 * self.cfg.decel_mps2);
+        let dt = t / f64::from(n);
+        let d = self.cfg.tube_m;
         let mut a = s;
         for _ in 0..n {
             let b = a.arc(v, omega, dt);
-            if !self.world.edge_ok(a.p(), b.p()) {
-                return false;
+            // The chord and its two sides at the tube's half-width.
+            let (sn, c) = a.theta.sin_cos();
+            for k in [0.0, d, -d] {
+                let off = [-sn * k, c * k];
+                let (pa, pb) = ([a.x + off[0], a.y + off[1]], [b.x + off[0], b.y + off[1]]);
+                if !self.world.edge_ok(pa, pb) {
+                    return false;
+                }
             }
             a = b;
         }
@@ -241,7 +278,7 @@ mod tests {
         let dt = 0.1;
         let mut stopped_at = None;
         for k in 0..400 {
-            let out = f.filter(s, 0.5, 0.0);
+            let out = f.filter(s, None, 0.5, 0.0);
             s = s.arc(out.v, out.omega, dt);
             assert!(
                 world.point_ok(s.p()),
@@ -268,7 +305,7 @@ mod tests {
             y: 2.0,
             theta: std::f64::consts::PI,
         };
-        let out = f.filter(s, 0.3, 0.2);
+        let out = f.filter(s, Some((0.3, 0.2)), 0.3, 0.2);
         assert!(
             (out.v - 0.3).abs() < 1e-3 && (out.omega - 0.2).abs() < 1e-3,
             "{out:?}"

@@ -1,0 +1,402 @@
+//! Velocity following under the CBF filter, against the mock with realistic dynamics (pose
+//! noise and latency, gait sway, acceleration limits), in process on tokio's paused clock over
+//! an in-memory stream, so the figures are exact and the runs fast. The bars are the issue's:
+//! clearance at the mock's true poses, h >= 0 at every tick's predicted pose, cross-track error,
+//! completion time, and the robot stopped after faults.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use digit_bridge::client::{Client, ConnectOptions};
+use digit_bridge::follow::FollowError;
+use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
+use digit_bridge::protocol::Pose2;
+use digit_bridge::velocity::{self, Command, SafetyFilter, Tick, VelocityConfig};
+use pipeline::plan::State;
+use pipeline::plan::filter::{FilterConfig, SafetyFilter as Cbf};
+use pipeline::run::{Run, Source};
+
+use super::root;
+
+/// The planner's filter behind the bridge's trait (map frame = world frame here).
+struct Filter<'w>(Cbf<'w>);
+
+impl SafetyFilter for Filter<'_> {
+    fn filter(&self, p: Pose2, current: Option<(f64, f64)>, v: f64, w: f64) -> Command {
+        let f = self.0.filter(
+            State {
+                x: p.x,
+                y: p.y,
+                theta: p.yaw,
+            },
+            current,
+            v,
+            w,
+        );
+        Command {
+            v: f.v,
+            omega: f.omega,
+            active: f.active,
+            min_h: f.min_h,
+        }
+    }
+}
+
+/// The following margin: paths to follow are planned this much further from obstacles.
+const MARGIN_M: f64 = 0.1;
+
+/// lab_room planned at the inflation plus the following margin.
+fn lab_room() -> Run {
+    let f = std::fs::File::open(root().join("recordings/lab_room.mcap")).unwrap();
+    let mut cfg = pipeline::Config::default();
+    cfg.inflation_m += MARGIN_M;
+    pipeline::run::run(
+        "lab_room",
+        Source::Recording(std::io::BufReader::new(f)),
+        &cfg,
+        None,
+        None,
+        1,
+    )
+    .unwrap()
+}
+
+fn filter_world(run: &Run) -> pipeline::run::FilterWorld {
+    let cfg = pipeline::Config::default();
+    pipeline::run::FilterWorld::new(run, cfg.inflation_m, &cfg).unwrap()
+}
+
+fn path_of(run: &Run) -> Vec<Pose2> {
+    run.plan()
+        .unwrap()
+        .waypoints
+        .iter()
+        .map(|s| Pose2 {
+            x: s.x,
+            y: s.y,
+            yaw: s.theta,
+        })
+        .collect()
+}
+
+fn dist_to_path(p: [f64; 2], path: &[Pose2]) -> f64 {
+    path.windows(2)
+        .map(|w| {
+            let (a, b) = (w[0], w[1]);
+            let (dx, dy) = (b.x - a.x, b.y - a.y);
+            let l2 = dx * dx + dy * dy;
+            let s = if l2 > 0.0 {
+                (((p[0] - a.x) * dx + (p[1] - a.y) * dy) / l2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (p[0] - a.x - s * dx).hypot(p[1] - a.y - s * dy)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The mock's true state over time: (mock seconds, pose, (speed, turn rate)).
+type Truth = Vec<(f64, Pose2, (f64, f64))>;
+
+/// A realistic mock and a client over a duplex stream; a task records the true poses.
+struct Setup {
+    mock: Arc<Mock>,
+    client: Client,
+    truth: Arc<Mutex<Truth>>,
+}
+
+async fn setup(start: Pose2, faults: &str) -> Setup {
+    let mock = Arc::new(Mock::start(MockConfig {
+        pose: start,
+        faults: Faults::parse(faults).unwrap(),
+        realism: Some(Realism::default()),
+        ..Default::default()
+    }));
+    let (a, b) = tokio::io::duplex(1 << 20);
+    mock.serve(b);
+    let client = Client::over(a, ConnectOptions::default()).await.unwrap();
+    let truth = Arc::new(Mutex::new(Vec::new()));
+    let (m, t) = (mock.clone(), truth.clone());
+    tokio::spawn(async move {
+        let mut iv = tokio::time::interval(Duration::from_millis(10));
+        loop {
+            iv.tick().await;
+            if let (Some(time), Some(p), Some(v)) = (m.time(), m.pose(), m.velocity()) {
+                t.lock().unwrap().push((time, p, v));
+            }
+        }
+    });
+    Setup {
+        mock,
+        client,
+        truth,
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn follows_the_certified_path_within_the_bars() {
+    let run = lab_room();
+    let fw = filter_world(&run);
+    let world = fw.world(&run);
+    let path = path_of(&run);
+    let length: f64 = path
+        .windows(2)
+        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+        .sum();
+    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let s = setup(path[0], "").await;
+    let cfg = VelocityConfig::default();
+    let mut ticks: Vec<Tick> = Vec::new();
+    let t0 = tokio::time::Instant::now();
+    let end = velocity::follow_velocity(&s.client, &path, &filter, &cfg, |t| ticks.push(*t))
+        .await
+        .unwrap();
+    let took = t0.elapsed().as_secs_f64();
+    let goal = path[path.len() - 1];
+    assert!(
+        (end.x - goal.x).hypot(end.y - goal.y) < 0.12,
+        "ended at {end:?}, goal {goal:?}"
+    );
+    // h >= 0 at every tick's predicted pose.
+    if let Some(k) = ticks
+        .iter()
+        .position(|t| t.command.min_h.is_some_and(|h| h < 0.0))
+    {
+        for t in &ticks[k.saturating_sub(8)..=k] {
+            println!(
+                "{:.1} s pose {:.3?} pred {:.3?} ref {:.2?} cmd v {:.3} w {:.3} h {:?} safe {}",
+                t.t_s,
+                t.pose,
+                t.predicted,
+                t.reference,
+                t.command.v,
+                t.command.omega,
+                t.command.min_h,
+                world.point_ok([t.predicted[0], t.predicted[1]])
+            );
+        }
+    }
+    for t in &ticks {
+        assert!(
+            t.command.min_h.is_none_or(|h| h >= 0.0),
+            "tick at {:.1} s: h = {:?} at {:?} (goal {goal:?}, escapes {:?})",
+            t.t_s,
+            t.command.min_h,
+            t.predicted,
+            (
+                run.plan().unwrap().stats.escape_start,
+                run.plan().unwrap().stats.escape_goal
+            )
+        );
+        assert!(
+            world.point_ok([t.predicted[0], t.predicted[1]]),
+            "tick {:.1} s predicted pose unsafe",
+            t.t_s
+        );
+    }
+    // At the mock's true poses: clearance to raw obstacles, and the cross-track error.
+    let truth = s.truth.lock().unwrap().clone();
+    let inflation = pipeline::Config::default().inflation_m;
+    let mut worst_clearance = f64::INFINITY;
+    let (mut sq, mut max_ct, mut n) = (0.0, 0.0f64, 0usize);
+    for (_, p, _) in &truth {
+        worst_clearance = worst_clearance.min(world.clearance([p.x, p.y]));
+        let ct = dist_to_path([p.x, p.y], &path);
+        sq += ct * ct;
+        max_ct = max_ct.max(ct);
+        n += 1;
+    }
+    let rms = (sq / n as f64).sqrt();
+    let slow = ticks.iter().filter(|t| t.command.v < 0.05).count();
+    let cut = ticks
+        .iter()
+        .filter(|t| t.command.v + 1e-3 < t.reference[0])
+        .count();
+    println!(
+        "following phase {:.1} s, then settling; {slow} ticks below 5 cm/s, {cut} ticks braked by the filter",
+        ticks.last().map_or(0.0, |t| t.t_s)
+    );
+    let bound = 1.15 * length / cfg.speed_mps;
+    println!(
+        "velocity following: {length:.2} m in {took:.1} s (bar {bound:.1} s), clearance >= {worst_clearance:.3} m, cross-track rms {rms:.3} m max {max_ct:.3} m, {} ticks",
+        ticks.len()
+    );
+    assert!(
+        worst_clearance >= inflation - 0.05,
+        "clearance {worst_clearance:.3} m"
+    );
+    assert!(rms <= 0.05, "cross-track rms {rms:.3} m");
+    assert!(max_ct <= 0.15, "cross-track max {max_ct:.3} m");
+    assert!(took <= bound, "took {took:.1} s, bar {bound:.1} s");
+}
+
+/// The same path in goto mode, for comparison (the closing note's figure): it must arrive.
+#[tokio::test(start_paused = true)]
+async fn goto_mode_on_the_same_path_for_comparison() {
+    let run = lab_room();
+    let world = run.world();
+    let legs: Vec<Pose2> = pipeline::run::legs(&world, run.plan().unwrap(), 1.0)
+        .iter()
+        .map(|s| Pose2 {
+            x: s.x,
+            y: s.y,
+            yaw: s.theta,
+        })
+        .collect();
+    let path = path_of(&run);
+    let length: f64 = path
+        .windows(2)
+        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+        .sum();
+    let s = setup(legs[0], "").await;
+    let t0 = tokio::time::Instant::now();
+    let cfg = digit_bridge::follow::FollowConfig {
+        speed_mps: 0.3,
+        ..Default::default()
+    };
+    digit_bridge::follow::follow(&s.client, &legs, &cfg, |_| {})
+        .await
+        .unwrap();
+    let took = t0.elapsed().as_secs_f64();
+    println!(
+        "goto mode: {length:.2} m in {took:.1} s ({:.2} x length / 0.3 m/s)",
+        took / (length / 0.3)
+    );
+}
+
+/// The time from `t` (mock seconds) until the true speed is zero (below 1 cm/s and 0.02 rad/s).
+fn stopped_after(truth: &Truth, t: f64) -> Option<f64> {
+    truth
+        .iter()
+        .find(|(time, _, (v, w))| *time >= t && v.abs() < 0.01 && w.abs() < 0.02)
+        .map(|(time, _, _)| time - t)
+}
+
+/// Half-open link at 3 s: the client notices within 3 s of silence and stops; the robot had
+/// stopped on its own once the last command's action-duration ran out.
+#[tokio::test(start_paused = true)]
+async fn a_half_open_link_is_detected_and_the_robot_stops_by_itself() {
+    let run = lab_room();
+    let fw = filter_world(&run);
+    let world = fw.world(&run);
+    let path = path_of(&run);
+    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let s = setup(path[0], "half-open=3").await;
+    let cfg = VelocityConfig::default();
+    let mut last_tick = 0.0;
+    let t0 = tokio::time::Instant::now();
+    let e = velocity::follow_velocity(&s.client, &path, &filter, &cfg, |t| last_tick = t.t_s)
+        .await
+        .unwrap_err();
+    let detected = t0.elapsed().as_secs_f64();
+    assert!(
+        matches!(e, FollowError::Client(_) | FollowError::StalePose { .. }),
+        "{e}"
+    );
+    let truth = s.truth.lock().unwrap().clone();
+    // The fault fires 3 s after the grant (mock time = test time here, from the grant on).
+    let froze = truth.first().map_or(0.0, |t| t.0) + 3.0;
+    let stop = stopped_after(&truth, froze).expect("the robot stops");
+    let duration = cfg.duration_periods / cfg.rate_hz;
+    println!(
+        "half-open: detected after {detected:.1} s ({e}); robot stopped {stop:.2} s after the link froze (action-duration {duration:.1} s)"
+    );
+    assert!(
+        stop <= duration + 0.1 + 0.3 / Realism::default().max_accel,
+        "stopped {stop:.2} s after"
+    );
+    assert!(
+        detected <= 3.0 + 3.0 + 0.5,
+        "detected after {detected:.1} s"
+    );
+}
+
+/// A stalled pose stream stops the robot within 0.5 s of the stall being detected.
+#[tokio::test(start_paused = true)]
+async fn a_stalled_pose_stream_stops_the_robot() {
+    let run = lab_room();
+    let fw = filter_world(&run);
+    let world = fw.world(&run);
+    let path = path_of(&run);
+    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let s = setup(path[0], "stall=3").await;
+    let e = velocity::follow_velocity(
+        &s.client,
+        &path,
+        &filter,
+        &VelocityConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap_err();
+    assert!(matches!(e, FollowError::StalePose { .. }), "{e}");
+    let detected_at = s.mock.time().unwrap();
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let truth = s.truth.lock().unwrap().clone();
+    let stop = stopped_after(&truth, detected_at).expect("stopped");
+    assert!(
+        stop <= 0.5,
+        "stopped {stop:.2} s after the stall was detected"
+    );
+    assert_eq!(s.mock.action(), Some("stand"), "the stand is left in place");
+}
+
+/// A blockage of 3 s clears by itself: the follower stands, waits, and then arrives.
+#[tokio::test(start_paused = true)]
+async fn a_blockage_that_clears_is_waited_out() {
+    let run = lab_room();
+    let fw = filter_world(&run);
+    let world = fw.world(&run);
+    let path = path_of(&run);
+    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let s = setup(path[0], "block=3:3").await;
+    let end = velocity::follow_velocity(
+        &s.client,
+        &path,
+        &filter,
+        &VelocityConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap();
+    let goal = path[path.len() - 1];
+    assert!((end.x - goal.x).hypot(end.y - goal.y) < 0.12);
+    // And one that does not clear within the wait ends in a stop.
+    let s = setup(path[0], "block=3:30").await;
+    let e = velocity::follow_velocity(
+        &s.client,
+        &path,
+        &filter,
+        &VelocityConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap_err();
+    assert!(matches!(e, FollowError::Blocked { .. }), "{e}");
+    assert_eq!(s.mock.action(), Some("stand"));
+}
+
+/// A robot in another operation mode is never sent a motion.
+#[tokio::test(start_paused = true)]
+async fn another_operation_mode_is_refused_before_any_motion() {
+    let run = lab_room();
+    let fw = filter_world(&run);
+    let world = fw.world(&run);
+    let path = path_of(&run);
+    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let s = setup(path[0], "mode=low-level-api").await;
+    let e = velocity::follow_velocity(
+        &s.client,
+        &path,
+        &filter,
+        &VelocityConfig::default(),
+        |_| {},
+    )
+    .await
+    .unwrap_err();
+    assert!(
+        matches!(e, FollowError::Mode(ref m) if m == "low-level-api"),
+        "{e}"
+    );
+    assert_eq!(s.mock.action(), None);
+}
