@@ -331,3 +331,74 @@ async fn failure_grace_on_a_paused_clock() {
         }
     }
 }
+
+/// The mock is as strict as the SDK's robot: periodic results typed `query-group`,
+/// `remove-action` only with its refnum, `reference-frame`, `mobility-parameters` and the
+/// representation honoured or refused, never ignored; another operation mode refuses motion.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mock_honours_or_refuses_every_field() {
+    let m = start(p(1.0, 2.0, 0.5), "").await;
+    let c = connect(&m).await;
+    c.request(
+        "request-privilege",
+        json!({"privilege": "change-action-command", "priority": 0}),
+    )
+    .await
+    .unwrap();
+    let (q, mut rx) = c
+        .send(
+            "query-group",
+            json!({"queries": [["get-object-kinematics", {"object": {"robot-frame": "base"}, "relative-to": {"special-frame": "world"}, "representation": "axy"}]], "period": 0.1}),
+        )
+        .unwrap();
+    let f = tokio::time::timeout(Duration::from_secs(2), rx.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(f.kind, "query-group", "{f:?}");
+    let axy = &f.get("queries").unwrap()[0][1]["transform"]["axy"];
+    assert!((axy[1].as_f64().unwrap() - 1.0).abs() < 1e-9, "{axy}");
+    c.forget(q);
+    let e = c.request("remove-action", json!({})).await.unwrap_err();
+    assert!(e.to_string().contains("reference-number"), "{e}");
+    let e = c
+        .request(
+            "action-goto",
+            json!({"target": {"xy": [2, 2]}, "reference-frame": {"robot-frame": "base"}}),
+        )
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("reference-frame"), "{e}");
+    let e = c
+        .request(
+            "action-goto",
+            json!({"target": {"xy": [2, 2]}, "mobility-parameters": {"avoid-obstacles": true}}),
+        )
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("avoid-obstacles"), "{e}");
+    let e = c
+        .request(
+            "get-object-kinematics",
+            json!({"object": {"robot-frame": "base"}, "representation": "polar"}),
+        )
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("representation"), "{e}");
+    // Another operation mode: reported, and motions refused.
+    let m = start(p(0.0, 0.0, 0.0), "mode=low-level-api").await;
+    let c = connect(&m).await;
+    let s = c.request("get-robot-status", json!({})).await.unwrap();
+    assert_eq!(s.str("operation-mode"), Some("low-level-api"));
+    c.request(
+        "request-privilege",
+        json!({"privilege": "change-action-command", "priority": 0}),
+    )
+    .await
+    .unwrap();
+    let e = c
+        .request("action-move", json!({"velocity": {"axy": [0.0, 0.2, 0.0]}}))
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("operation mode"), "{e}");
+}

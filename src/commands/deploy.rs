@@ -254,48 +254,65 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         let mut from_here = if a.follow == FollowMode::Velocity { path } else { legs };
         from_here[0] = world_pose;
         let progress = crate::cli::progress_bar();
-        let walk = async {
-            match a.follow {
-                FollowMode::Velocity => {
-                    velocity::follow_velocity(&client, &from_here, &cbf, &vcfg, |t| {
-                        if let Some(v) = &view {
-                            v.tick(&a.map_to_world, t);
-                        }
-                        if let Some(pb) = &progress {
-                            pb.set_message(format!(
-                                "{:.2} m left, {:.2} m/s, {}",
-                                t.remaining_m,
-                                t.command.v,
-                                if t.command.v + 1e-3 < t.reference[0] { "filter braking" } else { "filter idle" }
-                            ));
-                        }
-                    })
-                    .await
+        // The recovery policy: a blocked way is waited out by the follower (up to 10 s); if it
+        // stays blocked, replan from the robot's pose on the same map and barriers, twice at
+        // most, then stop and exit 1.
+        let mut replans = 0;
+        let end = loop {
+            let walk = async {
+                match a.follow {
+                    FollowMode::Velocity => {
+                        velocity::follow_velocity(&client, &from_here, &cbf, &vcfg, |t| {
+                            if let Some(v) = &view {
+                                v.tick(&a.map_to_world, t);
+                            }
+                            if let Some(pb) = &progress {
+                                pb.set_message(format!(
+                                    "{:.2} m left, {:.2} m/s, {}",
+                                    t.remaining_m,
+                                    t.command.v,
+                                    if t.command.v + 1e-3 < t.reference[0] { "filter braking" } else { "filter idle" }
+                                ));
+                            }
+                        })
+                        .await
+                    }
+                    FollowMode::Goto => {
+                        let fcfg = FollowConfig { speed_mps: a.speed_mps, priority: a.priority, ..Default::default() };
+                        follow::follow(&client, &from_here, &fcfg, |p| {
+                            if let Some(v) = &view {
+                                v.progress(&a.map_to_world, &p);
+                            }
+                            match &progress {
+                                Some(pb) => pb.set_message(format!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m)),
+                                None => println!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m),
+                            }
+                        })
+                        .await
+                    }
                 }
-                FollowMode::Goto => {
-                    let fcfg = FollowConfig { speed_mps: a.speed_mps, priority: a.priority, ..Default::default() };
-                    follow::follow(&client, &from_here, &fcfg, |p| {
-                        if let Some(v) = &view {
-                            v.progress(&a.map_to_world, &p);
-                        }
-                        match &progress {
-                            Some(pb) => pb.set_message(format!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m)),
-                            None => println!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m),
-                        }
-                    })
-                    .await
+            };
+            let r = tokio::select! {
+                r = walk => r,
+                sig = stop_signal() => {
+                    let seen = follow::stop(&client).await;
+                    client.close().await;
+                    bail!(
+                        "{sig}: the robot was told to stand{} and left standing",
+                        if seen { " (seen running)" } else { " (not confirmed within 1 s)" }
+                    );
                 }
-            }
-        };
-        let end = tokio::select! {
-            r = walk => r,
-            sig = stop_signal() => {
-                let seen = follow::stop(&client).await;
-                client.close().await;
-                bail!(
-                    "{sig}: the robot was told to stand{} and left standing",
-                    if seen { " (seen running)" } else { " (not confirmed within 1 s)" }
-                );
+            };
+            match r {
+                Err(e @ follow::FollowError::Blocked { .. }) if replans < MAX_REPLANS => {
+                    replans += 1;
+                    eprintln!("{e}; replanning from the robot's pose on the same map (replan {replans} of {MAX_REPLANS})");
+                    client.note(&serde_json::json!({"event": "replan", "n": replans, "why": e.to_string()}));
+                    let pose = follow::base_pose(&client).await?;
+                    from_here = replan(a, &cfg, &run, pose, replans)?;
+                    from_here[0] = pose;
+                }
+                other => break other,
             }
         };
         if let Some(pb) = &progress {
@@ -318,6 +335,52 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         follow::shutdown(client).await;
         Ok(ExitCode::SUCCESS)
     })
+}
+
+/// Replans after a blockage that did not clear.
+const MAX_REPLANS: u32 = 2;
+
+/// A new path (world frame) from the robot's pose to the goal on the run's map and barriers.
+fn replan(
+    a: &DeployArgs,
+    cfg: &pipeline::Config,
+    run: &Run,
+    pose: Pose2,
+    n: u32,
+) -> anyhow::Result<Vec<Pose2>> {
+    let (p, yaw) = to_map(&a.map_to_world, pose);
+    let world = run.world();
+    let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(
+        a.planning.seed + u64::from(n),
+    );
+    let start = State {
+        x: p[0],
+        y: p[1],
+        theta: yaw,
+    };
+    match pipeline::plan::plan(
+        &world,
+        start,
+        [a.goal.x, a.goal.y],
+        a.goal.theta,
+        &cfg.plan,
+        &mut rng,
+    )? {
+        pipeline::plan::Outcome::Solved(plan) => Ok(plan
+            .waypoints
+            .iter()
+            .map(|s| to_world(&a.map_to_world, s.p(), s.theta))
+            .collect()),
+        pipeline::plan::Outcome::NoPath { why, stats, .. } => {
+            bail!(
+                "replanning found no path: {}; the robot stands",
+                why.explain(&stats)
+            )
+        }
+        pipeline::plan::Outcome::BadEndpoint { which, why } => {
+            bail!("replanning: the {which}: {why}; the robot stands")
+        }
+    }
 }
 
 /// Prints the path's legs in the world frame; the full path and the legs (world frame).
