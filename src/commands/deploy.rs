@@ -258,6 +258,9 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         // stays blocked, replan from the robot's pose on the same map and barriers, twice at
         // most, then stop and exit 1.
         let mut replans = 0;
+        if let Some(v) = &view {
+            v.state(&format!("walking ({:?} following)", a.follow), false);
+        }
         let end = loop {
             let walk = async {
                 match a.follow {
@@ -303,6 +306,9 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
                     );
                 }
             };
+            if let (Some(v), Err(e)) = (&view, &r) {
+                v.state(&format!("fault: {e}"), true);
+            }
             match r {
                 Err(e @ follow::FollowError::Blocked { .. }) if replans < MAX_REPLANS => {
                     replans += 1;
@@ -331,6 +337,9 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         };
         let gw = to_world(&a.map_to_world, [a.goal.x, a.goal.y], 0.0);
         let off = (end.x - gw.x).hypot(end.y - gw.y);
+        if let Some(v) = &view {
+            v.state("at the goal", false);
+        }
         println!("at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it", end.x, end.y, off);
         follow::shutdown(client).await;
         Ok(ExitCode::SUCCESS)
@@ -439,6 +448,10 @@ impl LiveView {
             frame: run.frame.clone(),
             _server: server,
         })
+    }
+
+    fn state(&self, text: &str, warning: bool) {
+        self.scene.log_state(now_ns(), text, warning);
     }
 
     fn tick(&self, map_to_world: &Pose, t: &Tick) {
