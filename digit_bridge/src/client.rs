@@ -19,7 +19,7 @@ use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::http::HeaderValue;
 
-use crate::protocol::{Frame, SUBPROTOCOL};
+use crate::protocol::{Event, Frame, Request, SUBPROTOCOL};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
@@ -264,12 +264,8 @@ impl Client {
                 log.write("received", t.as_str());
                 match Frame::parse(t.as_str()) {
                     Ok(f) => {
-                        if f.kind == "warning" {
-                            tracing::warn!(
-                                "robot warning (refnum {:?}): {}",
-                                f.refnum,
-                                f.str("info").unwrap_or("")
-                            );
+                        if let Event::Warning { info } = Event::read(&f) {
+                            tracing::warn!("robot warning (refnum {:?}): {info}", f.refnum);
                             continue;
                         }
                         let route = f
@@ -308,9 +304,23 @@ impl Client {
         self.log.note(v);
     }
 
-    /// Sends a message with a fresh refnum; every later message with that refnum (replies,
+    /// Sends a request with a fresh refnum; every later message with that refnum (replies,
     /// statuses, periodic results) arrives on the returned channel.
     pub fn send(
+        &self,
+        r: &Request,
+    ) -> Result<(u64, mpsc::UnboundedReceiver<Frame>), ClientError> {
+        self.send_raw(r.kind(), r.fields())
+    }
+
+    /// Sends and waits for the reply (warnings do not count); an `error` reply is an error.
+    pub async fn request(&self, r: &Request) -> Result<Frame, ClientError> {
+        self.request_raw(r.kind(), r.fields()).await
+    }
+
+    /// Sends a frame built by hand (for a message this crate does not type, or a malformed one
+    /// in a test) with a fresh refnum.
+    pub fn send_raw(
         &self,
         kind: &str,
         fields: Value,
@@ -332,15 +342,15 @@ impl Client {
     }
 
     /// Sends without waiting for anything (no refnum).
-    pub fn notify(&self, kind: &str, fields: Value) -> Result<(), ClientError> {
+    pub fn notify(&self, r: &Request) -> Result<(), ClientError> {
         self.out
-            .send(Message::text(Frame::new(kind, fields, None).to_text()))
+            .send(Message::text(r.frame(None).to_text()))
             .map_err(|_| ClientError::Lost)
     }
 
-    /// Sends and waits for the reply (warnings do not count); an `error` reply is an error.
-    pub async fn request(&self, kind: &str, fields: Value) -> Result<Frame, ClientError> {
-        let (refnum, mut rx) = self.send(kind, fields)?;
+    /// [`Client::request`] for a frame built by hand.
+    pub async fn request_raw(&self, kind: &str, fields: Value) -> Result<Frame, ClientError> {
+        let (refnum, mut rx) = self.send_raw(kind, fields)?;
         let secs = self.request_timeout.as_secs_f64();
         let r = tokio::time::timeout(self.request_timeout, rx.recv()).await;
         self.forget(refnum);

@@ -14,11 +14,10 @@ use std::time::Duration;
 
 use tokio::time::Instant;
 
-use serde_json::json;
 use tokio::sync::watch;
 
 use crate::client::{Client, ClientError};
-use crate::protocol::{self, Pose2, Status};
+use crate::protocol::{self, Action, Event, KinematicsQuery, Pose2, Request, Status};
 
 #[derive(Debug, Clone)]
 pub struct FollowConfig {
@@ -108,21 +107,18 @@ fn dist_to_segment(p: Pose2, a: Pose2, b: Pose2) -> f64 {
 /// left as the current action (removing it would leave the robot with no action, which the
 /// API does not define). Whether the stand was seen running; best effort (the link may be gone).
 pub async fn stop(client: &Client) -> bool {
-    let Ok((r, mut statuses)) = client.send("action-stand", json!({})) else {
+    let Ok((r, mut statuses)) = client.send(&Request::Action(Action::Stand)) else {
         return false;
     };
     let seen = tokio::time::timeout(Duration::from_secs(1), async {
         while let Some(f) = statuses.recv().await {
-            if f.kind == "action-status-changed"
-                && matches!(
-                    f.str("status").and_then(Status::parse),
-                    Some(Status::Running | Status::Success)
-                )
-            {
-                return true;
-            }
-            if f.kind == "error" {
-                return false;
+            match Event::read(&f) {
+                Event::ActionStatus {
+                    status: Status::Running | Status::Success,
+                    ..
+                } => return true,
+                Event::Error { .. } => return false,
+                _ => {}
             }
         }
         false
@@ -136,32 +132,28 @@ pub async fn stop(client: &Client) -> bool {
 /// Takes the `change-action-command` privilege at `priority` and checks the operation mode:
 /// nothing moves before both.
 pub async fn take_control(client: &Client, priority: i64) -> Result<(), FollowError> {
-    let reply = client
-        .request("request-privilege", protocol::request_privilege(priority))
-        .await?;
+    let reply = client.request(&Request::privilege(priority)).await?;
     if !protocol::has_privilege(&reply) {
         return Err(FollowError::Privilege);
     }
-    let status = client.request("get-robot-status", json!({})).await?;
-    match status.str("operation-mode") {
-        Some("locomotion") | None => Ok(()),
-        Some(other) => Err(FollowError::Mode(other.to_string())),
+    let status = client.request(&Request::GetRobotStatus).await?;
+    match Event::read(&status) {
+        Event::RobotStatus {
+            operation_mode: Some(m),
+        } if m != "locomotion" => Err(FollowError::Mode(m)),
+        _ => Ok(()),
     }
 }
 
 /// The robot's base pose in the world frame, once.
 pub async fn base_pose(client: &Client) -> Result<Pose2, FollowError> {
     let f = client
-        .request("get-object-kinematics", protocol::base_kinematics())
+        .request(&Request::GetObjectKinematics(KinematicsQuery::base()))
         .await?;
-    let t = f.get("transform").ok_or_else(|| ClientError::Robot {
-        kind: "get-object-kinematics".into(),
-        info: "reply without `transform`".into(),
-    })?;
-    protocol::read_pose(t).map_err(|e| {
+    Event::read(&f).base_pose().map(|(p, _)| p).ok_or_else(|| {
         FollowError::Client(ClientError::Robot {
             kind: "get-object-kinematics".into(),
-            info: e.to_string(),
+            info: format!("a reply without a readable `transform`: {}", f.to_text()),
         })
     })
 }
@@ -175,24 +167,21 @@ pub async fn follow(
 ) -> Result<Pose2, FollowError> {
     take_control(client, cfg.priority).await?;
     // Watch the pose.
-    let (query, mut results) = client.send("query-group", json!({"queries": [["get-object-kinematics", protocol::base_kinematics()]], "period": cfg.poll_period_s}))?;
+    let (query, mut results) = client.send(&Request::QueryGroup {
+        queries: vec![KinematicsQuery::base()],
+        period_s: cfg.poll_period_s,
+    })?;
     let (pose_tx, pose_rx) = watch::channel(None::<Pose2>);
     let watcher = tokio::spawn(async move {
         while let Some(f) = results.recv().await {
-            let pose = f
-                .get("queries")
-                .and_then(|q| q.get(0))
-                .and_then(|q| q.get(1))
-                .and_then(|k| k.get("transform"))
-                .and_then(|t| protocol::read_pose(t).ok());
-            if let Some(p) = pose {
+            if let Some((p, _)) = Event::read(&f).base_pose() {
                 let _ = pose_tx.send(Some(p));
             }
         }
     });
     let out = walk(client, waypoints, cfg, pose_rx, &mut progress).await;
     watcher.abort();
-    let _ = client.notify("cancel-query", json!({"reference-number": query}));
+    let _ = client.notify(&Request::CancelQuery { reference: query });
     client.forget(query);
     match out {
         Ok(p) => Ok(p),
@@ -225,10 +214,10 @@ async fn walk(
             cfg.position_tolerance_m,
             cfg.orientation_tolerance_rad,
         );
-        let (refnum, mut statuses) = client.send(
-            "action-timeout",
-            protocol::with_timeout("action-goto", goto, timeout_s),
-        )?;
+        let (refnum, mut statuses) = client.send(&Request::Action(Action::Timeout {
+            action: Box::new(goto),
+            seconds: timeout_s,
+        }))?;
         let deadline =
             tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s + cfg.timeout_margin_s);
         let mut failing_since: Option<Instant> = None;
@@ -238,17 +227,17 @@ async fn walk(
             tokio::select! {
                 f = statuses.recv() => {
                     let Some(f) = f else { break Err(FollowError::Client(ClientError::Lost)) };
-                    if f.kind == "error" {
-                        break Err(FollowError::Failed { index: i, info: f.str("info").unwrap_or("").into() });
-                    }
-                    if f.kind != "action-status-changed" { continue }
-                    info = f.str("info").unwrap_or("").to_string();
-                    match f.str("status").and_then(Status::parse) {
-                        Some(Status::Success) => break Ok(()),
-                        Some(Status::Running) => failing_since = None,
-                        Some(Status::Failure) => { failing_since.get_or_insert_with(Instant::now); }
-                        Some(Status::Inactive) => break Err(FollowError::Cancelled { index: i, info: info.clone() }),
-                        None => {}
+                    let (status, text) = match Event::read(&f) {
+                        Event::Error { info } => break Err(FollowError::Failed { index: i, info }),
+                        Event::ActionStatus { status, info } => (status, info),
+                        _ => continue,
+                    };
+                    info = text;
+                    match status {
+                        Status::Success => break Ok(()),
+                        Status::Running => failing_since = None,
+                        Status::Failure => { failing_since.get_or_insert_with(Instant::now); }
+                        Status::Inactive => break Err(FollowError::Cancelled { index: i, info: info.clone() }),
                     }
                 }
                 changed = pose_rx.changed() => {
@@ -292,9 +281,7 @@ pub async fn recover(
     priority: i64,
 ) -> Result<Pose2, FollowError> {
     let client = Client::connect(url, opts).await?;
-    let reply = client
-        .request("request-privilege", protocol::request_privilege(priority))
-        .await?;
+    let reply = client.request(&Request::privilege(priority)).await?;
     if !protocol::has_privilege(&reply) {
         return Err(FollowError::Privilege);
     }

@@ -21,14 +21,16 @@ use serde_json::{Value, json};
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::handshake::server::{ErrorResponse, Request, Response};
+use tokio_tungstenite::tungstenite::handshake::server::{
+    ErrorResponse, Request as HttpRequest, Response,
+};
 use tokio_tungstenite::tungstenite::http;
 
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 
 pub use crate::protocol::SUBPROTOCOL;
-use crate::protocol::{CHANGE_ACTION, Frame, Pose2, Status, read_pose};
+use crate::protocol::{Action, CHANGE_ACTION, Frame, KinematicsQuery, Pose2, Request, Status};
 
 /// Faults to inject. Parsed from `--faults` as comma-separated items: `refuse`, `drop=S`
 /// (close the commanding connection S seconds of simulated time after it was granted the
@@ -186,8 +188,9 @@ enum Motion {
     Stand,
 }
 
+/// The current action on the robot.
 #[derive(Debug, Clone)]
-struct Action {
+struct Current {
     conn: u64,
     refnum: Option<u64>,
     queue: VecDeque<Motion>,
@@ -216,7 +219,7 @@ struct Conn {
 struct Query {
     conn: u64,
     refnum: u64,
-    queries: Vec<Value>,
+    queries: Vec<KinematicsQuery>,
     period: f64,
     next: f64,
 }
@@ -234,7 +237,7 @@ struct Robot {
     still_since: Option<f64>,
     rng: ChaCha8Rng,
     t: f64,
-    action: Option<Action>,
+    action: Option<Current>,
     holder: Option<Holder>,
     conns: BTreeMap<u64, Conn>,
     queries: Vec<Query>,
@@ -487,69 +490,63 @@ fn wrap(a: f64) -> f64 {
     }
 }
 
-fn parse_motion(kind: &str, f: &Value) -> Result<Vec<Motion>, String> {
-    match kind {
-        "action-goto" => {
-            let target = read_pose(f.get("target").ok_or("action-goto needs `target`")?)
-                .map_err(|e| e.to_string())?;
-            match f.get("reference-frame") {
-                None | Some(Value::Null) => {}
-                Some(fr) if *fr == json!({"special-frame": "world"}) => {}
-                Some(fr) => {
-                    return Err(format!(
-                        "reference-frame {fr} is not supported by the mock (only {{\"special-frame\": \"world\"}})"
-                    ));
-                }
+/// The motions an action queues, and the bound a wrapper puts on them; refused fields are
+/// errors (the mock honours or refuses, never ignores).
+fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), String> {
+    match a {
+        Action::Goto {
+            target,
+            reference_frame,
+            position_tolerance,
+            orientation_tolerance,
+            mobility,
+        } => {
+            if let Some(fr) = reference_frame
+                && *fr != json!({"special-frame": "world"})
+            {
+                return Err(format!(
+                    "reference-frame {fr} is not supported by the mock (only {{\"special-frame\": \"world\"}})"
+                ));
             }
-            check_mobility(f)?;
-            let num = |k: &str, d: f64| f.get(k).and_then(Value::as_f64).unwrap_or(d);
-            Ok(vec![Motion::Goto {
-                target,
-                pos_tol: num("position-tolerance", 0.1),
-                ori_tol: num("orientation-tolerance", 0.2),
-            }])
+            check_mobility(mobility.as_ref())?;
+            Ok((
+                vec![Motion::Goto {
+                    target: *target,
+                    pos_tol: position_tolerance.unwrap_or(0.1),
+                    ori_tol: orientation_tolerance.unwrap_or(0.2),
+                }],
+                None,
+            ))
         }
-        "action-move" => {
-            check_mobility(f)?;
-            let v = f
-                .get("velocity")
-                .and_then(|v| v.get("axy"))
-                .and_then(Value::as_array)
-                .ok_or("action-move needs `velocity` {\"axy\": [yaw rate, vx, vy]}")?;
-            let n: Vec<f64> = v.iter().filter_map(Value::as_f64).collect();
-            if n.len() != 3 {
-                return Err("velocity axy needs 3 numbers".into());
-            }
-            Ok(vec![Motion::Move {
-                wz: n[0],
-                vx: n[1],
-                vy: n[2],
-            }])
+        Action::Move { axy, mobility } => {
+            check_mobility(mobility.as_ref())?;
+            Ok((
+                vec![Motion::Move {
+                    wz: axy[0],
+                    vx: axy[1],
+                    vy: axy[2],
+                }],
+                None,
+            ))
         }
-        "action-stand" => Ok(vec![Motion::Stand]),
-        "action-sequential" => {
-            let list = f
-                .get("actions")
-                .and_then(Value::as_array)
-                .ok_or("action-sequential needs `actions`")?;
+        Action::Stand => Ok((vec![Motion::Stand], None)),
+        Action::Sequential(list) => {
             let mut out = Vec::new();
             for a in list {
-                let k = a
-                    .get(0)
-                    .and_then(Value::as_str)
-                    .ok_or("each action is [type, {fields}]")?;
-                out.extend(parse_motion(k, a.get(1).unwrap_or(&Value::Null))?);
+                out.extend(motion_of(a)?.0);
             }
-            Ok(out)
+            Ok((out, None))
         }
-        other => Err(format!("unknown action `{other}`")),
+        Action::Timeout { action, seconds } | Action::Duration { action, seconds } => {
+            Ok((motion_of(action)?.0, Some(*seconds)))
+        }
     }
 }
 
 /// `mobility-parameters`: honoured or refused, never ignored. The mock walks without obstacle
 /// avoidance, so `avoid-obstacles` may only be false; other keys are refused.
-fn check_mobility(f: &Value) -> Result<(), String> {
-    match f.get("mobility-parameters") {
+fn check_mobility(m: Option<&Value>) -> Result<(), String> {
+    match m {
         None | Some(Value::Null) => Ok(()),
         Some(Value::Object(m)) => {
             for (k, v) in m {
@@ -574,19 +571,17 @@ fn check_mobility(f: &Value) -> Result<(), String> {
 }
 
 /// A kinematics request the mock can answer: the base, relative to the world.
-fn check_kinematics_request(f: &Value) -> Result<(), String> {
-    let object = f.get("object");
-    if object.is_some_and(|o| *o != json!({"robot-frame": "base"})) {
+fn check_kinematics_request(q: &KinematicsQuery) -> Result<(), String> {
+    if q.object != json!({"robot-frame": "base"}) {
         return Err(format!(
             "object {} is not supported by the mock (only {{\"robot-frame\": \"base\"}})",
-            object.unwrap_or(&Value::Null)
+            q.object
         ));
     }
-    let rel = f.get("relative-to");
-    if rel.is_some_and(|o| *o != json!({"special-frame": "world"})) {
+    if q.relative_to != json!({"special-frame": "world"}) {
         return Err(format!(
             "relative-to {} is not supported by the mock (only the world frame)",
-            rel.unwrap_or(&Value::Null)
+            q.relative_to
         ));
     }
     Ok(())
@@ -710,12 +705,7 @@ fn tick(r: &mut Robot) {
             let results: Vec<Value> = queries
                 .iter()
                 .map(|q| {
-                    let rep = q
-                        .get(1)
-                        .and_then(|f| f.get("representation"))
-                        .and_then(Value::as_str)
-                        .unwrap_or("rpyxyz");
-                    match r.kinematics(rep) {
+                    match r.kinematics(&q.representation) {
                         Ok(k) => json!(["object-kinematics", k]),
                         Err(e) => json!(["error", {"info": e}]),
                     }
@@ -765,8 +755,8 @@ pub async fn run(listener: TcpListener, cfg: MockConfig, shutdown: impl Future<O
 
 fn check_subprotocol(
     refuse: bool,
-) -> impl FnOnce(&Request, Response) -> Result<Response, ErrorResponse> {
-    move |req: &Request, mut resp: Response| {
+) -> impl FnOnce(&HttpRequest, Response) -> Result<Response, ErrorResponse> {
+    move |req: &HttpRequest, mut resp: Response| {
         let reject = |code: u16, msg: &str| {
             let mut e = ErrorResponse::new(Some(msg.to_string()));
             *e.status_mut() =
@@ -911,17 +901,21 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
     let error = |r: &Robot, info: String| {
         r.send(conn, &Frame::new("error", json!({"info": info}), f.refnum))
     };
-    let fields = Value::Object(f.fields.clone());
-    match f.kind.as_str() {
-        "request-privilege" => {
-            if f.str("privilege") != Some(CHANGE_ACTION) {
-                return error(r, format!("unknown privilege {:?}", f.get("privilege")));
+    let privileges = |has: bool| json!({"privileges": [{"privilege": CHANGE_ACTION, "has": has}]});
+    let holds = |r: &Robot| r.holder.is_some_and(|h| h.conn == conn);
+    let req = match Request::parse(&f) {
+        Ok(q) => q,
+        Err(e) => return error(r, e.to_string()),
+    };
+    match req {
+        Request::RequestPrivilege { privilege, priority } => {
+            if privilege != CHANGE_ACTION {
+                return error(r, format!("unknown privilege `{privilege}`"));
             }
-            let prio = f.get("priority").and_then(Value::as_i64).unwrap_or(0);
             let granted = match r.holder {
                 None => true,
                 Some(h) if h.conn == conn => true,
-                Some(h) => prio >= h.priority,
+                Some(h) => priority >= h.priority,
             };
             if granted {
                 if r.holder.is_some_and(|h| h.conn != conn) {
@@ -929,72 +923,39 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
                 }
                 r.holder = Some(Holder {
                     conn,
-                    priority: prio,
+                    priority,
                     since: r.t,
                 });
             }
-            reply(
-                r,
-                "privileges",
-                json!({"privileges": [{"privilege": CHANGE_ACTION, "has": granted}]}),
-            );
+            reply(r, "privileges", privileges(granted));
         }
-        "drop-privilege" => {
-            if r.holder.is_some_and(|h| h.conn == conn) {
+        Request::DropPrivilege => {
+            if holds(r) {
                 r.holder = None;
             }
-            reply(
-                r,
-                "privileges",
-                json!({"privileges": [{"privilege": CHANGE_ACTION, "has": false}]}),
-            );
+            reply(r, "privileges", privileges(false));
         }
-        "get-privileges" => {
-            let has = r.holder.is_some_and(|h| h.conn == conn);
-            reply(
-                r,
-                "privileges",
-                json!({"privileges": [{"privilege": CHANGE_ACTION, "has": has}]}),
-            );
+        Request::GetPrivileges => {
+            let has = holds(r);
+            reply(r, "privileges", privileges(has));
         }
-        "get-object-kinematics" => {
-            if let Err(e) = check_kinematics_request(&fields) {
+        Request::GetObjectKinematics(q) => {
+            if let Err(e) = check_kinematics_request(&q) {
                 return error(r, e);
             }
-            let rep = f.str("representation").unwrap_or("rpyxyz");
-            match r.kinematics(rep) {
+            match r.kinematics(&q.representation) {
                 Ok(k) => reply(r, "object-kinematics", k),
                 Err(e) => error(r, e),
             }
         }
-        "get-robot-status" => {
+        Request::GetRobotStatus => {
             let mode = r.operation_mode().to_string();
-            reply(
-                r,
-                "robot-status",
-                json!({"operation-mode": mode, "status": "ok"}),
-            )
+            reply(r, "robot-status", json!({"operation-mode": mode, "status": "ok"}))
         }
-        "query-group" => {
-            let Some(qs) = f.get("queries").and_then(Value::as_array).cloned() else {
-                return error(r, "query-group needs `queries`".into());
-            };
-            for q in &qs {
-                if q.get(0).and_then(Value::as_str) != Some("get-object-kinematics") {
-                    return error(
-                        r,
-                        "the mock answers periodic get-object-kinematics only".into(),
-                    );
-                }
-                if let Err(e) = check_kinematics_request(q.get(1).unwrap_or(&Value::Null)) {
-                    return error(r, e);
-                }
+        Request::QueryGroup { queries, period_s } => {
+            if let Some(e) = queries.iter().find_map(|q| check_kinematics_request(q).err()) {
+                return error(r, e);
             }
-            let period = f
-                .get("period")
-                .and_then(Value::as_f64)
-                .unwrap_or(0.1)
-                .max(0.01);
             let Some(refnum) = f.refnum else {
                 return error(r, "query-group needs a refnum".into());
             };
@@ -1002,33 +963,28 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
             r.queries.push(Query {
                 conn,
                 refnum,
-                queries: qs,
-                period,
+                queries,
+                period: period_s,
                 next: t,
             });
         }
-        "cancel-query" => {
-            let target = f.get("reference-number").and_then(Value::as_u64);
-            r.queries
-                .retain(|q| !(q.conn == conn && Some(q.refnum) == target));
+        Request::CancelQuery { reference } => {
+            r.queries.retain(|q| !(q.conn == conn && q.refnum == reference));
         }
-        "remove-action" => {
-            if r.holder.is_none_or(|h| h.conn != conn) {
+        Request::RemoveAction { reference } => {
+            if !holds(r) {
                 return error(
                     r,
                     "remove-action needs the change-action-command privilege".into(),
                 );
             }
-            // The SDK always names the action; so does the mock require it.
-            let Some(target) = f.get("reference-number").and_then(Value::as_u64) else {
-                return error(r, "remove-action needs `reference-number`".into());
-            };
-            if r.action.as_ref().is_some_and(|a| a.refnum == Some(target)) {
+            if r.action.as_ref().is_some_and(|a| a.refnum == Some(reference)) {
                 r.cancel("removed");
             }
         }
-        kind if kind.starts_with("action-") => {
-            if r.holder.is_none_or(|h| h.conn != conn) {
+        Request::Action(action) => {
+            let kind = action.kind();
+            if !holds(r) {
                 return error(
                     r,
                     format!("{kind} needs the change-action-command privilege"),
@@ -1038,36 +994,13 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
                 let mode = r.operation_mode().to_string();
                 return error(r, format!("{kind} refused: operation mode is `{mode}`"));
             }
-            // Wrappers: the robot bounds the wrapped action itself.
-            let (inner_kind, inner, bound) =
-                if kind == "action-timeout" || kind == "action-duration" {
-                    let key = if kind == "action-timeout" {
-                        "timeout"
-                    } else {
-                        "duration"
-                    };
-                    let Some(b) = f.get(key).and_then(Value::as_f64).filter(|b| *b > 0.0) else {
-                        return error(r, format!("{kind} needs a positive `{key}`"));
-                    };
-                    let Some(a) = f
-                        .get("action")
-                        .and_then(Value::as_array)
-                        .filter(|a| !a.is_empty())
-                    else {
-                        return error(r, format!("{kind} needs `action` [type, {{fields}}]"));
-                    };
-                    let k = a[0].as_str().unwrap_or("").to_string();
-                    (k, a.get(1).cloned().unwrap_or(Value::Null), Some(b))
-                } else {
-                    (kind.to_string(), fields, None)
-                };
-            match parse_motion(&inner_kind, &inner) {
-                Ok(queue) => {
+            match motion_of(&action) {
+                Ok((queue, bound)) => {
                     if r.action.is_some() {
                         r.cancel("replaced");
                     }
                     let t = r.t;
-                    r.action = Some(Action {
+                    r.action = Some(Current {
                         conn,
                         refnum: f.refnum,
                         queue: queue.into(),
@@ -1085,6 +1018,5 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
                 Err(e) => error(r, e),
             }
         }
-        other => error(r, format!("unknown message type `{other}`")),
     }
 }

@@ -16,7 +16,7 @@ use tokio::time::Instant;
 
 use crate::client::{Client, ClientError};
 use crate::follow::{self, FollowError};
-use crate::protocol::{self, Pose2, Status};
+use crate::protocol::{self, Action, Event, KinematicsQuery, Pose2, Request, Status};
 
 /// The command a safety filter lets through.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -253,27 +253,16 @@ fn stamped_pose_watch(
     client: &Client,
     period_s: f64,
 ) -> Result<(u64, PoseWatch, tokio::task::JoinHandle<()>), ClientError> {
-    let (query, mut results) = client.send(
-        "query-group",
-        json!({"queries": [["get-object-kinematics", protocol::base_kinematics()]], "period": period_s}),
-    )?;
+    let (query, mut results) = client.send(&Request::QueryGroup {
+        queries: vec![KinematicsQuery::base()],
+        period_s,
+    })?;
     let (tx, rx) = watch::channel(None);
     let task = tokio::spawn(async move {
         while let Some(f) = results.recv().await {
-            let k = f
-                .get("queries")
-                .and_then(|q| q.get(0))
-                .and_then(|q| q.get(1));
-            let pose = k
-                .and_then(|k| k.get("transform"))
-                .and_then(|t| protocol::read_pose(t).ok());
-            // The velocity in the body frame: forward and left speed, turn rate (a pose
-            // object read the same way: x forward, y left, yaw the rate).
-            let vel = k
-                .and_then(|k| k.get("velocity"))
-                .and_then(|v| protocol::read_pose(v).ok())
-                .map(|v| (v.x, v.yaw));
-            if let Some(p) = pose {
+            // The first query's answer: the pose, and the velocity in the body frame (forward
+            // speed and turn rate) when the robot reports it.
+            if let Some((p, vel)) = Event::read(&f).base_pose() {
                 let _ = tx.send(Some((p, vel, Instant::now())));
             }
         }
@@ -300,7 +289,7 @@ pub async fn follow_velocity(
     let (query, pose_rx, watcher) = stamped_pose_watch(client, period / 2.0)?;
     let out = drive(client, path, filter, cfg, pose_rx, &mut on_tick).await;
     watcher.abort();
-    let _ = client.notify("cancel-query", json!({"reference-number": query}));
+    let _ = client.notify(&Request::CancelQuery { reference: query });
     client.forget(query);
     if out.is_err() {
         follow::stop(client).await;
@@ -352,13 +341,17 @@ async fn drive(
         if let Some((_, rx)) = latest.as_mut() {
             let mut last = None;
             while let Ok(f) = rx.try_recv() {
-                if f.kind == "error" {
-                    return Err(FollowError::Failed {
-                        index: tracker.seg + 1,
-                        info: f.str("info").unwrap_or("").into(),
-                    });
-                }
-                match f.str("status").and_then(Status::parse) {
+                let (status, info) = match Event::read(&f) {
+                    Event::Error { info } => {
+                        return Err(FollowError::Failed {
+                            index: tracker.seg + 1,
+                            info,
+                        });
+                    }
+                    Event::ActionStatus { status, info } => (Some(status), info),
+                    _ => (None, String::new()),
+                };
+                match status {
                     Some(Status::Inactive) => {
                         // The command in force ended: its action-duration ran out (expected
                         // while waiting out a blockage, or after a late tick), or someone
@@ -367,7 +360,7 @@ async fn drive(
                         if !(expired || blocked.is_some()) {
                             return Err(FollowError::Cancelled {
                                 index: tracker.seg + 1,
-                                info: f.str("info").unwrap_or("").to_string(),
+                                info,
                             });
                         }
                     }
@@ -447,11 +440,14 @@ async fn drive(
             (v, w.clamp(-cfg.omega_max, cfg.omega_max))
         };
         let cmd = filter.filter(predicted, measured_vel, v_ref, w_ref);
-        let mv = json!({"velocity": {"axy": [cmd.omega, cmd.v, 0.0]}, "mobility-parameters": {"avoid-obstacles": false}});
-        let (refnum, rx) = client.send(
-            "action-duration",
-            json!({"action": ["action-move", mv], "duration": duration}),
-        )?;
+        let mv = Action::Move {
+            axy: [cmd.omega, cmd.v, 0.0],
+            mobility: Some(json!({"avoid-obstacles": false})),
+        };
+        let (refnum, rx) = client.send(&Request::Action(Action::Duration {
+            action: Box::new(mv),
+            seconds: duration,
+        }))?;
         latest_sent = Instant::now();
         if let Some((old, _)) = latest.replace((refnum, rx)) {
             client.forget(old);
@@ -489,10 +485,10 @@ async fn settle(
         cfg.position_tolerance_m,
         cfg.orientation_tolerance_rad,
     );
-    let (refnum, mut statuses) = client.send(
-        "action-timeout",
-        protocol::with_timeout("action-goto", goto, cfg.settle_timeout_s),
-    )?;
+    let (refnum, mut statuses) = client.send(&Request::Action(Action::Timeout {
+        action: Box::new(goto),
+        seconds: cfg.settle_timeout_s,
+    }))?;
     let deadline = Instant::now() + Duration::from_secs_f64(cfg.settle_timeout_s + 2.0);
     let mut failing_since: Option<Instant> = None;
     let result = loop {
@@ -500,15 +496,13 @@ async fn settle(
         tokio::select! {
             f = statuses.recv() => {
                 let Some(f) = f else { break Err(FollowError::Client(ClientError::Lost)) };
-                if f.kind == "error" {
-                    break Err(FollowError::Failed { index: 0, info: f.str("info").unwrap_or("").into() });
-                }
-                match f.str("status").and_then(Status::parse) {
-                    Some(Status::Success) => break Ok(()),
-                    Some(Status::Running) => failing_since = None,
-                    Some(Status::Failure) => { failing_since.get_or_insert_with(Instant::now); }
-                    Some(Status::Inactive) => break Err(FollowError::Cancelled { index: 0, info: f.str("info").unwrap_or("").into() }),
-                    None => {}
+                match Event::read(&f) {
+                    Event::Error { info } => break Err(FollowError::Failed { index: 0, info }),
+                    Event::ActionStatus { status: Status::Success, .. } => break Ok(()),
+                    Event::ActionStatus { status: Status::Running, .. } => failing_since = None,
+                    Event::ActionStatus { status: Status::Failure, .. } => { failing_since.get_or_insert_with(Instant::now); }
+                    Event::ActionStatus { status: Status::Inactive, info } => break Err(FollowError::Cancelled { index: 0, info }),
+                    _ => {}
                 }
             }
             _ = async { match grace { Some(g) => tokio::time::sleep(g).await, None => std::future::pending().await } } => {

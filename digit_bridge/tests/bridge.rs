@@ -175,7 +175,7 @@ async fn no_action_is_sent_before_the_privilege_is_granted() {
     let m = start(p(0.0, 0.0, 0.0), "warn").await;
     let holder = connect(&m).await;
     let r = holder
-        .request(
+        .request_raw(
             "request-privilege",
             json!({"privilege": "change-action-command", "priority": 5}),
         )
@@ -230,21 +230,21 @@ async fn the_mock_checks_subprotocol_framing_and_privilege() {
             .is_err()
     );
     let c = connect(&m).await;
-    let e = c.request("no-such-thing", json!({})).await.unwrap_err();
+    let e = c.request_raw("no-such-thing", json!({})).await.unwrap_err();
     assert!(e.to_string().contains("unknown message type"), "{e}");
     let e = c
-        .request("action-goto", json!({"target": {"xy": [1, 0]}}))
+        .request_raw("action-goto", json!({"target": {"xy": [1, 0]}}))
         .await
         .unwrap_err();
     assert!(e.to_string().contains("privilege"), "{e}");
-    c.request(
+    c.request_raw(
         "request-privilege",
         json!({"privilege": "change-action-command", "priority": 0}),
     )
     .await
     .unwrap();
     let e = c
-        .request("action-goto", json!({"target": {"polar": [1]}}))
+        .request_raw("action-goto", json!({"target": {"polar": [1]}}))
         .await
         .unwrap_err();
     assert!(e.to_string().contains("encoding"), "{e}");
@@ -339,14 +339,14 @@ async fn failure_grace_on_a_paused_clock() {
 async fn the_mock_honours_or_refuses_every_field() {
     let m = start(p(1.0, 2.0, 0.5), "").await;
     let c = connect(&m).await;
-    c.request(
+    c.request_raw(
         "request-privilege",
         json!({"privilege": "change-action-command", "priority": 0}),
     )
     .await
     .unwrap();
     let (q, mut rx) = c
-        .send(
+        .send_raw(
             "query-group",
             json!({"queries": [["get-object-kinematics", {"object": {"robot-frame": "base"}, "relative-to": {"special-frame": "world"}, "representation": "axy"}]], "period": 0.1}),
         )
@@ -359,10 +359,10 @@ async fn the_mock_honours_or_refuses_every_field() {
     let axy = &f.get("queries").unwrap()[0][1]["transform"]["axy"];
     assert!((axy[1].as_f64().unwrap() - 1.0).abs() < 1e-9, "{axy}");
     c.forget(q);
-    let e = c.request("remove-action", json!({})).await.unwrap_err();
+    let e = c.request_raw("remove-action", json!({})).await.unwrap_err();
     assert!(e.to_string().contains("reference-number"), "{e}");
     let e = c
-        .request(
+        .request_raw(
             "action-goto",
             json!({"target": {"xy": [2, 2]}, "reference-frame": {"robot-frame": "base"}}),
         )
@@ -370,7 +370,7 @@ async fn the_mock_honours_or_refuses_every_field() {
         .unwrap_err();
     assert!(e.to_string().contains("reference-frame"), "{e}");
     let e = c
-        .request(
+        .request_raw(
             "action-goto",
             json!({"target": {"xy": [2, 2]}, "mobility-parameters": {"avoid-obstacles": true}}),
         )
@@ -378,7 +378,7 @@ async fn the_mock_honours_or_refuses_every_field() {
         .unwrap_err();
     assert!(e.to_string().contains("avoid-obstacles"), "{e}");
     let e = c
-        .request(
+        .request_raw(
             "get-object-kinematics",
             json!({"object": {"robot-frame": "base"}, "representation": "polar"}),
         )
@@ -388,16 +388,16 @@ async fn the_mock_honours_or_refuses_every_field() {
     // Another operation mode: reported, and motions refused.
     let m = start(p(0.0, 0.0, 0.0), "mode=low-level-api").await;
     let c = connect(&m).await;
-    let s = c.request("get-robot-status", json!({})).await.unwrap();
+    let s = c.request_raw("get-robot-status", json!({})).await.unwrap();
     assert_eq!(s.str("operation-mode"), Some("low-level-api"));
-    c.request(
+    c.request_raw(
         "request-privilege",
         json!({"privilege": "change-action-command", "priority": 0}),
     )
     .await
     .unwrap();
     let e = c
-        .request("action-move", json!({"velocity": {"axy": [0.0, 0.2, 0.0]}}))
+        .request_raw("action-move", json!({"velocity": {"axy": [0.0, 0.2, 0.0]}}))
         .await
         .unwrap_err();
     assert!(e.to_string().contains("operation mode"), "{e}");
