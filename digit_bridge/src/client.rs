@@ -90,7 +90,7 @@ impl FrameLog {
 pub struct ConnectOptions {
     pub attempts: usize,
     pub request_timeout: Duration,
-    /// Time allowed for one connection attempt (TCP and websocket handshake).
+    /// Time allowed for connecting, every attempt and backoff included.
     pub connect_timeout: Duration,
     /// No frame (not even a pong to the 1 s pings) for this long: the link is lost. The SDK's
     /// figure is 3 s.
@@ -101,7 +101,7 @@ pub struct ConnectOptions {
 impl Default for ConnectOptions {
     fn default() -> Self {
         ConnectOptions {
-            attempts: 20,
+            attempts: 50,
             request_timeout: Duration::from_secs(3),
             connect_timeout: Duration::from_secs(5),
             liveness_timeout: Duration::from_secs(3),
@@ -124,31 +124,31 @@ pub struct Client {
 impl Client {
     /// Connects, retrying a refused connection with capped backoff.
     pub async fn connect(url: &str, opts: ConnectOptions) -> Result<Client, ClientError> {
+        let started = tokio::time::Instant::now();
+        let deadline = started + opts.connect_timeout;
         let mut delay = Duration::from_millis(40);
         let mut last = String::new();
-        for attempt in 1..=opts.attempts.max(1) {
-            let mut req = match url.into_client_request() {
-                Ok(r) => r,
-                Err(e) => {
-                    return Err(ClientError::Connect {
-                        url: url.into(),
-                        attempts: attempt,
-                        last: e.to_string(),
-                    });
-                }
-            };
+        let mut attempts = 0;
+        let fail = |attempts: usize, last: String| ClientError::Connect {
+            url: url.into(),
+            attempts,
+            last,
+        };
+        while attempts < opts.attempts.max(1) {
+            attempts += 1;
+            let mut req = url
+                .into_client_request()
+                .map_err(|e| fail(attempts, e.to_string()))?;
             req.headers_mut().insert(
                 "Sec-WebSocket-Protocol",
                 HeaderValue::from_static(SUBPROTOCOL),
             );
-            match tokio::time::timeout(opts.connect_timeout, tokio_tungstenite::connect_async(req))
-                .await
-            {
+            match tokio::time::timeout_at(deadline, tokio_tungstenite::connect_async(req)).await {
                 Ok(Ok((ws, _))) => return Ok(Self::start(ws, opts)),
                 Ok(Err(e)) => {
-                    // Errors a retry cannot heal end the attempts at once.
+                    // Errors a retry cannot heal end the attempts at once: a 4xx answer, a bad
+                    // URL, a broken handshake (a busy 5xx or a refused connection may pass).
                     use tokio_tungstenite::tungstenite::Error as E;
-                    // (A 4xx answer, a bad URL, a broken handshake; a busy 5xx may pass.)
                     let permanent = match &e {
                         E::Url(_) | E::HttpFormat(_) | E::Protocol(_) => true,
                         E::Http(r) => r.status().is_client_error(),
@@ -156,30 +156,32 @@ impl Client {
                     };
                     last = e.to_string();
                     if permanent {
-                        return Err(ClientError::Connect {
-                            url: url.into(),
-                            attempts: attempt,
-                            last,
-                        });
+                        return Err(fail(attempts, last));
                     }
                 }
                 Err(_) => {
                     last = format!(
-                        "timed out after {:.1} s",
+                        "no connection within the connect timeout ({:.1} s)",
                         opts.connect_timeout.as_secs_f64()
-                    )
+                    );
+                    break;
                 }
             }
-            if attempt < opts.attempts {
-                tokio::time::sleep(delay).await;
-                delay = (delay.mul_f64(1.5)).min(Duration::from_secs(1));
+            // Back off (0.04 s x 1.5, at most 1 s, as the SDK), within the connect timeout.
+            let wake = (tokio::time::Instant::now() + delay).min(deadline);
+            if wake >= deadline {
+                break;
             }
+            tokio::time::sleep_until(wake).await;
+            delay = (delay.mul_f64(1.5)).min(Duration::from_secs(1));
         }
-        Err(ClientError::Connect {
-            url: url.into(),
-            attempts: opts.attempts,
-            last,
-        })
+        Err(fail(
+            attempts,
+            format!(
+                "{last} (tried for {:.1} s)",
+                started.elapsed().as_secs_f64()
+            ),
+        ))
     }
 
     /// A client over an already open byte stream (the websocket handshake is done here):
@@ -306,10 +308,7 @@ impl Client {
 
     /// Sends a request with a fresh refnum; every later message with that refnum (replies,
     /// statuses, periodic results) arrives on the returned channel.
-    pub fn send(
-        &self,
-        r: &Request,
-    ) -> Result<(u64, mpsc::UnboundedReceiver<Frame>), ClientError> {
+    pub fn send(&self, r: &Request) -> Result<(u64, mpsc::UnboundedReceiver<Frame>), ClientError> {
         self.send_raw(r.kind(), r.fields())
     }
 

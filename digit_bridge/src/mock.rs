@@ -704,11 +704,9 @@ fn tick(r: &mut Robot) {
         for (conn, refnum, queries) in due {
             let results: Vec<Value> = queries
                 .iter()
-                .map(|q| {
-                    match r.kinematics(&q.representation) {
-                        Ok(k) => json!(["object-kinematics", k]),
-                        Err(e) => json!(["error", {"info": e}]),
-                    }
+                .map(|q| match r.kinematics(&q.representation) {
+                    Ok(k) => json!(["object-kinematics", k]),
+                    Err(e) => json!(["error", {"info": e}]),
                 })
                 .collect();
             // The type the SDK's monitors read for a periodic result.
@@ -908,7 +906,10 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
         Err(e) => return error(r, e.to_string()),
     };
     match req {
-        Request::RequestPrivilege { privilege, priority } => {
+        Request::RequestPrivilege {
+            privilege,
+            priority,
+        } => {
             if privilege != CHANGE_ACTION {
                 return error(r, format!("unknown privilege `{privilege}`"));
             }
@@ -950,10 +951,17 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
         }
         Request::GetRobotStatus => {
             let mode = r.operation_mode().to_string();
-            reply(r, "robot-status", json!({"operation-mode": mode, "status": "ok"}))
+            reply(
+                r,
+                "robot-status",
+                json!({"operation-mode": mode, "status": "ok"}),
+            )
         }
         Request::QueryGroup { queries, period_s } => {
-            if let Some(e) = queries.iter().find_map(|q| check_kinematics_request(q).err()) {
+            if let Some(e) = queries
+                .iter()
+                .find_map(|q| check_kinematics_request(q).err())
+            {
                 return error(r, e);
             }
             let Some(refnum) = f.refnum else {
@@ -969,7 +977,8 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
             });
         }
         Request::CancelQuery { reference } => {
-            r.queries.retain(|q| !(q.conn == conn && q.refnum == reference));
+            r.queries
+                .retain(|q| !(q.conn == conn && q.refnum == reference));
         }
         Request::RemoveAction { reference } => {
             if !holds(r) {
@@ -978,7 +987,10 @@ fn handle(r: &mut Robot, conn: u64, text: &str) {
                     "remove-action needs the change-action-command privilege".into(),
                 );
             }
-            if r.action.as_ref().is_some_and(|a| a.refnum == Some(reference)) {
+            if r.action
+                .as_ref()
+                .is_some_and(|a| a.refnum == Some(reference))
+            {
                 r.cancel("removed");
             }
         }

@@ -235,11 +235,20 @@ pub enum Action {
         mobility: Option<Value>,
     },
     /// `axy` = [turn rate, forward, left] in the body frame.
-    Move { axy: [f64; 3], mobility: Option<Value> },
+    Move {
+        axy: [f64; 3],
+        mobility: Option<Value>,
+    },
     Stand,
     Sequential(Vec<Action>),
-    Timeout { action: Box<Action>, seconds: f64 },
-    Duration { action: Box<Action>, seconds: f64 },
+    Timeout {
+        action: Box<Action>,
+        seconds: f64,
+    },
+    Duration {
+        action: Box<Action>,
+        seconds: f64,
+    },
 }
 
 impl Action {
@@ -274,8 +283,16 @@ impl Action {
                     json!({"rpyxy": [0.0, 0.0, target.yaw, target.x, target.y]}),
                 );
                 put(&mut m, "reference-frame", reference_frame);
-                put(&mut m, "position-tolerance", &position_tolerance.map(|v| json!(v)));
-                put(&mut m, "orientation-tolerance", &orientation_tolerance.map(|v| json!(v)));
+                put(
+                    &mut m,
+                    "position-tolerance",
+                    &position_tolerance.map(|v| json!(v)),
+                );
+                put(
+                    &mut m,
+                    "orientation-tolerance",
+                    &orientation_tolerance.map(|v| json!(v)),
+                );
                 m.insert("heading-constraint".into(), Value::Null);
                 put(&mut m, "mobility-parameters", mobility);
                 Value::Object(m)
@@ -305,7 +322,9 @@ impl Action {
                 .and_then(Value::as_array)
                 .filter(|a| !a.is_empty())
                 .ok_or_else(|| field_err(what, "needs [type, {fields}]"))?;
-            let k = a[0].as_str().ok_or_else(|| field_err(what, "type is not a string"))?;
+            let k = a[0]
+                .as_str()
+                .ok_or_else(|| field_err(what, "type is not a string"))?;
             Action::parse(k, &obj(a.get(1).unwrap_or(&Value::Null)))
         };
         let positive = |k: &str| -> Result<f64, ProtocolError> {
@@ -315,21 +334,32 @@ impl Action {
         };
         match kind {
             "action-goto" => Ok(Action::Goto {
-                target: read_pose(f.get("target").ok_or_else(|| field_err("target", "missing"))?)?,
+                target: read_pose(
+                    f.get("target")
+                        .ok_or_else(|| field_err("target", "missing"))?,
+                )?,
                 reference_frame: f.get("reference-frame").filter(|v| !v.is_null()).cloned(),
                 position_tolerance: opt_f64(f, "position-tolerance")?,
                 orientation_tolerance: opt_f64(f, "orientation-tolerance")?,
-                mobility: f.get("mobility-parameters").filter(|v| !v.is_null()).cloned(),
+                mobility: f
+                    .get("mobility-parameters")
+                    .filter(|v| !v.is_null())
+                    .cloned(),
             }),
             "action-move" => {
                 let v = f
                     .get("velocity")
                     .and_then(|v| v.get("axy"))
-                    .ok_or_else(|| field_err("velocity", "needs {\"axy\": [turn rate, forward, left]}"))?;
+                    .ok_or_else(|| {
+                        field_err("velocity", "needs {\"axy\": [turn rate, forward, left]}")
+                    })?;
                 let n = nums(v, 3, "velocity.axy")?;
                 Ok(Action::Move {
                     axy: [n[0], n[1], n[2]],
-                    mobility: f.get("mobility-parameters").filter(|v| !v.is_null()).cloned(),
+                    mobility: f
+                        .get("mobility-parameters")
+                        .filter(|v| !v.is_null())
+                        .cloned(),
                 })
             }
             "action-stand" => Ok(Action::Stand),
@@ -379,15 +409,25 @@ impl KinematicsQuery {
 /// the follower, parsed by the mock.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Request {
-    RequestPrivilege { privilege: String, priority: i64 },
+    RequestPrivilege {
+        privilege: String,
+        priority: i64,
+    },
     DropPrivilege,
     GetPrivileges,
     GetObjectKinematics(KinematicsQuery),
     GetRobotStatus,
     /// Periodic queries (kinematics only here), every `period_s`.
-    QueryGroup { queries: Vec<KinematicsQuery>, period_s: f64 },
-    CancelQuery { reference: u64 },
-    RemoveAction { reference: u64 },
+    QueryGroup {
+        queries: Vec<KinematicsQuery>,
+        period_s: f64,
+    },
+    CancelQuery {
+        reference: u64,
+    },
+    RemoveAction {
+        reference: u64,
+    },
     Action(Action),
 }
 
@@ -414,11 +454,12 @@ impl Request {
     }
 
     pub fn fields(&self) -> Value {
-        let kin = |q: &KinematicsQuery| {
-            json!({"object": q.object, "relative-to": q.relative_to, "in-coordinates-of": {}, "representation": q.representation})
-        };
+        let kin = |q: &KinematicsQuery| json!({"object": q.object, "relative-to": q.relative_to, "in-coordinates-of": {}, "representation": q.representation});
         match self {
-            Request::RequestPrivilege { privilege, priority } => {
+            Request::RequestPrivilege {
+                privilege,
+                priority,
+            } => {
                 json!({"privilege": privilege, "priority": priority})
             }
             Request::DropPrivilege => json!({"privilege": CHANGE_ACTION}),
@@ -445,10 +486,15 @@ impl Request {
         let reference = |k: &str| {
             fl.get("reference-number")
                 .and_then(Value::as_u64)
-                .ok_or_else(|| field_err("reference-number", format!("{k} needs `reference-number`")))
+                .ok_or_else(|| {
+                    field_err("reference-number", format!("{k} needs `reference-number`"))
+                })
         };
         let kin = |m: &Map<String, Value>| KinematicsQuery {
-            object: m.get("object").cloned().unwrap_or(json!({"robot-frame": "base"})),
+            object: m
+                .get("object")
+                .cloned()
+                .unwrap_or(json!({"robot-frame": "base"})),
             relative_to: m
                 .get("relative-to")
                 .cloned()
@@ -479,7 +525,9 @@ impl Request {
                 let queries = qs
                     .iter()
                     .map(|q| match q.get(0).and_then(Value::as_str) {
-                        Some("get-object-kinematics") => Ok(kin(&obj(q.get(1).unwrap_or(&Value::Null)))),
+                        Some("get-object-kinematics") => {
+                            Ok(kin(&obj(q.get(1).unwrap_or(&Value::Null))))
+                        }
                         _ => Err(field_err("queries", "periodic get-object-kinematics only")),
                     })
                     .collect::<Result<_, _>>()?;
@@ -495,7 +543,9 @@ impl Request {
                 reference: reference("remove-action")?,
             }),
             k if k.starts_with("action-") => Ok(Request::Action(Action::parse(k, fl)?)),
-            other => Err(ProtocolError::Shape(format!("unknown message type `{other}`"))),
+            other => Err(ProtocolError::Shape(format!(
+                "unknown message type `{other}`"
+            ))),
         }
     }
 }
@@ -503,14 +553,28 @@ impl Request {
 /// What the robot sends, read from a frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
-    Privileges { has: bool },
-    ObjectKinematics { transform: Pose2, velocity: Option<Pose2> },
-    RobotStatus { operation_mode: Option<String> },
+    Privileges {
+        has: bool,
+    },
+    ObjectKinematics {
+        transform: Pose2,
+        velocity: Option<Pose2>,
+    },
+    RobotStatus {
+        operation_mode: Option<String>,
+    },
     /// One periodic result: each query's answer in order (an `error` slot is `Err`).
     QueryGroup(Vec<Result<Event, String>>),
-    ActionStatus { status: Status, info: String },
-    Error { info: String },
-    Warning { info: String },
+    ActionStatus {
+        status: Status,
+        info: String,
+    },
+    Error {
+        info: String,
+    },
+    Warning {
+        info: String,
+    },
     /// Anything else, kept whole.
     Other(Frame),
 }
@@ -519,7 +583,9 @@ impl Event {
     pub fn read(f: &Frame) -> Event {
         let info = || f.str("info").unwrap_or("").to_string();
         match f.kind.as_str() {
-            "privileges" => Event::Privileges { has: has_privilege(f) },
+            "privileges" => Event::Privileges {
+                has: has_privilege(f),
+            },
             "object-kinematics" => match f.get("transform").map(read_pose) {
                 Some(Ok(transform)) => Event::ObjectKinematics {
                     transform,
@@ -537,7 +603,8 @@ impl Event {
                         qs.iter()
                             .map(|q| {
                                 let k = q.get(0).and_then(Value::as_str).unwrap_or("");
-                                let inner = Frame::new(k, q.get(1).cloned().unwrap_or(Value::Null), None);
+                                let inner =
+                                    Frame::new(k, q.get(1).cloned().unwrap_or(Value::Null), None);
                                 match Event::read(&inner) {
                                     Event::Error { info } => Err(info),
                                     e => Ok(e),
@@ -548,7 +615,10 @@ impl Event {
                     .unwrap_or_default(),
             ),
             "action-status-changed" => match f.str("status").and_then(Status::parse) {
-                Some(status) => Event::ActionStatus { status, info: info() },
+                Some(status) => Event::ActionStatus {
+                    status,
+                    info: info(),
+                },
                 None => Event::Other(f.clone()),
             },
             "error" => Event::Error { info: info() },
@@ -561,9 +631,10 @@ impl Event {
     /// the velocity (forward, turn rate) when given.
     pub fn base_pose(&self) -> Option<(Pose2, Option<(f64, f64)>)> {
         match self {
-            Event::ObjectKinematics { transform, velocity } => {
-                Some((*transform, velocity.map(|v| (v.x, v.yaw))))
-            }
+            Event::ObjectKinematics {
+                transform,
+                velocity,
+            } => Some((*transform, velocity.map(|v| (v.x, v.yaw)))),
             Event::QueryGroup(results) => results.first()?.as_ref().ok()?.base_pose(),
             _ => None,
         }
@@ -629,18 +700,35 @@ mod tests {
     /// writes through the same type).
     #[test]
     fn requests_round_trip() {
-        let g = goto(Pose2 { x: 1.0, y: 2.0, yaw: 0.5 }, 0.05, 0.2);
+        let g = goto(
+            Pose2 {
+                x: 1.0,
+                y: 2.0,
+                yaw: 0.5,
+            },
+            0.05,
+            0.2,
+        );
         for r in [
             Request::privilege(3),
             Request::GetRobotStatus,
             Request::GetObjectKinematics(KinematicsQuery::base()),
-            Request::QueryGroup { queries: vec![KinematicsQuery::base()], period_s: 0.05 },
+            Request::QueryGroup {
+                queries: vec![KinematicsQuery::base()],
+                period_s: 0.05,
+            },
             Request::CancelQuery { reference: 4 },
             Request::RemoveAction { reference: 5 },
             Request::Action(Action::Stand),
-            Request::Action(Action::Timeout { action: Box::new(g.clone()), seconds: 12.0 }),
+            Request::Action(Action::Timeout {
+                action: Box::new(g.clone()),
+                seconds: 12.0,
+            }),
             Request::Action(Action::Duration {
-                action: Box::new(Action::Move { axy: [0.1, 0.3, 0.0], mobility: Some(json!({"avoid-obstacles": false})) }),
+                action: Box::new(Action::Move {
+                    axy: [0.1, 0.3, 0.0],
+                    mobility: Some(json!({"avoid-obstacles": false})),
+                }),
                 seconds: 0.3,
             }),
             Request::Action(Action::Sequential(vec![g, Action::Stand])),
@@ -649,7 +737,10 @@ mod tests {
             assert_eq!(Request::parse(&f).unwrap(), r, "{}", f.to_text());
         }
         let f = Frame::parse(r#"["remove-action",{},3]"#).unwrap();
-        assert!(Request::parse(&f).is_err(), "remove-action without its refnum");
+        assert!(
+            Request::parse(&f).is_err(),
+            "remove-action without its refnum"
+        );
     }
 
     #[test]

@@ -235,10 +235,16 @@ fn dry_run_sends_nothing_and_bad_poses_are_refused() {
     // A goal in an obstacle (a desk): exit 1.
     let o = deploy(tmp.path(), &robot.url, "0.1,0.1", &[]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    // No robot there: a clear error after the retries.
+    // No robot there: a clear error, within the connect timeout (5 s), saying what was tried.
+    let t = std::time::Instant::now();
     let o = deploy(tmp.path(), "ws://127.0.0.1:1", "3.6,3.0", &[]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(text(&o).contains("cannot connect"), "{}", text(&o));
+    assert!(
+        text(&o).contains("cannot connect to ws://127.0.0.1:1") && text(&o).contains("tried for"),
+        "{}",
+        text(&o)
+    );
+    assert!(t.elapsed().as_secs_f64() < 7.0, "{:?}", t.elapsed());
     // Not ws://HOST:PORT: refused at once, with the right form.
     for bad in [
         "http://127.0.0.1:8080",
