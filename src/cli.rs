@@ -266,9 +266,12 @@ pub struct DeployArgs {
     /// p_world = R(THETA) p_map + (X, Y); identity by default (same boot as the recording).
     #[arg(long, allow_hyphen_values = true, value_parser = parse_pose, default_value = "0,0,0")]
     pub map_to_world: Pose,
-    /// Log every frame sent and received (JSON lines).
+    /// Log every frame sent and received (JSON lines), with the follower's ticks and steps.
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Write the deploy report (JSON: mode, outcome, final pose, every recovery step) here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
     /// Print the waypoints that would be sent, send nothing.
     #[arg(long)]
     pub dry_run: bool,

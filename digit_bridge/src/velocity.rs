@@ -70,6 +70,8 @@ pub struct VelocityConfig {
     /// clear, probing with the motion every `probe_every`, before giving up.
     pub clear_wait: Duration,
     pub probe_every: Duration,
+    /// Replans after a blockage that did not clear (`follow_with_recovery`).
+    pub max_replans: u32,
     pub priority: i64,
     /// Budget of the settling goto (s).
     pub settle_timeout_s: f64,
@@ -93,6 +95,7 @@ impl Default for VelocityConfig {
             failure_grace: Duration::from_secs(1),
             clear_wait: Duration::from_secs(10),
             probe_every: Duration::from_secs(1),
+            max_replans: 2,
             priority: 0,
             settle_timeout_s: 30.0,
         }
@@ -278,7 +281,7 @@ pub async fn follow_velocity(
     path: &[Pose2],
     filter: &dyn SafetyFilter,
     cfg: &VelocityConfig,
-    mut on_tick: impl FnMut(&Tick),
+    on_tick: &mut impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
     cfg.check().map_err(FollowError::Config)?;
     if path.len() < 2 {
@@ -287,7 +290,7 @@ pub async fn follow_velocity(
     follow::take_control(client, cfg.priority).await?;
     let period = 1.0 / cfg.rate_hz;
     let (query, pose_rx, watcher) = stamped_pose_watch(client, period / 2.0)?;
-    let out = drive(client, path, filter, cfg, pose_rx, &mut on_tick).await;
+    let out = drive(client, path, filter, cfg, pose_rx, on_tick).await;
     watcher.abort();
     let _ = client.notify(&Request::CancelQuery { reference: query });
     client.forget(query);
@@ -295,6 +298,83 @@ pub async fn follow_velocity(
         follow::stop(client).await;
     }
     out
+}
+
+/// A step of the recovery policy, for logs and the deploy report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Step {
+    /// Seconds since following began.
+    pub t_s: f64,
+    pub what: String,
+}
+
+/// [`follow_velocity`] under the recovery policy: a blockage that outlasts the wait (the
+/// follower stands and probes for `clear_wait`) is met by replanning from the robot's pose
+/// (`replan` gives a new world-frame path, or why there is none), at most `cfg.max_replans`
+/// times; then the robot stands and the error is returned. `steps` records every step.
+pub async fn follow_with_recovery(
+    client: &Client,
+    path: &[Pose2],
+    filter: &dyn SafetyFilter,
+    cfg: &VelocityConfig,
+    mut replan: impl FnMut(Pose2, u32) -> Result<Vec<Pose2>, String>,
+    steps: &mut Vec<Step>,
+    mut on_tick: impl FnMut(&Tick),
+) -> Result<Pose2, FollowError> {
+    let started = Instant::now();
+    let step = |steps: &mut Vec<Step>, what: String| {
+        tracing::warn!("{what}");
+        client.note(&json!({"event": what}));
+        steps.push(Step {
+            t_s: started.elapsed().as_secs_f64(),
+            what,
+        });
+    };
+    let max_replans = cfg.max_replans;
+    let mut path = path.to_vec();
+    let mut n = 0;
+    loop {
+        match follow_velocity(client, &path, filter, cfg, &mut on_tick).await {
+            Err(e @ FollowError::Blocked { .. }) if n < max_replans => {
+                n += 1;
+                step(
+                    steps,
+                    format!(
+                        "{e}; the robot stands; replanning from its pose ({n} of {max_replans})"
+                    ),
+                );
+                let pose = follow::base_pose(client).await?;
+                match replan(pose, n) {
+                    Ok(p) if p.len() >= 2 => {
+                        step(
+                            steps,
+                            format!(
+                                "replanned: {} points from ({:.2}, {:.2})",
+                                p.len(),
+                                pose.x,
+                                pose.y
+                            ),
+                        );
+                        path = p;
+                        path[0] = pose;
+                    }
+                    Ok(_) => return Err(FollowError::Config("the new path is empty".into())),
+                    Err(why) => {
+                        step(steps, format!("replanning failed: {why}; the robot stands"));
+                        return Err(e);
+                    }
+                }
+            }
+            Err(e) => {
+                step(steps, format!("{e}; the robot stands"));
+                return Err(e);
+            }
+            Ok(p) => {
+                step(steps, format!("arrived at ({:.2}, {:.2})", p.x, p.y));
+                return Ok(p);
+            }
+        }
+    }
 }
 
 async fn drive(
@@ -401,7 +481,7 @@ async fn drive(
                     "the way is clear after {:.1} s: following again",
                     since.elapsed().as_secs_f64()
                 );
-                client.note(&json!({"event": "cleared", "after_s": since.elapsed().as_secs_f64()}));
+                client.note(&json!({"event": format!("the way cleared after {:.1} s: following again", since.elapsed().as_secs_f64())}));
                 blocked = None;
             } else if since.elapsed() > cfg.clear_wait {
                 return Err(FollowError::Blocked {

@@ -254,73 +254,82 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         let mut from_here = if a.follow == FollowMode::Velocity { path } else { legs };
         from_here[0] = world_pose;
         let progress = crate::cli::progress_bar();
-        // The recovery policy: a blocked way is waited out by the follower (up to 10 s); if it
-        // stays blocked, replan from the robot's pose on the same map and barriers, twice at
-        // most, then stop and exit 1.
-        let mut replans = 0;
+        // The recovery policy (digit_bridge::velocity::follow_with_recovery): a blocked way is
+        // waited out (up to 10 s); if it stays blocked, replan from the robot's pose on the same
+        // map and barriers, twice at most, then stand and exit 1.
         if let Some(v) = &view {
             v.state(&format!("walking ({:?} following)", a.follow), false);
         }
-        let end = loop {
-            let walk = async {
-                match a.follow {
-                    FollowMode::Velocity => {
-                        velocity::follow_velocity(&client, &from_here, &cbf, &vcfg, |t| {
-                            if let Some(v) = &view {
-                                v.tick(&a.map_to_world, t);
-                            }
-                            if let Some(pb) = &progress {
-                                pb.set_message(format!(
-                                    "{:.2} m left, {:.2} m/s, {}",
-                                    t.remaining_m,
-                                    t.command.v,
-                                    if t.command.v + 1e-3 < t.reference[0] { "filter braking" } else { "filter idle" }
-                                ));
-                            }
-                        })
-                        .await
-                    }
-                    FollowMode::Goto => {
-                        let fcfg = FollowConfig { speed_mps: a.speed_mps, priority: a.priority, ..Default::default() };
-                        follow::follow(&client, &from_here, &fcfg, |p| {
-                            if let Some(v) = &view {
-                                v.progress(&a.map_to_world, &p);
-                            }
-                            match &progress {
-                                Some(pb) => pb.set_message(format!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m)),
-                                None => println!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m),
-                            }
-                        })
-                        .await
-                    }
+        let mut steps = Vec::new();
+        let mut ticks = 0usize;
+        let t_walk = std::time::Instant::now();
+        let walk = async {
+            match a.follow {
+                FollowMode::Velocity => {
+                    let replanner = |pose: Pose2, n: u32| {
+                        replan(a, &cfg, &run, pose, n).map_err(|e| format!("{e:#}"))
+                    };
+                    velocity::follow_with_recovery(&client, &from_here, &cbf, &vcfg, replanner, &mut steps, |t| {
+                        ticks += 1;
+                        if let Some(v) = &view {
+                            v.tick(&a.map_to_world, t);
+                        }
+                        if let Some(pb) = &progress {
+                            pb.set_message(format!(
+                                "{:.2} m left, {:.2} m/s, {}",
+                                t.remaining_m,
+                                t.command.v,
+                                if t.command.v + 1e-3 < t.reference[0] { "filter braking" } else { "filter idle" }
+                            ));
+                        }
+                    })
+                    .await
                 }
-            };
-            let r = tokio::select! {
-                r = walk => r,
-                sig = stop_signal() => {
-                    let seen = follow::stop(&client).await;
-                    client.close().await;
-                    bail!(
-                        "{sig}: the robot was told to stand{} and left standing",
-                        if seen { " (seen running)" } else { " (not confirmed within 1 s)" }
-                    );
+                FollowMode::Goto => {
+                    let fcfg = FollowConfig { speed_mps: a.speed_mps, priority: a.priority, ..Default::default() };
+                    follow::follow(&client, &from_here, &fcfg, |p| {
+                        if let Some(v) = &view {
+                            v.progress(&a.map_to_world, &p);
+                        }
+                        match &progress {
+                            Some(pb) => pb.set_message(format!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m)),
+                            None => println!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m),
+                        }
+                    })
+                    .await
                 }
-            };
-            if let (Some(v), Err(e)) = (&view, &r) {
-                v.state(&format!("fault: {e}"), true);
-            }
-            match r {
-                Err(e @ follow::FollowError::Blocked { .. }) if replans < MAX_REPLANS => {
-                    replans += 1;
-                    eprintln!("{e}; replanning from the robot's pose on the same map (replan {replans} of {MAX_REPLANS})");
-                    client.note(&serde_json::json!({"event": "replan", "n": replans, "why": e.to_string()}));
-                    let pose = follow::base_pose(&client).await?;
-                    from_here = replan(a, &cfg, &run, pose, replans)?;
-                    from_here[0] = pose;
-                }
-                other => break other,
             }
         };
+        let end = tokio::select! {
+            r = walk => r,
+            sig = stop_signal() => {
+                let seen = follow::stop(&client).await;
+                client.close().await;
+                bail!(
+                    "{sig}: the robot was told to stand{} and left standing",
+                    if seen { " (seen running)" } else { " (not confirmed within 1 s)" }
+                );
+            }
+        };
+        if let Some(v) = &view {
+            match &end {
+                Ok(_) => v.state("at the goal", false),
+                Err(e) => v.state(&format!("fault: {e}"), true),
+            }
+        }
+        if let Some(path) = &a.report {
+            let report = serde_json::json!({
+                "mode": format!("{:?}", a.follow).to_lowercase(),
+                "outcome": match &end { Ok(_) => "arrived".to_string(), Err(e) => e.to_string() },
+                "final_pose": end.as_ref().ok().map(|p| [p.x, p.y, p.yaw]),
+                "path_length_m": run.plan().map(|p| p.stats.path_length_m),
+                "walk_s": t_walk.elapsed().as_secs_f64(),
+                "ticks": ticks,
+                "steps": steps,
+            });
+            std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
         if let Some(pb) = &progress {
             pb.finish_and_clear();
         }
@@ -337,17 +346,11 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         };
         let gw = to_world(&a.map_to_world, [a.goal.x, a.goal.y], 0.0);
         let off = (end.x - gw.x).hypot(end.y - gw.y);
-        if let Some(v) = &view {
-            v.state("at the goal", false);
-        }
         println!("at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it", end.x, end.y, off);
         follow::shutdown(client).await;
         Ok(ExitCode::SUCCESS)
     })
 }
-
-/// Replans after a blockage that did not clear.
-const MAX_REPLANS: u32 = 2;
 
 /// A new path (world frame) from the robot's pose to the goal on the run's map and barriers.
 fn replan(

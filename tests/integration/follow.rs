@@ -148,7 +148,7 @@ async fn follows_the_certified_path_within_the_bars() {
     let cfg = VelocityConfig::default();
     let mut ticks: Vec<Tick> = Vec::new();
     let t0 = tokio::time::Instant::now();
-    let end = velocity::follow_velocity(&s.client, &path, &filter, &cfg, |t| ticks.push(*t))
+    let end = velocity::follow_velocity(&s.client, &path, &filter, &cfg, &mut |t| ticks.push(*t))
         .await
         .unwrap();
     let took = t0.elapsed().as_secs_f64();
@@ -285,7 +285,7 @@ async fn a_half_open_link_is_detected_and_the_robot_stops_by_itself() {
     let cfg = VelocityConfig::default();
     let mut last_tick = 0.0;
     let t0 = tokio::time::Instant::now();
-    let e = velocity::follow_velocity(&s.client, &path, &filter, &cfg, |t| last_tick = t.t_s)
+    let e = velocity::follow_velocity(&s.client, &path, &filter, &cfg, &mut |t| last_tick = t.t_s)
         .await
         .unwrap_err();
     let detected = t0.elapsed().as_secs_f64();
@@ -325,7 +325,7 @@ async fn a_stalled_pose_stream_stops_the_robot() {
         &path,
         &filter,
         &VelocityConfig::default(),
-        |_| {},
+        &mut |_| {},
     )
     .await
     .unwrap_err();
@@ -355,7 +355,7 @@ async fn a_blockage_that_clears_is_waited_out() {
         &path,
         &filter,
         &VelocityConfig::default(),
-        |_| {},
+        &mut |_| {},
     )
     .await
     .unwrap();
@@ -368,7 +368,7 @@ async fn a_blockage_that_clears_is_waited_out() {
         &path,
         &filter,
         &VelocityConfig::default(),
-        |_| {},
+        &mut |_| {},
     )
     .await
     .unwrap_err();
@@ -390,7 +390,7 @@ async fn another_operation_mode_is_refused_before_any_motion() {
         &path,
         &filter,
         &VelocityConfig::default(),
-        |_| {},
+        &mut |_| {},
     )
     .await
     .unwrap_err();
@@ -399,4 +399,48 @@ async fn another_operation_mode_is_refused_before_any_motion() {
         "{e}"
     );
     assert_eq!(s.mock.action(), None);
+}
+
+/// The recovery policy: a blockage that outlasts the wait is met by replanning from the
+/// robot's pose, twice; then the robot stands and the error is returned, every step recorded.
+#[tokio::test(start_paused = true)]
+async fn a_lasting_blockage_is_replanned_twice_then_stopped() {
+    let run = lab_room();
+    let fw = filter_world(&run);
+    let world = fw.world(&run);
+    let path = path_of(&run);
+    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let s = setup(path[0], "block=3:600").await;
+    let mut steps = Vec::new();
+    let mut asked = vec![];
+    let t0 = tokio::time::Instant::now();
+    let e = velocity::follow_with_recovery(
+        &s.client,
+        &path,
+        &filter,
+        &VelocityConfig::default(),
+        |pose, n| {
+            asked.push((pose, n));
+            Ok(path.clone())
+        },
+        &mut steps,
+        |_| {},
+    )
+    .await
+    .unwrap_err();
+    assert!(matches!(e, FollowError::Blocked { .. }), "{e}");
+    assert_eq!(asked.iter().map(|a| a.1).collect::<Vec<_>>(), [1, 2]);
+    let replans = steps
+        .iter()
+        .filter(|s| s.what.contains("replanning from its pose"))
+        .count();
+    assert_eq!(replans, 2, "{steps:?}");
+    assert!(steps.last().unwrap().what.contains("stands"), "{steps:?}");
+    // Three rounds of the grace, the 10 s wait and a restart, after 3 s of walking.
+    let took = t0.elapsed().as_secs_f64();
+    assert!(
+        took > 3.0 + 3.0 * 10.0 && took < 3.0 + 3.0 * 15.0,
+        "took {took:.1} s"
+    );
+    assert_eq!(s.mock.action(), Some("stand"));
 }
