@@ -1,15 +1,22 @@
 //! A mock Digit speaking the JSON API over websockets, for tests and demos.
 //!
 //! What it does (DIGIT_API.md's "faithful mock" list): refuses clients without the
-//! `json-v1-agility` subprotocol; parses `[type, {fields}, refnum?]` and answers malformed
+//! `json-v1-agility` subprotocol; parses every message as a [`Request`] and answers malformed
 //! frames, unknown types, bad fields and a missing privilege with `error`; one privilege holder
 //! with priorities and stealing (the victim's action turns `inactive`), released on
-//! disconnect; one current action: `action-goto` walks the base at a capped speed and turn
-//! rate and reports `running` then `success` within tolerance, `action-move` integrates a
-//! body-frame velocity, `action-stand`, `remove-action`, `action-timeout` / `action-duration`
-//! (the robot bounds the action itself), `action-sequential`; `get-object-kinematics`,
-//! `get-robot-status`, periodic `query-group` and `cancel-query`. Faults on demand
-//! ([`Faults`]), and `time_scale` to run simulated time faster than real time.
+//! disconnect; one current action: `action-goto` walks the base and reports `running` then
+//! `success` within tolerance, `action-move` integrates a body-frame velocity, `action-stand`,
+//! `remove-action` (with its refnum only), `action-timeout` / `action-duration` (the robot
+//! bounds the action itself), `action-sequential`; `get-object-kinematics` in the
+//! representation asked for, `get-robot-status`, periodic `query-group` (its results typed
+//! `query-group`, as the SDK reads them) and `cancel-query`. `reference-frame` and
+//! `mobility-parameters` are honoured or refused, never ignored.
+//!
+//! [`Realism`] makes it as hard as a robot: pose noise and latency, gait sway, speed and
+//! acceleration limits, goto success only after standing still. Faults on demand
+//! ([`Faults`]): refusals, drops, half-open links, pose stalls, blockages that clear by
+//! themselves, failing gotos, stolen privileges, warnings, delays, another operation mode.
+//! `time_scale` runs simulated time faster than real time.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::future::Future;
