@@ -133,6 +133,26 @@ async fn setup(start: Pose2, faults: &str) -> Setup {
     }
 }
 
+/// lab_room's path followed by velocity (default settings) against the realistic mock with
+/// `faults`: the outcome, the setup (mock, client, true poses) and the path.
+async fn follow_with_faults(faults: &str) -> (Result<Pose2, FollowError>, Setup, Vec<Pose2>) {
+    let run = lab_room();
+    let fw = filter_world(&run);
+    let world = fw.world(&run);
+    let path = path_of(&run);
+    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let s = setup(path[0], faults).await;
+    let out = velocity::follow_velocity(
+        &s.client,
+        &path,
+        &filter,
+        &VelocityConfig::default(),
+        &mut |_| {},
+    )
+    .await;
+    (out, s, path)
+}
+
 #[tokio::test(start_paused = true)]
 async fn follows_the_certified_path_within_the_bars() {
     let run = lab_room();
@@ -276,18 +296,10 @@ fn stopped_after(truth: &Truth, t: f64) -> Option<f64> {
 /// stopped on its own once the last command's action-duration ran out.
 #[tokio::test(start_paused = true)]
 async fn a_half_open_link_is_detected_and_the_robot_stops_by_itself() {
-    let run = lab_room();
-    let fw = filter_world(&run);
-    let world = fw.world(&run);
-    let path = path_of(&run);
-    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
-    let s = setup(path[0], "half-open=3").await;
     let cfg = VelocityConfig::default();
-    let mut last_tick = 0.0;
     let t0 = tokio::time::Instant::now();
-    let e = velocity::follow_velocity(&s.client, &path, &filter, &cfg, &mut |t| last_tick = t.t_s)
-        .await
-        .unwrap_err();
+    let (e, s, _) = follow_with_faults("half-open=3").await;
+    let e = e.unwrap_err();
     let detected = t0.elapsed().as_secs_f64();
     assert!(
         matches!(e, FollowError::Client(_) | FollowError::StalePose { .. }),
@@ -314,21 +326,8 @@ async fn a_half_open_link_is_detected_and_the_robot_stops_by_itself() {
 /// A stalled pose stream stops the robot within 0.5 s of the stall being detected.
 #[tokio::test(start_paused = true)]
 async fn a_stalled_pose_stream_stops_the_robot() {
-    let run = lab_room();
-    let fw = filter_world(&run);
-    let world = fw.world(&run);
-    let path = path_of(&run);
-    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
-    let s = setup(path[0], "stall=3").await;
-    let e = velocity::follow_velocity(
-        &s.client,
-        &path,
-        &filter,
-        &VelocityConfig::default(),
-        &mut |_| {},
-    )
-    .await
-    .unwrap_err();
+    let (e, s, _) = follow_with_faults("stall=3").await;
+    let e = e.unwrap_err();
     assert!(matches!(e, FollowError::StalePose { .. }), "{e}");
     let detected_at = s.mock.time().unwrap();
     tokio::time::sleep(Duration::from_millis(600)).await;
@@ -344,34 +343,13 @@ async fn a_stalled_pose_stream_stops_the_robot() {
 /// A blockage of 3 s clears by itself: the follower stands, waits, and then arrives.
 #[tokio::test(start_paused = true)]
 async fn a_blockage_that_clears_is_waited_out() {
-    let run = lab_room();
-    let fw = filter_world(&run);
-    let world = fw.world(&run);
-    let path = path_of(&run);
-    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
-    let s = setup(path[0], "block=3:3").await;
-    let end = velocity::follow_velocity(
-        &s.client,
-        &path,
-        &filter,
-        &VelocityConfig::default(),
-        &mut |_| {},
-    )
-    .await
-    .unwrap();
+    let (end, _, path) = follow_with_faults("block=3:3").await;
+    let end = end.unwrap();
     let goal = path[path.len() - 1];
     assert!((end.x - goal.x).hypot(end.y - goal.y) < 0.12);
     // And one that does not clear within the wait ends in a stop.
-    let s = setup(path[0], "block=3:30").await;
-    let e = velocity::follow_velocity(
-        &s.client,
-        &path,
-        &filter,
-        &VelocityConfig::default(),
-        &mut |_| {},
-    )
-    .await
-    .unwrap_err();
+    let (e, s, _) = follow_with_faults("block=3:30").await;
+    let e = e.unwrap_err();
     assert!(matches!(e, FollowError::Blocked { .. }), "{e}");
     assert_eq!(s.mock.action(), Some("stand"));
 }
@@ -379,21 +357,8 @@ async fn a_blockage_that_clears_is_waited_out() {
 /// A robot in another operation mode is never sent a motion.
 #[tokio::test(start_paused = true)]
 async fn another_operation_mode_is_refused_before_any_motion() {
-    let run = lab_room();
-    let fw = filter_world(&run);
-    let world = fw.world(&run);
-    let path = path_of(&run);
-    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
-    let s = setup(path[0], "mode=low-level-api").await;
-    let e = velocity::follow_velocity(
-        &s.client,
-        &path,
-        &filter,
-        &VelocityConfig::default(),
-        &mut |_| {},
-    )
-    .await
-    .unwrap_err();
+    let (e, s, _) = follow_with_faults("mode=low-level-api").await;
+    let e = e.unwrap_err();
     assert!(
         matches!(e, FollowError::Mode(ref m) if m == "low-level-api"),
         "{e}"
