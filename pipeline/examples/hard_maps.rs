@@ -15,10 +15,9 @@ use std::time::Instant;
 
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::inflate;
-use pipeline::plan::{PlanConfig, State, World, plan, safe_chain};
+use pipeline::plan::{PlanConfig, World, safe_chain};
+use pipeline::run::plan_between;
 use pipeline::sim::maps::{self, GeneratedMap};
-use rand::SeedableRng;
-use rand::rngs::ChaCha8Rng;
 
 /// The shortest 8-connected path (no corner cutting) over traversable cells, string-pulled
 /// with the grid check: a close any-angle reference length.
@@ -151,18 +150,14 @@ fn main() {
             let chain_exists = safe_chain(&world, start, goal).is_some();
             let mut runs = vec![];
             for seed in 1..=seeds {
-                let theta = (goal[1] - start[1]).atan2(goal[0] - start[0]);
-                let r = plan(
+                let r = plan_between(
                     &world,
-                    State {
-                        x: start[0],
-                        y: start[1],
-                        theta,
-                    },
+                    start,
+                    None,
                     goal,
                     None,
                     &PlanConfig::default(),
-                    &mut ChaCha8Rng::seed_from_u64(seed),
+                    seed,
                 );
                 runs.push(match r.unwrap() {
                     pipeline::plan::Outcome::Solved(p) => serde_json::json!({

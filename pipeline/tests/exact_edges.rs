@@ -7,7 +7,8 @@
 
 use pipeline::barrier::{Barrier, BarrierConfig, BarrierSet, Window, build_barriers};
 use pipeline::grid::{Cell, OccupancyGrid, inflate};
-use pipeline::plan::{PlanConfig, State, World, plan};
+use pipeline::plan::{PlanConfig, World};
+use pipeline::run::plan_between;
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 
@@ -143,18 +144,14 @@ fn every_edge_of_paths_on_generated_clutter_is_safe_at_every_point() {
             build_barriers(&grid, &inflated, &[start, goal], &BarrierConfig::default()).unwrap();
         let world = World::new(&grid, &inflated, &barriers);
         for seed in 1..=3 {
-            let theta = (goal[1] - start[1]).atan2(goal[0] - start[0]);
-            let p = plan(
+            let p = plan_between(
                 &world,
-                State {
-                    x: start[0],
-                    y: start[1],
-                    theta,
-                },
+                start,
+                None,
                 goal,
                 None,
                 &PlanConfig::default(),
-                &mut ChaCha8Rng::seed_from_u64(seed),
+                seed,
             );
             let p = match p.unwrap() {
                 pipeline::plan::Outcome::Solved(p) => p,

@@ -6,7 +6,8 @@
 
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::{Cell, OccupancyGrid, inflate};
-use pipeline::plan::{PlanConfig, State, World, plan};
+use pipeline::plan::{PlanConfig, World};
+use pipeline::run::plan_between;
 use pipeline::sim::maps::{self, RES_M as RES};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
@@ -23,18 +24,14 @@ fn solve(
     let (barriers, bstats) =
         build_barriers(grid, &inflated, &[start, goal], &BarrierConfig::default()).unwrap();
     let world = World::new(grid, &inflated, &barriers);
-    let theta = (goal[1] - start[1]).atan2(goal[0] - start[0]);
-    let p = plan(
+    let p = plan_between(
         &world,
-        State {
-            x: start[0],
-            y: start[1],
-            theta,
-        },
+        start,
+        None,
         goal,
         None,
         &PlanConfig::default(),
-        &mut ChaCha8Rng::seed_from_u64(seed),
+        seed,
     );
     match p.unwrap() {
         pipeline::plan::Outcome::Solved(p) => {

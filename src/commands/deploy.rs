@@ -362,22 +362,9 @@ fn replan(
 ) -> anyhow::Result<Vec<Pose2>> {
     let (p, yaw) = to_map(&a.map_to_world, pose);
     let world = run.world();
-    let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(
-        a.planning.seed + u64::from(n),
-    );
-    let start = State {
-        x: p[0],
-        y: p[1],
-        theta: yaw,
-    };
-    match pipeline::plan::plan(
-        &world,
-        start,
-        [a.goal.x, a.goal.y],
-        a.goal.theta,
-        &cfg.plan,
-        &mut rng,
-    )? {
+    let seed = a.planning.seed + u64::from(n);
+    let goal = [a.goal.x, a.goal.y];
+    match pipeline::run::plan_between(&world, p, Some(yaw), goal, a.goal.theta, &cfg.plan, seed)? {
         pipeline::plan::Outcome::Solved(plan) => Ok(plan
             .waypoints
             .iter()
