@@ -335,11 +335,16 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         }
         let end = match end {
             Ok(e) => e,
-            Err(follow::FollowError::Client(digit_bridge::client::ClientError::Lost)) => {
-                eprintln!("the connection to the robot was lost mid-walk (each command's own bound stops it); reconnecting to stand it");
+            // A lost link, or a pose stream gone quiet (a half-open link looks like this first):
+            // the stand sent on this connection may never have arrived, so stand the robot
+            // again over a new one.
+            Err(e @ (follow::FollowError::Client(digit_bridge::client::ClientError::Lost)
+            | follow::FollowError::StalePose { .. })) => {
+                eprintln!("{e}: the link may be dead (each command's own bound stops the robot); reconnecting to stand it");
+                drop(client);
                 match follow::recover(&url, opts, a.priority).await {
-                    Ok(p) => bail!("connection lost; reconnected and stood the robot at ({:.2}, {:.2})", p.x, p.y),
-                    Err(e) => bail!("connection lost, and the robot could not be stood: {e}"),
+                    Ok(p) => bail!("{e}; reconnected and stood the robot at ({:.2}, {:.2})", p.x, p.y),
+                    Err(r) => bail!("{e}, and the robot could not be stood over a new connection: {r}"),
                 }
             }
             Err(e) => return Err(e.into()),

@@ -276,3 +276,28 @@ fn dry_run_sends_nothing_and_bad_poses_are_refused() {
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("dry run: nothing sent"), "{}", text(&o));
 }
+
+/// A half-open link mid-walk (the mock stops reading and writing, the socket stays open):
+/// deploy notices the silent pose stream, reconnects, stands the robot over the new
+/// connection and exits 1; the robot is still.
+#[test]
+fn a_half_open_link_is_met_by_reconnecting_and_standing() {
+    let robot = mock_with("6.5,4.0,3.0", &["--realism", "--faults", "half-open=2"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let t = std::time::Instant::now();
+    let o = deploy(tmp.path(), &robot.url, "3.6,3.0", &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("reconnected and stood the robot"),
+        "{}",
+        text(&o)
+    );
+    assert!(t.elapsed().as_secs_f64() < 15.0, "{:?}", t.elapsed());
+    let a = robot_pose(&robot.url);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let b = robot_pose(&robot.url);
+    assert!(
+        (a.0 - b.0).hypot(a.1 - b.1) < 0.03,
+        "still moving: {a:?} -> {b:?}"
+    );
+}
