@@ -38,6 +38,9 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MapError + '_ {
 }
 
 /// Writes `<stem>.yaml` and `<stem>.pgm` (the YAML names the image by its file name).
+/// The largest map coordinate accepted (m).
+pub const MAX_COORD_M: f64 = 1e6;
+
 pub fn write_map(grid: &OccupancyGrid, yaml_path: &Path) -> Result<(), MapError> {
     let pgm_path = yaml_path.with_extension("pgm");
     let image = pgm_path
@@ -148,6 +151,15 @@ pub fn read_map(yaml_path: &Path) -> Result<OccupancyGrid, MapError> {
         return Err(bad(
             origin_line,
             format!("origin must be [x, y, yaw], got {origin_s}"),
+        ));
+    }
+    // Beyond a thousand kilometres, metre coordinates lose the precision a 5 cm cell needs.
+    if origin[0].abs() > MAX_COORD_M || origin[1].abs() > MAX_COORD_M {
+        return Err(bad(
+            origin_line,
+            format!(
+                "origin {origin_s} is more than {MAX_COORD_M:e} m from 0 (coordinates that large lose the precision of a cell)"
+            ),
         ));
     }
     if origin[2].abs() > 1e-9 {

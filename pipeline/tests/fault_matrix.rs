@@ -1,0 +1,254 @@
+//! The fault matrix (issue #14, item 2, the input side): for each input kind, a table of
+//! corruptions of real bytes. Every case must give an error or a counted skip naming the
+//! input: never a panic, never more than a bounded time. (An allocation of what a corrupt
+//! length claims would abort the whole test process, so a passing run also shows none was
+//! made; a finer allocation bound needs a counting allocator, which `unsafe_code = "forbid"`
+//! rules out here.)
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use rand::rngs::ChaCha8Rng;
+use rand::{RngExt, SeedableRng};
+
+const TIME_BOUND: Duration = Duration::from_secs(20);
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Runs one case: no panic, within the time bound; the outcome's text.
+fn case(name: &str, f: impl FnOnce() -> String + std::panic::UnwindSafe) -> String {
+    let t = Instant::now();
+    let out = std::panic::catch_unwind(f).unwrap_or_else(|_| panic!("{name}: panicked"));
+    let took = t.elapsed();
+    assert!(took <= TIME_BOUND, "{name}: took {took:?}");
+    out
+}
+
+/// The MCAP path as `replay` reads it (stage one end to end).
+fn perceive(bytes: Vec<u8>) -> String {
+    let cfg = pipeline::Config::default();
+    match pipeline::perception::perceive(std::io::Cursor::new(bytes), "case.mcap", &cfg, 1) {
+        Ok(p) => format!(
+            "ok: {} clouds, {} damage, {} skipped",
+            p.summary.stats.clouds,
+            p.summary.damage.len(),
+            p.summary.stats.skipped_undecodable + p.summary.stats.skipped_no_tf
+        ),
+        Err(e) => {
+            let t = e.to_string();
+            assert!(t.contains("case.mcap"), "the error names the input: {t}");
+            format!("error: {t}")
+        }
+    }
+}
+
+/// The offsets of the top-level records after the magic: (opcode, offset of the length).
+fn records(bytes: &[u8]) -> Vec<(u8, usize)> {
+    let mut out = vec![];
+    let mut at = 8;
+    while at + 9 <= bytes.len() {
+        let op = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        out.push((op, at + 1));
+        at = match at.checked_add(9 + len) {
+            Some(n) => n,
+            None => break,
+        };
+    }
+    out
+}
+
+#[test]
+fn corrupt_recordings_give_errors_or_counted_skips_never_a_crash() {
+    let bytes = std::fs::read(root().join("recordings/paper_single.mcap")).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    let mut outcomes = std::collections::BTreeMap::<String, usize>::new();
+    let mut note = |k: &str, out: String| {
+        let kind = out.split(':').next().unwrap_or("").to_string();
+        *outcomes.entry(format!("{k} {kind}")).or_default() += 1;
+    };
+    // Truncation at many offsets (the header, inside chunks, in the summary).
+    for k in 0..24 {
+        let at = if k < 4 {
+            [0, 4, 8, 20][k]
+        } else {
+            rng.random_range(0..bytes.len())
+        };
+        let b = bytes[..at].to_vec();
+        let out = case(&format!("truncated at {at}"), || perceive(b));
+        // A file cut short is never read as whole: an error, or damage counted.
+        assert!(
+            out.starts_with("error") || !out.contains(" 0 damage"),
+            "cut at {at}: {out}"
+        );
+        note("truncated", out);
+    }
+    // Bit flips at seeded positions, one per copy, and bursts of 64.
+    for k in 0..24 {
+        let mut b = bytes.clone();
+        let n = if k % 2 == 0 { 1 } else { 64 };
+        for _ in 0..n {
+            let i = rng.random_range(0..b.len());
+            b[i] ^= 1 << rng.random_range(0..8);
+        }
+        note("bit flips", case(&format!("bit flips {k}"), || perceive(b)));
+    }
+    // Zeroed and duplicated blocks.
+    for k in 0..8 {
+        let mut b = bytes.clone();
+        let (i, n) = (
+            rng.random_range(0..b.len() - 4096),
+            rng.random_range(16..4096),
+        );
+        if k % 2 == 0 {
+            b[i..i + n].fill(0);
+        } else {
+            let block = b[i..i + n].to_vec();
+            b.splice(i..i, block);
+        }
+        note("blocks", case(&format!("block {k}"), || perceive(b)));
+    }
+    // Record lengths that claim gigabytes, and lengths of exactly u64::MAX.
+    for (k, (_, len_at)) in records(&bytes).into_iter().take(12).enumerate() {
+        let mut b = bytes.clone();
+        let claim: u64 = if k % 2 == 0 { 1 << 40 } else { u64::MAX };
+        b[len_at..len_at + 8].copy_from_slice(&claim.to_le_bytes());
+        let out = case(&format!("record {k} claims {claim} bytes"), || perceive(b));
+        assert!(
+            out.starts_with("error") || !out.contains(" 0 damage"),
+            "record {k}: {out}"
+        );
+        note("huge length", out);
+    }
+    // Not MCAP at all, and empty.
+    note(
+        "not mcap",
+        case("not mcap", || perceive(b"PK\x03\x04 a zip file".to_vec())),
+    );
+    note("empty", case("empty", || perceive(Vec::new())));
+    println!("{outcomes:#?}");
+}
+
+/// A real PointCloud2 message from the recording, as CDR bytes.
+fn real_cloud() -> Vec<u8> {
+    let bytes = std::fs::read(root().join("recordings/paper_single.mcap")).unwrap();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel
+            .schema
+            .as_ref()
+            .is_some_and(|s| s.name == "sensor_msgs/msg/PointCloud2")
+        {
+            return m.data.to_vec();
+        }
+    }
+    panic!("no cloud in the recording")
+}
+
+#[test]
+fn corrupt_pointcloud2_bytes_are_refused_or_decoded_never_a_crash() {
+    let cloud = real_cloud();
+    assert!(pipeline::msg::PointCloud2::from_cdr(&cloud).is_ok());
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let read_all = |b: Vec<u8>| {
+        let cdr = pipeline::msg::PointCloud2::from_cdr(&b);
+        let ros1 = pipeline::msg::PointCloud2::from_ros1(&b);
+        let tf = pipeline::msg::TfMessage::from_cdr(&b);
+        // A decoded cloud's points can be walked without running past its data.
+        let mut points = 0usize;
+        if let Ok(pc) = &cdr {
+            let _ = pc.for_each_point(["x", "y", "z"], |_| points += 1);
+        }
+        format!("{} {} {} {points}", cdr.is_ok(), ros1.is_ok(), tf.is_ok())
+    };
+    for k in 0..200 {
+        let mut b = cloud.clone();
+        match k % 4 {
+            0 => b.truncate(rng.random_range(0..b.len())),
+            1 => {
+                // A length or count field near the header claiming gigabytes.
+                let i = rng.random_range(0..b.len().min(256) - 4);
+                b[i..i + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+            }
+            2 => {
+                for _ in 0..8 {
+                    let i = rng.random_range(0..b.len());
+                    b[i] ^= 1 << rng.random_range(0..8);
+                }
+            }
+            _ => {
+                // NaN and infinity in the point data.
+                let i = rng.random_range(b.len() / 2..b.len() - 4);
+                let v = if k % 8 == 3 { f32::NAN } else { f32::INFINITY };
+                b[i..i + 4].copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        case(&format!("cloud case {k}"), || read_all(b));
+    }
+}
+
+#[test]
+fn corrupt_map_server_maps_are_refused_never_a_crash() {
+    let tmp = tempfile::tempdir().unwrap();
+    let yaml = std::fs::read_to_string(root().join("recordings/paper_single_gt.yaml")).unwrap();
+    let pgm = std::fs::read(root().join("recordings/paper_single_gt.pgm")).unwrap();
+    let image = yaml
+        .lines()
+        .find_map(|l| l.strip_prefix("image:"))
+        .unwrap()
+        .trim()
+        .to_string();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let run = |y: String, p: Vec<u8>, name: String| {
+        std::fs::write(tmp.path().join("m.yaml"), &y).unwrap();
+        std::fs::write(tmp.path().join(&image), &p).unwrap();
+        let path = tmp.path().join("m.yaml");
+        case(&name, move || match pipeline::grid::read_map(&path) {
+            Ok(g) => format!("ok {}x{}", g.width, g.height),
+            Err(e) => format!("error {e}"),
+        })
+    };
+    for k in 0..40 {
+        let cut = rng.random_range(0..pgm.len());
+        run(
+            yaml.clone(),
+            pgm[..cut].to_vec(),
+            format!("pgm cut at {cut}"),
+        );
+        let mut p = pgm.clone();
+        let i = rng.random_range(0..p.len().min(20));
+        p[i] = b"9-0 x\n"[k % 6];
+        run(yaml.clone(), p, format!("pgm header byte {i}"));
+    }
+    for bad in [
+        "resolution: 0",
+        "resolution: -0.05",
+        "resolution: nan",
+        "resolution: inf",
+        "origin: [nan, 0, 0]",
+        "origin: [1e308, 1e308, 0]",
+        "occupied_thresh: 0.1",
+        "free_thresh: 2",
+        "negate: 7",
+        "mode: raw",
+    ] {
+        let key = bad.split(':').next().unwrap();
+        let y: String = yaml
+            .lines()
+            .filter(|l| !l.starts_with(key))
+            .chain([bad])
+            .collect::<Vec<_>>()
+            .join("\n");
+        let out = run(y, pgm.clone(), bad.to_string());
+        assert!(out.starts_with("error"), "{bad}: {out}");
+    }
+    // A header claiming a huge image.
+    let mut p = b"P5\n4000000000 4000000000\n255\n".to_vec();
+    p.extend_from_slice(&[0; 64]);
+    let out = run(yaml.clone(), p, "huge pgm".into());
+    assert!(out.starts_with("error"), "{out}");
+}
