@@ -8,7 +8,7 @@ use pipeline::msg::{
     TransformStamped,
 };
 
-const REAL: &[u8] = include_bytes!("data/pointcloud2_32ring_cloudini.cdr");
+const REAL: &[u8] = include_bytes!("../data/pointcloud2_32ring_cloudini.cdr");
 
 fn small_cloud() -> PointCloud2 {
     PointCloud2 {

@@ -13,7 +13,7 @@ use pipeline::msg::{
     Datatype, Header, PointCloud2, PointField, TfMessage, Time, Transform, TransformStamped,
 };
 
-const REAL: &[u8] = include_bytes!("data/pointcloud2_32ring_cloudini.cdr");
+const REAL: &[u8] = include_bytes!("../data/pointcloud2_32ring_cloudini.cdr");
 
 struct Mcap {
     w: mcap::Writer<Cursor<Vec<u8>>>,

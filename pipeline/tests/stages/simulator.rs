@@ -10,7 +10,7 @@ use pipeline::grid::Cell;
 use pipeline::msg::{PointCloud2, TfMessage, Transform};
 use pipeline::sim::{self, Scene, World};
 
-const LAB: &str = include_str!("../../recordings/scenes/lab_room.toml");
+const LAB: &str = include_str!("../../../recordings/scenes/lab_room.toml");
 
 const MINIMAL: &str = r#"
 name = "t"

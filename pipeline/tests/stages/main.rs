@@ -1,0 +1,13 @@
+//! The pipeline's tests, one module per subject, in one test binary (one link instead of
+//! ten: the fresh-clone build is what the README's second command pays for).
+
+mod barriers;
+mod decode_pointcloud2;
+mod exact_edges;
+mod fault_matrix;
+mod field_recordings;
+mod hard_maps;
+mod ingest;
+mod perception;
+mod planning;
+mod simulator;
