@@ -388,11 +388,12 @@ async fn drive(
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
     let stale = period.mul_f64(cfg.stale_periods);
     // No motion before a fresh pose.
-    let first = tokio::time::timeout(Duration::from_secs(3), pose_rx.wait_for(Option::is_some))
+    // (The guard `wait_for` returns is dropped at once: only the arrival matters.)
+    tokio::time::timeout(Duration::from_secs(3), pose_rx.wait_for(Option::is_some))
         .await
         .map_err(|_| FollowError::StalePose { age_s: 3.0 })?
+        .map(drop)
         .map_err(|_| ClientError::Lost)?;
-    drop(first);
     let goal = *path.last().unwrap_or(&path[0]);
     let mut tracker = Tracker { path, seg: 0 };
     let started = Instant::now();
@@ -541,7 +542,7 @@ async fn drive(
             reference: [v_ref, w_ref],
             command: cmd,
             cross_track_m: cross,
-            remaining_m: remaining + to_goal.min(0.0),
+            remaining_m: remaining,
         };
         client.note(&json!({"tick": tick}));
         on_tick(&tick);
