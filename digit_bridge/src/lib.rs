@@ -14,11 +14,13 @@
 //! * [`velocity`]: velocity following at a fixed rate under a safety filter, settling with
 //!   one goto.
 //! * [`mock`]: the mock server (`digit-planner mock-robot`), with faults on demand.
+//! * [`fuzz`]: the fuzz targets' entry points, shared with their regression test.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod client;
 pub mod follow;
+pub mod fuzz;
 pub mod mock;
 pub mod protocol;
 pub mod velocity;

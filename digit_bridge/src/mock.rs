@@ -618,11 +618,10 @@ impl Drop for Mock {
     }
 }
 
-impl Mock {
-    /// Starts the simulation clock (10 ms ticks of tokio time, scaled by `time_scale`).
-    pub fn start(cfg: MockConfig) -> Mock {
+impl Robot {
+    fn new(cfg: MockConfig) -> Robot {
         let seed = cfg.realism.as_ref().map_or(0, |r| r.seed);
-        let robot = Arc::new(Mutex::new(Robot {
+        Robot {
             pose: cfg.pose,
             vel: (0.0, 0.0),
             history: VecDeque::new(),
@@ -635,7 +634,43 @@ impl Mock {
             holder: None,
             conns: BTreeMap::new(),
             queries: Vec::new(),
-        }));
+        }
+    }
+}
+
+/// The mock's handling of one client's messages with no socket and no clock task: each text is
+/// handled as a frame from the client, then `dt_s` simulated seconds pass in 10 ms ticks.
+/// Returns the texts sent back and the robot's final true pose (the fuzz target's view).
+pub fn handle_offline(cfg: MockConfig, texts: &[&str], dt_s: f64) -> (Vec<String>, Pose2) {
+    let mut r = Robot::new(cfg);
+    let (tx, mut rx) = mpsc::unbounded_channel();
+    r.conns.insert(
+        1,
+        Conn {
+            tx,
+            frozen: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+        },
+    );
+    let ticks = (dt_s / (0.01 * r.cfg.time_scale)).clamp(0.0, 1e4) as usize;
+    for text in texts {
+        handle(&mut r, 1, text);
+        for _ in 0..ticks {
+            tick(&mut r);
+        }
+    }
+    let mut out = Vec::new();
+    while let Ok(m) = rx.try_recv() {
+        if let Message::Text(t) = m {
+            out.push(t.to_string());
+        }
+    }
+    (out, r.pose)
+}
+
+impl Mock {
+    /// Starts the simulation clock (10 ms ticks of tokio time, scaled by `time_scale`).
+    pub fn start(cfg: MockConfig) -> Mock {
+        let robot = Arc::new(Mutex::new(Robot::new(cfg)));
         let r = robot.clone();
         let tick = tokio::spawn(async move {
             let mut iv = tokio::time::interval(Duration::from_millis(10));

@@ -18,12 +18,14 @@
 //! * [`sim`]: the recording simulator (scenes, ray casting, sensors, MCAP writing).
 //! * [`geom`]: plane geometry shared by the stages.
 //! * [`config`]: every stage's settings, checked once where they enter.
+//! * [`fuzz`]: the fuzz targets' entry points, shared with their regression test.
 //! * [`run`]: the whole run (perceive or load a map; barriers; endpoints; plan) as one call.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod barrier;
 pub mod config;
+pub mod fuzz;
 pub mod geom;
 pub mod grid;
 pub mod ground;

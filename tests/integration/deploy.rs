@@ -301,3 +301,184 @@ fn a_half_open_link_is_met_by_reconnecting_and_standing() {
         "still moving: {a:?} -> {b:?}"
     );
 }
+
+/// One seeded random-fault deploy (issue #14, the robot side of the fault matrix).
+#[derive(Debug)]
+struct FaultCase {
+    follow: &'static str,
+    faults: String,
+    time_scale: f64,
+}
+
+impl FaultCase {
+    /// Velocity following in real time, or goto on a clock ten times fast; one or two faults
+    /// at random simulated times within the walk.
+    fn new(seed: u64) -> FaultCase {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
+        let velocity = seed.is_multiple_of(2);
+        let walk_s = if velocity { 4.0 } else { 10.0 };
+        let mut faults = Vec::new();
+        for _ in 0..rng.random_range(1..=2) {
+            let s = rng.random_range(0.2..walk_s);
+            faults.push(match rng.random_range(0..10) {
+                0 => format!("drop={s:.2}"),
+                1 => format!("half-open={s:.2}"),
+                2 => format!("stall={s:.2}"),
+                3 => format!("steal={s:.2}"),
+                4 => format!("fail-goto={s:.2}"),
+                5 => format!("delay={}", rng.random_range(20..150)),
+                6 => format!("disconnect=keep,drop={s:.2}"),
+                7 => format!("block={s:.2}:{:.2}", rng.random_range(0.5..4.0)),
+                8 => "warn".to_string(),
+                _ => continue,
+            });
+        }
+        FaultCase {
+            follow: if velocity { "velocity" } else { "goto" },
+            faults: faults.join(","),
+            time_scale: if velocity { 1.0 } else { 10.0 },
+        }
+    }
+}
+
+/// The mean of five reads of the robot's pose (the realistic mock's reports are noisy).
+fn settled_pose(url: &str) -> (f64, f64) {
+    let reads: Vec<_> = (0..5).map(|_| robot_pose(url)).collect();
+    let n = reads.len() as f64;
+    (
+        reads.iter().map(|p| p.0).sum::<f64>() / n,
+        reads.iter().map(|p| p.1).sum::<f64>() / n,
+    )
+}
+
+/// Runs one case: the deploy as a process, killed (and the case failed) past the bound.
+/// Returns the outcome's name for the tally.
+fn fault_case(seed: u64) -> String {
+    const BOUND: std::time::Duration = std::time::Duration::from_secs(90);
+    let c = FaultCase::new(seed);
+    let (start, goal) = if c.follow == "velocity" {
+        ("5.4,4.3,3.0", "4.4,4.4")
+    } else {
+        ("6.5,4.0,3.0", "3.6,3.0")
+    };
+    let mut mock_args = vec!["--realism".to_string(), "--time-scale".into()];
+    mock_args.push(c.time_scale.to_string());
+    if !c.faults.is_empty() {
+        mock_args.extend(["--faults".to_string(), c.faults.clone()]);
+    }
+    let robot = mock_with(
+        start,
+        &mock_args.iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let report = tmp.path().join("report.json");
+    let map = root().join("recordings/lab_room_gt.yaml");
+    let (out, err) = (tmp.path().join("stdout"), tmp.path().join("stderr"));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+        .args([
+            "deploy",
+            "--robot",
+            &robot.url,
+            "--map",
+            map.to_str().unwrap(),
+            "--goal",
+            goal,
+            "--follow",
+            c.follow,
+            "--report",
+            report.to_str().unwrap(),
+        ])
+        .stdout(std::fs::File::create(&out).unwrap())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > BOUND {
+            let _ = child.kill();
+            panic!("case {seed} {c:?}: no exit within {BOUND:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let said = format!(
+        "case {seed} {c:?}: exit {:?} after {:.1} s\n{}{}",
+        status.code(),
+        t0.elapsed().as_secs_f64(),
+        std::fs::read_to_string(&out).unwrap_or_default(),
+        std::fs::read_to_string(&err).unwrap_or_default()
+    );
+    // The robot ends stopped: over one real second (ten simulated on the fast clock) the mean
+    // of five reports moves less than 4 cm; walking, it would cover 0.1 m at least.
+    let a = settled_pose(&robot.url);
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    let b = settled_pose(&robot.url);
+    assert!(
+        (a.0 - b.0).hypot(a.1 - b.1) < 0.04,
+        "{said}\nstill moving: {a:?} -> {b:?}"
+    );
+    // The exit code matches the outcome, and the report (when the walk began) agrees.
+    let outcome = std::fs::read_to_string(&report)
+        .ok()
+        .map(|r| serde_json::from_str::<serde_json::Value>(&r).unwrap()["outcome"].clone());
+    match status.code() {
+        Some(0) => {
+            assert!(said.contains("at the goal"), "{said}");
+            assert_eq!(outcome, Some(serde_json::json!("arrived")), "{said}");
+            let g: Vec<f64> = goal.split(',').map(|v| v.parse().unwrap()).collect();
+            assert!(
+                (b.0 - g[0]).hypot(b.1 - g[1]) < 0.3,
+                "{said}\nexit 0 but the robot is at {b:?}"
+            );
+            "arrived".into()
+        }
+        Some(1) => {
+            assert!(said.contains("error:"), "{said}");
+            assert_ne!(outcome, Some(serde_json::json!("arrived")), "{said}");
+            let e = std::fs::read_to_string(&err).unwrap_or_default();
+            let first = e
+                .lines()
+                .find(|l| l.starts_with("error:"))
+                .unwrap_or("error");
+            first.chars().take(60).collect()
+        }
+        other => panic!("{said}\nexit {other:?}: only 0 (arrived) and 1 (fault, robot stood)"),
+    }
+}
+
+/// Seeded random faults against the realistic mock over real sockets: 20 deploys here, 200 with
+/// `FAULT_DEPLOYS=200` (any count). Every one exits 0 at the goal or 1 with the robot stood,
+/// within 90 s, and the robot is still afterwards.
+#[test]
+fn random_fault_deploys_always_end_with_the_robot_stopped() {
+    let n: u64 = std::env::var("FAULT_DEPLOYS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    let next = std::sync::atomic::AtomicU64::new(0);
+    let tally = std::sync::Mutex::new(std::collections::BTreeMap::<String, usize>::new());
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                loop {
+                    let seed = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    if seed >= n {
+                        break;
+                    }
+                    let o = fault_case(seed);
+                    *tally.lock().unwrap().entry(o).or_default() += 1;
+                }
+            });
+        }
+    });
+    let tally = tally.into_inner().unwrap();
+    eprintln!("{n} fault deploys: {tally:#?}");
+    assert!(
+        tally.contains_key("arrived"),
+        "some walks arrive: {tally:?}"
+    );
+    assert!(tally.len() > 1, "some faults stop a walk: {tally:?}");
+}

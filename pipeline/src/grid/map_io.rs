@@ -37,10 +37,10 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MapError + '_ {
     }
 }
 
-/// Writes `<stem>.yaml` and `<stem>.pgm` (the YAML names the image by its file name).
 /// The largest map coordinate accepted (m).
 pub const MAX_COORD_M: f64 = 1e6;
 
+/// Writes `<stem>.yaml` and `<stem>.pgm` (the YAML names the image by its file name).
 pub fn write_map(grid: &OccupancyGrid, yaml_path: &Path) -> Result<(), MapError> {
     let pgm_path = yaml_path.with_extension("pgm");
     let image = pgm_path
@@ -72,7 +72,16 @@ pub fn write_map(grid: &OccupancyGrid, yaml_path: &Path) -> Result<(), MapError>
 /// Reads a map_server map.
 pub fn read_map(yaml_path: &Path) -> Result<OccupancyGrid, MapError> {
     let text = std::fs::read_to_string(yaml_path).map_err(io(yaml_path))?;
-    let y = parse_flat_yaml(&text, yaml_path)?;
+    parse_map(&text, yaml_path, |image| std::fs::read(image))
+}
+
+/// A map from the text of its YAML file (at `yaml_path`); `load` reads the image it names.
+pub fn parse_map(
+    text: &str,
+    yaml_path: &Path,
+    load: impl FnOnce(&Path) -> std::io::Result<Vec<u8>>,
+) -> Result<OccupancyGrid, MapError> {
+    let y = parse_flat_yaml(text, yaml_path)?;
     let need = |key: &'static str| {
         y.iter()
             .find(|(k, _, _)| k == key)
@@ -176,7 +185,7 @@ pub fn read_map(yaml_path: &Path) -> Result<OccupancyGrid, MapError> {
         .parent()
         .unwrap_or(Path::new("."))
         .join(image.trim_matches('"').trim_matches('\''));
-    let bytes = std::fs::read(&image_path).map_err(io(&image_path))?;
+    let bytes = load(&image_path).map_err(io(&image_path))?;
     let (w, h, maxval, pixels) = parse_pgm(&bytes).map_err(|msg| MapError::Pgm {
         path: image_path.clone(),
         msg,
@@ -286,7 +295,8 @@ fn parse_pgm(bytes: &[u8]) -> Result<(usize, usize, u16, Vec<u16>), String> {
             Ok((w, h, maxval16, px))
         }
         "P2" => {
-            let mut px = Vec::with_capacity(n);
+            // Each pixel takes two bytes at least: a header cannot make this reserve more.
+            let mut px = Vec::with_capacity(n.min(bytes.len() / 2));
             for _ in 0..n {
                 let v = int(token()?, "pixel")?;
                 px.push(v.min(maxval) as u16);

@@ -11,7 +11,7 @@ mod trace;
 
 pub use build::{GridBuilder, GridConfig};
 pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance, within_m};
-pub use map_io::{MapError, read_map, write_map};
+pub use map_io::{MapError, parse_map, read_map, write_map};
 pub use trace::for_each_cell;
 
 /// The 8-connected steps out of cell `(c, r)` into cells where `open` holds, without corner

@@ -28,7 +28,7 @@
 //! Each cloud topic is classified once as LiDAR or depth camera ([`sensor`]), which sets its
 //! marking range (applied by the grid); points nearer than its `min_range_m` are dropped here.
 
-mod decode;
+pub(crate) mod decode;
 mod records;
 pub mod sensor;
 pub mod tf;

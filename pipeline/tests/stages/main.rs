@@ -6,6 +6,7 @@ mod decode_pointcloud2;
 mod exact_edges;
 mod fault_matrix;
 mod field_recordings;
+mod fuzz_regressions;
 mod hard_maps;
 mod ingest;
 mod perception;
