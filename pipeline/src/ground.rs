@@ -256,7 +256,7 @@ impl GroundEstimator {
         if below.len() < self.cfg.min_inliers || !lo.is_finite() {
             return None;
         }
-        let n = (((top - lo) / BAND).floor() as usize + 1).min(100_000);
+        let n = ((top - lo) / BAND).floor().min(99_999.0) as usize + 1;
         let mut bins = vec![0usize; n];
         for p in &below {
             bins[(((p.z - lo) / BAND) as usize).min(n - 1)] += 1;

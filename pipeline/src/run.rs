@@ -42,15 +42,21 @@ pub enum Source<R> {
 pub enum RunError {
     #[error(transparent)]
     Perception(#[from] PerceptionError),
-    #[error("the {which} ({x:.3}, {y:.3}) is {why}")]
+    #[error("the {which} ({x:.3}, {y:.3}) is {why}; {map}")]
     Endpoint {
         which: &'static str,
         x: f64,
         y: f64,
         why: &'static str,
+        /// The map it was placed on: its input, frame and extent.
+        map: String,
     },
-    #[error("the {which}: {why}")]
-    BadEndpoint { which: &'static str, why: String },
+    #[error("the {which}: {why}; on the map of {map}")]
+    BadEndpoint {
+        which: &'static str,
+        why: String,
+        map: String,
+    },
     #[error("recording metadata digit-planner/scene `{key}`: {why}")]
     Scene { key: &'static str, why: String },
     #[error(transparent)]
@@ -61,11 +67,13 @@ pub enum RunError {
 
 /// Whether an endpoint can be planned from: `Ok(true)` certified (traversable), `Ok(false)`
 /// in the inflated margin (it leaves by an escape edge), `Err` where no plan may start or end.
+/// `map` names the map (its input and frame) in the error.
 pub fn classify(
     which: &'static str,
     p: [f64; 2],
     grid: &OccupancyGrid,
     inflated: &Inflated,
+    map: &str,
 ) -> Result<bool, RunError> {
     let why = match inflated.place(grid, p) {
         Place::Traversable => return Ok(true),
@@ -74,11 +82,16 @@ pub fn classify(
         Place::Obstacle => "inside an obstacle",
         Place::Unknown => "in unknown space (never seen by the sensors)",
     };
+    let (lo, hi) = (grid.origin, grid.max_corner());
     Err(RunError::Endpoint {
         which,
         x: p[0],
         y: p[1],
         why,
+        map: format!(
+            "the map of {map} spans x {:.2}..{:.2} m, y {:.2}..{:.2} m",
+            lo[0], hi[0], lo[1], hi[1]
+        ),
     })
 }
 
@@ -268,9 +281,10 @@ pub fn run<R: Read>(
     let inflated = crate::grid::inflate(&grid, cfg.inflation_m);
     let mut certified = Vec::new();
     let mut margin = Vec::new();
+    let map = format!("{name} (frame `{frame}`)");
     for (which, e) in [("start", &start), ("goal", &goal)] {
         if let Some(e) = e {
-            if classify(which, e.p(), &grid, &inflated)? {
+            if classify(which, e.p(), &grid, &inflated, &map)? {
                 certified.push(e.p());
             } else {
                 margin.push(which);
@@ -294,7 +308,7 @@ pub fn run<R: Read>(
                     edges,
                 },
                 Outcome::BadEndpoint { which, why } => {
-                    return Err(RunError::BadEndpoint { which, why });
+                    return Err(RunError::BadEndpoint { which, why, map });
                 }
             }
         }

@@ -11,7 +11,7 @@ mod trace;
 
 pub use build::{GridBuilder, GridConfig};
 pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance, within_m};
-pub use map_io::{MapError, parse_map, read_map, write_map};
+pub use map_io::{MAX_COORD_M, MapError, parse_map, read_map, write_map};
 pub use trace::for_each_cell;
 
 /// The 8-connected steps out of cell `(c, r)` into cells where `open` holds, without corner
@@ -89,6 +89,14 @@ impl OccupancyGrid {
         let r = ((p[1] - self.origin[1]) / self.resolution_m).floor();
         (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
             .then_some((c as usize, r as usize))
+    }
+
+    /// The upper-right corner of the map (the origin is the lower-left).
+    pub fn max_corner(&self) -> [f64; 2] {
+        [
+            self.origin[0] + self.width as f64 * self.resolution_m,
+            self.origin[1] + self.height as f64 * self.resolution_m,
+        ]
     }
 
     /// Lower-left and upper-right corners of a cell.

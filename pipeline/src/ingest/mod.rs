@@ -138,6 +138,7 @@ pub struct IngestStats {
     pub clouds: usize,
     pub points_in: usize,
     pub points_valid: usize,
+    /// Points with a non-finite coordinate or one beyond 10 km, or all zero (no return).
     pub dropped_invalid: usize,
     /// Valid points nearer their sensor than its `min_range_m`.
     pub dropped_near: usize,
@@ -297,6 +298,10 @@ fn is_static_topic(topic: &str) -> bool {
     topic.trim_start_matches('/') == "tf_static"
 }
 
+/// The farthest a point may be from its sensor, per coordinate (m); farther (or NaN) is
+/// counted invalid.
+const MAX_POINT_M: f64 = 1e4;
+
 /// Adds a TF message; returns how many transforms were refused (bad quaternion, empty names).
 fn add_tf(tree: &mut TfTree, m: &crate::msg::TfMessage, is_static: bool) -> usize {
     let mut refused = 0;
@@ -355,7 +360,7 @@ pub fn ingest<R: Read>(
                 Ok(m) => {
                     let refused = add_tf(&mut s.tree, &m, is_static_topic(&channel.topic));
                     if refused > 0 {
-                        s.warn(format!("{}: {refused} transform(s) refused (empty frame or invalid quaternion)", channel.topic));
+                        s.warn(format!("{}: {refused} transform(s) refused (an empty frame name, a quaternion of norm far from 1, or a value non-finite or beyond 1e6 m)", channel.topic));
                     }
                     if !is_static_topic(&channel.topic) {
                         for t in &m.transforms {
@@ -693,7 +698,8 @@ impl State<'_> {
         let mut local = Vec::with_capacity(c.len());
         let mut invalid = 0;
         let res = c.for_each_point(["x", "y", "z"], |[x, y, z]| {
-            if !(x.is_finite() && y.is_finite() && z.is_finite())
+            // No sensor returns from beyond 10 km: such a point is a corrupt value.
+            if !(x.abs() <= MAX_POINT_M && y.abs() <= MAX_POINT_M && z.abs() <= MAX_POINT_M)
                 || (x == 0.0 && y == 0.0 && z == 0.0)
             {
                 invalid += 1;

@@ -8,13 +8,22 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::msg::Transform;
 
-/// `parent_from_child` as an isometry; a non-unit quaternion is normalised, a zero or
-/// non-finite one refused.
+/// The largest translation accepted (m): beyond it a transform is a corrupt value, not a
+/// place a robot walks (and metre coordinates lose a cell's precision).
+pub const MAX_TRANSLATION_M: f64 = crate::grid::MAX_COORD_M;
+
+/// `parent_from_child` as an isometry. As tf2 does, a quaternion whose squared norm is more than
+/// 0.01 from 1 is refused (a float32 round trip is normalised); so is a non-finite value or a
+/// translation beyond [`MAX_TRANSLATION_M`].
 pub fn isometry(t: &Transform) -> Option<Isometry3<f64>> {
     let [x, y, z, w] = t.rotation_xyzw;
     let q = Quaternion::new(w, x, y, z);
-    let n = q.norm();
-    if !(n > 1e-6) || !n.is_finite() || t.translation.iter().any(|v| !v.is_finite()) {
+    let n2 = q.norm_squared();
+    if !((n2 - 1.0).abs() <= 0.01)
+        || t.translation
+            .iter()
+            .any(|v| !(v.abs() <= MAX_TRANSLATION_M))
+    {
         return None;
     }
     Some(Isometry3::from_parts(
@@ -260,11 +269,20 @@ mod tests {
             })
             .is_none()
         );
-        let t = isometry(&Transform {
+        // As tf2: a squared norm more than 0.01 from 1 is refused, a nearer one normalised.
+        let q = |w: f64| Transform {
             translation: [1.0, 0.0, 0.0],
-            rotation_xyzw: [0.0, 0.0, 0.0, 2.0],
-        })
-        .unwrap();
+            rotation_xyzw: [0.0, 0.0, 0.0, w],
+        };
+        assert!(isometry(&q(2.0)).is_none());
+        assert!(isometry(&q(1.006)).is_none());
+        let t = isometry(&q(1.004)).unwrap();
         assert!((t.rotation.angle()).abs() < 1e-12);
+        // A translation beyond 1e6 m (a corrupt value) is refused.
+        let far = Transform {
+            translation: [2e6, 0.0, 0.0],
+            rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        };
+        assert!(isometry(&far).is_none());
     }
 }

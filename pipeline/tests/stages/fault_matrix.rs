@@ -252,3 +252,183 @@ fn corrupt_map_server_maps_are_refused_never_a_crash() {
     let out = run(yaml.clone(), p, "huge pgm".into());
     assert!(out.starts_with("error"), "{out}");
 }
+
+/// A case's run end to end (perceive, barriers, plan between the scene's start and goal): an
+/// error naming the input, or a run whose path, if any, keeps off every obstacle of the ground
+/// truth (each chord walked at 1 cm).
+fn plan_outcome(
+    msgs: &[super::field_recordings::Msg],
+    gt: &pipeline::grid::OccupancyGrid,
+) -> String {
+    use pipeline::grid::Cell;
+    let meta = Default::default();
+    let bytes = super::field_recordings::write(msgs, &meta);
+    let cfg = pipeline::Config::default();
+    // The scene's metadata is gone with `meta`: the query is the scene's own start and goal.
+    let ends = (
+        Some(pipeline::run::Endpoint {
+            x: 0.9,
+            y: 0.8,
+            theta: None,
+        }),
+        Some(pipeline::run::Endpoint {
+            x: 7.45,
+            y: 6.8,
+            theta: None,
+        }),
+    );
+    let source = pipeline::run::Source::Recording(std::io::Cursor::new(bytes));
+    match pipeline::run::run("case.mcap", source, &cfg, ends.0, ends.1, 1) {
+        Err(e) => {
+            let t = e.to_string();
+            assert!(t.contains("case.mcap"), "the error names the input: {t}");
+            t.split([':', ';'])
+                .next()
+                .unwrap_or("")
+                .chars()
+                .take(50)
+                .collect()
+        }
+        Ok(run) => match run.plan() {
+            None => "no path".into(),
+            Some(plan) => {
+                for w in plan.waypoints.windows(2) {
+                    let (a, b) = (w[0].p(), w[1].p());
+                    let n = ((b[0] - a[0]).hypot(b[1] - a[1]) / 0.01).ceil().max(1.0) as usize;
+                    for i in 0..=n {
+                        let t = i as f64 / n as f64;
+                        let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+                        let hit = gt.cell_of(p).map(|(c, r)| gt.get(c, r)) == Some(Cell::Occupied);
+                        assert!(!hit, "a path through an obstacle at {p:?}");
+                    }
+                }
+                "path".into()
+            }
+        },
+    }
+}
+
+/// Wrong schema names and encodings, NaN, infinity and huge values in every float of the
+/// transforms and of the points, zero and absurd cloud sizes: each a rewrite of a real
+/// recording (paper_single), each ending in an error naming the input, or in a run whose path
+/// keeps off the ground truth's obstacles.
+#[test]
+fn wrong_schemas_bad_floats_and_bad_sizes_give_errors_or_safe_paths() {
+    use super::field_recordings::{Msg, bundled, gt, map_tf, read};
+    use pipeline::msg::PointCloud2;
+    let (msgs, _) = read(&bundled("paper_single"));
+    let truth = gt("paper_single");
+    const CLOUD: &str = "sensor_msgs/msg/PointCloud2";
+    const TF: &str = "tf2_msgs/msg/TFMessage";
+    let mut cases: Vec<(String, Vec<Msg>)> = Vec::new();
+    let retag = |of: &str, schema: &str, encoding: &str| -> Vec<Msg> {
+        msgs.iter()
+            .map(|m| match m.schema == of {
+                true => Msg {
+                    schema: schema.into(),
+                    encoding: encoding.into(),
+                    ..m.clone()
+                },
+                false => m.clone(),
+            })
+            .collect()
+    };
+    for (of, schema, encoding) in [
+        (CLOUD, "sensor_msgs/msg/PointCloud", "cdr"),
+        (CLOUD, "sensor_msgs/PointCloud2", "ros1"),
+        (CLOUD, "foxglove.PointCloud", "json"),
+        (CLOUD, CLOUD, "protobuf"),
+        (CLOUD, "", "cdr"),
+        (TF, "geometry_msgs/msg/TransformStamped", "cdr"),
+        (TF, "tf2_msgs/TFMessage", "ros1"),
+        (TF, "foxglove.FrameTransforms", "json"),
+    ] {
+        cases.push((
+            format!("{of} as {schema:?} in {encoding}"),
+            retag(of, schema, encoding),
+        ));
+    }
+    // Every float of a transform (translation x y z, rotation x y z w), in every TF message or
+    // in every tenth.
+    for k in 0..7 {
+        for v in [f64::NAN, f64::INFINITY, 1e12, 5e5] {
+            for every in [1, 10] {
+                let mut i = 0usize;
+                let out = map_tf(&msgs, |_, mut tf| {
+                    i += 1;
+                    if i.is_multiple_of(every) {
+                        for t in &mut tf.transforms {
+                            match k {
+                                0..3 => t.transform.translation[k] = v,
+                                _ => t.transform.rotation_xyzw[k - 3] = v,
+                            }
+                        }
+                    }
+                    tf
+                });
+                cases.push((format!("tf float {k} = {v} in 1 of {every}"), out));
+            }
+        }
+    }
+    // Every float field of the points (x, y, z, intensity...) in every seventh point.
+    let clouds = |f: &dyn Fn(PointCloud2) -> PointCloud2| -> Vec<Msg> {
+        msgs.iter()
+            .map(|m| match m.schema == CLOUD {
+                true => Msg {
+                    data: f(PointCloud2::from_cdr(&m.data).unwrap()).to_cdr(),
+                    ..m.clone()
+                },
+                false => m.clone(),
+            })
+            .collect()
+    };
+    for name in ["x", "y", "z", "intensity"] {
+        for v in [f32::NAN, f32::INFINITY, 1e30] {
+            let set = |mut pc: PointCloud2| {
+                if let Some(f) = pc.fields.iter().find(|f| f.name == name) {
+                    let (off, step) = (f.offset as usize, pc.point_step as usize);
+                    if f.datatype == 7 {
+                        // FLOAT32
+                        for p in (0..pc.data.len() / step).step_by(7) {
+                            pc.data[p * step + off..p * step + off + 4]
+                                .copy_from_slice(&v.to_le_bytes());
+                        }
+                    }
+                }
+                pc
+            };
+            cases.push((format!("point {name} = {v} in 1 of 7"), clouds(&set)));
+        }
+    }
+    // Zero and absurd sizes, every cloud.
+    type Resize<'a> = &'a dyn Fn(&mut PointCloud2);
+    let sizes: [(&str, Resize); 8] = [
+        ("width 0", &|pc| pc.width = 0),
+        ("height 0", &|pc| pc.height = 0),
+        ("point_step 0", &|pc| pc.point_step = 0),
+        ("row_step 0", &|pc| pc.row_step = 0),
+        ("point_step 1", &|pc| pc.point_step = 1),
+        ("no fields", &|pc| pc.fields.clear()),
+        ("x beyond the point", &|pc| {
+            pc.fields[0].offset = u32::MAX - 2
+        }),
+        ("width x 1000", &|pc| {
+            pc.width = pc.width.saturating_mul(1000)
+        }),
+    ];
+    for (name, f) in sizes {
+        cases.push((
+            name.to_string(),
+            clouds(&|mut pc| {
+                f(&mut pc);
+                pc
+            }),
+        ));
+    }
+    let mut tally = std::collections::BTreeMap::<String, usize>::new();
+    for (name, case_msgs) in &cases {
+        let out = case(name, || plan_outcome(case_msgs, &truth));
+        *tally.entry(out).or_default() += 1;
+    }
+    eprintln!("{} cases: {tally:?}", cases.len());
+}

@@ -23,25 +23,25 @@ fn root() -> std::path::PathBuf {
     std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn bundled(name: &str) -> Vec<u8> {
+pub(crate) fn bundled(name: &str) -> Vec<u8> {
     std::fs::read(root().join(format!("recordings/{name}.mcap"))).unwrap()
 }
 
-fn gt(name: &str) -> OccupancyGrid {
+pub(crate) fn gt(name: &str) -> OccupancyGrid {
     read_map(&root().join(format!("recordings/{name}_gt.yaml"))).unwrap()
 }
 
 /// One message, as read from or written to a file.
 #[derive(Clone)]
-struct Msg {
-    topic: String,
-    schema: String,
-    encoding: String,
-    log_time: u64,
-    data: Vec<u8>,
+pub(crate) struct Msg {
+    pub topic: String,
+    pub schema: String,
+    pub encoding: String,
+    pub log_time: u64,
+    pub data: Vec<u8>,
 }
 
-fn read(bytes: &[u8]) -> (Vec<Msg>, BTreeMap<String, BTreeMap<String, String>>) {
+pub(crate) fn read(bytes: &[u8]) -> (Vec<Msg>, BTreeMap<String, BTreeMap<String, String>>) {
     let msgs = mcap::MessageStream::new(bytes)
         .unwrap()
         .map(|m| {
@@ -69,7 +69,7 @@ fn read(bytes: &[u8]) -> (Vec<Msg>, BTreeMap<String, BTreeMap<String, String>>) 
     (msgs, meta)
 }
 
-fn write(msgs: &[Msg], meta: &BTreeMap<String, BTreeMap<String, String>>) -> Vec<u8> {
+pub(crate) fn write(msgs: &[Msg], meta: &BTreeMap<String, BTreeMap<String, String>>) -> Vec<u8> {
     let mut w = mcap::WriteOptions::new()
         .chunk_size(Some(256 << 10))
         .create(Cursor::new(Vec::new()))
@@ -119,7 +119,7 @@ fn run(bytes: &[u8], name: &str) -> Perception {
 }
 
 /// Every TF message rewritten by `f`.
-fn map_tf(msgs: &[Msg], mut f: impl FnMut(&Msg, TfMessage) -> TfMessage) -> Vec<Msg> {
+pub(crate) fn map_tf(msgs: &[Msg], mut f: impl FnMut(&Msg, TfMessage) -> TfMessage) -> Vec<Msg> {
     msgs.iter()
         .map(|m| {
             if m.schema != "tf2_msgs/msg/TFMessage" {
