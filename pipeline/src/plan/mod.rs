@@ -6,8 +6,9 @@
 //!   clarabel, behind the `QpSolver` trait.
 //! * `check`: straight-edge checks against the traversability grid (every crossed cell) and
 //!   the barriers (exact along the segment); escape edges; the reachability flood fill.
-//! * `guide`: the shortest chain of traversable, barrier-safe grid squares, which biases the
-//!   sampling and, where the sampler has not got through within a budget, joins the tree.
+//! * `guide`: a short chain (weighted A*) of traversable, barrier-safe grid squares, which
+//!   biases the sampling and, where the sampler has not got through within a budget, joins
+//!   the tree.
 //! * `index`: kiddo k-d trees of `T_tree` and `T_all`.
 //! * `filter`: the follower's CBF safety filter (speed and turn rate), checked exactly ahead.
 //! * `rrt_star`: Algorithms 1 and 2, anytime, with verification of the final path.

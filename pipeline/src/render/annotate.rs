@@ -17,11 +17,11 @@ pub struct Title<'a> {
     pub plan_ms: f64,
 }
 
-const INK: Rgb<u8> = Rgb([30, 30, 30]);
-const PAPER: Rgb<u8> = Rgb([255, 255, 255]);
+pub(super) const INK: Rgb<u8> = Rgb([30, 30, 30]);
+pub(super) const PAPER: Rgb<u8> = Rgb([255, 255, 255]);
 
 /// Draws `text` with the 8x8 font, `k` pixels per font pixel, its top left at (x, y).
-fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, k: i64, c: Rgb<u8>) {
+pub(super) fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, k: i64, c: Rgb<u8>) {
     for (n, ch) in s.chars().enumerate() {
         let glyph = font8x8::legacy::BASIC_LEGACY[(ch as usize).min(127)];
         for (row, bits) in glyph.iter().enumerate() {
@@ -46,7 +46,7 @@ fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, k: i64, c: Rgb<u8>) {
     }
 }
 
-fn rect(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb<u8>) {
+pub(super) fn rect(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb<u8>) {
     for y in y0.max(0)..y1.min(img.height() as i64) {
         for x in x0.max(0)..x1.min(img.width() as i64) {
             img.put_pixel(x as u32, y as u32, c);

@@ -4,6 +4,7 @@
 use image::{Rgb, RgbImage};
 
 mod annotate;
+pub mod chart;
 pub mod foxglove;
 pub use self::annotate::{Title, annotated};
 pub use self::foxglove::{GRID_COLOURS, Scene, SceneInfo, write_plan_mcap};

@@ -202,6 +202,60 @@ pub fn clutter(seed: u64, share: f64, box_m: (f64, f64)) -> GeneratedMap {
     }
 }
 
+/// A room of `size_m` with `n` seeded obstacles, boxes and cylinders of 0.4 to 1.6 m, none
+/// within 1.5 m of the start and goal corners or overlapping another by less than 1 m of gap
+/// (so that every obstacle keeps its own barrier): the scaling benchmarks' maps.
+pub fn scattered(seed: u64, size_m: (f64, f64), n: usize) -> GeneratedMap {
+    let (w, h) = (cells(size_m.0), cells(size_m.1));
+    let mut g = OccupancyGrid::new([0.0, 0.0], RES_M, w, h, Cell::Free);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (start, goal) = ([0.75, 0.75], [size_m.0 - 0.75, size_m.1 - 0.75]);
+    let mut placed: Vec<([f64; 2], f64)> = Vec::new();
+    let mut tries = 0;
+    while placed.len() < n && tries < 200 * n.max(1) {
+        tries += 1;
+        let r = rng.random_range(0.2..0.8);
+        let c = [
+            rng.random_range(r..size_m.0 - r),
+            rng.random_range(r..size_m.1 - r),
+        ];
+        let near = |p: [f64; 2], d: f64| (c[0] - p[0]).hypot(c[1] - p[1]) < d;
+        if near(start, 1.5 + r)
+            || near(goal, 1.5 + r)
+            || placed.iter().any(|&(q, rq)| near(q, r + rq + 1.0))
+        {
+            continue;
+        }
+        if rng.random_bool(0.5) {
+            fill(
+                &mut g,
+                c[0] - r,
+                c[1] - r,
+                c[0] + r,
+                c[1] + r,
+                Cell::Occupied,
+            );
+        } else {
+            for row in cells(c[1] - r)..cells(c[1] + r).min(h) {
+                for col in cells(c[0] - r)..cells(c[0] + r).min(w) {
+                    let (x, y) = ((col as f64 + 0.5) * RES_M, (row as f64 + 0.5) * RES_M);
+                    if (x - c[0]).hypot(y - c[1]) <= r {
+                        g.set(col, row, Cell::Occupied);
+                    }
+                }
+            }
+        }
+        placed.push((c, r));
+    }
+    GeneratedMap {
+        family: "scattered",
+        grid: g,
+        start,
+        goal,
+        more: vec![[[size_m.0 - 0.75, 0.75], [0.75, size_m.1 - 0.75]]],
+    }
+}
+
 /// City blocks: `n` x `n` blocks of seeded sizes between streets 1.6 to 2.4 m wide.
 pub fn streets(seed: u64, n: usize) -> GeneratedMap {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
