@@ -129,7 +129,18 @@ pub fn map_server(data: &[u8]) {
             assert_eq!(g.cells.len(), g.width * g.height, "grid size");
             assert!(g.resolution_m > 0.0 && g.resolution_m.is_finite());
         }
-        Err(e) => assert!(e.to_string().contains("fuzz/"), "names the file: {e}"),
+        // An image error names the image as the YAML names it (it may be an absolute path);
+        // any other names the YAML.
+        Err(crate::grid::MapError::Pgm { path, msg }) => {
+            assert!(
+                !path.as_os_str().is_empty() && !msg.is_empty(),
+                "names the image"
+            )
+        }
+        Err(e) => assert!(
+            e.to_string().contains("fuzz/map.yaml"),
+            "names the file: {e}"
+        ),
     }
 }
 

@@ -240,6 +240,11 @@ impl PointCloud2 {
         mut f: impl FnMut([f64; N]),
     ) -> Result<(), MsgError> {
         let l = self.layout(&names)?;
+        // No columns (or no rows): no points, whatever row_step claims (the layout's data check
+        // only holds when both are non-zero).
+        if l.width == 0 || l.height == 0 {
+            return Ok(());
+        }
         for row in 0..l.height {
             let row_bytes = &self.data[row * l.row_step..];
             for col in 0..l.width {
