@@ -5,20 +5,11 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::inflate;
-use pipeline::plan::{ClosedForm, PlanConfig, QpSolver, Row, State, World, cbf_step, plan};
+use pipeline::plan::{ClosedForm, PlanConfig, State, World, cbf_step, plan};
 use rand::SeedableRng;
 use std::hint::black_box;
 
 fn benches(c: &mut Criterion) {
-    let rows: Vec<Row> = (0..10)
-        .map(|k| Row {
-            a: 0.3 + 0.05 * k as f64,
-            b: -0.1 + 0.02 * k as f64,
-        })
-        .collect();
-    c.bench_function("qp/closed_form_10_rows", |b| {
-        b.iter(|| ClosedForm.solve(black_box(&rows), 0.0, [-1.0, 1.0]))
-    });
     for (name, start, goal) in [
         ("paper_single", [0.9, 0.8], [7.45, 6.8]),
         ("paper_three", [0.9, 0.8], [7.45, 6.8]),

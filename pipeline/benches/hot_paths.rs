@@ -1,0 +1,147 @@
+//! Criterion benches of each hot path on its own (the table of `BENCHMARKS.md`):
+//! `cargo bench -p pipeline --bench hot_paths`. The stages whole are in `stages`, the planner's
+//! searches in `planning`.
+
+#![allow(clippy::unwrap_used, missing_docs)]
+
+use std::hint::black_box;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use pipeline::barrier::build_barriers;
+use pipeline::grid::{GridBuilder, inflate};
+use pipeline::ground::GroundEstimator;
+use pipeline::ingest::SensorCloud;
+use pipeline::msg::PointCloud2;
+use pipeline::plan::{Clarabel, ClosedForm, NodeIndex, QpSolver, Row, World};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+fn root() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The first LiDAR sweep of lab_room, in the planning frame, as the ground stage gets it.
+fn first_sweep(cfg: &pipeline::Config) -> SensorCloud {
+    let bytes = std::fs::read(root().join("recordings/lab_room.mcap")).unwrap();
+    let mut first = None;
+    pipeline::ingest::ingest(std::io::Cursor::new(bytes), "lab_room", &cfg.ingest, |c| {
+        if first.is_none() && c.topic == "/velodyne_points" {
+            first = Some(c);
+        }
+    })
+    .unwrap();
+    first.unwrap()
+}
+
+fn hot(c: &mut Criterion) {
+    let cfg = pipeline::Config::default();
+
+    // Decoding: a real 32-ring sweep (Cloudini's sample, 1.66 MB) and every point walked.
+    let real =
+        std::fs::read(root().join("pipeline/tests/data/pointcloud2_32ring_cloudini.cdr")).unwrap();
+    let mut g = c.benchmark_group("decode");
+    g.throughput(Throughput::Bytes(real.len() as u64));
+    g.bench_function("pointcloud2_cdr_and_walk", |b| {
+        b.iter(|| {
+            let pc = PointCloud2::from_cdr(black_box(&real)).unwrap();
+            let mut s = 0.0;
+            pc.for_each_point(["x", "y", "z"], |[x, y, z]| s += x + y + z)
+                .unwrap();
+            s
+        })
+    });
+    g.finish();
+
+    // Ground removal and the grid update, one VLP-16 sweep each.
+    let sweep = first_sweep(&cfg);
+    println!("one sweep: {} points", sweep.points.len());
+    c.bench_function("ground/ransac_one_sweep", |b| {
+        b.iter(|| {
+            let mut est = GroundEstimator::new(cfg.ground.clone());
+            est.segment(black_box(&sweep), &mut ChaCha8Rng::seed_from_u64(1))
+                .unwrap()
+        })
+    });
+    let seg = GroundEstimator::new(cfg.ground.clone())
+        .segment(&sweep, &mut ChaCha8Rng::seed_from_u64(1))
+        .unwrap();
+    // Marking and clearing by ray: the same sweep added again and again to one builder.
+    let mut builder = GridBuilder::new(cfg.grid.clone());
+    c.bench_function("grid/update_one_sweep", |b| {
+        b.iter(|| builder.add(black_box(&seg)))
+    });
+
+    // One window: a map with one obstacle is one window, fitted and certified.
+    let one = pipeline::sim::maps::scattered(3, (10.0, 8.0), 1);
+    let one_inflated = inflate(&one.grid, cfg.inflation_m);
+    c.bench_function("barrier/one_window_fit_and_certify", |b| {
+        b.iter(|| build_barriers(&one.grid, &one_inflated, &[], &cfg.barrier).unwrap())
+    });
+
+    // The CBF-QP, ten rows, with each solver.
+    let rows: Vec<Row> = (0..10)
+        .map(|k| Row {
+            a: 0.3 + 0.05 * k as f64,
+            b: -0.1 + 0.02 * k as f64,
+        })
+        .collect();
+    c.bench_function("qp/closed_form_10_rows", |b| {
+        b.iter(|| ClosedForm.solve(black_box(&rows), 0.0, [-1.0, 1.0]))
+    });
+    let mut clarabel = Clarabel::default();
+    c.bench_function("qp/clarabel_10_rows", |b| {
+        b.iter(|| clarabel.solve(black_box(&rows), 0.0, [-1.0, 1.0]))
+    });
+
+    // One exact edge check (grid cells and every barrier's Bernstein bound along a 2 m chord)
+    // on lab_room's map.
+    let bytes = std::fs::read(root().join("recordings/lab_room.mcap")).unwrap();
+    let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), "lab_room", &cfg, 1)
+        .unwrap()
+        .grid;
+    let inflated = inflate(&grid, cfg.inflation_m);
+    let (start, goal) = ([6.5, 4.0], [3.6, 3.0]);
+    let (barriers, _) = build_barriers(&grid, &inflated, &[start, goal], &cfg.barrier).unwrap();
+    let world = World::new(&grid, &inflated, &barriers);
+    // The first 2 m chord from a traversable cell (in eight headings) that passes: a check
+    // that walks the whole edge, not one that stops at its first cell.
+    let (a, e) = (0..grid.width * grid.height)
+        .step_by(7)
+        .filter(|&i| inflated.traversable[i])
+        .flat_map(|i| {
+            let p = grid.cell_center(i % grid.width, i / grid.width);
+            (0..8).map(move |k| {
+                let t = k as f64 * std::f64::consts::FRAC_PI_4;
+                (p, [p[0] + 2.0 * t.cos(), p[1] + 2.0 * t.sin()])
+            })
+        })
+        .find(|&(a, e)| world.edge_ok(a, e))
+        .unwrap();
+    c.bench_function("edge/exact_check_2m", |b| {
+        b.iter(|| world.edge_ok(black_box(a), black_box(e)))
+    });
+
+    // Nearest and near queries in a tree of 2,000 nodes.
+    let mut idx = NodeIndex::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    use rand::RngExt;
+    for id in 0..2000u32 {
+        idx.add(
+            [rng.random_range(0.0..10.0), rng.random_range(0.0..8.0)],
+            id,
+        );
+    }
+    c.bench_function("index/nearest_2000_nodes", |b| {
+        b.iter(|| idx.nearest(black_box([4.2, 3.3])))
+    });
+    c.bench_function("index/near_0.8m_2000_nodes", |b| {
+        b.iter(|| idx.within(black_box([4.2, 3.3]), 0.8))
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30);
+    targets = hot
+}
+criterion_main!(benches);
