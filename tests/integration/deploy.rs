@@ -411,8 +411,10 @@ fn fault_case(seed: u64) -> String {
         std::fs::read_to_string(&out).unwrap_or_default(),
         std::fs::read_to_string(&err).unwrap_or_default()
     );
-    // The robot ends stopped: over one real second (ten simulated on the fast clock) the mean
-    // of five reports moves less than 4 cm; walking, it would cover 0.1 m at least.
+    // The robot ends stopped: after the braking time (0.5 s from full speed at the mock's
+    // 1 m/s²), over one real second (ten simulated on the fast clock) the mean of five reports
+    // moves less than 4 cm; walking, it would cover 0.1 m at least.
+    std::thread::sleep(std::time::Duration::from_millis(600));
     let a = settled_pose(&robot.url);
     std::thread::sleep(std::time::Duration::from_secs(1));
     let b = settled_pose(&robot.url);

@@ -101,6 +101,63 @@ impl<R: Read> Counting<R> {
     }
 }
 
+/// Checks that every length inside a schema, channel or metadata record fits in the record:
+/// the `mcap` crate reserves what a string's length claims before reading it, so a corrupt
+/// length inside a small record would allocate gigabytes (found by the `mcap_replay` fuzzer).
+fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
+    // A u32-prefixed field at `at`: steps over it, its length checked against what is left.
+    let field = |at: &mut usize, what: &str| -> Result<usize, String> {
+        let n = body
+            .get(*at..*at + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+            .ok_or_else(|| format!("record 0x{opcode:02x}: {what}'s length is cut off"))?;
+        *at += 4;
+        let left = body.len() - *at;
+        if n > left {
+            return Err(format!(
+                "record 0x{opcode:02x}: {what} claims {n} bytes, {left} are left in the record"
+            ));
+        }
+        *at += n;
+        Ok(n)
+    };
+    // A map of strings: its byte length, then keys and values, each a field inside it.
+    let strings_map = |at: &mut usize, what: &str| -> Result<(), String> {
+        let n = field(at, what)?;
+        let end = *at;
+        let mut i = end - n;
+        while i < end {
+            field(&mut i, "a metadata key")?;
+            field(&mut i, "a metadata value")?;
+        }
+        if i != end {
+            return Err(format!("record 0x{opcode:02x}: {what} overruns its length"));
+        }
+        Ok(())
+    };
+    let mut at = 0usize;
+    match opcode {
+        op::SCHEMA => {
+            at += 2;
+            field(&mut at, "the schema name")?;
+            field(&mut at, "the schema encoding")?;
+            field(&mut at, "the schema data")?;
+        }
+        op::CHANNEL => {
+            at += 4;
+            field(&mut at, "the topic")?;
+            field(&mut at, "the message encoding")?;
+            strings_map(&mut at, "the channel metadata")?;
+        }
+        op::METADATA => {
+            field(&mut at, "the metadata name")?;
+            strings_map(&mut at, "the metadata map")?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
 struct Records<'f, F> {
     channels: BTreeMap<u16, Channel>,
     schemas: BTreeMap<u16, String>,
@@ -117,6 +174,7 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
         ) {
             return Ok(());
         }
+        lengths_fit(opcode, body)?;
         match mcap::parse_record(opcode, body).map_err(|e| e.to_string())? {
             Record::Schema { header, .. } => {
                 self.schemas.insert(header.id, header.name);
@@ -290,4 +348,47 @@ pub(super) fn stream<R: Read>(r: R, mut f: impl FnMut(Item<'_>)) -> Result<Outco
         messages: rec.messages,
         damage,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn string(b: &mut Vec<u8>, s: &str) {
+        b.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        b.extend_from_slice(s.as_bytes());
+    }
+
+    #[test]
+    fn lengths_inside_a_record_must_fit_it() {
+        // A channel: id, schema id, topic, encoding, a metadata map of one pair.
+        let mut c = vec![1, 0, 1, 0];
+        string(&mut c, "/points");
+        string(&mut c, "cdr");
+        let mut m = Vec::new();
+        string(&mut m, "k");
+        string(&mut m, "v");
+        c.extend_from_slice(&(m.len() as u32).to_le_bytes());
+        c.extend_from_slice(&m);
+        assert_eq!(lengths_fit(op::CHANNEL, &c), Ok(()));
+        assert!(mcap::parse_record(op::CHANNEL, &c).is_ok());
+        // The metadata value claiming 3 GB (the fuzzer's out-of-memory input had such a one).
+        let at = c.len() - 5;
+        let mut bad = c.clone();
+        bad[at..at + 4].copy_from_slice(&3_000_000_000u32.to_le_bytes());
+        let e = lengths_fit(op::CHANNEL, &bad).unwrap_err();
+        assert!(e.contains("claims 3000000000 bytes"), "{e}");
+        // The topic's length, the map's length, and a record cut inside a length.
+        for at in [4, c.len() - 4 - m.len()] {
+            let mut bad = c.clone();
+            bad[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+            assert!(lengths_fit(op::CHANNEL, &bad).is_err());
+        }
+        assert!(lengths_fit(op::CHANNEL, &c[..6]).is_err());
+        let mut s = vec![1, 0];
+        string(&mut s, "sensor_msgs/msg/PointCloud2");
+        string(&mut s, "ros2msg");
+        s.extend_from_slice(&u32::MAX.to_le_bytes());
+        assert!(lengths_fit(op::SCHEMA, &s).is_err());
+    }
 }
