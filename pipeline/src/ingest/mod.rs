@@ -695,7 +695,9 @@ impl State<'_> {
             Some(pose) => planning_from_frame * pose,
             None => planning_from_frame,
         };
-        let mut local = Vec::with_capacity(c.len());
+        // A point takes a byte of data at least: width x height cannot make this reserve more
+        // than the message holds (the mcap_replay fuzzer's cloud claimed 283 GB of points).
+        let mut local = Vec::with_capacity(c.len().min(c.data.len()));
         let mut invalid = 0;
         let res = c.for_each_point(["x", "y", "z"], |[x, y, z]| {
             // No sensor returns from beyond 10 km: such a point is a corrupt value.
