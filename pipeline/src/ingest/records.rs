@@ -158,6 +158,49 @@ fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
+/// In an uncompressed chunk, every record whose header is present must end within the chunk's
+/// `records` length: the `mcap` crate's reader subtracts each record's length from what the
+/// chunk has left and overflows otherwise (found by the `mcap_replay` fuzzer). A record cut off
+/// by the end of the data is left to the reader (it is the damage of a file cut short).
+fn uncompressed_records_fit(body: &[u8]) -> Result<(), String> {
+    let u64_at = |at: usize| {
+        body.get(at..at + 8)
+            .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+    };
+    // message_start_time, message_end_time, uncompressed_size (8 each), uncompressed_crc (4),
+    // then the compression's name.
+    let Some(name_len) = body
+        .get(28..32)
+        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+    else {
+        return Ok(());
+    };
+    let at = 32usize.saturating_add(name_len);
+    if body.get(32..at).is_none_or(|name| !name.is_empty()) {
+        return Ok(()); // compressed (checked by the decompressor), or cut before this
+    }
+    let Some(records_len) = u64_at(at) else {
+        return Ok(());
+    };
+    let start = at + 8;
+    let end = (start as u64).saturating_add(records_len);
+    let mut r = start;
+    while let (Some(&opcode), Some(len)) = (body.get(r), u64_at(r + 1)) {
+        let record_end = (r as u64 + 9).saturating_add(len);
+        if record_end > end {
+            return Err(format!(
+                "chunk: record 0x{opcode:02x} of {len} bytes at {} runs past the chunk's {records_len} bytes of records",
+                r - start
+            ));
+        }
+        if record_end >= end {
+            break;
+        }
+        r = record_end as usize;
+    }
+    Ok(())
+}
+
 struct Records<'f, F> {
     channels: BTreeMap<u16, Channel>,
     schemas: BTreeMap<u16, String>,
@@ -216,6 +259,7 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
     /// Unpacks one chunk record (`head` and `body` as in the file); a chunk cut short gives its
     /// complete records, an intact one is CRC-checked first.
     fn chunk(&mut self, head: &[u8; 9], body: &[u8], cut: bool) -> Result<(), String> {
+        uncompressed_records_fit(body)?;
         let opts = LinearReaderOptions::default()
             .with_skip_start_magic(true)
             .with_skip_end_magic(true)
