@@ -73,6 +73,10 @@ pub enum FollowError {
     Timeout { index: usize, secs: f64 },
     #[error("the robot's pose is {age_s:.2} s old (no fresh pose): stopped")]
     StalePose { age_s: f64 },
+    #[error(
+        "the robot has not answered a command for {age_s:.2} s: it falls behind the control rate (its replies queue up), so streamed commands would run late: stopping"
+    )]
+    SlowReplies { age_s: f64 },
     #[error("the way is blocked: the motion has reported failure for {secs:.1} s")]
     Blocked { secs: f64 },
     #[error("the goto succeeded but the robot's fresh pose is {off_m:.2} m from the goal")]

@@ -404,6 +404,9 @@ async fn drive(
     let mut blocked: Option<(Instant, Instant)> = None;
     let duration = cfg.duration_periods / cfg.rate_hz;
     let mut latest_sent = Instant::now();
+    // When the oldest command with no answer yet was sent (any frame for the newest command
+    // answers all before it: the robot handles them in order).
+    let mut unanswered_since: Option<Instant> = None;
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
@@ -419,9 +422,19 @@ async fn drive(
         }
         // Statuses of the command in force: the last one seen decides (a command that fails
         // is first reported running, and each tick sends a new one).
+        // The robot must keep up: a command unanswered for longer than a pose may be old means
+        // its replies (and so its commands) queue up behind each other.
+        if let Some(since) = unanswered_since
+            && since.elapsed() > stale
+        {
+            return Err(FollowError::SlowReplies {
+                age_s: since.elapsed().as_secs_f64(),
+            });
+        }
         if let Some((_, rx)) = latest.as_mut() {
             let mut last = None;
             while let Ok(f) = rx.try_recv() {
+                unanswered_since = None;
                 let (status, info) = match Event::read(&f) {
                     Event::Error { info } => {
                         return Err(FollowError::Failed {
@@ -530,6 +543,7 @@ async fn drive(
             seconds: duration,
         }))?;
         latest_sent = Instant::now();
+        unanswered_since.get_or_insert(latest_sent);
         if let Some((old, _)) = latest.replace((refnum, rx)) {
             client.forget(old);
         }

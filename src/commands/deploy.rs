@@ -300,8 +300,23 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
                 }
             }
         };
+        // Every walk ends within a bound, however slowly the robot answers: three times the
+        // path at the walking speed, plus the recovery policy's waits (up to 10 s per blockage,
+        // two replans) and the settling goto.
+        let length: f64 = from_here.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum();
+        let bound = std::time::Duration::from_secs_f64(3.0 * length / a.speed_mps.max(0.05) + 40.0);
         let end = tokio::select! {
             r = walk => r,
+            () = tokio::time::sleep(bound) => {
+                let seen = follow::stop(&client).await;
+                client.close().await;
+                bail!(
+                    "the walk took longer than its bound of {:.0} s (3 x {length:.2} m at {} m/s, plus 40 s for recovery): the robot was told to stand{} and left standing",
+                    bound.as_secs_f64(),
+                    a.speed_mps,
+                    if seen { " (seen running)" } else { " (not confirmed within 1 s)" }
+                );
+            }
             sig = stop_signal() => {
                 let seen = follow::stop(&client).await;
                 client.close().await;
@@ -339,7 +354,8 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             // the stand sent on this connection may never have arrived, so stand the robot
             // again over a new one.
             Err(e @ (follow::FollowError::Client(digit_bridge::client::ClientError::Lost)
-            | follow::FollowError::StalePose { .. })) => {
+            | follow::FollowError::StalePose { .. }
+            | follow::FollowError::SlowReplies { .. })) => {
                 eprintln!("{e}: the link may be dead (each command's own bound stops the robot); reconnecting to stand it");
                 drop(client);
                 match follow::recover(&url, opts, a.priority).await {
