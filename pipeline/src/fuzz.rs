@@ -70,9 +70,13 @@ pub fn tf_message(data: &[u8]) {
         TfMessage::from_ros1(msg)
     };
     if let Ok(m) = decoded {
-        for t in &m.transforms {
-            rigid(crate::ingest::tf::isometry(&t.transform));
-        }
+        rigid_all(&m);
+    }
+}
+
+fn rigid_all(m: &TfMessage) {
+    for t in &m.transforms {
+        rigid(crate::ingest::tf::isometry(&t.transform));
     }
 }
 
@@ -94,9 +98,7 @@ pub fn foxglove_json(data: &[u8]) {
         rigid(d.frame_from_cloud);
     }
     if let Ok(m) = decode::tf(Kind::TfFoxgloveJson, data) {
-        for t in &m.transforms {
-            rigid(crate::ingest::tf::isometry(&t.transform));
-        }
+        rigid_all(&m);
     }
 }
 

@@ -255,7 +255,7 @@ fn corrupt_map_server_maps_are_refused_never_a_crash() {
 
 /// A case's run end to end (perceive, barriers, plan between the scene's start and goal): an
 /// error naming the input, or a run whose path, if any, keeps off every obstacle of the ground
-/// truth (each chord walked at 1 cm).
+/// truth (every cell each chord touches).
 fn plan_outcome(
     msgs: &[super::field_recordings::Msg],
     gt: &pipeline::grid::OccupancyGrid,
@@ -292,15 +292,18 @@ fn plan_outcome(
         Ok(run) => match run.plan() {
             None => "no path".into(),
             Some(plan) => {
+                // Every cell each chord touches (the supercover walk), not samples along it.
                 for w in plan.waypoints.windows(2) {
                     let (a, b) = (w[0].p(), w[1].p());
-                    let n = ((b[0] - a[0]).hypot(b[1] - a[1]) / 0.01).ceil().max(1.0) as usize;
-                    for i in 0..=n {
-                        let t = i as f64 / n as f64;
-                        let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
-                        let hit = gt.cell_of(p).map(|(c, r)| gt.get(c, r)) == Some(Cell::Occupied);
-                        assert!(!hit, "a path through an obstacle at {p:?}");
-                    }
+                    pipeline::grid::for_each_cell(a, b, gt.origin, gt.resolution_m, |c, r| {
+                        let on_map =
+                            c >= 0 && r >= 0 && (c as usize) < gt.width && (r as usize) < gt.height;
+                        let hit = on_map && gt.get(c as usize, r as usize) == Cell::Occupied;
+                        assert!(
+                            !hit,
+                            "a path through an obstacle cell ({c}, {r}) on {a:?} -> {b:?}"
+                        );
+                    });
                 }
                 "path".into()
             }
