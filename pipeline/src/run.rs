@@ -51,6 +51,19 @@ pub enum RunError {
         /// The map it was placed on: its input, frame and extent.
         map: String,
     },
+    #[error(
+        "the {which} ({x:.3}, {y:.3}) is {clearance_m:.3} m from an obstacle or unknown space, \
+         less than the robot's radius {radius_m} m (`grid.robot_radius_m`): the robot cannot \
+         stand there; {map}"
+    )]
+    TooClose {
+        which: &'static str,
+        x: f64,
+        y: f64,
+        clearance_m: f64,
+        radius_m: f64,
+        map: String,
+    },
     #[error("the {which}: {why}; on the map of {map}")]
     BadEndpoint {
         which: &'static str,
@@ -66,32 +79,48 @@ pub enum RunError {
 }
 
 /// Whether an endpoint can be planned from: `Ok(true)` certified (traversable), `Ok(false)`
-/// in the inflated margin (it leaves by an escape edge), `Err` where no plan may start or end.
-/// `map` names the map (its input and frame) in the error.
+/// in the inflated margin (it leaves by an escape edge), `Err` where no plan may start or end:
+/// off the map, in an obstacle or unknown space, or closer to one than `robot_radius_m` (the
+/// robot's body would overlap it; the escape rule is for the safety distance beyond the
+/// radius, not for the robot's own footprint). `map` names the map (its input and frame).
 pub fn classify(
     which: &'static str,
     p: [f64; 2],
     grid: &OccupancyGrid,
     inflated: &Inflated,
+    robot_radius_m: f64,
     map: &str,
 ) -> Result<bool, RunError> {
+    let (lo, hi) = (grid.origin, grid.max_corner());
+    let map = format!(
+        "the map of {map} spans x {:.2}..{:.2} m, y {:.2}..{:.2} m",
+        lo[0], hi[0], lo[1], hi[1]
+    );
     let why = match inflated.place(grid, p) {
-        Place::Traversable => return Ok(true),
-        Place::Margin => return Ok(false),
+        Place::Traversable | Place::Margin => {
+            let clearance_m = grid.clearance_at(p, robot_radius_m);
+            if clearance_m < robot_radius_m {
+                return Err(RunError::TooClose {
+                    which,
+                    x: p[0],
+                    y: p[1],
+                    clearance_m,
+                    radius_m: robot_radius_m,
+                    map,
+                });
+            }
+            return Ok(inflated.place(grid, p) == Place::Traversable);
+        }
         Place::OffMap => "off the map",
         Place::Obstacle => "inside an obstacle",
         Place::Unknown => "in unknown space (never seen by the sensors)",
     };
-    let (lo, hi) = (grid.origin, grid.max_corner());
     Err(RunError::Endpoint {
         which,
         x: p[0],
         y: p[1],
         why,
-        map: format!(
-            "the map of {map} spans x {:.2}..{:.2} m, y {:.2}..{:.2} m",
-            lo[0], hi[0], lo[1], hi[1]
-        ),
+        map,
     })
 }
 
@@ -284,7 +313,14 @@ pub fn run<R: Read>(
     let map = format!("{name} (frame `{frame}`)");
     for (which, e) in [("start", &start), ("goal", &goal)] {
         if let Some(e) = e {
-            if classify(which, e.p(), &grid, &inflated, &map)? {
+            if classify(
+                which,
+                e.p(),
+                &grid,
+                &inflated,
+                cfg.grid.robot_radius_m,
+                &map,
+            )? {
                 certified.push(e.p());
             } else {
                 margin.push(which);

@@ -169,6 +169,10 @@ fn plan_from(
         Err(e @ RunError::Endpoint { which: "start", .. }) => {
             bail!("refusing to move the robot: {e}; check --map-to-world")
         }
+        Err(e @ RunError::TooClose { which: "start", .. }) => bail!(
+            "refusing to move the robot: {e}; its body may already touch the obstacle, so no \
+             motion is sent: move it clear by hand (or check --map-to-world); nothing sent"
+        ),
         Err(e) => bail!("{e}; nothing sent"),
     };
     match &run.outcome {

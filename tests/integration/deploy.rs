@@ -275,6 +275,19 @@ fn dry_run_sends_nothing_and_bad_poses_are_refused() {
     );
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("dry run: nothing sent"), "{}", text(&o));
+    // A robot standing 0.2 m from a desk's edge (y = 0.8), closer than its radius: refused,
+    // plainly, exit 1, nothing sent.
+    let robot = mock("3.5,1.0,1.57");
+    let o = deploy(tmp.path(), &robot.url, "3.6,3.0", &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("refusing to move the robot")
+            && text(&o).contains("less than the robot's radius 0.25 m")
+            && text(&o).contains("nothing sent"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(robot_pose(&robot.url), (3.5, 1.0));
 }
 
 /// A half-open link mid-walk (the mock stops reading and writing, the socket stays open):

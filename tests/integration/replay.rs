@@ -325,3 +325,29 @@ fn plan_on_a_map_server_map_and_bad_endpoints() {
     assert_eq!(o.status.code(), Some(1), "a usage error is bad input");
     assert!(text(&o).contains("not a number"), "{}", text(&o));
 }
+
+/// A goal where the robot's body would overlap a chair (0.14 m from it, radius 0.25 m): exit 1,
+/// the clearance and the radius in the message, and no path written.
+#[test]
+fn a_goal_inside_the_robot_radius_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let o = run(
+        tmp.path(),
+        &[
+            "replay",
+            rec.to_str().unwrap(),
+            "--goal",
+            "4.525,3.575",
+            "--out",
+            "o",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("the goal (4.525, 3.575) is 0.1") && t.contains("robot's radius 0.25 m"),
+        "{t}"
+    );
+    assert!(!tmp.path().join("o/path.json").exists());
+}

@@ -179,7 +179,9 @@ impl GridBuilder {
         });
     }
 
-    /// Frees the cells whose centre lies within the robot's radius of `xy`.
+    /// Frees the cells the robot's disc at `xy` overlaps (whose square lies closer than the
+    /// radius): the robot stood there, so where it stands again its clearance to cells not
+    /// known free is at least its radius (`OccupancyGrid::clearance_at`). A hit still wins.
     pub fn add_footprint(&mut self, xy: [f64; 2]) {
         let res = self.cfg.resolution_m;
         let rad = self.cfg.robot_radius_m;
@@ -187,9 +189,11 @@ impl GridBuilder {
         let (c1, r1) = self.index([xy[0] + rad, xy[1] + rad]);
         for r in r0..=r1 {
             for c in c0..=c1 {
-                let cx = (c as f64 + 0.5) * res;
-                let cy = (r as f64 + 0.5) * res;
-                if (cx - xy[0]).hypot(cy - xy[1]) <= rad && self.in_extents([cx, cy]) {
+                let (lx, ly) = (c as f64 * res, r as f64 * res);
+                let dx = (lx - xy[0]).max(xy[0] - (lx + res)).max(0.0);
+                let dy = (ly - xy[1]).max(xy[1] - (ly + res)).max(0.0);
+                let centre = [lx + res / 2.0, ly + res / 2.0];
+                if dx.hypot(dy) < rad && self.in_extents(centre) {
                     self.cell(c, r).footprint = true;
                 }
             }
@@ -342,6 +346,35 @@ mod tests {
         );
         assert_eq!(cell(&g, 0.1, 0.1), Cell::Free, "robot footprint");
         assert_eq!(cell(&g, 1.0, 1.0), Cell::Unknown);
+    }
+
+    /// Where the robot stood, it can stand again: the clearance there to every cell not known
+    /// free is its radius; and no freed cell lies beyond the disc.
+    #[test]
+    fn the_footprint_is_every_cell_the_disc_overlaps() {
+        for (k, xy) in [[0.0, 0.0], [0.013, -0.071], [1.024, 3.333], [-2.5, 0.049]]
+            .into_iter()
+            .enumerate()
+        {
+            let cfg = GridConfig {
+                resolution_m: [0.05, 0.1, 0.05, 0.07][k],
+                ..Default::default()
+            };
+            let mut b = GridBuilder::new(cfg);
+            b.add_footprint(xy);
+            let g = b.finish().unwrap();
+            assert_eq!(g.clearance_at(xy, 0.25), 0.25, "{xy:?}");
+            for r in 0..g.height {
+                for c in 0..g.width {
+                    if g.get(c, r) == Cell::Free {
+                        let (lo, hi) = g.cell_box(c, r);
+                        let dx = (lo[0] - xy[0]).max(xy[0] - hi[0]).max(0.0);
+                        let dy = (lo[1] - xy[1]).max(xy[1] - hi[1]).max(0.0);
+                        assert!(dx.hypot(dy) < 0.25, "{xy:?}: cell {c},{r}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

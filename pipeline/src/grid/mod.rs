@@ -116,7 +116,106 @@ impl OccupancyGrid {
         ]
     }
 
+    /// The exact distance from `p` to the nearest point of a cell that is not known free
+    /// (occupied, unknown, or off the map), looked for within `reach_m` of `p`; `reach_m`
+    /// when there is none that close. 0 inside such a cell.
+    pub fn clearance_at(&self, p: [f64; 2], reach_m: f64) -> f64 {
+        let res = self.resolution_m;
+        if !(p[0].is_finite() && p[1].is_finite() && reach_m > 0.0 && res > 0.0) {
+            return 0.0;
+        }
+        let cell = |v: f64, o: f64| ((v - o) / res).floor() as i64;
+        let (c0, c1) = (
+            cell(p[0] - reach_m, self.origin[0]),
+            cell(p[0] + reach_m, self.origin[0]),
+        );
+        let (r0, r1) = (
+            cell(p[1] - reach_m, self.origin[1]),
+            cell(p[1] + reach_m, self.origin[1]),
+        );
+        let mut best = reach_m;
+        for r in r0..=r1 {
+            for c in c0..=c1 {
+                let on_map =
+                    c >= 0 && r >= 0 && (c as usize) < self.width && (r as usize) < self.height;
+                if on_map && self.get(c as usize, r as usize) == Cell::Free {
+                    continue;
+                }
+                let lo = [
+                    self.origin[0] + c as f64 * res,
+                    self.origin[1] + r as f64 * res,
+                ];
+                let dx = (lo[0] - p[0]).max(p[0] - (lo[0] + res)).max(0.0);
+                let dy = (lo[1] - p[1]).max(p[1] - (lo[1] + res)).max(0.0);
+                best = best.min(dx.hypot(dy));
+            }
+        }
+        best
+    }
+
     pub fn count(&self, c: Cell) -> usize {
         self.cells.iter().filter(|&&x| x == c).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Distance from `p` to every blocked square of the grid and of a ring of off-map cells
+    /// wide enough to hold `p` and `reach` around it (the outside is blocked), by brute force.
+    fn brute(g: &OccupancyGrid, p: [f64; 2], reach: f64) -> f64 {
+        let ring = 40;
+        let mut best = reach;
+        for r in -ring..g.height as i64 + ring {
+            for c in -ring..g.width as i64 + ring {
+                let on = c >= 0 && r >= 0 && c < g.width as i64 && r < g.height as i64;
+                if on && g.get(c as usize, r as usize) == Cell::Free {
+                    continue;
+                }
+                let lo = [
+                    g.origin[0] + c as f64 * g.resolution_m,
+                    g.origin[1] + r as f64 * g.resolution_m,
+                ];
+                let hi = [lo[0] + g.resolution_m, lo[1] + g.resolution_m];
+                let dx = (lo[0] - p[0]).max(p[0] - hi[0]).max(0.0);
+                let dy = (lo[1] - p[1]).max(p[1] - hi[1]).max(0.0);
+                best = best.min(dx.hypot(dy));
+            }
+        }
+        best
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
+        /// The local search finds what a search over every cell finds.
+        #[test]
+        fn clearance_at_matches_brute_force(
+            w in 1usize..20, h in 1usize..20,
+            cells in proptest::collection::vec(0u8..3, 400),
+            fx in -0.3f64..1.3, fy in -0.3f64..1.3, reach in 0.01f64..0.6,
+        ) {
+            let mut g = OccupancyGrid::new([-0.4, 0.3], 0.05, w, h, Cell::Free);
+            for (i, c) in g.cells.iter_mut().enumerate() {
+                *c = match cells[i] { 0 => Cell::Occupied, 1 => Cell::Unknown, _ => Cell::Free };
+            }
+            let p = [-0.4 + fx * w as f64 * 0.05, 0.3 + fy * h as f64 * 0.05];
+            let got = g.clearance_at(p, reach);
+            prop_assert!((got - brute(&g, p, reach)).abs() < 1e-12, "{} vs {}", got, brute(&g, p, reach));
+        }
+    }
+
+    #[test]
+    fn clearance_at_is_exact_beside_one_obstacle() {
+        // A free 20 x 20 map of 0.1 m cells with one occupied cell [1.0, 1.1) x [1.0, 1.1).
+        let mut g = OccupancyGrid::new([0.0, 0.0], 0.1, 20, 20, Cell::Free);
+        g.set(10, 10, Cell::Occupied);
+        assert!((g.clearance_at([0.76, 1.05], 0.5) - 0.24).abs() < 1e-12);
+        assert!((g.clearance_at([1.3, 1.4], 0.5) - 0.2f64.hypot(0.3)).abs() < 1e-12);
+        assert_eq!(g.clearance_at([1.05, 1.05], 0.5), 0.0);
+        // Nothing within reach: the reach itself. The map's edge counts as blocked.
+        assert_eq!(g.clearance_at([0.5, 0.5], 0.2), 0.2);
+        assert!((g.clearance_at([0.15, 0.5], 0.5) - 0.15).abs() < 1e-12);
     }
 }

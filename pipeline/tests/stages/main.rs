@@ -3,6 +3,7 @@
 
 mod barriers;
 mod decode_pointcloud2;
+mod endpoints;
 mod exact_edges;
 mod fault_matrix;
 mod field_recordings;
