@@ -18,6 +18,7 @@ use tokio::sync::watch;
 
 use crate::client::{Client, ClientError};
 use crate::protocol::{self, Action, Event, KinematicsQuery, Pose2, Request, Status};
+use crate::velocity::segment_distance;
 
 #[derive(Debug, Clone)]
 pub struct FollowConfig {
@@ -96,17 +97,6 @@ pub struct Progress {
     pub pose: Pose2,
 }
 
-fn dist_to_segment(p: Pose2, a: Pose2, b: Pose2) -> f64 {
-    let (dx, dy) = (b.x - a.x, b.y - a.y);
-    let l2 = dx * dx + dy * dy;
-    let s = if l2 > 0.0 {
-        (((p.x - a.x) * dx + (p.y - a.y) * dy) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (p.x - a.x - s * dx).hypot(p.y - a.y - s * dy)
-}
-
 /// Stops the robot: `action-stand`, then waits (at most 1 s) to see it running. The stand is
 /// left as the current action (removing it would leave the robot with no action, which the
 /// API does not define). Whether the stand was seen running; best effort (the link may be gone).
@@ -144,6 +134,7 @@ pub async fn take_control(client: &Client, priority: i64) -> Result<(), FollowEr
     match Event::read(&status) {
         Event::RobotStatus {
             operation_mode: Some(m),
+            ..
         } if m != "locomotion" => Err(FollowError::Mode(m)),
         _ => Ok(()),
     }
@@ -251,9 +242,9 @@ async fn walk(
                         // On the current leg or the one before: a pose sampled just before
                         // the last goto ended may arrive after this one was sent, and both
                         // legs were verified.
-                        let mut off = dist_to_segment(p, wps[i - 1], wps[i]);
+                        let mut off = segment_distance([p.x, p.y], wps[i - 1], wps[i]).0;
                         if i >= 2 {
-                            off = off.min(dist_to_segment(p, wps[i - 2], wps[i - 1]));
+                            off = off.min(segment_distance([p.x, p.y], wps[i - 2], wps[i - 1]).0);
                         }
                         if off > cfg.drift_tolerance_m {
                             break Err(FollowError::Drift { index: i, off_m: off, tol_m: cfg.drift_tolerance_m });

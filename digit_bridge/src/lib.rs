@@ -5,15 +5,17 @@
 //! protocol as far as it is public).
 //!
 //! # Layout
-//! * [`protocol`]: `[type, {fields}, refnum?]` frames (every field kept), poses in every
-//!   encoding, the requests the follower sends.
+//! * [`protocol`]: `[type, {fields}, refnum?]` frames (every field kept), poses and velocities
+//!   in every encoding, [`Request`](protocol::Request) (what a client sends) and
+//!   [`Event`](protocol::Event) (what the robot sends), each written and read by one type.
 //! * [`client`]: the connection: subprotocol, refnum routing, keepalive, retries, timeouts,
 //!   frame logging.
 //! * [`follow`]: privilege, mode check, one `action-goto` per waypoint inside
 //!   `action-timeout`, status rules, drift watch, stop on any fault.
-//! * [`velocity`]: velocity following at a fixed rate under a safety filter, settling with
-//!   one goto.
-//! * [`mock`]: the mock server (`digit-planner mock-robot`), with faults on demand.
+//! * [`velocity`]: velocity following at a fixed rate under a safety filter (pure pursuit, the
+//!   drive loop, the recovery policy), settling with one goto.
+//! * [`mock`]: the mock server (`digit-planner mock-robot`): its faults, the simulated robot,
+//!   one handler per request kind, the websocket server.
 //! * [`fuzz`]: the fuzz targets' entry points, shared with their regression test.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]

@@ -281,11 +281,13 @@ fn fault_specs_parse_or_say_why() {
     assert!(
         Faults::parse("explode")
             .unwrap_err()
+            .to_string()
             .contains("unknown fault")
     );
     assert!(
         Faults::parse("drop=x")
             .unwrap_err()
+            .to_string()
             .contains("not a number")
     );
 }

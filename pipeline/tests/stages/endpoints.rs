@@ -1,6 +1,8 @@
 //! Endpoints the robot cannot stand on: closer to a raw obstacle (or unknown space) than the
 //! robot's radius is refused; between the radius and the inflation, the escape rule applies.
 
+#![allow(clippy::unwrap_used)]
+
 use std::sync::OnceLock;
 
 use pipeline::Config;

@@ -1,0 +1,137 @@
+//! The faults the mock injects on demand, and their `--faults` spelling.
+
+/// Faults to inject. Parsed from `--faults` as comma-separated items: `refuse`, `drop=S`
+/// (close the commanding connection S seconds of simulated time after it was granted the
+/// privilege; observers stay connected), `fail-goto=S` (every
+/// goto reports `failure` for its first S seconds, then runs), `steal=S` (another client takes
+/// the privilege S seconds after it was granted), `warn` (a warning beside every reply),
+/// `delay=MS` (replies wait MS real milliseconds), `disconnect=keep|stand` (what the robot does
+/// when the commanding client goes away; default stand), `half-open=S` (S seconds after the
+/// grant, the commanding connection stops reading and writing but stays open), `stall=S` (the
+/// periodic pose results stop S seconds after the grant), `block=S:D` (from S seconds after the
+/// grant, for D seconds, the way is blocked: motions report `failure` and the robot stands,
+/// then they resume by themselves), `mode=NAME` (an operation mode other than `locomotion`, in
+/// which motions are refused).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Faults {
+    pub refuse: bool,
+    pub drop_after_s: Option<f64>,
+    pub fail_goto_s: Option<f64>,
+    pub steal_after_s: Option<f64>,
+    pub warn: bool,
+    pub delay_ms: u64,
+    pub keep_walking_on_disconnect: bool,
+    pub half_open_after_s: Option<f64>,
+    pub stall_after_s: Option<f64>,
+    pub block: Option<(f64, f64)>,
+    pub mode: Option<String>,
+}
+
+impl Faults {
+    pub fn parse(spec: &str) -> Result<Faults, FaultError> {
+        let mut f = Faults::default();
+        for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            let (k, v) = item.split_once('=').unwrap_or((item, ""));
+            let bad = |why: String| FaultError {
+                item: item.to_string(),
+                why,
+            };
+            let num = |x: &str| {
+                x.parse::<f64>()
+                    .ok()
+                    .filter(|n| n.is_finite() && *n >= 0.0)
+                    .ok_or_else(|| bad(format!("`{x}` is not a number >= 0")))
+            };
+            match k {
+                "refuse" => f.refuse = true,
+                "drop" => f.drop_after_s = Some(num(v)?),
+                "fail-goto" => f.fail_goto_s = Some(num(v)?),
+                "steal" => f.steal_after_s = Some(num(v)?),
+                "warn" => f.warn = true,
+                "delay" => f.delay_ms = num(v)? as u64,
+                "half-open" => f.half_open_after_s = Some(num(v)?),
+                "stall" => f.stall_after_s = Some(num(v)?),
+                "block" => {
+                    let (a, b) = v
+                        .split_once(':')
+                        .ok_or_else(|| bad("block=START:DURATION".into()))?;
+                    f.block = Some((num(a)?, num(b)?));
+                }
+                "mode" if !v.is_empty() => f.mode = Some(v.to_string()),
+                "disconnect" => match v {
+                    "keep" => f.keep_walking_on_disconnect = true,
+                    "stand" => f.keep_walking_on_disconnect = false,
+                    _ => return Err(bad("disconnect=keep or disconnect=stand".into())),
+                },
+                _ => {
+                    return Err(bad(format!(
+                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME)"
+                    )));
+                }
+            }
+        }
+        Ok(f)
+    }
+}
+
+/// A `--faults` item that cannot be used: the item as given and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("fault `{item}`: {why}")]
+pub struct FaultError {
+    pub item: String,
+    pub why: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_fault_parses() {
+        let f = Faults::parse(
+            "refuse, drop=5,fail-goto=2,steal=3,warn,delay=40,disconnect=keep,half-open=1.5,stall=2,block=3:4,mode=sitting",
+        )
+        .unwrap();
+        assert_eq!(
+            f,
+            Faults {
+                refuse: true,
+                drop_after_s: Some(5.0),
+                fail_goto_s: Some(2.0),
+                steal_after_s: Some(3.0),
+                warn: true,
+                delay_ms: 40,
+                keep_walking_on_disconnect: true,
+                half_open_after_s: Some(1.5),
+                stall_after_s: Some(2.0),
+                block: Some((3.0, 4.0)),
+                mode: Some("sitting".into()),
+            }
+        );
+        assert_eq!(Faults::parse("").unwrap(), Faults::default());
+        assert!(
+            !Faults::parse("disconnect=stand")
+                .unwrap()
+                .keep_walking_on_disconnect
+        );
+    }
+
+    #[test]
+    fn a_bad_item_is_named_with_why() {
+        for (spec, item, why) in [
+            ("warn,explode", "explode", "unknown fault `explode`"),
+            ("drop=x", "drop=x", "`x` is not a number"),
+            ("stall=-1", "stall=-1", "`-1` is not a number >= 0"),
+            ("delay=nan", "delay=nan", "not a number"),
+            ("block=3", "block=3", "block=START:DURATION"),
+            ("block=3:y", "block=3:y", "`y` is not a number"),
+            ("disconnect=run", "disconnect=run", "disconnect=keep or"),
+            ("mode=", "mode=", "unknown fault `mode`"),
+        ] {
+            let e = Faults::parse(spec).unwrap_err();
+            assert_eq!(e.item, item, "{spec}");
+            assert!(e.why.contains(why), "{spec}: {e}");
+            assert!(e.to_string().starts_with(&format!("fault `{item}`")), "{e}");
+        }
+    }
+}

@@ -1,0 +1,512 @@
+//! The mock's answer to each request a client sends, one function per request kind: what the
+//! robot does, and the typed [`Event`]s it sends back. Everything the documentation does not
+//! allow is refused with an `error` (the mock honours or refuses, never ignores).
+
+use serde_json::{Value, json};
+
+use super::robot::{Current, Holder, Motion, Query, Robot};
+use crate::protocol::{Action, CHANGE_ACTION, Event, Frame, KinematicsQuery, Request, Status};
+
+/// One text frame from connection `conn`: parsed, checked and answered.
+pub(super) fn handle(r: &mut Robot, conn: u64, text: &str) {
+    let f = match Frame::parse(text) {
+        Ok(f) => f,
+        Err(e) => {
+            let refnum = serde_json::from_str::<Value>(text)
+                .ok()
+                .and_then(|v| v.get(2).and_then(Value::as_u64));
+            let info = format!("malformed message: {e}");
+            return r.send(conn, &Event::Error { info }, refnum);
+        }
+    };
+    let mut ctx = Ctx {
+        r,
+        conn,
+        refnum: f.refnum,
+    };
+    let req = match Request::parse(&f) {
+        Ok(q) => q,
+        Err(e) => return ctx.error(e.to_string()),
+    };
+    let answer = match req {
+        Request::RequestPrivilege {
+            privilege,
+            priority,
+        } => request_privilege(&mut ctx, &privilege, priority),
+        Request::DropPrivilege => drop_privilege(&mut ctx),
+        Request::GetPrivileges => Ok(ctx.privileges(ctx.holds())),
+        Request::GetObjectKinematics(q) => get_object_kinematics(&mut ctx, &q),
+        Request::GetRobotStatus => Ok(robot_status(&ctx)),
+        Request::QueryGroup { queries, period_s } => query_group(&mut ctx, queries, period_s),
+        Request::CancelQuery { reference } => cancel_query(&mut ctx, reference),
+        Request::RemoveAction { reference } => remove_action(&mut ctx, reference),
+        Request::Action(action) => start_action(&mut ctx, &action),
+    };
+    match answer {
+        Ok(Some(e)) => ctx.reply(&e),
+        Ok(None) => {}
+        Err(info) => ctx.error(info),
+    }
+}
+
+/// A reply, none (the request answers later or not at all), or the `error` it gets.
+type Answer = Result<Option<Event>, String>;
+
+/// The request being answered: the robot, the connection and the request's refnum.
+struct Ctx<'a> {
+    r: &'a mut Robot,
+    conn: u64,
+    refnum: Option<u64>,
+}
+
+impl Ctx<'_> {
+    /// The reply, and beside it a warning when the `warn` fault is on.
+    fn reply(&self, e: &Event) {
+        self.r.send(self.conn, e, self.refnum);
+        if self.r.cfg.faults.warn {
+            let w = Event::Warning {
+                info: "injected warning".into(),
+            };
+            self.r.send(self.conn, &w, self.refnum);
+        }
+    }
+
+    fn error(&self, info: String) {
+        self.r.send(self.conn, &Event::Error { info }, self.refnum);
+    }
+
+    fn holds(&self) -> bool {
+        self.r.holder.is_some_and(|h| h.conn == self.conn)
+    }
+
+    fn privileges(&self, has: bool) -> Option<Event> {
+        Some(Event::Privileges { has })
+    }
+}
+
+/// One holder at a time; a higher or equal priority takes the privilege (the victim's action
+/// turns `inactive`).
+fn request_privilege(c: &mut Ctx<'_>, privilege: &str, priority: i64) -> Answer {
+    if privilege != CHANGE_ACTION {
+        return Err(format!("unknown privilege `{privilege}`"));
+    }
+    let granted = match c.r.holder {
+        None => true,
+        Some(h) if h.conn == c.conn => true,
+        Some(h) => priority >= h.priority,
+    };
+    if granted {
+        if c.r.holder.is_some_and(|h| h.conn != c.conn) {
+            c.r.cancel("privilege taken by another client");
+        }
+        c.r.holder = Some(Holder {
+            conn: c.conn,
+            priority,
+            since: c.r.t,
+        });
+    }
+    Ok(c.privileges(granted))
+}
+
+fn drop_privilege(c: &mut Ctx<'_>) -> Answer {
+    if c.holds() {
+        c.r.holder = None;
+    }
+    Ok(c.privileges(false))
+}
+
+fn get_object_kinematics(c: &mut Ctx<'_>, q: &KinematicsQuery) -> Answer {
+    check_kinematics_request(q)?;
+    c.r.kinematics(&q.representation).map(Some)
+}
+
+fn robot_status(c: &Ctx<'_>) -> Option<Event> {
+    Some(Event::RobotStatus {
+        operation_mode: Some(c.r.operation_mode().to_string()),
+        status: Some("ok".into()),
+    })
+}
+
+/// A periodic query: its results come as `query-group` frames under the request's refnum.
+fn query_group(c: &mut Ctx<'_>, queries: Vec<KinematicsQuery>, period_s: f64) -> Answer {
+    if let Some(e) = queries
+        .iter()
+        .find_map(|q| check_kinematics_request(q).err())
+    {
+        return Err(e);
+    }
+    let refnum = c.refnum.ok_or("query-group needs a refnum")?;
+    let t = c.r.t;
+    c.r.queries.push(Query {
+        conn: c.conn,
+        refnum,
+        queries,
+        period: period_s,
+        next: t,
+    });
+    Ok(None)
+}
+
+fn cancel_query(c: &mut Ctx<'_>, reference: u64) -> Answer {
+    let conn = c.conn;
+    c.r.queries
+        .retain(|q| !(q.conn == conn && q.refnum == reference));
+    Ok(None)
+}
+
+/// Removes the current action, named by its refnum only.
+fn remove_action(c: &mut Ctx<'_>, reference: u64) -> Answer {
+    if !c.holds() {
+        return Err("remove-action needs the change-action-command privilege".into());
+    }
+    if c.r
+        .action
+        .as_ref()
+        .is_some_and(|a| a.refnum == Some(reference))
+    {
+        c.r.cancel("removed");
+    }
+    Ok(None)
+}
+
+/// A new action replaces the current one (which turns `inactive`); it needs the privilege
+/// and the `locomotion` mode.
+fn start_action(c: &mut Ctx<'_>, action: &Action) -> Answer {
+    let kind = action.kind();
+    if !c.holds() {
+        return Err(format!("{kind} needs the change-action-command privilege"));
+    }
+    if c.r.operation_mode() != "locomotion" {
+        let mode = c.r.operation_mode();
+        return Err(format!("{kind} refused: operation mode is `{mode}`"));
+    }
+    let (queue, bound) = motion_of(action)?;
+    if c.r.action.is_some() {
+        c.r.cancel("replaced");
+    }
+    let t = c.r.t;
+    c.r.action = Some(Current {
+        conn: c.conn,
+        refnum: c.refnum,
+        queue: queue.into(),
+        started: t,
+        deadline: bound.map(|b| t + b),
+        status: Status::Inactive,
+    });
+    if matches!(
+        c.r.action.as_ref().and_then(|a| a.queue.front()),
+        Some(Motion::Stand | Motion::Move { .. })
+    ) {
+        c.r.status(Status::Running, "");
+    }
+    Ok(None)
+}
+
+/// The motions an action queues, and the bound a wrapper puts on them; refused fields are
+/// errors (the mock honours or refuses, never ignores).
+pub(super) fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), String> {
+    match a {
+        Action::Goto {
+            target,
+            reference_frame,
+            position_tolerance,
+            orientation_tolerance,
+            mobility,
+        } => {
+            if let Some(fr) = reference_frame
+                && *fr != json!({"special-frame": "world"})
+            {
+                return Err(format!(
+                    "reference-frame {fr} is not supported by the mock (only {{\"special-frame\": \"world\"}})"
+                ));
+            }
+            check_mobility(mobility.as_ref())?;
+            Ok((
+                vec![Motion::Goto {
+                    target: *target,
+                    pos_tol: position_tolerance.unwrap_or(0.1),
+                    ori_tol: orientation_tolerance.unwrap_or(0.2),
+                }],
+                None,
+            ))
+        }
+        Action::Move { axy, mobility } => {
+            check_mobility(mobility.as_ref())?;
+            Ok((
+                vec![Motion::Move {
+                    wz: axy[0],
+                    vx: axy[1],
+                    vy: axy[2],
+                }],
+                None,
+            ))
+        }
+        Action::Stand => Ok((vec![Motion::Stand], None)),
+        Action::Sequential(list) => {
+            let mut out = Vec::new();
+            for a in list {
+                out.extend(motion_of(a)?.0);
+            }
+            Ok((out, None))
+        }
+        Action::Timeout { action, seconds } | Action::Duration { action, seconds } => {
+            Ok((motion_of(action)?.0, Some(*seconds)))
+        }
+    }
+}
+
+/// `mobility-parameters`: honoured or refused, never ignored. The mock walks without obstacle
+/// avoidance, so `avoid-obstacles` may only be false; other keys are refused.
+fn check_mobility(m: Option<&Value>) -> Result<(), String> {
+    match m {
+        None | Some(Value::Null) => Ok(()),
+        Some(Value::Object(m)) => {
+            for (k, v) in m {
+                match (k.as_str(), v) {
+                    ("avoid-obstacles", Value::Bool(false)) => {}
+                    ("avoid-obstacles", _) => {
+                        return Err("mobility-parameters avoid-obstacles: the mock does not avoid obstacles (false only)".into());
+                    }
+                    (other, _) => {
+                        return Err(format!(
+                            "mobility-parameters `{other}` is not supported by the mock"
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        }
+        Some(other) => Err(format!(
+            "mobility-parameters must be an object, got {other}"
+        )),
+    }
+}
+
+/// A kinematics request the mock can answer: the base, relative to the world.
+fn check_kinematics_request(q: &KinematicsQuery) -> Result<(), String> {
+    if q.object != json!({"robot-frame": "base"}) {
+        return Err(format!(
+            "object {} is not supported by the mock (only {{\"robot-frame\": \"base\"}})",
+            q.object
+        ));
+    }
+    if q.relative_to != json!({"special-frame": "world"}) {
+        return Err(format!(
+            "relative-to {} is not supported by the mock (only the world frame)",
+            q.relative_to
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mock::MockConfig;
+    use crate::mock::robot::Conn;
+    use tokio::sync::mpsc::{UnboundedReceiver, unbounded_channel};
+    use tokio_tungstenite::tungstenite::Message;
+
+    /// A robot with connections 1 and 2, and what each receives.
+    fn robot(cfg: MockConfig) -> (Robot, [UnboundedReceiver<Message>; 2]) {
+        let mut r = Robot::new(cfg);
+        let mut rx = Vec::new();
+        for id in [1, 2] {
+            let (tx, r2) = unbounded_channel();
+            r.conns.insert(
+                id,
+                Conn {
+                    tx,
+                    frozen: Default::default(),
+                },
+            );
+            rx.push(r2);
+        }
+        let [a, b] = <[_; 2]>::try_from(rx).ok().unwrap();
+        (r, [a, b])
+    }
+
+    /// What `conn` has received since the last look, as frames.
+    fn received(rx: &mut UnboundedReceiver<Message>) -> Vec<Frame> {
+        let mut out = Vec::new();
+        while let Ok(Message::Text(t)) = rx.try_recv() {
+            out.push(Frame::parse(&t).unwrap());
+        }
+        out
+    }
+
+    fn events(rx: &mut UnboundedReceiver<Message>) -> Vec<(Event, Option<u64>)> {
+        received(rx)
+            .iter()
+            .map(|f| (Event::read(f), f.refnum))
+            .collect()
+    }
+
+    fn error(rx: &mut UnboundedReceiver<Message>) -> String {
+        match events(rx).as_slice() {
+            [(Event::Error { info }, _)] => info.clone(),
+            other => panic!("wanted one error, got {other:?}"),
+        }
+    }
+
+    const PRIV: &str =
+        r#"["request-privilege",{"privilege":"change-action-command","priority":0},1]"#;
+
+    #[test]
+    fn malformed_and_unknown_messages_get_an_error_under_their_refnum() {
+        let (mut r, [mut a, _]) = robot(MockConfig::default());
+        handle(&mut r, 1, r#"["x", 3, 7]"#);
+        assert!(
+            matches!(events(&mut a).as_slice(), [(Event::Error { info }, Some(7))] if info.contains("malformed"))
+        );
+        handle(&mut r, 1, r#"["teleport",{},8]"#);
+        assert!(error(&mut a).contains("unknown message type `teleport`"));
+        handle(&mut r, 1, "not json");
+        assert!(error(&mut a).contains("malformed"));
+    }
+
+    #[test]
+    fn motion_needs_the_privilege_and_a_higher_priority_steals_it() {
+        let (mut r, [mut a, mut b]) = robot(MockConfig::default());
+        handle(&mut r, 1, r#"["action-stand",{},2]"#);
+        assert!(error(&mut a).contains("needs the change-action-command privilege"));
+        handle(&mut r, 1, PRIV);
+        assert_eq!(events(&mut a), [(Event::Privileges { has: true }, Some(1))]);
+        handle(
+            &mut r,
+            1,
+            r#"["action-move",{"velocity":{"axy":[0,0.3,0]}},3]"#,
+        );
+        assert_eq!(
+            events(&mut a),
+            [(
+                Event::ActionStatus {
+                    status: Status::Running,
+                    info: String::new()
+                },
+                Some(3)
+            )]
+        );
+        // A lower priority is refused; an equal one takes it, and the victim's action ends.
+        handle(
+            &mut r,
+            2,
+            r#"["request-privilege",{"privilege":"change-action-command","priority":-1},1]"#,
+        );
+        assert_eq!(
+            events(&mut b),
+            [(Event::Privileges { has: false }, Some(1))]
+        );
+        handle(&mut r, 2, PRIV);
+        assert_eq!(events(&mut b), [(Event::Privileges { has: true }, Some(1))]);
+        assert!(matches!(
+            events(&mut a).as_slice(),
+            [(Event::ActionStatus { status: Status::Inactive, info }, Some(3))] if info.contains("taken")
+        ));
+        assert!(r.action.is_none());
+        handle(&mut r, 1, r#"["get-privileges",{},4]"#);
+        assert_eq!(
+            events(&mut a),
+            [(Event::Privileges { has: false }, Some(4))]
+        );
+    }
+
+    #[test]
+    fn remove_action_takes_only_its_refnum_and_query_group_needs_one() {
+        let (mut r, [mut a, _]) = robot(MockConfig::default());
+        handle(&mut r, 1, PRIV);
+        handle(&mut r, 1, r#"["action-stand",{},5]"#);
+        received(&mut a);
+        handle(&mut r, 1, r#"["remove-action",{"reference-number":6},7]"#);
+        assert!(r.action.is_some(), "another refnum: kept");
+        handle(&mut r, 1, r#"["remove-action",{"reference-number":5},8]"#);
+        assert!(r.action.is_none());
+        received(&mut a);
+        handle(
+            &mut r,
+            1,
+            r#"["query-group",{"queries":[["get-object-kinematics",{}]],"period":0.1}]"#,
+        );
+        assert!(error(&mut a).contains("needs a refnum"));
+        handle(
+            &mut r,
+            1,
+            r#"["query-group",{"queries":[["get-object-kinematics",{}]],"period":0.1},9]"#,
+        );
+        assert_eq!(r.queries.len(), 1);
+        handle(&mut r, 1, r#"["cancel-query",{"reference-number":9},10]"#);
+        assert!(r.queries.is_empty());
+    }
+
+    #[test]
+    fn kinematics_in_the_representation_asked_for_or_refused() {
+        let cfg = MockConfig {
+            pose: crate::protocol::Pose2 {
+                x: 1.0,
+                y: 2.0,
+                yaw: 0.5,
+            },
+            ..Default::default()
+        };
+        let (mut r, [mut a, _]) = robot(cfg);
+        for rep in ["rpyxyz", "rpyxy", "axy", "xy"] {
+            handle(
+                &mut r,
+                1,
+                &format!(r#"["get-object-kinematics",{{"representation":"{rep}"}},3]"#),
+            );
+            let f = received(&mut a);
+            assert_eq!(f.len(), 1);
+            assert!(f[0].get("transform").unwrap().get(rep).is_some(), "{rep}");
+            let (p, _) = Event::read(&f[0]).base_pose().unwrap();
+            assert_eq!((p.x, p.y), (1.0, 2.0), "{rep}");
+        }
+        handle(
+            &mut r,
+            1,
+            r#"["get-object-kinematics",{"representation":"qxyz"},3]"#,
+        );
+        assert!(error(&mut a).contains("not supported by the mock"));
+        handle(
+            &mut r,
+            1,
+            r#"["get-object-kinematics",{"object":{"robot-frame":"left-foot"}},3]"#,
+        );
+        assert!(error(&mut a).contains("only {\"robot-frame\": \"base\"}"));
+    }
+
+    #[test]
+    fn refused_fields_modes_and_the_warning_fault() {
+        let mut cfg = MockConfig::default();
+        cfg.faults.warn = true;
+        let (mut r, [mut a, _]) = robot(cfg);
+        handle(&mut r, 1, PRIV);
+        assert!(matches!(
+            events(&mut a).as_slice(),
+            [
+                (Event::Privileges { has: true }, Some(1)),
+                (Event::Warning { .. }, Some(1))
+            ]
+        ));
+        handle(
+            &mut r,
+            1,
+            r#"["action-goto",{"target":{"xy":[1,1]},"mobility-parameters":{"avoid-obstacles":true}},2]"#,
+        );
+        assert!(error(&mut a).contains("avoid-obstacles"));
+        handle(
+            &mut r,
+            1,
+            r#"["action-goto",{"target":{"xy":[1,1]},"reference-frame":{"robot-frame":"base"}},2]"#,
+        );
+        assert!(error(&mut a).contains("reference-frame"));
+        let mut cfg = MockConfig::default();
+        cfg.faults.mode = Some("sitting".into());
+        let (mut r, [mut a, _]) = robot(cfg);
+        handle(&mut r, 1, PRIV);
+        handle(&mut r, 1, r#"["get-robot-status",{},2]"#);
+        received(&mut a);
+        handle(&mut r, 1, r#"["action-stand",{},3]"#);
+        assert!(error(&mut a).contains("operation mode is `sitting`"));
+    }
+}

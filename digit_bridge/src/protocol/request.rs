@@ -1,0 +1,227 @@
+//! Every message a client sends.
+
+use serde_json::{Map, Value, json};
+
+use super::{Action, CHANGE_ACTION, Frame, ProtocolError, field_err, obj, opt_f64};
+
+/// A kinematics query (`get-object-kinematics`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct KinematicsQuery {
+    pub object: Value,
+    pub relative_to: Value,
+    pub representation: String,
+}
+
+impl KinematicsQuery {
+    /// The base in the world frame, as `rpyxyz`.
+    pub fn base() -> Self {
+        KinematicsQuery {
+            object: json!({"robot-frame": "base"}),
+            relative_to: json!({"special-frame": "world"}),
+            representation: "rpyxyz".into(),
+        }
+    }
+}
+
+/// Every message a client sends, in both directions of this crate: built by the client and
+/// the follower, parsed by the mock.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    RequestPrivilege {
+        privilege: String,
+        priority: i64,
+    },
+    DropPrivilege,
+    GetPrivileges,
+    GetObjectKinematics(KinematicsQuery),
+    GetRobotStatus,
+    /// Periodic queries (kinematics only here), every `period_s`.
+    QueryGroup {
+        queries: Vec<KinematicsQuery>,
+        period_s: f64,
+    },
+    CancelQuery {
+        reference: u64,
+    },
+    RemoveAction {
+        reference: u64,
+    },
+    Action(Action),
+}
+
+impl Request {
+    pub fn privilege(priority: i64) -> Self {
+        Request::RequestPrivilege {
+            privilege: CHANGE_ACTION.into(),
+            priority,
+        }
+    }
+
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Request::RequestPrivilege { .. } => "request-privilege",
+            Request::DropPrivilege => "drop-privilege",
+            Request::GetPrivileges => "get-privileges",
+            Request::GetObjectKinematics(_) => "get-object-kinematics",
+            Request::GetRobotStatus => "get-robot-status",
+            Request::QueryGroup { .. } => "query-group",
+            Request::CancelQuery { .. } => "cancel-query",
+            Request::RemoveAction { .. } => "remove-action",
+            Request::Action(a) => a.kind(),
+        }
+    }
+
+    pub fn fields(&self) -> Value {
+        let kin = |q: &KinematicsQuery| json!({"object": q.object, "relative-to": q.relative_to, "in-coordinates-of": {}, "representation": q.representation});
+        match self {
+            Request::RequestPrivilege {
+                privilege,
+                priority,
+            } => {
+                json!({"privilege": privilege, "priority": priority})
+            }
+            Request::DropPrivilege => json!({"privilege": CHANGE_ACTION}),
+            Request::GetPrivileges | Request::GetRobotStatus => json!({}),
+            Request::GetObjectKinematics(q) => kin(q),
+            Request::QueryGroup { queries, period_s } => json!({
+                "queries": queries.iter().map(|q| json!(["get-object-kinematics", kin(q)])).collect::<Vec<_>>(),
+                "period": period_s,
+            }),
+            Request::CancelQuery { reference } | Request::RemoveAction { reference } => {
+                json!({"reference-number": reference})
+            }
+            Request::Action(a) => a.fields(),
+        }
+    }
+
+    /// The message as a frame with `refnum`.
+    pub fn frame(&self, refnum: Option<u64>) -> Frame {
+        Frame::new(self.kind(), self.fields(), refnum)
+    }
+
+    pub fn parse(f: &Frame) -> Result<Request, ProtocolError> {
+        let fl = &f.fields;
+        let reference = |k: &str| {
+            fl.get("reference-number")
+                .and_then(Value::as_u64)
+                .ok_or_else(|| {
+                    field_err("reference-number", format!("{k} needs `reference-number`"))
+                })
+        };
+        let kin = |m: &Map<String, Value>| KinematicsQuery {
+            object: m
+                .get("object")
+                .cloned()
+                .unwrap_or(json!({"robot-frame": "base"})),
+            relative_to: m
+                .get("relative-to")
+                .cloned()
+                .unwrap_or(json!({"special-frame": "world"})),
+            representation: m
+                .get("representation")
+                .and_then(Value::as_str)
+                .unwrap_or("rpyxyz")
+                .to_string(),
+        };
+        match f.kind.as_str() {
+            "request-privilege" => Ok(Request::RequestPrivilege {
+                privilege: f
+                    .str("privilege")
+                    .ok_or_else(|| field_err("privilege", "missing"))?
+                    .to_string(),
+                priority: fl.get("priority").and_then(Value::as_i64).unwrap_or(0),
+            }),
+            "drop-privilege" => Ok(Request::DropPrivilege),
+            "get-privileges" => Ok(Request::GetPrivileges),
+            "get-object-kinematics" => Ok(Request::GetObjectKinematics(kin(fl))),
+            "get-robot-status" => Ok(Request::GetRobotStatus),
+            "query-group" => {
+                let qs = fl
+                    .get("queries")
+                    .and_then(Value::as_array)
+                    .ok_or_else(|| field_err("queries", "query-group needs `queries`"))?;
+                let queries = qs
+                    .iter()
+                    .map(|q| match q.get(0).and_then(Value::as_str) {
+                        Some("get-object-kinematics") => {
+                            Ok(kin(&obj(q.get(1).unwrap_or(&Value::Null))))
+                        }
+                        _ => Err(field_err("queries", "periodic get-object-kinematics only")),
+                    })
+                    .collect::<Result<_, _>>()?;
+                Ok(Request::QueryGroup {
+                    queries,
+                    period_s: opt_f64(fl, "period")?.unwrap_or(0.1).max(0.01),
+                })
+            }
+            "cancel-query" => Ok(Request::CancelQuery {
+                reference: reference("cancel-query")?,
+            }),
+            "remove-action" => Ok(Request::RemoveAction {
+                reference: reference("remove-action")?,
+            }),
+            k if k.starts_with("action-") => Ok(Request::Action(Action::parse(k, fl)?)),
+            other => Err(ProtocolError::Shape(format!(
+                "unknown message type `{other}`"
+            ))),
+        }
+    }
+}
+
+/// `request-privilege` fields (kept for callers that build frames by hand).
+pub fn request_privilege(priority: i64) -> Value {
+    Request::privilege(priority).fields()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::{Pose2, goto};
+
+    /// Every request the client sends parses back to itself (the mock reads what the client
+    /// writes through the same type).
+    #[test]
+    fn requests_round_trip() {
+        let g = goto(
+            Pose2 {
+                x: 1.0,
+                y: 2.0,
+                yaw: 0.5,
+            },
+            0.05,
+            0.2,
+        );
+        for r in [
+            Request::privilege(3),
+            Request::GetRobotStatus,
+            Request::GetObjectKinematics(KinematicsQuery::base()),
+            Request::QueryGroup {
+                queries: vec![KinematicsQuery::base()],
+                period_s: 0.05,
+            },
+            Request::CancelQuery { reference: 4 },
+            Request::RemoveAction { reference: 5 },
+            Request::Action(Action::Stand),
+            Request::Action(Action::Timeout {
+                action: Box::new(g.clone()),
+                seconds: 12.0,
+            }),
+            Request::Action(Action::Duration {
+                action: Box::new(Action::Move {
+                    axy: [0.1, 0.3, 0.0],
+                    mobility: Some(json!({"avoid-obstacles": false})),
+                }),
+                seconds: 0.3,
+            }),
+            Request::Action(Action::Sequential(vec![g, Action::Stand])),
+        ] {
+            let f = Frame::parse(&r.frame(Some(9)).to_text()).unwrap();
+            assert_eq!(Request::parse(&f).unwrap(), r, "{}", f.to_text());
+        }
+        let f = Frame::parse(r#"["remove-action",{},3]"#).unwrap();
+        assert!(
+            Request::parse(&f).is_err(),
+            "remove-action without its refnum"
+        );
+    }
+}

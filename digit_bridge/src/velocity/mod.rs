@@ -1,0 +1,154 @@
+//! Velocity following: at a fixed rate, from the latest pose, a pure-pursuit reference on the
+//! verified path, passed through a safety filter (the CBF filter of the planner, behind the
+//! [`SafetyFilter`] trait so that this crate does not depend on it), sent as `action-move` in
+//! the body frame, each command wrapped in `action-duration` of a few periods so that the
+//! robot stops by itself when commands stop coming. Near the goal one `action-goto` settles at
+//! tight tolerances.
+//!
+//! No motion is sent before a fresh pose has arrived; a pose older than `stale_periods`
+//! periods stops the robot; arrival is claimed only from a fresh pose within tolerance.
+//!
+//! # Layout
+//! * `pursuit`: pure pursuit on the polyline, the unicycle prediction and the reference
+//!   (pure functions).
+//! * `drive`: [`follow_velocity`], the drive loop's named steps and the settling goto.
+//! * `recovery`: [`follow_with_recovery`], the recovery policy around it.
+
+use std::time::Duration;
+
+use crate::protocol::Pose2;
+
+mod drive;
+mod pursuit;
+mod recovery;
+
+pub use drive::follow_velocity;
+pub use pursuit::{predict, segment_distance};
+pub use recovery::{Step, follow_with_recovery};
+
+/// The command a safety filter lets through.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Command {
+    /// Forward speed (m/s), `>= 0`.
+    pub v: f64,
+    /// Turn rate (rad/s).
+    pub omega: f64,
+    /// Barriers active at the pose.
+    pub active: usize,
+    /// The smallest barrier value there (`None`: none active).
+    pub min_h: Option<f64>,
+}
+
+/// Keeps commands safe: given a pose (world frame) and a reference, the command to send.
+pub trait SafetyFilter: Send + Sync {
+    /// At `pose` (world frame), moving at `current` (forward speed, turn rate) if known.
+    fn filter(
+        &self,
+        pose: Pose2,
+        current: Option<(f64, f64)>,
+        v_ref: f64,
+        omega_ref: f64,
+    ) -> Command;
+}
+
+/// Settings of the velocity follower.
+#[derive(Debug, Clone)]
+pub struct VelocityConfig {
+    /// Control rate (Hz), 5 to 50.
+    pub rate_hz: f64,
+    pub speed_mps: f64,
+    pub omega_max: f64,
+    /// Pure pursuit's look-ahead distance along the path (m).
+    pub lookahead_m: f64,
+    /// How old a pose is when it arrives (s): the filter acts on the pose predicted over it.
+    pub pose_latency_s: f64,
+    /// Each `action-move` lasts this many periods unless replaced.
+    pub duration_periods: f64,
+    /// A heading error beyond this turns in place first (rad).
+    pub turn_in_place_rad: f64,
+    pub turn_gain: f64,
+    /// Within this of the goal, the settling goto takes over (m).
+    pub settle_radius_m: f64,
+    pub position_tolerance_m: f64,
+    pub orientation_tolerance_rad: f64,
+    /// A pose older than this many periods stops the robot.
+    pub stale_periods: f64,
+    pub failure_grace: Duration,
+    /// A blocked way (motions failing beyond the grace): stand and wait this long for it to
+    /// clear, probing with the motion every `probe_every`, before giving up.
+    pub clear_wait: Duration,
+    pub probe_every: Duration,
+    /// Replans after a blockage that did not clear (`follow_with_recovery`).
+    pub max_replans: u32,
+    pub priority: i64,
+    /// Budget of the settling goto (s).
+    pub settle_timeout_s: f64,
+}
+
+impl Default for VelocityConfig {
+    fn default() -> Self {
+        VelocityConfig {
+            rate_hz: 10.0,
+            speed_mps: 0.3,
+            omega_max: 0.8,
+            lookahead_m: 0.4,
+            pose_latency_s: 0.05,
+            duration_periods: 3.0,
+            turn_in_place_rad: 1.0,
+            turn_gain: 1.5,
+            settle_radius_m: 0.08,
+            position_tolerance_m: 0.05,
+            orientation_tolerance_rad: 0.2,
+            stale_periods: 3.0,
+            failure_grace: Duration::from_secs(1),
+            clear_wait: Duration::from_secs(10),
+            probe_every: Duration::from_secs(1),
+            max_replans: 2,
+            priority: 0,
+            settle_timeout_s: 30.0,
+        }
+    }
+}
+
+impl VelocityConfig {
+    /// The values must make sense before anything moves.
+    pub fn check(&self) -> Result<(), String> {
+        let pos = |v: f64| v > 0.0 && v.is_finite();
+        if !(5.0..=50.0).contains(&self.rate_hz) {
+            return Err(format!("rate {} Hz: must be 5 to 50", self.rate_hz));
+        }
+        for (k, v) in [
+            ("speed", self.speed_mps),
+            ("turn rate", self.omega_max),
+            ("look-ahead", self.lookahead_m),
+            ("duration periods", self.duration_periods),
+            ("stale periods", self.stale_periods),
+            ("position tolerance", self.position_tolerance_m),
+        ] {
+            if !pos(v) {
+                return Err(format!("{k} {v}: must be positive and finite"));
+            }
+        }
+        if !(self.pose_latency_s >= 0.0 && self.pose_latency_s.is_finite()) {
+            return Err("pose latency must be >= 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// One control tick, for logs, progress and tests.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Tick {
+    /// Seconds since following began.
+    pub t_s: f64,
+    /// The latest pose and its age (s).
+    pub pose: [f64; 3],
+    pub pose_age_s: f64,
+    /// The pose the command was filtered at (predicted over latency and age).
+    pub predicted: [f64; 3],
+    /// The tracker's (v, omega) and the filter's command.
+    pub reference: [f64; 2],
+    pub command: Command,
+    pub cross_track_m: f64,
+    pub remaining_m: f64,
+}
