@@ -81,17 +81,7 @@ fn path_of(run: &Run) -> Vec<Pose2> {
 
 fn dist_to_path(p: [f64; 2], path: &[Pose2]) -> f64 {
     path.windows(2)
-        .map(|w| {
-            let (a, b) = (w[0], w[1]);
-            let (dx, dy) = (b.x - a.x, b.y - a.y);
-            let l2 = dx * dx + dy * dy;
-            let s = if l2 > 0.0 {
-                (((p[0] - a.x) * dx + (p[1] - a.y) * dy) / l2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (p[0] - a.x - s * dx).hypot(p[1] - a.y - s * dy)
-        })
+        .map(|w| velocity::segment_distance(p, w[0], w[1]).0)
         .fold(f64::INFINITY, f64::min)
 }
 
