@@ -96,7 +96,8 @@ pub fn classify(
         "the map of {map} spans x {:.2}..{:.2} m, y {:.2}..{:.2} m",
         lo[0], hi[0], lo[1], hi[1]
     );
-    let why = match inflated.place(grid, p) {
+    let place = inflated.place(grid, p);
+    let why = match place {
         Place::Traversable | Place::Margin => {
             let clearance_m = grid.clearance_at(p, robot_radius_m);
             if clearance_m < robot_radius_m {
@@ -109,7 +110,7 @@ pub fn classify(
                     map,
                 });
             }
-            return Ok(inflated.place(grid, p) == Place::Traversable);
+            return Ok(place == Place::Traversable);
         }
         Place::OffMap => "off the map",
         Place::Obstacle => "inside an obstacle",
