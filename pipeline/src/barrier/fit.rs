@@ -358,6 +358,21 @@ impl FitOptions {
     }
 }
 
+/// A fit that cannot be set up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FitError {
+    #[error(
+        "{samples} samples, {monomials} monomials of degree {degree} (needs samples, monomials, degree below {D})"
+    )]
+    Problem {
+        samples: usize,
+        monomials: usize,
+        degree: usize,
+    },
+    #[error("row {row}'s labels or weights do not match its samples")]
+    RowShape { row: usize },
+}
+
 /// Fits the coefficients of `mono` (degree at most `MAX_DEGREE`) to the samples, from `start`.
 pub fn fit_logistic(
     rows: &[Row],
@@ -365,20 +380,21 @@ pub fn fit_logistic(
     lambda: f64,
     start: Start<'_>,
     opts: &FitOptions,
-) -> Result<Fit, String> {
+) -> Result<Fit, FitError> {
     let n: usize = rows.iter().map(|r| r.u.len()).sum();
     let degree = degree_of(mono);
     if n == 0 || mono.is_empty() || degree >= D {
-        return Err(format!(
-            "fit: {n} samples, {} monomials of degree {degree}",
-            mono.len()
-        ));
+        return Err(FitError::Problem {
+            samples: n,
+            monomials: mono.len(),
+            degree,
+        });
     }
-    if rows
+    if let Some(row) = rows
         .iter()
-        .any(|r| r.y.len() != r.u.len() || r.w.len() != r.u.len())
+        .position(|r| r.y.len() != r.u.len() || r.w.len() != r.u.len())
     {
-        return Err("fit: a row's labels or weights do not match its samples".into());
+        return Err(FitError::RowShape { row });
     }
     let p = Problem {
         rows,

@@ -62,7 +62,9 @@ pub mod segment;
 mod set;
 
 pub use certify::{CellLabel, Certificate, certify_window};
-pub use fit::{Fit, FitOptions, Row, Solver, Start, fit_logistic, logistic_loss, reweight};
+pub use fit::{
+    Fit, FitError, FitOptions, Row, Solver, Start, fit_logistic, logistic_loss, reweight,
+};
 pub use poly::MAX_DEGREE;
 pub use regions::{BarrierConfig, BarrierError, BarrierStats, build_barriers};
 pub use set::BarrierSet;

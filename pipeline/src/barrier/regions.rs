@@ -1,7 +1,7 @@
 //! Windows, the split-until-certified loop and the whole-map check.
 
 use super::certify::{CellBox, CellLabel, Certificate, certify_window};
-use super::fit::{FitOptions, Row, Solver, Start, fit_logistic, reweight};
+use super::fit::{FitError, FitOptions, Row, Solver, Start, fit_logistic, reweight};
 use super::{Barrier, BarrierSet, Window, poly};
 use crate::grid::{Cell, Inflated, OccupancyGrid};
 use std::sync::Arc;
@@ -66,6 +66,15 @@ impl Default for BarrierConfig {
 pub enum BarrierError {
     #[error("barrier config: {0}")]
     Config(String),
+    /// A window's logistic fit could not run (a bug: every fitted window has samples).
+    #[error(
+        "the fit of the window x {:.2}..{:.2} m, y {:.2}..{:.2} m: {why}",
+        window.min[0], window.max[0], window.min[1], window.max[1]
+    )]
+    Fit { window: Window, why: FitError },
+    /// The fitting threads could not be had.
+    #[error("the barrier fitting threads: {0}")]
+    Threads(String),
 }
 
 /// The figures of `report.json`'s `barriers` key, and more.
@@ -146,6 +155,32 @@ impl std::ops::Add for Work {
     }
 }
 
+/// A window's samples, as [`Ctx::sample`] makes them.
+struct Samples {
+    /// The window's polynomial, its coefficients not yet fitted.
+    barrier: Barrier,
+    /// Every cell (and the ring just outside) as the certificate checks it.
+    cells: Vec<CellBox>,
+    /// One row of labelled, weighted samples per grid row, then one per point.
+    rows: Vec<Row>,
+    /// Where each cell's sample is: its row and its place in the row.
+    sample_of: Vec<(usize, usize)>,
+    n_free: usize,
+    /// Labelled cells (occupied and free).
+    samples: f64,
+    /// The start and goal inside the window.
+    points: Vec<[f64; 2]>,
+}
+
+/// What the fit-and-refit rounds leave: the best certified candidate (its barrier, its
+/// certificate, whether its offset was lowered), the first fit, and the work done.
+struct Refit {
+    best: Option<(Barrier, Certificate, bool)>,
+    first_fit: Option<Barrier>,
+    rounds: usize,
+    iterations: usize,
+}
+
 enum Outcome {
     Leaf(Box<Leaf>, Work),
     /// Constant windows over the inflated cells, where no polynomial would do.
@@ -195,9 +230,11 @@ impl Ctx<'_> {
         Window { min: lo, max: hi }
     }
 
-    /// Fits and certifies window `w`, or splits it. `parent` is a fit over a window holding
-    /// `w`: re-expanded for `w`, it starts the first fit near its optimum.
-    fn process(&self, w: Rect, parent: Option<Arc<Barrier>>) -> Result<Outcome, String> {
+    /// Fits and certifies window `w`, or splits it, in four steps: split a window too large to
+    /// fit; [sample](Self::sample) it; [warm-start](Self::warm_start) from `parent` (a fit over
+    /// a window holding `w`, re-expanded for `w`, starts the first fit near its optimum);
+    /// [fit and refit](Self::refit); then [keep, split or cover](Self::decide).
+    fn process(&self, w: Rect, parent: Option<Arc<Barrier>>) -> Result<Outcome, BarrierError> {
         let splittable = w.w().max(w.h()) >= 2 * self.min_cells;
         if w.w().max(w.h()) > self.max_cells && splittable {
             let split = Work {
@@ -206,6 +243,23 @@ impl Ctx<'_> {
             };
             return Ok(Outcome::Split(self.halves(w), parent, split));
         }
+        let mut s = self.sample(w);
+        if s.n_free == 0 && s.points.is_empty() {
+            // Nothing free inside to keep safe: constant windows over its inflated cells are
+            // the exact answer, no fit needed (and their edges touch no free space beyond the
+            // band outside).
+            return Ok(Outcome::Cover(self.cover(w), Work::default()));
+        }
+        let warm = self.warm_start(&s.barrier, parent.as_deref());
+        let refit = self.refit(&mut s, warm.as_deref(), splittable)?;
+        Ok(self.decide(w, &s, refit, splittable))
+    }
+
+    /// The window's samples: every cell as a box for the certificate (the border strip and
+    /// the core marked), one row of labelled samples per grid row with class weights that
+    /// balance the labels (occupied cells weigh `occupied_weight` times more), and the start
+    /// and goal inside, each weighing like a hundred free cells.
+    fn sample(&self, w: Rect) -> Samples {
         let g = self.grid;
         let window = self.window_of(w);
         let center = [
@@ -216,7 +270,6 @@ impl Ctx<'_> {
             (window.max[0] - window.min[0]) / 2.0,
             (window.max[1] - window.min[1]) / 2.0,
         ];
-        let mono = poly::monomials(self.cfg.degree);
         let mut cells = Vec::with_capacity(w.w() * w.h());
         // One row of samples per grid row; `sample_of[k]` is where cell k's sample is: its row
         // and its place in the row (unknown cells have none).
@@ -262,8 +315,6 @@ impl Ctx<'_> {
         }
         // The core cells just outside the window touch its closed edges: `h > 0` there too.
         cells.extend(self.edge_ring(w, &window));
-        // Class weights balance the labels (occupied cells weigh `occupied_weight` times more);
-        // the start and goal weigh like a hundred free cells.
         let n = (n_occ + n_free) as f64;
         let w_occ = self.cfg.occupied_weight * n / (2.0 * n_occ.max(1) as f64);
         let w_free = n / (2.0 * n_free.max(1) as f64);
@@ -274,13 +325,13 @@ impl Ctx<'_> {
                 .map(|&y| if y == 0.0 { w_occ } else { w_free })
                 .collect();
         }
-        let pts: Vec<[f64; 2]> = self
+        let points: Vec<[f64; 2]> = self
             .points
             .iter()
             .copied()
             .filter(|p| window.contains(*p))
             .collect();
-        for p in &pts {
+        for p in &points {
             let (u, v) = ((p[0] - center[0]) / scale[0], (p[1] - center[1]) / scale[1]);
             rows.push(Row {
                 v,
@@ -289,54 +340,77 @@ impl Ctx<'_> {
                 w: vec![100.0 * w_free],
             });
         }
-        let lambda = self.cfg.lambda * n;
-        let mut iterations = 0;
-        let mut barrier = Barrier {
-            window,
-            center,
-            scale,
-            monomials: mono,
-            coefficients: Vec::new(),
-        };
-        if n_free == 0 && pts.is_empty() {
-            // Nothing free inside to keep safe: constant windows over its inflated cells are
-            // the exact answer, no fit needed (and their edges touch no free space beyond the
-            // band outside).
-            return Ok(Outcome::Cover(self.cover(w), Work::default()));
+        Samples {
+            barrier: Barrier {
+                window,
+                center,
+                scale,
+                monomials: poly::monomials(self.cfg.degree),
+                coefficients: Vec::new(),
+            },
+            cells,
+            rows,
+            sample_of,
+            n_free,
+            samples: n,
+            points,
         }
-        let from_parent = parent.as_ref().map(|p| {
+    }
+
+    /// The parent's polynomial re-expanded in this window's normalised coordinates.
+    fn warm_start(&self, here: &Barrier, parent: Option<&Barrier>) -> Option<Vec<f64>> {
+        parent.map(|p| {
             let a = [
-                (center[0] - p.center[0]) / p.scale[0],
-                (center[1] - p.center[1]) / p.scale[1],
+                (here.center[0] - p.center[0]) / p.scale[0],
+                (here.center[1] - p.center[1]) / p.scale[1],
             ];
-            let b = [scale[0] / p.scale[0], scale[1] / p.scale[1]];
+            let b = [here.scale[0] / p.scale[0], here.scale[1] / p.scale[1]];
             poly::reexpand(&p.monomials, &p.coefficients, a, b)
-        });
-        let mut start = match &from_parent {
+        })
+    }
+
+    /// Fit; where occupied cells come out safe, weigh them more and fit again, a few times:
+    /// that costs less free space than lowering the offset. Every round gives a certified
+    /// candidate (lowered where it must be), and the window keeps the best.
+    fn refit(
+        &self,
+        s: &mut Samples,
+        warm: Option<&[f64]>,
+        splittable: bool,
+    ) -> Result<Refit, BarrierError> {
+        let lambda = self.cfg.lambda * s.samples;
+        let mut barrier = s.barrier.clone();
+        let mut start = match warm {
             Some(c) => Start::Coefficients(c),
             None => Start::Balance,
         };
-        let mut first_fit = None;
-        // Fit; where occupied cells come out safe, weigh them more and fit again, a few times:
-        // that costs less free space than lowering the offset. Every round gives a certified
-        // candidate (lowered where it must be), and the window keeps the best.
-        let mut best: Option<(Barrier, Certificate, bool)> = None;
-        let mut rounds_used = 0;
+        let mut out = Refit {
+            best: None,
+            first_fit: None,
+            rounds: 0,
+            iterations: 0,
+        };
         for round in 0..=self.cfg.refits {
-            rounds_used = round + 1;
+            out.rounds = round + 1;
             // Refits need not converge: each only moves the boundary off the missed cells,
             // and every round is certified.
             let mut opts = FitOptions::new(self.cfg.solver);
             if round > 0 {
                 opts.max_iterations = self.cfg.refit_iterations;
             }
-            let mut fit = fit_logistic(&rows, &barrier.monomials, lambda, start, &opts)?;
-            iterations += fit.iterations;
+            let mut fit =
+                fit_logistic(&s.rows, &barrier.monomials, lambda, start, &opts).map_err(|why| {
+                    BarrierError::Fit {
+                        window: barrier.window,
+                        why,
+                    }
+                })?;
+            out.iterations += fit.iterations;
             barrier.coefficients.clone_from(&fit.beta);
             if round == 0 {
-                first_fit = Some(barrier.clone());
+                out.first_fit = Some(barrier.clone());
             }
-            let cert = certify_window(&barrier, &cells, &pts);
+            let cert = certify_window(&barrier, &s.cells, &s.points);
             let fits_as_is = cert.occupied_ok();
             let candidate = if fits_as_is {
                 (barrier.clone(), cert.clone(), false)
@@ -358,11 +432,12 @@ impl Ctx<'_> {
                     c.false_unsafe,
                 )
             };
-            if best
+            if out
+                .best
                 .as_ref()
                 .is_none_or(|b| rank(&candidate.1) < rank(&b.1))
             {
-                best = Some(candidate);
+                out.best = Some(candidate);
             }
             if fits_as_is || free_lowering || round == self.cfg.refits {
                 break;
@@ -372,25 +447,45 @@ impl Ctx<'_> {
             if splittable && !passes_free_side(&cert, self.cfg.max_false_unsafe) {
                 break;
             }
-            let missed: Vec<(usize, usize)> = cert.missed.iter().map(|&ci| sample_of[ci]).collect();
+            let missed: Vec<(usize, usize)> =
+                cert.missed.iter().map(|&ci| s.sample_of[ci]).collect();
             reweight(
                 &mut fit,
-                &mut rows,
+                &mut s.rows,
                 &barrier.monomials,
                 &missed,
                 self.cfg.refit_factor,
             );
             start = Start::Continue(fit);
         }
+        Ok(out)
+    }
+
+    /// Keeps the best candidate if it is certified; else splits the window (the first fit
+    /// warm-starts the halves), or at the smallest size covers its inflated cells with
+    /// constant windows.
+    fn decide(&self, w: Rect, s: &Samples, refit: Refit, splittable: bool) -> Outcome {
+        let Refit {
+            best,
+            first_fit,
+            rounds,
+            iterations,
+        } = refit;
+        let mut work = Work {
+            fits: rounds,
+            iterations,
+            splits: 0,
+        };
+        // `refit` runs at least one round, so there is always a best candidate.
         let Some((barrier, mut cert, lowered)) = best else {
-            return Err("fit: no refit round ran".into());
+            return Outcome::Cover(self.cover(w), work);
         };
         if lowered {
-            cert = certify_window(&barrier, &cells, &pts);
+            cert = certify_window(&barrier, &s.cells, &s.points);
         }
         let good = cert.occupied_ok() && passes_free_side(&cert, self.cfg.max_false_unsafe);
         tracing::trace!(
-            "window {}x{} cells: {rounds_used} fits, {iterations} iterations, lowered {lowered}, {} of {} free given up, {} strip, certified {good}",
+            "window {}x{} cells: {rounds} fits, {iterations} iterations, lowered {lowered}, {} of {} free given up, {} strip, certified {good}",
             w.w(),
             w.h(),
             cert.false_unsafe,
@@ -407,28 +502,15 @@ impl Ctx<'_> {
                 cert.strip_violations,
                 cert.point_violations
             );
-            let work = Work {
-                fits: rounds_used,
-                iterations,
-                splits: 1,
-            };
-            return Ok(Outcome::Split(
-                self.halves(w),
-                first_fit.map(Arc::new),
-                work,
-            ));
+            work.splits = 1;
+            return Outcome::Split(self.halves(w), first_fit.map(Arc::new), work);
         }
-        let work = Work {
-            fits: rounds_used,
-            iterations,
-            splits: 0,
-        };
         if !good {
             // No polynomial of this window keeps its free space free: cover its inflated
             // cells with constant windows instead.
-            return Ok(Outcome::Cover(self.cover(w), work));
+            return Outcome::Cover(self.cover(w), work);
         }
-        Ok(Outcome::Leaf(Box::new(Leaf { barrier, lowered }), work))
+        Outcome::Leaf(Box::new(Leaf { barrier, lowered }), work)
     }
 
     /// The cells just outside `w` (in the grid) that are free beyond the tolerance band, as
@@ -606,7 +688,7 @@ pub fn build_barriers(
         .collect();
     let cells = |m: f64| (m / res).ceil() as usize;
     let threads = cfg.threads.clamp(1, MAX_THREADS);
-    let workers = pool(threads).map_err(BarrierError::Config)?;
+    let workers = pool(threads)?;
     // The strip exemptions and the obstacle pieces do not depend on each other.
     let (near_occupied, pieces) = workers.install(|| {
         rayon::join(
@@ -644,7 +726,7 @@ pub fn build_barriers(
     // Depth-first over the split tree, in a fixed order: the output does not depend on threads.
     let t0 = std::time::Instant::now();
     let t_prep = t0 - t_start;
-    let leaves = run_tree(&ctx, roots, &workers, &mut stats).map_err(BarrierError::Config)?;
+    let leaves = run_tree(&ctx, roots, &workers, &mut stats)?;
     let t_tree = t0.elapsed();
     let mut barriers = Vec::with_capacity(leaves.len());
     for leaf in leaves {
@@ -679,12 +761,12 @@ const MAX_THREADS: usize = 64;
 
 /// A rayon pool of `threads` workers, made once per size and kept (spawning threads for every
 /// map would cost more than fitting a small one).
-fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, String> {
+fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, BarrierError> {
     static POOLS: std::sync::Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>> =
         std::sync::Mutex::new(Vec::new());
     let mut pools = POOLS
         .lock()
-        .map_err(|_| "the thread pool list is poisoned")?;
+        .map_err(|_| BarrierError::Threads("the pool list is poisoned".into()))?;
     if let Some((_, p)) = pools.iter().find(|(n, _)| *n == threads) {
         return Ok(p.clone());
     }
@@ -693,7 +775,7 @@ fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, String> {
             .num_threads(threads)
             .thread_name(|i| format!("barrier-{i}"))
             .build()
-            .map_err(|e| format!("thread pool: {e}"))?,
+            .map_err(|e| BarrierError::Threads(e.to_string()))?,
     );
     pools.push((threads, p.clone()));
     Ok(p)
@@ -707,14 +789,14 @@ fn run_tree(
     roots: Vec<Rect>,
     workers: &rayon::ThreadPool,
     stats: &mut BarrierStats,
-) -> Result<Vec<Leaf>, String> {
+) -> Result<Vec<Leaf>, BarrierError> {
     use rayon::prelude::*;
     /// The leaves under `rect`, in depth-first order, and the work done on the way.
     fn solve(
         ctx: &Ctx<'_>,
         rect: Rect,
         parent: Option<Arc<Barrier>>,
-    ) -> Result<(Vec<Leaf>, Work), String> {
+    ) -> Result<(Vec<Leaf>, Work), BarrierError> {
         match ctx.process(rect, parent)? {
             Outcome::Leaf(l, work) => Ok((vec![*l], work)),
             Outcome::Cover(l, work) => Ok((l, work)),
