@@ -27,8 +27,19 @@
 //! # Sensors
 //! Each cloud topic is classified once as LiDAR or depth camera ([`sensor`]), which sets its
 //! marking range (applied by the grid); points nearer than its `min_range_m` are dropped here.
+//!
+//! # Layout
+//! * this file: the errors, the config, the streaming loop ([`ingest`]) and what it returns.
+//! * `records`: the MCAP records, front to back, with damage counted; `decode`: each message
+//!   by its schema and encoding; `tf`: the transform buffer; `sensor`: LiDAR or depth.
+//! * `frames`: when a cloud's transform is ready, and the planning frame's choice.
+//! * `pending`: the clouds waiting for their transforms, each brought into the planning frame.
+//! * `info`: [`info`], for `digit-planner info`.
 
 pub(crate) mod decode;
+mod frames;
+mod info;
+mod pending;
 mod records;
 pub mod sensor;
 pub mod tf;
@@ -36,9 +47,12 @@ pub mod tf;
 use std::collections::{BTreeMap, VecDeque};
 use std::io::Read;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 pub use decode::Kind;
+use frames::frames_list;
+pub use info::{Info, TopicInfo, info};
+use pending::Pending;
 pub use records::{Damage, MAX_RECORD_BYTES};
 use records::{Fatal, Item};
 pub use sensor::{SensorConfig, SensorInfo, SensorKind};
@@ -226,81 +240,9 @@ fn damage_warning(path: &str, out: &records::Outcome) -> Option<String> {
     ))
 }
 
-/// A topic's line in [`Info`].
-#[derive(Debug, Clone, Default, serde::Serialize)]
-pub struct TopicInfo {
-    pub topic: String,
-    pub schema: String,
-    pub encoding: String,
-    pub messages: usize,
-    pub first_ns: u64,
-    pub last_ns: u64,
-}
-
-/// What `digit-planner info` prints.
-#[derive(Debug, Clone, Default, serde::Serialize)]
-pub struct Info {
-    pub topics: Vec<TopicInfo>,
-    pub start_ns: u64,
-    pub end_ns: u64,
-    /// `(parent, child, static)` for every edge of the TF tree.
-    pub tf_edges: Vec<(String, String, bool)>,
-    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
-    /// Where the file was damaged (empty: read whole).
-    pub damage: Vec<Damage>,
-}
-
-/// Summarises a recording: topics, types, counts, time range and the TF tree.
-pub fn info<R: Read>(r: R, path: &str) -> Result<Info, IngestError> {
-    let mut topics: BTreeMap<String, TopicInfo> = BTreeMap::new();
-    let mut tree = TfTree::new(0);
-    let mut metadata = BTreeMap::new();
-    let out = read_all(r, path, false, |item| match item {
-        Item::Message {
-            channel,
-            log_time,
-            data,
-        } => {
-            let t = topics
-                .entry(channel.topic.clone())
-                .or_insert_with(|| TopicInfo {
-                    topic: channel.topic.clone(),
-                    schema: channel.schema.clone(),
-                    encoding: channel.encoding.clone(),
-                    first_ns: u64::MAX,
-                    ..Default::default()
-                });
-            t.messages += 1;
-            t.first_ns = t.first_ns.min(log_time);
-            t.last_ns = t.last_ns.max(log_time);
-            if channel.kind.is_tf()
-                && let Ok(m) = decode::tf(channel.kind, data)
-            {
-                add_tf(&mut tree, &m, is_static_topic(&channel.topic));
-            }
-        }
-        Item::Metadata { name, metadata: m } => {
-            metadata.insert(name, m);
-        }
-    })?;
-    let topics: Vec<TopicInfo> = topics.into_values().collect();
-    Ok(Info {
-        start_ns: topics.iter().map(|t| t.first_ns).min().unwrap_or(0),
-        end_ns: topics.iter().map(|t| t.last_ns).max().unwrap_or(0),
-        topics,
-        tf_edges: tree.edges(),
-        metadata,
-        damage: out.damage,
-    })
-}
-
 fn is_static_topic(topic: &str) -> bool {
     topic.trim_start_matches('/') == "tf_static"
 }
-
-/// The farthest a point may be from its sensor, per coordinate (m); farther (or NaN) is
-/// counted invalid.
-const MAX_POINT_M: f64 = 1e4;
 
 /// Adds a TF message; returns how many transforms were refused (bad quaternion, empty names).
 fn add_tf(tree: &mut TfTree, m: &crate::msg::TfMessage, is_static: bool) -> usize {
@@ -316,12 +258,6 @@ fn add_tf(tree: &mut TfTree, m: &crate::msg::TfMessage, is_static: bool) -> usiz
         }
     }
     refused
-}
-
-struct Pending {
-    topic: String,
-    index: usize,
-    decoded: decode::Decoded,
 }
 
 /// Streams the recording, calling `on_cloud` for each cloud brought into the planning frame.
@@ -478,16 +414,6 @@ pub fn ingest<R: Read>(
     })
 }
 
-/// `a, b, c` for an error message.
-fn frames_list(tree: &TfTree) -> String {
-    let f = tree.frames();
-    if f.is_empty() {
-        "the recording has no transforms".into()
-    } else {
-        format!("frames in the recording: {}", f.join(", "))
-    }
-}
-
 struct State<'c> {
     cfg: &'c IngestConfig,
     tree: TfTree,
@@ -498,254 +424,12 @@ struct State<'c> {
     sensors: BTreeMap<String, SensorInfo>,
 }
 
-/// How long past a cloud's stamp the transforms must run before the planning frame is chosen
-/// without `map` in sight.
-const FRAME_WAIT_NS: u64 = 1_000_000_000;
-
 impl State<'_> {
-    fn warn(&mut self, w: String) {
+    pub(super) fn warn(&mut self, w: String) {
         tracing::warn!("{w}");
         // Keep the report short: the first 50 warnings.
         if self.warnings.len() < 50 {
             self.warnings.push(w);
         }
-    }
-
-    /// Whether the transform for `frame` at `stamp` can no longer improve (and, before the
-    /// planning frame is chosen, whether it can be chosen now).
-    fn ready(&self, frame: &str, stamp: u64) -> bool {
-        let Some(chosen) = &self.frame else {
-            if !self.tree.has_frame(frame) {
-                return false;
-            }
-            let reaches_map = self.tree.root_of(frame).as_deref() == Some("map");
-            let waited = self
-                .tree
-                .newest_ns()
-                .is_some_and(|t| t >= stamp.saturating_add(FRAME_WAIT_NS));
-            return (reaches_map && self.chain_ready(frame, stamp)) || waited;
-        };
-        self.chain_ready(frame, stamp)
-            && (self.tree.latest_ns(frame).is_some()
-                || self.tree.lookup(&chosen.planning, frame, stamp).is_ok())
-    }
-
-    fn chain_ready(&self, frame: &str, stamp: u64) -> bool {
-        // Only static links (or none yet): nothing later can change the transform.
-        self.tree
-            .latest_ns(frame)
-            .is_none_or(|latest| latest >= stamp)
-    }
-
-    /// Chooses the planning frame at the first cloud (in frame `cloud_frame`).
-    fn choose_frame(&mut self, cloud_frame: &str) {
-        if self.frame.is_some() {
-            return;
-        }
-        let (planning, why) = if let Some(f) = &self.cfg.planning_frame {
-            (
-                f.clone(),
-                "set by --frame or [ingest] planning_frame".to_string(),
-            )
-        } else if self.tree.is_empty() {
-            (
-                cloud_frame.to_string(),
-                "the recording has no transforms: the cloud's own frame".to_string(),
-            )
-        } else if self.tree.has_frame("map") {
-            ("map".to_string(), "`map` is in the TF tree".to_string())
-        } else if self.tree.has_frame("odom") {
-            (
-                "odom".to_string(),
-                "no `map` in the TF tree; `odom` is".to_string(),
-            )
-        } else {
-            match self.tree.root_of(cloud_frame) {
-                Some(root) if self.tree.has_frame(cloud_frame) => (
-                    root.clone(),
-                    format!(
-                        "no `map` or `odom` in the TF tree; `{root}` is the root above `{cloud_frame}`"
-                    ),
-                ),
-                _ => (
-                    cloud_frame.to_string(),
-                    format!(
-                        "no `map` or `odom` in the TF tree, which does not hold `{cloud_frame}`: the cloud's own frame"
-                    ),
-                ),
-            }
-        };
-        tracing::info!("planning frame `{planning}`: {why}");
-        self.frame = Some(Frames {
-            planning,
-            planning_why: why,
-            ..Default::default()
-        });
-    }
-
-    /// Passes on the clouds whose transforms are complete; with `all` (end of file) every
-    /// cloud, and beyond `max_pending_clouds` the oldest ones, ready or not.
-    fn flush(
-        &mut self,
-        pending: &mut VecDeque<Pending>,
-        all: bool,
-        on_cloud: &mut impl FnMut(SensorCloud),
-    ) {
-        let mut forced = if all {
-            usize::MAX
-        } else {
-            pending.len().saturating_sub(self.cfg.max_pending_clouds)
-        };
-        while let Some(p) = pending.front() {
-            let frame = p
-                .decoded
-                .cloud
-                .header
-                .frame_id
-                .trim_start_matches('/')
-                .to_string();
-            if !self.ready(&frame, p.decoded.cloud.header.stamp.as_nanos()) {
-                if forced == 0 {
-                    break;
-                }
-                forced -= 1;
-            }
-            let Some(p) = pending.pop_front() else { break };
-            self.choose_frame(&frame);
-            if let Some(c) = self.process(p, &frame) {
-                on_cloud(c);
-            }
-        }
-    }
-
-    /// The topic's sensor, decided at its first cloud.
-    fn sensor(
-        &mut self,
-        topic: &str,
-        cloud: &crate::msg::PointCloud2,
-        local: &[[f64; 3]],
-    ) -> SensorInfo {
-        if let Some(s) = self.sensors.get(topic) {
-            return s.clone();
-        }
-        let set = self.cfg.sensors.iter().find(|s| s.topic == topic);
-        let (kind, why) = match set.and_then(|s| s.kind) {
-            Some(k) => (k, "set in [[ingest.sensors]]".to_string()),
-            None => sensor::classify(cloud, local),
-        };
-        let default_range = match kind {
-            SensorKind::Lidar => self.cfg.lidar_max_range_m,
-            SensorKind::Depth => self.cfg.depth_max_range_m,
-        };
-        let info = SensorInfo {
-            kind,
-            why,
-            max_range_m: set.and_then(|s| s.max_range_m).unwrap_or(default_range),
-            min_range_m: set.and_then(|s| s.min_range_m).unwrap_or(0.0),
-            clouds: 0,
-            points: 0,
-        };
-        tracing::info!(
-            "{topic}: {:?}, marking range {} m ({})",
-            info.kind,
-            info.max_range_m,
-            info.why
-        );
-        self.sensors.insert(topic.to_string(), info.clone());
-        info
-    }
-
-    fn process(&mut self, p: Pending, frame: &str) -> Option<SensorCloud> {
-        let c = &p.decoded.cloud;
-        let stamp = c.header.stamp.as_nanos();
-        self.stats.points_in += c.len();
-        let planning = self
-            .frame
-            .as_ref()
-            .map_or(frame, |f| f.planning.as_str())
-            .to_string();
-        // A cloud that carries its own pose (Foxglove's `PointCloud`) is placed in its frame,
-        // taken to be a world frame with z up, as a TF lookup would place it.
-        let placed = p
-            .decoded
-            .frame_from_cloud
-            .is_some_and(|pose| pose != Isometry3::identity());
-        let (planning_from_frame, has_tf) = if self.tree.is_empty() {
-            if self.stats.clouds == 0 && self.stats.skipped_undecodable == 0 {
-                if placed {
-                    self.warn(format!("no transforms in the recording: clouds are placed by their own poses in `{frame}`, taken as a world frame with z up"));
-                } else {
-                    self.warn(format!("no transforms in the recording: clouds stay in their own frames (`{frame}`), levelled by their fitted ground"));
-                }
-            }
-            (Isometry3::identity(), placed)
-        } else {
-            match self.tree.lookup(&planning, frame, stamp) {
-                Ok(t) => (t, true),
-                Err(e) => {
-                    self.stats.skipped_no_tf += 1;
-                    if self.stats.skipped_no_tf <= 5 {
-                        self.warn(format!("{} message {}: skipped: {e}", p.topic, p.index));
-                    }
-                    return None;
-                }
-            }
-        };
-        let planning_from_cloud = match p.decoded.frame_from_cloud {
-            Some(pose) => planning_from_frame * pose,
-            None => planning_from_frame,
-        };
-        // A point takes a byte of data at least: width x height cannot make this reserve more
-        // than the message holds (the mcap_replay fuzzer's cloud claimed 283 GB of points).
-        let mut local = Vec::with_capacity(c.len().min(c.data.len()));
-        let mut invalid = 0;
-        let res = c.for_each_point(["x", "y", "z"], |[x, y, z]| {
-            // No sensor returns from beyond 10 km: such a point is a corrupt value.
-            if !(x.abs() <= MAX_POINT_M && y.abs() <= MAX_POINT_M && z.abs() <= MAX_POINT_M)
-                || (x == 0.0 && y == 0.0 && z == 0.0)
-            {
-                invalid += 1;
-                return;
-            }
-            local.push([x, y, z]);
-        });
-        if let Err(e) = res {
-            self.stats.skipped_undecodable += 1;
-            self.warn(format!("{} message {}: {e}", p.topic, p.index));
-            return None;
-        }
-        let sensor = self.sensor(&p.topic, c, &local);
-        // Too near: the robot's own body. Too far is left to the grid, which marks and clears
-        // only within the range but keeps far floor returns for the ground fit.
-        let lo2 = sensor.min_range_m.powi(2);
-        let before = local.len();
-        let points: Vec<[f64; 3]> = local
-            .iter()
-            .filter(|q| q[0] * q[0] + q[1] * q[1] + q[2] * q[2] >= lo2)
-            .map(|&[x, y, z]| {
-                let q = planning_from_cloud * Point3::new(x, y, z);
-                [q.x, q.y, q.z]
-            })
-            .collect();
-        self.stats.dropped_near += before - points.len();
-        self.stats.clouds += 1;
-        self.stats.dropped_invalid += invalid;
-        self.stats.points_valid += points.len();
-        if let Some(s) = self.sensors.get_mut(&p.topic) {
-            s.clouds += 1;
-            s.points += points.len();
-        }
-        let o = planning_from_cloud.translation.vector;
-        Some(SensorCloud {
-            topic: p.topic,
-            index: p.index,
-            stamp_ns: stamp,
-            frame_id: frame.to_string(),
-            points,
-            origin: [o.x, o.y, o.z],
-            kind: sensor.kind,
-            max_range_m: sensor.max_range_m,
-            has_tf,
-        })
     }
 }
