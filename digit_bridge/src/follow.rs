@@ -276,12 +276,17 @@ pub async fn recover(
     priority: i64,
 ) -> Result<Pose2, FollowError> {
     let client = Client::connect(url, opts).await?;
+    stand_over(&client, priority).await
+}
+
+/// Over a fresh connection: take the privilege, stand the robot, and say where it stands.
+pub async fn stand_over(client: &Client, priority: i64) -> Result<Pose2, FollowError> {
     let reply = client.request(&Request::privilege(priority)).await?;
     if !protocol::has_privilege(&reply) {
         return Err(FollowError::Privilege);
     }
-    stop(&client).await;
-    base_pose(&client).await
+    stop(client).await;
+    base_pose(client).await
 }
 
 /// A clean shutdown: stop the robot first (a stand, left in place), then close.

@@ -3,13 +3,15 @@
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use digit_bridge::client::{Client, ConnectOptions, FrameLog};
-use digit_bridge::follow::{self, FollowConfig};
+use digit_bridge::client::{ConnectOptions, FrameLog};
+use digit_bridge::follow::Progress;
 use digit_bridge::protocol::Pose2;
-use digit_bridge::velocity::{self, Command, SafetyFilter, Tick, VelocityConfig};
-use pipeline::plan::State;
+use digit_bridge::velocity::{Tick, VelocityConfig};
+use digit_planner::deploy::{
+    self, DeployConfig, DeployPlan, Follow, Observer, Planned, UrlConnector, WorldFromMap,
+};
 use pipeline::render::Scene;
-use pipeline::run::{Run, RunError, RunOutcome, Source};
+use pipeline::run::{Run, Source};
 
 use crate::cli::{DeployArgs, FollowMode, Pose};
 
@@ -51,55 +53,6 @@ pub fn mock_robot(
     })
 }
 
-/// `p_world = R(theta) p_map + t` and back.
-fn to_world(m: &Pose, p: [f64; 2], yaw: f64) -> Pose2 {
-    let th = m.theta.unwrap_or(0.0);
-    let (s, c) = th.sin_cos();
-    Pose2 {
-        x: c * p[0] - s * p[1] + m.x,
-        y: s * p[0] + c * p[1] + m.y,
-        yaw: pipeline::geom::wrap_angle(yaw + th),
-    }
-}
-
-fn to_map(m: &Pose, w: Pose2) -> ([f64; 2], f64) {
-    let th = m.theta.unwrap_or(0.0);
-    let (s, c) = th.sin_cos();
-    let (dx, dy) = (w.x - m.x, w.y - m.y);
-    (
-        [c * dx + s * dy, -s * dx + c * dy],
-        pipeline::geom::wrap_angle(w.yaw - th),
-    )
-}
-
-/// The planner's CBF filter behind the follower's trait: world-frame poses into the map frame.
-struct Cbf<'w> {
-    filter: pipeline::plan::filter::SafetyFilter<'w>,
-    map_to_world: Pose,
-}
-
-impl SafetyFilter for Cbf<'_> {
-    fn filter(&self, pose: Pose2, current: Option<(f64, f64)>, v: f64, omega: f64) -> Command {
-        let (p, yaw) = to_map(&self.map_to_world, pose);
-        let f = self.filter.filter(
-            State {
-                x: p[0],
-                y: p[1],
-                theta: yaw,
-            },
-            current,
-            v,
-            omega,
-        );
-        Command {
-            v: f.v,
-            omega: f.omega,
-            active: f.active,
-            min_h: f.min_h,
-        }
-    }
-}
-
 /// Resolves with the signal's name on SIGINT, SIGTERM or SIGHUP (a closed SSH session).
 async fn stop_signal() -> &'static str {
     #[cfg(unix)]
@@ -125,82 +78,76 @@ async fn stop_signal() -> &'static str {
     }
 }
 
-/// Plans from the robot's pose (world frame) on the map: the run (planned with the following
-/// margin in velocity mode) and the path in the world frame.
-fn plan_from(
-    a: &DeployArgs,
-    cfg: &pipeline::Config,
-    world_pose: Pose2,
-) -> anyhow::Result<Result<Run, ExitCode>> {
-    let (start, yaw) = to_map(&a.map_to_world, world_pose);
-    println!(
-        "robot at ({:.2}, {:.2}, {:.2}) in world = ({:.2}, {:.2}, {:.2}) in map",
-        world_pose.x, world_pose.y, world_pose.yaw, start[0], start[1], yaw
-    );
-    let start = Pose {
-        x: start[0],
-        y: start[1],
-        theta: Some(yaw),
+/// The deploy's settings from the command line, checked.
+fn deploy_config(a: &DeployArgs) -> anyhow::Result<DeployConfig> {
+    let d = DeployConfig {
+        follow: match a.follow {
+            FollowMode::Velocity => Follow::Velocity,
+            FollowMode::Goto => Follow::Goto,
+        },
+        velocity: VelocityConfig {
+            rate_hz: a.rate_hz,
+            speed_mps: a.speed_mps,
+            priority: a.priority,
+            ..Default::default()
+        },
+        follow_margin_m: a.follow_margin_m,
+        world_from_map: WorldFromMap {
+            x: a.map_to_world.x,
+            y: a.map_to_world.y,
+            theta: a.map_to_world.theta.unwrap_or(0.0),
+        },
+        goal: a.goal,
+        seed: a.planning.seed,
     };
-    let (name, source) = match (&a.recording, &a.map) {
-        (Some(r), _) => (r.display().to_string(), Source::Recording(super::open(r)?)),
-        (None, Some(m)) => (
+    d.check()?;
+    Ok(d)
+}
+
+/// The map to plan on: the recording or the map_server map, with its name.
+fn source(a: &DeployArgs) -> anyhow::Result<(String, Source<std::io::BufReader<std::fs::File>>)> {
+    match (&a.recording, &a.map) {
+        (Some(r), _) => Ok((r.display().to_string(), Source::Recording(super::open(r)?))),
+        (None, Some(m)) => Ok((
             m.display().to_string(),
             Source::Map {
                 grid: pipeline::grid::read_map(m)?,
                 frame: "map".into(),
             },
-        ),
+        )),
         (None, None) => bail!("give --recording or --map"),
-    };
-    let mut plan_cfg = cfg.clone();
-    if a.follow == FollowMode::Velocity {
-        plan_cfg.inflation_m += a.follow_margin_m;
     }
-    let run = match pipeline::run::run(
-        &name,
-        source,
-        &plan_cfg,
-        Some(start),
-        Some(a.goal),
-        a.planning.seed,
-    ) {
-        Ok(r) => r,
-        Err(e @ RunError::Endpoint { which: "start", .. }) => {
-            bail!("refusing to move the robot: {e}; check --map-to-world")
-        }
-        Err(e @ RunError::TooClose { which: "start", .. }) => bail!(
-            "refusing to move the robot: {e}; its body may already touch the obstacle, so no \
-             motion is sent: move it clear by hand (or check --map-to-world); nothing sent"
-        ),
-        Err(e) => bail!("{e}; nothing sent"),
-    };
-    match &run.outcome {
-        RunOutcome::Solved(_) => Ok(Ok(run)),
-        RunOutcome::NoPath { reason, .. } => {
+}
+
+/// Plans from `pose` (world frame): the plan, or the exit code when there is none.
+fn plan(
+    a: &DeployArgs,
+    cfg: &pipeline::Config,
+    d: &DeployConfig,
+    pose: Pose2,
+) -> anyhow::Result<Result<DeployPlan, ExitCode>> {
+    say_pose(d, pose);
+    let (name, source) = source(a)?;
+    match deploy::plan_from(&name, source, cfg, d, pose)? {
+        Planned::Path(p) => Ok(Ok(*p)),
+        Planned::NoPath { reason } => {
             eprintln!("no path: {reason}; nothing sent");
             Ok(Err(ExitCode::from(2)))
         }
-        RunOutcome::NotAsked => bail!("deploy always asks for a path"),
     }
+}
+
+fn say_pose(d: &DeployConfig, pose: Pose2) {
+    let m = d.world_from_map.to_map(pose);
+    println!(
+        "robot at ({:.2}, {:.2}, {:.2}) in world = ({:.2}, {:.2}, {:.2}) in map",
+        pose.x, pose.y, pose.yaw, m.x, m.y, m.yaw
+    );
 }
 
 pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
     let cfg = super::config(&a.planning, |cfg| a.reading.apply(cfg))?;
-    if !(a.speed_mps > 0.0 && a.speed_mps.is_finite()) {
-        bail!("--speed-mps {}: must be positive", a.speed_mps);
-    }
-    if !(a.follow_margin_m >= 0.0 && a.follow_margin_m.is_finite()) {
-        bail!("--follow-margin-m {}: must be >= 0", a.follow_margin_m);
-    }
-    let vcfg = VelocityConfig {
-        rate_hz: a.rate_hz,
-        speed_mps: a.speed_mps,
-        priority: a.priority,
-        ..Default::default()
-    };
-    vcfg.check()
-        .map_err(|e| anyhow::anyhow!("--rate-hz / --speed-mps: {e}"))?;
+    let d = deploy_config(a)?;
     if let Some(addr) = &a.view.view {
         super::outputs::split_addr(addr)?;
     }
@@ -211,11 +158,11 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             y: p.y,
             yaw: p.theta.unwrap_or(0.0),
         };
-        let run = match plan_from(a, &cfg, pose)? {
-            Ok(r) => r,
+        let plan = match plan(a, &cfg, &d, pose)? {
+            Ok(p) => p,
             Err(code) => return Ok(code),
         };
-        print_legs(a, &run);
+        print_legs(&d, &plan);
         println!("dry run: nothing sent");
         return Ok(ExitCode::SUCCESS);
     }
@@ -229,199 +176,73 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             Some(p) => FrameLog::create(p)?,
             None => FrameLog::default(),
         };
-        let opts = ConnectOptions { log: log.clone(), ..Default::default() };
-        let client = Client::connect(&url, opts.clone()).await?;
-        let world_pose = follow::base_pose(&client).await?;
-        let run = match plan_from(a, &cfg, world_pose)? {
-            Ok(r) => r,
+        let connector = UrlConnector {
+            url,
+            opts: ConnectOptions {
+                log,
+                ..Default::default()
+            },
+        };
+        let client = deploy::Connector::connect(&connector).await?;
+        let pose = digit_bridge::follow::base_pose(&client).await?;
+        let plan = match plan(a, &cfg, &d, pose)? {
+            Ok(p) => p,
             Err(code) => return Ok(code),
         };
-        let (path, legs) = print_legs(a, &run);
+        print_legs(&d, &plan);
         if a.dry_run {
             println!("dry run: nothing sent");
             return Ok(ExitCode::SUCCESS);
         }
-        let view = match &a.view.view {
-            Some(addr) => Some(LiveView::start(addr, &run).await?),
-            None => None,
+        let mut watch = Watch {
+            view: match &a.view.view {
+                Some(addr) => Some(LiveView::start(addr, &plan.run, d.world_from_map).await?),
+                None => None,
+            },
+            progress: crate::cli::progress_bar(),
         };
-        // The filter's world: the map at the inflation itself (the path kept the margin).
-        let fw = pipeline::run::FilterWorld::new(&run, cfg.inflation_m, &cfg)?;
-        let fworld = fw.world(&run);
-        let cbf = Cbf {
-            filter: pipeline::plan::filter::SafetyFilter::new(
-                &fworld,
-                pipeline::plan::filter::FilterConfig { v_max: a.speed_mps.max(0.05), ..Default::default() },
-            ),
-            map_to_world: a.map_to_world,
-        };
-        let mut from_here = if a.follow == FollowMode::Velocity { path } else { legs };
-        from_here[0] = world_pose;
-        let progress = crate::cli::progress_bar();
-        // The recovery policy (digit_bridge::velocity::follow_with_recovery): a blocked way is
-        // waited out (up to 10 s); if it stays blocked, replan from the robot's pose on the same
-        // map and barriers, twice at most, then stand and exit 1.
-        if let Some(v) = &view {
-            v.state(&format!("walking ({:?} following)", a.follow), false);
-        }
-        let mut steps = Vec::new();
-        let mut ticks = 0usize;
-        let t_walk = std::time::Instant::now();
-        let walk = async {
-            match a.follow {
-                FollowMode::Velocity => {
-                    let replanner = |pose: Pose2, n: u32| {
-                        replan(a, &cfg, &run, pose, n).map_err(|e| format!("{e:#}"))
-                    };
-                    velocity::follow_with_recovery(&client, &from_here, &cbf, &vcfg, replanner, &mut steps, |t| {
-                        ticks += 1;
-                        if let Some(v) = &view {
-                            v.tick(&a.map_to_world, t);
-                        }
-                        if let Some(pb) = &progress {
-                            pb.set_message(format!(
-                                "{:.2} m left, {:.2} m/s, {}",
-                                t.remaining_m,
-                                t.command.v,
-                                if t.command.v + 1e-3 < t.reference[0] { "filter braking" } else { "filter idle" }
-                            ));
-                        }
-                    })
-                    .await
-                }
-                FollowMode::Goto => {
-                    let fcfg = FollowConfig { speed_mps: a.speed_mps, priority: a.priority, ..Default::default() };
-                    follow::follow(&client, &from_here, &fcfg, |p| {
-                        if let Some(v) = &view {
-                            v.progress(&a.map_to_world, &p);
-                        }
-                        match &progress {
-                            Some(pb) => pb.set_message(format!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m)),
-                            None => println!("waypoint {} of {}, {:.2} m left", p.index, p.count, p.remaining_m),
-                        }
-                    })
-                    .await
-                }
-            }
-        };
-        // Every walk ends within a bound, however slowly the robot answers: three times the
-        // path at the walking speed, plus the recovery policy's waits (up to 10 s per blockage,
-        // two replans) and the settling goto.
-        let length: f64 = from_here.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum();
-        let bound = std::time::Duration::from_secs_f64(3.0 * length / a.speed_mps.max(0.05) + 40.0);
-        let end = tokio::select! {
-            r = walk => r,
-            () = tokio::time::sleep(bound) => {
-                let seen = follow::stop(&client).await;
-                client.close().await;
-                bail!(
-                    "the walk took longer than its bound of {:.0} s (3 x {length:.2} m at {} m/s, plus 40 s for recovery): the robot was told to stand{} and left standing",
-                    bound.as_secs_f64(),
-                    a.speed_mps,
-                    if seen { " (seen running)" } else { " (not confirmed within 1 s)" }
-                );
-            }
-            sig = stop_signal() => {
-                let seen = follow::stop(&client).await;
-                client.close().await;
-                bail!(
-                    "{sig}: the robot was told to stand{} and left standing",
-                    if seen { " (seen running)" } else { " (not confirmed within 1 s)" }
-                );
-            }
-        };
-        if let Some(v) = &view {
-            match &end {
-                Ok(_) => v.state("at the goal", false),
-                Err(e) => v.state(&format!("fault: {e}"), true),
-            }
-        }
-        if let Some(path) = &a.report {
-            let report = serde_json::json!({
-                "mode": format!("{:?}", a.follow).to_lowercase(),
-                "outcome": match &end { Ok(_) => "arrived".to_string(), Err(e) => e.to_string() },
-                "final_pose": end.as_ref().ok().map(|p| [p.x, p.y, p.yaw]),
-                "path_length_m": run.plan().map(|p| p.stats.path_length_m),
-                "walk_s": t_walk.elapsed().as_secs_f64(),
-                "ticks": ticks,
-                "steps": steps,
-            });
-            std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
-                .with_context(|| format!("writing {}", path.display()))?;
-        }
-        if let Some(pb) = &progress {
+        let walked = deploy::walk(
+            client,
+            &connector,
+            &plan,
+            pose,
+            &cfg,
+            &d,
+            stop_signal(),
+            &mut watch,
+        )
+        .await;
+        if let Some(pb) = &watch.progress {
             pb.finish_and_clear();
         }
-        let end = match end {
-            Ok(e) => e,
-            // A lost link, or a pose stream gone quiet (a half-open link looks like this first):
-            // the stand sent on this connection may never have arrived, so stand the robot
-            // again over a new one.
-            Err(e @ (follow::FollowError::Client(digit_bridge::client::ClientError::Lost)
-            | follow::FollowError::StalePose { .. }
-            | follow::FollowError::SlowReplies { .. })) => {
-                eprintln!("{e}: the link may be dead (each command's own bound stops the robot); reconnecting to stand it");
-                drop(client);
-                match follow::recover(&url, opts, a.priority).await {
-                    Ok(p) => bail!("{e}; reconnected and stood the robot at ({:.2}, {:.2})", p.x, p.y),
-                    Err(r) => bail!("{e}, and the robot could not be stood over a new connection: {r}"),
-                }
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let gw = to_world(&a.map_to_world, [a.goal.x, a.goal.y], 0.0);
+        if let Some(path) = &a.report {
+            std::fs::write(path, serde_json::to_string_pretty(&walked.report())? + "\n")
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        let end = walked.end?;
+        let gw = d.world_from_map
+            * Pose2 {
+                x: a.goal.x,
+                y: a.goal.y,
+                yaw: 0.0,
+            };
         let off = (end.x - gw.x).hypot(end.y - gw.y);
-        println!("at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it", end.x, end.y, off);
-        follow::shutdown(client).await;
+        println!(
+            "at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it",
+            end.x, end.y, off
+        );
         Ok(ExitCode::SUCCESS)
     })
 }
 
-/// A new path (world frame) from the robot's pose to the goal on the run's map and barriers.
-fn replan(
-    a: &DeployArgs,
-    cfg: &pipeline::Config,
-    run: &Run,
-    pose: Pose2,
-    n: u32,
-) -> anyhow::Result<Vec<Pose2>> {
-    let (p, yaw) = to_map(&a.map_to_world, pose);
-    let world = run.world();
-    let seed = a.planning.seed + u64::from(n);
-    let goal = [a.goal.x, a.goal.y];
-    match pipeline::run::plan_between(&world, p, Some(yaw), goal, a.goal.theta, &cfg.plan, seed)? {
-        pipeline::plan::Outcome::Solved(plan) => Ok(plan
-            .waypoints
-            .iter()
-            .map(|s| to_world(&a.map_to_world, s.p(), s.theta))
-            .collect()),
-        pipeline::plan::Outcome::NoPath { why, stats, .. } => {
-            bail!(
-                "replanning found no path: {}; the robot stands",
-                why.explain(&stats)
-            )
-        }
-        pipeline::plan::Outcome::BadEndpoint { which, why } => {
-            bail!("replanning: the {which}: {why}; the robot stands")
-        }
-    }
-}
-
-/// Prints the path's legs in the world frame; the full path and the legs (world frame).
-fn print_legs(a: &DeployArgs, run: &Run) -> (Vec<Pose2>, Vec<Pose2>) {
-    let Some(planned) = run.plan() else {
-        return (vec![], vec![]);
+/// Prints what will be walked, in the world frame.
+fn print_legs(d: &DeployConfig, plan: &DeployPlan) {
+    let Some(planned) = plan.run.plan() else {
+        return;
     };
-    let world = run.world();
-    let w = |s: &State| to_world(&a.map_to_world, s.p(), s.theta);
-    let path: Vec<Pose2> = planned.waypoints.iter().map(w).collect();
-    let legs: Vec<Pose2> = pipeline::run::legs(&world, planned, 1.0)
-        .iter()
-        .map(w)
-        .collect();
-    let (what, shown) = match a.follow {
-        FollowMode::Velocity => ("path points to follow", &path),
-        FollowMode::Goto => ("waypoints to send", &legs),
+    let (what, shown) = match d.follow {
+        Follow::Velocity => ("path points to follow", &plan.path),
+        Follow::Goto => ("waypoints to send", &plan.legs),
     };
     println!(
         "path {:.2} m: {} {what} (world frame):",
@@ -431,18 +252,64 @@ fn print_legs(a: &DeployArgs, run: &Run) -> (Vec<Pose2>, Vec<Pose2>) {
     for (k, p) in shown.iter().enumerate().skip(1) {
         println!("  {k}: ({:.3}, {:.3}, {:.3})", p.x, p.y, p.yaw);
     }
-    (path, legs)
+}
+
+/// What watches the walk here: the live view and the progress bar (or a line per waypoint).
+struct Watch {
+    view: Option<LiveView>,
+    progress: Option<indicatif::ProgressBar>,
+}
+
+impl Observer for Watch {
+    fn state(&mut self, text: &str, warning: bool) {
+        if let Some(v) = &self.view {
+            v.state(text, warning);
+        }
+    }
+
+    fn tick(&mut self, t: &Tick) {
+        if let Some(v) = &self.view {
+            v.tick(t);
+        }
+        if let Some(pb) = &self.progress {
+            pb.set_message(format!(
+                "{:.2} m left, {:.2} m/s, {}",
+                t.remaining_m,
+                t.command.v,
+                if t.command.v + 1e-3 < t.reference[0] {
+                    "filter braking"
+                } else {
+                    "filter idle"
+                }
+            ));
+        }
+    }
+
+    fn waypoint(&mut self, p: &Progress) {
+        if let Some(v) = &self.view {
+            v.progress(p);
+        }
+        let line = format!(
+            "waypoint {} of {}, {:.2} m left",
+            p.index, p.count, p.remaining_m
+        );
+        match &self.progress {
+            Some(pb) => pb.set_message(line),
+            None => println!("{line}"),
+        }
+    }
 }
 
 /// `deploy --view`: the plan's scene, the robot's pose and the deploy's state, live.
 struct LiveView {
     scene: Scene,
     frame: String,
+    world_from_map: WorldFromMap,
     _server: foxglove::WebSocketServerHandle,
 }
 
 impl LiveView {
-    async fn start(addr: &str, run: &Run) -> anyhow::Result<Self> {
+    async fn start(addr: &str, run: &Run, world_from_map: WorldFromMap) -> anyhow::Result<Self> {
         let ctx = foxglove::Context::new();
         let scene = Scene::new(&ctx)?;
         let (host, port) = super::outputs::split_addr(addr)?;
@@ -461,6 +328,7 @@ impl LiveView {
         Ok(LiveView {
             scene,
             frame: run.frame.clone(),
+            world_from_map,
             _server: server,
         })
     }
@@ -469,15 +337,14 @@ impl LiveView {
         self.scene.log_state(now_ns(), text, warning);
     }
 
-    fn tick(&self, map_to_world: &Pose, t: &Tick) {
+    fn tick(&self, t: &Tick) {
         let ns = now_ns();
-        let pose = Pose2 {
+        let p = self.world_from_map.to_map(Pose2 {
             x: t.pose[0],
             y: t.pose[1],
             yaw: t.pose[2],
-        };
-        let (xy, yaw) = to_map(map_to_world, pose);
-        self.scene.log_pose(&self.frame, ns, [xy[0], xy[1], yaw]);
+        });
+        self.scene.log_pose(&self.frame, ns, [p.x, p.y, p.yaw]);
         self.scene.log_command(
             ns,
             t.reference,
@@ -486,10 +353,10 @@ impl LiveView {
         );
     }
 
-    fn progress(&self, map_to_world: &Pose, p: &follow::Progress) {
+    fn progress(&self, p: &Progress) {
         let t = now_ns();
-        let (xy, yaw) = to_map(map_to_world, p.pose);
-        self.scene.log_pose(&self.frame, t, [xy[0], xy[1], yaw]);
+        let m = self.world_from_map.to_map(p.pose);
+        self.scene.log_pose(&self.frame, t, [m.x, m.y, m.yaw]);
         self.scene.log_state(
             t,
             &format!(

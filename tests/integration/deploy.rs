@@ -76,8 +76,18 @@ fn deploy(dir: &std::path::Path, robot: &str, goal: &str, extra: &[&str]) -> std
 
 /// p_world = R(0.5) p_map + (1, -2).
 fn world(p: (f64, f64)) -> (f64, f64) {
-    let (s, c) = 0.5f64.sin_cos();
-    (c * p.0 - s * p.1 + 1.0, s * p.0 + c * p.1 - 2.0)
+    let world_from_map = digit_planner::deploy::WorldFromMap {
+        x: 1.0,
+        y: -2.0,
+        theta: 0.5,
+    };
+    let w = world_from_map
+        * digit_bridge::protocol::Pose2 {
+            x: p.0,
+            y: p.1,
+            yaw: 0.0,
+        };
+    (w.x, w.y)
 }
 
 #[test]

@@ -11,36 +11,12 @@ use digit_bridge::client::{Client, ConnectOptions};
 use digit_bridge::follow::FollowError;
 use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
 use digit_bridge::protocol::Pose2;
-use digit_bridge::velocity::{self, Command, SafetyFilter, Tick, VelocityConfig};
-use pipeline::plan::State;
+use digit_bridge::velocity::{self, Tick, VelocityConfig};
+use digit_planner::deploy::CbfFilter;
 use pipeline::plan::filter::{FilterConfig, SafetyFilter as Cbf};
 use pipeline::run::{Run, Source};
 
 use super::root;
-
-/// The planner's filter behind the bridge's trait (map frame = world frame here).
-struct Filter<'w>(Cbf<'w>);
-
-impl SafetyFilter for Filter<'_> {
-    fn filter(&self, p: Pose2, current: Option<(f64, f64)>, v: f64, w: f64) -> Command {
-        let f = self.0.filter(
-            State {
-                x: p.x,
-                y: p.y,
-                theta: p.yaw,
-            },
-            current,
-            v,
-            w,
-        );
-        Command {
-            v: f.v,
-            omega: f.omega,
-            active: f.active,
-            min_h: f.min_h,
-        }
-    }
-}
 
 /// The following margin: paths to follow are planned this much further from obstacles.
 const MARGIN_M: f64 = 0.1;
@@ -130,7 +106,10 @@ async fn follow_with_faults(faults: &str) -> (Result<Pose2, FollowError>, Setup,
     let fw = filter_world(&run);
     let world = fw.world(&run);
     let path = path_of(&run);
-    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let filter = CbfFilter {
+        filter: Cbf::new(&world, FilterConfig::default()),
+        world_from_map: Default::default(),
+    };
     let s = setup(path[0], faults).await;
     let out = velocity::follow_velocity(
         &s.client,
@@ -153,7 +132,10 @@ async fn follows_the_certified_path_within_the_bars() {
         .windows(2)
         .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
         .sum();
-    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let filter = CbfFilter {
+        filter: Cbf::new(&world, FilterConfig::default()),
+        world_from_map: Default::default(),
+    };
     let s = setup(path[0], "").await;
     let cfg = VelocityConfig::default();
     let mut ticks: Vec<Tick> = Vec::new();
@@ -364,7 +346,10 @@ async fn a_lasting_blockage_is_replanned_twice_then_stopped() {
     let fw = filter_world(&run);
     let world = fw.world(&run);
     let path = path_of(&run);
-    let filter = Filter(Cbf::new(&world, FilterConfig::default()));
+    let filter = CbfFilter {
+        filter: Cbf::new(&world, FilterConfig::default()),
+        world_from_map: Default::default(),
+    };
     let s = setup(path[0], "block=3:600").await;
     let mut steps = Vec::new();
     let mut asked = vec![];

@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod deploy;
+mod deploy_loop;
 mod follow;
 mod foxglove;
 mod outputs;

@@ -1,0 +1,14 @@
+//! # digit_planner (library)
+//!
+//! The loops that need both crates, so that tests drive them in process: the binary parses
+//! arguments, wires these parts and maps their typed outcomes to files and exit codes.
+//!
+//! # Layout
+//! * [`deploy`]: plan from the robot's pose and walk it to the goal: the frame relation
+//!   ([`deploy::WorldFromMap`]), the planner's CBF filter behind the follower's trait
+//!   ([`deploy::CbfFilter`]), the walk under the recovery policy with its bound and a
+//!   shutdown future, and the typed outcome and report.
+
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod deploy;
