@@ -83,7 +83,9 @@ pub enum FollowError {
     #[error("the goto succeeded but the robot's fresh pose is {off_m:.2} m from the goal")]
     NotArrived { off_m: f64 },
     #[error("follower settings: {0}")]
-    Config(String),
+    Config(#[from] SettingError),
+    #[error("a path to follow needs two waypoints, got {0}")]
+    ShortPath(usize),
     #[error(transparent)]
     Client(#[from] ClientError),
 }
@@ -95,6 +97,15 @@ pub struct Progress {
     pub count: usize,
     pub remaining_m: f64,
     pub pose: Pose2,
+}
+
+/// A follower setting that cannot be used: which, its value and what it must be.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{setting} {value}: must be {want}")]
+pub struct SettingError {
+    pub setting: &'static str,
+    pub value: f64,
+    pub want: &'static str,
 }
 
 /// Stops the robot: `action-stand`, then waits (at most 1 s) to see it running. The stand is

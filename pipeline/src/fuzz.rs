@@ -135,7 +135,7 @@ pub fn map_server(data: &[u8]) {
         // any other names the YAML.
         Err(crate::grid::MapError::Pgm { path, msg }) => {
             assert!(
-                !path.as_os_str().is_empty() && !msg.is_empty(),
+                !path.as_os_str().is_empty() && !msg.to_string().is_empty(),
                 "names the image"
             )
         }

@@ -39,14 +39,30 @@ pub fn segments_intersect(a: P2, b: P2, c: P2, d: P2) -> bool {
     on(c, d, a) || on(c, d, b) || on(a, b, c) || on(a, b, d)
 }
 
+/// Why a polygon cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PolygonError {
+    #[error("a polygon needs at least 3 points, got {0}")]
+    TooFew(usize),
+    #[error("polygon point {0} is not finite")]
+    NotFinite(usize),
+    #[error("edges {0} and {1} cross: the polygon is not simple")]
+    Crossing(usize, usize),
+    #[error("the polygon has zero area")]
+    ZeroArea,
+}
+
 /// Why a polygon is not simple, if it is not.
-pub fn check_simple(poly: &[P2]) -> Result<(), String> {
+pub fn check_simple(poly: &[P2]) -> Result<(), PolygonError> {
     let n = poly.len();
     if n < 3 {
-        return Err(format!("a polygon needs at least 3 points, got {n}"));
+        return Err(PolygonError::TooFew(n));
     }
-    if poly.iter().any(|p| !p[0].is_finite() || !p[1].is_finite()) {
-        return Err("a polygon point is not finite".into());
+    if let Some(k) = poly
+        .iter()
+        .position(|p| !p[0].is_finite() || !p[1].is_finite())
+    {
+        return Err(PolygonError::NotFinite(k));
     }
     for i in 0..n {
         for j in i + 1..n {
@@ -55,14 +71,12 @@ pub fn check_simple(poly: &[P2]) -> Result<(), String> {
                 continue;
             }
             if segments_intersect(poly[i], poly[(i + 1) % n], poly[j], poly[(j + 1) % n]) {
-                return Err(format!(
-                    "edges {i} and {j} cross: the polygon is not simple"
-                ));
+                return Err(PolygonError::Crossing(i, j));
             }
         }
     }
     if signed_area2(poly).abs() < 1e-12 {
-        return Err("the polygon has zero area".into());
+        return Err(PolygonError::ZeroArea);
     }
     Ok(())
 }
@@ -215,7 +229,12 @@ mod tests {
     #[test]
     fn self_crossing_polygon_is_refused() {
         let bow = [[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]];
-        assert!(check_simple(&bow).unwrap_err().contains("cross"));
+        assert!(
+            check_simple(&bow)
+                .unwrap_err()
+                .to_string()
+                .contains("cross")
+        );
         assert!(check_simple(&[[0.0, 0.0], [1.0, 0.0]]).is_err());
     }
 

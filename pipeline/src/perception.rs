@@ -18,8 +18,11 @@ pub enum PerceptionError {
     Ingest(#[from] IngestError),
     #[error("{path}: no usable point cloud ({why})")]
     Empty { path: String, why: String },
-    #[error("{path}: {msg}")]
-    Grid { path: String, msg: String },
+    #[error("{path}: {source}")]
+    Grid {
+        path: String,
+        source: crate::grid::GridError,
+    },
 }
 
 /// What stage one made, with its counts and timings.
@@ -115,9 +118,9 @@ pub fn perceive<R: Read>(
         let p = pose.translation.vector;
         builder.add_footprint([p.x, p.y]);
     }
-    let grid = builder.finish().map_err(|msg| PerceptionError::Grid {
+    let grid = builder.finish().map_err(|source| PerceptionError::Grid {
         path: path.to_string(),
-        msg,
+        source,
     })?;
     t_grid += t1.elapsed();
     let total = start.elapsed();

@@ -11,7 +11,7 @@ use rand::rngs::ChaCha8Rng;
 use crate::barrier::{BarrierError, BarrierSet, BarrierStats};
 use crate::grid::{Cell, Inflated, OccupancyGrid, Place};
 use crate::perception::{Perception, PerceptionError};
-use crate::plan::{NoPath, Outcome, Plan, PlanError, PlanStats, State, World};
+use crate::plan::{NoPath, Outcome, Plan, PlanError, PlanStats, State, Which, World};
 use crate::{Config, sim};
 
 /// A start or goal in the planning frame; `theta` free when `None`.
@@ -44,7 +44,7 @@ pub enum RunError {
     Perception(#[from] PerceptionError),
     #[error("the {which} ({x:.3}, {y:.3}) is {why}; {map}")]
     Endpoint {
-        which: &'static str,
+        which: Which,
         x: f64,
         y: f64,
         why: &'static str,
@@ -57,7 +57,7 @@ pub enum RunError {
          stand there; {map}"
     )]
     TooClose {
-        which: &'static str,
+        which: Which,
         x: f64,
         y: f64,
         clearance_m: f64,
@@ -66,7 +66,7 @@ pub enum RunError {
     },
     #[error("the {which}: {why}; on the map of {map}")]
     BadEndpoint {
-        which: &'static str,
+        which: Which,
         why: String,
         map: String,
     },
@@ -84,7 +84,7 @@ pub enum RunError {
 /// robot's body would overlap it; the escape rule is for the safety distance beyond the
 /// radius, not for the robot's own footprint). `map` names the map (its input and frame).
 pub fn classify(
-    which: &'static str,
+    which: Which,
     p: [f64; 2],
     grid: &OccupancyGrid,
     inflated: &Inflated,
@@ -169,7 +169,7 @@ pub struct Run {
     pub start: Option<Endpoint>,
     pub goal: Option<Endpoint>,
     /// The endpoints in the inflated margin (they leave by escape edges).
-    pub margin: Vec<&'static str>,
+    pub margin: Vec<Which>,
     pub outcome: RunOutcome,
     pub timings: Timings,
 }
@@ -312,7 +312,7 @@ pub fn run<R: Read>(
     let mut certified = Vec::new();
     let mut margin = Vec::new();
     let map = format!("{name} (frame `{frame}`)");
-    for (which, e) in [("start", &start), ("goal", &goal)] {
+    for (which, e) in [(Which::Start, &start), (Which::Goal, &goal)] {
         if let Some(e) = e {
             if classify(
                 which,
@@ -489,7 +489,7 @@ pub struct PlanReport {
     pub reason: Option<String>,
     pub start: Option<Endpoint>,
     pub goal: Option<Endpoint>,
-    pub endpoints_in_inflated_margin: Vec<&'static str>,
+    pub endpoints_in_inflated_margin: Vec<Which>,
     /// The search's figures (`null` when no search ran).
     pub stats: Option<PlanStats>,
     pub waypoints: usize,

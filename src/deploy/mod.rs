@@ -24,7 +24,7 @@ use digit_bridge::client::{Client, ClientError, ConnectOptions};
 use digit_bridge::follow::{self, FollowConfig, FollowError, Progress};
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::{self, Step, Tick, VelocityConfig};
-use pipeline::plan::State;
+use pipeline::plan::{State, Which};
 use pipeline::run::{Endpoint, Run, RunError, RunOutcome, Source};
 
 pub use filter::CbfFilter;
@@ -60,19 +60,20 @@ impl DeployConfig {
     pub fn check(&self) -> Result<(), DeployError> {
         let v = &self.velocity;
         if !(v.speed_mps > 0.0 && v.speed_mps.is_finite()) {
-            return Err(DeployError::Config(format!(
-                "--speed-mps {}: must be positive",
-                v.speed_mps
-            )));
+            return Err(DeployError::Option {
+                option: "--speed-mps",
+                value: v.speed_mps,
+                want: "positive",
+            });
         }
         if !(self.follow_margin_m >= 0.0 && self.follow_margin_m.is_finite()) {
-            return Err(DeployError::Config(format!(
-                "--follow-margin-m {}: must be >= 0",
-                self.follow_margin_m
-            )));
+            return Err(DeployError::Option {
+                option: "--follow-margin-m",
+                value: self.follow_margin_m,
+                want: ">= 0",
+            });
         }
-        v.check()
-            .map_err(|e| DeployError::Config(format!("--rate-hz / --speed-mps: {e}")))
+        v.check().map_err(DeployError::Follower)
     }
 }
 
@@ -87,8 +88,14 @@ fn seen(s: &bool) -> &'static str {
 /// Why a deploy ended without the robot at the goal.
 #[derive(Debug, thiserror::Error)]
 pub enum DeployError {
-    #[error("{0}")]
-    Config(String),
+    #[error("{option} {value}: must be {want}")]
+    Option {
+        option: &'static str,
+        value: f64,
+        want: &'static str,
+    },
+    #[error("--rate-hz / --speed-mps: {0}")]
+    Follower(digit_bridge::follow::SettingError),
     /// The robot's pose is not where a plan may start (off the map, in an obstacle or unknown
     /// space): nothing sent.
     #[error("refusing to move the robot: {0}; check --map-to-world")]
@@ -198,10 +205,20 @@ pub fn plan_from<R: Read>(
     }
     let run = match pipeline::run::run(name, source, &plan_cfg, Some(start), Some(d.goal), d.seed) {
         Ok(r) => r,
-        Err(e @ RunError::Endpoint { which: "start", .. }) => {
+        Err(
+            e @ RunError::Endpoint {
+                which: Which::Start,
+                ..
+            },
+        ) => {
             return Err(DeployError::StartRefused(e));
         }
-        Err(e @ RunError::TooClose { which: "start", .. }) => {
+        Err(
+            e @ RunError::TooClose {
+                which: Which::Start,
+                ..
+            },
+        ) => {
             return Err(DeployError::StartTooClose(e));
         }
         Err(e) => return Err(DeployError::Run(e)),
@@ -225,6 +242,17 @@ pub fn plan_from<R: Read>(
     Ok(Planned::Path(Box::new(DeployPlan { run, path, legs })))
 }
 
+/// Why replanning from the robot's pose gave no path (the robot stands).
+#[derive(Debug, thiserror::Error)]
+pub enum ReplanError {
+    #[error(transparent)]
+    Plan(#[from] pipeline::plan::PlanError),
+    #[error("replanning found no path: {0}; the robot stands")]
+    NoPath(String),
+    #[error("replanning: the {which}: {why}; the robot stands")]
+    BadEndpoint { which: Which, why: String },
+}
+
 /// A new path (world frame) from the robot's pose to the goal on the run's map and barriers,
 /// with the `n`th replan's seed; or why there is none.
 pub fn replan(
@@ -233,7 +261,7 @@ pub fn replan(
     d: &DeployConfig,
     pose_in_world: Pose2,
     n: u32,
-) -> Result<Vec<Pose2>, String> {
+) -> Result<Vec<Pose2>, ReplanError> {
     let p = d.world_from_map.to_map(pose_in_world);
     let seed = d.seed + u64::from(n);
     let goal = [d.goal.x, d.goal.y];
@@ -245,20 +273,18 @@ pub fn replan(
         d.goal.theta,
         &cfg.plan,
         seed,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     match out {
         pipeline::plan::Outcome::Solved(plan) => Ok(plan
             .waypoints
             .iter()
             .map(|s| d.world_from_map * pose_in_map(s))
             .collect()),
-        pipeline::plan::Outcome::NoPath { why, stats, .. } => Err(format!(
-            "replanning found no path: {}; the robot stands",
-            why.explain(&stats)
-        )),
+        pipeline::plan::Outcome::NoPath { why, stats, .. } => {
+            Err(ReplanError::NoPath(why.explain(&stats)))
+        }
         pipeline::plan::Outcome::BadEndpoint { which, why } => {
-            Err(format!("replanning: the {which}: {why}; the robot stands"))
+            Err(ReplanError::BadEndpoint { which, why })
         }
     }
 }
@@ -404,7 +430,9 @@ pub async fn walk(
     let follow_walk = async {
         match d.follow {
             Follow::Velocity => {
-                let replanner = |pose: Pose2, n: u32| replan(&plan.run, cfg, d, pose, n);
+                let replanner = |pose: Pose2, n: u32| {
+                    replan(&plan.run, cfg, d, pose, n).map_err(velocity::ReplanError::from)
+                };
                 velocity::follow_with_recovery(
                     &client,
                     &from_here,

@@ -26,7 +26,7 @@ pub(super) fn handle(r: &mut Robot, conn: u64, text: &str) {
     };
     let req = match Request::parse(&f) {
         Ok(q) => q,
-        Err(e) => return ctx.error(e.to_string()),
+        Err(e) => return ctx.error(Refusal::from(e).to_string()),
     };
     let answer = match req {
         Request::RequestPrivilege {
@@ -45,12 +45,43 @@ pub(super) fn handle(r: &mut Robot, conn: u64, text: &str) {
     match answer {
         Ok(Some(e)) => ctx.reply(&e),
         Ok(None) => {}
-        Err(info) => ctx.error(info),
+        Err(refusal) => ctx.error(refusal.to_string()),
     }
 }
 
 /// A reply, none (the request answers later or not at all), or the `error` it gets.
-type Answer = Result<Option<Event>, String>;
+type Answer = Result<Option<Event>, Refusal>;
+
+/// Why the mock refuses a request: the `info` of the `error` it answers with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub(super) enum Refusal {
+    #[error("{0}")]
+    Request(#[from] crate::protocol::ProtocolError),
+    #[error("unknown privilege `{0}`")]
+    UnknownPrivilege(String),
+    #[error("{0} needs the change-action-command privilege")]
+    NoPrivilege(&'static str),
+    #[error("{kind} refused: operation mode is `{mode}`")]
+    Mode { kind: &'static str, mode: String },
+    #[error("query-group needs a refnum")]
+    NoRefnum,
+    #[error("representation `{0}` is not supported by the mock (rpyxyz, rpyxy, axy, xy)")]
+    Representation(String),
+    #[error(
+        "reference-frame {0} is not supported by the mock (only {{\"special-frame\": \"world\"}})"
+    )]
+    ReferenceFrame(Value),
+    #[error("mobility-parameters avoid-obstacles: the mock does not avoid obstacles (false only)")]
+    AvoidObstacles,
+    #[error("mobility-parameters `{0}` is not supported by the mock")]
+    MobilityKey(String),
+    #[error("mobility-parameters must be an object, got {0}")]
+    MobilityShape(Value),
+    #[error("object {0} is not supported by the mock (only {{\"robot-frame\": \"base\"}})")]
+    Object(Value),
+    #[error("relative-to {0} is not supported by the mock (only the world frame)")]
+    RelativeTo(Value),
+}
 
 /// The request being answered: the robot, the connection and the request's refnum.
 struct Ctx<'a> {
@@ -88,7 +119,7 @@ impl Ctx<'_> {
 /// turns `inactive`).
 fn request_privilege(c: &mut Ctx<'_>, privilege: &str, priority: i64) -> Answer {
     if privilege != CHANGE_ACTION {
-        return Err(format!("unknown privilege `{privilege}`"));
+        return Err(Refusal::UnknownPrivilege(privilege.to_string()));
     }
     let granted = match c.r.holder {
         None => true,
@@ -135,7 +166,7 @@ fn query_group(c: &mut Ctx<'_>, queries: Vec<KinematicsQuery>, period_s: f64) ->
     {
         return Err(e);
     }
-    let refnum = c.refnum.ok_or("query-group needs a refnum")?;
+    let refnum = c.refnum.ok_or(Refusal::NoRefnum)?;
     let t = c.r.t;
     c.r.queries.push(Query {
         conn: c.conn,
@@ -157,7 +188,7 @@ fn cancel_query(c: &mut Ctx<'_>, reference: u64) -> Answer {
 /// Removes the current action, named by its refnum only.
 fn remove_action(c: &mut Ctx<'_>, reference: u64) -> Answer {
     if !c.holds() {
-        return Err("remove-action needs the change-action-command privilege".into());
+        return Err(Refusal::NoPrivilege("remove-action"));
     }
     if c.r
         .action
@@ -174,11 +205,11 @@ fn remove_action(c: &mut Ctx<'_>, reference: u64) -> Answer {
 fn start_action(c: &mut Ctx<'_>, action: &Action) -> Answer {
     let kind = action.kind();
     if !c.holds() {
-        return Err(format!("{kind} needs the change-action-command privilege"));
+        return Err(Refusal::NoPrivilege(kind));
     }
     if c.r.operation_mode() != "locomotion" {
-        let mode = c.r.operation_mode();
-        return Err(format!("{kind} refused: operation mode is `{mode}`"));
+        let mode = c.r.operation_mode().to_string();
+        return Err(Refusal::Mode { kind, mode });
     }
     let (queue, bound) = motion_of(action)?;
     if c.r.action.is_some() {
@@ -204,7 +235,7 @@ fn start_action(c: &mut Ctx<'_>, action: &Action) -> Answer {
 
 /// The motions an action queues, and the bound a wrapper puts on them; refused fields are
 /// errors (the mock honours or refuses, never ignores).
-pub(super) fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), String> {
+pub(super) fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), Refusal> {
     match a {
         Action::Goto {
             target,
@@ -216,9 +247,7 @@ pub(super) fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), String
             if let Some(fr) = reference_frame
                 && *fr != json!({"special-frame": "world"})
             {
-                return Err(format!(
-                    "reference-frame {fr} is not supported by the mock (only {{\"special-frame\": \"world\"}})"
-                ));
+                return Err(Refusal::ReferenceFrame(fr.clone()));
             }
             check_mobility(mobility.as_ref())?;
             Ok((
@@ -257,7 +286,7 @@ pub(super) fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), String
 
 /// `mobility-parameters`: honoured or refused, never ignored. The mock walks without obstacle
 /// avoidance, so `avoid-obstacles` may only be false; other keys are refused.
-fn check_mobility(m: Option<&Value>) -> Result<(), String> {
+fn check_mobility(m: Option<&Value>) -> Result<(), Refusal> {
     match m {
         None | Some(Value::Null) => Ok(()),
         Some(Value::Object(m)) => {
@@ -265,36 +294,26 @@ fn check_mobility(m: Option<&Value>) -> Result<(), String> {
                 match (k.as_str(), v) {
                     ("avoid-obstacles", Value::Bool(false)) => {}
                     ("avoid-obstacles", _) => {
-                        return Err("mobility-parameters avoid-obstacles: the mock does not avoid obstacles (false only)".into());
+                        return Err(Refusal::AvoidObstacles);
                     }
                     (other, _) => {
-                        return Err(format!(
-                            "mobility-parameters `{other}` is not supported by the mock"
-                        ));
+                        return Err(Refusal::MobilityKey(other.to_string()));
                     }
                 }
             }
             Ok(())
         }
-        Some(other) => Err(format!(
-            "mobility-parameters must be an object, got {other}"
-        )),
+        Some(other) => Err(Refusal::MobilityShape(other.clone())),
     }
 }
 
 /// A kinematics request the mock can answer: the base, relative to the world.
-fn check_kinematics_request(q: &KinematicsQuery) -> Result<(), String> {
+fn check_kinematics_request(q: &KinematicsQuery) -> Result<(), Refusal> {
     if q.object != json!({"robot-frame": "base"}) {
-        return Err(format!(
-            "object {} is not supported by the mock (only {{\"robot-frame\": \"base\"}})",
-            q.object
-        ));
+        return Err(Refusal::Object(q.object.clone()));
     }
     if q.relative_to != json!({"special-frame": "world"}) {
-        return Err(format!(
-            "relative-to {} is not supported by the mock (only the world frame)",
-            q.relative_to
-        ));
+        return Err(Refusal::RelativeTo(q.relative_to.clone()));
     }
     Ok(())
 }

@@ -11,6 +11,7 @@ use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::Message;
 
 use super::MockConfig;
+use super::handlers::Refusal;
 use crate::protocol::{
     Event, KinematicsQuery, Pose2, Representation, Status, Velocity2, wrap_angle,
 };
@@ -184,14 +185,10 @@ impl Robot {
     }
 
     /// `object-kinematics` in the representation asked for (`rpyxyz` by default).
-    pub(super) fn kinematics(&mut self, representation: &str) -> Result<Event, String> {
+    pub(super) fn kinematics(&mut self, representation: &str) -> Result<Event, Refusal> {
         let representation = Representation::parse(representation)
             .filter(|r| *r != Representation::Qxyz)
-            .ok_or_else(|| {
-                format!(
-                    "representation `{representation}` is not supported by the mock (rpyxyz, rpyxy, axy, xy)"
-                )
-            })?;
+            .ok_or_else(|| Refusal::Representation(representation.to_string()))?;
         let (vx, wz) = self.vel;
         Ok(Event::ObjectKinematics {
             transform: self.reported_pose(),
@@ -400,7 +397,7 @@ pub(super) fn tick(r: &mut Robot) {
         for (conn, refnum, queries) in due {
             let results = queries
                 .iter()
-                .map(|q| r.kinematics(&q.representation))
+                .map(|q| r.kinematics(&q.representation).map_err(|e| e.to_string()))
                 .collect();
             // The type the SDK's monitors read for a periodic result.
             r.send(conn, &Event::QueryGroup(results), Some(refnum));

@@ -51,9 +51,9 @@ pub async fn follow_velocity(
     cfg: &VelocityConfig,
     on_tick: &mut impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
-    cfg.check().map_err(FollowError::Config)?;
+    cfg.check()?;
     if path.len() < 2 {
-        return Err(FollowError::Config("a path needs two waypoints".into()));
+        return Err(FollowError::ShortPath(path.len()));
     }
     follow::take_control(client, cfg.priority).await?;
     let period = 1.0 / cfg.rate_hz;

@@ -16,6 +16,7 @@
 
 use std::time::Duration;
 
+use crate::follow::SettingError;
 use crate::protocol::Pose2;
 
 mod drive;
@@ -24,7 +25,7 @@ mod recovery;
 
 pub use drive::follow_velocity;
 pub use pursuit::{predict, segment_distance};
-pub use recovery::{Step, follow_with_recovery};
+pub use recovery::{ReplanError, Step, follow_with_recovery};
 
 /// The command a safety filter lets through.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -112,10 +113,14 @@ impl Default for VelocityConfig {
 
 impl VelocityConfig {
     /// The values must make sense before anything moves.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), SettingError> {
         let pos = |v: f64| v > 0.0 && v.is_finite();
         if !(5.0..=50.0).contains(&self.rate_hz) {
-            return Err(format!("rate {} Hz: must be 5 to 50", self.rate_hz));
+            return Err(SettingError {
+                setting: "rate (Hz)",
+                value: self.rate_hz,
+                want: "5 to 50",
+            });
         }
         for (k, v) in [
             ("speed", self.speed_mps),
@@ -126,11 +131,19 @@ impl VelocityConfig {
             ("position tolerance", self.position_tolerance_m),
         ] {
             if !pos(v) {
-                return Err(format!("{k} {v}: must be positive and finite"));
+                return Err(SettingError {
+                    setting: k,
+                    value: v,
+                    want: "positive and finite",
+                });
             }
         }
         if !(self.pose_latency_s >= 0.0 && self.pose_latency_s.is_finite()) {
-            return Err("pose latency must be >= 0".into());
+            return Err(SettingError {
+                setting: "pose latency (s)",
+                value: self.pose_latency_s,
+                want: ">= 0 and finite",
+            });
         }
         Ok(())
     }

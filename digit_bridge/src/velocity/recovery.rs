@@ -17,6 +17,9 @@ pub struct Step {
     pub what: String,
 }
 
+/// Why a replanner found no new path (the replanner's own error, whatever its type).
+pub type ReplanError = Box<dyn std::error::Error + Send + Sync>;
+
 /// [`follow_velocity`] under the recovery policy: a blockage that outlasts the wait (the
 /// follower stands and probes for `clear_wait`) is met by replanning from the robot's pose
 /// (`replan` gives a new world-frame path, or why there is none), at most `cfg.max_replans`
@@ -26,7 +29,7 @@ pub async fn follow_with_recovery(
     path: &[Pose2],
     filter: &dyn SafetyFilter,
     cfg: &VelocityConfig,
-    mut replan: impl FnMut(Pose2, u32) -> Result<Vec<Pose2>, String>,
+    mut replan: impl FnMut(Pose2, u32) -> Result<Vec<Pose2>, ReplanError>,
     steps: &mut Vec<Step>,
     mut on_tick: impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
@@ -67,7 +70,7 @@ pub async fn follow_with_recovery(
                         path = p;
                         path[0] = pose;
                     }
-                    Ok(_) => return Err(FollowError::Config("the new path is empty".into())),
+                    Ok(p) => return Err(FollowError::ShortPath(p.len())),
                     Err(why) => {
                         step(steps, format!("replanning failed: {why}; the robot stands"));
                         return Err(e);

@@ -46,6 +46,24 @@ impl Default for GridConfig {
     }
 }
 
+/// A grid that cannot be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GridError {
+    #[error("no evidence at all: every point was filtered out")]
+    NoEvidence,
+    #[error(
+        "the grid would be {width} x {height} cells ({:.0} x {:.0} m), more than max_cells {max_cells}: set grid.extents",
+        *width as f64 * resolution_m,
+        *height as f64 * resolution_m
+    )]
+    TooLarge {
+        width: usize,
+        height: usize,
+        resolution_m: f64,
+        max_cells: usize,
+    },
+}
+
 #[derive(Debug, Clone, Copy, Default)]
 struct Stats {
     hits: u32,
@@ -201,7 +219,7 @@ impl GridBuilder {
     }
 
     /// The grid: extents from the config, or the cells that saw evidence.
-    pub fn finish(&self) -> Result<OccupancyGrid, String> {
+    pub fn finish(&self) -> Result<OccupancyGrid, GridError> {
         let res = self.cfg.resolution_m;
         let (c0, r0, c1, r1) = match self.cfg.extents {
             Some([lo, hi]) => {
@@ -222,19 +240,19 @@ impl GridBuilder {
                     }
                 }
                 if b.0 > b.2 {
-                    return Err("no evidence at all: every point was filtered out".into());
+                    return Err(GridError::NoEvidence);
                 }
                 b
             }
         };
         let (w, h) = ((c1 - c0 + 1) as usize, (r1 - r0 + 1) as usize);
         if w.saturating_mul(h) > self.cfg.max_cells {
-            return Err(format!(
-                "the grid would be {w} x {h} cells ({:.0} x {:.0} m), more than max_cells {}: set grid.extents",
-                w as f64 * res,
-                h as f64 * res,
-                self.cfg.max_cells
-            ));
+            return Err(GridError::TooLarge {
+                width: w,
+                height: h,
+                resolution_m: res,
+                max_cells: self.cfg.max_cells,
+            });
         }
         let mut g =
             OccupancyGrid::new([c0 as f64 * res, r0 as f64 * res], res, w, h, Cell::Unknown);
@@ -399,7 +417,7 @@ mod tests {
         });
         b.add_footprint([0.0, 0.0]);
         b.add_footprint([10.0, 10.0]);
-        assert!(b.finish().unwrap_err().contains("max_cells"));
+        assert!(b.finish().unwrap_err().to_string().contains("max_cells"));
         assert!(GridBuilder::new(GridConfig::default()).finish().is_err());
     }
 }

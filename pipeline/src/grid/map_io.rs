@@ -25,7 +25,7 @@ pub enum MapError {
     #[error("{path}: missing key `{key}`")]
     MissingKey { path: PathBuf, key: &'static str },
     #[error("{path}: {msg}")]
-    Pgm { path: PathBuf, msg: String },
+    Pgm { path: PathBuf, msg: PgmError },
     #[error("{path}: {msg}")]
     Unsupported { path: PathBuf, msg: String },
 }
@@ -234,10 +234,31 @@ fn parse_flat_yaml(text: &str, path: &Path) -> Result<Vec<(String, String, usize
     Ok(out)
 }
 
+/// What is wrong with a PGM image.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PgmError {
+    #[error("truncated header")]
+    TruncatedHeader,
+    #[error("bad {what}: {value}")]
+    BadNumber { what: &'static str, value: String },
+    #[error("bad size {width} x {height} or maxval {maxval}")]
+    BadSize {
+        width: usize,
+        height: usize,
+        maxval: usize,
+    },
+    #[error("image too large")]
+    TooLarge,
+    #[error("truncated: {have} bytes of pixels, {need} needed")]
+    TruncatedPixels { have: usize, need: usize },
+    #[error("not a PGM (magic `{0}`, expected P5 or P2)")]
+    Magic(String),
+}
+
 /// Parses a binary (P5) or ASCII (P2) PGM with maxval below 256 or 65536.
-fn parse_pgm(bytes: &[u8]) -> Result<(usize, usize, u16, Vec<u16>), String> {
+fn parse_pgm(bytes: &[u8]) -> Result<(usize, usize, u16, Vec<u16>), PgmError> {
     let mut pos = 0;
-    let mut token = || -> Result<String, String> {
+    let mut token = || -> Result<String, PgmError> {
         loop {
             while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
                 pos += 1;
@@ -255,22 +276,30 @@ fn parse_pgm(bytes: &[u8]) -> Result<(usize, usize, u16, Vec<u16>), String> {
             pos += 1;
         }
         if start == pos {
-            return Err("truncated header".into());
+            return Err(PgmError::TruncatedHeader);
         }
         Ok(String::from_utf8_lossy(&bytes[start..pos]).into_owned())
     };
     let magic = token()?;
-    let int = |s: String, what: &str| s.parse::<usize>().map_err(|_| format!("bad {what}: {s}"));
+    let int = |value: String, what: &'static str| {
+        value
+            .parse::<usize>()
+            .map_err(|_| PgmError::BadNumber { what, value })
+    };
     let w = int(token()?, "width")?;
     let h = int(token()?, "height")?;
     let maxval = int(token()?, "maxval")?;
     if w == 0 || h == 0 || maxval == 0 || maxval > 65535 {
-        return Err(format!("bad size {w} x {h} or maxval {maxval}"));
+        return Err(PgmError::BadSize {
+            width: w,
+            height: h,
+            maxval,
+        });
     }
     let n = w
         .checked_mul(h)
         .filter(|&n| n <= 1 << 32)
-        .ok_or("image too large")?;
+        .ok_or(PgmError::TooLarge)?;
     let maxval16 = maxval as u16;
     match magic.as_str() {
         "P5" => {
@@ -278,11 +307,10 @@ fn parse_pgm(bytes: &[u8]) -> Result<(usize, usize, u16, Vec<u16>), String> {
             let bpp = if maxval < 256 { 1 } else { 2 };
             let data = bytes.get(pos..).unwrap_or(&[]);
             if data.len() < n * bpp {
-                return Err(format!(
-                    "truncated: {} bytes of pixels, {} needed",
-                    data.len(),
-                    n * bpp
-                ));
+                return Err(PgmError::TruncatedPixels {
+                    have: data.len(),
+                    need: n * bpp,
+                });
             }
             let px = if bpp == 1 {
                 data[..n].iter().map(|&b| u16::from(b)).collect()
@@ -303,7 +331,7 @@ fn parse_pgm(bytes: &[u8]) -> Result<(usize, usize, u16, Vec<u16>), String> {
             }
             Ok((w, h, maxval16, px))
         }
-        other => Err(format!("not a PGM (magic `{other}`, expected P5 or P2)")),
+        other => Err(PgmError::Magic(other.to_string())),
     }
 }
 

@@ -9,9 +9,9 @@ mod inflate;
 mod map_io;
 mod trace;
 
-pub use build::{GridBuilder, GridConfig};
+pub use build::{GridBuilder, GridConfig, GridError};
 pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance, within_m};
-pub use map_io::{MAX_COORD_M, MapError, parse_map, read_map, write_map};
+pub use map_io::{MAX_COORD_M, MapError, PgmError, parse_map, read_map, write_map};
 pub use trace::for_each_cell;
 
 /// The 8-connected steps out of cell `(c, r)` into cells where `open` holds, without corner

@@ -6,7 +6,8 @@ use serde::Deserialize;
 
 use super::tf::isometry;
 use crate::msg::{
-    Datatype, Header, PointCloud2, PointField, TfMessage, Time, Transform, TransformStamped,
+    Datatype, Header, MsgError, PointCloud2, PointField, TfMessage, Time, Transform,
+    TransformStamped,
 };
 
 /// What a channel carries, from its schema name and message encoding.
@@ -53,31 +54,46 @@ pub struct Decoded {
     pub frame_from_cloud: Option<Isometry3<f64>>,
 }
 
-pub fn cloud(kind: Kind, data: &[u8]) -> Result<Decoded, String> {
+/// A message that does not decode: the wire format's error, or what is wrong with a
+/// Foxglove JSON message.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum DecodeError {
+    #[error(transparent)]
+    Msg(#[from] MsgError),
+    #[error("{schema} JSON: {why}")]
+    Json { schema: &'static str, why: String },
+    #[error("foxglove.PointCloud data: base64: {0}")]
+    Base64(String),
+    #[error("foxglove.PointCloud field `{field}`: unknown numeric type {numeric_type}")]
+    NumericType { field: String, numeric_type: u8 },
+    #[error("foxglove.PointCloud point_stride is 0")]
+    ZeroStride,
+    #[error("foxglove.PointCloud pose is not a valid transform")]
+    BadPose,
+    /// Asked to decode a channel of another kind (a bug of the caller's).
+    #[error("not a {0}")]
+    WrongKind(&'static str),
+}
+
+pub fn cloud(kind: Kind, data: &[u8]) -> Result<Decoded, DecodeError> {
+    let plain = |cloud| Decoded {
+        cloud,
+        frame_from_cloud: None,
+    };
     match kind {
-        Kind::CloudCdr => PointCloud2::from_cdr(data)
-            .map(|cloud| Decoded {
-                cloud,
-                frame_from_cloud: None,
-            })
-            .map_err(|e| e.to_string()),
-        Kind::CloudRos1 => PointCloud2::from_ros1(data)
-            .map(|cloud| Decoded {
-                cloud,
-                frame_from_cloud: None,
-            })
-            .map_err(|e| e.to_string()),
+        Kind::CloudCdr => Ok(plain(PointCloud2::from_cdr(data)?)),
+        Kind::CloudRos1 => Ok(plain(PointCloud2::from_ros1(data)?)),
         Kind::CloudFoxgloveJson => foxglove_cloud(data),
-        _ => Err("not a point cloud".into()),
+        _ => Err(DecodeError::WrongKind("point cloud")),
     }
 }
 
-pub fn tf(kind: Kind, data: &[u8]) -> Result<TfMessage, String> {
+pub fn tf(kind: Kind, data: &[u8]) -> Result<TfMessage, DecodeError> {
     match kind {
-        Kind::TfCdr => TfMessage::from_cdr(data).map_err(|e| e.to_string()),
-        Kind::TfRos1 => TfMessage::from_ros1(data).map_err(|e| e.to_string()),
+        Kind::TfCdr => Ok(TfMessage::from_cdr(data)?),
+        Kind::TfRos1 => Ok(TfMessage::from_ros1(data)?),
         Kind::TfFoxgloveJson => foxglove_tf(data),
-        _ => Err("not a transform".into()),
+        _ => Err(DecodeError::WrongKind("transform")),
     }
 }
 
@@ -176,24 +192,24 @@ fn foxglove_type(code: u8) -> Option<Datatype> {
     })
 }
 
-fn foxglove_cloud(data: &[u8]) -> Result<Decoded, String> {
-    let m: FgCloud =
-        serde_json::from_slice(data).map_err(|e| format!("foxglove.PointCloud JSON: {e}"))?;
+fn foxglove_cloud(data: &[u8]) -> Result<Decoded, DecodeError> {
+    let m: FgCloud = serde_json::from_slice(data).map_err(|e| DecodeError::Json {
+        schema: "foxglove.PointCloud",
+        why: e.to_string(),
+    })?;
     let bytes = base64::engine::general_purpose::STANDARD
         .decode(m.data.as_bytes())
-        .map_err(|e| format!("foxglove.PointCloud data: base64: {e}"))?;
+        .map_err(|e| DecodeError::Base64(e.to_string()))?;
     let mut fields = Vec::with_capacity(m.fields.len());
     for f in &m.fields {
-        let dt = foxglove_type(f.numeric_type).ok_or_else(|| {
-            format!(
-                "foxglove.PointCloud field `{}`: unknown numeric type {}",
-                f.name, f.numeric_type
-            )
+        let dt = foxglove_type(f.numeric_type).ok_or_else(|| DecodeError::NumericType {
+            field: f.name.clone(),
+            numeric_type: f.numeric_type,
         })?;
         fields.push(PointField::new(&f.name, f.offset, dt));
     }
     if m.point_stride == 0 {
-        return Err("foxglove.PointCloud point_stride is 0".into());
+        return Err(DecodeError::ZeroStride);
     }
     let width = (bytes.len() / m.point_stride as usize) as u32;
     let o = &m.pose.orientation;
@@ -202,7 +218,7 @@ fn foxglove_cloud(data: &[u8]) -> Result<Decoded, String> {
         translation: [p.x, p.y, p.z],
         rotation_xyzw: [o.x, o.y, o.z, o.w],
     })
-    .ok_or("foxglove.PointCloud pose is not a valid transform")?;
+    .ok_or(DecodeError::BadPose)?;
     Ok(Decoded {
         cloud: PointCloud2 {
             header: Header {
@@ -240,9 +256,11 @@ enum FgTransforms {
     One(FgTransform),
 }
 
-fn foxglove_tf(data: &[u8]) -> Result<TfMessage, String> {
-    let m: FgTransforms = serde_json::from_slice(data)
-        .map_err(|e| format!("foxglove.FrameTransform(s) JSON: {e}"))?;
+fn foxglove_tf(data: &[u8]) -> Result<TfMessage, DecodeError> {
+    let m: FgTransforms = serde_json::from_slice(data).map_err(|e| DecodeError::Json {
+        schema: "foxglove.FrameTransform(s)",
+        why: e.to_string(),
+    })?;
     let list = match m {
         FgTransforms::Many { transforms } => transforms,
         FgTransforms::One(t) => vec![t],

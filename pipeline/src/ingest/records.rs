@@ -101,28 +101,69 @@ impl<R: Read> Counting<R> {
     }
 }
 
+/// Why one record could not be used (the file's [`Damage`] says it with the offset).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub(super) enum RecordError {
+    #[error("record 0x{opcode:02x}: {what}'s length is cut off")]
+    LengthCut { opcode: u8, what: &'static str },
+    #[error("record 0x{opcode:02x}: {what} claims {claims} bytes, {left} are left in the record")]
+    FieldOverrun {
+        opcode: u8,
+        what: &'static str,
+        claims: usize,
+        left: usize,
+    },
+    #[error("record 0x{opcode:02x}: {what} overruns its length")]
+    MapOverrun { opcode: u8, what: &'static str },
+    #[error(
+        "chunk: record 0x{opcode:02x} of {len} bytes at {at} runs past the chunk's {records_len} bytes of records"
+    )]
+    PastChunk {
+        opcode: u8,
+        len: u64,
+        at: usize,
+        records_len: u64,
+    },
+    #[error("message on unknown channel {0}")]
+    UnknownChannel(u16),
+    #[error("cut short")]
+    CutShort,
+    /// What the `mcap` crate said.
+    #[error("{0}")]
+    Mcap(String),
+}
+
+impl From<mcap::McapError> for RecordError {
+    fn from(e: mcap::McapError) -> Self {
+        RecordError::Mcap(e.to_string())
+    }
+}
+
 /// Checks that every length inside a schema, channel or metadata record fits in the record:
 /// the `mcap` crate reserves what a string's length claims before reading it, so a corrupt
 /// length inside a small record would allocate gigabytes (found by the `mcap_replay` fuzzer).
-fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
+fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), RecordError> {
     // A u32-prefixed field at `at`: steps over it, its length checked against what is left.
-    let field = |at: &mut usize, what: &str| -> Result<usize, String> {
+    let field = |at: &mut usize, what: &'static str| -> Result<usize, RecordError> {
         let n = body
             .get(*at..*at + 4)
             .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
-            .ok_or_else(|| format!("record 0x{opcode:02x}: {what}'s length is cut off"))?;
+            .ok_or(RecordError::LengthCut { opcode, what })?;
         *at += 4;
         let left = body.len() - *at;
         if n > left {
-            return Err(format!(
-                "record 0x{opcode:02x}: {what} claims {n} bytes, {left} are left in the record"
-            ));
+            return Err(RecordError::FieldOverrun {
+                opcode,
+                what,
+                claims: n,
+                left,
+            });
         }
         *at += n;
         Ok(n)
     };
     // A map of strings: its byte length, then keys and values, each a field inside it.
-    let strings_map = |at: &mut usize, what: &str| -> Result<(), String> {
+    let strings_map = |at: &mut usize, what: &'static str| -> Result<(), RecordError> {
         let n = field(at, what)?;
         let end = *at;
         let mut i = end - n;
@@ -131,7 +172,7 @@ fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
             field(&mut i, "a metadata value")?;
         }
         if i != end {
-            return Err(format!("record 0x{opcode:02x}: {what} overruns its length"));
+            return Err(RecordError::MapOverrun { opcode, what });
         }
         Ok(())
     };
@@ -162,7 +203,7 @@ fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
 /// `records` length: the `mcap` crate's reader subtracts each record's length from what the
 /// chunk has left and overflows otherwise (found by the `mcap_replay` fuzzer). A record cut off
 /// by the end of the data is left to the reader (it is the damage of a file cut short).
-fn uncompressed_records_fit(body: &[u8]) -> Result<(), String> {
+fn uncompressed_records_fit(body: &[u8]) -> Result<(), RecordError> {
     let u64_at = |at: usize| {
         body.get(at..at + 8)
             .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
@@ -188,10 +229,12 @@ fn uncompressed_records_fit(body: &[u8]) -> Result<(), String> {
     while let (Some(&opcode), Some(len)) = (body.get(r), u64_at(r + 1)) {
         let record_end = (r as u64 + 9).saturating_add(len);
         if record_end > end {
-            return Err(format!(
-                "chunk: record 0x{opcode:02x} of {len} bytes at {} runs past the chunk's {records_len} bytes of records",
-                r - start
-            ));
+            return Err(RecordError::PastChunk {
+                opcode,
+                len,
+                at: r - start,
+                records_len,
+            });
         }
         if record_end >= end {
             break;
@@ -210,7 +253,7 @@ struct Records<'f, F> {
 
 impl<F: FnMut(Item<'_>)> Records<'_, F> {
     /// Handles one record that is not a chunk.
-    fn record(&mut self, opcode: u8, body: &[u8]) -> Result<(), String> {
+    fn record(&mut self, opcode: u8, body: &[u8]) -> Result<(), RecordError> {
         if !matches!(
             opcode,
             op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA
@@ -218,7 +261,7 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
             return Ok(());
         }
         lengths_fit(opcode, body)?;
-        match mcap::parse_record(opcode, body).map_err(|e| e.to_string())? {
+        match mcap::parse_record(opcode, body)? {
             Record::Schema { header, .. } => {
                 self.schemas.insert(header.id, header.name);
             }
@@ -239,7 +282,7 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
                 let channel = self
                     .channels
                     .get(&header.channel_id)
-                    .ok_or_else(|| format!("message on unknown channel {}", header.channel_id))?;
+                    .ok_or(RecordError::UnknownChannel(header.channel_id))?;
                 self.messages += 1;
                 (self.f)(Item::Message {
                     channel,
@@ -258,7 +301,7 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
 
     /// Unpacks one chunk record (`head` and `body` as in the file); a chunk cut short gives its
     /// complete records, an intact one is CRC-checked first.
-    fn chunk(&mut self, head: &[u8; 9], body: &[u8], cut: bool) -> Result<(), String> {
+    fn chunk(&mut self, head: &[u8; 9], body: &[u8], cut: bool) -> Result<(), RecordError> {
         uncompressed_records_fit(body)?;
         let opts = LinearReaderOptions::default()
             .with_skip_start_magic(true)
@@ -270,7 +313,7 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
         let mut fed = 0usize;
         let total = head.len() + body.len();
         while let Some(event) = reader.next_event() {
-            match event.map_err(|e| e.to_string())? {
+            match event? {
                 LinearReadEvent::ReadRequest(need) => {
                     let n = need.min(total - fed);
                     let buf = reader.insert(n);
@@ -360,7 +403,7 @@ pub(super) fn stream<R: Read>(r: R, mut f: impl FnMut(Item<'_>)) -> Result<Outco
             op::CHUNK => rec.chunk(&head, &body, cut),
             // The summary repeats schemas and channels; nothing new lives there.
             _ if data_ended => Ok(()),
-            _ if cut => Err("cut short".into()),
+            _ if cut => Err(RecordError::CutShort),
             _ => rec.record(opcode, &body),
         };
         if cut {
@@ -421,7 +464,7 @@ mod tests {
         let mut bad = c.clone();
         bad[at..at + 4].copy_from_slice(&3_000_000_000u32.to_le_bytes());
         let e = lengths_fit(op::CHANNEL, &bad).unwrap_err();
-        assert!(e.contains("claims 3000000000 bytes"), "{e}");
+        assert!(e.to_string().contains("claims 3000000000 bytes"), "{e}");
         // The topic's length, the map's length, and a record cut inside a length.
         for at in [4, c.len() - 4 - m.len()] {
             let mut bad = c.clone();

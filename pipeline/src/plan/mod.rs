@@ -27,5 +27,5 @@ pub use guide::chain as safe_chain;
 pub use index::NodeIndex;
 pub use qp::{Clarabel, ClosedForm, QpSolver, ZERO_COEFF};
 pub use rrt_star::{
-    NoPath, Outcome, Plan, PlanConfig, PlanError, PlanStats, QpKind, cbf_step, plan,
+    NoPath, Outcome, Plan, PlanConfig, PlanError, PlanStats, QpKind, Which, cbf_step, plan,
 };

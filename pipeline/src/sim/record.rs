@@ -16,8 +16,8 @@ use crate::msg::{
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    #[error("scene: {0}")]
-    Scene(String),
+    #[error("the scene's mesh: {0}")]
+    Mesh(#[from] parry3d::shape::TriMeshBuilderError),
     #[error("writing MCAP: {0}")]
     Mcap(#[from] mcap::McapError),
     #[error("{0}")]
@@ -166,7 +166,7 @@ fn spread(t0: f64, t1: f64, n: usize, shift: f64) -> Vec<f64> {
 
 /// Renders the whole recording of a scene (pure: no I/O).
 pub fn simulate(scene: &Scene) -> Result<Recording, SimError> {
-    let world = World::new(scene).map_err(SimError::Scene)?;
+    let world = World::new(scene)?;
     let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
     let (t0, t1) = (
         scene.trajectory.poses[0][0],

@@ -355,7 +355,8 @@ impl Scene {
                     return Err(invalid(format!("{key}.radius"), "must be positive"));
                 }
                 Obstacle::Polygon { points, .. } => {
-                    geom::check_simple(points).map_err(|m| invalid(format!("{key}.points"), m))?;
+                    geom::check_simple(points)
+                        .map_err(|m| invalid(format!("{key}.points"), m.to_string()))?;
                     None
                 }
                 Obstacle::Box { z, .. } | Obstacle::Cylinder { z, .. } => Some(z),

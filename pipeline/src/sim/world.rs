@@ -27,7 +27,7 @@ pub struct World {
 }
 
 impl World {
-    pub fn new(scene: &Scene) -> Result<Self, String> {
+    pub fn new(scene: &Scene) -> Result<Self, parry3d::shape::TriMeshBuilderError> {
         let mut verts: Vec<Vector> = Vec::new();
         let mut tris: Vec<[u32; 3]> = Vec::new();
         // The floor, one metre beyond the walls.
@@ -49,7 +49,7 @@ impl World {
         for s in scene.solids() {
             add_prism(&s, &mut verts, &mut tris);
         }
-        let mesh = TriMesh::new(verts, tris).map_err(|e| format!("scene mesh: {e}"))?;
+        let mesh = TriMesh::new(verts, tris)?;
         Ok(World { mesh })
     }
 

@@ -7,6 +7,7 @@ use std::sync::OnceLock;
 
 use pipeline::Config;
 use pipeline::grid::OccupancyGrid;
+use pipeline::plan::Which;
 use pipeline::run::{Endpoint, RunError, RunOutcome, Source, run};
 
 fn root() -> std::path::PathBuf {
@@ -72,7 +73,7 @@ const DESK_SOUTH: ([f64; 2], [f64; 2]) = ([3.5, 0.8], [0.0, 1.0]);
 /// In front of the desk at (1.3, 5.6) (its front edge at y = 5.2).
 const DESK_NORTH: ([f64; 2], [f64; 2]) = ([1.3, 5.2], [0.0, -1.0]);
 
-fn assert_too_close(r: Result<pipeline::run::Run, RunError>, want_which: &str, near: f64) {
+fn assert_too_close(r: Result<pipeline::run::Run, RunError>, want_which: Which, near: f64) {
     match r {
         Err(e @ RunError::TooClose { .. }) => {
             let RunError::TooClose {
@@ -106,13 +107,19 @@ fn an_endpoint_one_centimetre_inside_the_robot_radius_is_refused_at_either_desk(
     let g = lab_room();
     for (from, dir) in [DESK_SOUTH, DESK_NORTH] {
         let p = at_clearance(g, from, dir, 0.24);
-        assert_too_close(plan(p, [3.6, 3.0]), "start", 0.2405);
-        assert_too_close(plan([6.5, 4.0], p), "goal", 0.2405);
+        assert_too_close(plan(p, [3.6, 3.0]), Which::Start, 0.2405);
+        assert_too_close(plan([6.5, 4.0], p), Which::Goal, 0.2405);
     }
     // The case of the report: a goal 0.14 m from a chair.
     let r = plan([6.5, 4.0], [4.525, 3.575]);
     assert!(
-        matches!(r, Err(RunError::TooClose { which: "goal", .. })),
+        matches!(
+            r,
+            Err(RunError::TooClose {
+                which: Which::Goal,
+                ..
+            })
+        ),
         "{:?}",
         r.err()
     );
@@ -125,7 +132,7 @@ fn between_the_radius_and_the_inflation_an_endpoint_escapes() {
     // Just outside the radius, well inside the 0.4 m inflation.
     let p = at_clearance(g, from, dir, 0.26);
     assert!(g.clearance_at(p, 1.0) < 0.4);
-    for (start, goal, which) in [(p, [3.6, 3.0], "start"), ([3.6, 3.0], p, "goal")] {
+    for (start, goal, which) in [(p, [3.6, 3.0], Which::Start), ([3.6, 3.0], p, Which::Goal)] {
         let r = plan(start, goal).unwrap_or_else(|e| panic!("{which} refused: {e}"));
         assert_eq!(r.margin, vec![which]);
         let RunOutcome::Solved(path) = &r.outcome else {

@@ -6,7 +6,7 @@ use std::collections::BinaryHeap;
 
 use pipeline::barrier::{BarrierConfig, BarrierSet, build_barriers};
 use pipeline::grid::{Inflated, OccupancyGrid, inflate};
-use pipeline::plan::{NoPath, Outcome, Plan, PlanConfig, State, World, plan};
+use pipeline::plan::{NoPath, Outcome, Plan, PlanConfig, State, Which, World, plan};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 
@@ -234,12 +234,18 @@ fn unreachable_goals_and_bad_endpoints() {
     m.goal = [4.0, 3.0];
     assert!(matches!(
         run(&m, &PlanConfig::default(), 1),
-        Outcome::BadEndpoint { which: "goal", .. }
+        Outcome::BadEndpoint {
+            which: Which::Goal,
+            ..
+        }
     ));
     m.goal = [40.0, 3.0];
     assert!(matches!(
         run(&m, &PlanConfig::default(), 1),
-        Outcome::BadEndpoint { which: "goal", .. }
+        Outcome::BadEndpoint {
+            which: Which::Goal,
+            ..
+        }
     ));
     // A goal walled off: box it in with occupied cells and re-inflate.
     let goal = [7.45, 6.8];

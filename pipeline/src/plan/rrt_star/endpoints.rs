@@ -3,13 +3,13 @@
 //! to occupied and unknown cells never decreases.
 
 use super::super::check::World;
-use super::{Early, Outcome, PlanConfig};
+use super::{Early, Outcome, PlanConfig, Which};
 
 /// Where an endpoint joins the tree: itself, or the end of an escape edge.
 pub(super) fn entry(
     world: &World<'_>,
     p: [f64; 2],
-    what: &'static str,
+    what: Which,
     cfg: &PlanConfig,
 ) -> Result<([f64; 2], bool), Early> {
     let bad = |why: String| Early::Done(Box::new(Outcome::BadEndpoint { which: what, why }));

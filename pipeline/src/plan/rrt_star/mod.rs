@@ -42,7 +42,7 @@ mod tree;
 
 pub use config::{PlanConfig, QpKind};
 use outcome::Early;
-pub use outcome::{NoPath, Outcome, Plan, PlanError, PlanStats};
+pub use outcome::{NoPath, Outcome, Plan, PlanError, PlanStats, Which};
 use planner::Planner;
 
 /// One small step of the steering (Algorithm 1's inner loop): the HOCBF rows of every barrier

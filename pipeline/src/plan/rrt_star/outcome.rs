@@ -3,6 +3,23 @@
 
 use super::super::cbf::State;
 
+/// Which endpoint of a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Which {
+    Start,
+    Goal,
+}
+
+impl std::fmt::Display for Which {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Which::Start => "start",
+            Which::Goal => "goal",
+        })
+    }
+}
+
 /// A planner that could not do its job: a bad config, or a bug caught by verification.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
@@ -24,7 +41,7 @@ pub enum Outcome {
         edges: Vec<([f64; 2], [f64; 2])>,
     },
     /// The start or the goal (`which`) cannot be planned from or to.
-    BadEndpoint { which: &'static str, why: String },
+    BadEndpoint { which: Which, why: String },
 }
 
 /// Why there is no path.

@@ -12,7 +12,7 @@ use super::super::index::NodeIndex;
 use super::super::qp::QpSolver;
 use super::endpoints::entry;
 use super::tree::{Node, Tree, dist};
-use super::{Early, NoPath, Outcome, PlanConfig, PlanError, PlanStats, cbf_step};
+use super::{Early, NoPath, Outcome, PlanConfig, PlanError, PlanStats, Which, cbf_step};
 
 /// The farthest guide index among the cells within two of cell `(c, r)`: how far along the
 /// guide a node there has got.
@@ -86,8 +86,8 @@ impl<'p, 'a> Planner<'p, 'a> {
             )));
         }
         let t0 = Instant::now();
-        let (root_p, escape_start) = entry(world, start.p(), "start", cfg)?;
-        let (goal_p, escape_goal) = entry(world, goal, "goal", cfg)?;
+        let (root_p, escape_start) = entry(world, start.p(), Which::Start, cfg)?;
+        let (goal_p, escape_goal) = entry(world, goal, Which::Goal, cfg)?;
         let g = world.grid;
         let grid_only = || {
             Early::Done(Box::new(Outcome::NoPath {
