@@ -1,7 +1,7 @@
 //! `plan.png` as a figure: the map at its scale with axes in metres, a title line (input,
 //! barriers, path length, times) and a legend of every colour drawn, like the paper's figures.
 
-use image::{Rgb, RgbImage};
+use super::raster::{Rgb, RgbImage};
 
 use super::{Overlay, figure, palette};
 use crate::grid::OccupancyGrid;
@@ -17,11 +17,11 @@ pub struct Title<'a> {
     pub plan_ms: f64,
 }
 
-pub(super) const INK: Rgb<u8> = Rgb([30, 30, 30]);
-pub(super) const PAPER: Rgb<u8> = Rgb([255, 255, 255]);
+pub(super) const INK: Rgb = Rgb([30, 30, 30]);
+pub(super) const PAPER: Rgb = Rgb([255, 255, 255]);
 
 /// Draws `text` with the 8x8 font, `k` pixels per font pixel, its top left at (x, y).
-pub(super) fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, k: i64, c: Rgb<u8>) {
+pub(super) fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, k: i64, c: Rgb) {
     for (n, ch) in s.chars().enumerate() {
         let glyph = font8x8::legacy::BASIC_LEGACY[(ch as usize).min(127)];
         for (row, bits) in glyph.iter().enumerate() {
@@ -46,7 +46,7 @@ pub(super) fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, k: i64, c: Rgb<u
     }
 }
 
-pub(super) fn rect(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb<u8>) {
+pub(super) fn rect(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
     for y in y0.max(0)..y1.min(img.height() as i64) {
         for x in x0.max(0)..x1.min(img.width() as i64) {
             img.put_pixel(x as u32, y as u32, c);
@@ -78,7 +78,7 @@ pub fn annotated(grid: &OccupancyGrid, o: &Overlay<'_>, title: &Title<'_>, scale
     let (left, top, bottom, legend_w) = (64i64, 44i64, 44i64, 230i64);
     let (w, h) = (left + mw + 16 + legend_w, top + mh.max(300) + bottom);
     let mut img = RgbImage::from_pixel(w as u32, h as u32, PAPER);
-    image::imageops::replace(&mut img, &map, left, top);
+    img.replace(&map, left, top);
     // Frame.
     rect(&mut img, left - 1, top - 1, left + mw + 1, top, INK);
     rect(

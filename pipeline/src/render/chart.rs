@@ -2,7 +2,7 @@
 //! points on linear or logarithmic axes, with a title, axis labels and a legend, drawn with
 //! the same 8x8 font as `plan.png`.
 
-use image::{Rgb, RgbImage};
+use super::raster::{Rgb, RgbImage};
 
 use super::annotate::{INK, PAPER, rect, text};
 
@@ -25,7 +25,7 @@ pub struct Chart {
     pub series: Vec<Series>,
 }
 
-const COLOURS: [Rgb<u8>; 6] = [
+const COLOURS: [Rgb; 6] = [
     Rgb([31, 119, 180]),
     Rgb([214, 39, 40]),
     Rgb([44, 160, 44]),
@@ -121,7 +121,7 @@ fn format_value(v: f64) -> String {
 }
 
 /// A line of width 2 from `a` to `b` (pixels), every other 6-pixel stretch left out if dashed.
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>, dashed: bool) {
+fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb, dashed: bool) {
     let n = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as usize;
     for i in 0..=n {
         if dashed && (i / 6) % 2 == 1 {

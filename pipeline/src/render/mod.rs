@@ -1,13 +1,13 @@
 //! Figures: the grid, its inflation, barrier curves, tree, path, start and goal as a PNG (like
 //! the paper's Fig. 4/6/7), and the same for Foxglove as `plan.mcap` ([`foxglove`]).
 
-use image::{Rgb, RgbImage};
-
 mod annotate;
 pub mod chart;
 pub mod foxglove;
+mod raster;
 pub use self::annotate::{Title, annotated};
 pub use self::foxglove::{GRID_COLOURS, Scene, SceneInfo, write_plan_mcap};
+pub use self::raster::{PngError, Rgb, RgbImage};
 
 /// The figure's colours, in one place for the drawing and its legend.
 pub mod palette {
@@ -148,7 +148,7 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             }
         }
     }
-    let dot = |img: &mut RgbImage, p: [f64; 2], r: i64, c: Rgb<u8>| {
+    let dot = |img: &mut RgbImage, p: [f64; 2], r: i64, c: Rgb| {
         let px = ((p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s)) as i64;
         let py = h as i64 - 1 - ((p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s)) as i64;
         for dy in -r..=r {
@@ -166,7 +166,7 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             h as f64 - 1.0 - (p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s),
         )
     };
-    let line = |img: &mut RgbImage, a: [f64; 2], b: [f64; 2], c: Rgb<u8>, thick: i64| {
+    let line = |img: &mut RgbImage, a: [f64; 2], b: [f64; 2], c: Rgb, thick: i64| {
         let (pa, pb) = (to_px(a), to_px(b));
         let n = ((pb.0 - pa.0).abs().max((pb.1 - pa.1).abs()).ceil() as usize).max(1);
         for k in 0..=n {
