@@ -254,3 +254,152 @@ async fn a_start_inside_the_robot_radius_is_refused_before_anything_is_sent() {
     assert_eq!(m.action(), None, "no action was ever sent");
     assert_eq!(m.pose().map(|p| (p.x, p.y)), Some((3.5, 1.0)));
 }
+
+/// One seeded random-fault case (the robot side of the fault matrix): velocity following or
+/// goto, one or two faults at random simulated times within the walk.
+#[derive(Debug)]
+struct FaultCase {
+    follow: Follow,
+    faults: String,
+}
+
+impl FaultCase {
+    fn new(seed: u64) -> FaultCase {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
+        let velocity = seed.is_multiple_of(2);
+        let walk_s = if velocity { 4.0 } else { 30.0 };
+        let mut faults = Vec::new();
+        for _ in 0..rng.random_range(1..=2) {
+            let s = rng.random_range(0.2..walk_s);
+            faults.push(match rng.random_range(0..10) {
+                0 => format!("drop={s:.2}"),
+                1 => format!("half-open={s:.2}"),
+                2 => format!("stall={s:.2}"),
+                3 => format!("steal={s:.2}"),
+                4 => format!("fail-goto={s:.2}"),
+                5 => format!("delay={}", rng.random_range(20..150)),
+                6 => format!("disconnect=keep,drop={s:.2}"),
+                7 => format!("block={s:.2}:{:.2}", rng.random_range(0.5..4.0)),
+                8 => "warn".to_string(),
+                _ => continue,
+            });
+        }
+        FaultCase {
+            follow: if velocity {
+                Follow::Velocity
+            } else {
+                Follow::Goto
+            },
+            faults: faults.join(","),
+        }
+    }
+}
+
+/// Runs one case on the ground-truth map; the outcome's name for the tally.
+async fn fault_case(seed: u64) -> String {
+    let c = FaultCase::new(seed);
+    let cfg = pipeline::Config::default();
+    let (start, goal) = match c.follow {
+        Follow::Velocity => ([5.4, 4.3, 3.0], [4.4, 4.4]),
+        Follow::Goto => ([6.5, 4.0, 3.0], [3.6, 3.0]),
+    };
+    let mut d = config(c.follow, goal);
+    d.world_from_map = WorldFromMap::default();
+    d.seed = seed;
+    let m = mock(
+        Pose2 {
+            x: start[0],
+            y: start[1],
+            yaw: start[2],
+        },
+        &c.faults,
+    );
+    let link = Duplex(m.clone());
+    let grid = pipeline::grid::read_map(&root().join("recordings/lab_room_gt.yaml")).unwrap();
+    let source = Source::<std::io::Empty>::Map {
+        grid,
+        frame: "map".into(),
+    };
+    let said = |what: &str| format!("case {seed} {c:?}: {what}");
+    let walked = tokio::time::timeout(Duration::from_secs(300), async {
+        let (client, pose, planned) =
+            deploy::connect_and_plan(&link, "lab_room_gt", source, &cfg, &d)
+                .await
+                .map_err(|e| e.to_string())?;
+        let Planned::Path(plan) = planned else {
+            return Err("no path".to_string());
+        };
+        Ok(deploy::walk(
+            client,
+            &link,
+            &plan,
+            pose,
+            &cfg,
+            &d,
+            std::future::pending(),
+            &mut Unobserved,
+        )
+        .await)
+    })
+    .await
+    .unwrap_or_else(|_| panic!("{}", said("no end within 300 simulated seconds")));
+    let walked = match walked {
+        Ok(w) => w,
+        // A refusal before anything was sent (the privilege taken before planning ended).
+        Err(e) => {
+            assert_eq!(m.action(), None, "{}", said(&e));
+            return "refused before motion".into();
+        }
+    };
+    // The robot ends stopped: after the braking time, its true pose moves less than 4 cm in
+    // a second (walking, it would cover 0.1 m at least).
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let a = m.pose().unwrap();
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let b = m.pose().unwrap();
+    let outcome = format!("{:?}", walked.end);
+    assert!(
+        (a.x - b.x).hypot(a.y - b.y) < 0.04,
+        "{}",
+        said(&format!("still moving: {a:?} -> {b:?} after {outcome}"))
+    );
+    let report = serde_json::to_value(walked.report()).unwrap();
+    eprintln!("{}", said(&outcome));
+    match &walked.end {
+        Ok(_) => {
+            assert_eq!(report["outcome"], "arrived");
+            assert!(
+                (b.x - goal[0]).hypot(b.y - goal[1]) < 0.3,
+                "{}",
+                said(&format!("arrived but the robot is at {b:?}"))
+            );
+            "arrived".into()
+        }
+        Err(e) => {
+            assert_ne!(report["outcome"], "arrived");
+            e.to_string().chars().take(50).collect()
+        }
+    }
+}
+
+/// Seeded random faults against the realistic mock, in process on the paused clock: 20 here,
+/// any count with `FAULT_DEPLOYS=N`. Every one arrives or ends with the robot stood, within
+/// its bound, and the robot is still afterwards.
+#[tokio::test(start_paused = true)]
+async fn random_fault_deploys_always_end_with_the_robot_stopped() {
+    let n: u64 = std::env::var("FAULT_DEPLOYS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    let mut tally = std::collections::BTreeMap::<String, usize>::new();
+    for seed in 0..n {
+        *tally.entry(fault_case(seed).await).or_default() += 1;
+    }
+    eprintln!("{n} fault deploys: {tally:#?}");
+    assert!(
+        tally.contains_key("arrived"),
+        "some walks arrive: {tally:?}"
+    );
+    assert!(tally.len() > 1, "some faults stop a walk: {tally:?}");
+}
