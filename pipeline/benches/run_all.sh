@@ -7,9 +7,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release
-cargo bench -p pipeline --bench hot_paths
-cargo bench -p pipeline --bench stages
-cargo bench -p pipeline --bench planning
+cargo bench -p pipeline --features bench --bench hot_paths
+cargo bench -p pipeline --features bench --bench stages
+cargo bench -p pipeline --features bench --bench planning
 cargo run --release -p pipeline --example scaling
 if python3 -c "import ompl" 2>/dev/null; then
   python3 pipeline/benches/vs_ompl.py 5
