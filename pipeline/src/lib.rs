@@ -19,12 +19,14 @@
 //! * [`geom`]: plane geometry shared by the stages.
 //! * [`config`]: every stage's settings, checked once where they enter.
 //! * [`fuzz`]: the fuzz targets' entry points, shared with their regression test.
+//! * [`files`]: `path.json` and `barriers.json` as types.
 //! * [`run`]: the whole run (perceive or load a map; barriers; endpoints; plan) as one call.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod barrier;
 pub mod config;
+pub mod files;
 pub mod fuzz;
 pub mod geom;
 pub mod grid;

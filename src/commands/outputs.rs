@@ -114,18 +114,10 @@ fn write_all(dir: &Path, run: &Run, report: &pipeline::run::Report) -> anyhow::R
     pipeline::grid::write_map(&run.grid, &dir.join("map.yaml"))?;
     write_json(
         &dir.join("barriers.json"),
-        &serde_json::json!({"inflation_m": report.grid.inflation_m, "barriers": run.barriers.barriers}),
+        &pipeline::files::BarriersFile::of(run),
     )?;
-    if let Some(p) = run.plan() {
-        let wps: Vec<_> = p
-            .waypoints
-            .iter()
-            .map(|w| serde_json::json!({"x": w.x, "y": w.y, "theta": w.theta}))
-            .collect();
-        write_json(
-            &dir.join("path.json"),
-            &serde_json::json!({"frame_id": run.frame, "waypoints": wps}),
-        )?;
+    if let Some(p) = pipeline::files::PathFile::of(run) {
+        write_json(&dir.join("path.json"), &p)?;
     }
     let trail = run.trail();
     let path: Vec<[f64; 2]> = run

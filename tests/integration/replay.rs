@@ -72,6 +72,24 @@ fn no_arguments_replays_the_default_recording_into_out() {
         b["barriers"].as_array().unwrap().len() as u64,
         report["barriers"]["barriers"].as_u64().unwrap()
     );
+    // Both read back into their types (unknown keys refused), and print to the same JSON.
+    for (name, v) in [("path.json", &path), ("barriers.json", &b)] {
+        let text = std::fs::read_to_string(tmp.path().join("out").join(name)).unwrap();
+        let again = if name == "path.json" {
+            let f: pipeline::files::PathFile = serde_json::from_str(&text).unwrap();
+            assert_eq!(f.waypoints.len(), w.len());
+            serde_json::to_value(f).unwrap()
+        } else {
+            let f: pipeline::files::BarriersFile = serde_json::from_str(&text).unwrap();
+            assert!(
+                f.barriers
+                    .iter()
+                    .all(|b| b.coefficients.len() == b.monomials.len())
+            );
+            serde_json::to_value(f).unwrap()
+        };
+        assert_eq!(&again, v, "{name}");
+    }
     // The map reads back as written.
     let g = pipeline::grid::read_map(&tmp.path().join("out/map.yaml")).unwrap();
     assert_eq!(serde_json::json!(g.width), report["grid"]["width"]);

@@ -54,6 +54,7 @@
 //! row runs stacked into rectangles, which hold no free point. A window is never dropped.
 
 mod certify;
+mod contour;
 mod fit;
 pub mod poly;
 mod regions;
@@ -62,6 +63,7 @@ pub mod segment;
 mod set;
 
 pub use certify::{CellLabel, Certificate, certify_window};
+pub use contour::zero_level_segments;
 pub use fit::{
     Fit, FitError, FitOptions, Row, Solver, Start, fit_logistic, logistic_loss, reweight,
 };

@@ -29,8 +29,8 @@ use ::foxglove::messages::{
 };
 use ::foxglove::{Channel, Context, FoxgloveError, RawChannel, Schema};
 
-use super::Overlay;
-use crate::barrier::Barrier;
+use super::{Overlay, palette};
+use crate::barrier::zero_level_segments;
 use crate::grid::{Cell, OccupancyGrid};
 
 /// What the scene shows besides the overlay.
@@ -61,8 +61,15 @@ fn point(p: [f64; 2]) -> Point3 {
     }
 }
 
-fn color(r: f64, g: f64, b: f64) -> Option<Color> {
-    Some(Color { r, g, b, a: 1.0 })
+/// A colour of the figure's palette, opaque.
+fn color(c: [u8; 3]) -> Option<Color> {
+    let f = |v: u8| f64::from(v) / 255.0;
+    Some(Color {
+        r: f(c[0]),
+        g: f(c[1]),
+        b: f(c[2]),
+        a: 1.0,
+    })
 }
 
 /// A pose at `p` (z = 0), turned by `yaw` about z.
@@ -128,13 +135,17 @@ fn entity(
     })
 }
 
-/// The grid's cell colours: free, unknown, occupied, inflated margin (free or unknown cells
-/// within the inflation of an obstacle).
+const fn opaque(c: [u8; 3]) -> [u8; 4] {
+    [c[0], c[1], c[2], 255]
+}
+
+/// The grid's cell colours, the figure's: free, unknown, occupied, inflated margin (free or
+/// unknown cells within the inflation of an obstacle).
 pub const GRID_COLOURS: [[u8; 4]; 4] = [
-    [245, 245, 245, 255],
-    [128, 128, 128, 255],
-    [20, 20, 20, 255],
-    [250, 190, 120, 255],
+    opaque(palette::FREE),
+    opaque(palette::UNKNOWN),
+    opaque(palette::OCCUPIED),
+    opaque(palette::INFLATED),
 ];
 
 fn grid_message(grid: &OccupancyGrid, o: &Overlay<'_>, info: &SceneInfo<'_>) -> Grid {
@@ -199,13 +210,13 @@ fn barriers_message(o: &Overlay<'_>, info: &SceneInfo<'_>, step: f64) -> Option<
                     line_primitive::Type::LineList,
                     &curve,
                     0.02,
-                    color(0.12, 0.24, 0.86),
+                    color(palette::ZERO_LEVEL),
                 ),
                 line(
                     line_primitive::Type::LineLoop,
                     &window,
                     0.005,
-                    color(0.6, 0.6, 0.6),
+                    color(palette::WINDOW),
                 ),
             ];
             entity(
@@ -317,7 +328,7 @@ impl Scene {
             line_primitive::Type::LineList,
             &tree,
             0.01,
-            color(0.47, 0.75, 0.47),
+            color(palette::TREE),
         );
         if let Some(m) = update(entity(
             info,
@@ -328,8 +339,8 @@ impl Scene {
             self.tree.log_with_time(&m, t);
         }
         let marks: Vec<SpherePrimitive> = [
-            o.start.map(|p| sphere(p, 0.15, color(0.12, 0.63, 0.12))),
-            o.goal.map(|p| sphere(p, 0.15, color(0.78, 0.12, 0.12))),
+            o.start.map(|p| sphere(p, 0.15, color(palette::START))),
+            o.goal.map(|p| sphere(p, 0.15, color(palette::GOAL))),
         ]
         .into_iter()
         .flatten()
@@ -338,7 +349,7 @@ impl Scene {
             line_primitive::Type::LineStrip,
             o.path,
             0.05,
-            color(0.86, 0.12, 0.12),
+            color(palette::PATH),
         );
         if let Some(m) = update(entity(
             info,
@@ -352,7 +363,7 @@ impl Scene {
             line_primitive::Type::LineStrip,
             o.trail,
             0.03,
-            color(0.55, 0.2, 0.7),
+            color(palette::TRAIL),
         );
         if let Some(m) = update(entity(
             info,
@@ -429,65 +440,6 @@ impl Scene {
     }
 }
 
-/// The zero-level curve of `b` inside its window, as segments (marching squares on a lattice
-/// of `step` metres; a saddle is resolved by the value at the square's centre).
-pub fn zero_level_segments(b: &Barrier, step: f64) -> Vec<[[f64; 2]; 2]> {
-    let (lo, hi) = (b.window.min, b.window.max);
-    if !(step > 0.0 && hi[0] > lo[0] && hi[1] > lo[1]) {
-        return Vec::new();
-    }
-    let nx = (((hi[0] - lo[0]) / step).ceil() as usize).clamp(1, 4096);
-    let ny = (((hi[1] - lo[1]) / step).ceil() as usize).clamp(1, 4096);
-    let at = |i: usize, j: usize| {
-        [
-            lo[0] + (hi[0] - lo[0]) * i as f64 / nx as f64,
-            lo[1] + (hi[1] - lo[1]) * j as f64 / ny as f64,
-        ]
-    };
-    let v: Vec<f64> = (0..=ny)
-        .flat_map(|j| (0..=nx).map(move |i| (i, j)))
-        .map(|(i, j)| b.h(at(i, j)))
-        .collect();
-    let val = |i: usize, j: usize| v[j * (nx + 1) + i];
-    // Where the sign changes along the edge from corner a to corner b.
-    let cross = |pa: [f64; 2], ha: f64, pb: [f64; 2], hb: f64| {
-        let t = if ha == hb { 0.5 } else { ha / (ha - hb) };
-        [pa[0] + t * (pb[0] - pa[0]), pa[1] + t * (pb[1] - pa[1])]
-    };
-    let mut out = Vec::new();
-    for j in 0..ny {
-        for i in 0..nx {
-            // Corners counter-clockwise from the lower left.
-            let c = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)];
-            let p = c.map(|(a, b)| at(a, b));
-            let h = c.map(|(a, b)| val(a, b));
-            let mut hits = Vec::with_capacity(4);
-            for e in 0..4 {
-                let f = (e + 1) % 4;
-                if (h[e] >= 0.0) != (h[f] >= 0.0) {
-                    hits.push(cross(p[e], h[e], p[f], h[f]));
-                }
-            }
-            match hits.len() {
-                2 => out.push([hits[0], hits[1]]),
-                4 => {
-                    // A saddle: pair the crossings around the corners that share the centre's sign.
-                    let mid = [(p[0][0] + p[2][0]) / 2.0, (p[0][1] + p[2][1]) / 2.0];
-                    if (b.h(mid) >= 0.0) == (h[0] >= 0.0) {
-                        out.push([hits[0], hits[1]]);
-                        out.push([hits[2], hits[3]]);
-                    } else {
-                        out.push([hits[3], hits[0]]);
-                        out.push([hits[1], hits[2]]);
-                    }
-                }
-                _ => {}
-            }
-        }
-    }
-    out
-}
-
 /// Writes the scene of a run as `plan.mcap` (zstd chunks, official Foxglove schemas).
 pub fn write_plan_mcap<W: Write + Seek + Send + 'static>(
     grid: &OccupancyGrid,
@@ -502,43 +454,4 @@ pub fn write_plan_mcap<W: Write + Seek + Send + 'static>(
     let writer = ctx.mcap_writer_with_options(opts).create(out)?;
     Scene::new(&ctx)?.log_plan(grid, o, info);
     writer.close()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::barrier::Window;
-
-    /// The zero-level curve of a disc barrier lies on its circle.
-    #[test]
-    fn zero_level_of_a_disc_is_its_circle() {
-        // h = u^2 + w^2 - 0.25 on the window [-1, 1]^2 (centre 0, scale 1): a circle of radius 0.5.
-        let b = Barrier {
-            window: Window {
-                min: [-1.0, -1.0],
-                max: [1.0, 1.0],
-            },
-            center: [0.0, 0.0],
-            scale: [1.0, 1.0],
-            monomials: vec![[0, 0], [2, 0], [0, 2]],
-            coefficients: vec![-0.25, 1.0, 1.0],
-        };
-        let segs = zero_level_segments(&b, 0.05);
-        assert!(segs.len() > 40, "{} segments", segs.len());
-        for s in &segs {
-            for p in s {
-                let r = p[0].hypot(p[1]);
-                assert!((r - 0.5).abs() < 0.01, "point at radius {r}");
-            }
-        }
-        // The segments add up to the circle's length.
-        let total: f64 = segs
-            .iter()
-            .map(|s| (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]))
-            .sum();
-        assert!(
-            (total - std::f64::consts::PI).abs() < 0.02,
-            "length {total}"
-        );
-    }
 }

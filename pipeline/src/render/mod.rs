@@ -98,12 +98,6 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
         }
     }
     if let Some(set) = o.barriers {
-        let to_map = |x: u32, y: u32| {
-            [
-                grid.origin[0] + (f64::from(x) + 0.5) / f64::from(s) * grid.resolution_m,
-                grid.origin[1] + (f64::from(h - 1 - y) + 0.5) / f64::from(s) * grid.resolution_m,
-            ]
-        };
         let to_px = |p: [f64; 2]| {
             (
                 ((p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s)).round() as i64,
@@ -131,19 +125,6 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             for y in y0..=y1 {
                 for x in [x0, x1] {
                     img.put_pixel(x, y, Rgb(palette::WINDOW));
-                }
-            }
-            let cols = (x1 - x0 + 1) as usize;
-            let vals: Vec<bool> = (y0..=y1)
-                .flat_map(|y| (x0..=x1).map(move |x| (x, y)))
-                .map(|(x, y)| b.h(to_map(x, y)) >= 0.0)
-                .collect();
-            for (k, &v) in vals.iter().enumerate() {
-                let (cx, cy) = (k % cols, k / cols);
-                let right = cx + 1 < cols && vals[k + 1] != v;
-                let down = k + cols < vals.len() && vals[k + cols] != v;
-                if right || down {
-                    img.put_pixel(x0 + cx as u32, y0 + cy as u32, Rgb(palette::ZERO_LEVEL));
                 }
             }
         }
@@ -185,6 +166,15 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             }
         }
     };
+    // The barriers' zero level, as Foxglove draws it (`barrier::zero_level_segments`).
+    if let Some(set) = o.barriers {
+        let step = grid.resolution_m / f64::from(s);
+        for b in &set.barriers {
+            for [a, c] in crate::barrier::zero_level_segments(b, step) {
+                line(&mut img, a, c, Rgb(palette::ZERO_LEVEL), 0);
+            }
+        }
+    }
     for &(a, b) in o.tree {
         line(&mut img, a, b, Rgb(palette::TREE), 0);
     }
