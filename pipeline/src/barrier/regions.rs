@@ -64,8 +64,10 @@ impl Default for BarrierConfig {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BarrierError {
-    #[error("barrier config: {0}")]
-    Config(String),
+    /// A setting the barriers cannot work with (the config's checks refuse it first; this is
+    /// for callers that build a `BarrierConfig` by hand).
+    #[error("barrier config `{key}`: {why}")]
+    Config { key: &'static str, why: String },
     /// A window's logistic fit could not run (a bug: every fitted window has samples).
     #[error(
         "the fit of the window x {:.2}..{:.2} m, y {:.2}..{:.2} m: {why}",
@@ -658,11 +660,10 @@ pub fn build_barriers(
     cfg: &BarrierConfig,
 ) -> Result<(BarrierSet, BarrierStats), BarrierError> {
     if !(1..=poly::MAX_DEGREE as u32).contains(&cfg.degree) {
-        return Err(BarrierError::Config(format!(
-            "degree must be 1..={}, got {}",
-            poly::MAX_DEGREE,
-            cfg.degree
-        )));
+        return Err(BarrierError::Config {
+            key: "barrier.degree",
+            why: format!("must be 1..={}, got {}", poly::MAX_DEGREE, cfg.degree),
+        });
     }
     if !(cfg.margin_m >= 0.0
         && cfg.strip_m >= 0.0
@@ -670,9 +671,10 @@ pub fn build_barriers(
         && cfg.max_window_m >= cfg.min_window_m
         && cfg.lambda > 0.0)
     {
-        return Err(BarrierError::Config(
-            "margin_m, strip_m >= 0, 0 < min_window_m <= max_window_m, lambda > 0".into(),
-        ));
+        return Err(BarrierError::Config {
+            key: "barrier",
+            why: "margin_m, strip_m >= 0, 0 < min_window_m <= max_window_m, lambda > 0".into(),
+        });
     }
     let t_start = std::time::Instant::now();
     let res = grid.resolution_m;
