@@ -35,10 +35,13 @@ pub enum Command {
         out: PathBuf,
     },
     /// Run the stages offline on a recording: map, barriers, figure and report in --out.
+    #[command(allow_negative_numbers = true)]
     Replay(ReplayArgs),
     /// Run stage two on a ROS map_server map (map.yaml beside its image).
+    #[command(allow_negative_numbers = true)]
     Plan(PlanArgs),
     /// Run the mock Digit JSON API server (prints `listening on ADDR` once bound).
+    #[command(allow_negative_numbers = true)]
     MockRobot {
         /// Address to bind (port 0 picks a free one).
         #[arg(long, default_value = "127.0.0.1:8080")]
@@ -59,6 +62,7 @@ pub enum Command {
         realism: bool,
     },
     /// Plan from the robot's current pose and walk it to the goal through its JSON API.
+    #[command(allow_negative_numbers = true)]
     Deploy(DeployArgs),
     /// Print the full config (defaults, or the preset's) as commented TOML.
     Config {
@@ -187,6 +191,13 @@ pub struct PlanArgs {
 pub type Pose = pipeline::run::Endpoint;
 
 /// Parses SECONDS[.FRACTION] since the epoch into nanoseconds, exactly.
+/// A whole number >= 0, said so when it is not.
+pub fn parse_count(s: &str) -> Result<u64, String> {
+    s.trim()
+        .parse::<u64>()
+        .map_err(|_| format!("`{s}` must be a whole number >= 0"))
+}
+
 pub fn parse_stamp(s: &str) -> Result<u64, String> {
     let bad = || format!("`{s}`: expected seconds since the epoch, e.g. 1700000000.25");
     let (secs, frac) = s.split_once('.').unwrap_or((s, ""));
@@ -322,16 +333,18 @@ pub struct PlanningArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Seed of every random choice.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = parse_count)]
     pub seed: u64,
-    /// Parameter preset: `default`, or `paper` (the paper's CBF gains k0 = 4, k1 = 2).
-    #[arg(long, default_value = "default")]
-    pub preset: String,
+    /// Parameter preset: `default`, or `paper` (the paper's CBF gains k0 = 4, k1 = 2, no grid
+    /// guide); a config file may name its own (`preset = "paper"`). Layers, key by key:
+    /// defaults, the preset, the file's keys, then the flags.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// CBF-QP solver.
     #[arg(long, value_enum)]
     pub qp: Option<QpArg>,
     /// Wall-clock cap on planning (the iteration budget alone is deterministic).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_count)]
     pub time_budget_ms: Option<u64>,
 }
 
@@ -340,7 +353,7 @@ impl Default for PlanningArgs {
         PlanningArgs {
             config: None,
             seed: 1,
-            preset: "default".into(),
+            preset: None,
             qp: None,
             time_budget_ms: None,
         }

@@ -62,6 +62,11 @@ pub enum FollowError {
         "waypoint {index}: the goto was cancelled (replaced, removed or the privilege was taken): {info}"
     )]
     Cancelled { index: usize, info: String },
+    /// Velocity following: the streamed motion in force was ended by someone else.
+    #[error(
+        "segment {index}: the motion was cancelled (replaced, removed or the privilege was taken): {info}"
+    )]
+    MotionCancelled { index: usize, info: String },
     #[error(
         "waypoint {index}: the robot is {off_m:.2} m off the verified leg (tolerance {tol_m:.2} m)"
     )]

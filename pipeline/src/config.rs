@@ -355,14 +355,31 @@ impl Config {
         }
     }
 
-    /// Parses TOML over `base` (a preset), key by key, and checks every value.
-    pub fn from_toml_over(base: &Config, text: &str) -> Result<Self, ConfigError> {
+    /// The preset a config file names as its base (`preset = "paper"` at the top), if any.
+    pub fn file_preset(text: &str) -> Result<Option<String>, ConfigError> {
         let file: toml::Table = toml::from_str(text).map_err(|e| parse_error(text, &e))?;
+        match file.get("preset") {
+            None => Ok(None),
+            Some(toml::Value::String(name)) => Config::preset(name).map(|_| Some(name.clone())),
+            Some(other) => Err(ConfigError {
+                key: "preset".into(),
+                why: format!("must be a preset's name (default, paper), got {other}"),
+            }),
+        }
+    }
+
+    /// Parses TOML over `base` (a preset), key by key, and checks every value: a key the file
+    /// does not hold keeps the base's value, unset (`None`) ones included. A top-level
+    /// `preset` key names the base; the caller resolves it ([`Config::file_preset`]).
+    pub fn from_toml_over(base: &Config, text: &str) -> Result<Self, ConfigError> {
+        let mut file: toml::Table = toml::from_str(text).map_err(|e| parse_error(text, &e))?;
+        file.remove("preset");
+        let text = &without_preset(text);
         let mut merged = toml::Table::try_from(base).map_err(|e| ConfigError {
             key: "config".into(),
             why: e.to_string(),
         })?;
-        merge(&mut merged, file);
+        merge(&mut merged, file.clone());
         let merged = toml::to_string(&merged).map_err(|e| ConfigError {
             key: "config".into(),
             why: e.to_string(),
@@ -374,6 +391,8 @@ impl Config {
                 Ok(_) => parse_error(&merged, &e),
             }
         })?;
+        c.validate()?;
+        let c = keep_unset(base, &file, c)?;
         c.validate()?;
         Ok(c)
     }
@@ -389,21 +408,44 @@ impl Config {
         }
     }
 
-    /// The config as TOML, each key preceded by what a good value is (the default config,
-    /// printed by `digit-planner config`).
+    /// The config as TOML, each key preceded by what a good value is.
     pub fn to_commented_toml(&self) -> String {
+        self.to_commented_toml_for(None)
+    }
+
+    /// The config as TOML (`digit-planner config`), each key preceded by what a good value is;
+    /// a key the config leaves unset is a commented line in its section; with `preset`, a
+    /// `preset = "NAME"` line names the base, so the file reads back as exactly this config.
+    pub fn to_commented_toml_for(&self, preset: Option<&str>) -> String {
         let wants: std::collections::HashMap<String, &'static str> =
             rules(self).into_iter().map(|r| (r.key, r.want)).collect();
         let text = toml::to_string_pretty(self).unwrap_or_default();
         let mut out = String::from(
             "# digit-planner config: every key with its value; a file may hold any subset.\n",
         );
+        if let Some(p) = preset {
+            out.push_str(&format!(
+                "# The base the keys below are read over (a key the file leaves out keeps its value).\npreset = \"{p}\"\n"
+            ));
+        }
+        let unset = unset_keys(self);
+        let unset_in = |section: &str| -> String {
+            unset
+                .iter()
+                .filter(|(s, _)| s == section)
+                .map(|(_, k)| format!("# {k}: unset (a value here sets it)\n"))
+                .collect()
+        };
         let mut section = String::new();
         for line in text.lines() {
             let t = line.trim();
             if t.starts_with('[') {
                 section = t.trim_matches(|c| c == '[' || c == ']').to_string();
                 out.push('\n');
+                out.push_str(line);
+                out.push('\n');
+                out.push_str(&unset_in(&section));
+                continue;
             } else if let Some((k, _)) = t.split_once(" = ") {
                 let key = if section.is_empty() {
                     k.to_string()
@@ -424,6 +466,82 @@ impl Config {
         );
         out
     }
+}
+
+/// The keys `c` leaves unset (`None`), as (section, key); the top level is section "".
+fn unset_keys(c: &Config) -> Vec<(String, String)> {
+    let Ok(serde_json::Value::Object(top)) = serde_json::to_value(c) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for (k, v) in &top {
+        match v {
+            serde_json::Value::Null => out.push((String::new(), k.clone())),
+            serde_json::Value::Object(m) => {
+                for (kk, vv) in m {
+                    if vv.is_null() {
+                        out.push((k.clone(), kk.clone()));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// `text` with its top-level `preset = ...` line blanked (same length, so that error offsets
+/// still point into the user's text).
+fn without_preset(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut top = true;
+    for line in text.split_inclusive('\n') {
+        let t = line.trim_start();
+        if t.starts_with('[') {
+            top = false;
+        }
+        let is_preset = top
+            && t.strip_prefix("preset")
+                .is_some_and(|r| r.trim_start().starts_with('='));
+        if is_preset {
+            out.extend(line.chars().map(|c| if c == '\n' { '\n' } else { ' ' }));
+        } else {
+            out.push_str(line);
+        }
+    }
+    out
+}
+
+/// Keys the base leaves unset and the file does not mention stay unset in `c`: TOML has no
+/// null, so the merged table lacks them and serde's defaults would set them again.
+fn keep_unset(base: &Config, file: &toml::Table, c: Config) -> Result<Config, ConfigError> {
+    fn walk(base: &serde_json::Value, file: Option<&toml::Table>, out: &mut serde_json::Value) {
+        let (serde_json::Value::Object(b), serde_json::Value::Object(o)) = (base, out) else {
+            return;
+        };
+        for (k, bv) in b {
+            let in_file = file.and_then(|f| f.get(k));
+            match bv {
+                serde_json::Value::Null if in_file.is_none() => {
+                    o.insert(k.clone(), serde_json::Value::Null);
+                }
+                serde_json::Value::Object(_) => {
+                    if let Some(ov) = o.get_mut(k) {
+                        walk(bv, in_file.and_then(toml::Value::as_table), ov);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    let internal = |e: serde_json::Error| ConfigError {
+        key: "config".into(),
+        why: e.to_string(),
+    };
+    let b = serde_json::to_value(base).map_err(internal)?;
+    let mut out = serde_json::to_value(&c).map_err(internal)?;
+    walk(&b, Some(file), &mut out);
+    serde_json::from_value(out).map_err(internal)
 }
 
 /// `over`'s keys put into `base`, tables merged key by key.
@@ -484,6 +602,96 @@ fn key_before(text: &str, at: usize) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every leaf of a config as (dotted key, value), unset ones as null.
+    fn leaves(c: &Config) -> Vec<(String, serde_json::Value)> {
+        fn walk(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {
+            match v {
+                serde_json::Value::Object(m) => {
+                    for (k, vv) in m {
+                        let key = if prefix.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{prefix}.{k}")
+                        };
+                        walk(&key, vv, out);
+                    }
+                }
+                other => out.push((prefix.to_string(), other.clone())),
+            }
+        }
+        let mut out = Vec::new();
+        walk("", &serde_json::to_value(c).unwrap(), &mut out);
+        out
+    }
+
+    /// Layers go key by key: over the paper preset, a file that sets one key changes that key
+    /// only; every other key keeps the preset's value, unset ones (the guide) included.
+    #[test]
+    fn a_preset_value_survives_a_file_that_does_not_mention_it() {
+        let paper = Config::preset("paper").unwrap();
+        assert!(paper.plan.guide_after_iterations.is_none());
+        let base = leaves(&paper);
+        for (file, set) in [
+            ("inflation_m = 0.45", "inflation_m"),
+            ("[grid]\nresolution_m = 0.1", "grid.resolution_m"),
+            ("[plan]\nk0 = 5.0", "plan.k0"),
+            ("", ""),
+        ] {
+            let got = leaves(&Config::from_toml_over(&paper, file).unwrap());
+            assert_eq!(got.len(), base.len(), "{file}");
+            for ((k, want), (k2, v)) in base.iter().zip(&got) {
+                assert_eq!(k, k2);
+                if k != set {
+                    assert_eq!(v, want, "`{k}` after a file holding `{file}`");
+                } else {
+                    assert_ne!(v, want, "`{k}` is the file's");
+                }
+            }
+        }
+        // A file may set an unset key, and it holds.
+        let c = Config::from_toml_over(&paper, "[plan]\nguide_after_iterations = 300").unwrap();
+        assert_eq!(c.plan.guide_after_iterations, Some(300));
+    }
+
+    /// `digit-planner config --preset P` prints every key (unset ones as comments) and a
+    /// `preset` line, and the file reads back as exactly the preset.
+    #[test]
+    fn a_printed_preset_reads_back_as_itself() {
+        for name in ["default", "paper"] {
+            let preset = Config::preset(name).unwrap();
+            let text = preset.to_commented_toml_for(Some(name));
+            assert_eq!(Config::file_preset(&text).unwrap().as_deref(), Some(name));
+            let back = Config::from_toml_over(&Config::preset(name).unwrap(), &text).unwrap();
+            assert_eq!(leaves(&back), leaves(&preset), "{name}");
+            // Every set key is printed; every unset one is a commented line in its section.
+            for (k, v) in leaves(&preset) {
+                let last = k.rsplit('.').next().unwrap();
+                if v.is_null() {
+                    assert!(text.contains(&format!("# {last}: unset")), "{name}: {k}");
+                } else if !k.contains("sensors") {
+                    assert!(text.contains(&format!("{last} = ")), "{name}: {k}");
+                }
+            }
+        }
+        let paper = Config::preset("paper")
+            .unwrap()
+            .to_commented_toml_for(Some("paper"));
+        assert!(paper.contains("# guide_after_iterations: unset"), "{paper}");
+        // A bad preset line is named.
+        let e = Config::file_preset("preset = \"fast\"").unwrap_err();
+        assert!(e.why.contains("unknown preset `fast`"), "{e}");
+        let e = Config::file_preset("preset = 3").unwrap_err();
+        assert_eq!(e.key, "preset");
+        // A preset line does not upset the error's key and line for the rest.
+        let e =
+            Config::from_toml_over(&Config::default(), "preset = \"paper\"\n[plan]\nk0 = \"x\"")
+                .unwrap_err();
+        assert!(
+            e.key.starts_with("plan.k0") && e.why.contains("line 3"),
+            "{e:?}"
+        );
+    }
 
     #[test]
     fn the_defaults_and_the_paper_preset_pass() {

@@ -36,7 +36,7 @@ pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Info { recording, json }) => info::run(&recording, json),
         Some(Command::Config { preset }) => {
             let cfg = pipeline::Config::preset(&preset).map_err(|e| anyhow::anyhow!("{e}"))?;
-            print!("{}", cfg.to_commented_toml());
+            print!("{}", cfg.to_commented_toml_for(Some(&preset)));
             Ok(ExitCode::SUCCESS)
         }
     }
@@ -48,15 +48,34 @@ pub fn config(
     a: &crate::cli::PlanningArgs,
     also: impl FnOnce(&mut pipeline::Config),
 ) -> anyhow::Result<pipeline::Config> {
-    let base = pipeline::Config::preset(&a.preset).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut cfg = match a.config.as_deref() {
+    let file = match a.config.as_deref() {
+        None => None,
+        Some(p) => Some((
+            p,
+            std::fs::read_to_string(p)
+                .with_context(|| format!("reading config {}", p.display()))?,
+        )),
+    };
+    let named = match &file {
+        Some((p, text)) => pipeline::Config::file_preset(text)
+            .map_err(|e| anyhow::anyhow!("config {}: {e}", p.display()))?,
+        None => None,
+    };
+    let preset = match (&a.preset, &named) {
+        (Some(flag), Some(f)) if flag != f => anyhow::bail!(
+            "--preset {flag}, but config {} names preset = \"{f}\": give one",
+            file.as_ref()
+                .map_or(String::new(), |(p, _)| p.display().to_string())
+        ),
+        (Some(flag), _) => flag.as_str(),
+        (None, Some(f)) => f.as_str(),
+        (None, None) => "default",
+    };
+    let base = pipeline::Config::preset(preset).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut cfg = match &file {
         None => base,
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("reading config {}", p.display()))?;
-            pipeline::Config::from_toml_over(&base, &text)
-                .map_err(|e| anyhow::anyhow!("config {}: {e}", p.display()))?
-        }
+        Some((p, text)) => pipeline::Config::from_toml_over(&base, text)
+            .map_err(|e| anyhow::anyhow!("config {}: {e}", p.display()))?,
     };
     if let Some(q) = a.qp {
         cfg.plan.qp = match q {

@@ -25,6 +25,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     if let Some(addr) = &a.view.view {
         outputs::split_addr(addr)?;
     }
+    let grid = pipeline::grid::read_map(&a.map)?;
     let stamp_ns = match a.stamp {
         Some(ns) => ns,
         None => std::fs::metadata(&a.map)
@@ -33,7 +34,6 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64),
     };
-    let grid = pipeline::grid::read_map(&a.map)?;
     let name = a.map.display().to_string();
     let mut files = vec![a.map.clone()];
     files.extend(image_of(&a.map));

@@ -369,3 +369,119 @@ fn a_goal_inside_the_robot_radius_is_refused() {
     );
     assert!(!tmp.path().join("o/path.json").exists());
 }
+
+/// Config layers go key by key: a file that does not mention a key keeps the preset's value
+/// (the paper preset's guide stays off), and `config --preset paper` reads back as the preset.
+#[test]
+fn config_layers_keep_the_preset_key_by_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let map = root().join("recordings/paper_single_gt.yaml");
+    let m = map.to_str().unwrap();
+    let report_config = |extra: &[&str], out: &str| {
+        let mut args = vec![
+            "plan", "--map", m, "--start", "0.9,0.8", "--goal", "7.45,6.8", "--out", out,
+        ];
+        args.extend_from_slice(extra);
+        let o = run(tmp.path(), &args);
+        assert!(o.status.success(), "{extra:?}: {}", text(&o));
+        let r: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(tmp.path().join(out).join("report.json")).unwrap(),
+        )
+        .unwrap();
+        r["config"].clone()
+    };
+    std::fs::write(tmp.path().join("c.toml"), "inflation_m = 0.4\n").unwrap();
+    let paper = report_config(&["--preset", "paper"], "a");
+    assert!(paper["plan"]["guide_after_iterations"].is_null(), "{paper}");
+    let layered = report_config(&["--preset", "paper", "--config", "c.toml"], "b");
+    assert_eq!(layered, paper);
+    // The printed preset, read back with no --preset, is the preset.
+    let o = run(tmp.path(), &["config", "--preset", "paper"]);
+    assert!(o.status.success());
+    std::fs::write(tmp.path().join("p.toml"), &o.stdout).unwrap();
+    assert_eq!(report_config(&["--config", "p.toml"], "c"), paper);
+    // A --preset that contradicts the file's is refused, naming both.
+    let o = run(
+        tmp.path(),
+        &[
+            "plan", "--map", m, "--start", "0.9,0.8", "--goal", "7.45,6.8", "--preset", "default",
+            "--config", "p.toml",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("names preset = \"paper\""),
+        "{}",
+        text(&o)
+    );
+}
+
+/// Errors that name the real cause: a missing map, a recording given as a map, negative values
+/// for options that must be positive (parsed as values, then refused with the value).
+#[test]
+fn errors_name_the_real_cause() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let map = root().join("recordings/paper_single_gt.yaml");
+    let plan = |m: &str, extra: &[&str]| {
+        let mut args = vec![
+            "plan", "--map", m, "--start", "0.9,0.8", "--goal", "7.45,6.8",
+        ];
+        args.extend_from_slice(extra);
+        run(tmp.path(), &args)
+    };
+    for (o, want) in [
+        (plan("nosuch.yaml", &[]), "nosuch.yaml: No such file"),
+        (
+            plan(rec.to_str().unwrap(), &[]),
+            "is not a map_server YAML map: it is an MCAP recording",
+        ),
+        (
+            plan(map.to_str().unwrap(), &["--seed", "-1"]),
+            "`-1` must be a whole number >= 0",
+        ),
+        (
+            run(
+                tmp.path(),
+                &[
+                    "deploy",
+                    "--recording",
+                    rec.to_str().unwrap(),
+                    "--goal",
+                    "3.6,3.0",
+                    "--dry-run",
+                    "--pose",
+                    "6.5,4.0,3.0",
+                    "--speed-mps",
+                    "-1",
+                ],
+            ),
+            "--speed-mps -1: must be positive",
+        ),
+        (
+            run(
+                tmp.path(),
+                &[
+                    "deploy",
+                    "--recording",
+                    rec.to_str().unwrap(),
+                    "--goal",
+                    "3.6,3.0",
+                    "--dry-run",
+                    "--pose",
+                    "6.5,4.0,3.0",
+                    "--follow-margin-m",
+                    "-0.1",
+                ],
+            ),
+            "--follow-margin-m -0.1: must be >= 0",
+        ),
+        (
+            run(tmp.path(), &["mock-robot", "--time-scale", "-2"]),
+            "--time-scale must be positive",
+        ),
+    ] {
+        assert_eq!(o.status.code(), Some(1), "{want}: {}", text(&o));
+        assert!(text(&o).contains(want), "want `{want}`: {}", text(&o));
+    }
+}

@@ -174,7 +174,7 @@ impl<'a> Drive<'a> {
                     let expired =
                         self.latest_sent.elapsed().as_secs_f64() >= self.duration_s - 1e-3;
                     if !(expired || self.blocked.is_some()) {
-                        return Err(FollowError::Cancelled {
+                        return Err(FollowError::MotionCancelled {
                             index: self.tracker.seg + 1,
                             info,
                         });

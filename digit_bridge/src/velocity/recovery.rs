@@ -78,7 +78,16 @@ pub async fn follow_with_recovery(
                 }
             }
             Err(e) => {
-                step(steps, format!("{e}; the robot stands"));
+                // Refused before any motion (no privilege, another mode, bad settings): no
+                // stand was needed or sent.
+                let then = match e {
+                    FollowError::Privilege
+                    | FollowError::Mode(_)
+                    | FollowError::Config(_)
+                    | FollowError::ShortPath(_) => "nothing was sent",
+                    _ => "the robot stands",
+                };
+                step(steps, format!("{e}; {then}"));
                 return Err(e);
             }
             Ok(p) => {

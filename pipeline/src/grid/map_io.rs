@@ -28,6 +28,9 @@ pub enum MapError {
     Pgm { path: PathBuf, msg: PgmError },
     #[error("{path}: {msg}")]
     Unsupported { path: PathBuf, msg: String },
+    /// The file is not a map_server YAML at all.
+    #[error("{path} is not a map_server YAML map: it is {what}")]
+    NotYaml { path: PathBuf, what: String },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MapError + '_ {
@@ -71,7 +74,20 @@ pub fn write_map(grid: &OccupancyGrid, yaml_path: &Path) -> Result<(), MapError>
 
 /// Reads a map_server map.
 pub fn read_map(yaml_path: &Path) -> Result<OccupancyGrid, MapError> {
-    let text = std::fs::read_to_string(yaml_path).map_err(io(yaml_path))?;
+    let bytes = std::fs::read(yaml_path).map_err(io(yaml_path))?;
+    let not_yaml = |what: &str| MapError::NotYaml {
+        path: yaml_path.to_path_buf(),
+        what: what.to_string(),
+    };
+    if bytes.starts_with(b"\x89MCAP") {
+        return Err(not_yaml(
+            "an MCAP recording (give it to `replay`, or `deploy --recording`)",
+        ));
+    }
+    if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
+        return Err(not_yaml("a PGM image (give the YAML that names it)"));
+    }
+    let text = String::from_utf8(bytes).map_err(|_| not_yaml("binary data, not text"))?;
     parse_map(&text, yaml_path, |image| std::fs::read(image))
 }
 
