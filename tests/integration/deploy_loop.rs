@@ -403,3 +403,63 @@ async fn random_fault_deploys_always_end_with_the_robot_stopped() {
     );
     assert!(tally.len() > 1, "some faults stop a walk: {tally:?}");
 }
+
+/// Walks lab_room with `faults` and the goal `d.goal`, returning the outcome and the mock.
+async fn walk_lab_room(d: &DeployConfig, faults: &str) -> (deploy::Walked, Arc<Mock>) {
+    let cfg = pipeline::Config::default();
+    let m = mock(start_in_world(d), faults);
+    let link = Duplex(m.clone());
+    let (client, pose, planned) = deploy::connect_and_plan(&link, "lab_room", lab_room(), &cfg, d)
+        .await
+        .unwrap();
+    let Planned::Path(plan) = planned else {
+        panic!("no path")
+    };
+    let walked = deploy::walk(
+        client,
+        &link,
+        &plan,
+        pose,
+        &cfg,
+        d,
+        std::future::pending(),
+        &mut Unobserved,
+    )
+    .await;
+    (walked, m)
+}
+
+/// The settling goto failing where the robot already stands at the goal (here: every goto
+/// fails for its first 5 s) is arrival, not a blockage.
+#[tokio::test(start_paused = true)]
+async fn a_settling_goto_that_fails_at_the_goal_is_not_a_blockage() {
+    let d = config(Follow::Velocity, [3.6, 3.0]);
+    let (walked, m) = walk_lab_room(&d, "fail-goto=5").await;
+    assert!(walked.end.is_ok(), "{:?}", walked.end);
+    let goal = d.world_from_map
+        * Pose2 {
+            x: 3.6,
+            y: 3.0,
+            yaw: 0.0,
+        };
+    let p = m.pose().unwrap();
+    assert!((p.x - goal.x).hypot(p.y - goal.y) < 0.15, "{p:?}");
+}
+
+/// The goal's THETA: the robot ends facing it (the settling goto turns it); without one it
+/// keeps its arrival heading.
+#[tokio::test(start_paused = true)]
+async fn the_goal_heading_is_where_the_robot_ends_facing() {
+    for follow in [Follow::Velocity, Follow::Goto] {
+        let mut d = config(follow, [3.6, 3.0]);
+        d.goal.theta = Some(1.57);
+        let (walked, m) = walk_lab_room(&d, "").await;
+        assert!(walked.end.is_ok(), "{follow:?}: {:?}", walked.end);
+        let want = digit_bridge::protocol::wrap_angle(1.57 + d.world_from_map.theta);
+        let yaw = m.pose().unwrap().yaw;
+        assert!(
+            digit_bridge::protocol::wrap_angle(yaw - want).abs() < 0.25,
+            "{follow:?}: ends at yaw {yaw:.3}, THETA {want:.3} in world"
+        );
+    }
+}

@@ -485,3 +485,50 @@ fn errors_name_the_real_cause() {
         assert!(text(&o).contains(want), "want `{want}`: {}", text(&o));
     }
 }
+
+/// Start and goal THETA, as the README says: the goal's is the last waypoint's heading (and
+/// where `deploy` ends facing); the start's is where the robot faces, and since Digit turns in
+/// place at every node it leaves the path as it is. The same for `plan` and `replay`.
+#[test]
+fn start_and_goal_headings_do_what_the_readme_says() {
+    let tmp = tempfile::tempdir().unwrap();
+    let map = root().join("recordings/paper_single_gt.yaml");
+    let rec = root().join("recordings/lab_room.mcap");
+    let path_of = |args: &[&str], out: &str| -> Vec<[f64; 3]> {
+        let mut a = args.to_vec();
+        a.extend_from_slice(&["--out", out]);
+        let o = run(tmp.path(), &a);
+        assert!(o.status.success(), "{args:?}: {}", text(&o));
+        let f: pipeline::files::PathFile =
+            serde_json::from_slice(&std::fs::read(tmp.path().join(out).join("path.json")).unwrap())
+                .unwrap();
+        f.waypoints.iter().map(|w| [w.x, w.y, w.theta]).collect()
+    };
+    for (cmd, start, goal) in [
+        (
+            vec!["plan", "--map", map.to_str().unwrap()],
+            "0.9,0.8",
+            "7.45,6.8",
+        ),
+        (vec!["replay", rec.to_str().unwrap()], "6.5,4.0", "3.6,3.0"),
+    ] {
+        let with = |s: &str, g: &str, out: &str| {
+            let mut a = cmd.clone();
+            a.extend_from_slice(&["--start", s, "--goal", g]);
+            path_of(&a, out)
+        };
+        let plain = with(start, goal, "a");
+        let goal_theta = with(start, &format!("{goal},1.0"), "b");
+        assert_eq!(goal_theta.last().unwrap()[2], 1.0, "{cmd:?}");
+        assert_eq!(
+            goal_theta[..goal_theta.len() - 1],
+            plain[..plain.len() - 1],
+            "{cmd:?}"
+        );
+        let start_theta = with(&format!("{start},1.57"), goal, "c");
+        assert_eq!(
+            start_theta, plain,
+            "{cmd:?}: the start's heading leaves the path as it is"
+        );
+    }
+}

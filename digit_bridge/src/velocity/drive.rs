@@ -381,6 +381,9 @@ async fn settle(
         seconds: cfg.settle_timeout_s,
     }))?;
     let deadline = Instant::now() + Duration::from_secs_f64(cfg.settle_timeout_s + 2.0);
+    // The reported pose carries noise and sway: arrival allows them on top of the goto's
+    // tolerance.
+    let arrival_m = 2.0 * cfg.position_tolerance_m + 0.05;
     let mut failing_since: Option<Instant> = None;
     let result = loop {
         let grace = failing_since.map(|t| cfg.failure_grace.saturating_sub(t.elapsed()));
@@ -397,6 +400,15 @@ async fn settle(
                 }
             }
             _ = async { match grace { Some(g) => tokio::time::sleep(g).await, None => std::future::pending().await } } => {
+                // A goto that fails where the robot already stands within the arrival
+                // tolerance has nothing left to do: not a blockage.
+                let near = pose_rx.borrow().is_some_and(|(p, _, at)| {
+                    at.elapsed() <= stale && (p.x - goal.x).hypot(p.y - goal.y) <= arrival_m
+                });
+                if near {
+                    tracing::info!("the settling goto reports failure, but the robot is within {arrival_m:.2} m of the goal");
+                    break Ok(());
+                }
                 break Err(FollowError::Blocked { secs: cfg.failure_grace.as_secs_f64() });
             }
             _ = tokio::time::sleep_until(deadline) => break Err(FollowError::Timeout { index: 0, secs: cfg.settle_timeout_s }),
@@ -418,8 +430,7 @@ async fn settle(
     .map(|(p, _, _)| p);
     let p = fresh.ok_or(ClientError::Lost)?;
     let off = (p.x - goal.x).hypot(p.y - goal.y);
-    // The reported pose carries noise and sway: allow them on top of the goto's tolerance.
-    if off > 2.0 * cfg.position_tolerance_m + 0.05 {
+    if off > arrival_m {
         return Err(FollowError::NotArrived { off_m: off });
     }
     Ok(p)
