@@ -209,6 +209,21 @@ pub fn finish(
         run.timings.barriers,
         out.display()
     );
+    for which in &run.margin {
+        let e = match which {
+            pipeline::plan::Which::Start => run.start,
+            pipeline::plan::Which::Goal => run.goal,
+        };
+        if let Some(e) = e {
+            eprintln!(
+                "warning: the {which} ({:.3}, {:.3}) is {:.3} m from an obstacle or unknown space, inside the inflation of {:.2} m: it is joined to the path by one straight escape edge along which the clearance never decreases",
+                e.x,
+                e.y,
+                run.grid.clearance_at(e.p(), run.inflated.radius_m),
+                run.inflated.radius_m
+            );
+        }
+    }
     match &run.outcome {
         RunOutcome::Solved(p) => {
             println!(
@@ -226,7 +241,17 @@ pub fn finish(
             eprintln!("no path: {reason}");
             Ok(ExitCode::from(2))
         }
-        RunOutcome::NotAsked => Ok(ExitCode::SUCCESS),
+        RunOutcome::NotAsked => {
+            let why = match (run.start, run.goal) {
+                (Some(_), None) => "a start but no goal",
+                (None, Some(_)) => "a goal but no start",
+                _ => "no start and goal (none given, none in the recording's metadata)",
+            };
+            println!(
+                "no path asked: {why}; stopped after stage two (the map and the barriers are written)"
+            );
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 

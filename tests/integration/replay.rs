@@ -532,3 +532,44 @@ fn start_and_goal_headings_do_what_the_readme_says() {
         );
     }
 }
+
+/// What a person needs on the console: a line when `replay` stops after stage two, and why;
+/// a warning for an endpoint inside the inflated margin.
+#[test]
+fn the_console_says_when_stage_two_ends_it_and_when_an_endpoint_escapes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let r = rec.to_str().unwrap();
+    // Cut in half, the recording has lost its scene metadata (written at the end): a start
+    // alone asks no path.
+    let bytes = std::fs::read(&rec).unwrap();
+    std::fs::write(tmp.path().join("cut.mcap"), &bytes[..bytes.len() / 2]).unwrap();
+    let o = run(
+        tmp.path(),
+        &["replay", "cut.mcap", "--start", "6.5,4.0", "--out", "c"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("no path asked: a start but no goal; stopped after stage two"),
+        "{}",
+        text(&o)
+    );
+    let o = run(tmp.path(), &["replay", r, "--out", "a"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(!text(&o).contains("warning: the"), "{}", text(&o));
+    // A goal 0.3 m in front of the desk at (3.5, 0.4): past the radius, inside the 0.4 m
+    // inflation (found on the map the first run wrote).
+    let g = pipeline::grid::read_map(&tmp.path().join("a/map.yaml")).unwrap();
+    let y = (0..400)
+        .map(|k| 0.8 + k as f64 * 1e-3)
+        .find(|&y| g.clearance_at([3.5, y], 1.0) >= 0.3)
+        .unwrap();
+    let goal = format!("3.5,{y:.3}");
+    let o = run(tmp.path(), &["replay", r, "--goal", &goal, "--out", "b"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("warning: the goal (3.500,") && text(&o).contains("escape edge"),
+        "{}",
+        text(&o)
+    );
+}

@@ -34,8 +34,13 @@ pub async fn follow_with_recovery(
     mut on_tick: impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
     let started = Instant::now();
+    // Faults and replans at WARN, arrival at INFO.
     let step = |steps: &mut Vec<Step>, what: String| {
-        tracing::warn!("{what}");
+        if what.starts_with("arrived") {
+            tracing::info!("{what}");
+        } else {
+            tracing::warn!("{what}");
+        }
         client.note(&json!({"event": what}));
         steps.push(Step {
             t_s: started.elapsed().as_secs_f64(),
