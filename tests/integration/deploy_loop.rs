@@ -98,28 +98,8 @@ async fn assert_still(m: &Mock) {
 #[tokio::test(start_paused = true)]
 async fn both_modes_walk_to_the_goal_through_a_non_identity_frame() {
     for follow in [Follow::Velocity, Follow::Goto] {
-        let cfg = pipeline::Config::default();
         let d = config(follow, [3.6, 3.0]);
-        let m = mock(start_in_world(&d), "");
-        let link = Duplex(m.clone());
-        let (client, pose, planned) =
-            deploy::connect_and_plan(&link, "lab_room", lab_room(), &cfg, &d)
-                .await
-                .unwrap();
-        let Planned::Path(plan) = planned else {
-            panic!("no path")
-        };
-        let walked = deploy::walk(
-            client,
-            &link,
-            &plan,
-            pose,
-            &cfg,
-            &d,
-            std::future::pending(),
-            &mut Unobserved,
-        )
-        .await;
+        let (walked, m) = walk_lab_room(&d, "", std::future::pending()).await;
         let end = walked.end.as_ref().unwrap();
         let goal = d.world_from_map
             * Pose2 {
@@ -146,31 +126,12 @@ async fn both_modes_walk_to_the_goal_through_a_non_identity_frame() {
 /// The shutdown future (a signal) mid-walk: the robot is stood, seen running, and stays so.
 #[tokio::test(start_paused = true)]
 async fn shutdown_stands_the_robot() {
-    let cfg = pipeline::Config::default();
     let d = config(Follow::Velocity, [3.6, 3.0]);
-    let m = mock(start_in_world(&d), "");
-    let link = Duplex(m.clone());
-    let (client, pose, planned) = deploy::connect_and_plan(&link, "lab_room", lab_room(), &cfg, &d)
-        .await
-        .unwrap();
-    let Planned::Path(plan) = planned else {
-        panic!("no path")
-    };
     let shutdown = async {
         tokio::time::sleep(Duration::from_secs(4)).await;
         "SIGTERM"
     };
-    let walked = deploy::walk(
-        client,
-        &link,
-        &plan,
-        pose,
-        &cfg,
-        &d,
-        shutdown,
-        &mut Unobserved,
-    )
-    .await;
+    let (walked, m) = walk_lab_room(&d, "", shutdown).await;
     match &walked.end {
         Err(
             e @ DeployError::Shutdown {
@@ -196,27 +157,8 @@ async fn shutdown_stands_the_robot() {
 /// A link dropped mid-walk: the robot is stood over a new connection.
 #[tokio::test(start_paused = true)]
 async fn a_lost_link_is_met_by_standing_the_robot_over_a_new_one() {
-    let cfg = pipeline::Config::default();
     let d = config(Follow::Velocity, [3.6, 3.0]);
-    let m = mock(start_in_world(&d), "drop=3,disconnect=keep");
-    let link = Duplex(m.clone());
-    let (client, pose, planned) = deploy::connect_and_plan(&link, "lab_room", lab_room(), &cfg, &d)
-        .await
-        .unwrap();
-    let Planned::Path(plan) = planned else {
-        panic!("no path")
-    };
-    let walked = deploy::walk(
-        client,
-        &link,
-        &plan,
-        pose,
-        &cfg,
-        &d,
-        std::future::pending(),
-        &mut Unobserved,
-    )
-    .await;
+    let (walked, m) = walk_lab_room(&d, "drop=3,disconnect=keep", std::future::pending()).await;
     match &walked.end {
         Err(DeployError::Recovered { fault, .. }) => assert!(
             matches!(
@@ -404,8 +346,13 @@ async fn random_fault_deploys_always_end_with_the_robot_stopped() {
     assert!(tally.len() > 1, "some faults stop a walk: {tally:?}");
 }
 
-/// Walks lab_room with `faults` and the goal `d.goal`, returning the outcome and the mock.
-async fn walk_lab_room(d: &DeployConfig, faults: &str) -> (deploy::Walked, Arc<Mock>) {
+/// Walks lab_room with `faults` and the goal `d.goal` until `shutdown` (if ever), returning
+/// the outcome and the mock.
+async fn walk_lab_room(
+    d: &DeployConfig,
+    faults: &str,
+    shutdown: impl Future<Output = &'static str>,
+) -> (deploy::Walked, Arc<Mock>) {
     let cfg = pipeline::Config::default();
     let m = mock(start_in_world(d), faults);
     let link = Duplex(m.clone());
@@ -422,7 +369,7 @@ async fn walk_lab_room(d: &DeployConfig, faults: &str) -> (deploy::Walked, Arc<M
         pose,
         &cfg,
         d,
-        std::future::pending(),
+        shutdown,
         &mut Unobserved,
     )
     .await;
@@ -434,7 +381,7 @@ async fn walk_lab_room(d: &DeployConfig, faults: &str) -> (deploy::Walked, Arc<M
 #[tokio::test(start_paused = true)]
 async fn a_settling_goto_that_fails_at_the_goal_is_not_a_blockage() {
     let d = config(Follow::Velocity, [3.6, 3.0]);
-    let (walked, m) = walk_lab_room(&d, "fail-goto=5").await;
+    let (walked, m) = walk_lab_room(&d, "fail-goto=5", std::future::pending()).await;
     assert!(walked.end.is_ok(), "{:?}", walked.end);
     let goal = d.world_from_map
         * Pose2 {
@@ -453,7 +400,7 @@ async fn the_goal_heading_is_where_the_robot_ends_facing() {
     for follow in [Follow::Velocity, Follow::Goto] {
         let mut d = config(follow, [3.6, 3.0]);
         d.goal.theta = Some(1.57);
-        let (walked, m) = walk_lab_room(&d, "").await;
+        let (walked, m) = walk_lab_room(&d, "", std::future::pending()).await;
         assert!(walked.end.is_ok(), "{follow:?}: {:?}", walked.end);
         let want = digit_bridge::protocol::wrap_angle(1.57 + d.world_from_map.theta);
         let yaw = m.pose().unwrap().yaw;
