@@ -107,7 +107,9 @@ pub struct ReplayArgs {
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ViewArgs {
     /// Serve the scene live to Foxglove (Foxglove WebSocket protocol) on ADDR, loopback by
-    /// default; another interface only when given. Stays up until Ctrl-C.
+    /// default; another interface only when given. Bound before any work; a client that
+    /// connects late gets the whole scene. Stays up until Ctrl-C (deploy: after the walk too,
+    /// unless a signal ended the walk).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
     pub view: Option<String>,
 }
@@ -147,10 +149,11 @@ pub fn progress_bar() -> Option<indicatif::ProgressBar> {
 pub fn init_logging(verbose: u8) {
     let default = match verbose {
         // kiddo logs an internal invariant note on some rebuilds ("leaf array should be
-        // contiguous"); it handles the case, and a test checks its answers stay exact.
+        // contiguous"), at every level; it handles the case, and a test checks its answers
+        // stay exact. RUST_LOG=kiddo=warn shows it.
         0 => "warn,kiddo=error",
         1 => "info,kiddo=error",
-        _ => "debug",
+        _ => "debug,kiddo=error",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));

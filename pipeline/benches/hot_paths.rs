@@ -96,7 +96,7 @@ fn hot(c: &mut Criterion) {
     // One exact edge check (grid cells and every barrier's Bernstein bound along a 2 m chord)
     // on lab_room's map.
     let bytes = std::fs::read(root().join("recordings/lab_room.mcap")).unwrap();
-    let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), "lab_room", &cfg, 1)
+    let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), "lab_room", &cfg)
         .unwrap()
         .grid;
     let inflated = inflate(&grid, cfg.inflation_m);

@@ -21,7 +21,7 @@ fn benches(c: &mut Criterion) {
         ))
         .unwrap();
         let cfg = pipeline::Config::default();
-        let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg, 1)
+        let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg)
             .unwrap()
             .grid;
         let inflated = inflate(&grid, 0.4);

@@ -25,10 +25,10 @@ fn stages(c: &mut Criterion) {
         let bytes = recording(name);
         c.bench_function(&format!("perceive/{name}"), |b| {
             b.iter(|| {
-                pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg, 1).unwrap()
+                pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg).unwrap()
             })
         });
-        let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg, 1)
+        let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg)
             .unwrap()
             .grid;
         let inflated = inflate(&grid, cfg.inflation_m);

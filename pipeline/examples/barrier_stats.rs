@@ -37,7 +37,7 @@ fn main() {
             env!("CARGO_MANIFEST_DIR")
         ))
         .unwrap();
-        let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg, 1)
+        let grid = pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg)
             .unwrap()
             .grid;
         let inflated = inflate(&grid, cfg.inflation_m);

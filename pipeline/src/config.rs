@@ -13,8 +13,29 @@ pub struct Config {
     pub grid: grid::GridConfig,
     pub barrier: barrier::BarrierConfig,
     pub plan: plan::PlanConfig,
+    pub robot: RobotLimits,
     /// Robot radius plus safety distance (0.25 + 0.15 m).
     pub inflation_m: f64,
+}
+
+/// What the robot may be asked for: the planner's and the follower's speeds are checked
+/// against these (a cap chosen for walking among people, not Digit's top speed).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotLimits {
+    /// The fastest walk any command may ask for (m/s).
+    pub max_speed_mps: f64,
+    /// The fastest turn any command may ask for (rad/s).
+    pub max_turn_rps: f64,
+}
+
+impl Default for RobotLimits {
+    fn default() -> Self {
+        RobotLimits {
+            max_speed_mps: 1.0,
+            max_turn_rps: 1.0,
+        }
+    }
 }
 
 impl Default for Config {
@@ -25,6 +46,7 @@ impl Default for Config {
             grid: Default::default(),
             barrier: Default::default(),
             plan: Default::default(),
+            robot: Default::default(),
             inflation_m: 0.4,
         }
     }
@@ -171,6 +193,11 @@ fn rules(c: &Config) -> Vec<Rule> {
         g.score_subsample >= 3,
     );
     r("ground.min_inliers", "at least 3", g.min_inliers >= 3);
+    r(
+        "ground.seed",
+        "RANSAC's seed, a whole number (perception's own; --seed is the planner's)",
+        true,
+    );
     let gr = &c.grid;
     r(
         "grid.resolution_m",
@@ -259,10 +286,29 @@ fn rules(c: &Config) -> Vec<Rule> {
         b.refit_iterations >= 1,
     );
     let p = &c.plan;
-    r("plan.v_mps", "m/s, > 0 and finite", pos(p.v_mps));
+    let lim = &c.robot;
+    r(
+        "robot.max_speed_mps",
+        "m/s, > 0 and finite",
+        pos(lim.max_speed_mps),
+    );
+    r(
+        "robot.max_turn_rps",
+        "rad/s, > 0 and finite",
+        pos(lim.max_turn_rps),
+    );
+    r(
+        "plan.v_mps",
+        "m/s, > 0 and at most robot.max_speed_mps",
+        pos(p.v_mps) && p.v_mps <= lim.max_speed_mps,
+    );
     r("plan.dt_s", "seconds, > 0 and finite", pos(p.dt_s));
     r("plan.steps", "at least 1", p.steps >= 1);
-    r("plan.omega_max", "rad/s, > 0 and finite", pos(p.omega_max));
+    r(
+        "plan.omega_max",
+        "rad/s, > 0 and at most robot.max_turn_rps",
+        pos(p.omega_max) && p.omega_max <= lim.max_turn_rps,
+    );
     r(
         "plan.u_ref",
         "rad/s, finite and within omega_max",
@@ -789,6 +835,11 @@ mod tests {
                 "[barrier]\nrefit_iterations = 0",
             ),
             ("plan.v_mps", "[plan]\nv_mps = 0.0"),
+            ("plan.v_mps", "[plan]\nv_mps = 1.5"),
+            ("plan.omega_max", "[robot]\nmax_turn_rps = 0.5"),
+            ("robot.max_speed_mps", "[robot]\nmax_speed_mps = 0.0"),
+            ("robot.max_turn_rps", "[robot]\nmax_turn_rps = nan"),
+            ("ground.seed", "[ground]\nseed = -1"),
             ("plan.dt_s", "[plan]\ndt_s = -0.5"),
             ("plan.steps", "[plan]\nsteps = 0"),
             ("plan.omega_max", "[plan]\nomega_max = inf"),

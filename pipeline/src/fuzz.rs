@@ -106,7 +106,7 @@ pub fn foxglove_json(data: &[u8]) {
 /// whose cells match its size.
 pub fn mcap_replay(data: &[u8]) {
     let cfg = crate::Config::default();
-    match crate::perception::perceive(data, "fuzz.mcap", &cfg, 1) {
+    match crate::perception::perceive(data, "fuzz.mcap", &cfg) {
         Ok(p) => {
             let g = &p.grid;
             assert_eq!(g.cells.len(), g.width * g.height, "grid size");

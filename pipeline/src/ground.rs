@@ -43,6 +43,9 @@ pub struct GroundConfig {
     pub confidence: f64,
     pub score_subsample: usize,
     pub min_inliers: usize,
+    /// Seed of RANSAC's draws: perception's own, apart from the planner's (`--seed`), so a new
+    /// planner seed changes the path, not the map.
+    pub seed: u64,
 }
 
 impl Default for GroundConfig {
@@ -59,6 +62,7 @@ impl Default for GroundConfig {
             confidence: 0.999,
             score_subsample: 2000,
             min_inliers: 150,
+            seed: 1,
         }
     }
 }

@@ -46,17 +46,13 @@ pub struct Perception {
     pub grid_time: Duration,
 }
 
-/// Runs stage one over a recording; `seed` drives RANSAC (one stream per cloud, in order).
-pub fn perceive<R: Read>(
-    r: R,
-    path: &str,
-    cfg: &Config,
-    seed: u64,
-) -> Result<Perception, PerceptionError> {
+/// Runs stage one over a recording; `cfg.ground.seed` drives RANSAC (one stream per cloud, in
+/// order).
+pub fn perceive<R: Read>(r: R, path: &str, cfg: &Config) -> Result<Perception, PerceptionError> {
     let start = Instant::now();
     let mut ground = GroundEstimator::new(cfg.ground.clone());
     let mut builder = GridBuilder::new(cfg.grid.clone());
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.ground.seed);
     let (mut t_ground, mut t_grid) = (Duration::ZERO, Duration::ZERO);
     let mut planes = [0usize; 3];
     let mut ground_errors = Vec::new();

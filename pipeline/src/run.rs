@@ -228,6 +228,18 @@ fn scene_endpoint(p: &Perception, key: &'static str) -> Result<Option<Endpoint>,
         return Ok(None);
     };
     let bad = |why: String| RunError::Scene { key, why };
+    let planning = &p.summary.frames.planning;
+    if let Some(theirs) = p
+        .summary
+        .metadata
+        .get(sim::SCENE_METADATA)
+        .and_then(|m| m.get("frame_id"))
+        && theirs != planning
+    {
+        return Err(bad(format!(
+            "is in frame `{theirs}`, but the planning frame is `{planning}`: give --start and --goal in `{planning}`, or plan in `{theirs}` (--frame {theirs})"
+        )));
+    }
     let v: Vec<f64> = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
     if v.iter().any(|x| !x.is_finite()) {
         return Err(bad(format!("not finite: {text}")));
@@ -288,7 +300,7 @@ pub fn run<R: Read>(
     let mut timings = Timings::default();
     let (grid, perception, frame, start, goal) = match source {
         Source::Recording(r) => {
-            let mut p = crate::perception::perceive(r, name, cfg, seed)?;
+            let mut p = crate::perception::perceive(r, name, cfg)?;
             (timings.ingest, timings.ground, timings.grid) =
                 (ms(p.ingest), ms(p.ground), ms(p.grid_time));
             let start = match start {

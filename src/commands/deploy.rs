@@ -1,5 +1,6 @@
 //! `mock-robot` and `deploy`: the robot side.
 
+use std::cell::{Cell, RefCell};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
@@ -8,11 +9,13 @@ use digit_bridge::follow::Progress;
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::{Tick, VelocityConfig};
 use digit_planner::deploy::{
-    self, DeployConfig, DeployPlan, Follow, Observer, Planned, UrlConnector, WorldFromMap,
+    self, DeployConfig, DeployError, DeployPlan, Follow, Observer, Planned, UrlConnector,
+    WorldFromMap,
 };
 use pipeline::render::Scene;
 use pipeline::run::{Run, Source};
 
+use super::view::View;
 use crate::cli::{DeployArgs, FollowMode, Pose};
 
 pub fn mock_robot(
@@ -79,7 +82,7 @@ async fn stop_signal() -> &'static str {
 }
 
 /// The deploy's settings from the command line, checked.
-fn deploy_config(a: &DeployArgs) -> anyhow::Result<DeployConfig> {
+fn deploy_config(a: &DeployArgs, cfg: &pipeline::Config) -> anyhow::Result<DeployConfig> {
     let d = DeployConfig {
         follow: match a.follow {
             FollowMode::Velocity => Follow::Velocity,
@@ -100,7 +103,7 @@ fn deploy_config(a: &DeployArgs) -> anyhow::Result<DeployConfig> {
         goal: a.goal,
         seed: a.planning.seed,
     };
-    d.check()?;
+    d.check(&cfg.robot)?;
     Ok(d)
 }
 
@@ -147,10 +150,12 @@ fn say_pose(d: &DeployConfig, pose: Pose2) {
 
 pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
     let cfg = super::config(&a.planning, |cfg| a.reading.apply(cfg))?;
-    let d = deploy_config(a)?;
-    if let Some(addr) = &a.view.view {
-        super::outputs::split_addr(addr)?;
-    }
+    let d = deploy_config(a, &cfg)?;
+    let rt = super::runtime()?;
+    let view = match &a.view.view {
+        Some(addr) => Some(rt.block_on(View::bind(addr, "digit-planner deploy"))?),
+        None => None,
+    };
     // A dry run from a given pose needs no robot at all.
     if let (true, Some(p)) = (a.dry_run, a.pose) {
         let pose = Pose2 {
@@ -164,13 +169,16 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         };
         print_legs(&d, &plan);
         println!("dry run: nothing sent");
+        if let Some(view) = view {
+            let shown = Shown::new(&plan.run, d.world_from_map);
+            rt.block_on(view.serve_until_ctrl_c(|s| shown.show(s)));
+        }
         return Ok(ExitCode::SUCCESS);
     }
     let url = a
         .robot
         .clone()
         .ok_or_else(|| anyhow::anyhow!("give --robot ws://HOST:PORT"))?;
-    let rt = super::runtime()?;
     rt.block_on(async {
         let log = match &a.log {
             Some(p) => FrameLog::create(p)?,
@@ -190,18 +198,21 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             Err(code) => return Ok(code),
         };
         print_legs(&d, &plan);
+        let shown = Shown::new(&plan.run, d.world_from_map);
         if a.dry_run {
+            client.close().await;
             println!("dry run: nothing sent");
+            if let Some(view) = view {
+                view.serve_until_ctrl_c(|s| shown.show(s)).await;
+            }
             return Ok(ExitCode::SUCCESS);
         }
         let mut watch = Watch {
-            view: match &a.view.view {
-                Some(addr) => Some(LiveView::start(addr, &plan.run, d.world_from_map).await?),
-                None => None,
-            },
+            view: view.as_ref().map(|v| (v.scene(), &shown)),
             progress: crate::cli::progress_bar(),
+            waypoint: None,
         };
-        let walked = deploy::walk(
+        let walk = deploy::walk(
             client,
             &connector,
             &plan,
@@ -210,8 +221,11 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             &d,
             stop_signal(),
             &mut watch,
-        )
-        .await;
+        );
+        let walked = match &view {
+            Some(v) => v.showing(|s| shown.show(s), walk).await,
+            None => walk.await,
+        };
         if let Some(pb) = &watch.progress {
             pb.finish_and_clear();
         }
@@ -219,19 +233,38 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             std::fs::write(path, serde_json::to_string_pretty(&walked.report())? + "\n")
                 .with_context(|| format!("writing {}", path.display()))?;
         }
-        let end = walked.end?;
-        let gw = d.world_from_map
-            * Pose2 {
-                x: a.goal.x,
-                y: a.goal.y,
-                yaw: 0.0,
-            };
-        let off = (end.x - gw.x).hypot(end.y - gw.y);
-        println!(
-            "at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it",
-            end.x, end.y, off
-        );
-        Ok(ExitCode::SUCCESS)
+        let signalled = matches!(walked.end, Err(DeployError::Shutdown { .. }));
+        let code = match walked.end {
+            Ok(end) => {
+                let gw = d.world_from_map
+                    * Pose2 {
+                        x: a.goal.x,
+                        y: a.goal.y,
+                        yaw: 0.0,
+                    };
+                let off = (end.x - gw.x).hypot(end.y - gw.y);
+                println!(
+                    "at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it",
+                    end.x, end.y, off
+                );
+                Ok(ExitCode::SUCCESS)
+            }
+            Err(e) => Err(e),
+        };
+        // The view stays up after the walk (its last pose and state) until a signal, unless a
+        // signal already ended the walk. (The walk's signal handlers replaced the default
+        // action of SIGTERM and SIGHUP for good, so they end the view too.)
+        match view {
+            Some(v) if !signalled => {
+                let code = code.unwrap_or_else(|e| {
+                    eprintln!("error: {e}");
+                    ExitCode::from(1)
+                });
+                v.serve_until(|s| shown.show(s), stop_signal()).await;
+                Ok(code)
+            }
+            _ => Ok(code?),
+        }
     })
 }
 
@@ -255,21 +288,36 @@ fn print_legs(d: &DeployConfig, plan: &DeployPlan) {
 }
 
 /// What watches the walk here: the live view and the progress bar (or a line per waypoint).
-struct Watch {
-    view: Option<LiveView>,
+struct Watch<'a> {
+    view: Option<(&'a Scene, &'a Shown<'a>)>,
     progress: Option<indicatif::ProgressBar>,
+    /// The waypoint last printed (a line each, when there is no progress bar).
+    waypoint: Option<usize>,
 }
 
-impl Observer for Watch {
+impl Observer for Watch<'_> {
     fn state(&mut self, text: &str, warning: bool) {
-        if let Some(v) = &self.view {
-            v.state(text, warning);
+        if let Some((scene, shown)) = self.view {
+            shown.state(scene, text, warning);
         }
     }
 
     fn tick(&mut self, t: &Tick) {
-        if let Some(v) = &self.view {
-            v.tick(t);
+        if let Some((scene, shown)) = self.view {
+            let ns = shown.pose(
+                scene,
+                Pose2 {
+                    x: t.pose[0],
+                    y: t.pose[1],
+                    yaw: t.pose[2],
+                },
+            );
+            scene.log_command(
+                ns,
+                t.reference,
+                [t.command.v, t.command.omega],
+                t.command.min_h,
+            );
         }
         if let Some(pb) = &self.progress {
             pb.set_message(format!(
@@ -286,85 +334,93 @@ impl Observer for Watch {
     }
 
     fn waypoint(&mut self, p: &Progress) {
-        if let Some(v) = &self.view {
-            v.progress(p);
-        }
         let line = format!(
             "waypoint {} of {}, {:.2} m left",
             p.index, p.count, p.remaining_m
         );
+        let new = self.waypoint != Some(p.index);
+        self.waypoint = Some(p.index);
+        if let Some((scene, shown)) = self.view {
+            shown.pose(scene, p.pose);
+            if new {
+                shown.state(scene, &line, false);
+            }
+        }
         match &self.progress {
             Some(pb) => pb.set_message(line),
-            None => println!("{line}"),
+            None if new => println!("{line}"),
+            None => {}
+        }
+    }
+
+    fn replanned(&mut self, path_in_world: &[Pose2]) {
+        if let Some((scene, shown)) = self.view {
+            shown.replanned(scene, path_in_world);
         }
     }
 }
 
-/// `deploy --view`: the plan's scene, the robot's pose and the deploy's state, live.
-struct LiveView {
-    scene: Scene,
-    frame: String,
+/// What `deploy --view` shows: the plan's scene with the path as last (re)planned, and the
+/// robot's last pose and the deploy's last state (logged again for a client that connects late).
+struct Shown<'a> {
+    run: &'a Run,
     world_from_map: WorldFromMap,
-    _server: foxglove::WebSocketServerHandle,
+    /// The path in the planning frame, once a replan replaced the run's.
+    path: RefCell<Option<Vec<[f64; 2]>>>,
+    /// The robot's last pose in the planning frame.
+    pose: Cell<Option<[f64; 3]>>,
+    /// The last state change, and whether it was a fault.
+    state: RefCell<Option<(String, bool)>>,
 }
 
-impl LiveView {
-    async fn start(addr: &str, run: &Run, world_from_map: WorldFromMap) -> anyhow::Result<Self> {
-        let ctx = foxglove::Context::new();
-        let scene = Scene::new(&ctx)?;
-        let (host, port) = super::outputs::split_addr(addr)?;
-        let server = ctx
-            .websocket_server()
-            .name("digit-planner deploy")
-            .bind(host.clone(), port)
-            .start()
-            .await
-            .with_context(|| format!("starting the live view on {addr}"))?;
-        println!(
-            "live view: ws://{host}:{} (Foxglove: Open connection, Foxglove WebSocket)",
-            server.port()
-        );
-        super::outputs::log_scene(&scene, run, now_ns());
-        Ok(LiveView {
-            scene,
-            frame: run.frame.clone(),
+impl<'a> Shown<'a> {
+    fn new(run: &'a Run, world_from_map: WorldFromMap) -> Self {
+        Shown {
+            run,
             world_from_map,
-            _server: server,
-        })
+            path: RefCell::default(),
+            pose: Cell::default(),
+            state: RefCell::default(),
+        }
     }
 
-    fn state(&self, text: &str, warning: bool) {
-        self.scene.log_state(now_ns(), text, warning);
-    }
-
-    fn tick(&self, t: &Tick) {
+    /// Logs the robot's pose (world frame) in the planning frame; the stamp it used.
+    fn pose(&self, scene: &Scene, pose_in_world: Pose2) -> u64 {
         let ns = now_ns();
-        let p = self.world_from_map.to_map(Pose2 {
-            x: t.pose[0],
-            y: t.pose[1],
-            yaw: t.pose[2],
-        });
-        self.scene.log_pose(&self.frame, ns, [p.x, p.y, p.yaw]);
-        self.scene.log_command(
-            ns,
-            t.reference,
-            [t.command.v, t.command.omega],
-            t.command.min_h,
-        );
+        let m = self.world_from_map.to_map(pose_in_world);
+        let p = [m.x, m.y, m.yaw];
+        self.pose.set(Some(p));
+        scene.log_pose(&self.run.frame, ns, p);
+        ns
     }
 
-    fn progress(&self, p: &Progress) {
-        let t = now_ns();
-        let m = self.world_from_map.to_map(p.pose);
-        self.scene.log_pose(&self.frame, t, [m.x, m.y, m.yaw]);
-        self.scene.log_state(
-            t,
-            &format!(
-                "waypoint {} of {}, {:.2} m left",
-                p.index, p.count, p.remaining_m
-            ),
-            false,
-        );
+    fn state(&self, scene: &Scene, text: &str, warning: bool) {
+        *self.state.borrow_mut() = Some((text.to_string(), warning));
+        scene.log_state(now_ns(), text, warning);
+    }
+
+    fn replanned(&self, scene: &Scene, path_in_world: &[Pose2]) {
+        let path = path_in_world
+            .iter()
+            .map(|&p| {
+                let m = self.world_from_map.to_map(p);
+                [m.x, m.y]
+            })
+            .collect();
+        *self.path.borrow_mut() = Some(path);
+        super::outputs::log_scene(scene, self.run, now_ns(), self.path.borrow().as_deref());
+    }
+
+    /// Everything, for a client that just subscribed.
+    fn show(&self, scene: &Scene) {
+        let ns = now_ns();
+        super::outputs::log_scene(scene, self.run, ns, self.path.borrow().as_deref());
+        if let Some(p) = self.pose.get() {
+            scene.log_pose(&self.run.frame, ns, p);
+        }
+        if let Some((text, warning)) = &*self.state.borrow() {
+            scene.log_state(ns, text, *warning);
+        }
     }
 }
 

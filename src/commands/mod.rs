@@ -6,6 +6,7 @@ mod outputs;
 mod plan;
 mod replay;
 mod simulate;
+mod view;
 
 use std::path::Path;
 use std::process::ExitCode;

@@ -1,5 +1,5 @@
 //! A run's files (`map.*`, `barriers.json`, `path.json`, `plan.png`, `plan.mcap`,
-//! `report.json`), its summary lines and its exit code, and the live view.
+//! `report.json`), its summary lines and its exit code, and the scene the live view shows.
 //!
 //! Files are written into a fresh folder beside `--out` and moved into place only once all of
 //! them are written: a failing run leaves an earlier run's files whole (its `report.json`
@@ -44,6 +44,14 @@ pub fn input_info(name: &str, kind: &'static str, files: &[PathBuf]) -> anyhow::
     })
 }
 
+/// What `replay --view` and `plan --view` show: the scene and the robot where `/tf` places it.
+pub fn show_run(scene: &Scene, run: &Run, stamp_ns: u64) {
+    log_scene(scene, run, stamp_ns, None);
+    if let Some((_, p)) = placed(run) {
+        scene.log_pose(&run.frame, stamp_ns, p);
+    }
+}
+
 /// The robot's frame and pose at the end of the recorded trajectory, else `start` at the start.
 fn placed(run: &Run) -> Option<(&str, [f64; 3])> {
     if let Some(p) = &run.perception
@@ -57,13 +65,17 @@ fn placed(run: &Run) -> Option<(&str, [f64; 3])> {
         .map(|s| ("start", [s.x, s.y, s.theta.unwrap_or(0.0)]))
 }
 
-/// Logs the run's scene on `scene`'s channels.
-pub fn log_scene(scene: &Scene, run: &Run, stamp_ns: u64) {
+/// Logs the run's scene on `scene`'s channels (with `path`, in the planning frame, instead of
+/// the run's own when given: a deploy's replanned path).
+pub fn log_scene(scene: &Scene, run: &Run, stamp_ns: u64, path: Option<&[[f64; 2]]>) {
     let trail = run.trail();
-    let path: Vec<[f64; 2]> = run
-        .plan()
-        .map(|p| p.waypoints.iter().map(|w| w.p()).collect())
-        .unwrap_or_default();
+    let path: Vec<[f64; 2]> = match path {
+        Some(p) => p.to_vec(),
+        None => run
+            .plan()
+            .map(|p| p.waypoints.iter().map(|w| w.p()).collect())
+            .unwrap_or_default(),
+    };
     let points = run
         .perception
         .as_ref()
@@ -146,7 +158,7 @@ fn write_all(dir: &Path, run: &Run, report: &pipeline::run::Report) -> anyhow::R
         .mcap_writer_with_options(opts)
         .create(std::io::BufWriter::new(file))
         .with_context(|| format!("writing {}", mcap.display()))?;
-    log_scene(&Scene::new(&ctx)?, run, report.stamp_ns);
+    log_scene(&Scene::new(&ctx), run, report.stamp_ns, None);
     writer
         .close()
         .with_context(|| format!("writing {}", mcap.display()))?
@@ -253,49 +265,4 @@ pub fn finish(
             Ok(ExitCode::SUCCESS)
         }
     }
-}
-
-/// Serves the run's scene live on `addr` until Ctrl-C, logging it again every second (so a
-/// client that connects late gets it).
-pub fn serve(addr: &str, run: &Run, stamp_ns: u64) -> anyhow::Result<()> {
-    let ctx = foxglove::Context::new();
-    let scene = Scene::new(&ctx)?;
-    let rt = super::runtime()?;
-    let (host, port) = split_addr(addr)?;
-    let server = rt
-        .block_on(
-            ctx.websocket_server()
-                .name("digit-planner")
-                .bind(host.clone(), port)
-                .start(),
-        )
-        .with_context(|| format!("starting the live view on {addr}"))?;
-    println!(
-        "live view: ws://{host}:{} (Foxglove: Open connection, Foxglove WebSocket); Ctrl-C to stop",
-        server.port()
-    );
-    std::io::stdout().flush()?;
-    let pose = placed(run);
-    rt.block_on(async {
-        loop {
-            log_scene(&scene, run, stamp_ns);
-            if let Some((_, p)) = pose {
-                scene.log_pose(&run.frame, stamp_ns, p);
-            }
-            tokio::select! {
-                _ = tokio::time::sleep(std::time::Duration::from_secs(1)) => {}
-                _ = tokio::signal::ctrl_c() => break,
-            }
-        }
-    });
-    let _ = server.stop();
-    Ok(())
-}
-
-/// `HOST:PORT` (IPv6 in brackets) into its parts.
-pub fn split_addr(addr: &str) -> anyhow::Result<(String, u16)> {
-    let sock: std::net::SocketAddr = addr
-        .parse()
-        .with_context(|| format!("--view {addr}: expected HOST:PORT, e.g. 127.0.0.1:8765"))?;
-    Ok((sock.ip().to_string(), sock.port()))
 }

@@ -22,9 +22,7 @@ fn image_of(yaml: &std::path::Path) -> Option<std::path::PathBuf> {
 
 pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let cfg = super::config(&a.planning, |_| {})?;
-    if let Some(addr) = &a.view.view {
-        outputs::split_addr(addr)?;
-    }
+    let view = super::view::bind_blocking(a.view.view.as_deref())?;
     let grid = pipeline::grid::read_map(&a.map)?;
     let stamp_ns = match a.stamp {
         Some(ns) => ns,
@@ -51,8 +49,8 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         a.planning.seed,
     )?;
     let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out)?;
-    if let Some(addr) = &a.view.view {
-        outputs::serve(addr, &run, stamp_ns)?;
+    if let Some((rt, view)) = view {
+        rt.block_on(view.serve_until_ctrl_c(|s| outputs::show_run(s, &run, stamp_ns)));
     }
     Ok(code)
 }

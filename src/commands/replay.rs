@@ -31,17 +31,15 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         }
         a.reading.apply(cfg);
     })?;
-    if let Some(addr) = &a.view.view {
-        outputs::split_addr(addr)?;
-    }
+    let view = super::view::bind_blocking(a.view.view.as_deref())?;
     let name = a.recording.display().to_string();
     let input = outputs::input_info(&name, "recording", std::slice::from_ref(&a.recording))?;
     let source = Source::Recording(super::open(&a.recording)?);
     let run = pipeline::run::run(&name, source, &cfg, a.start, a.goal, a.planning.seed)?;
     let stamp_ns = run.perception.as_ref().map_or(0, |p| p.last_cloud_ns);
     let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out)?;
-    if let Some(addr) = &a.view.view {
-        outputs::serve(addr, &run, stamp_ns)?;
+    if let Some((rt, view)) = view {
+        rt.block_on(view.serve_until_ctrl_c(|s| outputs::show_run(s, &run, stamp_ns)));
     }
     Ok(code)
 }

@@ -57,7 +57,7 @@ pub struct DeployConfig {
 
 impl DeployConfig {
     /// The values, checked once before anything is planned or sent.
-    pub fn check(&self) -> Result<(), DeployError> {
+    pub fn check(&self, limits: &pipeline::config::RobotLimits) -> Result<(), DeployError> {
         let v = &self.velocity;
         if !(v.speed_mps > 0.0 && v.speed_mps.is_finite()) {
             return Err(DeployError::Option {
@@ -65,6 +65,29 @@ impl DeployConfig {
                 value: v.speed_mps,
                 want: "positive",
             });
+        }
+        for (option, value, key, limit) in [
+            (
+                "--speed-mps",
+                v.speed_mps,
+                "robot.max_speed_mps",
+                limits.max_speed_mps,
+            ),
+            (
+                "the follower's turn rate",
+                v.omega_max,
+                "robot.max_turn_rps",
+                limits.max_turn_rps,
+            ),
+        ] {
+            if value > limit {
+                return Err(DeployError::AboveLimit {
+                    option,
+                    value,
+                    key,
+                    limit,
+                });
+            }
         }
         if !(self.follow_margin_m >= 0.0 && self.follow_margin_m.is_finite()) {
             return Err(DeployError::Option {
@@ -93,6 +116,13 @@ pub enum DeployError {
         option: &'static str,
         value: f64,
         want: &'static str,
+    },
+    #[error("{option} {value}: above the robot's limit {key} = {limit} (the config's [robot])")]
+    AboveLimit {
+        option: &'static str,
+        value: f64,
+        key: &'static str,
+        limit: f64,
     },
     #[error("--rate-hz / --speed-mps: {0}")]
     Follower(digit_bridge::follow::SettingError),
@@ -315,6 +345,8 @@ pub trait Observer {
     fn tick(&mut self, _tick: &Tick) {}
     /// Progress of goto following.
     fn waypoint(&mut self, _progress: &Progress) {}
+    /// A replan replaced the path (world frame) from the robot's pose to the goal.
+    fn replanned(&mut self, _path_in_world: &[Pose2]) {}
 }
 
 /// Watches nothing.
@@ -400,6 +432,8 @@ pub async fn walk(
     let mut ticks = 0usize;
     let (bound, length_m) = bound(&from_here, d.velocity.speed_mps);
     observer.state(&format!("walking ({:?} following)", d.follow), false);
+    // Ticks, waypoints and replans are reported from the follower's callbacks, one at a time.
+    let observer = std::cell::RefCell::new(observer);
     // The filter's world: the map at the inflation itself (the path kept the margin).
     let fw = match pipeline::run::FilterWorld::new(&plan.run, cfg.inflation_m, cfg) {
         Ok(fw) => fw,
@@ -431,7 +465,9 @@ pub async fn walk(
         match d.follow {
             Follow::Velocity => {
                 let replanner = |pose: Pose2, n: u32| {
-                    replan(&plan.run, cfg, d, pose, n).map_err(velocity::ReplanError::from)
+                    let path = replan(&plan.run, cfg, d, pose, n)?;
+                    observer.borrow_mut().replanned(&path);
+                    Ok(path)
                 };
                 velocity::follow_with_recovery(
                     &client,
@@ -442,7 +478,7 @@ pub async fn walk(
                     &mut steps,
                     |t| {
                         ticks += 1;
-                        observer.tick(t);
+                        observer.borrow_mut().tick(t);
                     },
                 )
                 .await
@@ -453,7 +489,10 @@ pub async fn walk(
                     priority: d.velocity.priority,
                     ..Default::default()
                 };
-                follow::follow(&client, &from_here, &fcfg, |p| observer.waypoint(&p)).await
+                follow::follow(&client, &from_here, &fcfg, |p| {
+                    observer.borrow_mut().waypoint(&p)
+                })
+                .await
             }
         }
     };
@@ -513,8 +552,8 @@ pub async fn walk(
         }
     };
     match &end {
-        Ok(_) => observer.state("at the goal", false),
-        Err(e) => observer.state(&format!("fault: {e}"), true),
+        Ok(_) => observer.borrow_mut().state("at the goal", false),
+        Err(e) => observer.borrow_mut().state(&format!("fault: {e}"), true),
     }
     Walked {
         follow: d.follow,

@@ -4,9 +4,9 @@ use std::process::{Child, Command, Stdio};
 use super::{root, run, text};
 
 /// A `digit-planner mock-robot` child on 127.0.0.1:0, killed on drop.
-struct MockRobot {
+pub struct MockRobot {
     child: Child,
-    url: String,
+    pub url: String,
 }
 
 impl Drop for MockRobot {
@@ -16,7 +16,7 @@ impl Drop for MockRobot {
     }
 }
 
-fn mock(pose: &str) -> MockRobot {
+pub fn mock(pose: &str) -> MockRobot {
     mock_with(pose, &["--time-scale", "20"])
 }
 

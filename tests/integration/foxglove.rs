@@ -88,6 +88,17 @@ const OFFICIAL: &[(&str, &[(&str, u32)])] = &[
         &[("timestamp", 1), ("frame_id", 2), ("pose", 3)],
     ),
     (
+        "foxglove.Log",
+        &[
+            ("timestamp", 1),
+            ("level", 2),
+            ("message", 3),
+            ("name", 4),
+            ("file", 5),
+            ("line", 6),
+        ],
+    ),
+    (
         "foxglove.PackedElementField",
         &[("name", 1), ("offset", 2), ("type", 3)],
     ),
@@ -362,14 +373,147 @@ fn plan_on_a_map_stamps_from_the_flag_or_the_file() {
     }
 }
 
-/// `replay --view 127.0.0.1:0`: a WebSocket client (the Foxglove protocol, as the app speaks
-/// it) subscribes and receives the map and the robot's pose, decoded with the advertised schemas.
+/// A Foxglove WebSocket client as the app is one: it subscribes to every channel advertised
+/// (then or later) and decodes each message with the schema its advertisement carries.
+pub struct LiveClient {
+    ws: tokio_tungstenite::WebSocketStream<
+        tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
+    >,
+    /// Channel id -> (topic, schema name, schema encoding, schema).
+    channels: BTreeMap<u64, (String, String, String, Vec<u8>)>,
+    /// Subscription id -> channel id.
+    subs: BTreeMap<u32, u64>,
+    /// Each topic's latest message, decoded.
+    pub got: BTreeMap<String, serde_json::Value>,
+    /// Every message's topic, in order.
+    pub seen: Vec<String>,
+}
+
+impl LiveClient {
+    pub async fn connect(url: &str) -> Self {
+        use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+        let mut req = url.into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        let (ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        LiveClient {
+            ws,
+            channels: BTreeMap::new(),
+            subs: BTreeMap::new(),
+            got: BTreeMap::new(),
+            seen: vec![],
+        }
+    }
+
+    /// The topics advertised so far.
+    pub fn advertised(&self) -> std::collections::BTreeSet<String> {
+        self.channels.values().map(|c| c.0.clone()).collect()
+    }
+
+    /// Reads until `done(self)` holds; panics after `within`.
+    pub async fn until(&mut self, within: std::time::Duration, done: impl Fn(&Self) -> bool) {
+        use futures_util::{SinkExt, StreamExt};
+        use tokio_tungstenite::tungstenite::Message;
+        let deadline = tokio::time::Instant::now() + within;
+        while !done(self) {
+            let msg = tokio::time::timeout_at(deadline, self.ws.next())
+                .await
+                .unwrap_or_else(|_| {
+                    panic!(
+                        "not within {within:?}: advertised {:?}, got {:?}",
+                        self.advertised(),
+                        self.got.keys().collect::<Vec<_>>()
+                    )
+                })
+                .expect("the server closed the connection")
+                .unwrap();
+            match msg {
+                Message::Text(t) => {
+                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                    if v["op"] == "advertise" {
+                        let mut want = vec![];
+                        for c in v["channels"].as_array().unwrap() {
+                            let id = c["id"].as_u64().unwrap();
+                            // Protobuf schemas come base64-encoded, JSON schemas as text.
+                            let schema = match c["schemaEncoding"].as_str() {
+                                Some("protobuf") => bytes(&c["schema"]),
+                                _ => c["schema"].as_str().unwrap().as_bytes().to_vec(),
+                            };
+                            self.channels.insert(
+                                id,
+                                (
+                                    c["topic"].as_str().unwrap().to_string(),
+                                    c["schemaName"].as_str().unwrap().to_string(),
+                                    c["schemaEncoding"].as_str().unwrap().to_string(),
+                                    schema,
+                                ),
+                            );
+                            let sub = self.subs.len() as u32 + 1;
+                            self.subs.insert(sub, id);
+                            want.push(serde_json::json!({"id": sub, "channelId": id}));
+                        }
+                        let s = serde_json::json!({"op": "subscribe", "subscriptions": want});
+                        self.ws
+                            .send(Message::Text(s.to_string().into()))
+                            .await
+                            .unwrap();
+                    }
+                }
+                Message::Binary(b) if b.first() == Some(&1) => {
+                    let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                    let (topic, name, enc, schema) = &self.channels[&self.subs[&sub]];
+                    let msg = decode(name, enc, schema, &b[13..]);
+                    self.seen.push(topic.clone());
+                    self.got.insert(topic.clone(), msg);
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Reads until every advertised channel has sent a message (and at least `topics` are
+    /// advertised): a view advertises only what it sends.
+    pub async fn every_channel(&mut self, topics: &[&str], within: std::time::Duration) {
+        self.until(within, |c| {
+            let ad = c.advertised();
+            topics.iter().all(|t| ad.contains(*t)) && ad.iter().all(|t| c.got.contains_key(t))
+        })
+        .await;
+    }
+}
+
+/// The first line of `child`'s stdout that starts with `live view: `: the view's URL.
+pub fn view_url(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> String {
+    for line in lines {
+        let line = line.unwrap();
+        if let Some(rest) = line.strip_prefix("live view: ws://") {
+            let url = format!("ws://{}", rest.split_whitespace().next().unwrap());
+            assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
+            return url;
+        }
+    }
+    panic!("the binary printed no live view address");
+}
+
+/// A child process, killed on drop.
+pub struct Kill(pub std::process::Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The scene's topics (`plan.mcap`'s), as every view serves them.
+const SCENE: [&str; 5] = ["/map", "/barriers", "/path", "/points", "/tf"];
+
+/// `replay --view 127.0.0.1:0`: the view is bound before the work (its address is printed
+/// first); a client (the Foxglove protocol, as the app speaks it) is advertised the scene and
+/// the robot's pose, no deploy channels, and every channel advertised sends: decoded with the
+/// advertised schemas.
 #[test]
 fn live_view_serves_the_map_and_a_pose() {
-    use futures_util::{SinkExt, StreamExt};
-    use tokio_tungstenite::tungstenite::Message;
-    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
-
     let tmp = tempfile::tempdir().unwrap();
     let rec = root().join("recordings/paper_single.mcap");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
@@ -386,89 +530,107 @@ fn live_view_serves_the_map_and_a_pose() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    struct Kill(std::process::Child);
-    impl Drop for Kill {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
     let stdout = child.stdout.take().unwrap();
     let _guard = Kill(child);
-    let mut url = None;
-    for line in std::io::BufReader::new(stdout).lines() {
-        let line = line.unwrap();
-        if let Some(rest) = line.strip_prefix("live view: ") {
-            url = Some(rest.split_whitespace().next().unwrap().to_string());
-            break;
-        }
-    }
-    let url = url.expect("the binary prints the live view's address");
-    assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let url = view_url(&mut lines);
+    assert!(
+        !tmp.path().join("o").exists(),
+        "the view is bound before any output is written"
+    );
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let mut req = url.as_str().into_client_request().unwrap();
-        req.headers_mut()
-            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-        let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
-        let mut channels: BTreeMap<u64, (String, String, String, Vec<u8>)> = BTreeMap::new();
-        let mut subs: BTreeMap<u32, u64> = BTreeMap::new();
-        let mut got: BTreeMap<String, serde_json::Value> = BTreeMap::new();
-        let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(20);
-        while got.len() < 2 {
-            let msg = tokio::time::timeout_at(deadline, ws.next())
-                .await
-                .expect("map and pose within 20 s")
-                .unwrap()
-                .unwrap();
-            match msg {
-                Message::Text(t) => {
-                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
-                    if v["op"] == "advertise" {
-                        let mut want = vec![];
-                        for c in v["channels"].as_array().unwrap() {
-                            let id = c["id"].as_u64().unwrap();
-                            let topic = c["topic"].as_str().unwrap().to_string();
-                            // Protobuf schemas come base64-encoded, JSON schemas as text.
-                            let schema = match c["schemaEncoding"].as_str() {
-                                Some("protobuf") => bytes(&c["schema"]),
-                                _ => c["schema"].as_str().unwrap().as_bytes().to_vec(),
-                            };
-                            channels.insert(
-                                id,
-                                (
-                                    topic.clone(),
-                                    c["schemaName"].as_str().unwrap().to_string(),
-                                    c["schemaEncoding"].as_str().unwrap().to_string(),
-                                    schema,
-                                ),
-                            );
-                            if topic == "/map" || topic == "/robot/pose" {
-                                let sub = subs.len() as u32 + 1;
-                                subs.insert(sub, id);
-                                want.push(serde_json::json!({"id": sub, "channelId": id}));
-                            }
-                        }
-                        if !want.is_empty() {
-                            let s = serde_json::json!({"op": "subscribe", "subscriptions": want});
-                            ws.send(Message::Text(s.to_string().into())).await.unwrap();
-                        }
-                    }
-                }
-                Message::Binary(b) if b.first() == Some(&1) => {
-                    let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
-                    let (topic, name, enc, schema) = &channels[&subs[&sub]];
-                    let msg = decode(name, enc, schema, &b[13..]);
-                    got.insert(topic.clone(), msg);
-                }
-                _ => {}
-            }
-        }
-        assert!(got["/map"]["column_count"].as_u64().unwrap() > 10);
-        assert_eq!(got["/robot/pose"]["frame_id"], "map");
-        let x = got["/robot/pose"]["pose"]["position"]["x"]
+        let mut c = LiveClient::connect(&url).await;
+        let mut want = SCENE.to_vec();
+        want.push("/robot/pose");
+        c.every_channel(&want, std::time::Duration::from_secs(30))
+            .await;
+        assert!(
+            c.advertised().iter().all(|t| !t.starts_with("/deploy")),
+            "{:?}",
+            c.advertised()
+        );
+        assert!(c.got["/map"]["column_count"].as_u64().unwrap() > 10);
+        assert_eq!(c.got["/robot/pose"]["frame_id"], "map");
+        let x = c.got["/robot/pose"]["pose"]["position"]["x"]
             .as_f64()
             .unwrap();
         assert!(x.is_finite());
     });
+}
+
+/// `deploy --view`: a client that connects only after the robot arrived still gets the whole
+/// scene, the robot's last pose and the last state ("at the goal"); the view stays up after
+/// the walk until Ctrl-C, and the exit code is the walk's.
+#[test]
+fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
+    let robot = super::deploy::mock("6.5,4.0,3.0");
+    let rec = root().join("recordings/lab_room.mcap");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+        .args([
+            "deploy",
+            "--robot",
+            &robot.url,
+            "--recording",
+            rec.to_str().unwrap(),
+            "--goal",
+            "3.6,3.0",
+            // The mock's clock runs 20 times as fast: velocity commands (each bounded by an
+            // action-duration on that clock) need real time; gotos do not.
+            "--follow",
+            "goto",
+            "--view",
+            "127.0.0.1:0",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let pid = child.id();
+    let mut guard = Kill(child);
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let url = view_url(&mut lines);
+    let mut said = vec![];
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        let done = line.starts_with("live view: still serving");
+        said.push(line);
+        if done {
+            break;
+        }
+    }
+    assert!(
+        said.iter().any(|l| l.starts_with("at the goal")),
+        "{said:#?}"
+    );
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let mut c = LiveClient::connect(&url).await;
+        let mut want = SCENE.to_vec();
+        want.extend(["/robot/pose", "/deploy/state"]);
+        c.every_channel(&want, std::time::Duration::from_secs(10))
+            .await;
+        assert_eq!(c.got["/deploy/state"]["message"], "at the goal");
+        let p = &c.got["/robot/pose"]["pose"]["position"];
+        let off = (p["x"].as_f64().unwrap() - 3.6).hypot(p["y"].as_f64().unwrap() - 3.0);
+        assert!(off < 0.3, "the last pose is at the goal: {p}");
+        assert_eq!(c.got["/robot/pose"]["frame_id"], "map");
+    });
+    assert!(
+        guard.0.try_wait().unwrap().is_none(),
+        "the view stays up after the walk"
+    );
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status();
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = guard.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed().as_secs() < 10, "Ctrl-C ends the view");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert_eq!(status.code(), Some(0), "arrived: exit 0 after Ctrl-C");
 }

@@ -480,6 +480,40 @@ fn errors_name_the_real_cause() {
             run(tmp.path(), &["mock-robot", "--time-scale", "-2"]),
             "--time-scale must be positive",
         ),
+        // Faster than the config's robot limits allow.
+        (
+            run(
+                tmp.path(),
+                &[
+                    "deploy",
+                    "--recording",
+                    rec.to_str().unwrap(),
+                    "--goal",
+                    "3.6,3.0",
+                    "--dry-run",
+                    "--pose",
+                    "6.5,4.0,3.0",
+                    "--speed-mps",
+                    "2",
+                ],
+            ),
+            "--speed-mps 2: above the robot's limit robot.max_speed_mps = 1",
+        ),
+        // The recording's endpoints are in `map`; planning in another frame does not reuse them.
+        (
+            run(
+                tmp.path(),
+                &[
+                    "replay",
+                    rec.to_str().unwrap(),
+                    "--frame",
+                    "base_link",
+                    "--out",
+                    "f",
+                ],
+            ),
+            "`start`: is in frame `map`, but the planning frame is `base_link`",
+        ),
     ] {
         assert_eq!(o.status.code(), Some(1), "{want}: {}", text(&o));
         assert!(text(&o).contains(want), "want `{want}`: {}", text(&o));
@@ -572,4 +606,63 @@ fn the_console_says_when_stage_two_ends_it_and_when_an_endpoint_escapes() {
         "{}",
         text(&o)
     );
+}
+
+/// `--seed` is the planner's: a new seed changes the path, not the map (RANSAC has its own,
+/// `ground.seed` in the config).
+#[test]
+fn the_planner_seed_changes_the_path_not_the_map() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let rec = rec.to_str().unwrap();
+    for (out, seed) in [("a", "1"), ("b", "7")] {
+        let o = run(tmp.path(), &["replay", rec, "--seed", seed, "--out", out]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let read = |f: &str| std::fs::read(tmp.path().join(f)).unwrap();
+    assert_eq!(
+        read("a/map.pgm"),
+        read("b/map.pgm"),
+        "the map is the seed's"
+    );
+    assert_eq!(read("a/barriers.json"), read("b/barriers.json"));
+    assert_ne!(read("a/path.json"), read("b/path.json"), "the path is");
+    // The perception seed is a config key of its own and does change what RANSAC draws.
+    std::fs::write(tmp.path().join("g.toml"), "[ground]\nseed = 7\n").unwrap();
+    let o = run(
+        tmp.path(),
+        &["replay", rec, "--config", "g.toml", "--out", "c"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value = serde_json::from_slice(&read("c/report.json")).unwrap();
+    assert_eq!(report["config"]["ground"]["seed"], 7, "{report}");
+}
+
+/// `--view` binds before any work: a port in use fails at once, and nothing is written.
+#[test]
+fn a_view_port_in_use_fails_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let rec = root().join("recordings/lab_room.mcap");
+    let t0 = std::time::Instant::now();
+    let o = run(
+        tmp.path(),
+        &[
+            "replay",
+            rec.to_str().unwrap(),
+            "--out",
+            "o",
+            "--view",
+            &addr,
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!("starting the live view on {addr}")),
+        "{}",
+        text(&o)
+    );
+    assert!(!tmp.path().join("o").exists(), "nothing written");
+    assert!(t0.elapsed().as_secs_f64() < 2.0, "at once");
 }

@@ -20,7 +20,7 @@
 //! modification time (plan), so `plan.mcap` opens on its recording's timeline.
 
 use std::io::{Seek, Write};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use ::foxglove::messages::{
     Color, FrameTransform, FrameTransforms, Grid, LinePrimitive, Log, PackedElementField, Point3,
@@ -269,46 +269,48 @@ fn points_message(info: &SceneInfo<'_>) -> Option<PointCloud> {
 const COMMAND_SCHEMA: &str = r#"{"title":"digit_planner.Command","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"reference":{"type":"object","description":"the path tracker's command","properties":{"v_mps":{"type":"number"},"omega_rps":{"type":"number"}}},"filtered":{"type":"object","description":"the command after the CBF safety filter, as sent","properties":{"v_mps":{"type":"number"},"omega_rps":{"type":"number"}}},"min_h":{"type":["number","null"]}}}"#;
 
 /// The Foxglove channels of the scene (and of a deploy), on one context: a `plan.mcap` writer
-/// or a live WebSocket server receives whatever is logged here.
+/// or a live WebSocket server receives whatever is logged here. Each channel is made when it is
+/// first logged, so a reader sees (and a live client is advertised) only what is sent.
 #[derive(Debug)]
 pub struct Scene {
     ctx: Arc<Context>,
-    map: Channel<Grid>,
-    barriers: Channel<SceneUpdate>,
-    tree: Channel<SceneUpdate>,
-    path: Channel<SceneUpdate>,
-    trajectory: Channel<SceneUpdate>,
-    points: Channel<PointCloud>,
-    tf: Channel<FrameTransforms>,
-    pose: Channel<PoseInFrame>,
-    state: Channel<Log>,
-    command: Arc<RawChannel>,
+    map: OnceLock<Channel<Grid>>,
+    barriers: OnceLock<Channel<SceneUpdate>>,
+    tree: OnceLock<Channel<SceneUpdate>>,
+    path: OnceLock<Channel<SceneUpdate>>,
+    trajectory: OnceLock<Channel<SceneUpdate>>,
+    points: OnceLock<Channel<PointCloud>>,
+    tf: OnceLock<Channel<FrameTransforms>>,
+    pose: OnceLock<Channel<PoseInFrame>>,
+    state: OnceLock<Channel<Log>>,
+    command: OnceLock<Option<Arc<RawChannel>>>,
+}
+
+/// `slot`'s channel on `ctx` under `topic`, made on first use.
+fn channel<'a, T: ::foxglove::Encode>(
+    slot: &'a OnceLock<Channel<T>>,
+    ctx: &Arc<Context>,
+    topic: &str,
+) -> &'a Channel<T> {
+    slot.get_or_init(|| ctx.channel_builder(topic).build())
 }
 
 impl Scene {
-    /// The scene's channels on `ctx`.
-    pub fn new(ctx: &Arc<Context>) -> Result<Self, FoxgloveError> {
-        Ok(Self {
+    /// The scene on `ctx`; no channel exists until something is logged on it.
+    pub fn new(ctx: &Arc<Context>) -> Self {
+        Self {
             ctx: ctx.clone(),
-            map: ctx.channel_builder("/map").build(),
-            barriers: ctx.channel_builder("/barriers").build(),
-            tree: ctx.channel_builder("/tree").build(),
-            path: ctx.channel_builder("/path").build(),
-            trajectory: ctx.channel_builder("/trajectory").build(),
-            points: ctx.channel_builder("/points").build(),
-            tf: ctx.channel_builder("/tf").build(),
-            pose: ctx.channel_builder("/robot/pose").build(),
-            state: ctx.channel_builder("/deploy/state").build(),
-            command: ctx
-                .channel_builder("/deploy/command")
-                .message_encoding("json")
-                .schema(Schema::new(
-                    "digit_planner.Command",
-                    "jsonschema",
-                    COMMAND_SCHEMA.as_bytes().to_vec(),
-                ))
-                .build_raw()?,
-        })
+            map: OnceLock::new(),
+            barriers: OnceLock::new(),
+            tree: OnceLock::new(),
+            path: OnceLock::new(),
+            trajectory: OnceLock::new(),
+            points: OnceLock::new(),
+            tf: OnceLock::new(),
+            pose: OnceLock::new(),
+            state: OnceLock::new(),
+            command: OnceLock::new(),
+        }
     }
 
     /// The context the channels live on (for a server or writer to attach to).
@@ -319,9 +321,9 @@ impl Scene {
     /// Logs the map, barriers, tree, path, trajectory, points and frame of a run.
     pub fn log_plan(&self, grid: &OccupancyGrid, o: &Overlay<'_>, info: &SceneInfo<'_>) {
         let t = info.stamp_ns;
-        self.map.log_with_time(&grid_message(grid, o, info), t);
+        channel(&self.map, &self.ctx, "/map").log_with_time(&grid_message(grid, o, info), t);
         if let Some(m) = barriers_message(o, info, grid.resolution_m / 2.0) {
-            self.barriers.log_with_time(&m, t);
+            channel(&self.barriers, &self.ctx, "/barriers").log_with_time(&m, t);
         }
         let tree: Vec<[f64; 2]> = o.tree.iter().flat_map(|&(a, b)| [a, b]).collect();
         let tree = line(
@@ -336,7 +338,7 @@ impl Scene {
             tree.into_iter().collect(),
             vec![],
         )) {
-            self.tree.log_with_time(&m, t);
+            channel(&self.tree, &self.ctx, "/tree").log_with_time(&m, t);
         }
         let marks: Vec<SpherePrimitive> = [
             o.start.map(|p| sphere(p, 0.15, color(palette::START))),
@@ -357,7 +359,7 @@ impl Scene {
             path.into_iter().collect(),
             marks,
         )) {
-            self.path.log_with_time(&m, t);
+            channel(&self.path, &self.ctx, "/path").log_with_time(&m, t);
         }
         let trail = line(
             line_primitive::Type::LineStrip,
@@ -371,10 +373,10 @@ impl Scene {
             trail.into_iter().collect(),
             vec![],
         )) {
-            self.trajectory.log_with_time(&m, t);
+            channel(&self.trajectory, &self.ctx, "/trajectory").log_with_time(&m, t);
         }
         if let Some(m) = points_message(info) {
-            self.points.log_with_time(&m, t);
+            channel(&self.points, &self.ctx, "/points").log_with_time(&m, t);
         }
         if let Some((child, [x, y, yaw])) = info.placed {
             let m = FrameTransforms {
@@ -386,7 +388,7 @@ impl Scene {
                     rotation: Some(yaw_quaternion(yaw)),
                 }],
             };
-            self.tf.log_with_time(&m, t);
+            channel(&self.tf, &self.ctx, "/tf").log_with_time(&m, t);
         }
     }
 
@@ -397,7 +399,7 @@ impl Scene {
             frame_id: frame_id.to_string(),
             pose: pose([p[0], p[1]], p[2]),
         };
-        self.pose.log_with_time(&m, stamp_ns);
+        channel(&self.pose, &self.ctx, "/robot/pose").log_with_time(&m, stamp_ns);
     }
 
     /// Logs one control tick: the reference (v, omega), the filtered command and the smallest h.
@@ -416,10 +418,24 @@ impl Scene {
             "filtered": {"v_mps": filtered[0], "omega_rps": filtered[1]},
             "min_h": min_h,
         });
-        self.command.log_with_meta(
-            m.to_string().as_bytes(),
-            ::foxglove::PartialMetadata::with_log_time(stamp_ns),
-        );
+        let command = self.command.get_or_init(|| {
+            self.ctx
+                .channel_builder("/deploy/command")
+                .message_encoding("json")
+                .schema(Schema::new(
+                    "digit_planner.Command",
+                    "jsonschema",
+                    COMMAND_SCHEMA.as_bytes().to_vec(),
+                ))
+                .build_raw()
+                .ok()
+        });
+        if let Some(c) = command {
+            c.log_with_meta(
+                m.to_string().as_bytes(),
+                ::foxglove::PartialMetadata::with_log_time(stamp_ns),
+            );
+        }
     }
 
     /// Logs a change of the deploy's state (`warning` for faults).
@@ -436,7 +452,7 @@ impl Scene {
             file: String::new(),
             line: 0,
         };
-        self.state.log_with_time(&m, stamp_ns);
+        channel(&self.state, &self.ctx, "/deploy/state").log_with_time(&m, stamp_ns);
     }
 }
 
@@ -452,6 +468,6 @@ pub fn write_plan_mcap<W: Write + Seek + Send + 'static>(
         .library(concat!("digit-planner ", env!("CARGO_PKG_VERSION")))
         .compression(Some(::foxglove::McapCompression::Zstd));
     let writer = ctx.mcap_writer_with_options(opts).create(out)?;
-    Scene::new(&ctx)?.log_plan(grid, o, info);
+    Scene::new(&ctx).log_plan(grid, o, info);
     writer.close()
 }

@@ -15,7 +15,6 @@ fn perceived(name: &str) -> OccupancyGrid {
         std::io::BufReader::new(f),
         name,
         &pipeline::Config::default(),
-        1,
     )
     .unwrap()
     .grid

@@ -19,14 +19,9 @@ fn lab_room() -> &'static OccupancyGrid {
     static GRID: OnceLock<OccupancyGrid> = OnceLock::new();
     GRID.get_or_init(|| {
         let f = std::fs::File::open(root().join("recordings/lab_room.mcap")).unwrap();
-        pipeline::perception::perceive(
-            std::io::BufReader::new(f),
-            "lab_room",
-            &Config::default(),
-            1,
-        )
-        .unwrap()
-        .grid
+        pipeline::perception::perceive(std::io::BufReader::new(f), "lab_room", &Config::default())
+            .unwrap()
+            .grid
     })
 }
 

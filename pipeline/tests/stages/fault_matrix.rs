@@ -31,7 +31,7 @@ fn case(name: &str, f: impl FnOnce() -> String + std::panic::UnwindSafe) -> Stri
 /// The MCAP path as `replay` reads it (stage one end to end).
 fn perceive(bytes: Vec<u8>) -> String {
     let cfg = pipeline::Config::default();
-    match pipeline::perception::perceive(std::io::Cursor::new(bytes), "case.mcap", &cfg, 1) {
+    match pipeline::perception::perceive(std::io::Cursor::new(bytes), "case.mcap", &cfg) {
         Ok(p) => format!(
             "ok: {} clouds, {} damage, {} skipped",
             p.summary.stats.clouds,

@@ -115,7 +115,7 @@ pub(crate) fn write(msgs: &[Msg], meta: &BTreeMap<String, BTreeMap<String, Strin
 }
 
 fn run(bytes: &[u8], name: &str) -> Perception {
-    perceive(Cursor::new(bytes), name, &pipeline::Config::default(), 1).unwrap()
+    perceive(Cursor::new(bytes), name, &pipeline::Config::default()).unwrap()
 }
 
 /// Every TF message rewritten by `f`.
@@ -544,7 +544,7 @@ fn cut_and_corrupt_copies_replay_what_they_hold() {
         ..Default::default()
     };
     for bytes in [&bad[..], &original[..original.len() / 2]] {
-        let e = perceive(Cursor::new(bytes), "x.mcap", &strict, 1).unwrap_err();
+        let e = perceive(Cursor::new(bytes), "x.mcap", &strict).unwrap_err();
         assert!(e.to_string().contains("--strict"), "{e}");
     }
 }

@@ -16,7 +16,6 @@ fn run(name: &str) -> (pipeline::perception::Perception, OccupancyGrid) {
         std::io::BufReader::new(f),
         name,
         &pipeline::Config::default(),
-        1,
     )
     .unwrap();
     let gt = read_map(&root().join(format!("recordings/{name}_gt.yaml"))).unwrap();

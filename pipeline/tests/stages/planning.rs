@@ -34,7 +34,6 @@ fn perceived(name: &str, start: [f64; 2], goal: [f64; 2]) -> Map {
         std::io::BufReader::new(f),
         name,
         &pipeline::Config::default(),
-        1,
     )
     .unwrap()
     .grid;

@@ -358,7 +358,6 @@ fn tf_root_options_replay_to_the_same_map() {
             std::io::Cursor::new(bytes),
             root,
             &pipeline::Config::default(),
-            1,
         )
         .unwrap()
     };
