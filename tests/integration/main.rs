@@ -7,6 +7,7 @@ mod deploy_loop;
 mod follow;
 mod foxglove;
 mod outputs;
+mod readme;
 mod replay;
 mod simulate;
 
