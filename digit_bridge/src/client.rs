@@ -39,7 +39,43 @@ pub enum ClientError {
     Log(String),
 }
 
-type Routes = Arc<Mutex<HashMap<u64, mpsc::UnboundedSender<Frame>>>>;
+/// The route of a reply that came without a refnum: the one request waiting for its kind (a
+/// warning, once per connection); none when there are none or several.
+fn unnumbered(
+    routes: &Routes,
+    f: &Frame,
+    warned: &std::sync::atomic::AtomicBool,
+) -> Option<mpsc::UnboundedSender<Frame>> {
+    let (_, asked) = UNNUMBERED_REPLIES
+        .iter()
+        .find(|(reply, _)| *reply == f.kind)?;
+    let m = routes.lock().ok()?;
+    let mut waiting = m.iter().filter(|(_, (kind, _))| kind == asked);
+    let (r, (_, tx)) = waiting.next()?;
+    if waiting.next().is_some() {
+        tracing::warn!(
+            "{} without a refnum while several {asked} wait: dropped",
+            f.kind
+        );
+        return None;
+    }
+    if !warned.swap(true, Ordering::Relaxed) {
+        tracing::warn!(
+            "the robot sent {} without a refnum; taken as the answer to {asked} {r}",
+            f.kind
+        );
+    }
+    Some(tx.clone())
+}
+
+/// Where each refnum's messages go, with the kind of message that was sent under it.
+type Routes = Arc<Mutex<HashMap<u64, (String, mpsc::UnboundedSender<Frame>)>>>;
+
+/// Replies the robot may send without the request's refnum (Agility's own example sends
+/// `perception-stream-start` with none and reads the next message), with the request they
+/// answer: taken when exactly one such request is waiting.
+const UNNUMBERED_REPLIES: [(&str, &str); 1] =
+    [("perception-stream-response", "perception-stream-start")];
 
 /// A frame log shared by the reader and the writer.
 #[derive(Debug, Clone, Default)]
@@ -252,6 +288,7 @@ impl Client {
         });
         let r2 = routes.clone();
         let lost2 = lost.clone();
+        let warned = std::sync::atomic::AtomicBool::new(false);
         tokio::spawn(async move {
             loop {
                 let m = tokio::select! {
@@ -270,9 +307,10 @@ impl Client {
                             tracing::warn!("robot warning (refnum {:?}): {info}", f.refnum);
                             continue;
                         }
-                        let route = f
-                            .refnum
-                            .and_then(|r| r2.lock().ok().and_then(|m| m.get(&r).cloned()));
+                        let route = match f.refnum {
+                            Some(r) => r2.lock().ok().and_then(|m| m.get(&r).map(|x| x.1.clone())),
+                            None => unnumbered(&r2, &f, &warned),
+                        };
                         match route {
                             Some(tx) => {
                                 let _ = tx.send(f);
@@ -331,7 +369,7 @@ impl Client {
             if self.lost.load(Ordering::SeqCst) {
                 return Err(ClientError::Lost);
             }
-            routes.insert(refnum, tx);
+            routes.insert(refnum, (kind.to_string(), tx));
         }
         let f = Frame::new(kind, fields, Some(refnum));
         self.out

@@ -16,6 +16,8 @@
 //!   drive loop, the recovery policy), settling with one goto.
 //! * [`mock`]: the mock server (`digit-planner mock-robot`): its faults, the simulated robot,
 //!   one handler per request kind, the websocket server.
+//! * [`perception`]: Digit's perception streams: frame headers, matrix layouts, the frame
+//!   decoder.
 //! * [`fuzz`]: the fuzz targets' entry points, shared with their regression test.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
@@ -24,5 +26,6 @@ pub mod client;
 pub mod follow;
 pub mod fuzz;
 pub mod mock;
+pub mod perception;
 pub mod protocol;
 pub mod velocity;

@@ -41,6 +41,13 @@ pub(super) fn handle(r: &mut Robot, conn: u64, text: &str) {
         Request::CancelQuery { reference } => cancel_query(&mut ctx, reference),
         Request::RemoveAction { reference } => remove_action(&mut ctx, reference),
         Request::Action(action) => start_action(&mut ctx, &action),
+        // No scene to render: the mock offers no perception streams (yet).
+        Request::GetPerceptionStreams => Ok(Some(Event::PerceptionStreams {
+            available: vec![],
+            active: vec![],
+        })),
+        Request::PerceptionStreamStart { stream, .. } => Err(Refusal::NoStream(stream)),
+        Request::PerceptionStreamStop { stream } => Err(Refusal::NoStream(stream)),
     };
     match answer {
         Ok(Some(e)) => ctx.reply(&e),
@@ -65,6 +72,8 @@ pub(super) enum Refusal {
     Mode { kind: &'static str, mode: String },
     #[error("query-group needs a refnum")]
     NoRefnum,
+    #[error("no perception stream `{0}`: this mock renders no sensors")]
+    NoStream(String),
     #[error("representation `{0}` is not supported by the mock (rpyxyz, rpyxy, axy, xy)")]
     Representation(String),
     #[error(

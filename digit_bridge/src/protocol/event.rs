@@ -34,6 +34,16 @@ pub enum Event {
     Warning {
         info: String,
     },
+    /// `perception-streams`: the streams offered (`available-streams`) and, where the robot
+    /// says, those running (`active-streams`).
+    PerceptionStreams {
+        available: Vec<String>,
+        active: Vec<String>,
+    },
+    /// `perception-stream-response`: the TCP port a started stream is served on.
+    PerceptionStreamResponse {
+        port: u16,
+    },
     /// Anything else, kept whole.
     Other(Frame),
 }
@@ -92,6 +102,32 @@ impl Event {
                 },
                 None => Event::Other(f.clone()),
             },
+            "perception-streams" => {
+                let names = |k: &str| -> Vec<String> {
+                    f.get(k)
+                        .and_then(Value::as_array)
+                        .map(|a| {
+                            a.iter()
+                                .filter_map(Value::as_str)
+                                .map(str::to_string)
+                                .collect()
+                        })
+                        .unwrap_or_default()
+                };
+                Event::PerceptionStreams {
+                    available: names("available-streams"),
+                    active: names("active-streams"),
+                }
+            }
+            "perception-stream-response" => match f
+                .get("port")
+                .and_then(Value::as_u64)
+                .and_then(|p| u16::try_from(p).ok())
+                .filter(|p| *p > 0)
+            {
+                Some(port) => Event::PerceptionStreamResponse { port },
+                None => Event::Other(f.clone()),
+            },
             "error" => Event::Error { info: info() },
             "warning" => Event::Warning { info: info() },
             _ => Event::Other(f.clone()),
@@ -108,6 +144,8 @@ impl Event {
             Event::ActionStatus { .. } => "action-status-changed",
             Event::Error { .. } => "error",
             Event::Warning { .. } => "warning",
+            Event::PerceptionStreams { .. } => "perception-streams",
+            Event::PerceptionStreamResponse { .. } => "perception-stream-response",
             Event::Other(f) => &f.kind,
         }
     }
@@ -160,6 +198,10 @@ impl Event {
                 json!({"status": status.as_str(), "info": info})
             }
             Event::Error { info } | Event::Warning { info } => json!({ "info": info }),
+            Event::PerceptionStreams { available, active } => {
+                json!({"available-streams": available, "active-streams": active})
+            }
+            Event::PerceptionStreamResponse { port } => json!({ "port": port }),
             Event::Other(f) => Value::Object(f.fields.clone()),
         }
     }
@@ -231,8 +273,16 @@ mod tests {
             Event::Warning {
                 info: "injected warning".into(),
             },
+            Event::PerceptionStreamResponse { port: 40123 },
+            Event::PerceptionStreams {
+                available: vec![
+                    "upper-velodyne-vlp16/depth/points".into(),
+                    "forward-chest-realsense-d435/depth/image-rect".into(),
+                ],
+                active: vec!["upper-velodyne-vlp16/depth/points".into()],
+            },
             Event::Other(Frame::new(
-                "perception-stream-response",
+                "somebody-elses-message",
                 json!({"port": 5}),
                 None,
             )),

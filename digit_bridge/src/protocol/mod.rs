@@ -23,7 +23,7 @@ pub use action::{Action, Status, goto};
 pub use event::{Event, has_privilege};
 pub use frame::Frame;
 pub use pose::{Pose2, Representation, Velocity2, read_pose, read_velocity, wrap_angle};
-pub use request::{KinematicsQuery, Request, request_privilege};
+pub use request::{FlowControl, KinematicsQuery, Request, request_privilege};
 
 /// The WebSocket subprotocol Digit's JSON API requires.
 pub const SUBPROTOCOL: &str = "json-v1-agility";

@@ -47,6 +47,47 @@ pub enum Request {
         reference: u64,
     },
     Action(Action),
+    /// The perception streams the robot offers.
+    GetPerceptionStreams,
+    /// Starts a stream; the robot answers with the TCP port it serves the frames on.
+    PerceptionStreamStart {
+        stream: String,
+        flow_control: FlowControl,
+    },
+    PerceptionStreamStop {
+        stream: String,
+    },
+}
+
+/// How a perception stream's pace is set (`flow-control`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FlowControl {
+    /// The robot sends as fast as it can.
+    None,
+    /// The client reports, once a second, how many frames it received.
+    Framerate,
+    /// The client asks for a number of frames at a time (a byte each request).
+    Request,
+}
+
+impl FlowControl {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FlowControl::None => "none",
+            FlowControl::Framerate => "framerate",
+            FlowControl::Request => "request",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<FlowControl> {
+        Some(match s {
+            "none" => FlowControl::None,
+            "framerate" => FlowControl::Framerate,
+            "request" => FlowControl::Request,
+            _ => return None,
+        })
+    }
 }
 
 impl Request {
@@ -68,6 +109,9 @@ impl Request {
             Request::CancelQuery { .. } => "cancel-query",
             Request::RemoveAction { .. } => "remove-action",
             Request::Action(a) => a.kind(),
+            Request::GetPerceptionStreams => "get-perception-streams",
+            Request::PerceptionStreamStart { .. } => "perception-stream-start",
+            Request::PerceptionStreamStop { .. } => "perception-stream-stop",
         }
     }
 
@@ -91,6 +135,12 @@ impl Request {
                 json!({"reference-number": reference})
             }
             Request::Action(a) => a.fields(),
+            Request::GetPerceptionStreams => json!({}),
+            Request::PerceptionStreamStart {
+                stream,
+                flow_control,
+            } => json!({"stream": stream, "flow-control": flow_control.as_str()}),
+            Request::PerceptionStreamStop { stream } => json!({ "stream": stream }),
         }
     }
 
@@ -107,6 +157,11 @@ impl Request {
                 .ok_or_else(|| {
                     field_err("reference-number", format!("{k} needs `reference-number`"))
                 })
+        };
+        let stream = || {
+            f.str("stream")
+                .map(str::to_string)
+                .ok_or_else(|| field_err("stream", "missing (a stream's name)"))
         };
         let kin = |m: &Map<String, Value>| KinematicsQuery {
             object: m
@@ -161,6 +216,20 @@ impl Request {
                 reference: reference("remove-action")?,
             }),
             k if k.starts_with("action-") => Ok(Request::Action(Action::parse(k, fl)?)),
+            "get-perception-streams" => Ok(Request::GetPerceptionStreams),
+            "perception-stream-start" => Ok(Request::PerceptionStreamStart {
+                stream: stream()?,
+                flow_control: match f.str("flow-control") {
+                    None => FlowControl::None,
+                    Some(s) => FlowControl::parse(s).ok_or_else(|| {
+                        field_err(
+                            "flow-control",
+                            format!("`{s}`: must be none, framerate or request"),
+                        )
+                    })?,
+                },
+            }),
+            "perception-stream-stop" => Ok(Request::PerceptionStreamStop { stream: stream()? }),
             other => Err(ProtocolError::Shape(format!(
                 "unknown message type `{other}`"
             ))),
@@ -214,6 +283,14 @@ mod tests {
                 seconds: 0.3,
             }),
             Request::Action(Action::Sequential(vec![g, Action::Stand])),
+            Request::GetPerceptionStreams,
+            Request::PerceptionStreamStart {
+                stream: "upper-velodyne-vlp16/depth/points".into(),
+                flow_control: FlowControl::Request,
+            },
+            Request::PerceptionStreamStop {
+                stream: "upper-velodyne-vlp16/depth/points".into(),
+            },
         ] {
             let f = Frame::parse(&r.frame(Some(9)).to_text()).unwrap();
             assert_eq!(Request::parse(&f).unwrap(), r, "{}", f.to_text());
