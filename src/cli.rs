@@ -60,7 +60,19 @@ pub enum Command {
         /// sway, speed and acceleration limits, goto success only after standing still.
         #[arg(long)]
         realism: bool,
+        /// A simulator scene (as `simulate` takes) the robot stands in: its sensors are served
+        /// as Digit's perception streams, rendered from the robot's true pose.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// How the streams write their 4x4 matrices: `row` vectors (as Agility's example
+        /// applies them) or `column` vectors.
+        #[arg(long, value_enum, default_value = "row")]
+        stream_layout: LayoutArg,
     },
+    /// Map live from the robot's perception streams (it never takes the privilege nor moves
+    /// the robot); at --seconds or Ctrl-C, write replay's outputs of the map (frame `world`).
+    #[command(allow_negative_numbers = true)]
+    Map(MapArgs),
     /// Plan from the robot's current pose and walk it to the goal through its JSON API.
     #[command(allow_negative_numbers = true)]
     Deploy(DeployArgs),
@@ -327,6 +339,47 @@ pub fn parse_robot_url(s: &str) -> Result<String, String> {
         return Err(bad());
     }
     Ok(s.trim_end_matches('/').to_string())
+}
+
+#[derive(Debug, clap::Args)]
+pub struct MapArgs {
+    /// The robot, ws://HOST:PORT (e.g. ws://10.10.1.1:8080).
+    #[arg(long, value_parser = parse_robot_url)]
+    pub robot: String,
+    /// The perception streams to map (default: every point stream the robot offers).
+    #[arg(long, value_delimiter = ',')]
+    pub streams: Vec<String>,
+    /// Stop after this many seconds (default: at Ctrl-C).
+    #[arg(long, value_parser = parse_seconds)]
+    pub seconds: Option<f64>,
+    #[command(flatten)]
+    pub planning: PlanningArgs,
+    /// Output folder.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+}
+
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(v),
+        _ => Err(format!("`{s}`: must be a positive number of seconds")),
+    }
+}
+
+/// A perception stream's matrix layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LayoutArg {
+    Row,
+    Column,
+}
+
+impl LayoutArg {
+    pub fn layout(self) -> digit_bridge::perception::Layout {
+        match self {
+            LayoutArg::Row => digit_bridge::perception::Layout::RowVector,
+            LayoutArg::Column => digit_bridge::perception::Layout::ColumnVector,
+        }
+    }
 }
 
 /// The options every planning command takes.

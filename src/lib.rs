@@ -8,7 +8,11 @@
 //!   ([`deploy::WorldFromMap`]), the planner's CBF filter behind the follower's trait
 //!   ([`deploy::CbfFilter`]), the walk under the recovery policy with its bound and a
 //!   shutdown future, and the typed outcome and report.
+//! * [`mapping`]: live mapping from the robot's perception streams into one live map.
+//! * [`sim_sensors`]: a simulator scene's sensors as the mock robot's perception streams.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod deploy;
+pub mod mapping;
+pub mod sim_sensors;

@@ -11,6 +11,7 @@
 //! * [`grid`]: accumulation into an occupancy grid, inflation (exact EDT), segment traversal,
 //!   ROS map_server maps.
 //! * [`perception`]: stage one end to end (ingest -> ground -> grid), streaming.
+//! * [`live`]: stage one fed frame by frame from a robot's own sensors, in its `world`.
 //! * [`barrier`]: stage two, polynomial barriers by logistic regression, certified.
 //! * [`plan`]: stage three, CBF-RRT* with CBF-QP steering and verified edges.
 //! * [`render`]: the plan figure.
@@ -32,6 +33,7 @@ pub mod geom;
 pub mod grid;
 pub mod ground;
 pub mod ingest;
+pub mod live;
 pub mod msg;
 pub mod perception;
 pub mod plan;

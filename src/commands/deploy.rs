@@ -24,6 +24,8 @@ pub fn mock_robot(
     faults: &str,
     time_scale: f64,
     realism: bool,
+    scene: Option<&std::path::Path>,
+    stream_layout: digit_bridge::perception::Layout,
 ) -> anyhow::Result<ExitCode> {
     let faults =
         digit_bridge::mock::Faults::parse(faults).map_err(|e| anyhow::anyhow!("--faults: {e}"))?;
@@ -39,6 +41,11 @@ pub fn mock_robot(
         faults,
         time_scale,
         realism: realism.then(digit_bridge::mock::Realism::default),
+        sensors: match scene {
+            Some(p) => Some(std::sync::Arc::new(scene_sensors(p)?)),
+            None => None,
+        },
+        stream_layout,
         ..Default::default()
     };
     super::runtime()?.block_on(async {
@@ -54,6 +61,17 @@ pub fn mock_robot(
         .await;
         Ok(ExitCode::SUCCESS)
     })
+}
+
+/// The scene at `path`, as the mock robot's sensors.
+fn scene_sensors(
+    path: &std::path::Path,
+) -> anyhow::Result<digit_planner::sim_sensors::SceneSensors> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading scene {}", path.display()))?;
+    let scene = pipeline::sim::Scene::from_toml(&text)
+        .map_err(|e| anyhow::anyhow!("scene {}: {e}", path.display()))?;
+    Ok(digit_planner::sim_sensors::SceneSensors::new(scene)?)
 }
 
 /// Resolves with the signal's name on SIGINT, SIGTERM or SIGHUP (a closed SSH session).
@@ -171,7 +189,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         println!("dry run: nothing sent");
         if let Some(view) = view {
             let shown = Shown::new(&plan.run, d.world_from_map);
-            rt.block_on(view.serve_until_ctrl_c(|s| shown.show(s)));
+            rt.block_on(view.serve_until_ctrl_c(|s, new| shown.show(s, new)));
         }
         return Ok(ExitCode::SUCCESS);
     }
@@ -203,7 +221,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             client.close().await;
             println!("dry run: nothing sent");
             if let Some(view) = view {
-                view.serve_until_ctrl_c(|s| shown.show(s)).await;
+                view.serve_until_ctrl_c(|s, new| shown.show(s, new)).await;
             }
             return Ok(ExitCode::SUCCESS);
         }
@@ -223,7 +241,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             &mut watch,
         );
         let walked = match &view {
-            Some(v) => v.showing(|s| shown.show(s), walk).await,
+            Some(v) => v.showing(|s, new| shown.show(s, new), walk, false).await,
             None => walk.await,
         };
         if let Some(pb) = &watch.progress {
@@ -260,7 +278,8 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
                     eprintln!("error: {e}");
                     ExitCode::from(1)
                 });
-                v.serve_until(|s| shown.show(s), stop_signal()).await;
+                v.serve_until(|s, new| shown.show(s, new), stop_signal())
+                    .await;
                 Ok(code)
             }
             _ => Ok(code?),
@@ -411,14 +430,15 @@ impl<'a> Shown<'a> {
         super::outputs::log_scene(scene, self.run, now_ns(), self.path.borrow().as_deref());
     }
 
-    /// Everything, for a client that just subscribed.
-    fn show(&self, scene: &Scene) {
+    /// The scene and the robot's last pose; the last state too for a client that just
+    /// subscribed (`subscribed`; the state is a log, not repeated every second).
+    fn show(&self, scene: &Scene, subscribed: bool) {
         let ns = now_ns();
         super::outputs::log_scene(scene, self.run, ns, self.path.borrow().as_deref());
         if let Some(p) = self.pose.get() {
             scene.log_pose(&self.run.frame, ns, p);
         }
-        if let Some((text, warning)) = &*self.state.borrow() {
+        if subscribed && let Some((text, warning)) = &*self.state.borrow() {
             scene.log_state(ns, text, *warning);
         }
     }

@@ -2,6 +2,7 @@
 
 mod deploy;
 mod info;
+mod map;
 mod outputs;
 mod plan;
 mod replay;
@@ -32,7 +33,18 @@ pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
             faults,
             time_scale,
             realism,
-        }) => deploy::mock_robot(&listen, pose, &faults, time_scale, realism),
+            scene,
+            stream_layout,
+        }) => deploy::mock_robot(
+            &listen,
+            pose,
+            &faults,
+            time_scale,
+            realism,
+            scene.as_deref(),
+            stream_layout.layout(),
+        ),
+        Some(Command::Map(a)) => map::run(&a),
         Some(Command::Deploy(a)) => deploy::run(&a),
         Some(Command::Info { recording, json }) => info::run(&recording, json),
         Some(Command::Config { preset }) => {

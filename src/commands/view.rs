@@ -1,7 +1,7 @@
 //! `--view`: the live Foxglove view. It binds before any work is done (a port in use fails at
 //! once). Foxglove keeps no messages for clients that connect later, so whenever a client
-//! subscribes the scene is logged again: a late client gets the whole scene at once. Only
-//! channels that something is logged on are advertised.
+//! subscribes the scene is logged again (and every second besides): a late client gets the
+//! whole scene at once. Only channels that something is logged on are advertised.
 
 use std::future::Future;
 use std::io::Write;
@@ -11,6 +11,9 @@ use std::time::Duration;
 use anyhow::Context;
 use pipeline::render::Scene;
 use tokio::sync::Notify;
+
+/// The scene is logged again this often besides.
+const REFRESH: Duration = Duration::from_secs(1);
 
 /// How long a burst of subscriptions (a client subscribes channel by channel) is let finish
 /// before the scene is logged again, once for all of them.
@@ -68,24 +71,34 @@ impl View {
         &self.scene
     }
 
-    /// Runs `until` while logging `show` now and again whenever a client subscribes;
+    /// Runs `until` while logging `show` now and again whenever a client subscribes (`show`'s
+    /// second argument true); with `refresh`, every second besides (false), so that a client
+    /// whose subscription crossed a logging gets the scene within a second whatever happens.
+    /// (A walk's view does without: logging the scene takes the control loop's time.)
     /// `until`'s output.
-    pub async fn showing<T>(&self, show: impl Fn(&Scene), until: impl Future<Output = T>) -> T {
+    pub async fn showing<T>(
+        &self,
+        show: impl Fn(&Scene, bool),
+        until: impl Future<Output = T>,
+        refresh: bool,
+    ) -> T {
         tokio::pin!(until);
+        let mut subscribed = true;
         loop {
-            show(&self.scene);
-            tokio::select! {
+            show(&self.scene, subscribed);
+            subscribed = tokio::select! {
                 r = &mut until => return r,
                 () = async {
                     self.subscribed.notified().await;
                     tokio::time::sleep(SETTLE).await;
-                } => {}
-            }
+                } => true,
+                () = tokio::time::sleep(REFRESH), if refresh => false,
+            };
         }
     }
 
     /// Keeps showing `show` until Ctrl-C, then closes the server.
-    pub async fn serve_until_ctrl_c(self, show: impl Fn(&Scene)) {
+    pub async fn serve_until_ctrl_c(self, show: impl Fn(&Scene, bool)) {
         self.serve_until(show, async {
             let _ = tokio::signal::ctrl_c().await;
         })
@@ -93,10 +106,10 @@ impl View {
     }
 
     /// Keeps showing `show` until `stop` (a signal) resolves, then closes the server.
-    pub async fn serve_until(self, show: impl Fn(&Scene), stop: impl Future) {
+    pub async fn serve_until(self, show: impl Fn(&Scene, bool), stop: impl Future) {
         println!("live view: still serving; Ctrl-C to stop");
         let _ = std::io::stdout().flush();
-        self.showing(show, stop).await;
+        self.showing(show, stop, true).await;
         let _ = self.server.stop();
     }
 }

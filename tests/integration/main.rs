@@ -6,6 +6,7 @@ mod deploy;
 mod deploy_loop;
 mod follow;
 mod foxglove;
+mod map;
 mod outputs;
 mod readme;
 mod replay;

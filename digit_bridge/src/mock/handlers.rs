@@ -5,7 +5,10 @@
 use serde_json::{Value, json};
 
 use super::robot::{Current, Holder, Motion, Query, Robot};
-use crate::protocol::{Action, CHANGE_ACTION, Event, Frame, KinematicsQuery, Request, Status};
+use super::sensors::PendingStart;
+use crate::protocol::{
+    Action, CHANGE_ACTION, Event, FlowControl, Frame, KinematicsQuery, Request, Status,
+};
 
 /// One text frame from connection `conn`: parsed, checked and answered.
 pub(super) fn handle(r: &mut Robot, conn: u64, text: &str) {
@@ -41,19 +44,69 @@ pub(super) fn handle(r: &mut Robot, conn: u64, text: &str) {
         Request::CancelQuery { reference } => cancel_query(&mut ctx, reference),
         Request::RemoveAction { reference } => remove_action(&mut ctx, reference),
         Request::Action(action) => start_action(&mut ctx, &action),
-        // No scene to render: the mock offers no perception streams (yet).
-        Request::GetPerceptionStreams => Ok(Some(Event::PerceptionStreams {
-            available: vec![],
-            active: vec![],
-        })),
-        Request::PerceptionStreamStart { stream, .. } => Err(Refusal::NoStream(stream)),
-        Request::PerceptionStreamStop { stream } => Err(Refusal::NoStream(stream)),
+        Request::GetPerceptionStreams => Ok(Some(perception_streams(&ctx))),
+        Request::PerceptionStreamStart {
+            stream,
+            flow_control,
+        } => perception_stream_start(&mut ctx, &stream, flow_control),
+        Request::PerceptionStreamStop { stream } => perception_stream_stop(&mut ctx, &stream),
     };
     match answer {
         Ok(Some(e)) => ctx.reply(&e),
         Ok(None) => {}
         Err(refusal) => ctx.error(refusal.to_string()),
     }
+}
+
+/// The streams the robot's sensors offer, and those running.
+fn perception_streams(ctx: &Ctx<'_>) -> Event {
+    Event::PerceptionStreams {
+        available: ctx
+            .r
+            .cfg
+            .sensors
+            .as_ref()
+            .map(|s| s.streams().into_iter().map(|s| s.name).collect())
+            .unwrap_or_default(),
+        active: ctx.r.streams.iter().cloned().collect(),
+    }
+}
+
+/// Takes a start: the server binds its port and answers with it.
+fn perception_stream_start(ctx: &mut Ctx<'_>, name: &str, flow: FlowControl) -> Answer {
+    let streams = ctx
+        .r
+        .cfg
+        .sensors
+        .as_ref()
+        .map(|s| s.streams())
+        .unwrap_or_default();
+    let Some(spec) = streams.iter().find(|s| s.name == name) else {
+        let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
+        let list = if names.is_empty() {
+            "none: the mock was started without --scene".to_string()
+        } else {
+            names.join(", ")
+        };
+        return Err(Refusal::NoStream(name.to_string(), list));
+    };
+    if !ctx.r.streams.insert(name.to_string()) {
+        return Err(Refusal::DuplicateStream(name.to_string()));
+    }
+    ctx.r.stream_starts.push(PendingStart {
+        conn: ctx.conn,
+        refnum: ctx.refnum,
+        spec: spec.clone(),
+        flow,
+    });
+    Ok(None)
+}
+
+/// Stops a stream (its port closes after the frame in flight). The robot's answer to a stop
+/// is not documented; the mock sends none.
+fn perception_stream_stop(ctx: &mut Ctx<'_>, name: &str) -> Answer {
+    ctx.r.streams.remove(name);
+    Ok(None)
 }
 
 /// A reply, none (the request answers later or not at all), or the `error` it gets.
@@ -72,8 +125,10 @@ pub(super) enum Refusal {
     Mode { kind: &'static str, mode: String },
     #[error("query-group needs a refnum")]
     NoRefnum,
-    #[error("no perception stream `{0}`: this mock renders no sensors")]
-    NoStream(String),
+    #[error("no perception stream `{0}` (streams: {1})")]
+    NoStream(String, String),
+    #[error("Duplicate stream `{0}`: it is running (stop it first)")]
+    DuplicateStream(String),
     #[error("representation `{0}` is not supported by the mock (rpyxyz, rpyxy, axy, xy)")]
     Representation(String),
     #[error(

@@ -35,13 +35,16 @@ use tokio_tungstenite::tungstenite::Message;
 mod faults;
 mod handlers;
 mod robot;
+mod sensors;
 mod server;
 
+use crate::perception::Layout;
 use crate::protocol::Pose2;
 pub use crate::protocol::SUBPROTOCOL;
 pub use faults::{FaultError, Faults};
 pub use robot::Realism;
 use robot::{Conn, Motion, Robot, tick};
+pub use sensors::{PELVIS_HEIGHT_M, Sensors, StreamSpec, frame_bytes};
 pub use server::run;
 
 /// The mock's settings.
@@ -55,6 +58,12 @@ pub struct MockConfig {
     pub max_turn_rps: f64,
     /// `None`: a perfect robot (exact poses, instant speed changes).
     pub realism: Option<Realism>,
+    /// What the robot sees (its perception streams); `None`: no sensors.
+    pub sensors: Option<Arc<dyn Sensors>>,
+    /// How the streams write their matrices.
+    pub stream_layout: Layout,
+    /// The address stream ports are bound on (`run` sets it to the server's).
+    pub stream_host: std::net::IpAddr,
 }
 
 impl Default for MockConfig {
@@ -70,6 +79,9 @@ impl Default for MockConfig {
             max_speed_mps: 0.5,
             max_turn_rps: 0.8,
             realism: None,
+            sensors: None,
+            stream_layout: Layout::RowVector,
+            stream_host: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
         }
     }
 }

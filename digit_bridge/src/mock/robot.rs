@@ -119,6 +119,10 @@ pub(super) struct Robot {
     pub(super) holder: Option<Holder>,
     pub(super) conns: BTreeMap<u64, Conn>,
     pub(super) queries: Vec<Query>,
+    /// Stream starts the handler took, for the server to bind and answer.
+    pub(super) stream_starts: Vec<super::sensors::PendingStart>,
+    /// The streams running (a second start of one is a "Duplicate stream").
+    pub(super) streams: std::collections::BTreeSet<String>,
 }
 
 impl Robot {
@@ -361,6 +365,8 @@ impl Robot {
             holder: None,
             conns: BTreeMap::new(),
             queries: Vec::new(),
+            stream_starts: Vec::new(),
+            streams: Default::default(),
         }
     }
 }

@@ -22,6 +22,10 @@ use crate::protocol::SUBPROTOCOL;
 /// Runs the server on a bound listener until `shutdown` completes (the mini-redis way: tests
 /// bind `127.0.0.1:0` and run it in-process).
 pub async fn run(listener: TcpListener, cfg: MockConfig, shutdown: impl Future<Output = ()>) {
+    let mut cfg = cfg;
+    if let Ok(a) = listener.local_addr() {
+        cfg.stream_host = a.ip();
+    }
     let mock = Mock::start(cfg);
     tokio::pin!(shutdown);
     loop {
@@ -131,11 +135,17 @@ where
         if delay > 0 {
             tokio::time::sleep(Duration::from_millis(delay)).await;
         }
-        let Ok(mut r) = robot.lock() else { break };
-        if !r.conns.contains_key(&id) {
-            break; // dropped by a fault
+        let starts = {
+            let Ok(mut r) = robot.lock() else { break };
+            if !r.conns.contains_key(&id) {
+                break; // dropped by a fault
+            }
+            handle(&mut r, id, &text);
+            std::mem::take(&mut r.stream_starts)
+        };
+        for s in starts {
+            start_stream(&robot, s).await;
         }
-        handle(&mut r, id, &text);
     }
     if let Ok(mut r) = robot.lock() {
         r.conns.remove(&id);
@@ -152,6 +162,47 @@ where
     }
     drop(tx);
     writer.abort();
+}
+
+/// Binds a port for a started stream, serves it, and answers the start with the port.
+async fn start_stream(robot: &Arc<Mutex<Robot>>, s: super::sensors::PendingStart) {
+    let (host, sensors, layout) = match robot.lock() {
+        Ok(r) => (
+            r.cfg.stream_host,
+            r.cfg.sensors.clone(),
+            r.cfg.stream_layout,
+        ),
+        Err(_) => return,
+    };
+    let Some(sensors) = sensors else { return };
+    let reply = match TcpListener::bind((host, 0)).await {
+        Ok(l) => {
+            let port = l.local_addr().map_or(0, |a| a.port());
+            let (conn, refnum) = (s.conn, s.refnum);
+            tokio::spawn(super::sensors::serve_stream(
+                l,
+                robot.clone(),
+                sensors,
+                s,
+                layout,
+            ));
+            (
+                conn,
+                refnum,
+                crate::protocol::Event::PerceptionStreamResponse { port },
+            )
+        }
+        Err(e) => (
+            s.conn,
+            s.refnum,
+            crate::protocol::Event::Error {
+                info: format!("no port for the stream: {e}"),
+            },
+        ),
+    };
+    if let Ok(r) = robot.lock() {
+        r.send(reply.0, &reply.2, reply.1);
+    }
 }
 
 #[cfg(test)]

@@ -24,5 +24,5 @@ pub use record::{
     write_files, write_mcap,
 };
 pub use scene::{Obstacle, Scene, SceneError, Sensor, Solid, TfRoot};
-pub use sensors::{VLP16_RATE_HZ, vlp16_elevations_deg};
+pub use sensors::{VLP16_RATE_HZ, body_from_optical, render_moving, vlp16_elevations_deg};
 pub use world::{GT_BAND_M, Hit, World, ground_truth, rasterize};

@@ -45,6 +45,21 @@ pub fn render(
     noise: &Noise,
     rng: &mut ChaCha8Rng,
 ) -> PointCloud2 {
+    render_moving(sensor, world, &|_| *map_from_sensor, header, noise, rng)
+}
+
+/// Renders one cloud of `sensor` on a moving robot: `sensor_at(t)` places its frame `t`
+/// seconds into the sweep (a VLP-16 takes 0.1 s; each point is in the sensor's frame at its
+/// own time, as the driver reports it). A depth camera's frame is taken at once, at t = 0.
+pub fn render_moving(
+    sensor: &Sensor,
+    world: &World,
+    sensor_at: &dyn Fn(f64) -> Isometry3<f64>,
+    header: Header,
+    noise: &Noise,
+    rng: &mut ChaCha8Rng,
+) -> PointCloud2 {
+    let map_from_sensor = &sensor_at(0.0);
     match sensor {
         Sensor::Vlp16 {
             min_range_m,
@@ -53,7 +68,7 @@ pub fn render(
             ..
         } => render_vlp16(
             world,
-            map_from_sensor,
+            sensor_at,
             header,
             noise,
             *min_range_m,
@@ -99,7 +114,7 @@ fn cast_from(
 #[allow(clippy::too_many_arguments)]
 fn render_vlp16(
     world: &World,
-    map_from_sensor: &Isometry3<f64>,
+    sensor_at: &dyn Fn(f64) -> Isometry3<f64>,
     header: Header,
     noise: &Noise,
     min_m: f64,
@@ -114,7 +129,9 @@ fn render_vlp16(
     for a in 0..n_az {
         // The head spins clockwise seen from above: azimuth decreases in the REP-103 frame.
         let az = -(a as f64 * step_deg).to_radians();
-        let t = (a as f64 / n_az as f64 / VLP16_RATE_HZ) as f32;
+        let t_s = a as f64 / n_az as f64 / VLP16_RATE_HZ;
+        let t = t_s as f32;
+        let map_from_sensor = &sensor_at(t_s);
         for &ring in &VLP16_FIRING_ORDER {
             let el = elev[ring].to_radians();
             let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());

@@ -10,6 +10,7 @@ mod field_recordings;
 mod fuzz_regressions;
 mod hard_maps;
 mod ingest;
+mod live;
 mod perception;
 mod planning;
 mod simulator;

@@ -1,0 +1,167 @@
+//! What the mock robot sees: its perception streams, listed and started over the API and
+//! served over TCP as Digit serves them (a JSON header, then the float32 points), rendered
+//! from the robot's current true pose by a [`Sensors`] implementation. The mock knows no scene
+//! and no planner code: the binary wires the simulator in behind the trait.
+//!
+//! Each start binds a new port on the mock's address; one client is served per port. Flow
+//! control is honoured: `request` sends one frame per frame asked for (each byte the client
+//! writes asks for that many), `framerate` and `none` send at the stream's rate. The matrices
+//! are written in the mock's [`Layout`] (row vectors, as Agility's example applies them,
+//! unless configured otherwise).
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+use super::robot::Robot;
+use crate::perception::header::matrix_json;
+use crate::perception::{Format, Layout};
+use crate::protocol::FlowControl;
+
+/// One stream the robot offers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamSpec {
+    pub name: String,
+    pub format: Format,
+    pub rate_hz: f64,
+    /// The sensor in the base frame.
+    pub base_from_sensor: Isometry3<f64>,
+}
+
+/// Renders the robot's sensors from its pose.
+pub trait Sensors: Send + Sync + std::fmt::Debug {
+    fn streams(&self) -> Vec<StreamSpec>;
+    /// One frame of `stream` as seen with the base at `world_from_base` (the robot's true
+    /// pose now; `pose_at(t)` is where it stood at `t` seconds from now, t < 0 before, for a
+    /// sweep whose points each have their own time): the frame's float32 values,
+    /// `format.channels()` per point, each point in the sensor's frame at its own time (as a
+    /// spinning LiDAR reports them; a camera's all share the frame's time).
+    fn render(
+        &self,
+        stream: &StreamSpec,
+        world_from_base: &Isometry3<f64>,
+        pose_at: &dyn Fn(f64) -> Isometry3<f64>,
+    ) -> Vec<f32>;
+}
+
+/// A stream start the handler took: served by the server, which answers with the port.
+#[derive(Debug, Clone)]
+pub(super) struct PendingStart {
+    pub conn: u64,
+    pub refnum: Option<u64>,
+    pub spec: StreamSpec,
+    pub flow: FlowControl,
+}
+
+/// How high the mock's base (the pelvis) stands above the floor.
+pub const PELVIS_HEIGHT_M: f64 = 0.95;
+
+/// The base's pose in 3D (the pelvis above the floor).
+pub(super) fn base_iso(p: crate::protocol::Pose2) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(p.x, p.y, PELVIS_HEIGHT_M),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, p.yaw),
+    )
+}
+
+/// One frame's bytes: the header (both matrices in `layout`), then the values.
+pub fn frame_bytes(
+    spec: &StreamSpec,
+    layout: Layout,
+    world_from_base: &Isometry3<f64>,
+    values: &[f32],
+    t_mono: f64,
+) -> Vec<u8> {
+    let n = values.len() / spec.format.channels();
+    let header = serde_json::json!(["perception-stream-frame", {
+        "format": spec.format.name(),
+        "size": n,
+        "T-base-to-stream": matrix_json(&layout.write(&spec.base_from_sensor)),
+        "T-world-to-base": matrix_json(&layout.write(world_from_base)),
+        "timestamp-mono": t_mono,
+    }]);
+    let mut out = header.to_string().into_bytes();
+    out.reserve(n * spec.format.channels() * 4);
+    for v in &values[..n * spec.format.channels()] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// Serves a started stream on `listener`: one client, paced by `flow`, until it goes away.
+pub(super) async fn serve_stream(
+    listener: tokio::net::TcpListener,
+    robot: Arc<Mutex<Robot>>,
+    sensors: Arc<dyn Sensors>,
+    start: PendingStart,
+    layout: Layout,
+) {
+    // A client that never connects lets the port go after a while.
+    let Ok(Ok((mut tcp, _))) =
+        tokio::time::timeout(Duration::from_secs(10), listener.accept()).await
+    else {
+        return;
+    };
+    let spec = start.spec;
+    let period = Duration::from_secs_f64(1.0 / spec.rate_hz);
+    let mut asked = 0u64;
+    let mut byte = [0u8; 256];
+    let mut next = tokio::time::Instant::now();
+    loop {
+        match start.flow {
+            FlowControl::Request => {
+                while asked == 0 {
+                    match tcp.read(&mut byte).await {
+                        Ok(0) | Err(_) => return,
+                        Ok(n) => asked += byte[..n].iter().map(|b| u64::from(*b)).sum::<u64>(),
+                    }
+                }
+                asked -= 1;
+                // Never faster than the sensor.
+                tokio::time::sleep_until(next).await;
+            }
+            FlowControl::Framerate | FlowControl::None => {
+                tokio::time::sleep_until(next).await;
+                // The rate reports are read and let go.
+                while let Ok(Ok(n)) =
+                    tokio::time::timeout(Duration::ZERO, tcp.read(&mut byte)).await
+                {
+                    if n == 0 {
+                        return;
+                    }
+                }
+            }
+        }
+        next = tokio::time::Instant::now() + period;
+        let Some((pose, t_mono, (v, w), running)) = robot
+            .lock()
+            .ok()
+            .map(|r| (r.pose, r.t, r.vel, r.streams.contains(&spec.name)))
+        else {
+            return;
+        };
+        if !running {
+            // Stopped (perception-stream-stop): the port closes.
+            return;
+        }
+        let world_from_base = base_iso(pose);
+        // Where the base stood `t` seconds from now (t < 0: before), at its current speed and
+        // turn rate.
+        let pose_at = |t: f64| {
+            let yaw = pose.yaw + w * t;
+            let mid = pose.yaw + w * t / 2.0;
+            base_iso(crate::protocol::Pose2 {
+                x: pose.x + v * t * mid.cos(),
+                y: pose.y + v * t * mid.sin(),
+                yaw,
+            })
+        };
+        let values = sensors.render(&spec, &world_from_base, &pose_at);
+        let bytes = frame_bytes(&spec, layout, &world_from_base, &values, t_mono);
+        if tcp.write_all(&bytes).await.is_err() {
+            return;
+        }
+    }
+}

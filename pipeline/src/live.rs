@@ -1,0 +1,135 @@
+//! The live map: frames from a robot's own sensors while it stands or walks (points in the
+//! sensor's frame, the sensor's and the base's poses in the robot's `world`) through the same
+//! ground removal and grid update as `replay`, in `world`. The map starts all unknown; at every
+//! frame the robot's footprint is cleared where its base stands. Its grid can be taken at any
+//! time, as often as wanted; each frame makes a new version.
+//!
+//! The source of the frames (Digit's perception streams, in the binary) is not known here.
+
+use nalgebra::{Isometry3, Point3};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+use crate::Config;
+use crate::grid::{GridBuilder, GridError, OccupancyGrid};
+use crate::ground::{GroundError, GroundEstimator, PlaneSource};
+use crate::ingest::{SensorCloud, SensorKind};
+
+/// One frame of one sensor.
+#[derive(Debug, Clone, Copy)]
+pub struct LiveFrame<'a> {
+    /// The stream's (or topic's) name.
+    pub stream: &'a str,
+    pub kind: SensorKind,
+    pub stamp_ns: u64,
+    /// The valid points, in the sensor's frame.
+    pub points: &'a [[f32; 3]],
+    pub world_from_sensor: Isometry3<f64>,
+    /// Where the base stands (world), for the footprint.
+    pub base_xy: [f64; 2],
+}
+
+/// What the live map took in.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct LiveStats {
+    pub frames: u64,
+    pub points: u64,
+    /// Frames whose floor was fitted, fell back on the last good plane, or on the floor height.
+    pub planes: [u64; 3],
+    /// Frames ground removal could not use (each named in the log).
+    pub ground_errors: u64,
+    pub last_stamp_ns: u64,
+}
+
+/// The map, built frame by frame.
+#[derive(Debug)]
+pub struct LiveMap {
+    ground: GroundEstimator,
+    builder: GridBuilder,
+    rng: ChaCha8Rng,
+    lidar_range_m: f64,
+    depth_range_m: f64,
+    pub stats: LiveStats,
+}
+
+impl LiveMap {
+    /// An empty map with `cfg`'s ground and grid settings (RANSAC seeded `cfg.ground.seed`).
+    pub fn new(cfg: &Config) -> Self {
+        LiveMap {
+            ground: GroundEstimator::new(cfg.ground.clone()),
+            builder: GridBuilder::new(cfg.grid.clone()),
+            rng: ChaCha8Rng::seed_from_u64(cfg.ground.seed),
+            lidar_range_m: cfg.ingest.lidar_max_range_m,
+            depth_range_m: cfg.ingest.depth_max_range_m,
+            stats: LiveStats::default(),
+        }
+    }
+
+    /// Adds a frame: its ground removed, its evidence in the grid, the footprint cleared.
+    pub fn add(&mut self, f: &LiveFrame<'_>) -> Result<(), GroundError> {
+        let points = f
+            .points
+            .iter()
+            .map(|p| {
+                let q = f.world_from_sensor
+                    * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                [q.x, q.y, q.z]
+            })
+            .collect();
+        let o = f.world_from_sensor.translation.vector;
+        let cloud = SensorCloud {
+            topic: f.stream.to_string(),
+            index: self.stats.frames as usize,
+            stamp_ns: f.stamp_ns,
+            frame_id: f.stream.to_string(),
+            points,
+            origin: [o.x, o.y, o.z],
+            kind: f.kind,
+            max_range_m: match f.kind {
+                SensorKind::Lidar => self.lidar_range_m,
+                SensorKind::Depth => self.depth_range_m,
+            },
+            has_tf: true,
+        };
+        self.stats.frames += 1;
+        self.stats.points += f.points.len() as u64;
+        self.stats.last_stamp_ns = self.stats.last_stamp_ns.max(f.stamp_ns);
+        let seg = match self.ground.segment(&cloud, &mut self.rng) {
+            Ok(s) => s,
+            Err(e) => {
+                self.stats.ground_errors += 1;
+                self.builder.add_footprint(f.base_xy);
+                return Err(e);
+            }
+        };
+        self.stats.planes[match seg.source {
+            PlaneSource::Fitted => 0,
+            PlaneSource::LastGood => 1,
+            PlaneSource::Prior => 2,
+        }] += 1;
+        self.builder.add(&seg);
+        self.builder.add_footprint(f.base_xy);
+        Ok(())
+    }
+
+    /// Clears the robot's footprint at `xy` (world) without a frame: a pose reported between
+    /// frames.
+    pub fn add_footprint(&mut self, xy: [f64; 2]) {
+        self.builder.add_footprint(xy);
+    }
+
+    /// The map as it is now: the configured extent, or the cells seen so far.
+    pub fn grid(&self) -> Result<OccupancyGrid, GridError> {
+        self.builder.finish()
+    }
+
+    /// Non-ground points in the height band, one per 0.1 m voxel (x, y, height above floor).
+    pub fn obstacle_sample(&self) -> &[[f32; 3]] {
+        &self.builder.obstacle_sample
+    }
+
+    /// The floor's height in `world`, once known.
+    pub fn floor(&self) -> Option<&crate::ground::Floor> {
+        self.ground.floor()
+    }
+}

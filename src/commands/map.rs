@@ -1,0 +1,109 @@
+//! `map`: a map live from the robot's own sensors while someone else drives it or it stands.
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use digit_bridge::client::{Client, ConnectOptions};
+use digit_planner::mapping;
+use pipeline::run::{InputInfo, Source};
+use sha2::Digest;
+
+use super::outputs;
+pub use crate::cli::MapArgs as Args;
+
+pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
+    let cfg = super::config(&a.planning, |_| {})?;
+    let host = a
+        .robot
+        .trim_start_matches("ws://")
+        .rsplit_once(':')
+        .map_or("127.0.0.1", |(h, _)| h)
+        .trim_matches(|c| c == '[' || c == ']')
+        .to_string();
+    let rt = super::runtime()?;
+    let session = rt.block_on(async {
+        let client = Client::connect(&a.robot, ConnectOptions::default()).await?;
+        let streams = mapping::streams_to_map(&client, &a.streams, &cfg).await?;
+        if streams.is_empty() {
+            anyhow::bail!("{} offers no point streams to map", a.robot);
+        }
+        let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
+        println!(
+            "mapping from {}: {}{}",
+            a.robot,
+            names.join(", "),
+            a.seconds
+                .map_or("; Ctrl-C to stop".to_string(), |s| format!(" for {s} s"))
+        );
+        let session = mapping::map_live(
+            &client,
+            &host,
+            &streams,
+            &cfg,
+            mapping::for_seconds_or_ctrl_c(a.seconds),
+        )
+        .await;
+        client.close().await;
+        Ok(session)
+    })?;
+    for s in &session.streams {
+        println!(
+            "  {}: {} frames mapped{}{}",
+            s.stream,
+            s.mapped,
+            s.latency_ms_median.map_or(String::new(), |m| format!(
+                ", {m:.1} ms from receipt to map (median)"
+            )),
+            s.error
+                .as_ref()
+                .map_or(String::new(), |e| format!("; ended: {e}"))
+        );
+    }
+    if session.map.stats.frames == 0 {
+        let tried: Vec<String> = session
+            .streams
+            .iter()
+            .map(|s| {
+                format!(
+                    "{} ({})",
+                    s.stream,
+                    s.error.clone().unwrap_or_else(|| "no frame came".into())
+                )
+            })
+            .collect();
+        anyhow::bail!("no frame was mapped: tried {}", tried.join(", "));
+    }
+    let grid = session.map.grid().context("the live map")?;
+    let name = format!("{} (live)", a.robot);
+    let mut h = sha2::Sha256::new();
+    for r in 0..grid.height {
+        for c in 0..grid.width {
+            h.update([grid.get(c, r) as u8]);
+        }
+    }
+    let input = InputInfo {
+        name: name.clone(),
+        kind: "robot",
+        sha256: h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
+        bytes: 0,
+    };
+    let source = Source::<std::io::Empty>::Map {
+        grid,
+        frame: "world".into(),
+    };
+    let run = pipeline::run::run(&name, source, &cfg, None, None, a.planning.seed)?;
+    let stamp_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out)?;
+    let live = serde_json::json!({
+        "robot": a.robot,
+        "frame": "world",
+        "map": session.map.stats,
+        "streams": session.streams,
+    });
+    let path = a.out.join("live.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&live)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(code)
+}

@@ -1,0 +1,184 @@
+//! Live mapping from the robot's perception streams: every stream read and paced on its own,
+//! their frames through one bounded queue into one [`LiveMap`] in Digit's `world`, until a
+//! stop future resolves. Never asks for the privilege, never commands motion.
+
+use std::future::Future;
+use std::time::Duration;
+
+use digit_bridge::client::Client;
+use digit_bridge::perception::stream::{self, check_streams};
+use digit_bridge::perception::{
+    FrameQueue, Health, PointFilter, StreamConfig, StreamError, StreamFrame, StreamStats,
+};
+use futures_util::future::join_all;
+use pipeline::ingest::SensorKind;
+use pipeline::live::{LiveFrame, LiveMap};
+
+/// The queue from the streams to the map, in bytes: about two seconds of every stream.
+pub const QUEUE_BYTES: usize = 64 << 20;
+
+/// A stream's kind from its name: Digit's LiDAR is a Velodyne; the rest are depth cameras.
+pub fn kind_of(stream: &str) -> SensorKind {
+    if stream.contains("velodyne") || stream.contains("lidar") {
+        SensorKind::Lidar
+    } else {
+        SensorKind::Depth
+    }
+}
+
+/// The settings of each stream to map: the names asked for, or every point stream the robot
+/// offers; their ranges from the config's `[ingest]`.
+pub async fn streams_to_map(
+    client: &Client,
+    asked: &[String],
+    cfg: &pipeline::Config,
+) -> Result<Vec<StreamConfig>, StreamError> {
+    let names: Vec<String> = if asked.is_empty() {
+        let offered = check_streams(client, &[]).await?;
+        offered
+            .into_iter()
+            .filter(|n| n.ends_with("/points"))
+            .collect()
+    } else {
+        check_streams(client, asked).await?;
+        asked.to_vec()
+    };
+    Ok(names
+        .iter()
+        .map(|n| {
+            let mut s = StreamConfig::new(n);
+            s.filter = PointFilter {
+                max_range_m: match kind_of(n) {
+                    SensorKind::Lidar => cfg.ingest.lidar_max_range_m,
+                    SensorKind::Depth => cfg.ingest.depth_max_range_m,
+                },
+                ..PointFilter::default()
+            };
+            s
+        })
+        .collect())
+}
+
+/// A stream's figures at the end of a session.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct StreamReport {
+    pub stream: String,
+    pub kind: SensorKind,
+    /// Frames the map took.
+    pub mapped: u64,
+    /// Median and worst time from a frame's receipt to its place in the map (ms).
+    pub latency_ms_median: Option<f64>,
+    pub latency_ms_max: Option<f64>,
+    pub stats: Option<StreamStats>,
+    /// Why the stream ended early, if it did.
+    pub error: Option<String>,
+}
+
+/// What a session made.
+#[derive(Debug)]
+pub struct Session {
+    pub map: LiveMap,
+    pub streams: Vec<StreamReport>,
+}
+
+/// Maps from `streams` until `stop` resolves.
+pub async fn map_live(
+    client: &Client,
+    host: &str,
+    streams: &[StreamConfig],
+    cfg: &pipeline::Config,
+    stop: impl Future<Output = ()>,
+) -> Session {
+    let queue = FrameQueue::new(QUEUE_BYTES);
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let runs = streams.iter().map(|s| {
+        let (health, _) = tokio::sync::watch::channel(Health::Starting);
+        let mut rx = stop_rx.clone();
+        let queue = &queue;
+        async move {
+            let r = stream::run(client, host, s, queue, &health, async move {
+                let _ = rx.wait_for(|v| *v).await;
+            })
+            .await;
+            (s.name.clone(), r)
+        }
+    });
+    let mut map = LiveMap::new(cfg);
+    let mut latencies: Vec<Vec<f64>> = vec![Vec::new(); streams.len()];
+    let mut mapped = vec![0u64; streams.len()];
+    let mut take = |f: StreamFrame, map: &mut LiveMap| {
+        let i = streams
+            .iter()
+            .position(|s| *s.name == *f.stream)
+            .unwrap_or(0);
+        let world_from_sensor = f.world_from_base * f.base_from_sensor;
+        let t = f.world_from_base.translation.vector;
+        let frame = LiveFrame {
+            stream: &f.stream,
+            kind: kind_of(&f.stream),
+            stamp_ns: f.timestamp_mono.map_or(0, |t| (t.max(0.0) * 1e9) as u64),
+            points: &f.cloud.points,
+            world_from_sensor,
+            base_xy: [t.x, t.y],
+        };
+        if let Err(e) = map.add(&frame) {
+            tracing::debug!("{}: frame {}: {e}", f.stream, f.seq);
+        }
+        mapped[i] += 1;
+        latencies[i].push(f.received.elapsed().as_secs_f64() * 1e3);
+    };
+    let all = join_all(runs);
+    tokio::pin!(all);
+    tokio::pin!(stop);
+    let mut stopping = false;
+    let results = loop {
+        tokio::select! {
+            f = queue.pop() => take(f, &mut map),
+            () = &mut stop, if !stopping => {
+                stopping = true;
+                let _ = stop_tx.send(true);
+            }
+            r = &mut all => break r,
+        }
+    };
+    // What came in before the streams stopped is mapped too.
+    while let Some(f) = queue.try_pop() {
+        take(f, &mut map);
+    }
+    let streams = results
+        .into_iter()
+        .enumerate()
+        .map(|(i, (name, r))| {
+            let mut l = std::mem::take(&mut latencies[i]);
+            l.sort_by(f64::total_cmp);
+            let (stats, error) = match r {
+                Ok(s) => (Some(s), None),
+                Err(e) => (None, Some(e.to_string())),
+            };
+            StreamReport {
+                kind: kind_of(&name),
+                stream: name,
+                mapped: mapped[i],
+                latency_ms_median: l.get(l.len() / 2).copied(),
+                latency_ms_max: l.last().copied(),
+                stats,
+                error,
+            }
+        })
+        .collect();
+    Session { map, streams }
+}
+
+/// Resolves after `secs` (or never, for `None`) or at Ctrl-C.
+pub async fn for_seconds_or_ctrl_c(secs: Option<f64>) {
+    let timer = async {
+        match secs {
+            Some(s) => tokio::time::sleep(Duration::from_secs_f64(s)).await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        () = timer => {}
+        _ = tokio::signal::ctrl_c() => {}
+    }
+}

@@ -1,0 +1,165 @@
+//! The mock robot's eyes: a simulator scene's sensors as Digit's perception streams
+//! (`mock-robot --scene SCENE.toml`), rendered from the robot's true pose. The VLP-16 is
+//! `XYZIRT` at 10 Hz, each point in the sensor's frame at its own time (a turning robot
+//! smears its sweep as a real one does; the time channel is seconds relative to the frame's
+//! stamp, the sweep's end); the depth cameras are `XYZ` in their optical frames with
+//! invalid pixels at (0, 0, 0), as the RealSense SDK marks them.
+
+use std::sync::Mutex;
+
+use digit_bridge::mock::{Sensors, StreamSpec};
+use digit_bridge::perception::Format;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use pipeline::sim::{Scene, Sensor, World, body_from_optical, render_moving};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+/// Depth frames per second.
+pub const DEPTH_RATE_HZ: f64 = 15.0;
+
+/// A scene whose solids make no mesh to cast rays at.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("the scene's geometry: {0}")]
+pub struct SceneGeometryError(String);
+
+/// A scene's sensors behind the mock's trait.
+pub struct SceneSensors {
+    scene: Scene,
+    world: World,
+    streams: Vec<(StreamSpec, Sensor)>,
+    rng: Mutex<ChaCha8Rng>,
+}
+
+impl std::fmt::Debug for SceneSensors {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SceneSensors")
+            .field("scene", &self.scene.name)
+            .field("streams", &self.streams.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// The name Digit gives a sensor's point stream.
+fn stream_name(s: &Sensor) -> String {
+    match s {
+        Sensor::Vlp16 { .. } => "upper-velodyne-vlp16/depth/points".into(),
+        Sensor::Depth { frame_id, .. } => {
+            let place = frame_id.trim_end_matches("_depth").replace('_', "-");
+            format!("{place}-realsense-d430/depth/points")
+        }
+    }
+}
+
+impl SceneSensors {
+    pub fn new(scene: Scene) -> Result<Self, SceneGeometryError> {
+        let world = World::new(&scene).map_err(|e| SceneGeometryError(e.to_string()))?;
+        // The scene mounts its sensors on base_link at the scene's pelvis height; the mock's
+        // base stands at its own (`MOCK_PELVIS_M`): the difference goes into each mount.
+        let lift = Isometry3::translation(
+            0.0,
+            0.0,
+            scene.trajectory.base_height_m - digit_bridge::mock::PELVIS_HEIGHT_M,
+        );
+        let streams = scene
+            .sensors
+            .iter()
+            .map(|s| {
+                let (xyz, rpy) = s.mount();
+                let base_from_body = lift
+                    * Isometry3::from_parts(
+                        Translation3::new(xyz[0], xyz[1], xyz[2]),
+                        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+                    );
+                let (format, rate_hz, base_from_sensor) = match s {
+                    Sensor::Vlp16 { .. } => {
+                        (Format::Xyzirt, pipeline::sim::VLP16_RATE_HZ, base_from_body)
+                    }
+                    Sensor::Depth { .. } => (
+                        Format::Xyz,
+                        DEPTH_RATE_HZ,
+                        base_from_body * body_from_optical(),
+                    ),
+                };
+                let spec = StreamSpec {
+                    name: stream_name(s),
+                    format,
+                    rate_hz,
+                    base_from_sensor,
+                };
+                (spec, s.clone())
+            })
+            .collect();
+        let rng = Mutex::new(ChaCha8Rng::seed_from_u64(scene.seed));
+        Ok(SceneSensors {
+            scene,
+            world,
+            streams,
+            rng,
+        })
+    }
+}
+
+impl Sensors for SceneSensors {
+    fn streams(&self) -> Vec<StreamSpec> {
+        self.streams.iter().map(|(s, _)| s.clone()).collect()
+    }
+
+    fn render(
+        &self,
+        stream: &StreamSpec,
+        _world_from_base: &Isometry3<f64>,
+        pose_at: &dyn Fn(f64) -> Isometry3<f64>,
+    ) -> Vec<f32> {
+        let Some((spec, sensor)) = self.streams.iter().find(|(s, _)| s.name == stream.name) else {
+            return vec![];
+        };
+        let sweep_s = 1.0 / pipeline::sim::VLP16_RATE_HZ;
+        let (sensor_at, t_end): (Box<dyn Fn(f64) -> Isometry3<f64>>, f64) = match sensor {
+            // t seconds into the sweep, which ends now.
+            Sensor::Vlp16 { .. } => (
+                Box::new(|t: f64| pose_at(t - sweep_s) * spec.base_from_sensor),
+                sweep_s,
+            ),
+            Sensor::Depth { .. } => (Box::new(|_| pose_at(0.0) * spec.base_from_sensor), 0.0),
+        };
+        let header = pipeline::msg::Header {
+            stamp: Default::default(),
+            frame_id: spec.name.clone(),
+        };
+        let cloud = {
+            let Ok(mut rng) = self.rng.lock() else {
+                return vec![];
+            };
+            render_moving(
+                sensor,
+                &self.world,
+                &*sensor_at,
+                header,
+                &self.scene.noise,
+                &mut rng,
+            )
+        };
+        let mut out = Vec::with_capacity(cloud.len() * spec.format.channels());
+        match spec.format {
+            Format::Xyzirt => {
+                let _ = cloud.for_each_point(
+                    ["x", "y", "z", "intensity", "ring", "time"],
+                    |[x, y, z, i, r, t]| {
+                        out.extend([x, y, z, i, r, t - t_end].map(|v| v as f32));
+                    },
+                );
+            }
+            _ => {
+                let _ = cloud.for_each_point(["x", "y", "z"], |[x, y, z]| {
+                    if x.is_finite() && y.is_finite() && z.is_finite() {
+                        out.extend([x as f32, y as f32, z as f32]);
+                    } else {
+                        // No return: the RealSense SDK's (0, 0, 0).
+                        out.extend([0.0f32; 3]);
+                    }
+                });
+            }
+        }
+        out
+    }
+}

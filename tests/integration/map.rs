@@ -1,0 +1,129 @@
+//! `map --robot`: a live map from the mock's perception streams (the lab_room scene rendered
+//! from the robot's pose), scored against the scene's ground truth; either matrix layout.
+
+use std::io::BufRead;
+
+use pipeline::grid::{Cell, OccupancyGrid, read_map};
+
+use super::{root, run, text};
+
+/// Occupied cells of `live` with an occupied ground-truth cell within one cell.
+fn precision(live: &OccupancyGrid, gt: &OccupancyGrid) -> (f64, usize) {
+    let (mut occ, mut hit) = (0usize, 0usize);
+    let res = gt.resolution_m;
+    for r in 0..live.height {
+        for c in 0..live.width {
+            if live.get(c, r) != Cell::Occupied {
+                continue;
+            }
+            occ += 1;
+            let p = live.cell_center(c, r);
+            let near = (-1..=1).any(|dy| {
+                (-1..=1).any(|dx| {
+                    gt.cell_of([p[0] + dx as f64 * res, p[1] + dy as f64 * res])
+                        .is_some_and(|(c, r)| gt.get(c, r) == Cell::Occupied)
+                })
+            });
+            hit += usize::from(near);
+        }
+    }
+    (hit as f64 / occ.max(1) as f64, occ)
+}
+
+#[test]
+fn map_from_the_mocks_streams_matches_the_scene() {
+    let scene = root().join("recordings/scenes/lab_room.toml");
+    let gt = read_map(&root().join("recordings/lab_room_gt.yaml")).unwrap();
+    for layout in ["row", "column"] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+            .args([
+                "mock-robot",
+                "--listen",
+                "127.0.0.1:0",
+                "--pose",
+                "6.5,4.0,3.0",
+                "--scene",
+                scene.to_str().unwrap(),
+                "--stream-layout",
+                layout,
+            ])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let _mock = super::foxglove::Kill(child);
+        let addr = line
+            .trim()
+            .strip_prefix("listening on ")
+            .unwrap()
+            .to_string();
+        let tmp = tempfile::tempdir().unwrap();
+        let o = run(
+            tmp.path(),
+            &[
+                "map",
+                "--robot",
+                &format!("ws://{addr}"),
+                "--streams",
+                "upper-velodyne-vlp16/depth/points,forward-pelvis-realsense-d430/depth/points",
+                "--seconds",
+                "3",
+                "--out",
+                "o",
+            ],
+        );
+        assert!(o.status.success(), "{layout}: {}", text(&o));
+        let live = read_map(&tmp.path().join("o/map.yaml")).unwrap();
+        let (p, occ) = precision(&live, &gt);
+        println!("{layout}: precision {p:.3} over {occ} occupied cells");
+        assert!(occ > 200, "{layout}: {occ} occupied cells");
+        assert!(p >= 0.9, "{layout}: precision {p:.3}");
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(tmp.path().join("o/live.json")).unwrap())
+                .unwrap();
+        let lidar = &report["streams"][0];
+        assert!(lidar["mapped"].as_u64().unwrap() >= 3, "{report}");
+        let want = if layout == "row" {
+            "row-vector"
+        } else {
+            "column-vector"
+        };
+        assert_eq!(lidar["stats"]["layout"], want, "{report}");
+        assert_eq!(lidar["stats"]["not_rigid"], 0);
+        // The robot's footprint is free where it stands.
+        let (c, r) = live.cell_of([6.5, 4.0]).unwrap();
+        assert_eq!(live.get(c, r), Cell::Free);
+    }
+}
+
+/// A mock without a scene offers no streams: `map` names what it tried and exits 1.
+#[test]
+fn map_without_streams_is_a_clear_error() {
+    let robot = super::deploy::mock("1,1,0");
+    let tmp = tempfile::tempdir().unwrap();
+    let o = run(
+        tmp.path(),
+        &["map", "--robot", &robot.url, "--seconds", "1"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("offers no point streams"), "{}", text(&o));
+    let o = run(
+        tmp.path(),
+        &[
+            "map",
+            "--robot",
+            &robot.url,
+            "--streams",
+            "upper-velodyne-vlp16/depth/points",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("is not among the robot's streams"),
+        "{}",
+        text(&o)
+    );
+}
