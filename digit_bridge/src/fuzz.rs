@@ -38,8 +38,11 @@ pub fn client_frame(data: &[u8]) {
             p.x.is_finite() && p.y.is_finite() && p.yaw.is_finite(),
             "finite pose {p:?}"
         );
-        if let Some((v, w)) = vel {
-            assert!(v.is_finite() && w.is_finite(), "finite velocity");
+        if let Some(v) = vel {
+            assert!(
+                v.vx.is_finite() && v.vy.is_finite() && v.wz.is_finite(),
+                "finite velocity"
+            );
         }
     }
 }

@@ -323,14 +323,7 @@ impl Observer for Watch<'_> {
 
     fn tick(&mut self, t: &Tick) {
         if let Some((scene, shown)) = self.view {
-            let ns = shown.pose(
-                scene,
-                Pose2 {
-                    x: t.pose[0],
-                    y: t.pose[1],
-                    yaw: t.pose[2],
-                },
-            );
+            let ns = shown.pose(scene, t.pose);
             scene.log_command(
                 ns,
                 t.reference,

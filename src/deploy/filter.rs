@@ -1,7 +1,7 @@
 //! The planner's CBF safety filter behind the follower's trait: world-frame poses into the
 //! map frame, the command back.
 
-use digit_bridge::protocol::Pose2;
+use digit_bridge::protocol::{Pose2, Velocity2};
 use digit_bridge::velocity::{Command, SafetyFilter};
 use pipeline::plan::State;
 
@@ -15,7 +15,7 @@ pub struct CbfFilter<'w> {
 }
 
 impl SafetyFilter for CbfFilter<'_> {
-    fn filter(&self, pose: Pose2, current: Option<(f64, f64)>, v: f64, omega: f64) -> Command {
+    fn filter(&self, pose: Pose2, current: Option<Velocity2>, v: f64, omega: f64) -> Command {
         let p = self.world_from_map.to_map(pose);
         let f = self.filter.filter(
             State {
@@ -23,7 +23,8 @@ impl SafetyFilter for CbfFilter<'_> {
                 y: p.y,
                 theta: p.yaw,
             },
-            current,
+            // The planner's filter takes the unicycle's (forward speed, turn rate).
+            current.map(|c| (c.vx, c.wz)),
             v,
             omega,
         );

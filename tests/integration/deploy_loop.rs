@@ -86,8 +86,8 @@ async fn assert_still(m: &Mock) {
         (a.x - b.x).hypot(a.y - b.y) < 0.04,
         "still moving: {a:?} -> {b:?}"
     );
-    let (v, w) = m.velocity().unwrap();
-    assert!(v.abs() < 0.02 && w.abs() < 0.05, "({v}, {w})");
+    let v = m.velocity().unwrap();
+    assert!(v.vx.abs() < 0.02 && v.wz.abs() < 0.05, "{v:?}");
     assert!(
         matches!(m.action(), None | Some("stand")),
         "{:?}",

@@ -62,7 +62,7 @@ fn dist_to_path(p: [f64; 2], path: &[Pose2]) -> f64 {
 }
 
 /// The mock's true state over time: (mock seconds, pose, (speed, turn rate)).
-type Truth = Vec<(f64, Pose2, (f64, f64))>;
+type Truth = Vec<(f64, Pose2, digit_bridge::protocol::Velocity2)>;
 
 /// A realistic mock and a client over a duplex stream; a task records the true poses.
 struct Setup {
@@ -164,7 +164,7 @@ async fn follows_the_certified_path_within_the_bars() {
                 t.command.v,
                 t.command.omega,
                 t.command.min_h,
-                world.point_ok([t.predicted[0], t.predicted[1]])
+                world.point_ok([t.predicted.x, t.predicted.y])
             );
         }
     }
@@ -181,7 +181,7 @@ async fn follows_the_certified_path_within_the_bars() {
             )
         );
         assert!(
-            world.point_ok([t.predicted[0], t.predicted[1]]),
+            world.point_ok([t.predicted.x, t.predicted.y]),
             "tick {:.1} s predicted pose unsafe",
             t.t_s
         );
@@ -260,7 +260,7 @@ async fn goto_mode_on_the_same_path_for_comparison() {
 fn stopped_after(truth: &Truth, t: f64) -> Option<f64> {
     truth
         .iter()
-        .find(|(time, _, (v, w))| *time >= t && v.abs() < 0.01 && w.abs() < 0.02)
+        .find(|(time, _, v)| *time >= t && v.vx.abs() < 0.01 && v.wz.abs() < 0.02)
         .map(|(time, _, _)| time - t)
 }
 

@@ -166,9 +166,13 @@ impl Mock {
         self.robot.lock().ok().map(|r| r.pose)
     }
 
-    /// The robot's true forward speed and turn rate.
-    pub fn velocity(&self) -> Option<(f64, f64)> {
-        self.robot.lock().ok().map(|r| r.vel)
+    /// The robot's true velocity (forward speed and turn rate; it does not walk sideways).
+    pub fn velocity(&self) -> Option<crate::protocol::Velocity2> {
+        self.robot.lock().ok().map(|r| crate::protocol::Velocity2 {
+            vx: r.vel.0,
+            vy: 0.0,
+            wz: r.vel.1,
+        })
     }
 
     /// Simulated seconds since the start.

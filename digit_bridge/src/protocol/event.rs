@@ -212,14 +212,14 @@ impl Event {
     }
 
     /// The base pose a kinematics answer (or the first of a periodic result) carries, with
-    /// the velocity (forward, turn rate) when given.
-    pub fn base_pose(&self) -> Option<(Pose2, Option<(f64, f64)>)> {
+    /// the velocity when given.
+    pub fn base_pose(&self) -> Option<(Pose2, Option<Velocity2>)> {
         match self {
             Event::ObjectKinematics {
                 transform,
                 velocity,
                 ..
-            } => Some((*transform, velocity.map(|v| (v.vx, v.wz)))),
+            } => Some((*transform, *velocity)),
             Event::QueryGroup(results) => results.first()?.as_ref().ok()?.base_pose(),
             _ => None,
         }

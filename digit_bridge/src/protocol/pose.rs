@@ -5,7 +5,7 @@ use serde_json::{Value, json};
 use super::ProtocolError;
 
 /// A planar pose in some frame: position and yaw.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Pose2 {
     pub x: f64,
     pub y: f64,

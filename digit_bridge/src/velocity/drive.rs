@@ -13,11 +13,13 @@ use super::pursuit::{Tracker, predict, reference};
 use super::{SafetyFilter, Tick, VelocityConfig};
 use crate::client::{Client, ClientError};
 use crate::follow::{self, FollowError};
-use crate::protocol::{self, Action, Event, Frame, KinematicsQuery, Pose2, Request, Status};
+use crate::protocol::{
+    self, Action, Event, Frame, KinematicsQuery, Pose2, Request, Status, Velocity2,
+};
 
 /// The latest pose, the velocity the robot reports (forward speed, turn rate) and when it
 /// arrived.
-type PoseWatch = watch::Receiver<Option<(Pose2, Option<(f64, f64)>, Instant)>>;
+type PoseWatch = watch::Receiver<Option<(Pose2, Option<Velocity2>, Instant)>>;
 
 /// A periodic pose query: its refnum, the latest pose, the task that reads the results.
 fn stamped_pose_watch(
@@ -104,7 +106,7 @@ struct Drive<'a> {
 struct Seen {
     pose: Pose2,
     /// The robot's reported (forward speed, turn rate), when it reports one.
-    measured_vel: Option<(f64, f64)>,
+    measured_vel: Option<Velocity2>,
     age: Duration,
 }
 
@@ -258,7 +260,7 @@ impl<'a> Drive<'a> {
         } = seen;
         let cfg = self.cfg;
         let lag = cfg.pose_latency_s + age.as_secs_f64();
-        let (pv, pw) = measured_vel.unwrap_or(self.last_cmd);
+        let (pv, pw) = measured_vel.map_or(self.last_cmd, |m| (m.vx, m.wz));
         let predicted = predict(pose, pv, pw, lag);
         let to_goal = (self.goal.x - predicted.x).hypot(self.goal.y - predicted.y);
         let track = self
@@ -271,9 +273,9 @@ impl<'a> Drive<'a> {
         let command = self.filter.filter(predicted, measured_vel, v_ref, w_ref);
         Some(Tick {
             t_s: self.started.elapsed().as_secs_f64(),
-            pose: [pose.x, pose.y, pose.yaw],
+            pose,
             pose_age_s: age.as_secs_f64(),
-            predicted: [predicted.x, predicted.y, predicted.yaw],
+            predicted,
             reference: [v_ref, w_ref],
             command,
             cross_track_m: track.cross_track_m,

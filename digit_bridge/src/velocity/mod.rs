@@ -17,7 +17,7 @@
 use std::time::Duration;
 
 use crate::follow::SettingError;
-use crate::protocol::Pose2;
+use crate::protocol::{Pose2, Velocity2};
 
 mod drive;
 mod pursuit;
@@ -42,11 +42,12 @@ pub struct Command {
 
 /// Keeps commands safe: given a pose (world frame) and a reference, the command to send.
 pub trait SafetyFilter: Send + Sync {
-    /// At `pose` (world frame), moving at `current` (forward speed, turn rate) if known.
+    /// At `pose` (world frame), moving at `current` (its forward speed and turn rate) if
+    /// known.
     fn filter(
         &self,
         pose: Pose2,
-        current: Option<(f64, f64)>,
+        current: Option<Velocity2>,
         v_ref: f64,
         omega_ref: f64,
     ) -> Command;
@@ -155,10 +156,10 @@ pub struct Tick {
     /// Seconds since following began.
     pub t_s: f64,
     /// The latest pose and its age (s).
-    pub pose: [f64; 3],
+    pub pose: Pose2,
     pub pose_age_s: f64,
     /// The pose the command was filtered at (predicted over latency and age).
-    pub predicted: [f64; 3],
+    pub predicted: Pose2,
     /// The tracker's (v, omega) and the filter's command.
     pub reference: [f64; 2],
     pub command: Command,
