@@ -352,6 +352,10 @@ pub struct MapArgs {
     /// Stop after this many seconds (default: at Ctrl-C).
     #[arg(long, value_parser = parse_seconds)]
     pub seconds: Option<f64>,
+    /// Record the session: every frame the map took, as a ROS 2 MCAP that `replay` reads back
+    /// into the same map.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     #[command(flatten)]
     pub planning: PlanningArgs,
     /// Output folder.

@@ -12,7 +12,7 @@ use digit_bridge::perception::{
 };
 use futures_util::future::join_all;
 use pipeline::ingest::SensorKind;
-use pipeline::live::{LiveFrame, LiveMap};
+use pipeline::live::{LiveFrame, LiveMap, SessionRecorder};
 
 /// The queue from the streams to the map, in bytes: about two seconds of every stream.
 pub const QUEUE_BYTES: usize = 64 << 20;
@@ -79,16 +79,21 @@ pub struct StreamReport {
 pub struct Session {
     pub map: LiveMap,
     pub streams: Vec<StreamReport>,
+    /// The first failure to write the session recording (the map went on).
+    pub record_error: Option<String>,
 }
 
-/// Maps from `streams` until `stop` resolves.
-pub async fn map_live(
+/// Maps from `streams` until `stop` resolves, recording every frame the map takes into
+/// `record` if given.
+pub async fn map_live<W: std::io::Write + std::io::Seek>(
     client: &Client,
     host: &str,
     streams: &[StreamConfig],
     cfg: &pipeline::Config,
     stop: impl Future<Output = ()>,
+    mut record: Option<&mut SessionRecorder<W>>,
 ) -> Session {
+    let mut record_error = None;
     let queue = FrameQueue::new(QUEUE_BYTES);
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let runs = streams.iter().map(|s| {
@@ -111,18 +116,28 @@ pub async fn map_live(
             .iter()
             .position(|s| *s.name == *f.stream)
             .unwrap_or(0);
-        let world_from_sensor = f.world_from_base * f.base_from_sensor;
-        let t = f.world_from_base.translation.vector;
         let frame = LiveFrame {
             stream: &f.stream,
             kind: kind_of(&f.stream),
             stamp_ns: f.timestamp_mono.map_or(0, |t| (t.max(0.0) * 1e9) as u64),
             points: &f.cloud.points,
-            world_from_sensor,
-            base_xy: [t.x, t.y],
+            world_from_base: f.world_from_base,
+            base_from_sensor: f.base_from_sensor,
         };
         if let Err(e) = map.add(&frame) {
             tracing::debug!("{}: frame {}: {e}", f.stream, f.seq);
+        }
+        if let Some(r) = record.as_mut()
+            && let Err(e) = r.add(
+                frame.stream,
+                frame.kind,
+                frame.stamp_ns,
+                frame.points,
+                &frame.world_from_base,
+                &frame.base_from_sensor,
+            )
+        {
+            record_error.get_or_insert_with(|| e.to_string());
         }
         mapped[i] += 1;
         latencies[i].push(f.received.elapsed().as_secs_f64() * 1e3);
@@ -166,7 +181,11 @@ pub async fn map_live(
             }
         })
         .collect();
-    Session { map, streams }
+    Session {
+        map,
+        streams,
+        record_error,
+    }
 }
 
 /// Resolves after `secs` (or never, for `None`) or at Ctrl-C.

@@ -2,6 +2,8 @@
 
 use std::process::ExitCode;
 
+use std::io::Write;
+
 use anyhow::Context;
 use digit_bridge::client::{Client, ConnectOptions};
 use digit_planner::mapping;
@@ -21,6 +23,22 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         .trim_matches(|c| c == '[' || c == ']')
         .to_string();
     let rt = super::runtime()?;
+    let mut record = match &a.record {
+        None => None,
+        Some(p) => {
+            let f =
+                std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?;
+            let meta = std::collections::BTreeMap::from([
+                ("robot".to_string(), a.robot.clone()),
+                ("seed".to_string(), a.planning.seed.to_string()),
+                ("config".to_string(), cfg.to_commented_toml_for(None)),
+            ]);
+            Some(
+                pipeline::live::SessionRecorder::new(std::io::BufWriter::new(f), meta)
+                    .with_context(|| format!("writing {}", p.display()))?,
+            )
+        }
+    };
     let session = rt.block_on(async {
         let client = Client::connect(&a.robot, ConnectOptions::default()).await?;
         let streams = mapping::streams_to_map(&client, &a.streams, &cfg).await?;
@@ -41,6 +59,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
             &streams,
             &cfg,
             mapping::for_seconds_or_ctrl_c(a.seconds),
+            record.as_mut(),
         )
         .await;
         client.close().await;
@@ -58,6 +77,17 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
                 .as_ref()
                 .map_or(String::new(), |e| format!("; ended: {e}"))
         );
+    }
+    if let (Some(r), Some(p)) = (record, &a.record) {
+        let frames = r.frames;
+        r.finish()
+            .with_context(|| format!("writing {}", p.display()))?
+            .flush()
+            .with_context(|| format!("writing {}", p.display()))?;
+        match &session.record_error {
+            Some(e) => eprintln!("warning: {}: recording stopped: {e}", p.display()),
+            None => println!("recorded {frames} frames to {}", p.display()),
+        }
     }
     if session.map.stats.frames == 0 {
         let tried: Vec<String> = session

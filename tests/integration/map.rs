@@ -73,6 +73,8 @@ fn map_from_the_mocks_streams_matches_the_scene() {
                 "3",
                 "--out",
                 "o",
+                "--record",
+                "s.mcap",
             ],
         );
         assert!(o.status.success(), "{layout}: {}", text(&o));
@@ -96,6 +98,23 @@ fn map_from_the_mocks_streams_matches_the_scene() {
         // The robot's footprint is free where it stands.
         let (c, r) = live.cell_of([6.5, 4.0]).unwrap();
         assert_eq!(live.get(c, r), Cell::Free);
+        // Record, then replay: the same map, cell for cell.
+        let o = run(tmp.path(), &["replay", "s.mcap", "--out", "r"]);
+        assert!(o.status.success(), "{layout}: {}", text(&o));
+        let again = read_map(&tmp.path().join("r/map.yaml")).unwrap();
+        assert_eq!(
+            (again.width, again.height, again.origin),
+            (live.width, live.height, live.origin),
+            "{layout}"
+        );
+        let differ = (0..live.height)
+            .flat_map(|r| (0..live.width).map(move |c| (c, r)))
+            .filter(|&(c, r)| live.get(c, r) != again.get(c, r))
+            .count();
+        assert_eq!(
+            differ, 0,
+            "{layout}: replay of the session differs in {differ} cells"
+        );
     }
 }
 

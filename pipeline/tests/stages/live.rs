@@ -43,11 +43,11 @@ fn frames_of_a_recording_make_replays_map() {
                     kind: cloud.kind,
                     stamp_ns: cloud.stamp_ns,
                     points: &pts,
-                    world_from_sensor: Isometry3::from_parts(
+                    world_from_base: Isometry3::from_parts(
                         Translation3::new(o[0], o[1], o[2]),
                         Default::default(),
                     ),
-                    base_xy: [o[0], o[1]],
+                    base_from_sensor: Isometry3::identity(),
                 };
                 let _ = live.add(&f);
                 frames += 1;

@@ -15,6 +15,10 @@ use crate::grid::{GridBuilder, GridError, OccupancyGrid};
 use crate::ground::{GroundError, GroundEstimator, PlaneSource};
 use crate::ingest::{SensorCloud, SensorKind};
 
+pub mod record;
+
+pub use record::{SESSION_METADATA, SessionRecorder, sensor_frame};
+
 /// One frame of one sensor.
 #[derive(Debug, Clone, Copy)]
 pub struct LiveFrame<'a> {
@@ -24,9 +28,10 @@ pub struct LiveFrame<'a> {
     pub stamp_ns: u64,
     /// The valid points, in the sensor's frame.
     pub points: &'a [[f32; 3]],
-    pub world_from_sensor: Isometry3<f64>,
-    /// Where the base stands (world), for the footprint.
-    pub base_xy: [f64; 2],
+    /// The base in `world` (where it stands clears the footprint).
+    pub world_from_base: Isometry3<f64>,
+    /// The sensor on the base.
+    pub base_from_sensor: Isometry3<f64>,
 }
 
 /// What the live map took in.
@@ -67,16 +72,21 @@ impl LiveMap {
 
     /// Adds a frame: its ground removed, its evidence in the grid, the footprint cleared.
     pub fn add(&mut self, f: &LiveFrame<'_>) -> Result<(), GroundError> {
+        // Composed as `replay` composes a recording's transforms, so that a session recorded
+        // and replayed gives this map.
+        let world_from_sensor = f.world_from_base * f.base_from_sensor;
         let points = f
             .points
             .iter()
             .map(|p| {
-                let q = f.world_from_sensor
+                let q = world_from_sensor
                     * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
                 [q.x, q.y, q.z]
             })
             .collect();
-        let o = f.world_from_sensor.translation.vector;
+        let o = world_from_sensor.translation.vector;
+        let b = f.world_from_base.translation.vector;
+        let base_xy = [b.x, b.y];
         let cloud = SensorCloud {
             topic: f.stream.to_string(),
             index: self.stats.frames as usize,
@@ -98,7 +108,7 @@ impl LiveMap {
             Ok(s) => s,
             Err(e) => {
                 self.stats.ground_errors += 1;
-                self.builder.add_footprint(f.base_xy);
+                self.builder.add_footprint(base_xy);
                 return Err(e);
             }
         };
@@ -108,7 +118,7 @@ impl LiveMap {
             PlaneSource::Prior => 2,
         }] += 1;
         self.builder.add(&seg);
-        self.builder.add_footprint(f.base_xy);
+        self.builder.add_footprint(base_xy);
         Ok(())
     }
 

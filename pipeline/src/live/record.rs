@@ -1,0 +1,196 @@
+//! Session recordings (`map --record`): an MCAP of exactly the frames a live map consumed, in
+//! that order, as ROS 2 messages `replay` reads back into the same map: one
+//! `sensor_msgs/msg/PointCloud2` channel per stream (`/` + the stream's name; points in the
+//! sensor's frame, `x y z` float32, LiDAR clouds with a per-point `t` of zero, for they are
+//! de-skewed already), and `/tf` with `world -> base_link` and `base_link -> sensor` per frame,
+//! the transforms as the map used them. Stamps are the frames' own. Written in 1 MiB zstd
+//! chunks as it goes, so a killed process leaves a file `replay` reads up to its last chunk.
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+
+use nalgebra::Isometry3;
+
+use crate::ingest::SensorKind;
+use crate::msg::{
+    Datatype, Header, POINTCLOUD2_SCHEMA, PointCloud2, PointField, TFMESSAGE_SCHEMA, TfMessage,
+    Time, Transform, TransformStamped,
+};
+
+/// The name of the MCAP metadata record describing the session.
+pub const SESSION_METADATA: &str = "digit-planner/session";
+
+/// The frame a stream's points are recorded in: its name as a frame id (optical for cameras,
+/// as ROS names them).
+pub fn sensor_frame(stream: &str, kind: SensorKind) -> String {
+    let base: String = stream
+        .trim_end_matches("/points")
+        .trim_end_matches("/depth")
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    match kind {
+        SensorKind::Lidar => base,
+        SensorKind::Depth => format!("{base}_optical"),
+    }
+}
+
+/// Writes a session as it goes.
+pub struct SessionRecorder<W: Write + Seek> {
+    w: mcap::Writer<W>,
+    tf: u16,
+    pc_schema: u16,
+    clouds: BTreeMap<String, u16>,
+    seq: BTreeMap<u16, u32>,
+    pub frames: u64,
+}
+
+impl<W: Write + Seek> std::fmt::Debug for SessionRecorder<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SessionRecorder")
+            .field("frames", &self.frames)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<W: Write + Seek> SessionRecorder<W> {
+    /// A recording with `metadata` (the config, the seed, each stream's kind...).
+    pub fn new(out: W, metadata: BTreeMap<String, String>) -> Result<Self, mcap::McapError> {
+        let opts = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("digit-planner ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .chunk_size(Some(1 << 20));
+        let mut w = mcap::Writer::with_options(out, opts)?;
+        let tf_schema = w.add_schema(
+            "tf2_msgs/msg/TFMessage",
+            "ros2msg",
+            TFMESSAGE_SCHEMA.as_bytes(),
+        )?;
+        let pc_schema = w.add_schema(
+            "sensor_msgs/msg/PointCloud2",
+            "ros2msg",
+            POINTCLOUD2_SCHEMA.as_bytes(),
+        )?;
+        let tf = w.add_channel(tf_schema, "/tf", "cdr", &BTreeMap::new())?;
+        w.write_metadata(&mcap::records::Metadata {
+            name: SESSION_METADATA.to_string(),
+            metadata,
+        })?;
+        Ok(SessionRecorder {
+            w,
+            tf,
+            pc_schema,
+            clouds: BTreeMap::new(),
+            seq: BTreeMap::new(),
+            frames: 0,
+        })
+    }
+
+    fn write(&mut self, ch: u16, stamp_ns: u64, data: &[u8]) -> Result<(), mcap::McapError> {
+        let s = self.seq.entry(ch).or_insert(0);
+        *s += 1;
+        self.w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: *s,
+                log_time: stamp_ns,
+                publish_time: stamp_ns,
+            },
+            data,
+        )
+    }
+
+    /// Records one frame as the map consumed it.
+    pub fn add(
+        &mut self,
+        stream: &str,
+        kind: SensorKind,
+        stamp_ns: u64,
+        points: &[[f32; 3]],
+        world_from_base: &Isometry3<f64>,
+        base_from_sensor: &Isometry3<f64>,
+    ) -> Result<(), mcap::McapError> {
+        let frame = sensor_frame(stream, kind);
+        let stamp = Time::from_nanos(stamp_ns);
+        let at = |parent: &str, child: &str, t: &Isometry3<f64>| TransformStamped {
+            header: Header {
+                stamp,
+                frame_id: parent.into(),
+            },
+            child_frame_id: child.into(),
+            transform: Transform::from_isometry(t),
+        };
+        let tf = TfMessage {
+            transforms: vec![
+                at("world", "base_link", world_from_base),
+                at("base_link", &frame, base_from_sensor),
+            ],
+        };
+        let ch = match self.clouds.get(stream) {
+            Some(c) => *c,
+            None => {
+                let c = self.w.add_channel(
+                    self.pc_schema,
+                    &format!("/{stream}"),
+                    "cdr",
+                    &BTreeMap::new(),
+                )?;
+                self.clouds.insert(stream.to_string(), c);
+                c
+            }
+        };
+        let tf_ch = self.tf;
+        self.write(tf_ch, stamp_ns, &tf.to_cdr())?;
+        self.write(ch, stamp_ns, &cloud(points, kind, &frame, stamp).to_cdr())?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Closes the recording (the summary and the footer).
+    pub fn finish(mut self) -> Result<W, mcap::McapError> {
+        self.w.finish()?;
+        Ok(self.w.into_inner())
+    }
+}
+
+/// The points as a dense `PointCloud2`: `x y z` float32, and for a LiDAR a per-point `t`
+/// (zero: de-skewed) so that `replay` knows it for one.
+fn cloud(points: &[[f32; 3]], kind: SensorKind, frame: &str, stamp: Time) -> PointCloud2 {
+    let mut fields = vec![
+        PointField::new("x", 0, Datatype::F32),
+        PointField::new("y", 4, Datatype::F32),
+        PointField::new("z", 8, Datatype::F32),
+    ];
+    let step = match kind {
+        SensorKind::Lidar => {
+            fields.push(PointField::new("t", 12, Datatype::F32));
+            16
+        }
+        SensorKind::Depth => 12,
+    };
+    let mut data = Vec::with_capacity(points.len() * step);
+    for p in points {
+        for v in p {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+        if step == 16 {
+            data.extend_from_slice(&0f32.to_le_bytes());
+        }
+    }
+    PointCloud2 {
+        header: Header {
+            stamp,
+            frame_id: frame.into(),
+        },
+        height: 1,
+        width: points.len() as u32,
+        fields,
+        is_bigendian: false,
+        point_step: step as u32,
+        row_step: (step * points.len()) as u32,
+        data,
+        is_dense: true,
+    }
+}
