@@ -228,6 +228,11 @@ fn rules(c: &Config) -> Vec<Rule> {
         }),
     );
     r("grid.max_cells", "at least 1", gr.max_cells >= 1);
+    r(
+        "grid.forget_voxel_m",
+        "metres, > 0 and at most the band's height",
+        pos(gr.forget_voxel_m) && gr.forget_voxel_m <= gr.band_m[1] - gr.band_m[0],
+    );
     let b = &c.barrier;
     r(
         "barrier.degree",
@@ -806,6 +811,7 @@ mod tests {
             ("grid.resolution_m", "[grid]\nresolution_m = 0.0"),
             ("grid.resolution_m", "[grid]\nresolution_m = -0.05"),
             ("grid.band_m", "[grid]\nband_m = [1.8, 0.05]"),
+            ("grid.forget_voxel_m", "[grid]\nforget_voxel_m = 0.0"),
             ("grid.band_m", "[grid]\nband_m = [0.05, nan]"),
             ("grid.clearing_height_m", "[grid]\nclearing_height_m = 0.0"),
             ("grid.min_hits", "[grid]\nmin_hits = 0"),

@@ -98,8 +98,13 @@ fn map_from_the_mocks_streams_matches_the_scene() {
         // The robot's footprint is free where it stands.
         let (c, r) = live.cell_of([6.5, 4.0]).unwrap();
         assert_eq!(live.get(c, r), Cell::Free);
-        // Record, then replay: the same map, cell for cell.
-        let o = run(tmp.path(), &["replay", "s.mcap", "--out", "r"]);
+        // Record, then replay (with the live map's rule: evidence forgets at its height): the
+        // same map, cell for cell.
+        std::fs::write(tmp.path().join("f.toml"), "[grid]\nforget = true\n").unwrap();
+        let o = run(
+            tmp.path(),
+            &["replay", "s.mcap", "--config", "f.toml", "--out", "r"],
+        );
         assert!(o.status.success(), "{layout}: {}", text(&o));
         let again = read_map(&tmp.path().join("r/map.yaml")).unwrap();
         assert_eq!(

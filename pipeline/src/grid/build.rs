@@ -30,6 +30,16 @@ pub struct GridConfig {
     pub extents: Option<[[f64; 2]; 2]>,
     /// Largest grid accepted (cells), so a stray point far away cannot exhaust memory.
     pub max_cells: usize,
+    /// Evidence forgets, at its own height: in each cell, every height voxel of
+    /// `forget_voxel_m` keeps a score that a hit raises by 3 (up to 12) and a beam passing
+    /// through it lowers by 1, and the cell's hits count while a voxel scores 3 or more. So a
+    /// person who walked away is cleared once the sensors see through where they stood (a few
+    /// sweeps), a surface hit again at every sweep outlasts the beams that graze it, and a desk
+    /// top is never erased by the beams under it (other voxels). On for live maps; off by
+    /// default, so that a recording of a still room keeps every hit ("a hit beats a pass").
+    pub forget: bool,
+    /// The height voxels of `forget` (m).
+    pub forget_voxel_m: f64,
 }
 
 impl Default for GridConfig {
@@ -42,6 +52,8 @@ impl Default for GridConfig {
             robot_radius_m: 0.25,
             extents: None,
             max_cells: 50_000_000,
+            forget: false,
+            forget_voxel_m: 0.1,
         }
     }
 }
@@ -70,9 +82,15 @@ struct Stats {
     ground: u32,
     passes: u32,
     footprint: bool,
+    /// The cell has a height column (`forget`).
+    column: bool,
 }
 
 const TILE: i64 = 64;
+
+/// `forget`: what a hit adds to its voxel's score, the score's cap (a pass takes 1 away).
+const FORGET_HIT: u8 = 3;
+const FORGET_CAP: u8 = 12;
 
 /// Accumulates evidence; `finish` turns it into a grid.
 #[derive(Debug, Clone)]
@@ -88,6 +106,8 @@ pub struct GridBuilder {
     /// scene; bounded by the voxels the band holds.
     pub obstacle_sample: Vec<[f32; 3]>,
     voxels: std::collections::HashSet<(i64, i64, i64)>,
+    /// With `forget`: per cell with hits, the score of each height voxel of the band.
+    columns: HashMap<(i64, i64), Vec<u8>>,
 }
 
 /// The decimation voxel of `obstacle_sample` (metres).
@@ -104,7 +124,19 @@ impl GridBuilder {
             obstacle_points: 0,
             obstacle_sample: Vec::new(),
             voxels: Default::default(),
+            columns: HashMap::new(),
         }
+    }
+
+    /// The height voxel of `h` (above the band's floor), with `forget`.
+    fn voxel(&self, h: f64) -> usize {
+        ((h - self.cfg.band_m[0]) / self.cfg.forget_voxel_m)
+            .floor()
+            .max(0.0) as usize
+    }
+
+    fn voxel_count(&self) -> usize {
+        self.voxel(self.cfg.band_m[1]) + 1
     }
 
     fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
@@ -162,6 +194,13 @@ impl GridBuilder {
                 self.obstacle_points += 1;
                 let (c, r) = self.index(p.xy);
                 self.cell(c, r).hits += 1;
+                if self.cfg.forget {
+                    let (v, n) = (self.voxel(p.h), self.voxel_count());
+                    self.cell(c, r).column = true;
+                    let col = self.columns.entry((c, r)).or_insert_with(|| vec![0; n]);
+                    let v = v.min(n - 1);
+                    col[v] = (col[v] + FORGET_HIT).min(FORGET_CAP);
+                }
                 let v = |x: f64| (x / SAMPLE_VOXEL_M).floor() as i64;
                 if self.voxels.insert((v(p.xy[0]), v(p.xy[1]), v(p.h))) {
                     self.obstacle_sample
@@ -171,8 +210,64 @@ impl GridBuilder {
         }
     }
 
+    /// Clears, in every cell the beam crosses before its end, the height voxels it passes
+    /// through (`forget`).
+    fn forget_beam(&mut self, o: Labelled, p: Labelled) {
+        let res = self.cfg.resolution_m;
+        let end = self.index(p.xy);
+        let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
+        let vox = self.cfg.forget_voxel_m;
+        let lo = self.cfg.band_m[0];
+        let mut touched: Vec<(i64, i64)> = Vec::new();
+        for_each_cell(o.xy, p.xy, [0.0, 0.0], res, |c, r| {
+            if (c, r) != end {
+                touched.push((c, r));
+            }
+        });
+        for (c, r) in touched {
+            if !self.cell(c, r).column {
+                continue;
+            }
+            // Where the beam is inside the cell's square: its parameter interval (slabs).
+            let (mut s0, mut s1) = (0.0f64, 1.0f64);
+            for (k, i) in [(0, c), (1, r)] {
+                let (a, b) = (i as f64 * res, (i + 1) as f64 * res);
+                if d[k].abs() < 1e-12 {
+                    continue;
+                }
+                let (t0, t1) = ((a - o.xy[k]) / d[k], (b - o.xy[k]) / d[k]);
+                s0 = s0.max(t0.min(t1));
+                s1 = s1.min(t0.max(t1));
+            }
+            if s0 > s1 {
+                continue;
+            }
+            let (h0, h1) = (o.h + s0 * dh, o.h + s1 * dh);
+            let (ha, hb) = (h0.min(h1), h0.max(h1));
+            let Some(col) = self.columns.get_mut(&(c, r)) else {
+                continue;
+            };
+            let n = col.len();
+            let first = ((ha - lo) / vox).floor();
+            let last = ((hb - lo) / vox).floor();
+            if last < 0.0 || first >= n as f64 {
+                continue;
+            }
+            let (a, b) = (first.max(0.0) as usize, (last as usize).min(n - 1));
+            let Some(voxels) = col.get_mut(a..=b) else {
+                continue;
+            };
+            for v in voxels {
+                *v = v.saturating_sub(1);
+            }
+        }
+    }
+
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
     fn clear_beam(&mut self, o: Labelled, p: Labelled) {
+        if self.cfg.forget {
+            self.forget_beam(o, p);
+        }
         let ch = self.cfg.clearing_height_m;
         // The beam's height at parameter s: o.h + s (p.h - o.h); keep the part below ch.
         let (s0, s1) = match (o.h < ch, p.h < ch) {
@@ -265,7 +360,17 @@ impl GridBuilder {
                 if c < 0 || r < 0 || c >= w as i64 || r >= h as i64 {
                     continue;
                 }
-                let cell = if s.hits >= self.cfg.min_hits {
+                let hits = if s.column {
+                    let key = (c + c0, r + r0);
+                    let live = self
+                        .columns
+                        .get(&key)
+                        .is_some_and(|col| col.iter().any(|&v| v >= FORGET_HIT));
+                    if live { s.hits } else { 0 }
+                } else {
+                    s.hits
+                };
+                let cell = if hits >= self.cfg.min_hits {
                     Cell::Occupied
                 } else if s.ground > 0 || s.passes > 0 || s.footprint {
                     Cell::Free

@@ -58,11 +58,17 @@ pub struct LiveMap {
 }
 
 impl LiveMap {
-    /// An empty map with `cfg`'s ground and grid settings (RANSAC seeded `cfg.ground.seed`).
+    /// An empty map with `cfg`'s ground and grid settings (RANSAC seeded `cfg.ground.seed`);
+    /// evidence forgets at its own height (`grid.forget`) whatever the config says, for the
+    /// world a robot walks in changes.
     pub fn new(cfg: &Config) -> Self {
+        let grid = crate::grid::GridConfig {
+            forget: true,
+            ..cfg.grid.clone()
+        };
         LiveMap {
             ground: GroundEstimator::new(cfg.ground.clone()),
-            builder: GridBuilder::new(cfg.grid.clone()),
+            builder: GridBuilder::new(grid),
             rng: ChaCha8Rng::seed_from_u64(cfg.ground.seed),
             lidar_range_m: cfg.ingest.lidar_max_range_m,
             depth_range_m: cfg.ingest.depth_max_range_m,

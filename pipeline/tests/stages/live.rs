@@ -16,7 +16,9 @@ fn root() -> std::path::PathBuf {
 fn frames_of_a_recording_make_replays_map() {
     for name in ["lab_room", "paper_single"] {
         let path = root().join(format!("recordings/{name}.mcap"));
-        let cfg = pipeline::Config::default();
+        // The live map forgets at its height; replay does when the config says so.
+        let mut cfg = pipeline::Config::default();
+        cfg.grid.forget = true;
         let bytes = std::fs::read(&path).unwrap();
         let replay =
             pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg).unwrap();
@@ -89,4 +91,125 @@ fn frames_of_a_recording_make_replays_map() {
         assert_eq!(live.stats.frames, frames);
         assert_eq!(live.stats.ground_errors, 0);
     }
+}
+
+/// A LiDAR-like ring of beams at a standing robot, in `world` (the sensor 1.2 m up): a
+/// "person" (a cylinder 0.3 m across, 1.8 m tall) 2 m ahead for a second, then gone, and a desk
+/// top (0.72 to 0.76 m up) 3 m to the left, with a wall 5 m away all round.
+fn sweep(person: bool) -> Vec<[f32; 3]> {
+    let mut pts = vec![];
+    for k in 0..720 {
+        let az = k as f64 / 720.0 * std::f64::consts::TAU;
+        let (ca, sa) = (az.cos(), az.sin());
+        for ring in 0..29 {
+            let el = (-25.0 + ring as f64).to_radians();
+            let dir = [ca * el.cos(), sa * el.cos(), el.sin()];
+            // Range to the first thing the beam meets.
+            let mut r = 5.0 / el.cos();
+            // The floor, 1.2 m below the sensor.
+            if dir[2] < 0.0 {
+                r = r.min(-1.2 / dir[2]);
+            }
+            // The person: the disc about (2, 0), radius 0.15.
+            if person {
+                let (b, c) = (-(2.0 * dir[0]) * 2.0, 4.0 - 0.0225);
+                let a = dir[0] * dir[0] + dir[1] * dir[1];
+                let disc = b * b - 4.0 * a * c;
+                if disc >= 0.0 {
+                    let t = (-b - disc.sqrt()) / (2.0 * a);
+                    if t > 0.0 && 1.2 + t * dir[2] > 0.0 {
+                        r = r.min(t);
+                    }
+                }
+            }
+            // The desk top: the box x in [-0.5, 0.5], y in [2.6, 3.4], z in [0.72, 0.76] above
+            // the floor (sensor-relative: -0.48 to -0.44).
+            if dir[2] < 0.0 {
+                let t = -0.44 / dir[2];
+                let (x, y) = (t * dir[0], t * dir[1]);
+                if (-0.5..=0.5).contains(&x) && (2.6..=3.4).contains(&y) {
+                    r = r.min(t);
+                }
+            }
+            pts.push([
+                (r * dir[0]) as f32,
+                (r * dir[1]) as f32,
+                (r * dir[2]) as f32,
+            ]);
+        }
+    }
+    pts
+}
+
+/// A person who walks away is cleared once the sensors see through where they stood; a desk
+/// top seen once is kept, whatever the beams passing under it say.
+#[test]
+fn a_person_who_leaves_is_forgotten_a_desk_top_is_not() {
+    let cfg = pipeline::Config::default();
+    let mut live = LiveMap::new(&cfg);
+    let world_from_base = Isometry3::translation(0.0, 0.0, 0.95);
+    let base_from_sensor = Isometry3::translation(0.0, 0.0, 0.25);
+    // Occupied cells within the rectangle [x0, x1] x [y0, y1].
+    let occupied = |live: &LiveMap, [x0, x1, y0, y1]: [f64; 4]| {
+        let g = live.grid().unwrap();
+        (0..g.height)
+            .flat_map(|r| (0..g.width).map(move |c| (c, r)))
+            .filter(|&(c, r)| {
+                let p = g.cell_center(c, r);
+                (x0..=x1).contains(&p[0])
+                    && (y0..=y1).contains(&p[1])
+                    && g.get(c, r) == Cell::Occupied
+            })
+            .count()
+    };
+    let person = [1.7, 2.3, -0.3, 0.3];
+    let desk = [-0.55, 0.55, 2.55, 3.45];
+    let wall = [4.9, 5.2, -1.0, 1.0];
+    let add = |live: &mut LiveMap, person: bool, k: u64| {
+        let pts = sweep(person);
+        live.add(&LiveFrame {
+            stream: "lidar",
+            kind: pipeline::ingest::SensorKind::Lidar,
+            stamp_ns: k * 100_000_000,
+            points: &pts,
+            world_from_base,
+            base_from_sensor,
+        })
+        .unwrap();
+    };
+    // One second with the person there (10 sweeps at 10 Hz).
+    for k in 0..10 {
+        add(&mut live, true, k);
+    }
+    let seen = (
+        occupied(&live, person),
+        occupied(&live, desk),
+        occupied(&live, wall),
+    );
+    println!("person, desk, wall cells with the person there: {seen:?}");
+    assert!(seen.0 >= 3 && seen.1 >= 10 && seen.2 >= 10, "{seen:?}");
+    // The person leaves: within 2 s (20 sweeps) their cells are free again.
+    let mut cleared_after = None;
+    for k in 10..30 {
+        add(&mut live, false, k);
+        if cleared_after.is_none() && occupied(&live, person) == 0 {
+            cleared_after = Some(k - 9);
+        }
+    }
+    let n = cleared_after.expect("the person's cells are cleared within 2 s");
+    let after = (
+        occupied(&live, person),
+        occupied(&live, desk),
+        occupied(&live, wall),
+    );
+    println!("the person's cells were cleared after {n} sweeps; then {after:?}");
+    assert_eq!(after.0, 0);
+    assert!(
+        after.1 * 10 >= seen.1 * 9,
+        "the desk top is kept: {seen:?} -> {after:?}"
+    );
+    assert!(
+        after.2 * 10 >= seen.2 * 9,
+        "the wall is kept: {seen:?} -> {after:?}"
+    );
 }
