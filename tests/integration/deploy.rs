@@ -20,7 +20,7 @@ pub fn mock(pose: &str) -> MockRobot {
     mock_with(pose, &["--time-scale", "20"])
 }
 
-fn mock_with(pose: &str, extra: &[&str]) -> MockRobot {
+pub fn mock_with(pose: &str, extra: &[&str]) -> MockRobot {
     let mut args = vec!["mock-robot", "--listen", "127.0.0.1:0", "--pose", pose];
     args.extend_from_slice(extra);
     let mut child = Command::new(env!("CARGO_BIN_EXE_digit-planner"))

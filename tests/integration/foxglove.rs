@@ -543,7 +543,8 @@ fn live_view_serves_the_map_and_a_pose() {
         let mut c = LiveClient::connect(&url).await;
         let mut want = SCENE.to_vec();
         want.push("/robot/pose");
-        c.every_channel(&want, std::time::Duration::from_secs(30))
+        // The view is bound before the run: the deadline covers the run too (a loaded machine).
+        c.every_channel(&want, std::time::Duration::from_secs(120))
             .await;
         assert!(
             c.advertised().iter().all(|t| !t.starts_with("/deploy")),

@@ -1,8 +1,6 @@
 //! `map --robot`: a live map from the mock's perception streams (the lab_room scene rendered
 //! from the robot's pose), scored against the scene's ground truth; either matrix layout.
 
-use std::io::BufRead;
-
 use pipeline::grid::{Cell, OccupancyGrid, read_map};
 
 use super::{root, run, text};
@@ -35,38 +33,22 @@ fn map_from_the_mocks_streams_matches_the_scene() {
     let scene = root().join("recordings/scenes/lab_room.toml");
     let gt = read_map(&root().join("recordings/lab_room_gt.yaml")).unwrap();
     for layout in ["row", "column"] {
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
-            .args([
-                "mock-robot",
-                "--listen",
-                "127.0.0.1:0",
-                "--pose",
-                "6.5,4.0,3.0",
+        let mock = super::deploy::mock_with(
+            "6.5,4.0,3.0",
+            &[
                 "--scene",
                 scene.to_str().unwrap(),
                 "--stream-layout",
                 layout,
-            ])
-            .stdout(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        std::io::BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let _mock = super::foxglove::Kill(child);
-        let addr = line
-            .trim()
-            .strip_prefix("listening on ")
-            .unwrap()
-            .to_string();
+            ],
+        );
         let tmp = tempfile::tempdir().unwrap();
         let o = run(
             tmp.path(),
             &[
                 "map",
                 "--robot",
-                &format!("ws://{addr}"),
+                &mock.url,
                 "--streams",
                 "upper-velodyne-vlp16/depth/points,forward-pelvis-realsense-d430/depth/points",
                 "--seconds",

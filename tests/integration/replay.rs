@@ -423,6 +423,21 @@ fn errors_name_the_real_cause() {
     let tmp = tempfile::tempdir().unwrap();
     let rec = root().join("recordings/lab_room.mcap");
     let map = root().join("recordings/paper_single_gt.yaml");
+    // A dry run of deploy on lab_room from its start, with `extra` options.
+    let dry_run = |extra: &[&str]| {
+        let mut args = vec![
+            "deploy",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--goal",
+            "3.6,3.0",
+            "--dry-run",
+            "--pose",
+            "6.5,4.0,3.0",
+        ];
+        args.extend_from_slice(extra);
+        run(tmp.path(), &args)
+    };
     let plan = |m: &str, extra: &[&str]| {
         let mut args = vec![
             "plan", "--map", m, "--start", "0.9,0.8", "--goal", "7.45,6.8",
@@ -441,39 +456,11 @@ fn errors_name_the_real_cause() {
             "`-1` must be a whole number >= 0",
         ),
         (
-            run(
-                tmp.path(),
-                &[
-                    "deploy",
-                    "--recording",
-                    rec.to_str().unwrap(),
-                    "--goal",
-                    "3.6,3.0",
-                    "--dry-run",
-                    "--pose",
-                    "6.5,4.0,3.0",
-                    "--speed-mps",
-                    "-1",
-                ],
-            ),
+            dry_run(&["--speed-mps", "-1"]),
             "--speed-mps -1: must be positive",
         ),
         (
-            run(
-                tmp.path(),
-                &[
-                    "deploy",
-                    "--recording",
-                    rec.to_str().unwrap(),
-                    "--goal",
-                    "3.6,3.0",
-                    "--dry-run",
-                    "--pose",
-                    "6.5,4.0,3.0",
-                    "--follow-margin-m",
-                    "-0.1",
-                ],
-            ),
+            dry_run(&["--follow-margin-m", "-0.1"]),
             "--follow-margin-m -0.1: must be >= 0",
         ),
         (
@@ -482,21 +469,7 @@ fn errors_name_the_real_cause() {
         ),
         // Faster than the config's robot limits allow.
         (
-            run(
-                tmp.path(),
-                &[
-                    "deploy",
-                    "--recording",
-                    rec.to_str().unwrap(),
-                    "--goal",
-                    "3.6,3.0",
-                    "--dry-run",
-                    "--pose",
-                    "6.5,4.0,3.0",
-                    "--speed-mps",
-                    "2",
-                ],
-            ),
+            dry_run(&["--speed-mps", "2"]),
             "--speed-mps 2: above the robot's limit robot.max_speed_mps = 1",
         ),
         // The recording's endpoints are in `map`; planning in another frame does not reuse them.

@@ -82,8 +82,8 @@ struct Stats {
     ground: u32,
     passes: u32,
     footprint: bool,
-    /// The cell has a height column (`forget`).
-    column: bool,
+    /// The cell's height column in `columns`, plus one; 0: none (`forget`).
+    column: u32,
 }
 
 const TILE: i64 = 64;
@@ -106,8 +106,9 @@ pub struct GridBuilder {
     /// scene; bounded by the voxels the band holds.
     pub obstacle_sample: Vec<[f32; 3]>,
     voxels: std::collections::HashSet<(i64, i64, i64)>,
-    /// With `forget`: per cell with hits, the score of each height voxel of the band.
-    columns: HashMap<(i64, i64), Vec<u8>>,
+    /// With `forget`: for each cell with hits, the score of each height voxel of the band,
+    /// `voxel_count()` scores a cell, one after the other.
+    columns: Vec<u8>,
 }
 
 /// The decimation voxel of `obstacle_sample` (metres).
@@ -124,7 +125,7 @@ impl GridBuilder {
             obstacle_points: 0,
             obstacle_sample: Vec::new(),
             voxels: Default::default(),
-            columns: HashMap::new(),
+            columns: Vec::new(),
         }
     }
 
@@ -196,10 +197,17 @@ impl GridBuilder {
                 self.cell(c, r).hits += 1;
                 if self.cfg.forget {
                     let (v, n) = (self.voxel(p.h), self.voxel_count());
-                    self.cell(c, r).column = true;
-                    let col = self.columns.entry((c, r)).or_insert_with(|| vec![0; n]);
-                    let v = v.min(n - 1);
-                    col[v] = (col[v] + FORGET_HIT).min(FORGET_CAP);
+                    let k = match self.cell(c, r).column {
+                        0 => {
+                            let k = self.columns.len() / n;
+                            self.columns.resize(self.columns.len() + n, 0);
+                            self.cell(c, r).column = k as u32 + 1;
+                            k
+                        }
+                        k => k as usize - 1,
+                    };
+                    let s = &mut self.columns[k * n + v.min(n - 1)];
+                    *s = (*s + FORGET_HIT).min(FORGET_CAP);
                 }
                 let v = |x: f64| (x / SAMPLE_VOXEL_M).floor() as i64;
                 if self.voxels.insert((v(p.xy[0]), v(p.xy[1]), v(p.h))) {
@@ -210,57 +218,56 @@ impl GridBuilder {
         }
     }
 
-    /// Clears, in every cell the beam crosses before its end, the height voxels it passes
-    /// through (`forget`).
+    /// Lowers, in every cell the beam crosses before its end, the scores of the height voxels
+    /// it passes through (`forget`).
     fn forget_beam(&mut self, o: Labelled, p: Labelled) {
         let res = self.cfg.resolution_m;
         let end = self.index(p.xy);
         let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
-        let vox = self.cfg.forget_voxel_m;
-        let lo = self.cfg.band_m[0];
-        let mut touched: Vec<(i64, i64)> = Vec::new();
+        let (vox, lo, n) = (
+            self.cfg.forget_voxel_m,
+            self.cfg.band_m[0],
+            self.voxel_count(),
+        );
         for_each_cell(o.xy, p.xy, [0.0, 0.0], res, |c, r| {
-            if (c, r) != end {
-                touched.push((c, r));
+            if (c, r) == end {
+                return;
             }
-        });
-        for (c, r) in touched {
-            if !self.cell(c, r).column {
-                continue;
+            let k = self.cell(c, r).column;
+            if k == 0 {
+                return;
             }
             // Where the beam is inside the cell's square: its parameter interval (slabs).
             let (mut s0, mut s1) = (0.0f64, 1.0f64);
-            for (k, i) in [(0, c), (1, r)] {
-                let (a, b) = (i as f64 * res, (i + 1) as f64 * res);
-                if d[k].abs() < 1e-12 {
+            for (axis, i) in [(0, c), (1, r)] {
+                if d[axis].abs() < 1e-12 {
                     continue;
                 }
-                let (t0, t1) = ((a - o.xy[k]) / d[k], (b - o.xy[k]) / d[k]);
+                let (a, b) = (i as f64 * res, (i + 1) as f64 * res);
+                let (t0, t1) = ((a - o.xy[axis]) / d[axis], (b - o.xy[axis]) / d[axis]);
                 s0 = s0.max(t0.min(t1));
                 s1 = s1.min(t0.max(t1));
             }
             if s0 > s1 {
-                continue;
+                return;
             }
             let (h0, h1) = (o.h + s0 * dh, o.h + s1 * dh);
-            let (ha, hb) = (h0.min(h1), h0.max(h1));
-            let Some(col) = self.columns.get_mut(&(c, r)) else {
-                continue;
-            };
-            let n = col.len();
-            let first = ((ha - lo) / vox).floor();
-            let last = ((hb - lo) / vox).floor();
+            let first = ((h0.min(h1) - lo) / vox).floor();
+            let last = ((h0.max(h1) - lo) / vox).floor();
             if last < 0.0 || first >= n as f64 {
-                continue;
+                return;
             }
-            let (a, b) = (first.max(0.0) as usize, (last as usize).min(n - 1));
-            let Some(voxels) = col.get_mut(a..=b) else {
-                continue;
-            };
-            for v in voxels {
-                *v = v.saturating_sub(1);
+            let base = (k as usize - 1) * n;
+            let (a, b) = (
+                base + first.max(0.0) as usize,
+                base + (last as usize).min(n - 1),
+            );
+            if let Some(scores) = self.columns.get_mut(a..=b) {
+                for v in scores {
+                    *v = v.saturating_sub(1);
+                }
             }
-        }
+        });
     }
 
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
@@ -360,15 +367,18 @@ impl GridBuilder {
                 if c < 0 || r < 0 || c >= w as i64 || r >= h as i64 {
                     continue;
                 }
-                let hits = if s.column {
-                    let key = (c + c0, r + r0);
-                    let live = self
-                        .columns
-                        .get(&key)
-                        .is_some_and(|col| col.iter().any(|&v| v >= FORGET_HIT));
-                    if live { s.hits } else { 0 }
-                } else {
-                    s.hits
+                let hits = match s.column {
+                    0 => s.hits,
+                    k => {
+                        let n = self.voxel_count();
+                        let base = (k as usize - 1) * n;
+                        let scores = self.columns.get(base..base + n).unwrap_or(&[]);
+                        if scores.iter().any(|&v| v >= FORGET_HIT) {
+                            s.hits
+                        } else {
+                            0
+                        }
+                    }
                 };
                 let cell = if hits >= self.cfg.min_hits {
                     Cell::Occupied

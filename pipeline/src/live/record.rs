@@ -13,8 +13,7 @@ use nalgebra::Isometry3;
 
 use crate::ingest::SensorKind;
 use crate::msg::{
-    Datatype, Header, POINTCLOUD2_SCHEMA, PointCloud2, PointField, TFMESSAGE_SCHEMA, TfMessage,
-    Time, Transform, TransformStamped,
+    Datatype, Header, PointCloud2, PointField, TfMessage, Time, Transform, TransformStamped,
 };
 
 /// The name of the MCAP metadata record describing the session.
@@ -56,23 +55,7 @@ impl<W: Write + Seek> std::fmt::Debug for SessionRecorder<W> {
 impl<W: Write + Seek> SessionRecorder<W> {
     /// A recording with `metadata` (the config, the seed, each stream's kind...).
     pub fn new(out: W, metadata: BTreeMap<String, String>) -> Result<Self, mcap::McapError> {
-        let opts = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library(concat!("digit-planner ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_threads(0)
-            .chunk_size(Some(1 << 20));
-        let mut w = mcap::Writer::with_options(out, opts)?;
-        let tf_schema = w.add_schema(
-            "tf2_msgs/msg/TFMessage",
-            "ros2msg",
-            TFMESSAGE_SCHEMA.as_bytes(),
-        )?;
-        let pc_schema = w.add_schema(
-            "sensor_msgs/msg/PointCloud2",
-            "ros2msg",
-            POINTCLOUD2_SCHEMA.as_bytes(),
-        )?;
+        let (mut w, tf_schema, pc_schema) = crate::sim::record::ros2_writer(out)?;
         let tf = w.add_channel(tf_schema, "/tf", "cdr", &BTreeMap::new())?;
         w.write_metadata(&mcap::records::Metadata {
             name: SESSION_METADATA.to_string(),

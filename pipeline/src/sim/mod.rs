@@ -14,7 +14,7 @@
 //! cameras, `<frame>_optical`. Each cloud is rendered from the sensor pose at its header stamp.
 
 pub mod maps;
-mod record;
+pub(crate) mod record;
 pub mod scene;
 mod sensors;
 mod world;

@@ -246,9 +246,12 @@ fn qos(transient_local: bool, best_effort: bool) -> String {
     )
 }
 
-/// Writes a recording as a ROS 2 MCAP (zstd chunks, single-threaded so that the bytes are
-/// the same on every machine).
-pub fn write_mcap<W: Write + Seek>(rec: &Recording, out: W) -> Result<W, SimError> {
+/// A ROS 2 MCAP writer (1 MiB zstd chunks, single-threaded so that the bytes are the same on
+/// every machine) with the `TFMessage` and `PointCloud2` schemas: the writer and the two
+/// schema ids.
+pub fn ros2_writer<W: Write + Seek>(
+    out: W,
+) -> Result<(mcap::Writer<W>, u16, u16), mcap::McapError> {
     let opts = mcap::WriteOptions::new()
         .profile("ros2")
         .library(concat!("digit-planner ", env!("CARGO_PKG_VERSION")))
@@ -266,6 +269,12 @@ pub fn write_mcap<W: Write + Seek>(rec: &Recording, out: W) -> Result<W, SimErro
         "ros2msg",
         POINTCLOUD2_SCHEMA.as_bytes(),
     )?;
+    Ok((w, tf_schema, pc_schema))
+}
+
+/// Writes a recording as a ROS 2 MCAP.
+pub fn write_mcap<W: Write + Seek>(rec: &Recording, out: W) -> Result<W, SimError> {
+    let (mut w, tf_schema, pc_schema) = ros2_writer(out)?;
     let meta =
         |tl: bool, be: bool| BTreeMap::from([("offered_qos_profiles".to_string(), qos(tl, be))]);
     let tf_static_ch = w.add_channel(tf_schema, "/tf_static", "cdr", &meta(true, false))?;
