@@ -170,7 +170,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
     let cfg = super::config(&a.planning, |cfg| a.reading.apply(cfg))?;
     let d = deploy_config(a, &cfg)?;
     let rt = super::runtime()?;
-    let view = match &a.view.view {
+    let mut view = match &a.view.view {
         Some(addr) => Some(rt.block_on(View::bind(addr, "digit-planner deploy"))?),
         None => None,
     };
@@ -189,7 +189,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         println!("dry run: nothing sent");
         if let Some(view) = view {
             let shown = Shown::new(&plan.run, d.world_from_map);
-            rt.block_on(view.serve_until_ctrl_c(|s, new| shown.show(s, new)));
+            rt.block_on(view.serve_until_ctrl_c(|s, new| shown.show(s, new)))?;
         }
         return Ok(ExitCode::SUCCESS);
     }
@@ -221,9 +221,17 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
             client.close().await;
             println!("dry run: nothing sent");
             if let Some(view) = view {
-                view.serve_until_ctrl_c(|s, new| shown.show(s, new)).await;
+                view.serve_until_ctrl_c(|s, new| shown.show(s, new)).await?;
             }
             return Ok(ExitCode::SUCCESS);
+        }
+        if let Some(v) = view.as_mut() {
+            v.open(|s| {
+                shown.show(s, false);
+                shown.pose(s, pose);
+                s.declare_deploy(d.follow == Follow::Velocity);
+            })
+            .await?;
         }
         let mut watch = Watch {
             view: view.as_ref().map(|v| (v.scene(), &shown)),
@@ -279,7 +287,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
                     ExitCode::from(1)
                 });
                 v.serve_until(|s, new| shown.show(s, new), stop_signal())
-                    .await;
+                    .await?;
                 Ok(code)
             }
             _ => Ok(code?),

@@ -50,7 +50,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     )?;
     let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out)?;
     if let Some((rt, view)) = view {
-        rt.block_on(view.serve_until_ctrl_c(|s, _| outputs::show_run(s, &run, stamp_ns)));
+        rt.block_on(view.serve_until_ctrl_c(|s, _| outputs::show_run(s, &run, stamp_ns)))?;
     }
     Ok(code)
 }

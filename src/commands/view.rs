@@ -19,11 +19,19 @@ const REFRESH: Duration = Duration::from_secs(1);
 /// before the scene is logged again, once for all of them.
 const SETTLE: Duration = Duration::from_millis(50);
 
-/// A bound Foxglove WebSocket server and the scene it serves.
+/// A Foxglove WebSocket view: its port held from the start, its server started once the
+/// scene exists (see [`View::open`]), and the scene it serves.
 #[derive(Debug)]
 pub struct View {
     scene: Scene,
-    server: foxglove::WebSocketServerHandle,
+    ctx: Arc<foxglove::Context>,
+    name: String,
+    addr: String,
+    host: String,
+    port: u16,
+    /// The port, held until the server takes it.
+    reserved: Option<std::net::TcpListener>,
+    server: Option<foxglove::WebSocketServerHandle>,
     subscribed: Arc<Notify>,
 }
 
@@ -41,30 +49,51 @@ impl foxglove::websocket::ServerListener for OnSubscribe {
 }
 
 impl View {
-    /// Binds `addr` (`HOST:PORT`) and prints the address clients connect to.
+    /// Takes the port of `addr` (`HOST:PORT`) and prints the address clients connect to.
+    /// Clients are served once [`View::open`] has made the scene's channels: the Foxglove SDK
+    /// advertises a channel made while a client is connected before it can take the client's
+    /// subscription (one fast enough is refused, "Unknown channel ID", and never gets that
+    /// channel), while channels that exist when a client connects are safe. Foxglove retries a
+    /// refused connection by itself.
     pub async fn bind(addr: &str, name: &str) -> anyhow::Result<View> {
         let (host, port) = split_addr(addr)?;
+        let reserved = std::net::TcpListener::bind((host.as_str(), port))
+            .with_context(|| format!("starting the live view on {addr}"))?;
+        let port = reserved.local_addr()?.port();
+        println!("live view: ws://{host}:{port} (Foxglove: Open connection, Foxglove WebSocket)");
+        std::io::stdout().flush()?;
         let ctx = foxglove::Context::new();
-        let scene = Scene::new(&ctx);
-        let subscribed = Arc::new(Notify::new());
-        let server = ctx
+        Ok(View {
+            scene: Scene::new(&ctx),
+            ctx,
+            name: name.to_string(),
+            addr: addr.to_string(),
+            host,
+            port,
+            reserved: Some(reserved),
+            server: None,
+            subscribed: Arc::new(Notify::new()),
+        })
+    }
+
+    /// Makes the scene's channels with `first` (logging it once, to nobody), then serves them.
+    pub async fn open(&mut self, first: impl Fn(&Scene)) -> anyhow::Result<()> {
+        if self.server.is_some() {
+            return Ok(());
+        }
+        first(&self.scene);
+        drop(self.reserved.take());
+        let server = self
+            .ctx
             .websocket_server()
-            .name(name)
-            .listener(Arc::new(OnSubscribe(subscribed.clone())))
-            .bind(host.clone(), port)
+            .name(self.name.clone())
+            .listener(Arc::new(OnSubscribe(self.subscribed.clone())))
+            .bind(self.host.clone(), self.port)
             .start()
             .await
-            .with_context(|| format!("starting the live view on {addr}"))?;
-        println!(
-            "live view: ws://{host}:{} (Foxglove: Open connection, Foxglove WebSocket)",
-            server.port()
-        );
-        std::io::stdout().flush()?;
-        Ok(View {
-            scene,
-            server,
-            subscribed,
-        })
+            .with_context(|| format!("starting the live view on {}", self.addr))?;
+        self.server = Some(server);
+        Ok(())
     }
 
     pub fn scene(&self) -> &Scene {
@@ -98,19 +127,27 @@ impl View {
     }
 
     /// Keeps showing `show` until Ctrl-C, then closes the server.
-    pub async fn serve_until_ctrl_c(self, show: impl Fn(&Scene, bool)) {
+    pub async fn serve_until_ctrl_c(self, show: impl Fn(&Scene, bool)) -> anyhow::Result<()> {
         self.serve_until(show, async {
             let _ = tokio::signal::ctrl_c().await;
         })
-        .await;
+        .await
     }
 
     /// Keeps showing `show` until `stop` (a signal) resolves, then closes the server.
-    pub async fn serve_until(self, show: impl Fn(&Scene, bool), stop: impl Future) {
+    pub async fn serve_until(
+        mut self,
+        show: impl Fn(&Scene, bool),
+        stop: impl Future,
+    ) -> anyhow::Result<()> {
+        self.open(|s| show(s, false)).await?;
         println!("live view: still serving; Ctrl-C to stop");
         let _ = std::io::stdout().flush();
         self.showing(show, stop, true).await;
-        let _ = self.server.stop();
+        if let Some(s) = self.server.take() {
+            let _ = s.stop();
+        }
+        Ok(())
     }
 }
 

@@ -390,12 +390,23 @@ pub struct LiveClient {
 }
 
 impl LiveClient {
+    /// Connects, retrying a refused connection as the Foxglove app does (a view serves once
+    /// its scene exists) for up to a minute.
     pub async fn connect(url: &str) -> Self {
         use tokio_tungstenite::tungstenite::client::IntoClientRequest;
-        let mut req = url.into_client_request().unwrap();
-        req.headers_mut()
-            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-        let (ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(60);
+        let ws = loop {
+            let mut req = url.into_client_request().unwrap();
+            req.headers_mut()
+                .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+            match tokio_tungstenite::connect_async(req).await {
+                Ok((ws, _)) => break ws,
+                Err(e) => {
+                    assert!(tokio::time::Instant::now() < deadline, "{url}: {e}");
+                    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                }
+            }
+        };
         LiveClient {
             ws,
             channels: BTreeMap::new(),

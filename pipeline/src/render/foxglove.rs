@@ -392,6 +392,34 @@ impl Scene {
         }
     }
 
+    /// Makes the live channels of a deploy (the robot's pose and the deploy's state, and with
+    /// `command` the velocity commands) before anything is logged on them, so that a server
+    /// started afterwards advertises them to every client at once.
+    pub fn declare_deploy(&self, command: bool) {
+        channel(&self.pose, &self.ctx, "/robot/pose");
+        channel(&self.state, &self.ctx, "/deploy/state");
+        if command {
+            self.command_channel();
+        }
+    }
+
+    fn command_channel(&self) -> Option<&Arc<RawChannel>> {
+        self.command
+            .get_or_init(|| {
+                self.ctx
+                    .channel_builder("/deploy/command")
+                    .message_encoding("json")
+                    .schema(Schema::new(
+                        "digit_planner.Command",
+                        "jsonschema",
+                        COMMAND_SCHEMA.as_bytes().to_vec(),
+                    ))
+                    .build_raw()
+                    .ok()
+            })
+            .as_ref()
+    }
+
     /// Logs the robot's pose (x, y, yaw in `frame_id`) at `stamp_ns`.
     pub fn log_pose(&self, frame_id: &str, stamp_ns: u64, p: [f64; 3]) {
         let m = PoseInFrame {
@@ -418,19 +446,7 @@ impl Scene {
             "filtered": {"v_mps": filtered[0], "omega_rps": filtered[1]},
             "min_h": min_h,
         });
-        let command = self.command.get_or_init(|| {
-            self.ctx
-                .channel_builder("/deploy/command")
-                .message_encoding("json")
-                .schema(Schema::new(
-                    "digit_planner.Command",
-                    "jsonschema",
-                    COMMAND_SCHEMA.as_bytes().to_vec(),
-                ))
-                .build_raw()
-                .ok()
-        });
-        if let Some(c) = command {
+        if let Some(c) = self.command_channel() {
             c.log_with_meta(
                 m.to_string().as_bytes(),
                 ::foxglove::PartialMetadata::with_log_time(stamp_ns),
