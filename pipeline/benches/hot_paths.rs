@@ -73,25 +73,14 @@ fn hot(c: &mut Criterion) {
 
     // The live map: the same sweep as a robot's frame (points relative to the sensor, float32),
     // through ground removal, the grid update with forgetting, and the footprint.
-    let o = sweep.origin;
-    let local: Vec<[f32; 3]> = sweep
-        .points
-        .iter()
-        .map(|p| {
-            [
-                (p[0] - o[0]) as f32,
-                (p[1] - o[1]) as f32,
-                (p[2] - o[2]) as f32,
-            ]
-        })
-        .collect();
+    let (local, world_from_base) = pipeline::live::frame_points(&sweep);
     let mut live = pipeline::live::LiveMap::new(&cfg);
     let frame = pipeline::live::LiveFrame {
         stream: "upper-velodyne-vlp16/depth/points",
         kind: pipeline::ingest::SensorKind::Lidar,
         stamp_ns: 0,
         points: &local,
-        world_from_base: nalgebra::Isometry3::translation(o[0], o[1], o[2]),
+        world_from_base,
         base_from_sensor: nalgebra::Isometry3::identity(),
     };
     c.bench_function("live/one_sweep_to_map", |b| {

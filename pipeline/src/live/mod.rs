@@ -149,3 +149,22 @@ impl LiveMap {
         self.ground.floor()
     }
 }
+
+/// A recording's cloud (points in the planning frame) as a robot's frame would give it: the
+/// points relative to the sensor's origin, in float32, and the base placed at that origin (the
+/// sensor on it with no offset). For feeding recordings through the live map.
+pub fn frame_points(cloud: &SensorCloud) -> (Vec<[f32; 3]>, Isometry3<f64>) {
+    let o = cloud.origin;
+    let points = cloud
+        .points
+        .iter()
+        .map(|p| {
+            [
+                (p[0] - o[0]) as f32,
+                (p[1] - o[1]) as f32,
+                (p[2] - o[2]) as f32,
+            ]
+        })
+        .collect();
+    (points, Isometry3::translation(o[0], o[1], o[2]))
+}

@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use nalgebra::{Isometry3, Translation3};
+use nalgebra::Isometry3;
 use pipeline::grid::Cell;
 use pipeline::live::{LiveFrame, LiveMap};
 
@@ -26,29 +26,14 @@ fn frames_of_a_recording_make_replays_map() {
         let mut frames = 0;
         let summary =
             pipeline::ingest::ingest(std::io::Cursor::new(&bytes), name, &cfg.ingest, |cloud| {
-                // The cloud as its sensor gave it: relative to the sensor's origin (the
-                // recording carries no sensor rotation apart from the points).
-                let o = cloud.origin;
-                let pts: Vec<[f32; 3]> = cloud
-                    .points
-                    .iter()
-                    .map(|p| {
-                        [
-                            (p[0] - o[0]) as f32,
-                            (p[1] - o[1]) as f32,
-                            (p[2] - o[2]) as f32,
-                        ]
-                    })
-                    .collect();
+                // The cloud as its sensor gave it: relative to the sensor's origin.
+                let (pts, world_from_base) = pipeline::live::frame_points(&cloud);
                 let f = LiveFrame {
                     stream: &cloud.topic,
                     kind: cloud.kind,
                     stamp_ns: cloud.stamp_ns,
                     points: &pts,
-                    world_from_base: Isometry3::from_parts(
-                        Translation3::new(o[0], o[1], o[2]),
-                        Default::default(),
-                    ),
+                    world_from_base,
                     base_from_sensor: Isometry3::identity(),
                 };
                 let _ = live.add(&f);
