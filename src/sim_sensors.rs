@@ -104,12 +104,7 @@ impl Sensors for SceneSensors {
         self.streams.iter().map(|(s, _)| s.clone()).collect()
     }
 
-    fn render(
-        &self,
-        stream: &StreamSpec,
-        _world_from_base: &Isometry3<f64>,
-        pose_at: &dyn Fn(f64) -> Isometry3<f64>,
-    ) -> Vec<f32> {
+    fn render(&self, stream: &StreamSpec, pose_at: &dyn Fn(f64) -> Isometry3<f64>) -> Vec<f32> {
         let Some((spec, sensor)) = self.streams.iter().find(|(s, _)| s.name == stream.name) else {
             return vec![];
         };

@@ -33,17 +33,12 @@ pub struct StreamSpec {
 /// Renders the robot's sensors from its pose.
 pub trait Sensors: Send + Sync + std::fmt::Debug {
     fn streams(&self) -> Vec<StreamSpec>;
-    /// One frame of `stream` as seen with the base at `world_from_base` (the robot's true
-    /// pose now; `pose_at(t)` is where it stood at `t` seconds from now, t < 0 before, for a
-    /// sweep whose points each have their own time): the frame's float32 values,
+    /// One frame of `stream` as seen by the robot: `pose_at(t)` is where its base stands `t`
+    /// seconds from now (`pose_at(0.0)`: its true pose now; t < 0: before, for a sweep whose
+    /// points each have their own time): the frame's float32 values,
     /// `format.channels()` per point, each point in the sensor's frame at its own time (as a
     /// spinning LiDAR reports them; a camera's all share the frame's time).
-    fn render(
-        &self,
-        stream: &StreamSpec,
-        world_from_base: &Isometry3<f64>,
-        pose_at: &dyn Fn(f64) -> Isometry3<f64>,
-    ) -> Vec<f32>;
+    fn render(&self, stream: &StreamSpec, pose_at: &dyn Fn(f64) -> Isometry3<f64>) -> Vec<f32>;
 }
 
 /// A stream start the handler took: served by the server, which answers with the port.
@@ -158,7 +153,7 @@ pub(super) async fn serve_stream(
                 yaw,
             })
         };
-        let values = sensors.render(&spec, &world_from_base, &pose_at);
+        let values = sensors.render(&spec, &pose_at);
         let bytes = frame_bytes(&spec, layout, &world_from_base, &values, t_mono);
         if tcp.write_all(&bytes).await.is_err() {
             return;

@@ -267,7 +267,18 @@ impl FrameReader {
         let layout = match self.layout {
             Some(l) => l,
             None => {
-                let l = Layout::detect(&h.base_from_sensor)?;
+                let Some(l) = Layout::detect(&h.base_from_sensor) else {
+                    // Counted with the non-rigid ones: the stream's matrices cannot be read.
+                    return self.not_rigid(
+                        "T-base-to-stream",
+                        NotRigid {
+                            layout: Layout::ColumnVector,
+                            why: "its layout cannot be told (neither its last row nor its last \
+                                  column is [0, 0, 0, 1] beside a non-zero offset)"
+                                .into(),
+                        },
+                    );
+                };
                 self.layout = Some(l);
                 self.stats.layout = Some(l);
                 l
@@ -613,6 +624,34 @@ mod tests {
         assert_eq!(q.push(frame(10, 1)), 0);
         assert_eq!(q.push(frame(11, 10_000)), 1);
         assert_eq!(q.len(), 1);
+    }
+
+    /// A frame whose matrix layout cannot be told (a sensor at the pelvis itself) is refused
+    /// and counted, and the stream's layout stays undecided.
+    #[test]
+    fn a_frame_of_no_layout_is_refused_and_counted() {
+        let id = crate::perception::header::matrix_json(&nalgebra::Matrix4::identity());
+        let text = serde_json::to_vec(&serde_json::json!(["perception-stream-frame", {
+            "format": "XYZ", "size": 1, "T-base-to-stream": id, "T-world-to-base": id}]))
+        .unwrap();
+        let raw = super::super::RawFrame {
+            header: super::super::FrameHeader::parse(&text).unwrap(),
+            data: [1.0f32, 0.0, 0.0]
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+        };
+        let mut reader = FrameReader::new(&StreamConfig::new("s"));
+        assert!(reader.read(&raw, Instant::now()).is_none());
+        assert_eq!(reader.stats.not_rigid, 1);
+        assert_eq!(reader.stats.layout, None);
+        assert!(
+            reader
+                .stats
+                .last_not_rigid
+                .unwrap()
+                .contains("layout cannot be told")
+        );
     }
 
     #[test]

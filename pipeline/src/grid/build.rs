@@ -229,11 +229,23 @@ impl GridBuilder {
             self.cfg.band_m[0],
             self.voxel_count(),
         );
+        // The tile looked up last (a beam stays in one for many cells); no tile is made here.
+        let mut last: Option<((i64, i64), Option<usize>)> = None;
         for_each_cell(o.xy, p.xy, [0.0, 0.0], res, |c, r| {
             if (c, r) == end {
                 return;
             }
-            let k = self.cell(c, r).column;
+            let key = (c.div_euclid(TILE), r.div_euclid(TILE));
+            let tile = match last {
+                Some((k, t)) if k == key => t,
+                _ => {
+                    let t = self.tile_index.get(&key).copied();
+                    last = Some((key, t));
+                    t
+                }
+            };
+            let Some(t) = tile else { return };
+            let k = self.tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize].column;
             if k == 0 {
                 return;
             }
