@@ -10,9 +10,11 @@
 //! Cells are kept in 64 x 64 tiles created on demand, so memory follows the area seen, not the
 //! number of points, and the extents come from the data unless the config fixes them.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
-use super::trace::for_each_cell;
+use foldhash::fast::FixedState;
+
+use super::trace::{floor_i, for_each_cell};
 use super::{Cell, OccupancyGrid};
 use crate::ground::{Labelled, Segmented};
 
@@ -32,7 +34,8 @@ pub struct GridConfig {
     pub max_cells: usize,
     /// Evidence forgets, at its own height: in each cell, every height voxel of
     /// `forget_voxel_m` keeps a score that a hit raises by 3 (up to 12) and a beam passing
-    /// through it lowers by 1, and the cell's hits count while a voxel scores 3 or more. So a
+    /// through it lowers by 1 (one beam per end cell and height voxel per cloud: the beams of
+    /// a sweep that end together cross the same cells), and the cell's hits count while a voxel scores 3 or more. So a
     /// person who walked away is cleared once the sensors see through where they stood (a few
     /// sweeps), a surface hit again at every sweep outlasts the beams that graze it, and a desk
     /// top is never erased by the beams under it (other voxels). On for live maps; off by
@@ -87,6 +90,32 @@ struct Stats {
 }
 
 const TILE: i64 = 64;
+/// Cells per side of a block: a block's 8 x 8 cells are one `u64` of `GridBuilder::column_bits`.
+const BLOCK: i64 = 8;
+const BLOCKS: usize = ((TILE / BLOCK) * (TILE / BLOCK)) as usize;
+
+/// Where cell `(c, r)` is in its tile's `column_bits`: the block's index and the cell's bit.
+fn column_bit(c: i64, r: i64) -> (usize, u64) {
+    let (tc, tr) = (c.rem_euclid(TILE), r.rem_euclid(TILE));
+    let block = (tr / BLOCK) * (TILE / BLOCK) + tc / BLOCK;
+    (block as usize, 1 << ((tr % BLOCK) * BLOCK + tc % BLOCK))
+}
+
+/// The parameter interval `[s0, s1]` of the segment `o + s d` (s in [0, 1]) inside the square
+/// `size` wide at `(i, j) * size` (slabs); empty when `s0 > s1`.
+fn inside(o: [f64; 2], d: [f64; 2], ij: [i64; 2], size: f64) -> (f64, f64) {
+    let (mut s0, mut s1) = (0.0f64, 1.0f64);
+    for axis in 0..2 {
+        if d[axis].abs() < 1e-12 {
+            continue;
+        }
+        let (a, b) = (ij[axis] as f64 * size, (ij[axis] + 1) as f64 * size);
+        let (t0, t1) = ((a - o[axis]) / d[axis], (b - o[axis]) / d[axis]);
+        s0 = s0.max(t0.min(t1));
+        s1 = s1.min(t0.max(t1));
+    }
+    (s0, s1)
+}
 
 /// `forget`: what a hit adds to its voxel's score, the score's cap (a pass takes 1 away).
 const FORGET_HIT: u8 = 3;
@@ -97,7 +126,10 @@ const FORGET_CAP: u8 = 12;
 pub struct GridBuilder {
     pub cfg: GridConfig,
     tiles: Vec<Box<[Stats]>>,
-    tile_index: HashMap<(i64, i64), usize>,
+    /// Per tile, which of its cells hold a height column (`forget`), a `u64` per 8 x 8 block:
+    /// compact, so a beam skips the blocks and cells without one at the cost of a bit test.
+    column_bits: Vec<[u64; BLOCKS]>,
+    tile_index: HashMap<(i64, i64), usize, FixedState>,
     /// The tile used last: beams and clouds stay in one tile for many cells in a row.
     last: Option<((i64, i64), usize)>,
     pub ground_points: usize,
@@ -105,10 +137,12 @@ pub struct GridBuilder {
     /// One obstacle point per 0.1 m voxel (x, y, height above the floor), for the Foxglove
     /// scene; bounded by the voxels the band holds.
     pub obstacle_sample: Vec<[f32; 3]>,
-    voxels: std::collections::HashSet<(i64, i64, i64)>,
+    voxels: HashSet<(i64, i64, i64), FixedState>,
     /// With `forget`: for each cell with hits, the score of each height voxel of the band,
     /// `voxel_count()` scores a cell, one after the other.
     columns: Vec<u8>,
+    /// With `forget`: the beam ends (cell, height voxel) of the cloud being added.
+    beam_ends: HashSet<(i64, i64, i64), FixedState>,
 }
 
 /// The decimation voxel of `obstacle_sample` (metres).
@@ -119,21 +153,21 @@ impl GridBuilder {
         GridBuilder {
             cfg,
             tiles: Vec::new(),
-            tile_index: HashMap::new(),
+            column_bits: Vec::new(),
+            tile_index: HashMap::default(),
             last: None,
             ground_points: 0,
             obstacle_points: 0,
             obstacle_sample: Vec::new(),
             voxels: Default::default(),
             columns: Vec::new(),
+            beam_ends: HashSet::default(),
         }
     }
 
     /// The height voxel of `h` (above the band's floor), with `forget`.
     fn voxel(&self, h: f64) -> usize {
-        ((h - self.cfg.band_m[0]) / self.cfg.forget_voxel_m)
-            .floor()
-            .max(0.0) as usize
+        floor_i((h - self.cfg.band_m[0]) / self.cfg.forget_voxel_m).max(0) as usize
     }
 
     fn voxel_count(&self) -> usize {
@@ -150,6 +184,7 @@ impl GridBuilder {
                 if t == n {
                     self.tiles
                         .push(vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice());
+                    self.column_bits.push([0; BLOCKS]);
                 }
                 self.last = Some((key, t));
                 t
@@ -160,7 +195,7 @@ impl GridBuilder {
 
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
         let res = self.cfg.resolution_m;
-        ((p[0] / res).floor() as i64, (p[1] / res).floor() as i64)
+        (floor_i(p[0] / res), floor_i(p[1] / res))
     }
 
     fn in_extents(&self, p: [f64; 2]) -> bool {
@@ -172,6 +207,7 @@ impl GridBuilder {
 
     /// Adds one labelled cloud.
     pub fn add(&mut self, seg: &Segmented) {
+        self.beam_ends.clear();
         // The sensor's range (`[ingest]`, per kind or per topic), in the plane of the map.
         let range = seg.max_range_m;
         let o = seg.origin;
@@ -202,6 +238,10 @@ impl GridBuilder {
                             let k = self.columns.len() / n;
                             self.columns.resize(self.columns.len() + n, 0);
                             self.cell(c, r).column = k as u32 + 1;
+                            if let Some((_, t)) = self.last {
+                                let (block, bit) = column_bit(c, r);
+                                self.column_bits[t][block] |= bit;
+                            }
                             k
                         }
                         k => k as usize - 1,
@@ -209,7 +249,7 @@ impl GridBuilder {
                     let s = &mut self.columns[k * n + v.min(n - 1)];
                     *s = (*s + FORGET_HIT).min(FORGET_CAP);
                 }
-                let v = |x: f64| (x / SAMPLE_VOXEL_M).floor() as i64;
+                let v = |x: f64| floor_i(x / SAMPLE_VOXEL_M);
                 if self.voxels.insert((v(p.xy[0]), v(p.xy[1]), v(p.h))) {
                     self.obstacle_sample
                         .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
@@ -219,9 +259,11 @@ impl GridBuilder {
     }
 
     /// Lowers, in every cell the beam crosses before its end, the scores of the height voxels
-    /// it passes through (`forget`).
+    /// it passes through (`forget`). The beam is walked block by block first and cell by cell
+    /// only in the blocks that hold a height column (most of a beam crosses none).
     fn forget_beam(&mut self, o: Labelled, p: Labelled) {
         let res = self.cfg.resolution_m;
+        let block_m = res * BLOCK as f64;
         let end = self.index(p.xy);
         let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
         let (vox, lo, n) = (
@@ -229,63 +271,79 @@ impl GridBuilder {
             self.cfg.band_m[0],
             self.voxel_count(),
         );
-        // The tile looked up last (a beam stays in one for many cells); no tile is made here.
+        let (tiles, bits, index, columns) = (
+            &self.tiles,
+            &self.column_bits,
+            &self.tile_index,
+            &mut self.columns,
+        );
+        let at = |s: f64| [o.xy[0] + s * d[0], o.xy[1] + s * d[1]];
+        // The tile looked up last (a beam stays in one for many blocks); no tile is made here.
         let mut last: Option<((i64, i64), Option<usize>)> = None;
-        for_each_cell(o.xy, p.xy, [0.0, 0.0], res, |c, r| {
-            if (c, r) == end {
-                return;
-            }
-            let key = (c.div_euclid(TILE), r.div_euclid(TILE));
+        for_each_cell(o.xy, p.xy, [0.0, 0.0], block_m, |bc, br| {
+            let key = (bc.div_euclid(TILE / BLOCK), br.div_euclid(TILE / BLOCK));
             let tile = match last {
                 Some((k, t)) if k == key => t,
                 _ => {
-                    let t = self.tile_index.get(&key).copied();
+                    let t = index.get(&key).copied();
                     last = Some((key, t));
                     t
                 }
             };
             let Some(t) = tile else { return };
-            let k = self.tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize].column;
-            if k == 0 {
+            let in_block = bits[t][column_bit(bc * BLOCK, br * BLOCK).0];
+            if in_block == 0 {
                 return;
             }
-            // Where the beam is inside the cell's square: its parameter interval (slabs).
-            let (mut s0, mut s1) = (0.0f64, 1.0f64);
-            for (axis, i) in [(0, c), (1, r)] {
-                if d[axis].abs() < 1e-12 {
-                    continue;
-                }
-                let (a, b) = (i as f64 * res, (i + 1) as f64 * res);
-                let (t0, t1) = ((a - o.xy[axis]) / d[axis], (b - o.xy[axis]) / d[axis]);
-                s0 = s0.max(t0.min(t1));
-                s1 = s1.min(t0.max(t1));
-            }
+            let (s0, s1) = inside(o.xy, d, [bc, br], block_m);
             if s0 > s1 {
                 return;
             }
-            let (h0, h1) = (o.h + s0 * dh, o.h + s1 * dh);
-            let first = ((h0.min(h1) - lo) / vox).floor();
-            let last = ((h0.max(h1) - lo) / vox).floor();
-            if last < 0.0 || first >= n as f64 {
-                return;
-            }
-            let base = (k as usize - 1) * n;
-            let (a, b) = (
-                base + first.max(0.0) as usize,
-                base + (last as usize).min(n - 1),
-            );
-            if let Some(scores) = self.columns.get_mut(a..=b) {
-                for v in scores {
-                    *v = v.saturating_sub(1);
+            for_each_cell(at(s0), at(s1), [0.0, 0.0], res, |c, r| {
+                if c.div_euclid(BLOCK) != bc || r.div_euclid(BLOCK) != br || (c, r) == end {
+                    return;
                 }
-            }
+                if in_block & column_bit(c, r).1 == 0 {
+                    return;
+                }
+                let k = tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize].column;
+                // Where the beam is inside the cell's square, and its heights there.
+                let (s0, s1) = inside(o.xy, d, [c, r], res);
+                if s0 > s1 {
+                    return;
+                }
+                let (h0, h1) = (o.h + s0 * dh, o.h + s1 * dh);
+                let first = floor_i((h0.min(h1) - lo) / vox);
+                let last = floor_i((h0.max(h1) - lo) / vox);
+                if last < 0 || first >= n as i64 {
+                    return;
+                }
+                let base = (k as usize - 1) * n;
+                let (a, b) = (
+                    base + first.max(0) as usize,
+                    base + (last as usize).min(n - 1),
+                );
+                if let Some(scores) = columns.get_mut(a..=b) {
+                    for v in scores {
+                        *v = v.saturating_sub(1);
+                    }
+                }
+            });
         });
     }
 
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
     fn clear_beam(&mut self, o: Labelled, p: Labelled) {
         if self.cfg.forget {
-            self.forget_beam(o, p);
+            // One beam per end (cell and height voxel) per cloud: the beams of a sweep that end
+            // together cross the same cells (a 0.2 degree step is 7 mm at 2 m).
+            let (c, r) = self.index(p.xy);
+            if self
+                .beam_ends
+                .insert((c, r, floor_i(p.h / self.cfg.forget_voxel_m)))
+            {
+                self.forget_beam(o, p);
+            }
         }
         let ch = self.cfg.clearing_height_m;
         // The beam's height at parameter s: o.h + s (p.h - o.h); keep the part below ch.
@@ -434,6 +492,70 @@ mod tests {
     fn cell(g: &OccupancyGrid, x: f64, y: f64) -> Cell {
         let (c, r) = g.cell_of([x, y]).unwrap();
         g.get(c, r)
+    }
+
+    /// `forget_beam` as it was first written: every cell of the beam, looked up one by one.
+    fn forget_beam_cell_by_cell(b: &mut GridBuilder, o: Labelled, p: Labelled) {
+        let res = b.cfg.resolution_m;
+        let end = b.index(p.xy);
+        let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
+        let (vox, lo, n) = (b.cfg.forget_voxel_m, b.cfg.band_m[0], b.voxel_count());
+        let mut visits = Vec::new();
+        for_each_cell(o.xy, p.xy, [0.0, 0.0], res, |c, r| visits.push((c, r)));
+        for (c, r) in visits {
+            let key = (c.div_euclid(TILE), r.div_euclid(TILE));
+            let Some(&t) = b.tile_index.get(&key) else {
+                continue;
+            };
+            let k = b.tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize].column;
+            if (c, r) == end || k == 0 {
+                continue;
+            }
+            let (s0, s1) = inside(o.xy, d, [c, r], res);
+            if s0 > s1 {
+                continue;
+            }
+            let (h0, h1) = (o.h + s0 * dh, o.h + s1 * dh);
+            let (first, last) = (
+                ((h0.min(h1) - lo) / vox).floor() as i64,
+                ((h0.max(h1) - lo) / vox).floor() as i64,
+            );
+            if last < 0 || first >= n as i64 {
+                continue;
+            }
+            let base = (k as usize - 1) * n;
+            for v in
+                &mut b.columns[base + first.max(0) as usize..=base + (last as usize).min(n - 1)]
+            {
+                *v = v.saturating_sub(1);
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(11), cases: 64, ..Default::default() })]
+        /// Walking a beam block by block, and cell by cell only in blocks that hold a height
+        /// column, lowers exactly the scores a walk of every cell lowers.
+        #[test]
+        fn the_block_walk_forgets_what_the_cell_walk_forgets(
+            hits in proptest::collection::vec((-8.0f64..8.0, -8.0f64..8.0, 0.0f64..2.0), 1..60),
+            beams in proptest::collection::vec((-9.0f64..9.0, -9.0f64..9.0, -0.2f64..2.0), 1..40),
+            o in (-3.0f64..3.0, -3.0f64..3.0, 0.2f64..1.6),
+        ) {
+            let cfg = GridConfig { forget: true, ..GridConfig::default() };
+            let mut b = GridBuilder::new(cfg);
+            let origin = l(o.0, o.1, o.2);
+            // Hits from far above (no beam of theirs crosses the band), so only columns appear.
+            for &(x, y, h) in &hits {
+                b.add(&seg(l(x, y, 50.0), vec![], vec![l(x, y, h), l(x, y, h)]));
+            }
+            let mut a = b.clone();
+            for &(x, y, h) in &beams {
+                a.forget_beam(origin, l(x, y, h));
+                forget_beam_cell_by_cell(&mut b, origin, l(x, y, h));
+            }
+            proptest::prop_assert_eq!(&a.columns, &b.columns);
+        }
     }
 
     #[test]

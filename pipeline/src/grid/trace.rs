@@ -6,6 +6,14 @@
 //! the diagonal step are visited too, so the walk never slips between two cells. That makes it
 //! safe for collision checks, not only for ray casting.
 
+/// `floor(x)` as an integer, without a call into libm (x86-64's baseline has no rounding
+/// instruction): exact for |x| < 2^53, saturating beyond, 0 for NaN.
+#[inline]
+pub fn floor_i(x: f64) -> i64 {
+    let i = x as i64;
+    i - i64::from((i as f64) > x)
+}
+
 /// Calls `f(col, row)` for every cell the segment from `a` to `b` crosses, in order from `a`.
 pub fn for_each_cell(
     a: [f64; 2],
@@ -21,17 +29,17 @@ pub fn for_each_cell(
     if !(ax.is_finite() && ay.is_finite() && bx.is_finite() && by.is_finite()) {
         return;
     }
-    let (mut c, mut r) = (ax.floor() as i64, ay.floor() as i64);
-    let (ec, er) = (bx.floor() as i64, by.floor() as i64);
+    let (mut c, mut r) = (floor_i(ax), floor_i(ay));
+    let (ec, er) = (floor_i(bx), floor_i(by));
     let (dx, dy) = (bx - ax, by - ay);
     let step_c = if dx > 0.0 { 1 } else { -1 };
     let step_r = if dy > 0.0 { 1 } else { -1 };
     // Parameter t in [0, 1] at which the segment crosses the next vertical / horizontal line.
     let next = |p: f64, d: f64| -> f64 {
         if d > 0.0 {
-            (p.floor() + 1.0 - p) / d
+            ((floor_i(p) + 1) as f64 - p) / d
         } else if d < 0.0 {
-            (p - p.floor()) / -d
+            (p - floor_i(p) as f64) / -d
         } else {
             f64::INFINITY
         }
@@ -106,6 +114,15 @@ mod tests {
         #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
         /// Every point sampled densely along the segment lies in a visited cell, the walk is
         /// 4-connected (or a vertex step with both side cells), and it ends in b's cell.
+        #[test]
+        fn floor_i_is_floor(x in -1e15f64..1e15, k in -40i64..40) {
+            prop_assert_eq!(floor_i(x), x.floor() as i64);
+            // Integers and their neighbours exactly.
+            let i = k as f64;
+            prop_assert_eq!(floor_i(i), k);
+            prop_assert_eq!(floor_i(i - 1e-9), k - 1);
+        }
+
         #[test]
         fn covers_every_point_of_the_segment(ax in -20.0f64..20.0, ay in -20.0f64..20.0, bx in -20.0f64..20.0, by in -20.0f64..20.0) {
             let v = cells([ax, ay], [bx, by]);
