@@ -116,11 +116,18 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
             .iter()
             .position(|s| *s.name == *f.stream)
             .unwrap_or(0);
+        let kind = kind_of(&f.stream);
+        // Decimated once, here: the map and the recording take the same points.
+        let points = pipeline::ingest::for_the_grid(
+            pipeline::live::depth_voxel_m(cfg),
+            kind,
+            &f.cloud.points,
+        );
         let frame = LiveFrame {
             stream: &f.stream,
-            kind: kind_of(&f.stream),
+            kind,
             stamp_ns: f.timestamp_mono.map_or(0, |t| (t.max(0.0) * 1e9) as u64),
-            points: &f.cloud.points,
+            points: &points,
             world_from_base: f.world_from_base,
             base_from_sensor: f.base_from_sensor,
         };

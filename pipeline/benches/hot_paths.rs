@@ -33,6 +33,29 @@ fn first_sweep(cfg: &pipeline::Config) -> SensorCloud {
     first.unwrap()
 }
 
+/// A depth camera's frame of `w` x `h` pixels, in the camera's frame placed 1.2 m above the
+/// floor with x forward and z up (points in metres; rays that meet nothing within 3.5 m are
+/// no return and left out): the floor, and a wall 2.5 m ahead.
+fn depth_frame(w: usize, h: usize) -> Vec<[f32; 3]> {
+    let (hfov, vfov, pitch) = (87f64.to_radians(), 58f64.to_radians(), 35f64.to_radians());
+    let mut out = Vec::with_capacity(w * h);
+    for v in 0..h {
+        for u in 0..w {
+            let az = (u as f64 / (w - 1) as f64 - 0.5) * hfov;
+            let el = -pitch - (v as f64 / (h - 1) as f64 - 0.5) * vfov;
+            let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            // The floor at z = -1.2 and the wall at x = 2.5: the nearer hit.
+            let t_floor = if d[2] < 0.0 { -1.2 / d[2] } else { f64::INFINITY };
+            let t_wall = 2.5 / d[0];
+            let t = t_floor.min(t_wall);
+            if t <= 3.5 {
+                out.push(d.map(|c| (c * t) as f32));
+            }
+        }
+    }
+    out
+}
+
 fn hot(c: &mut Criterion) {
     let cfg = pipeline::Config::default();
 
@@ -85,6 +108,34 @@ fn hot(c: &mut Criterion) {
     };
     c.bench_function("live/one_sweep_to_map", |b| {
         b.iter(|| live.add(black_box(&frame)).unwrap())
+    });
+
+    // A 848 x 480 depth frame (407,040 points): a camera 1.2 m up, pitched 35 degrees down,
+    // 87 x 58 degrees, seeing the floor and a wall 2.5 m ahead; decimated as live maps
+    // decimate (half a cell), then into the map.
+    let depth = depth_frame(848, 480);
+    let mut live_depth = pipeline::live::LiveMap::new(&cfg);
+    let voxel = pipeline::live::depth_voxel_m(&cfg);
+    println!(
+        "one depth frame: {} points, {} after decimation",
+        depth.len(),
+        pipeline::ingest::decimate(&depth, voxel).len()
+    );
+    c.bench_function("live/one_depth_frame_to_map", |b| {
+        b.iter(|| {
+            let kind = pipeline::ingest::SensorKind::Depth;
+            let points = pipeline::ingest::for_the_grid(voxel, kind, black_box(&depth));
+            live_depth
+                .add(&pipeline::live::LiveFrame {
+                    stream: "forward-chest-realsense-d435/depth/points",
+                    kind,
+                    stamp_ns: 0,
+                    points: &points,
+                    world_from_base: nalgebra::Isometry3::identity(),
+                    base_from_sensor: nalgebra::Isometry3::translation(0.0, 0.0, 1.2),
+                })
+                .unwrap()
+        })
     });
 
     // One window: a map with one obstacle is one window, fitted and certified.

@@ -127,6 +127,11 @@ fn rules(c: &Config) -> Vec<Rule> {
         "metres, > 0 and finite",
         pos(i.depth_max_range_m),
     );
+    r(
+        "ingest.depth_voxel_m",
+        "metres, >= 0 and finite (0: no decimation)",
+        i.depth_voxel_m.is_none_or(|v| v == 0.0 || pos(v)),
+    );
     for (k, s) in i.sensors.iter().enumerate() {
         r(
             &format!("ingest.sensors[{k}].topic"),
@@ -511,7 +516,8 @@ impl Config {
             out.push('\n');
         }
         out.push_str(
-            "\n# Optional keys, unset by default: ingest.planning_frame, ingest.base_frame, ground.prior_floor_z_m,\n\
+            "\n# Optional keys, unset by default: ingest.planning_frame, ingest.base_frame, ingest.depth_voxel_m,\n\
+             # ground.prior_floor_z_m,\n\
              # grid.extents = [[x0, y0], [x1, y1]], plan.time_budget_ms; per-topic sensor rules:\n\
              # [[ingest.sensors]]\n# topic = \"/lidar/points\"\n# kind = \"lidar\"   # or \"depth\"\n# max_range_m = 12.0\n# min_range_m = 0.3\n",
         );
@@ -812,6 +818,8 @@ mod tests {
             ("grid.resolution_m", "[grid]\nresolution_m = -0.05"),
             ("grid.band_m", "[grid]\nband_m = [1.8, 0.05]"),
             ("grid.forget_voxel_m", "[grid]\nforget_voxel_m = 0.0"),
+            ("ingest.depth_voxel_m", "[ingest]\ndepth_voxel_m = -0.05"),
+            ("ingest.depth_voxel_m", "[ingest]\ndepth_voxel_m = nan"),
             ("grid.band_m", "[grid]\nband_m = [0.05, nan]"),
             ("grid.clearing_height_m", "[grid]\nclearing_height_m = 0.0"),
             ("grid.min_hits", "[grid]\nmin_hits = 0"),

@@ -12,7 +12,7 @@ mod trace;
 pub use build::{GridBuilder, GridConfig, GridError};
 pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance, within_m};
 pub use map_io::{MAX_COORD_M, MapError, PgmError, parse_map, read_map, write_map};
-pub use trace::for_each_cell;
+pub use trace::{floor_i, for_each_cell};
 
 /// The 8-connected steps out of cell `(c, r)` into cells where `open` holds, without corner
 /// cutting (a diagonal step needs both cells beside it open): `step(c2, r2, diagonal)`.

@@ -102,6 +102,12 @@ pub struct IngestConfig {
     pub lidar_max_range_m: f64,
     /// Marking and clearing range of depth clouds (noise grows with range squared).
     pub depth_max_range_m: f64,
+    /// Depth clouds keep one point per cube of this side, in the camera's frame, before ground
+    /// removal and ray tracing (a 848 x 480 frame is 400,000 points, most of them closer
+    /// together than a grid cell); 0: every point. Unset: half a grid cell for live maps (a
+    /// cell still gets the hits `min_hits` asks for), none for recordings, so that replay's
+    /// results stay as they were. LiDAR clouds are never decimated.
+    pub depth_voxel_m: Option<f64>,
     /// Per-topic kind and ranges (`[[ingest.sensors]]`).
     pub sensors: Vec<SensorConfig>,
 }
@@ -117,6 +123,7 @@ impl Default for IngestConfig {
             strict: false,
             lidar_max_range_m: 12.0,
             depth_max_range_m: 3.5,
+            depth_voxel_m: None,
             sensors: Vec::new(),
         }
     }
@@ -156,6 +163,8 @@ pub struct IngestStats {
     pub dropped_invalid: usize,
     /// Valid points nearer their sensor than its `min_range_m`.
     pub dropped_near: usize,
+    /// Depth points merged into another of their voxel (`depth_voxel_m`).
+    pub decimated: usize,
     pub skipped_no_tf: usize,
     pub skipped_undecodable: usize,
     pub tf_messages: usize,
@@ -431,5 +440,71 @@ impl State<'_> {
         if self.warnings.len() < 50 {
             self.warnings.push(w);
         }
+    }
+}
+
+/// Keeps the first point of each cube of side `voxel_m` (cubes at integer multiples, in the
+/// points' own frame), in order. Idempotent: decimated points decimate to themselves, so a
+/// session recorded after decimation replays to the same cloud.
+pub fn decimate<T: Copy + Into<f64>>(points: &[[T; 3]], voxel_m: f64) -> Vec<[T; 3]> {
+    let mut seen: std::collections::HashSet<[i64; 3], foldhash::fast::FixedState> =
+        std::collections::HashSet::with_capacity_and_hasher(points.len() / 4, Default::default());
+    points
+        .iter()
+        .filter(|p| {
+            let key = p.map(|v| crate::grid::floor_i(v.into() / voxel_m));
+            seen.insert(key)
+        })
+        .copied()
+        .collect()
+}
+
+/// The points of a cloud of `kind` as the grid takes them: depth decimated to cubes of
+/// `depth_voxel_m` (0: not at all), LiDAR as it is.
+pub fn for_the_grid<T: Copy + Into<f64>>(
+    depth_voxel_m: f64,
+    kind: SensorKind,
+    points: &[[T; 3]],
+) -> std::borrow::Cow<'_, [[T; 3]]> {
+    match kind {
+        SensorKind::Depth if depth_voxel_m > 0.0 => decimate(points, depth_voxel_m).into(),
+        _ => points.into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(5), cases: 64, ..ProptestConfig::default() })]
+        /// One point per cube, the first of it, in order; decimating again changes nothing (a
+        /// recorded session replays to the cloud the live map took).
+        #[test]
+        fn decimation_keeps_the_first_point_of_each_cube(
+            pts in proptest::collection::vec((-2.0f32..2.0, -2.0f32..2.0, 0.0f32..3.0), 0..400),
+            voxel in 0.01f64..0.5,
+        ) {
+            let pts: Vec<[f32; 3]> = pts.into_iter().map(|(x, y, z)| [x, y, z]).collect();
+            let once = decimate(&pts, voxel);
+            prop_assert_eq!(&decimate(&once, voxel), &once);
+            let cube = |p: &[f32; 3]| p.map(|v| (f64::from(v) / voxel).floor() as i64);
+            let mut firsts = Vec::new();
+            for p in &pts {
+                if !firsts.iter().any(|q: &[f32; 3]| cube(q) == cube(p)) {
+                    firsts.push(*p);
+                }
+            }
+            prop_assert_eq!(once, firsts);
+        }
+    }
+
+    #[test]
+    fn only_depth_is_decimated() {
+        let pts = vec![[1.0f32, 1.0, 1.0], [1.001, 1.0, 1.0]];
+        assert_eq!(for_the_grid(0.025, SensorKind::Depth, &pts).len(), 1);
+        assert_eq!(for_the_grid(0.025, SensorKind::Lidar, &pts).len(), 2);
+        assert_eq!(for_the_grid(0.0, SensorKind::Depth, &pts).len(), 2);
     }
 }

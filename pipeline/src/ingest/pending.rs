@@ -155,18 +155,22 @@ impl State<'_> {
         // only within the range but keeps far floor returns for the ground fit.
         let lo2 = sensor.min_range_m.powi(2);
         let before = local.len();
-        let points: Vec<[f64; 3]> = local
+        local.retain(|q| q[0] * q[0] + q[1] * q[1] + q[2] * q[2] >= lo2);
+        let near = before - local.len();
+        let voxel = self.cfg.depth_voxel_m.unwrap_or(0.0);
+        let kept = super::for_the_grid(voxel, sensor.kind, &local);
+        self.stats.decimated += local.len() - kept.len();
+        let points: Vec<[f64; 3]> = kept
             .iter()
-            .filter(|q| q[0] * q[0] + q[1] * q[1] + q[2] * q[2] >= lo2)
             .map(|&[x, y, z]| {
                 let q = planning_from_cloud * Point3::new(x, y, z);
                 [q.x, q.y, q.z]
             })
             .collect();
-        self.stats.dropped_near += before - points.len();
+        self.stats.dropped_near += near;
         self.stats.clouds += 1;
         self.stats.dropped_invalid += invalid;
-        self.stats.points_valid += points.len();
+        self.stats.points_valid += local.len();
         if let Some(s) = self.sensors.get_mut(&p.topic) {
             s.clouds += 1;
             s.points += points.len();

@@ -19,6 +19,13 @@ pub mod record;
 
 pub use record::{SESSION_METADATA, SessionRecorder, sensor_frame};
 
+/// The depth decimation of live maps: `ingest.depth_voxel_m`, else half a grid cell.
+pub fn depth_voxel_m(cfg: &Config) -> f64 {
+    cfg.ingest
+        .depth_voxel_m
+        .unwrap_or(cfg.grid.resolution_m / 2.0)
+}
+
 /// One frame of one sensor.
 #[derive(Debug, Clone, Copy)]
 pub struct LiveFrame<'a> {
