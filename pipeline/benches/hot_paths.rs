@@ -45,7 +45,11 @@ fn depth_frame(w: usize, h: usize) -> Vec<[f32; 3]> {
             let el = -pitch - (v as f64 / (h - 1) as f64 - 0.5) * vfov;
             let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
             // The floor at z = -1.2 and the wall at x = 2.5: the nearer hit.
-            let t_floor = if d[2] < 0.0 { -1.2 / d[2] } else { f64::INFINITY };
+            let t_floor = if d[2] < 0.0 {
+                -1.2 / d[2]
+            } else {
+                f64::INFINITY
+            };
             let t_wall = 2.5 / d[0];
             let t = t_floor.min(t_wall);
             if t <= 3.5 {

@@ -234,6 +234,11 @@ fn rules(c: &Config) -> Vec<Rule> {
     );
     r("grid.max_cells", "at least 1", gr.max_cells >= 1);
     r(
+        "grid.live_extent_m",
+        "metres, > 0 and finite",
+        pos(gr.live_extent_m),
+    );
+    r(
         "grid.forget_voxel_m",
         "metres, > 0 and at most the band's height",
         pos(gr.forget_voxel_m) && gr.forget_voxel_m <= gr.band_m[1] - gr.band_m[0],
@@ -819,6 +824,7 @@ mod tests {
             ("grid.band_m", "[grid]\nband_m = [1.8, 0.05]"),
             ("grid.forget_voxel_m", "[grid]\nforget_voxel_m = 0.0"),
             ("ingest.depth_voxel_m", "[ingest]\ndepth_voxel_m = -0.05"),
+            ("grid.live_extent_m", "[grid]\nlive_extent_m = 0"),
             ("ingest.depth_voxel_m", "[ingest]\ndepth_voxel_m = nan"),
             ("grid.band_m", "[grid]\nband_m = [0.05, nan]"),
             ("grid.clearing_height_m", "[grid]\nclearing_height_m = 0.0"),

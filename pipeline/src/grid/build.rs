@@ -43,6 +43,10 @@ pub struct GridConfig {
     pub forget: bool,
     /// The height voxels of `forget` (m).
     pub forget_voxel_m: f64,
+    /// A live map keeps evidence only within a square of this side centred where the robot
+    /// first stood (unless `extents` fixes the map), so its memory is bounded by an area
+    /// (at most (side / resolution)^2 cells, about 24 bytes each), not by how long it runs.
+    pub live_extent_m: f64,
 }
 
 impl Default for GridConfig {
@@ -57,6 +61,7 @@ impl Default for GridConfig {
             max_cells: 50_000_000,
             forget: false,
             forget_voxel_m: 0.1,
+            live_extent_m: 100.0,
         }
     }
 }
@@ -141,6 +146,8 @@ pub struct GridBuilder {
     /// With `forget`: for each cell with hits, the score of each height voxel of the band,
     /// `voxel_count()` scores a cell, one after the other.
     columns: Vec<u8>,
+    /// Evidence outside is ignored (`bound`).
+    bound: Option<[[f64; 2]; 2]>,
     /// With `forget`: the beam ends (cell, height voxel) of the cloud being added.
     beam_ends: HashSet<(i64, i64, i64), FixedState>,
 }
@@ -162,6 +169,7 @@ impl GridBuilder {
             voxels: Default::default(),
             columns: Vec::new(),
             beam_ends: HashSet::default(),
+            bound: None,
         }
     }
 
@@ -199,10 +207,16 @@ impl GridBuilder {
     }
 
     fn in_extents(&self, p: [f64; 2]) -> bool {
-        match self.cfg.extents {
-            Some([lo, hi]) => p[0] >= lo[0] && p[1] >= lo[1] && p[0] < hi[0] && p[1] < hi[1],
-            None => true,
-        }
+        let within = |[lo, hi]: [[f64; 2]; 2]| {
+            p[0] >= lo[0] && p[1] >= lo[1] && p[0] < hi[0] && p[1] < hi[1]
+        };
+        self.cfg.extents.is_none_or(within) && self.bound.is_none_or(within)
+    }
+
+    /// Keeps evidence only within `[lo, hi]` from now on, without fixing the grid's extents
+    /// (`finish` still gives the cells seen).
+    pub fn bound(&mut self, area: [[f64; 2]; 2]) {
+        self.bound = Some(area);
     }
 
     /// Adds one labelled cloud.

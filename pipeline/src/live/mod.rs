@@ -100,6 +100,13 @@ impl LiveMap {
         let o = world_from_sensor.translation.vector;
         let b = f.world_from_base.translation.vector;
         let base_xy = [b.x, b.y];
+        if self.stats.frames == 0 && self.builder.cfg.extents.is_none() {
+            let half = self.builder.cfg.live_extent_m / 2.0;
+            self.builder.bound([
+                [base_xy[0] - half, base_xy[1] - half],
+                [base_xy[0] + half, base_xy[1] + half],
+            ]);
+        }
         let cloud = SensorCloud {
             topic: f.stream.to_string(),
             index: self.stats.frames as usize,

@@ -198,3 +198,53 @@ fn a_person_who_leaves_is_forgotten_a_desk_top_is_not() {
         "the wall is kept: {seen:?} -> {after:?}"
     );
 }
+
+/// The live map's memory is bounded by an area: a robot that walks far from where it started
+/// (or a stray pose) adds nothing beyond `grid.live_extent_m`, and the map stays the size of
+/// that square at most.
+#[test]
+fn the_live_map_keeps_only_its_extent() {
+    let mut cfg = pipeline::Config::default();
+    cfg.grid.live_extent_m = 20.0;
+    let mut live = LiveMap::new(&cfg);
+    // A wall all round, 2 m from the sensor and 1 m up, over a floor seen from 1 m to 1.9 m
+    // (sensor frame: z up, 1.2 m above the floor).
+    let mut posts: Vec<[f32; 3]> = (0..720)
+        .map(|k| {
+            let a = k as f32 * std::f32::consts::TAU / 720.0;
+            [2.0 * a.cos(), 2.0 * a.sin(), -0.2]
+        })
+        .collect();
+    for ring in 0..10 {
+        let r = 1.0 + 0.1 * ring as f32;
+        posts.extend((0..360).map(|k| {
+            let a = k as f32 * std::f32::consts::TAU / 360.0;
+            [r * a.cos(), r * a.sin(), -1.2]
+        }));
+    }
+    let frame = |x: f64| LiveFrame {
+        stream: "lidar",
+        kind: pipeline::ingest::SensorKind::Lidar,
+        stamp_ns: 0,
+        points: &posts,
+        world_from_base: Isometry3::translation(x, 0.0, 0.95),
+        base_from_sensor: Isometry3::translation(0.0, 0.0, 0.25),
+    };
+    for x in [0.0, 0.0, 5.0, 5.0, 40.0, 40.0, 500.0, 500.0] {
+        live.add(&frame(x)).unwrap();
+    }
+    let g = live.grid().unwrap();
+    let (w, h) = (
+        g.width as f64 * g.resolution_m,
+        g.height as f64 * g.resolution_m,
+    );
+    println!("the map: {w:.2} x {h:.2} m");
+    assert!(w <= 20.0 + 1e-9 && h <= 20.0 + 1e-9, "{w} x {h} m");
+    // The wall seen from x = 5 is in it (within 10 m of the first pose), those from 40 m not.
+    let occupied_at = |x: f64| {
+        g.cell_of([x + 2.0, 0.0])
+            .is_some_and(|(c, r)| g.get(c, r) == Cell::Occupied)
+    };
+    assert!(occupied_at(0.0) && occupied_at(5.0));
+    assert!(g.cell_of([42.0, 0.0]).is_none());
+}
