@@ -525,6 +525,10 @@ pub struct Report {
     pub plan: PlanReport,
     /// The config the run used, after the file, the preset and the flags.
     pub config: Config,
+    /// A live map's session (`map --robot`): what the map took, and per stream its frames,
+    /// points, drops, damaged and refused frames, restarts, staleness and latency.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<serde_json::Value>,
 }
 
 impl Run {
@@ -599,6 +603,7 @@ impl Run {
                 waypoints: self.plan().map_or(0, |p| p.waypoints.len()),
             },
             config: cfg.clone(),
+            live: None,
         }
     }
 }

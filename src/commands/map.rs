@@ -125,15 +125,19 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let stamp_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64);
-    let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out)?;
     let live = serde_json::json!({
         "robot": a.robot,
         "frame": "world",
         "map": session.map.stats,
         "streams": session.streams,
     });
-    let path = a.out.join("live.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&live)? + "\n")
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(code)
+    outputs::finish(
+        &run,
+        &cfg,
+        input,
+        a.planning.seed,
+        stamp_ns,
+        &a.out,
+        Some(live),
+    )
 }

@@ -198,8 +198,10 @@ pub fn finish(
     seed: u64,
     stamp_ns: u64,
     out: &Path,
+    live: Option<serde_json::Value>,
 ) -> anyhow::Result<ExitCode> {
-    let report = run.report(input, cfg, seed, stamp_ns);
+    let mut report = run.report(input, cfg, seed, stamp_ns);
+    report.live = live;
     let dir = staging(out)?;
     let written = write_all(&dir, run, &report).and_then(|()| commit(&dir, out));
     if written.is_err() {

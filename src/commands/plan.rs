@@ -48,7 +48,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         Some(a.goal),
         a.planning.seed,
     )?;
-    let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out)?;
+    let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out, None)?;
     if let Some((rt, view)) = view {
         rt.block_on(view.serve_until_ctrl_c(|s, _| outputs::show_run(s, &run, stamp_ns)))?;
     }

@@ -37,7 +37,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let source = Source::Recording(super::open(&a.recording)?);
     let run = pipeline::run::run(&name, source, &cfg, a.start, a.goal, a.planning.seed)?;
     let stamp_ns = run.perception.as_ref().map_or(0, |p| p.last_cloud_ns);
-    let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out)?;
+    let code = outputs::finish(&run, &cfg, input, a.planning.seed, stamp_ns, &a.out, None)?;
     if let Some((rt, view)) = view {
         rt.block_on(view.serve_until_ctrl_c(|s, _| outputs::show_run(s, &run, stamp_ns)))?;
     }

@@ -66,9 +66,9 @@ fn map_from_the_mocks_streams_matches_the_scene() {
         assert!(occ > 200, "{layout}: {occ} occupied cells");
         assert!(p >= 0.9, "{layout}: precision {p:.3}");
         let report: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(tmp.path().join("o/live.json")).unwrap())
+            serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap())
                 .unwrap();
-        let lidar = &report["streams"][0];
+        let lidar = &report["live"]["streams"][0];
         assert!(lidar["mapped"].as_u64().unwrap() >= 3, "{report}");
         let want = if layout == "row" {
             "row-vector"
@@ -132,4 +132,67 @@ fn map_without_streams_is_a_clear_error() {
         "{}",
         text(&o)
     );
+}
+
+/// Streams that misbehave as a real robot's might (torn frames, a non-rigid matrix, garbage
+/// between frames, a cut connection, a stall): each is counted and named in the report, the
+/// map keeps what it had, and `map` still writes its outputs and exits 0.
+#[test]
+fn stream_faults_are_counted_and_named_and_the_map_survives() {
+    let scene = root().join("recordings/scenes/lab_room.toml");
+    let gt = read_map(&root().join("recordings/lab_room_gt.yaml")).unwrap();
+    let mock = super::deploy::mock_with(
+        "6.5,4.0,3.0",
+        &[
+            "--scene",
+            scene.to_str().unwrap(),
+            "--faults",
+            "stream-torn=7,stream-skew=5,stream-garbage=11,stream-cut=1.0,stream-stall=1:1.5",
+        ],
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let o = run(
+        tmp.path(),
+        &[
+            "map",
+            "--robot",
+            &mock.url,
+            "--streams",
+            "upper-velodyne-vlp16/depth/points",
+            "--seconds",
+            "4.5",
+            "--out",
+            "o",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    let s = &report["live"]["streams"][0];
+    println!("{}", serde_json::to_string_pretty(s).unwrap());
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let st = &s["stats"];
+    assert!(n(&s["mapped"]) >= 5, "{s}");
+    assert!(n(&st["decode"]["torn"]) >= 1, "torn frames counted: {s}");
+    assert!(n(&st["not_rigid"]) >= 1, "non-rigid frames counted: {s}");
+    assert!(
+        st["last_not_rigid"]
+            .as_str()
+            .is_some_and(|m| m.contains("not a rigid transform")),
+        "and named: {s}"
+    );
+    assert!(
+        n(&st["decode"]["skipped_bytes"]) >= 100,
+        "garbage skipped: {s}"
+    );
+    assert!(n(&st["restarts"]) >= 1, "the cut stream restarted: {s}");
+    assert!(n(&st["stale"]) >= 1, "the stall seen: {s}");
+    // The console names them too.
+    for what in ["torn", "not a rigid transform", "cut", "stale"] {
+        assert!(text(&o).contains(what), "{what}: {}", text(&o));
+    }
+    let live = read_map(&tmp.path().join("o/map.yaml")).unwrap();
+    let (p, occ) = precision(&live, &gt);
+    println!("precision {p:.3} over {occ} occupied cells");
+    assert!(occ > 100 && p >= 0.9, "precision {p:.3} over {occ} cells");
 }

@@ -12,6 +12,13 @@
 /// grant, for D seconds, the way is blocked: motions report `failure` and the robot stands,
 /// then they resume by themselves), `mode=NAME` (an operation mode other than `locomotion`, in
 /// which motions are refused).
+///
+/// Perception streams, each timed from its connection: `stream-stall=S:D` (from S seconds, for
+/// D seconds, no frame is sent; the port stays open), `stream-cut=S` (the first connection of
+/// each stream is closed after S seconds; a new start serves it again), `stream-torn=N` (every
+/// Nth frame stops halfway through its data and the next frame follows), `stream-skew=N` (every
+/// Nth frame's `T-base-to-stream` is scaled by 1.01: not rigid), `stream-garbage=N` (100 bytes
+/// of garbage before every Nth frame).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Faults {
     pub refuse: bool,
@@ -25,6 +32,17 @@ pub struct Faults {
     pub stall_after_s: Option<f64>,
     pub block: Option<(f64, f64)>,
     pub mode: Option<String>,
+    pub stream: StreamFaults,
+}
+
+/// The perception streams' faults (`stream-*` items of `--faults`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StreamFaults {
+    pub stall: Option<(f64, f64)>,
+    pub cut_after_s: Option<f64>,
+    pub torn_every: Option<u64>,
+    pub skew_every: Option<u64>,
+    pub garbage_every: Option<u64>,
 }
 
 impl Faults {
@@ -42,8 +60,23 @@ impl Faults {
                     .filter(|n| n.is_finite() && *n >= 0.0)
                     .ok_or_else(|| bad(format!("`{x}` is not a number >= 0")))
             };
+            let every = |x: &str| {
+                x.parse::<u64>()
+                    .ok()
+                    .filter(|n| *n >= 1)
+                    .ok_or_else(|| bad(format!("`{x}` is not a whole number >= 1")))
+            };
+            let span = |v: &str, form: &str| -> Result<(f64, f64), FaultError> {
+                let (a, b) = v.split_once(':').ok_or_else(|| bad(form.into()))?;
+                Ok((num(a)?, num(b)?))
+            };
             match k {
                 "refuse" => f.refuse = true,
+                "stream-stall" => f.stream.stall = Some(span(v, "stream-stall=START:DURATION")?),
+                "stream-cut" => f.stream.cut_after_s = Some(num(v)?),
+                "stream-torn" => f.stream.torn_every = Some(every(v)?),
+                "stream-skew" => f.stream.skew_every = Some(every(v)?),
+                "stream-garbage" => f.stream.garbage_every = Some(every(v)?),
                 "drop" => f.drop_after_s = Some(num(v)?),
                 "fail-goto" => f.fail_goto_s = Some(num(v)?),
                 "steal" => f.steal_after_s = Some(num(v)?),
@@ -51,12 +84,7 @@ impl Faults {
                 "delay" => f.delay_ms = num(v)? as u64,
                 "half-open" => f.half_open_after_s = Some(num(v)?),
                 "stall" => f.stall_after_s = Some(num(v)?),
-                "block" => {
-                    let (a, b) = v
-                        .split_once(':')
-                        .ok_or_else(|| bad("block=START:DURATION".into()))?;
-                    f.block = Some((num(a)?, num(b)?));
-                }
+                "block" => f.block = Some(span(v, "block=START:DURATION")?),
                 "mode" if !v.is_empty() => f.mode = Some(v.to_string()),
                 "disconnect" => match v {
                     "keep" => f.keep_walking_on_disconnect = true,
@@ -65,7 +93,7 @@ impl Faults {
                 },
                 _ => {
                     return Err(bad(format!(
-                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME)"
+                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME, stream-stall=S:D, stream-cut=S, stream-torn=N, stream-skew=N, stream-garbage=N)"
                     )));
                 }
             }
@@ -89,7 +117,7 @@ mod tests {
     #[test]
     fn every_fault_parses() {
         let f = Faults::parse(
-            "refuse, drop=5,fail-goto=2,steal=3,warn,delay=40,disconnect=keep,half-open=1.5,stall=2,block=3:4,mode=sitting",
+            "refuse, drop=5,fail-goto=2,steal=3,warn,delay=40,disconnect=keep,half-open=1.5,stall=2,block=3:4,mode=sitting,stream-stall=1:2,stream-cut=3,stream-torn=4,stream-skew=5,stream-garbage=6",
         )
         .unwrap();
         assert_eq!(
@@ -106,6 +134,13 @@ mod tests {
                 stall_after_s: Some(2.0),
                 block: Some((3.0, 4.0)),
                 mode: Some("sitting".into()),
+                stream: StreamFaults {
+                    stall: Some((1.0, 2.0)),
+                    cut_after_s: Some(3.0),
+                    torn_every: Some(4),
+                    skew_every: Some(5),
+                    garbage_every: Some(6),
+                },
             }
         );
         assert_eq!(Faults::parse("").unwrap(), Faults::default());
@@ -127,6 +162,12 @@ mod tests {
             ("block=3:y", "block=3:y", "`y` is not a number"),
             ("disconnect=run", "disconnect=run", "disconnect=keep or"),
             ("mode=", "mode=", "unknown fault `mode`"),
+            ("stream-torn=0", "stream-torn=0", "not a whole number >= 1"),
+            (
+                "stream-stall=2",
+                "stream-stall=2",
+                "stream-stall=START:DURATION",
+            ),
         ] {
             let e = Faults::parse(spec).unwrap_err();
             assert_eq!(e.item, item, "{spec}");

@@ -41,7 +41,7 @@ mod server;
 use crate::perception::Layout;
 use crate::protocol::Pose2;
 pub use crate::protocol::SUBPROTOCOL;
-pub use faults::{FaultError, Faults};
+pub use faults::{FaultError, Faults, StreamFaults};
 pub use robot::Realism;
 use robot::{Conn, Motion, Robot, tick};
 pub use sensors::{PELVIS_HEIGHT_M, Sensors, StreamSpec, frame_bytes};

@@ -123,6 +123,8 @@ pub(super) struct Robot {
     pub(super) stream_starts: Vec<super::sensors::PendingStart>,
     /// The streams running (a second start of one is a "Duplicate stream").
     pub(super) streams: std::collections::BTreeSet<String>,
+    /// The streams whose first connection was cut (`stream-cut`).
+    pub(super) cut_streams: std::collections::BTreeSet<String>,
 }
 
 impl Robot {
@@ -367,6 +369,7 @@ impl Robot {
             queries: Vec::new(),
             stream_starts: Vec::new(),
             streams: Default::default(),
+            cut_streams: Default::default(),
         }
     }
 }

@@ -69,11 +69,25 @@ pub fn frame_bytes(
     values: &[f32],
     t_mono: f64,
 ) -> Vec<u8> {
+    frame_bytes_scaled(spec, layout, world_from_base, values, t_mono, 1.0)
+}
+
+/// [`frame_bytes`] with `T-base-to-stream`'s rotation scaled by `scale` (1: rigid).
+fn frame_bytes_scaled(
+    spec: &StreamSpec,
+    layout: Layout,
+    world_from_base: &Isometry3<f64>,
+    values: &[f32],
+    t_mono: f64,
+    scale: f64,
+) -> Vec<u8> {
     let n = values.len() / spec.format.channels();
+    let mut base_to_stream = layout.write(&spec.base_from_sensor);
+    base_to_stream.fixed_view_mut::<3, 3>(0, 0).scale_mut(scale);
     let header = serde_json::json!(["perception-stream-frame", {
         "format": spec.format.name(),
         "size": n,
-        "T-base-to-stream": matrix_json(&layout.write(&spec.base_from_sensor)),
+        "T-base-to-stream": matrix_json(&base_to_stream),
         "T-world-to-base": matrix_json(&layout.write(world_from_base)),
         "timestamp-mono": t_mono,
     }]);
@@ -100,6 +114,17 @@ pub(super) async fn serve_stream(
         return;
     };
     let spec = start.spec;
+    let faults = robot
+        .lock()
+        .map(|r| r.cfg.faults.stream.clone())
+        .unwrap_or_default();
+    let since = tokio::time::Instant::now();
+    let cut_at = faults.cut_after_s.filter(|_| {
+        robot
+            .lock()
+            .is_ok_and(|mut r| r.cut_streams.insert(spec.name.clone()))
+    });
+    let mut sent = 0u64;
     let period = Duration::from_secs_f64(1.0 / spec.rate_hz);
     let mut asked = 0u64;
     let mut byte = [0u8; 256];
@@ -153,8 +178,32 @@ pub(super) async fn serve_stream(
                 yaw,
             })
         };
+        let elapsed = since.elapsed().as_secs_f64();
+        if cut_at.is_some_and(|s| elapsed >= s) {
+            return;
+        }
+        if faults
+            .stall
+            .is_some_and(|(s, d)| elapsed >= s && elapsed < s + d)
+        {
+            continue;
+        }
+        sent += 1;
+        let nth = |every: Option<u64>| every.is_some_and(|n| sent % n == 0);
         let values = sensors.render(&spec, &pose_at);
-        let bytes = frame_bytes(&spec, layout, &world_from_base, &values, t_mono);
+        let scale = if nth(faults.skew_every) { 1.01 } else { 1.0 };
+        let mut bytes = frame_bytes_scaled(&spec, layout, &world_from_base, &values, t_mono, scale);
+        if nth(faults.torn_every) {
+            // Half the data, then the next frame.
+            let n = values.len() / spec.format.channels();
+            let data = n * spec.format.channels() * 4;
+            bytes.truncate(bytes.len() - data / 2);
+        }
+        if nth(faults.garbage_every) {
+            let mut g: Vec<u8> = (0..100u8).map(|k| k.wrapping_mul(37) ^ 0x5a).collect();
+            g.extend_from_slice(&bytes);
+            bytes = g;
+        }
         if tcp.write_all(&bytes).await.is_err() {
             return;
         }

@@ -226,9 +226,18 @@ pub enum Layout {
     RowVector,
 }
 
+impl std::fmt::Display for Layout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Layout::ColumnVector => "column-vector",
+            Layout::RowVector => "row-vector",
+        })
+    }
+}
+
 /// A matrix that is not a rigid transform in the stream's layout.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("not a rigid transform in the {layout:?} layout: {why}")]
+#[error("not a rigid transform in the {layout} layout: {why}")]
 pub struct NotRigid {
     pub layout: Layout,
     pub why: String,
