@@ -189,7 +189,7 @@ pub(super) async fn serve_stream(
             continue;
         }
         sent += 1;
-        let nth = |every: Option<u64>| every.is_some_and(|n| sent % n == 0);
+        let nth = |every: Option<u64>| every.is_some_and(|n| sent.is_multiple_of(n));
         let values = sensors.render(&spec, &pose_at);
         let scale = if nth(faults.skew_every) { 1.01 } else { 1.0 };
         let mut bytes = frame_bytes_scaled(&spec, layout, &world_from_base, &values, t_mono, scale);
