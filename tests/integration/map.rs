@@ -5,33 +5,105 @@ use pipeline::grid::{Cell, OccupancyGrid, read_map};
 
 use super::{root, run, text};
 
-/// Occupied cells of `live` with an occupied ground-truth cell within one cell.
-fn precision(live: &OccupancyGrid, gt: &OccupancyGrid) -> (f64, usize) {
+fn occupied_near(g: &OccupancyGrid, p: [f64; 2]) -> bool {
+    let res = g.resolution_m;
+    (-1..=1).any(|dy| {
+        (-1..=1).any(|dx| {
+            g.cell_of([p[0] + dx as f64 * res, p[1] + dy as f64 * res])
+                .is_some_and(|(c, r)| g.get(c, r) == Cell::Occupied)
+        })
+    })
+}
+
+fn cell_at(g: &OccupancyGrid, p: [f64; 2]) -> Option<Cell> {
+    g.cell_of(p).map(|(c, r)| g.get(c, r))
+}
+
+/// A map against the ground truth as `pipeline/tests/stages/field_recordings.rs` scores
+/// replay, with a 1-cell tolerance: precision (occupied cells with a true obstacle near) and
+/// recall (true obstacle cells in view, beside a true-free cell the map saw free, with an
+/// occupied cell near), over how many occupied cells.
+fn score(map: &OccupancyGrid, gt: &OccupancyGrid) -> (f64, f64, usize) {
     let (mut occ, mut hit) = (0usize, 0usize);
-    let res = gt.resolution_m;
-    for r in 0..live.height {
-        for c in 0..live.width {
-            if live.get(c, r) != Cell::Occupied {
-                continue;
+    for r in 0..map.height {
+        for c in 0..map.width {
+            if map.get(c, r) == Cell::Occupied {
+                occ += 1;
+                hit += usize::from(occupied_near(gt, map.cell_center(c, r)));
             }
-            occ += 1;
-            let p = live.cell_center(c, r);
-            let near = (-1..=1).any(|dy| {
-                (-1..=1).any(|dx| {
-                    gt.cell_of([p[0] + dx as f64 * res, p[1] + dy as f64 * res])
-                        .is_some_and(|(c, r)| gt.get(c, r) == Cell::Occupied)
-                })
-            });
-            hit += usize::from(near);
         }
     }
-    (hit as f64 / occ.max(1) as f64, occ)
+    let (mut seen, mut found) = (0usize, 0usize);
+    let res = gt.resolution_m;
+    for r in 0..gt.height {
+        for c in 0..gt.width {
+            if gt.get(c, r) != Cell::Occupied {
+                continue;
+            }
+            let q = gt.cell_center(c, r);
+            let in_view = [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)]
+                .iter()
+                .any(|(dx, dy)| {
+                    let n = [q[0] + dx * res, q[1] + dy * res];
+                    cell_at(gt, n).is_some_and(|k| k != Cell::Occupied)
+                        && cell_at(map, n) == Some(Cell::Free)
+                });
+            if in_view {
+                seen += 1;
+                found += usize::from(occupied_near(map, q));
+            }
+        }
+    }
+    (
+        hit as f64 / occ.max(1) as f64,
+        found as f64 / seen.max(1) as f64,
+        occ,
+    )
+}
+
+/// The recall `replay` reaches on a recording of the same scene seen the same way: live maps
+/// are held to min(0.85, it - 0.01), as the field recordings' copies are.
+fn replay_recall(rec: &std::path::Path, gt: &OccupancyGrid) -> f64 {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = run(tmp.path(), &["replay", rec.to_str().unwrap(), "--out", "r"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (p, r, _) = score(&read_map(&tmp.path().join("r/map.yaml")).unwrap(), gt);
+    println!(
+        "replay of {}: precision {p:.3}, recall {r:.3}",
+        rec.display()
+    );
+    r
+}
+
+/// lab_room's scene with the robot standing at the mock's pose for 3 s, simulated: the
+/// recording a standing live map is compared with. Without the gait's sway, for the mock's
+/// base stands still: the simulator's default sway (0.015 rad at 1.6 Hz) sweeps the rings over
+/// the desk tops and lifts a standing replay's recall from 0.38 to 0.57.
+fn standing_recording(dir: &std::path::Path) -> std::path::PathBuf {
+    let scene = std::fs::read_to_string(root().join("recordings/scenes/lab_room.toml")).unwrap();
+    let i = scene.find("poses = [").unwrap();
+    let j = i + scene[i..].find("\n]\n").unwrap() + 3;
+    let standing = format!(
+        "{}sway_rad = 0.0\nposes = [[0.0, 6.5, 4.0, 3.0], [3.0, 6.5, 4.0, 3.0]]\n{}",
+        &scene[..i],
+        &scene[j..]
+    )
+    .replace("goal = [3.6, 3.0]", "goal = [5.8, 3.9]");
+    std::fs::write(dir.join("standing.toml"), standing).unwrap();
+    let o = run(
+        dir,
+        &["simulate", "standing.toml", "--out", "standing.mcap"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    dir.join("standing.mcap")
 }
 
 #[test]
 fn map_from_the_mocks_streams_matches_the_scene() {
     let scene = root().join("recordings/scenes/lab_room.toml");
     let gt = read_map(&root().join("recordings/lab_room_gt.yaml")).unwrap();
+    let sim = tempfile::tempdir().unwrap();
+    let bar = 0.85f64.min(replay_recall(&standing_recording(sim.path()), &gt) - 0.01);
     for layout in ["row", "column"] {
         let mock = super::deploy::mock_with(
             "6.5,4.0,3.0",
@@ -49,8 +121,6 @@ fn map_from_the_mocks_streams_matches_the_scene() {
                 "map",
                 "--robot",
                 &mock.url,
-                "--streams",
-                "upper-velodyne-vlp16/depth/points,forward-pelvis-realsense-d430/depth/points",
                 "--seconds",
                 "3",
                 "--out",
@@ -61,10 +131,13 @@ fn map_from_the_mocks_streams_matches_the_scene() {
         );
         assert!(o.status.success(), "{layout}: {}", text(&o));
         let live = read_map(&tmp.path().join("o/map.yaml")).unwrap();
-        let (p, occ) = precision(&live, &gt);
-        println!("{layout}: precision {p:.3} over {occ} occupied cells");
+        let (p, recall, occ) = score(&live, &gt);
+        println!(
+            "{layout}: precision {p:.3}, recall {recall:.3} over {occ} occupied cells (bar {bar:.3})"
+        );
         assert!(occ > 200, "{layout}: {occ} occupied cells");
         assert!(p >= 0.9, "{layout}: precision {p:.3}");
+        assert!(recall >= bar, "{layout}: recall {recall:.3}, bar {bar:.3}");
         let report: serde_json::Value =
             serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap())
                 .unwrap();
@@ -192,7 +265,63 @@ fn stream_faults_are_counted_and_named_and_the_map_survives() {
         assert!(text(&o).contains(what), "{what}: {}", text(&o));
     }
     let live = read_map(&tmp.path().join("o/map.yaml")).unwrap();
-    let (p, occ) = precision(&live, &gt);
+    let (p, _, occ) = score(&live, &gt);
     println!("precision {p:.3} over {occ} occupied cells");
     assert!(occ > 100 && p >= 0.9, "precision {p:.3} over {occ} cells");
+}
+
+/// Mapping while someone else walks the robot: `deploy` walks the mock through lab_room (goto
+/// mode, real time) while `map` only watches; the map of the walk meets the same bars.
+#[test]
+fn map_while_the_robot_walks_through_the_room() {
+    let scene = root().join("recordings/scenes/lab_room.toml");
+    let gt = read_map(&root().join("recordings/lab_room_gt.yaml")).unwrap();
+    let bar = 0.85f64.min(replay_recall(&root().join("recordings/lab_room.mcap"), &gt) - 0.01);
+    let mock = super::deploy::mock_with("6.5,4.0,3.0", &["--scene", scene.to_str().unwrap()]);
+    let tmp = tempfile::tempdir().unwrap();
+    let mapper = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+        .current_dir(tmp.path())
+        .args(["map", "--robot", &mock.url, "--seconds", "9", "--out", "o"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let walker = std::thread::spawn({
+        let (url, dir, rec) = (mock.url.clone(), tmp.path().to_path_buf(), rec.clone());
+        move || {
+            std::thread::sleep(std::time::Duration::from_millis(500));
+            run(
+                &dir,
+                &[
+                    "deploy",
+                    "--robot",
+                    &url,
+                    "--recording",
+                    rec.to_str().unwrap(),
+                    "--goal",
+                    "3.2,2.6,-1.2",
+                    "--follow",
+                    "goto",
+                    "--speed-mps",
+                    "0.6",
+                ],
+            )
+        }
+    });
+    let w = walker.join().unwrap();
+    let m = mapper.wait_with_output().unwrap();
+    assert!(w.status.success(), "deploy: {}", text(&w));
+    assert!(m.status.success(), "map: {}", text(&m));
+    let live = read_map(&tmp.path().join("o/map.yaml")).unwrap();
+    let (p, recall, occ) = score(&live, &gt);
+    println!(
+        "walking: precision {p:.3}, recall {recall:.3} over {occ} occupied cells (bar {bar:.3})"
+    );
+    assert!(p >= 0.9, "precision {p:.3}");
+    assert!(recall >= bar, "recall {recall:.3}, bar {bar:.3}");
+    // The map saw the robot walk: its footprint is free at the start and at the goal.
+    for xy in [[6.5, 4.0], [3.2, 2.6]] {
+        assert_eq!(cell_at(&live, xy), Some(Cell::Free), "{xy:?}");
+    }
 }

@@ -34,8 +34,10 @@ pub struct GridConfig {
     pub max_cells: usize,
     /// Evidence forgets, at its own height: in each cell, every height voxel of
     /// `forget_voxel_m` keeps a score that a hit raises by 3 (up to 12) and a beam passing
-    /// through it lowers by 1 (one beam per end cell and height voxel per cloud: the beams of
-    /// a sweep that end together cross the same cells), and the cell's hits count while a voxel scores 3 or more. So a
+    /// through it where its hits were lowers by 1 (one beam per end cell and height voxel per
+    /// cloud: the beams of a sweep that end together cross the same cells; a beam through only
+    /// the empty part of a voxel, over a desk top at its bottom, lowers nothing), and the
+    /// cell's hits count while a voxel scores 3 or more. So a
     /// person who walked away is cleared once the sensors see through where they stood (a few
     /// sweeps), a surface hit again at every sweep outlasts the beams that graze it, and a desk
     /// top is never erased by the beams under it (other voxels). On for live maps; off by
@@ -126,6 +128,50 @@ fn inside(o: [f64; 2], d: [f64; 2], ij: [i64; 2], size: f64) -> (f64, f64) {
 const FORGET_HIT: u8 = 3;
 const FORGET_CAP: u8 = 12;
 
+/// One height voxel of a cell (`forget`): its score, and the heights its hits spanned while it
+/// scored, in 1/255ths of the voxel from its bottom.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Voxel {
+    score: u8,
+    lo: u8,
+    hi: u8,
+}
+
+/// Where height `h` lies in voxel `j` (its bottom at `lo + j vox`), in 1/255ths, clamped.
+fn in_voxel(h: f64, j: usize, lo: f64, vox: f64) -> u8 {
+    (((h - lo) / vox - j as f64) * 255.0).clamp(0.0, 255.0) as u8
+}
+
+/// A hit at height `h` (above the band's floor `lo`) in `column`.
+fn hit(column: &mut [Voxel], h: f64, lo: f64, vox: f64) {
+    let j = (floor_i((h - lo) / vox).max(0) as usize).min(column.len() - 1);
+    let q = in_voxel(h, j, lo, vox);
+    let v = &mut column[j];
+    if v.score == 0 {
+        (v.lo, v.hi) = (q, q);
+    } else {
+        (v.lo, v.hi) = (v.lo.min(q), v.hi.max(q));
+    }
+    v.score = (v.score + FORGET_HIT).min(FORGET_CAP);
+}
+
+/// A beam through `column` between heights `h0` and `h1`: each voxel it crosses where that
+/// voxel's hits were loses a point. A beam through only the free part of a voxel (over a desk
+/// top at its bottom) says nothing about the hits, and takes nothing.
+fn pass(column: &mut [Voxel], h0: f64, h1: f64, lo: f64, vox: f64) {
+    let (a, b) = (h0.min(h1), h0.max(h1));
+    let (first, last) = (floor_i((a - lo) / vox), floor_i((b - lo) / vox));
+    if last < 0 || first >= column.len() as i64 {
+        return;
+    }
+    for j in first.max(0) as usize..=(last as usize).min(column.len() - 1) {
+        let v = &mut column[j];
+        if v.score > 0 && in_voxel(a, j, lo, vox) <= v.hi && in_voxel(b, j, lo, vox) >= v.lo {
+            v.score -= 1;
+        }
+    }
+}
+
 /// Accumulates evidence; `finish` turns it into a grid.
 #[derive(Debug, Clone)]
 pub struct GridBuilder {
@@ -145,7 +191,7 @@ pub struct GridBuilder {
     voxels: HashSet<(i64, i64, i64), FixedState>,
     /// With `forget`: for each cell with hits, the score of each height voxel of the band,
     /// `voxel_count()` scores a cell, one after the other.
-    columns: Vec<u8>,
+    columns: Vec<Voxel>,
     /// Evidence outside is ignored (`bound`).
     bound: Option<[[f64; 2]; 2]>,
     /// With `forget`: the beam ends (cell, height voxel) of the cloud being added.
@@ -246,11 +292,12 @@ impl GridBuilder {
                 let (c, r) = self.index(p.xy);
                 self.cell(c, r).hits += 1;
                 if self.cfg.forget {
-                    let (v, n) = (self.voxel(p.h), self.voxel_count());
+                    let n = self.voxel_count();
                     let k = match self.cell(c, r).column {
                         0 => {
                             let k = self.columns.len() / n;
-                            self.columns.resize(self.columns.len() + n, 0);
+                            self.columns
+                                .resize(self.columns.len() + n, Voxel::default());
                             self.cell(c, r).column = k as u32 + 1;
                             if let Some((_, t)) = self.last {
                                 let (block, bit) = column_bit(c, r);
@@ -260,8 +307,8 @@ impl GridBuilder {
                         }
                         k => k as usize - 1,
                     };
-                    let s = &mut self.columns[k * n + v.min(n - 1)];
-                    *s = (*s + FORGET_HIT).min(FORGET_CAP);
+                    let (lo, vox) = (self.cfg.band_m[0], self.cfg.forget_voxel_m);
+                    hit(&mut self.columns[k * n..(k + 1) * n], p.h, lo, vox);
                 }
                 let v = |x: f64| floor_i(x / SAMPLE_VOXEL_M);
                 if self.voxels.insert((v(p.xy[0]), v(p.xy[1]), v(p.h))) {
@@ -326,21 +373,9 @@ impl GridBuilder {
                 if s0 > s1 {
                     return;
                 }
-                let (h0, h1) = (o.h + s0 * dh, o.h + s1 * dh);
-                let first = floor_i((h0.min(h1) - lo) / vox);
-                let last = floor_i((h0.max(h1) - lo) / vox);
-                if last < 0 || first >= n as i64 {
-                    return;
-                }
                 let base = (k as usize - 1) * n;
-                let (a, b) = (
-                    base + first.max(0) as usize,
-                    base + (last as usize).min(n - 1),
-                );
-                if let Some(scores) = columns.get_mut(a..=b) {
-                    for v in scores {
-                        *v = v.saturating_sub(1);
-                    }
+                if let Some(column) = columns.get_mut(base..base + n) {
+                    pass(column, o.h + s0 * dh, o.h + s1 * dh, lo, vox);
                 }
             });
         });
@@ -457,7 +492,7 @@ impl GridBuilder {
                         let n = self.voxel_count();
                         let base = (k as usize - 1) * n;
                         let scores = self.columns.get(base..base + n).unwrap_or(&[]);
-                        if scores.iter().any(|&v| v >= FORGET_HIT) {
+                        if scores.iter().any(|v| v.score >= FORGET_HIT) {
                             s.hits
                         } else {
                             0
@@ -529,20 +564,14 @@ mod tests {
             if s0 > s1 {
                 continue;
             }
-            let (h0, h1) = (o.h + s0 * dh, o.h + s1 * dh);
-            let (first, last) = (
-                ((h0.min(h1) - lo) / vox).floor() as i64,
-                ((h0.max(h1) - lo) / vox).floor() as i64,
-            );
-            if last < 0 || first >= n as i64 {
-                continue;
-            }
             let base = (k as usize - 1) * n;
-            for v in
-                &mut b.columns[base + first.max(0) as usize..=base + (last as usize).min(n - 1)]
-            {
-                *v = v.saturating_sub(1);
-            }
+            pass(
+                &mut b.columns[base..base + n],
+                o.h + s0 * dh,
+                o.h + s1 * dh,
+                lo,
+                vox,
+            );
         }
     }
 
