@@ -356,6 +356,10 @@ pub struct MapArgs {
     /// into the same map.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Pin the streams' matrix layout (default: told per stream from `T-base-to-stream`, whose
+    /// translation is never zero); a frame whose matrices are not rigid in it is refused.
+    #[arg(long, value_enum)]
+    pub stream_layout: Option<LayoutArg>,
     #[command(flatten)]
     pub planning: PlanningArgs,
     /// Output folder.

@@ -147,7 +147,8 @@ impl Sensors for SceneSensors {
             _ => {
                 let _ = cloud.for_each_point(["x", "y", "z"], |[x, y, z]| {
                     if x.is_finite() && y.is_finite() && z.is_finite() {
-                        out.extend([x as f32, y as f32, z as f32]);
+                        let p = legs(&spec.base_from_sensor, [x, y, z]);
+                        out.extend(p.map(|v| v as f32));
                     } else {
                         // No return: the RealSense SDK's (0, 0, 0).
                         out.extend([0.0f32; 3]);
@@ -157,4 +158,34 @@ impl Sensors for SceneSensors {
         }
         out
     }
+}
+
+/// Digit's legs as its cameras see them, in the base (pelvis) frame: two upright cylinders
+/// beside the pelvis, a little ahead of it (the knees bend forward), from the floor to just
+/// under it; the downward camera sees them. Returns `p` (a camera's return, in its
+/// frame) or, when the ray to it meets a leg first, that point on the leg.
+fn legs(base_from_sensor: &Isometry3<f64>, p: [f64; 3]) -> [f64; 3] {
+    const LEGS: [[f64; 2]; 2] = [[0.08, 0.12], [0.08, -0.12]];
+    const RADIUS_M: f64 = 0.07;
+    let (z_lo, z_hi) = (-digit_bridge::mock::PELVIS_HEIGHT_M, -0.1);
+    let o = base_from_sensor.translation.vector;
+    let d = base_from_sensor.rotation * nalgebra::Vector3::new(p[0], p[1], p[2]);
+    let mut t_hit = 1.0f64;
+    for c in LEGS {
+        // |o + t d - c|^2 = r^2 in the plane.
+        let (ox, oy) = (o.x - c[0], o.y - c[1]);
+        let a = d.x * d.x + d.y * d.y;
+        let b = 2.0 * (ox * d.x + oy * d.y);
+        let k = ox * ox + oy * oy - RADIUS_M * RADIUS_M;
+        let disc = b * b - 4.0 * a * k;
+        if a < 1e-12 || disc < 0.0 {
+            continue;
+        }
+        let t = (-b - disc.sqrt()) / (2.0 * a);
+        let z = o.z + t * d.z;
+        if t > 0.0 && t < t_hit && z > z_lo && z < z_hi {
+            t_hit = t;
+        }
+    }
+    p.map(|v| v * t_hit)
 }

@@ -41,7 +41,10 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     };
     let session = rt.block_on(async {
         let client = Client::connect(&a.robot, ConnectOptions::default()).await?;
-        let streams = mapping::streams_to_map(&client, &a.streams, &cfg).await?;
+        let mut streams = mapping::streams_to_map(&client, &a.streams, &cfg).await?;
+        for s in &mut streams {
+            s.layout = a.stream_layout.map(crate::cli::LayoutArg::layout);
+        }
         if streams.is_empty() {
             anyhow::bail!("{} offers no point streams to map", a.robot);
         }

@@ -150,6 +150,17 @@ fn map_from_the_mocks_streams_matches_the_scene() {
         };
         assert_eq!(lidar["stats"]["layout"], want, "{report}");
         assert_eq!(lidar["stats"]["not_rigid"], 0);
+        // The downward camera sees Digit's legs: the self-filter drops those points.
+        let down = report["live"]["streams"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["stream"].as_str().unwrap().starts_with("downward"))
+            .unwrap();
+        assert!(
+            down["stats"]["points"]["body"].as_u64().unwrap() > 1000,
+            "{down}"
+        );
         // The robot's footprint is free where it stands.
         let (c, r) = live.cell_of([6.5, 4.0]).unwrap();
         assert_eq!(live.get(c, r), Cell::Free);
@@ -205,6 +216,35 @@ fn map_without_streams_is_a_clear_error() {
         "{}",
         text(&o)
     );
+}
+
+/// A layout pinned wrong (the robot writes row vectors, `map` is told column vectors): every
+/// frame is refused as not rigid, counted and named; nothing is mapped, and `map` says so.
+#[test]
+fn a_wrong_pinned_layout_refuses_every_frame() {
+    let scene = root().join("recordings/scenes/lab_room.toml");
+    let mock = super::deploy::mock_with(
+        "6.5,4.0,3.0",
+        &["--scene", scene.to_str().unwrap(), "--stream-layout", "row"],
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let o = run(
+        tmp.path(),
+        &[
+            "map",
+            "--robot",
+            &mock.url,
+            "--streams",
+            "upper-velodyne-vlp16/depth/points",
+            "--stream-layout",
+            "column",
+            "--seconds",
+            "1.5",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("no frame was mapped"), "{}", text(&o));
+    assert!(text(&o).contains("not a rigid transform"), "{}", text(&o));
 }
 
 /// Streams that misbehave as a real robot's might (torn frames, a non-rigid matrix, garbage

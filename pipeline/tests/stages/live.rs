@@ -248,3 +248,57 @@ fn the_live_map_keeps_only_its_extent() {
     assert!(occupied_at(0.0) && occupied_at(5.0));
     assert!(g.cell_of([42.0, 0.0]).is_none());
 }
+
+/// The resident memory of this process (bytes), from /proc (Linux); 0 elsewhere.
+fn resident_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/statm")
+        .ok()
+        .and_then(|s| s.split_whitespace().nth(1)?.parse::<u64>().ok())
+        .map_or(0, |pages| pages * 4096)
+}
+
+/// An hour of sweeps at 10 Hz (36,000) from a robot walking a 10 m circle, its room moving
+/// with it (the worst case: new cells all the time): the process stays under 150 MB. Opt-in
+/// (about 5 minutes): `cargo test --release -p pipeline --test stages -- --ignored an_hour`.
+#[test]
+#[ignore]
+fn an_hour_of_sweeps_stays_within_150_mb() {
+    let cfg = pipeline::Config::default();
+    let mut live = LiveMap::new(&cfg);
+    let pts = sweep(false);
+    let before = resident_bytes();
+    let started = std::time::Instant::now();
+    for k in 0..36_000u64 {
+        let a = k as f64 * 0.002;
+        live.add(&LiveFrame {
+            stream: "lidar",
+            kind: pipeline::ingest::SensorKind::Lidar,
+            stamp_ns: k * 100_000_000,
+            points: &pts,
+            world_from_base: Isometry3::new(
+                nalgebra::Vector3::new(10.0 * a.cos(), 10.0 * a.sin(), 0.95),
+                nalgebra::Vector3::new(0.0, 0.0, a + std::f64::consts::FRAC_PI_2),
+            ),
+            base_from_sensor: Isometry3::translation(0.0, 0.0, 0.25),
+        })
+        .unwrap();
+        if k % 6000 == 5999 {
+            println!(
+                "{} sweeps: {:.1} MB resident, {:.0} s",
+                k + 1,
+                resident_bytes() as f64 / 1e6,
+                started.elapsed().as_secs_f64()
+            );
+        }
+    }
+    let g = live.grid().unwrap();
+    let after = resident_bytes();
+    println!(
+        "after 36,000 sweeps: {:.1} MB resident ({:.1} MB before), a {} x {} map",
+        after as f64 / 1e6,
+        before as f64 / 1e6,
+        g.width,
+        g.height
+    );
+    assert!(after <= 150_000_000, "{after} bytes");
+}
