@@ -361,6 +361,8 @@ pub struct MapArgs {
     #[arg(long, value_enum)]
     pub stream_layout: Option<LayoutArg>,
     #[command(flatten)]
+    pub view: ViewArgs,
+    #[command(flatten)]
     pub planning: PlanningArgs,
     /// Output folder.
     #[arg(long, default_value = "out")]

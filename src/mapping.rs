@@ -84,7 +84,7 @@ pub struct Session {
 }
 
 /// Maps from `streams` until `stop` resolves, recording every frame the map takes into
-/// `record` if given.
+/// `record` if given; `each_second` sees the map once a second (a live view).
 pub async fn map_live<W: std::io::Write + std::io::Seek>(
     client: &Client,
     host: &str,
@@ -92,6 +92,7 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
     cfg: &pipeline::Config,
     stop: impl Future<Output = ()>,
     mut record: Option<&mut SessionRecorder<W>>,
+    mut each_second: impl FnMut(&LiveMap),
 ) -> Session {
     let mut record_error = None;
     let queue = FrameQueue::new(QUEUE_BYTES);
@@ -153,9 +154,12 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
     tokio::pin!(all);
     tokio::pin!(stop);
     let mut stopping = false;
+    let mut second = tokio::time::interval(Duration::from_secs(1));
+    second.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let results = loop {
         tokio::select! {
             f = queue.pop() => take(f, &mut map),
+            _ = second.tick() => each_second(&map),
             () = &mut stop, if !stopping => {
                 stopping = true;
                 let _ = stop_tx.send(true);

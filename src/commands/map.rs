@@ -7,6 +7,7 @@ use std::io::Write;
 use anyhow::Context;
 use digit_bridge::client::{Client, ConnectOptions};
 use digit_planner::mapping;
+use pipeline::render::Scene;
 use pipeline::run::{InputInfo, Source};
 use sha2::Digest;
 
@@ -23,6 +24,11 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         .trim_matches(|c| c == '[' || c == ']')
         .to_string();
     let rt = super::runtime()?;
+    // Bound before any work: a port in use fails at once.
+    let mut view = match &a.view.view {
+        Some(addr) => Some(rt.block_on(super::view::View::bind(addr, "digit-planner"))?),
+        None => None,
+    };
     let mut record = match &a.record {
         None => None,
         Some(p) => {
@@ -56,6 +62,10 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
             a.seconds
                 .map_or("; Ctrl-C to stop".to_string(), |s| format!(" for {s} s"))
         );
+        if let Some(v) = view.as_mut() {
+            v.open(Scene::declare_live).await?;
+        }
+        let shown = view.as_ref().map(super::view::View::scene);
         let session = mapping::map_live(
             &client,
             &host,
@@ -63,6 +73,11 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
             &cfg,
             mapping::for_seconds_or_ctrl_c(a.seconds),
             record.as_mut(),
+            |map| {
+                if let Some(scene) = shown {
+                    show_live(scene, map);
+                }
+            },
         )
         .await;
         client.close().await;
@@ -134,7 +149,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         "map": session.map.stats,
         "streams": session.streams,
     });
-    outputs::finish(
+    let code = outputs::finish(
         &run,
         &cfg,
         input,
@@ -142,5 +157,38 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         stamp_ns,
         &a.out,
         Some(live),
-    )
+    )?;
+    // The view stays up with the final map and its barriers until Ctrl-C (a Ctrl-C that ended
+    // the session ended only the session).
+    if let Some(view) = view {
+        rt.block_on(view.serve_until_ctrl_c(|s, _| outputs::show_run(s, &run, stamp_ns)))?;
+    }
+    Ok(code)
+}
+
+/// The live map as it is now, on the view: the grid, the obstacle points and the robot.
+fn show_live(scene: &Scene, map: &pipeline::live::LiveMap) {
+    let Ok(grid) = map.grid() else { return };
+    let stamp_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let overlay = pipeline::render::Overlay {
+        inflated: None,
+        barriers: None,
+        start: None,
+        goal: None,
+        trail: &[],
+        tree: &[],
+        path: &[],
+    };
+    let info = pipeline::render::SceneInfo {
+        frame_id: "world",
+        stamp_ns,
+        points: map.obstacle_sample(),
+        placed: map.last_base.map(|p| ("base_link", p)),
+    };
+    scene.log_plan(&grid, &overlay, &info);
+    if let Some(p) = map.last_base {
+        scene.log_pose("world", stamp_ns, p);
+    }
 }

@@ -646,3 +646,79 @@ fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
     };
     assert_eq!(status.code(), Some(0), "arrived: exit 0 after Ctrl-C");
 }
+
+/// `map --view`: while the session runs (before any output is written) a client gets the live
+/// map, the obstacle points and the robot's pose in `world`; after it, the final map with its
+/// barriers, until Ctrl-C; exit 0.
+#[test]
+fn map_view_shows_the_map_as_it_grows() {
+    let scene = root().join("recordings/scenes/lab_room.toml");
+    let robot = super::deploy::mock_with("6.5,4.0,3.0", &["--scene", scene.to_str().unwrap()]);
+    let tmp = tempfile::tempdir().unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+        .args([
+            "map",
+            "--robot",
+            &robot.url,
+            "--streams",
+            "upper-velodyne-vlp16/depth/points,forward-pelvis-realsense-d430/depth/points",
+            "--seconds",
+            "4",
+            "--out",
+            "o",
+            "--view",
+            "127.0.0.1:0",
+        ])
+        .current_dir(tmp.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let pid = child.id();
+    let mut guard = Kill(child);
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let url = view_url(&mut lines);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let mut c = LiveClient::connect(&url).await;
+        c.until(std::time::Duration::from_secs(10), |c| {
+            ["/map", "/points", "/robot/pose", "/tf"]
+                .iter()
+                .all(|t| c.got.contains_key(*t))
+        })
+        .await;
+        assert!(
+            !tmp.path().join("o").exists(),
+            "the map is shown while the session runs"
+        );
+        assert_eq!(c.got["/robot/pose"]["frame_id"], "world");
+        let p = &c.got["/robot/pose"]["pose"]["position"];
+        assert!((p["x"].as_f64().unwrap() - 6.5).abs() < 0.05, "{p}");
+        assert!(c.got["/map"]["column_count"].as_u64().unwrap() > 10);
+        // After the session: the final map's barriers.
+        c.until(std::time::Duration::from_secs(30), |c| {
+            c.got.contains_key("/barriers")
+        })
+        .await;
+    });
+    for line in lines.by_ref() {
+        if line.unwrap().starts_with("live view: still serving") {
+            break;
+        }
+    }
+    assert!(tmp.path().join("o/report.json").exists());
+    assert!(guard.0.try_wait().unwrap().is_none(), "the view stays up");
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status();
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = guard.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed().as_secs() < 10, "Ctrl-C ends the view");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert_eq!(status.code(), Some(0));
+}

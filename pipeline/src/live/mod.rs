@@ -62,6 +62,8 @@ pub struct LiveMap {
     lidar_range_m: f64,
     depth_range_m: f64,
     pub stats: LiveStats,
+    /// Where the base stood at the last frame (x, y, yaw in `world`).
+    pub last_base: Option<[f64; 3]>,
 }
 
 impl LiveMap {
@@ -80,6 +82,7 @@ impl LiveMap {
             lidar_range_m: cfg.ingest.lidar_max_range_m,
             depth_range_m: cfg.ingest.depth_max_range_m,
             stats: LiveStats::default(),
+            last_base: None,
         }
     }
 
@@ -100,6 +103,7 @@ impl LiveMap {
         let o = world_from_sensor.translation.vector;
         let b = f.world_from_base.translation.vector;
         let base_xy = [b.x, b.y];
+        self.last_base = Some([b.x, b.y, f.world_from_base.rotation.euler_angles().2]);
         if self.stats.frames == 0 && self.builder.cfg.extents.is_none() {
             let half = self.builder.cfg.live_extent_m / 2.0;
             self.builder.bound([

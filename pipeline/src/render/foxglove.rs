@@ -403,6 +403,17 @@ impl Scene {
         }
     }
 
+    /// Makes the channels of a live map's view (the map, its barriers at the end, the obstacle
+    /// points, the robot's frame and pose) before anything is logged on them, for the same
+    /// reason as [`Scene::declare_deploy`].
+    pub fn declare_live(&self) {
+        channel(&self.map, &self.ctx, "/map");
+        channel(&self.barriers, &self.ctx, "/barriers");
+        channel(&self.points, &self.ctx, "/points");
+        channel(&self.tf, &self.ctx, "/tf");
+        channel(&self.pose, &self.ctx, "/robot/pose");
+    }
+
     fn command_channel(&self) -> Option<&Arc<RawChannel>> {
         self.command
             .get_or_init(|| {
