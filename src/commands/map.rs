@@ -29,22 +29,15 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         Some(addr) => Some(rt.block_on(super::view::View::bind(addr, "digit-planner"))?),
         None => None,
     };
-    let mut record = match &a.record {
+    // The file is made now (a bad path fails before any work); the recording starts once the
+    // streams, whose kinds its metadata names, are known.
+    let mut record_file = match &a.record {
         None => None,
         Some(p) => {
-            let f =
-                std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?;
-            let meta = std::collections::BTreeMap::from([
-                ("robot".to_string(), a.robot.clone()),
-                ("seed".to_string(), a.planning.seed.to_string()),
-                ("config".to_string(), cfg.to_commented_toml_for(None)),
-            ]);
-            Some(
-                pipeline::live::SessionRecorder::new(std::io::BufWriter::new(f), meta)
-                    .with_context(|| format!("writing {}", p.display()))?,
-            )
+            Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
         }
     };
+    let mut record = None;
     let session = rt.block_on(async {
         let client = Client::connect(&a.robot, ConnectOptions::default()).await?;
         let mut streams = mapping::streams_to_map(&client, &a.streams, &cfg).await?;
@@ -53,6 +46,26 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         }
         if streams.is_empty() {
             anyhow::bail!("{} offers no point streams to map", a.robot);
+        }
+        if let (Some(f), Some(p)) = (record_file.take(), &a.record) {
+            let kinds: Vec<String> = streams
+                .iter()
+                .map(|s| {
+                    let kind = format!("{:?}", mapping::kind_of(&s.name)).to_lowercase();
+                    format!("{}={kind}", s.name)
+                })
+                .collect();
+            let meta = std::collections::BTreeMap::from([
+                ("robot".to_string(), a.robot.clone()),
+                ("seed".to_string(), a.planning.seed.to_string()),
+                ("config".to_string(), cfg.to_commented_toml_for(None)),
+                ("streams".to_string(), kinds.join(",")),
+                ("prior".to_string(), "none".to_string()),
+            ]);
+            record = Some(
+                pipeline::live::SessionRecorder::new(std::io::BufWriter::new(f), meta)
+                    .with_context(|| format!("writing {}", p.display()))?,
+            );
         }
         let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
         println!(

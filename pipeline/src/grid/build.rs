@@ -157,19 +157,23 @@ fn hit(column: &mut [Voxel], h: f64, lo: f64, vox: f64) {
 
 /// A beam through `column` between heights `h0` and `h1`: each voxel it crosses where that
 /// voxel's hits were loses a point. A beam through only the free part of a voxel (over a desk
-/// top at its bottom) says nothing about the hits, and takes nothing.
-fn pass(column: &mut [Voxel], h0: f64, h1: f64, lo: f64, vox: f64) {
+/// top at its bottom) says nothing about the hits, and takes nothing. Whether the column is
+/// now empty (every score 0: it holds nothing until its next hit).
+fn pass(column: &mut [Voxel], h0: f64, h1: f64, lo: f64, vox: f64) -> bool {
     let (a, b) = (h0.min(h1), h0.max(h1));
     let (first, last) = (floor_i((a - lo) / vox), floor_i((b - lo) / vox));
     if last < 0 || first >= column.len() as i64 {
-        return;
+        return false;
     }
+    let mut lowered = false;
     for j in first.max(0) as usize..=(last as usize).min(column.len() - 1) {
         let v = &mut column[j];
         if v.score > 0 && in_voxel(a, j, lo, vox) <= v.hi && in_voxel(b, j, lo, vox) >= v.lo {
             v.score -= 1;
+            lowered = true;
         }
     }
+    lowered && column.iter().all(|v| v.score == 0)
 }
 
 /// Accumulates evidence; `finish` turns it into a grid.
@@ -177,8 +181,10 @@ fn pass(column: &mut [Voxel], h0: f64, h1: f64, lo: f64, vox: f64) {
 pub struct GridBuilder {
     pub cfg: GridConfig,
     tiles: Vec<Box<[Stats]>>,
-    /// Per tile, which of its cells hold a height column (`forget`), a `u64` per 8 x 8 block:
-    /// compact, so a beam skips the blocks and cells without one at the cost of a bit test.
+    /// Per tile, which of its cells hold a height column that scores (`forget`), a `u64` per
+    /// 8 x 8 block: compact, so a beam skips the blocks and cells without one at the cost of a
+    /// bit test. A column forgotten to nothing loses its bit until its next hit, so the walk's
+    /// cost follows what is there now, not all that ever was.
     column_bits: Vec<[u64; BLOCKS]>,
     tile_index: HashMap<(i64, i64), usize, FixedState>,
     /// The tile used last: beams and clouds stay in one tile for many cells in a row.
@@ -299,14 +305,14 @@ impl GridBuilder {
                             self.columns
                                 .resize(self.columns.len() + n, Voxel::default());
                             self.cell(c, r).column = k as u32 + 1;
-                            if let Some((_, t)) = self.last {
-                                let (block, bit) = column_bit(c, r);
-                                self.column_bits[t][block] |= bit;
-                            }
                             k
                         }
                         k => k as usize - 1,
                     };
+                    if let Some((_, t)) = self.last {
+                        let (block, bit) = column_bit(c, r);
+                        self.column_bits[t][block] |= bit;
+                    }
                     let (lo, vox) = (self.cfg.band_m[0], self.cfg.forget_voxel_m);
                     hit(&mut self.columns[k * n..(k + 1) * n], p.h, lo, vox);
                 }
@@ -339,6 +345,8 @@ impl GridBuilder {
             &mut self.columns,
         );
         let at = |s: f64| [o.xy[0] + s * d[0], o.xy[1] + s * d[1]];
+        // The columns this beam forgot to nothing: (tile, block, bit).
+        let mut emptied: Vec<(usize, usize, u64)> = Vec::new();
         // The tile looked up last (a beam stays in one for many blocks); no tile is made here.
         let mut last: Option<((i64, i64), Option<usize>)> = None;
         for_each_cell(o.xy, p.xy, [0.0, 0.0], block_m, |bc, br| {
@@ -374,11 +382,17 @@ impl GridBuilder {
                     return;
                 }
                 let base = (k as usize - 1) * n;
-                if let Some(column) = columns.get_mut(base..base + n) {
-                    pass(column, o.h + s0 * dh, o.h + s1 * dh, lo, vox);
+                if let Some(column) = columns.get_mut(base..base + n)
+                    && pass(column, o.h + s0 * dh, o.h + s1 * dh, lo, vox)
+                {
+                    let (block, bit) = column_bit(c, r);
+                    emptied.push((t, block, bit));
                 }
             });
         });
+        for (t, block, bit) in emptied {
+            self.column_bits[t][block] &= !bit;
+        }
     }
 
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).

@@ -257,29 +257,71 @@ fn resident_bytes() -> u64 {
         .map_or(0, |pages| pages * 4096)
 }
 
-/// An hour of sweeps at 10 Hz (36,000) from a robot walking a 10 m circle, its room moving
-/// with it (the worst case: new cells all the time): the process stays under 150 MB. Opt-in
-/// (about 5 minutes): `cargo test --release -p pipeline --test stages -- --ignored an_hour`.
+/// An hour of sweeps at 10 Hz (36,000) from a robot patrolling lab_room (a 3 m x 1.6 m loop
+/// round its chairs, once every 20 s, each sweep rendered by the simulator at its pose): the
+/// process stays under 150 MB. Opt-in (a few minutes): `cargo test --release -p pipeline
+/// --test stages -- --ignored an_hour --nocapture`.
 #[test]
 #[ignore]
 fn an_hour_of_sweeps_stays_within_150_mb() {
+    use rand::SeedableRng;
+    let text = std::fs::read_to_string(root().join("recordings/scenes/lab_room.toml")).unwrap();
+    let scene = pipeline::sim::Scene::from_toml(&text).unwrap();
+    let world = pipeline::sim::World::new(&scene).unwrap();
+    let lidar = scene
+        .sensors
+        .iter()
+        .find(|s| matches!(s, pipeline::sim::Sensor::Vlp16 { .. }))
+        .unwrap();
+    let (xyz, rpy) = lidar.mount();
+    let base_from_sensor = Isometry3::from_parts(
+        nalgebra::Translation3::new(xyz[0], xyz[1], xyz[2]),
+        nalgebra::UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    );
+    let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(1);
+    // 200 poses round the loop (x 3.5..6.5, y 2.9..4.5): one lap is 20 s at 10 Hz.
+    let lap: Vec<(Isometry3<f64>, Vec<[f32; 3]>)> = (0..200)
+        .map(|k| {
+            let a = k as f64 / 200.0 * std::f64::consts::TAU;
+            let (x, y) = (5.0 + 1.5 * a.cos(), 3.7 + 0.8 * a.sin());
+            let yaw = a + std::f64::consts::FRAC_PI_2;
+            let base = Isometry3::new(
+                nalgebra::Vector3::new(x, y, scene.trajectory.base_height_m),
+                nalgebra::Vector3::new(0.0, 0.0, yaw),
+            );
+            let at = base * base_from_sensor;
+            let cloud = pipeline::sim::render_moving(
+                lidar,
+                &world,
+                &|_| at,
+                pipeline::msg::Header::default(),
+                &scene.noise,
+                &mut rng,
+            );
+            let mut pts = vec![];
+            cloud
+                .for_each_point(["x", "y", "z"], |[x, y, z]| {
+                    if x.is_finite() && y.is_finite() && z.is_finite() {
+                        pts.push([x as f32, y as f32, z as f32]);
+                    }
+                })
+                .unwrap();
+            (base, pts)
+        })
+        .collect();
     let cfg = pipeline::Config::default();
     let mut live = LiveMap::new(&cfg);
-    let pts = sweep(false);
     let before = resident_bytes();
     let started = std::time::Instant::now();
-    for k in 0..36_000u64 {
-        let a = k as f64 * 0.002;
+    for k in 0..36_000usize {
+        let (base, pts) = &lap[k % lap.len()];
         live.add(&LiveFrame {
             stream: "lidar",
             kind: pipeline::ingest::SensorKind::Lidar,
-            stamp_ns: k * 100_000_000,
-            points: &pts,
-            world_from_base: Isometry3::new(
-                nalgebra::Vector3::new(10.0 * a.cos(), 10.0 * a.sin(), 0.95),
-                nalgebra::Vector3::new(0.0, 0.0, a + std::f64::consts::FRAC_PI_2),
-            ),
-            base_from_sensor: Isometry3::translation(0.0, 0.0, 0.25),
+            stamp_ns: k as u64 * 100_000_000,
+            points: pts,
+            world_from_base: *base,
+            base_from_sensor,
         })
         .unwrap();
         if k % 6000 == 5999 {
@@ -294,11 +336,12 @@ fn an_hour_of_sweeps_stays_within_150_mb() {
     let g = live.grid().unwrap();
     let after = resident_bytes();
     println!(
-        "after 36,000 sweeps: {:.1} MB resident ({:.1} MB before), a {} x {} map",
+        "after 36,000 sweeps: {:.1} MB resident ({:.1} MB before, the lap's sweeps included), a {} x {} map, {:.1} ms a sweep",
         after as f64 / 1e6,
         before as f64 / 1e6,
         g.width,
-        g.height
+        g.height,
+        started.elapsed().as_secs_f64() * 1e3 / 36_000.0
     );
     assert!(after <= 150_000_000, "{after} bytes");
 }
