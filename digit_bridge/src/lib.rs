@@ -18,12 +18,15 @@
 //!   one handler per request kind, the websocket server.
 //! * [`perception`]: Digit's perception streams: frame headers, matrix layouts, the frame
 //!   decoder.
+//! * [`foxglove_ws`]: a client for the Foxglove WebSocket protocol (`foxglove_bridge`): ROS 2
+//!   topics without ROS.
 //! * [`fuzz`]: the fuzz targets' entry points, shared with their regression test.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod client;
 pub mod follow;
+pub mod foxglove_ws;
 pub mod fuzz;
 pub mod mock;
 pub mod perception;

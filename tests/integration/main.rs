@@ -6,6 +6,7 @@ mod deploy;
 mod deploy_loop;
 mod follow;
 mod foxglove;
+mod foxglove_source;
 mod map;
 mod outputs;
 mod readme;

@@ -1,0 +1,250 @@
+//! The Foxglove WebSocket client (`digit_bridge::foxglove_ws`) against the real thing: the
+//! `foxglove` crate's own server publishing raw `cdr` channels (the bundled recording's
+//! PointCloud2 and TFMessage bytes), and against an unkind hand-made server (garbage binary
+//! frames, a cut connection).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use digit_bridge::foxglove_ws::{self, Session, Wanted};
+use futures_util::{SinkExt, StreamExt};
+
+use super::root;
+
+/// Every message of `topics` in a recording: (topic, schema name, payload), in log order.
+fn messages(path: &std::path::Path, topics: &[&str]) -> Vec<(String, String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| topics.contains(&m.channel.topic.as_str()))
+        .map(|m| {
+            let schema = m
+                .channel
+                .schema
+                .as_ref()
+                .map_or(String::new(), |s| s.name.clone());
+            (m.channel.topic.clone(), schema, m.data.to_vec())
+        })
+        .collect()
+}
+
+struct Subscribed(Arc<AtomicUsize>, Arc<tokio::sync::Notify>);
+
+impl foxglove::websocket::ServerListener for Subscribed {
+    fn on_subscribe(
+        &self,
+        _client: foxglove::websocket::Client,
+        _channel: foxglove::websocket::ChannelView,
+    ) {
+        self.0.fetch_add(1, Ordering::SeqCst);
+        self.1.notify_one();
+    }
+}
+
+/// The SDK's server with a PointCloud2, a TFMessage and an Image channel: the client
+/// subscribes to the first two only and gets every message byte for byte; when the server
+/// stops, the client's error says the connection ended.
+#[test]
+fn reads_the_sdk_servers_cdr_channels_byte_for_byte() {
+    let rec = root().join("recordings/lab_room.mcap");
+    let sent = messages(&rec, &["/velodyne_points", "/tf"]);
+    assert!(sent.len() > 100);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let ctx = foxglove::Context::new();
+        // Channels made before the server starts (the SDK's advertise race).
+        let raw = |topic: &str, schema: &str| {
+            ctx.channel_builder(topic)
+                .message_encoding("cdr")
+                .schema(foxglove::Schema::new(schema, "ros2msg", b"".to_vec()))
+                .build_raw()
+                .unwrap()
+        };
+        let points = raw("/velodyne_points", "sensor_msgs/msg/PointCloud2");
+        let tf = raw("/tf", "tf2_msgs/msg/TFMessage");
+        let _image = raw("/camera/image", "sensor_msgs/msg/Image");
+        let (count, notify) = (
+            Arc::new(AtomicUsize::new(0)),
+            Arc::new(tokio::sync::Notify::new()),
+        );
+        let server = ctx
+            .websocket_server()
+            .name("foxglove_bridge (SDK)")
+            .listener(Arc::new(Subscribed(count.clone(), notify.clone())))
+            .bind("127.0.0.1", 0)
+            .start()
+            .await
+            .unwrap();
+        let url = format!("ws://127.0.0.1:{}", server.port());
+        let mut session = Session::new(Wanted::default());
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let client = {
+            let url = url.clone();
+            tokio::spawn(async move {
+                let r = foxglove_ws::run(
+                    &url,
+                    &mut session,
+                    |m| {
+                        let _ = tx.send(m);
+                    },
+                    std::future::pending(),
+                )
+                .await;
+                (r, session)
+            })
+        };
+        while count.load(Ordering::SeqCst) < 2 {
+            notify.notified().await;
+        }
+        for (topic, _, data) in &sent {
+            if topic == "/tf" {
+                tf.log(data)
+            } else {
+                points.log(data)
+            }
+        }
+        let mut got = vec![];
+        while got.len() < sent.len() {
+            let m = tokio::time::timeout(std::time::Duration::from_secs(20), rx.recv())
+                .await
+                .expect("every message within 20 s")
+                .unwrap();
+            got.push(m);
+        }
+        for ((topic, schema, data), m) in sent.iter().zip(&got) {
+            assert_eq!(&m.channel.topic, topic);
+            assert_eq!(&m.channel.schema_name, schema);
+            assert_eq!(&m.payload, data, "{topic}: the bytes as sent");
+        }
+        // Decoded with our CDR decoders: a real cloud.
+        let cloud = got
+            .iter()
+            .find(|m| m.channel.topic == "/velodyne_points")
+            .unwrap();
+        let pc = pipeline::msg::PointCloud2::from_cdr(&cloud.payload).unwrap();
+        assert!(pc.len() > 10_000);
+        let _ = server.stop();
+        let (r, session) = tokio::time::timeout(std::time::Duration::from_secs(10), client)
+            .await
+            .unwrap()
+            .unwrap();
+        let e = r.unwrap_err();
+        assert!(e.to_string().contains("the connection ended"), "{e}");
+        assert_eq!(
+            session.server_name.as_deref(),
+            Some("foxglove_bridge (SDK)")
+        );
+        assert_eq!(session.counts.not_subscribed, 1, "the image channel");
+        assert_eq!(session.counts.bad_frames, 0);
+        assert_eq!(session.counts.messages as usize, sent.len());
+    });
+}
+
+/// An unkind server: it speaks the legacy subprotocol, advertises, then sends garbage binary
+/// frames, a message for a subscription nobody made, one good message, and cuts the
+/// connection. The bad frames are counted and named, the good one arrives, and the cut is a
+/// named error.
+#[test]
+fn garbage_frames_are_counted_and_a_cut_is_named() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("ws://{}", listener.local_addr().unwrap());
+        let server = tokio::spawn(async move {
+            let (tcp, _) = listener.accept().await.unwrap();
+            #[allow(clippy::result_large_err)]
+            let pick = |req: &tokio_tungstenite::tungstenite::handshake::server::Request,
+                        mut resp: tokio_tungstenite::tungstenite::handshake::server::Response| {
+                let offered = req
+                    .headers()
+                    .get("sec-websocket-protocol")
+                    .and_then(|v| v.to_str().ok())
+                    .unwrap_or("")
+                    .to_string();
+                assert!(offered.contains("foxglove.websocket.v1"), "{offered}");
+                resp.headers_mut()
+                    .insert("sec-websocket-protocol", "foxglove.websocket.v1".parse().unwrap());
+                Ok(resp)
+            };
+            let mut ws = tokio_tungstenite::accept_hdr_async(tcp, pick)
+                .await
+                .unwrap();
+            use tokio_tungstenite::tungstenite::Message;
+            let text = |v: serde_json::Value| Message::Text(v.to_string().into());
+            ws.send(text(
+                serde_json::json!({"op": "serverInfo", "name": "unkind"}),
+            ))
+            .await
+            .unwrap();
+            ws.send(text(serde_json::json!({"op": "advertise", "channels": [
+                {"id": 3, "topic": "/points", "encoding": "cdr",
+                 "schemaName": "sensor_msgs/msg/PointCloud2", "schema": ""}]})))
+                .await
+                .unwrap();
+            // The subscription comes back.
+            let sub = loop {
+                if let Some(Ok(Message::Text(t))) = ws.next().await {
+                    break serde_json::from_str::<serde_json::Value>(&t).unwrap();
+                }
+            };
+            let id = sub["subscriptions"][0]["id"].as_u64().unwrap() as u32;
+            for junk in [vec![], vec![1u8, 2, 3], vec![1u8; 7]] {
+                ws.send(Message::Binary(junk.into())).await.unwrap();
+            }
+            let frame = |sub: u32| {
+                let mut f = vec![1u8];
+                f.extend(sub.to_le_bytes());
+                f.extend(5u64.to_le_bytes());
+                f.extend(b"payload");
+                Message::Binary(f.into())
+            };
+            ws.send(frame(id + 40)).await.unwrap();
+            ws.send(text(serde_json::json!({"nonsense": true})))
+                .await
+                .unwrap();
+            ws.send(frame(id)).await.unwrap();
+            // Cut: the TCP connection dropped without a close frame.
+            drop(ws);
+        });
+        let mut session = Session::new(Wanted::default());
+        let mut got = vec![];
+        let r = tokio::time::timeout(
+            std::time::Duration::from_secs(10),
+            foxglove_ws::run(&url, &mut session, |m| got.push(m), std::future::pending()),
+        )
+        .await
+        .unwrap();
+        server.await.unwrap();
+        let e = r.unwrap_err();
+        assert!(e.to_string().contains("the connection ended"), "{e}");
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].payload, b"payload");
+        assert_eq!(session.counts.bad_frames, 5, "{:?}", session.counts);
+        assert!(session.counts.last_bad.is_some());
+    });
+}
+
+/// A server that is not a Foxglove server (no subprotocol chosen) is refused by name.
+#[test]
+fn a_server_without_the_subprotocol_is_refused() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("ws://{}", listener.local_addr().unwrap());
+        tokio::spawn(async move {
+            let (tcp, _) = listener.accept().await.unwrap();
+            let _ws = tokio_tungstenite::accept_async(tcp).await;
+            tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+        });
+        let mut session = Session::new(Wanted::default());
+        let e = foxglove_ws::run(&url, &mut session, |_| {}, std::future::pending())
+            .await
+            .unwrap_err();
+        assert!(e.to_string().contains("no Foxglove subprotocol"), "{e}");
+        let e = foxglove_ws::run("http://x", &mut session, |_| {}, std::future::pending())
+            .await
+            .unwrap_err();
+        assert!(e.to_string().contains("not a ws:// URL"), "{e}");
+    });
+}
