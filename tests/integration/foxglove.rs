@@ -509,6 +509,23 @@ pub fn view_url(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> St
 /// A child process, killed on drop.
 pub struct Kill(pub std::process::Child);
 
+impl Kill {
+    /// Sends SIGINT (Ctrl-C) to `pid` and waits up to 10 s for the child to exit.
+    pub fn ctrl_c(&mut self, pid: u32) -> std::process::ExitStatus {
+        let _ = std::process::Command::new("kill")
+            .args(["-INT", &pid.to_string()])
+            .status();
+        let t0 = std::time::Instant::now();
+        loop {
+            if let Some(s) = self.0.try_wait().unwrap() {
+                return s;
+            }
+            assert!(t0.elapsed().as_secs() < 10, "Ctrl-C ends the view");
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+}
+
 impl Drop for Kill {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -633,17 +650,7 @@ fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
         guard.0.try_wait().unwrap().is_none(),
         "the view stays up after the walk"
     );
-    let _ = std::process::Command::new("kill")
-        .args(["-INT", &pid.to_string()])
-        .status();
-    let t0 = std::time::Instant::now();
-    let status = loop {
-        if let Some(s) = guard.0.try_wait().unwrap() {
-            break s;
-        }
-        assert!(t0.elapsed().as_secs() < 10, "Ctrl-C ends the view");
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    };
+    let status = guard.ctrl_c(pid);
     assert_eq!(status.code(), Some(0), "arrived: exit 0 after Ctrl-C");
 }
 
@@ -652,8 +659,7 @@ fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
 /// barriers, until Ctrl-C; exit 0.
 #[test]
 fn map_view_shows_the_map_as_it_grows() {
-    let scene = root().join("recordings/scenes/lab_room.toml");
-    let robot = super::deploy::mock_with("6.5,4.0,3.0", &["--scene", scene.to_str().unwrap()]);
+    let robot = super::map::lab_room_mock(&[]);
     let tmp = tempfile::tempdir().unwrap();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
         .args([
@@ -709,16 +715,6 @@ fn map_view_shows_the_map_as_it_grows() {
     }
     assert!(tmp.path().join("o/report.json").exists());
     assert!(guard.0.try_wait().unwrap().is_none(), "the view stays up");
-    let _ = std::process::Command::new("kill")
-        .args(["-INT", &pid.to_string()])
-        .status();
-    let t0 = std::time::Instant::now();
-    let status = loop {
-        if let Some(s) = guard.0.try_wait().unwrap() {
-            break s;
-        }
-        assert!(t0.elapsed().as_secs() < 10, "Ctrl-C ends the view");
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    };
+    let status = guard.ctrl_c(pid);
     assert_eq!(status.code(), Some(0));
 }
