@@ -343,9 +343,19 @@ pub fn parse_robot_url(s: &str) -> Result<String, String> {
 
 #[derive(Debug, clap::Args)]
 pub struct MapArgs {
-    /// The robot, ws://HOST:PORT (e.g. ws://10.10.1.1:8080).
+    /// The robot, ws://HOST:PORT (e.g. ws://10.10.1.1:8080): its perception streams.
+    #[arg(long, value_parser = parse_robot_url, required_unless_present = "foxglove", conflicts_with = "foxglove")]
+    pub robot: Option<String>,
+    /// A Foxglove WebSocket server (foxglove_bridge), ws://HOST:PORT: its PointCloud2 topics and
+    /// /tf, /tf_static, with no robot.
     #[arg(long, value_parser = parse_robot_url)]
-    pub robot: String,
+    pub foxglove: Option<String>,
+    /// With --foxglove: the cloud topics to map (default: every PointCloud2 topic).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// With --foxglove: the planning frame (default: chosen from the TF tree as replay does).
+    #[arg(long)]
+    pub frame: Option<String>,
     /// The perception streams to map (default: every point stream the robot offers).
     #[arg(long, value_delimiter = ',')]
     pub streams: Vec<String>,

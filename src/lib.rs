@@ -9,10 +9,12 @@
 //!   ([`deploy::CbfFilter`]), the walk under the recovery policy with its bound and a
 //!   shutdown future, and the typed outcome and report.
 //! * [`mapping`]: live mapping from the robot's perception streams into one live map.
+//! * [`ros_live`]: live mapping from ROS 2 topics through a Foxglove WebSocket server.
 //! * [`sim_sensors`]: a simulator scene's sensors as the mock robot's perception streams.
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod deploy;
 pub mod mapping;
+pub mod ros_live;
 pub mod sim_sensors;

@@ -15,14 +15,10 @@ use super::outputs;
 pub use crate::cli::MapArgs as Args;
 
 pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
-    let cfg = super::config(&a.planning, |_| {})?;
-    let host = a
-        .robot
-        .trim_start_matches("ws://")
-        .rsplit_once(':')
-        .map_or("127.0.0.1", |(h, _)| h)
-        .trim_matches(|c| c == '[' || c == ']')
-        .to_string();
+    let mut cfg = super::config(&a.planning, |_| {})?;
+    if a.frame.is_some() {
+        cfg.ingest.planning_frame = a.frame.clone();
+    }
     let rt = super::runtime()?;
     // Bound before any work: a port in use fails at once.
     let mut view = match &a.view.view {
@@ -30,112 +26,138 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         None => None,
     };
     // The file is made now (a bad path fails before any work); the recording starts once the
-    // streams, whose kinds its metadata names, are known.
-    let mut record_file = match &a.record {
+    // sources, whose kinds its metadata names, are known.
+    let record_file = match &a.record {
         None => None,
         Some(p) => {
             Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
         }
     };
-    let mut record = None;
-    let session = rt.block_on(async {
-        let client = Client::connect(&a.robot, ConnectOptions::default()).await?;
-        let mut streams = mapping::streams_to_map(&client, &a.streams, &cfg).await?;
-        for s in &mut streams {
-            s.layout = a.stream_layout.map(crate::cli::LayoutArg::layout);
-        }
-        if streams.is_empty() {
-            anyhow::bail!("{} offers no point streams to map", a.robot);
-        }
-        if let (Some(f), Some(p)) = (record_file.take(), &a.record) {
-            let kinds: Vec<String> = streams
-                .iter()
-                .map(|s| {
-                    let kind = format!("{:?}", mapping::kind_of(&s.name)).to_lowercase();
-                    format!("{}={kind}", s.name)
-                })
-                .collect();
-            let meta = std::collections::BTreeMap::from([
-                ("robot".to_string(), a.robot.clone()),
-                ("seed".to_string(), a.planning.seed.to_string()),
-                ("config".to_string(), cfg.to_commented_toml_for(None)),
-                ("streams".to_string(), kinds.join(",")),
-                ("prior".to_string(), "none".to_string()),
-            ]);
-            record = Some(
-                pipeline::live::SessionRecorder::new(std::io::BufWriter::new(f), meta)
-                    .with_context(|| format!("writing {}", p.display()))?,
-            );
-        }
-        let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
-        println!(
-            "mapping from {}: {}{}",
-            a.robot,
-            names.join(", "),
-            a.seconds
-                .map_or("; Ctrl-C to stop".to_string(), |s| format!(" for {s} s"))
-        );
-        if let Some(v) = view.as_mut() {
-            v.open(Scene::declare_live).await?;
-        }
-        let shown = view.as_ref().map(super::view::View::scene);
-        let session = mapping::map_live(
-            &client,
-            &host,
-            &streams,
-            &cfg,
-            mapping::for_seconds_or_ctrl_c(a.seconds),
-            record.as_mut(),
-            |map| {
-                if let Some(scene) = shown {
-                    show_live(scene, map);
-                }
-            },
-        )
-        .await;
-        client.close().await;
-        Ok(session)
-    })?;
-    for s in &session.streams {
-        println!(
-            "  {}: {} frames mapped{}{}",
-            s.stream,
-            s.mapped,
-            s.latency_ms_median.map_or(String::new(), |m| format!(
-                ", {m:.1} ms from receipt to map (median)"
-            )),
-            s.error
-                .as_ref()
-                .map_or(String::new(), |e| format!("; ended: {e}"))
-        );
-    }
-    if let (Some(r), Some(p)) = (record, &a.record) {
-        let frames = r.frames;
-        r.finish()
-            .with_context(|| format!("writing {}", p.display()))?
-            .flush()
+    let recorder = |kinds: Vec<String>, source: &str| -> anyhow::Result<_> {
+        let (Some(f), Some(p)) = (record_file.as_ref(), &a.record) else {
+            return Ok(None);
+        };
+        let meta = std::collections::BTreeMap::from([
+            ("robot".to_string(), source.to_string()),
+            ("seed".to_string(), a.planning.seed.to_string()),
+            ("config".to_string(), cfg.to_commented_toml_for(None)),
+            ("streams".to_string(), kinds.join(",")),
+            ("prior".to_string(), "none".to_string()),
+        ]);
+        let f = f
+            .try_clone()
             .with_context(|| format!("writing {}", p.display()))?;
-        match &session.record_error {
-            Some(e) => eprintln!("warning: {}: recording stopped: {e}", p.display()),
-            None => println!("recorded {frames} frames to {}", p.display()),
-        }
-    }
-    if session.map.stats.frames == 0 {
-        let tried: Vec<String> = session
-            .streams
-            .iter()
-            .map(|s| {
-                format!(
-                    "{} ({})",
+        Ok(Some(
+            pipeline::live::SessionRecorder::new(std::io::BufWriter::new(f), meta)
+                .with_context(|| format!("writing {}", p.display()))?,
+        ))
+    };
+    let mut record = None;
+    let (source, map, live, frame) = match (&a.robot, &a.foxglove) {
+        (Some(robot), None) => {
+            let session = rt.block_on(from_robot(
+                a,
+                robot,
+                &cfg,
+                &mut view,
+                &mut record,
+                &recorder,
+            ))?;
+            for s in &session.streams {
+                println!(
+                    "  {}: {} frames mapped{}{}",
                     s.stream,
-                    s.error.clone().unwrap_or_else(|| "no frame came".into())
-                )
-            })
-            .collect();
-        anyhow::bail!("no frame was mapped: tried {}", tried.join(", "));
-    }
-    let grid = session.map.grid().context("the live map")?;
-    let name = format!("{} (live)", a.robot);
+                    s.mapped,
+                    s.latency_ms_median.map_or(String::new(), |m| format!(
+                        ", {m:.1} ms from receipt to map (median)"
+                    )),
+                    s.error
+                        .as_ref()
+                        .map_or(String::new(), |e| format!("; ended: {e}"))
+                );
+            }
+            if let Some(e) = &session.record_error {
+                eprintln!("warning: the recording stopped: {e}");
+            }
+            if session.map.stats.frames == 0 {
+                let tried: Vec<String> = session
+                    .streams
+                    .iter()
+                    .map(|s| {
+                        format!(
+                            "{} ({})",
+                            s.stream,
+                            s.error.clone().unwrap_or_else(|| "no frame came".into())
+                        )
+                    })
+                    .collect();
+                finish_record(record, a)?;
+                anyhow::bail!("no frame was mapped: tried {}", tried.join(", "));
+            }
+            let live = serde_json::json!({
+                "robot": robot,
+                "frame": "world",
+                "map": session.map.stats,
+                "streams": session.streams,
+            });
+            (robot.clone(), session.map, live, "world".to_string())
+        }
+        (None, Some(url)) => {
+            record = recorder(vec![], url)?;
+            if let Some(v) = view.as_mut() {
+                rt.block_on(v.open(Scene::declare_live))?;
+            }
+            let shown = view.as_ref().map(super::view::View::scene);
+            println!(
+                "mapping from {url} (Foxglove WebSocket){}",
+                a.seconds
+                    .map_or("; Ctrl-C to stop".to_string(), |s| format!(" for {s} s"))
+            );
+            let session = rt.block_on(digit_planner::ros_live::map_foxglove(
+                url,
+                &a.topics,
+                &cfg,
+                mapping::for_seconds_or_ctrl_c(a.seconds),
+                record.as_mut(),
+                |map| {
+                    if let Some(scene) = shown {
+                        show_live(scene, map, "world");
+                    }
+                },
+            ));
+            let f = &session.figures;
+            for (topic, (n, kind)) in &f.topics {
+                println!("  {topic}: {n} clouds mapped ({kind:?})");
+            }
+            if let Some(e) = &f.record_error {
+                eprintln!("warning: the recording stopped: {e}");
+            }
+            if session.map.stats.frames == 0 {
+                finish_record(record, a)?;
+                anyhow::bail!(
+                    "no cloud was mapped from {url}: {}",
+                    f.error.clone().unwrap_or_else(|| format!(
+                        "{} message(s), {} cloud(s) without a transform to the planning frame, {} undecodable",
+                        f.protocol.messages, f.no_tf, f.undecodable
+                    ))
+                );
+            }
+            if let Some(e) = &f.error {
+                eprintln!("warning: {e}");
+            }
+            let frame = f.frame.clone().map_or("world".to_string(), |(f, _)| f);
+            let live = serde_json::json!({
+                "foxglove": f,
+                "frame": frame,
+                "map": session.map.stats,
+            });
+            (url.clone(), session.map, live, frame)
+        }
+        _ => anyhow::bail!("map: give --robot ws://HOST:PORT or --foxglove ws://HOST:PORT"),
+    };
+    finish_record(record, a)?;
+    let grid = map.grid().context("the live map")?;
+    let name = format!("{source} (live)");
     let mut h = sha2::Sha256::new();
     for r in 0..grid.height {
         for c in 0..grid.width {
@@ -148,20 +170,17 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         sha256: h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
         bytes: 0,
     };
-    let source = Source::<std::io::Empty>::Map {
-        grid,
-        frame: "world".into(),
-    };
-    let run = pipeline::run::run(&name, source, &cfg, None, None, a.planning.seed)?;
+    let run = pipeline::run::run(
+        &name,
+        Source::<std::io::Empty>::Map { grid, frame },
+        &cfg,
+        None,
+        None,
+        a.planning.seed,
+    )?;
     let stamp_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64);
-    let live = serde_json::json!({
-        "robot": a.robot,
-        "frame": "world",
-        "map": session.map.stats,
-        "streams": session.streams,
-    });
     let code = outputs::finish(
         &run,
         &cfg,
@@ -179,8 +198,83 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     Ok(code)
 }
 
+type Recorder = pipeline::live::SessionRecorder<std::io::BufWriter<std::fs::File>>;
+
+/// Ends the session recording, if there is one.
+fn finish_record(record: Option<Recorder>, a: &Args) -> anyhow::Result<()> {
+    if let (Some(r), Some(p)) = (record, &a.record) {
+        let frames = r.frames;
+        r.finish()
+            .with_context(|| format!("writing {}", p.display()))?
+            .flush()
+            .with_context(|| format!("writing {}", p.display()))?;
+        println!("recorded {frames} frames to {}", p.display());
+    }
+    Ok(())
+}
+
+/// A session from the robot's perception streams.
+async fn from_robot(
+    a: &Args,
+    robot: &str,
+    cfg: &pipeline::Config,
+    view: &mut Option<super::view::View>,
+    record: &mut Option<Recorder>,
+    recorder: &impl Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>>,
+) -> anyhow::Result<mapping::Session> {
+    let host = robot
+        .trim_start_matches("ws://")
+        .rsplit_once(':')
+        .map_or("127.0.0.1", |(h, _)| h)
+        .trim_matches(|c| c == '[' || c == ']')
+        .to_string();
+    let client = Client::connect(robot, ConnectOptions::default()).await?;
+    let mut streams = mapping::streams_to_map(&client, &a.streams, cfg).await?;
+    for s in &mut streams {
+        s.layout = a.stream_layout.map(crate::cli::LayoutArg::layout);
+    }
+    if streams.is_empty() {
+        anyhow::bail!("{robot} offers no point streams to map");
+    }
+    let kinds: Vec<String> = streams
+        .iter()
+        .map(|s| {
+            let kind = format!("{:?}", mapping::kind_of(&s.name)).to_lowercase();
+            format!("{}={kind}", s.name)
+        })
+        .collect();
+    *record = recorder(kinds, robot)?;
+    let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
+    println!(
+        "mapping from {robot}: {}{}",
+        names.join(", "),
+        a.seconds
+            .map_or("; Ctrl-C to stop".to_string(), |s| format!(" for {s} s"))
+    );
+    if let Some(v) = view.as_mut() {
+        v.open(Scene::declare_live).await?;
+    }
+    let shown = view.as_ref().map(super::view::View::scene);
+    let session = mapping::map_live(
+        &client,
+        &host,
+        &streams,
+        cfg,
+        mapping::for_seconds_or_ctrl_c(a.seconds),
+        record.as_mut(),
+        |map| {
+            if let Some(scene) = shown {
+                show_live(scene, map, "world");
+            }
+        },
+    )
+    .await;
+    client.close().await;
+    Ok(session)
+}
+
 /// The live map as it is now, on the view: the grid, the obstacle points and the robot.
-fn show_live(scene: &Scene, map: &pipeline::live::LiveMap) {
+fn show_live(scene: &Scene, map: &pipeline::live::LiveMap, frame: &str) {
     let Ok(grid) = map.grid() else { return };
     let stamp_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -195,13 +289,13 @@ fn show_live(scene: &Scene, map: &pipeline::live::LiveMap) {
         path: &[],
     };
     let info = pipeline::render::SceneInfo {
-        frame_id: "world",
+        frame_id: frame,
         stamp_ns,
         points: map.obstacle_sample(),
         placed: map.last_base.map(|p| ("base_link", p)),
     };
     scene.log_plan(&grid, &overlay, &info);
     if let Some(p) = map.last_base {
-        scene.log_pose("world", stamp_ns, p);
+        scene.log_pose(frame, stamp_ns, p);
     }
 }

@@ -248,3 +248,128 @@ fn a_server_without_the_subprotocol_is_refused() {
         assert!(e.to_string().contains("not a ws:// URL"), "{e}");
     });
 }
+
+/// `map --foxglove`: the SDK's server publishes lab_room's clouds (LiDAR and three depth
+/// cameras) and transforms as raw `cdr` channels; the live map from it is replay's map of the
+/// same recording (same rules: forgetting, half-cell depth decimation) to within 0.1 % of the
+/// cells, in the frame replay chooses (`map`).
+#[test]
+fn map_from_a_foxglove_server_is_replays_map() {
+    let rec = root().join("recordings/lab_room.mcap");
+    let topics = [
+        "/velodyne_points",
+        "/forward_pelvis/depth/points",
+        "/downward_pelvis/depth/points",
+        "/rear_pelvis/depth/points",
+        "/tf",
+        "/tf_static",
+    ];
+    let sent = messages(&rec, &topics);
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(
+        tmp.path().join("live.toml"),
+        "[grid]\nforget = true\n[ingest]\ndepth_voxel_m = 0.025\n",
+    )
+    .unwrap();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let out = rt.block_on(async {
+        let ctx = foxglove::Context::new();
+        let channels: Vec<_> = topics
+            .iter()
+            .map(|t| {
+                let schema = sent.iter().find(|m| m.0 == *t).unwrap().1.clone();
+                let ch = ctx
+                    .channel_builder(*t)
+                    .message_encoding("cdr")
+                    .schema(foxglove::Schema::new(schema, "ros2msg", b"".to_vec()))
+                    .build_raw()
+                    .unwrap();
+                (t.to_string(), ch)
+            })
+            .collect();
+        let (count, notify) = (
+            Arc::new(AtomicUsize::new(0)),
+            Arc::new(tokio::sync::Notify::new()),
+        );
+        let server = ctx
+            .websocket_server()
+            .listener(Arc::new(Subscribed(count.clone(), notify.clone())))
+            .bind("127.0.0.1", 0)
+            .start()
+            .await
+            .unwrap();
+        let url = format!("ws://127.0.0.1:{}", server.port());
+        let child = tokio::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+            .args([
+                "map",
+                "--foxglove",
+                &url,
+                "--seconds",
+                "5",
+                "--config",
+                "live.toml",
+                "--out",
+                "o",
+            ])
+            .current_dir(tmp.path())
+            .output();
+        let publish = async {
+            while count.load(Ordering::SeqCst) < topics.len() {
+                notify.notified().await;
+            }
+            for (topic, _, data) in &sent {
+                let ch = &channels.iter().find(|c| &c.0 == topic).unwrap().1;
+                ch.log(data);
+                // A real bridge paces its messages; the client reads as fast as this.
+                tokio::task::yield_now().await;
+            }
+        };
+        let (out, ()) = tokio::join!(child, publish);
+        let _ = server.stop();
+        out.unwrap()
+    });
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{said}");
+    let o = super::run(
+        tmp.path(),
+        &[
+            "replay",
+            rec.to_str().unwrap(),
+            "--config",
+            "live.toml",
+            "--out",
+            "r",
+        ],
+    );
+    assert!(o.status.success(), "{}", super::text(&o));
+    let live = pipeline::grid::read_map(&tmp.path().join("o/map.yaml")).unwrap();
+    let replay = pipeline::grid::read_map(&tmp.path().join("r/map.yaml")).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    let f = &report["live"]["foxglove"];
+    println!("{said}\n{}", serde_json::to_string_pretty(f).unwrap());
+    assert_eq!(report["live"]["frame"], "map");
+    assert_eq!(
+        f["protocol"]["messages"].as_u64().unwrap() as usize,
+        sent.len()
+    );
+    assert_eq!(f["no_tf"], 0);
+    let mut differ = 0;
+    for r in 0..replay.height {
+        for c in 0..replay.width {
+            let p = replay.cell_center(c, r);
+            let l = live.cell_of(p).map(|(lc, lr)| live.get(lc, lr));
+            differ += usize::from(l != Some(replay.get(c, r)));
+        }
+    }
+    let cells = replay.width * replay.height;
+    println!(
+        "live {} x {}, replay {} x {}: {differ} of {cells} cells differ",
+        live.width, live.height, replay.width, replay.height
+    );
+    assert!(differ * 1000 <= cells, "{differ} of {cells} cells differ");
+}

@@ -39,45 +39,57 @@ impl State<'_> {
         if self.frame.is_some() {
             return;
         }
-        let (planning, why) = if let Some(f) = &self.cfg.planning_frame {
-            (
-                f.clone(),
-                "set by --frame or [ingest] planning_frame".to_string(),
-            )
-        } else if self.tree.is_empty() {
-            (
-                cloud_frame.to_string(),
-                "the recording has no transforms: the cloud's own frame".to_string(),
-            )
-        } else if self.tree.has_frame("map") {
-            ("map".to_string(), "`map` is in the TF tree".to_string())
-        } else if self.tree.has_frame("odom") {
-            (
-                "odom".to_string(),
-                "no `map` in the TF tree; `odom` is".to_string(),
-            )
-        } else {
-            match self.tree.root_of(cloud_frame) {
-                Some(root) if self.tree.has_frame(cloud_frame) => (
-                    root.clone(),
-                    format!(
-                        "no `map` or `odom` in the TF tree; `{root}` is the root above `{cloud_frame}`"
-                    ),
-                ),
-                _ => (
-                    cloud_frame.to_string(),
-                    format!(
-                        "no `map` or `odom` in the TF tree, which does not hold `{cloud_frame}`: the cloud's own frame"
-                    ),
-                ),
-            }
-        };
+        let (planning, why) =
+            choose_planning_frame(self.cfg.planning_frame.as_deref(), &self.tree, cloud_frame);
         tracing::info!("planning frame `{planning}`: {why}");
         self.frame = Some(Frames {
             planning,
             planning_why: why,
             ..Default::default()
         });
+    }
+}
+
+/// The planning frame for clouds in `cloud_frame`, and why: the configured one (`--frame`,
+/// `[ingest] planning_frame`), else `map`, else `odom`, else the TF root above the cloud's
+/// frame, else the cloud's own frame. The one rule for recordings and live ROS input.
+pub fn choose_planning_frame(
+    configured: Option<&str>,
+    tree: &TfTree,
+    cloud_frame: &str,
+) -> (String, String) {
+    if let Some(f) = configured {
+        (
+            f.to_string(),
+            "set by --frame or [ingest] planning_frame".to_string(),
+        )
+    } else if tree.is_empty() {
+        (
+            cloud_frame.to_string(),
+            "the recording has no transforms: the cloud's own frame".to_string(),
+        )
+    } else if tree.has_frame("map") {
+        ("map".to_string(), "`map` is in the TF tree".to_string())
+    } else if tree.has_frame("odom") {
+        (
+            "odom".to_string(),
+            "no `map` in the TF tree; `odom` is".to_string(),
+        )
+    } else {
+        match tree.root_of(cloud_frame) {
+            Some(root) if tree.has_frame(cloud_frame) => (
+                root.clone(),
+                format!(
+                    "no `map` or `odom` in the TF tree; `{root}` is the root above `{cloud_frame}`"
+                ),
+            ),
+            _ => (
+                cloud_frame.to_string(),
+                format!(
+                    "no `map` or `odom` in the TF tree, which does not hold `{cloud_frame}`: the cloud's own frame"
+                ),
+            ),
+        }
     }
 }
 

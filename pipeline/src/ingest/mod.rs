@@ -50,6 +50,7 @@ use std::io::Read;
 use nalgebra::Isometry3;
 
 pub use decode::Kind;
+pub use frames::choose_planning_frame;
 use frames::frames_list;
 pub use info::{Info, TopicInfo, info};
 use pending::Pending;
