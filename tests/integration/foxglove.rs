@@ -509,6 +509,31 @@ pub fn view_url(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> St
 /// A child process, killed on drop.
 pub struct Kill(pub std::process::Child);
 
+/// The binary run with `args` in `dir` (a `--view` among them): the child, its pid, and its
+/// stdout's lines after the view's URL, which is returned too.
+pub fn spawn_viewing(
+    args: &[&str],
+    dir: &std::path::Path,
+) -> (
+    Kill,
+    u32,
+    std::io::Lines<std::io::BufReader<std::process::ChildStdout>>,
+    String,
+) {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+        .args(args)
+        .current_dir(dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let pid = child.id();
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let url = view_url(&mut lines);
+    (Kill(child), pid, lines, url)
+}
+
 impl Kill {
     /// Sends SIGINT (Ctrl-C) to `pid` and waits up to 10 s for the child to exit.
     pub fn ctrl_c(&mut self, pid: u32) -> std::process::ExitStatus {
@@ -544,24 +569,17 @@ const SCENE: [&str; 5] = ["/map", "/barriers", "/path", "/points", "/tf"];
 fn live_view_serves_the_map_and_a_pose() {
     let tmp = tempfile::tempdir().unwrap();
     let rec = root().join("recordings/paper_single.mcap");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
-        .args([
+    let (_guard, _, _lines, url) = spawn_viewing(
+        &[
             "replay",
             rec.to_str().unwrap(),
             "--out",
             "o",
             "--view",
             "127.0.0.1:0",
-        ])
-        .current_dir(tmp.path())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let _guard = Kill(child);
-    let mut lines = std::io::BufReader::new(stdout).lines();
-    let url = view_url(&mut lines);
+        ],
+        tmp.path(),
+    );
     assert!(
         !tmp.path().join("o").exists(),
         "the view is bound before any output is written"
@@ -595,8 +613,9 @@ fn live_view_serves_the_map_and_a_pose() {
 fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
     let robot = super::deploy::mock("6.5,4.0,3.0");
     let rec = root().join("recordings/lab_room.mcap");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
-        .args([
+    let tmp = tempfile::tempdir().unwrap();
+    let (mut guard, pid, mut lines, url) = spawn_viewing(
+        &[
             "deploy",
             "--robot",
             &robot.url,
@@ -610,16 +629,9 @@ fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
             "goto",
             "--view",
             "127.0.0.1:0",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let pid = child.id();
-    let mut guard = Kill(child);
-    let mut lines = std::io::BufReader::new(stdout).lines();
-    let url = view_url(&mut lines);
+        ],
+        tmp.path(),
+    );
     let mut said = vec![];
     for line in lines.by_ref() {
         let line = line.unwrap();
@@ -661,8 +673,8 @@ fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
 fn map_view_shows_the_map_as_it_grows() {
     let robot = super::map::lab_room_mock(&[]);
     let tmp = tempfile::tempdir().unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
-        .args([
+    let (mut guard, pid, mut lines, url) = spawn_viewing(
+        &[
             "map",
             "--robot",
             &robot.url,
@@ -674,17 +686,9 @@ fn map_view_shows_the_map_as_it_grows() {
             "o",
             "--view",
             "127.0.0.1:0",
-        ])
-        .current_dir(tmp.path())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let pid = child.id();
-    let mut guard = Kill(child);
-    let mut lines = std::io::BufReader::new(stdout).lines();
-    let url = view_url(&mut lines);
+        ],
+        tmp.path(),
+    );
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let mut c = LiveClient::connect(&url).await;

@@ -31,6 +31,45 @@ fn messages(path: &std::path::Path, topics: &[&str]) -> Vec<(String, String, Vec
 
 struct Subscribed(Arc<AtomicUsize>, Arc<tokio::sync::Notify>);
 
+/// The SDK's WebSocket server on `ctx` (its channels made before it starts: the SDK's advertise
+/// race), on 127.0.0.1:0: its handle, its URL, and a way to wait for `n` subscriptions.
+struct SdkServer {
+    handle: foxglove::WebSocketServerHandle,
+    url: String,
+    count: Arc<AtomicUsize>,
+    notify: Arc<tokio::sync::Notify>,
+}
+
+impl SdkServer {
+    async fn start(ctx: &Arc<foxglove::Context>, name: &str) -> SdkServer {
+        let (count, notify) = (
+            Arc::new(AtomicUsize::new(0)),
+            Arc::new(tokio::sync::Notify::new()),
+        );
+        let handle = ctx
+            .websocket_server()
+            .name(name)
+            .listener(Arc::new(Subscribed(count.clone(), notify.clone())))
+            .bind("127.0.0.1", 0)
+            .start()
+            .await
+            .unwrap();
+        let url = format!("ws://127.0.0.1:{}", handle.port());
+        SdkServer {
+            handle,
+            url,
+            count,
+            notify,
+        }
+    }
+
+    async fn subscribed(&self, n: usize) {
+        while self.count.load(Ordering::SeqCst) < n {
+            self.notify.notified().await;
+        }
+    }
+}
+
 impl foxglove::websocket::ServerListener for Subscribed {
     fn on_subscribe(
         &self,
@@ -64,19 +103,8 @@ fn reads_the_sdk_servers_cdr_channels_byte_for_byte() {
         let points = raw("/velodyne_points", "sensor_msgs/msg/PointCloud2");
         let tf = raw("/tf", "tf2_msgs/msg/TFMessage");
         let _image = raw("/camera/image", "sensor_msgs/msg/Image");
-        let (count, notify) = (
-            Arc::new(AtomicUsize::new(0)),
-            Arc::new(tokio::sync::Notify::new()),
-        );
-        let server = ctx
-            .websocket_server()
-            .name("foxglove_bridge (SDK)")
-            .listener(Arc::new(Subscribed(count.clone(), notify.clone())))
-            .bind("127.0.0.1", 0)
-            .start()
-            .await
-            .unwrap();
-        let url = format!("ws://127.0.0.1:{}", server.port());
+        let server = SdkServer::start(&ctx, "foxglove_bridge (SDK)").await;
+        let url = server.url.clone();
         let mut session = Session::new(Wanted::default());
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
         let client = {
@@ -94,9 +122,7 @@ fn reads_the_sdk_servers_cdr_channels_byte_for_byte() {
                 (r, session)
             })
         };
-        while count.load(Ordering::SeqCst) < 2 {
-            notify.notified().await;
-        }
+        server.subscribed(2).await;
         for (topic, _, data) in &sent {
             if topic == "/tf" {
                 tf.log(data)
@@ -124,7 +150,7 @@ fn reads_the_sdk_servers_cdr_channels_byte_for_byte() {
             .unwrap();
         let pc = pipeline::msg::PointCloud2::from_cdr(&cloud.payload).unwrap();
         assert!(pc.len() > 10_000);
-        let _ = server.stop();
+        let _ = server.handle.stop();
         let (r, session) = tokio::time::timeout(std::time::Duration::from_secs(10), client)
             .await
             .unwrap()
@@ -287,18 +313,8 @@ fn map_from_a_foxglove_server_is_replays_map() {
                 (t.to_string(), ch)
             })
             .collect();
-        let (count, notify) = (
-            Arc::new(AtomicUsize::new(0)),
-            Arc::new(tokio::sync::Notify::new()),
-        );
-        let server = ctx
-            .websocket_server()
-            .listener(Arc::new(Subscribed(count.clone(), notify.clone())))
-            .bind("127.0.0.1", 0)
-            .start()
-            .await
-            .unwrap();
-        let url = format!("ws://127.0.0.1:{}", server.port());
+        let server = SdkServer::start(&ctx, "foxglove_bridge").await;
+        let url = server.url.clone();
         let child = tokio::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
             .args([
                 "map",
@@ -314,9 +330,7 @@ fn map_from_a_foxglove_server_is_replays_map() {
             .current_dir(tmp.path())
             .output();
         let publish = async {
-            while count.load(Ordering::SeqCst) < topics.len() {
-                notify.notified().await;
-            }
+            server.subscribed(topics.len()).await;
             for (topic, _, data) in &sent {
                 let ch = &channels.iter().find(|c| &c.0 == topic).unwrap().1;
                 ch.log(data);
@@ -325,7 +339,7 @@ fn map_from_a_foxglove_server_is_replays_map() {
             }
         };
         let (out, ()) = tokio::join!(child, publish);
-        let _ = server.stop();
+        let _ = server.handle.stop();
         out.unwrap()
     });
     let said = format!(
