@@ -328,6 +328,15 @@ pub enum FollowMode {
 }
 
 /// `ws://HOST:PORT` only: anything else is refused at once, with the right form.
+/// A Foxglove WebSocket server's URL: ws://HOST:PORT, as a robot's.
+fn parse_foxglove_url(s: &str) -> Result<String, String> {
+    parse_robot_url(s).map_err(|_| {
+        format!(
+            "`{s}`: the Foxglove server is ws://HOST:PORT, e.g. ws://10.10.1.2:8765 (no TLS, no path)"
+        )
+    })
+}
+
 pub fn parse_robot_url(s: &str) -> Result<String, String> {
     let bad = || {
         format!("`{s}`: the robot is ws://HOST:PORT, e.g. ws://10.10.1.1:8080 (no TLS, no path)")
@@ -348,16 +357,16 @@ pub struct MapArgs {
     pub robot: Option<String>,
     /// A Foxglove WebSocket server (foxglove_bridge), ws://HOST:PORT: its PointCloud2 topics and
     /// /tf, /tf_static, with no robot.
-    #[arg(long, value_parser = parse_robot_url)]
+    #[arg(long, value_parser = parse_foxglove_url)]
     pub foxglove: Option<String>,
     /// With --foxglove: the cloud topics to map (default: every PointCloud2 topic).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', conflicts_with = "robot")]
     pub topics: Vec<String>,
     /// With --foxglove: the planning frame (default: chosen from the TF tree as replay does).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "robot")]
     pub frame: Option<String>,
     /// The perception streams to map (default: every point stream the robot offers).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', conflicts_with = "foxglove")]
     pub streams: Vec<String>,
     /// Stop after this many seconds (default: at Ctrl-C).
     #[arg(long, value_parser = parse_seconds)]
@@ -368,7 +377,7 @@ pub struct MapArgs {
     pub record: Option<PathBuf>,
     /// Pin the streams' matrix layout (default: told per stream from `T-base-to-stream`, whose
     /// translation is never zero); a frame whose matrices are not rigid in it is refused.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, conflicts_with = "foxglove")]
     pub stream_layout: Option<LayoutArg>,
     #[command(flatten)]
     pub view: ViewArgs,

@@ -48,6 +48,7 @@ struct State<'a, W: std::io::Write + std::io::Seek> {
     cfg: &'a pipeline::Config,
     tree: TfTree,
     waiting: VecDeque<(String, PointCloud2)>,
+    /// Times of the base's transforms whose footprint is not cleared yet.
     base_times: Vec<u64>,
     map: LiveMap,
     figures: RosFigures,
@@ -78,6 +79,7 @@ impl<W: std::io::Write + std::io::Seek> State<'_, W> {
                         }
                     }
                     self.map_ready(false);
+                    self.clear_footprint(false);
                 }
                 Err(e) => {
                     self.figures.undecodable += 1;
@@ -145,10 +147,8 @@ impl<W: std::io::Write + std::io::Seek> State<'_, W> {
         };
         let world_from_sensor = match self.tree.lookup(&planning, frame, stamp) {
             Ok(t) => t,
-            Err(e) if self.tree.is_empty() => {
-                let _ = e;
-                Isometry3::identity()
-            }
+            // No transforms at all: the cloud stays in its own frame, as in replay.
+            Err(_) if self.tree.is_empty() => Isometry3::identity(),
             Err(e) => {
                 self.figures.no_tf += 1;
                 if self.figures.no_tf <= 5 {
@@ -229,19 +229,33 @@ impl<W: std::io::Write + std::io::Seek> State<'_, W> {
             .0 += 1;
     }
 
-    /// The clouds still waiting, then the footprint along the base's trajectory.
+    /// Clears the footprint at the base's poses whose transforms are complete (every dynamic
+    /// link of the chain has a sample at or after them, so the lookup is the one replay makes
+    /// at the end), and forgets those times, so what is kept stays bounded; all of them at the
+    /// end.
+    fn clear_footprint(&mut self, at_end: bool) {
+        let (Some((planning, _)), Some(base)) = (&self.figures.frame, &self.figures.base_frame)
+        else {
+            return;
+        };
+        let complete = self.tree.latest_ns(base);
+        let (tree, map) = (&self.tree, &mut self.map);
+        self.base_times.retain(|&t| {
+            if !at_end && complete.is_some_and(|c| c < t) {
+                return true;
+            }
+            if let Ok(p) = tree.lookup(planning, base, t) {
+                let v = p.translation.vector;
+                map.add_footprint([v.x, v.y]);
+            }
+            false
+        });
+    }
+
+    /// The clouds still waiting, then the rest of the base's trajectory.
     fn finish(&mut self) {
         self.map_ready(true);
-        if let (Some((planning, _)), Some(base)) = (&self.figures.frame, &self.figures.base_frame) {
-            self.base_times.sort_unstable();
-            self.base_times.dedup();
-            for &t in &self.base_times {
-                if let Ok(p) = self.tree.lookup(planning, base, t) {
-                    let v = p.translation.vector;
-                    self.map.add_footprint([v.x, v.y]);
-                }
-            }
-        }
+        self.clear_footprint(true);
     }
 }
 
@@ -277,28 +291,23 @@ pub async fn map_foxglove<W: std::io::Write + std::io::Seek>(
         },
         record,
     };
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-    let mut run = Box::pin(foxglove_ws::run(
+    // Each message is mapped as it is read, with no queue between: a slow map slows the
+    // reading, and the server's own bounded backlog (foxglove_bridge drops for slow clients)
+    // is what gives way.
+    let mut shown = std::time::Instant::now();
+    let ended = foxglove_ws::run(
         url,
         &mut session,
-        move |m| {
-            let _ = tx.send(m);
+        |m| {
+            state.on_message(m);
+            if shown.elapsed() >= std::time::Duration::from_secs(1) {
+                shown = std::time::Instant::now();
+                each_second(&state.map);
+            }
         },
         stop,
-    ));
-    let mut second = tokio::time::interval(std::time::Duration::from_secs(1));
-    second.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let ended = loop {
-        tokio::select! {
-            r = &mut run => break r,
-            Some(m) = rx.recv() => state.on_message(m),
-            _ = second.tick() => each_second(&state.map),
-        }
-    };
-    drop(run);
-    while let Ok(m) = rx.try_recv() {
-        state.on_message(m);
-    }
+    )
+    .await;
     state.finish();
     let mut figures = state.figures;
     figures.error = ended.err().map(|e| e.to_string());

@@ -288,6 +288,50 @@ fn map_without_streams_is_a_clear_error() {
     );
 }
 
+/// The sources' options are their own: a robot's with --foxglove, a Foxglove server's with
+/// --robot, are refused by name before any connection (usage errors exit 1, as every bad input
+/// does); a Foxglove server that is not there is named: exit 1.
+#[test]
+fn each_source_takes_its_own_options() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = run(
+        tmp.path(),
+        &["map", "--foxglove", "ws://127.0.0.1:9", "--streams", "a"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("cannot be used with '--streams"),
+        "{}",
+        text(&o)
+    );
+    let o = run(
+        tmp.path(),
+        &["map", "--robot", "ws://127.0.0.1:9", "--topics", "/points"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("cannot be used with '--topics"),
+        "{}",
+        text(&o)
+    );
+    let o = run(tmp.path(), &["map", "--foxglove", "http://x:1"]);
+    assert!(
+        text(&o).contains("the Foxglove server is ws://HOST:PORT"),
+        "{}",
+        text(&o)
+    );
+    let o = run(
+        tmp.path(),
+        &["map", "--foxglove", "ws://127.0.0.1:9", "--seconds", "1"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("no cloud was mapped from ws://127.0.0.1:9"),
+        "{}",
+        text(&o)
+    );
+}
+
 /// A layout pinned wrong (the robot writes row vectors, `map` is told column vectors): every
 /// frame is refused as not rigid, counted and named; nothing is mapped, and `map` says so.
 #[test]
