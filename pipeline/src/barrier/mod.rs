@@ -57,6 +57,7 @@ mod certify;
 mod contour;
 mod fit;
 pub mod poly;
+mod refit;
 mod regions;
 
 pub mod segment;
@@ -68,6 +69,7 @@ pub use fit::{
     Fit, FitError, FitOptions, Row, Solver, Start, fit_logistic, logistic_loss, reweight,
 };
 pub use poly::MAX_DEGREE;
+pub use refit::{Certified, RefitStats, certify_map, check_whole_map, refit};
 pub use regions::{BarrierConfig, BarrierError, BarrierStats, build_barriers};
 pub use set::BarrierSet;
 

@@ -103,11 +103,11 @@ pub struct BarrierStats {
 
 /// A window in cells: columns `c0..c1`, rows `r0..r1` (ends exclusive).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Rect {
-    c0: usize,
-    r0: usize,
-    c1: usize,
-    r1: usize,
+pub(super) struct Rect {
+    pub(super) c0: usize,
+    pub(super) r0: usize,
+    pub(super) c1: usize,
+    pub(super) r1: usize,
 }
 
 impl Rect {
@@ -119,23 +119,23 @@ impl Rect {
     }
 }
 
-struct Ctx<'a> {
-    grid: &'a OccupancyGrid,
-    labels: Vec<CellLabel>,
+pub(super) struct Ctx<'a> {
+    pub(super) grid: &'a OccupancyGrid,
+    pub(super) labels: Vec<CellLabel>,
     /// Within `strip_exempt_m` of an inflated-occupied cell.
-    near_occupied: Vec<bool>,
-    points: &'a [[f64; 2]],
-    cfg: &'a BarrierConfig,
-    margin: usize,
-    strip: usize,
-    min_cells: usize,
-    max_cells: usize,
+    pub(super) near_occupied: Vec<bool>,
+    pub(super) points: &'a [[f64; 2]],
+    pub(super) cfg: &'a BarrierConfig,
+    pub(super) margin: usize,
+    pub(super) strip: usize,
+    pub(super) min_cells: usize,
+    pub(super) max_cells: usize,
 }
 
 /// One kept window.
-struct Leaf {
-    barrier: Barrier,
-    lowered: bool,
+pub(super) struct Leaf {
+    pub(super) barrier: Barrier,
+    pub(super) lowered: bool,
 }
 
 /// The fitting work done on windows.
@@ -606,7 +606,7 @@ fn passes_free_side(cert: &Certificate, max_false_unsafe: f64) -> bool {
 }
 
 /// 8-connected components of the occupied labels: their bounding boxes (ends exclusive).
-fn components(labels: &[CellLabel], w: usize, h: usize) -> Vec<Rect> {
+pub(super) fn components(labels: &[CellLabel], w: usize, h: usize) -> Vec<Rect> {
     let mut seen = vec![false; labels.len()];
     let mut out = Vec::new();
     let mut stack = Vec::new();
@@ -659,6 +659,56 @@ pub fn build_barriers(
     points: &[[f64; 2]],
     cfg: &BarrierConfig,
 ) -> Result<(BarrierSet, BarrierStats), BarrierError> {
+    check_config(cfg)?;
+    let t_start = std::time::Instant::now();
+    let labels = labels_of(grid, inflated);
+    let workers = pool(cfg.threads.clamp(1, MAX_THREADS))?;
+    // The strip exemptions and the obstacle pieces do not depend on each other.
+    let (near_occupied, pieces) = workers.install(|| {
+        rayon::join(
+            || near_occupied(&labels, grid, cfg),
+            || components(&labels, grid.width, grid.height),
+        )
+    });
+    let ctx = Ctx::new(grid, labels, near_occupied, points, cfg);
+    let roots = ctx.roots(pieces);
+    let mut stats = BarrierStats {
+        regions: roots.len(),
+        ..Default::default()
+    };
+    // Depth-first over the split tree, in a fixed order: the output does not depend on threads.
+    let t0 = std::time::Instant::now();
+    let t_prep = t0 - t_start;
+    let leaves = run_tree(&ctx, roots, &workers, &mut stats)?;
+    let t_tree = t0.elapsed();
+    let mut barriers = Vec::with_capacity(leaves.len());
+    for leaf in leaves {
+        stats.lowered_offsets += usize::from(leaf.lowered);
+        barriers.push(leaf.barrier);
+    }
+    stats.barriers = barriers.len();
+    let set = index(barriers, grid);
+    let t1 = std::time::Instant::now();
+    check_map(&ctx, ctx.whole(), &set, &workers, &mut stats);
+    tracing::debug!(
+        "labels and roots {t_prep:?}, windows {t_tree:?}, whole-map check {:?}",
+        t1.elapsed()
+    );
+    for w in &stats.warnings {
+        tracing::info!("{w}");
+    }
+    Ok((set, stats))
+}
+
+/// The barriers of `grid` with their index.
+pub(super) fn index(barriers: Vec<Barrier>, grid: &OccupancyGrid) -> BarrierSet {
+    let (lo, _) = grid.cell_box(0, 0);
+    let (_, hi) = grid.cell_box(grid.width.saturating_sub(1), grid.height.saturating_sub(1));
+    BarrierSet::new(barriers, lo, hi)
+}
+
+/// The settings the windows need, checked.
+pub(super) fn check_config(cfg: &BarrierConfig) -> Result<(), BarrierError> {
     if !(1..=poly::MAX_DEGREE as u32).contains(&cfg.degree) {
         return Err(BarrierError::Config {
             key: "barrier.degree",
@@ -676,10 +726,12 @@ pub fn build_barriers(
             why: "margin_m, strip_m >= 0, 0 < min_window_m <= max_window_m, lambda > 0".into(),
         });
     }
-    let t_start = std::time::Instant::now();
-    let res = grid.resolution_m;
-    let labels: Vec<CellLabel> = grid
-        .cells
+    Ok(())
+}
+
+/// Each cell as the windows see it: inflated-occupied, known free, or unknown.
+pub(super) fn labels_of(grid: &OccupancyGrid, inflated: &Inflated) -> Vec<CellLabel> {
+    grid.cells
         .iter()
         .zip(&inflated.occupied)
         .map(|(&c, &occ)| match (occ, c) {
@@ -687,83 +739,77 @@ pub fn build_barriers(
             (false, Cell::Free) => CellLabel::Free,
             _ => CellLabel::Unknown,
         })
-        .collect();
-    let cells = |m: f64| (m / res).ceil() as usize;
-    let threads = cfg.threads.clamp(1, MAX_THREADS);
-    let workers = pool(threads)?;
-    // The strip exemptions and the obstacle pieces do not depend on each other.
-    let (near_occupied, pieces) = workers.install(|| {
-        rayon::join(
-            || {
-                let occ: Vec<bool> = labels.iter().map(|&l| l == CellLabel::Occupied).collect();
-                crate::grid::within_m(&occ, grid.width, grid.height, res, cfg.strip_exempt_m)
-            },
-            || components(&labels, grid.width, grid.height),
-        )
-    });
-    let ctx = Ctx {
-        near_occupied,
-        grid,
-        points,
-        cfg,
-        margin: cells(cfg.margin_m),
-        strip: cells(cfg.strip_m),
-        min_cells: cells(cfg.min_window_m).max(2),
-        max_cells: cells(cfg.max_window_m).max(2),
-        labels,
-    };
-    let roots: Vec<Rect> = pieces
-        .into_iter()
-        .map(|b| Rect {
-            c0: b.c0.saturating_sub(ctx.margin),
-            r0: b.r0.saturating_sub(ctx.margin),
-            c1: (b.c1 + ctx.margin).min(grid.width),
-            r1: (b.r1 + ctx.margin).min(grid.height),
-        })
-        .collect();
-    let mut stats = BarrierStats {
-        regions: roots.len(),
-        ..Default::default()
-    };
-    // Depth-first over the split tree, in a fixed order: the output does not depend on threads.
-    let t0 = std::time::Instant::now();
-    let t_prep = t0 - t_start;
-    let leaves = run_tree(&ctx, roots, &workers, &mut stats)?;
-    let t_tree = t0.elapsed();
-    let mut barriers = Vec::with_capacity(leaves.len());
-    for leaf in leaves {
-        stats.lowered_offsets += usize::from(leaf.lowered);
-        barriers.push(leaf.barrier);
+        .collect()
+}
+
+/// The cells within `strip_exempt_m` of an inflated-occupied cell.
+pub(super) fn near_occupied(
+    labels: &[CellLabel],
+    grid: &OccupancyGrid,
+    cfg: &BarrierConfig,
+) -> Vec<bool> {
+    let occ: Vec<bool> = labels.iter().map(|&l| l == CellLabel::Occupied).collect();
+    crate::grid::within_m(
+        &occ,
+        grid.width,
+        grid.height,
+        grid.resolution_m,
+        cfg.strip_exempt_m,
+    )
+}
+
+impl<'a> Ctx<'a> {
+    pub(super) fn new(
+        grid: &'a OccupancyGrid,
+        labels: Vec<CellLabel>,
+        near_occupied: Vec<bool>,
+        points: &'a [[f64; 2]],
+        cfg: &'a BarrierConfig,
+    ) -> Self {
+        let cells = |m: f64| (m / grid.resolution_m).ceil() as usize;
+        Ctx {
+            near_occupied,
+            grid,
+            points,
+            cfg,
+            margin: cells(cfg.margin_m),
+            strip: cells(cfg.strip_m),
+            min_cells: cells(cfg.min_window_m).max(2),
+            max_cells: cells(cfg.max_window_m).max(2),
+            labels,
+        }
     }
-    stats.barriers = barriers.len();
-    let (lo, _) = grid.cell_box(0, 0);
-    let (_, hi) = grid.cell_box(grid.width.saturating_sub(1), grid.height.saturating_sub(1));
-    let set = BarrierSet::new(barriers, lo, hi);
-    let t1 = std::time::Instant::now();
-    check_map(
-        grid,
-        &ctx.labels,
-        &ctx.near_occupied,
-        &set,
-        &workers,
-        &mut stats,
-    );
-    tracing::debug!(
-        "labels and roots {t_prep:?}, windows {t_tree:?}, whole-map check {:?}",
-        t1.elapsed()
-    );
-    for w in &stats.warnings {
-        tracing::info!("{w}");
+
+    /// The whole grid as a rectangle.
+    pub(super) fn whole(&self) -> Rect {
+        Rect {
+            c0: 0,
+            r0: 0,
+            c1: self.grid.width,
+            r1: self.grid.height,
+        }
     }
-    Ok((set, stats))
+
+    /// The first windows: each obstacle piece's box grown by the margin, clipped to the map.
+    pub(super) fn roots(&self, pieces: Vec<Rect>) -> Vec<Rect> {
+        pieces
+            .into_iter()
+            .map(|b| Rect {
+                c0: b.c0.saturating_sub(self.margin),
+                r0: b.r0.saturating_sub(self.margin),
+                c1: (b.c1 + self.margin).min(self.grid.width),
+                r1: (b.r1 + self.margin).min(self.grid.height),
+            })
+            .collect()
+    }
 }
 
 /// More fitting threads than this are not started, whatever the config says.
-const MAX_THREADS: usize = 64;
+pub(super) const MAX_THREADS: usize = 64;
 
 /// A rayon pool of `threads` workers, made once per size and kept (spawning threads for every
 /// map would cost more than fitting a small one).
-fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, BarrierError> {
+pub(super) fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, BarrierError> {
     static POOLS: std::sync::Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>> =
         std::sync::Mutex::new(Vec::new());
     let mut pools = POOLS
@@ -786,7 +832,7 @@ fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, BarrierError> {
 /// Processes the split tree on the pool's workers: the two halves of a split are processed in
 /// parallel (`rayon::join`), and the leaves come back in the tree's depth-first order, so the
 /// output does not depend on the number of threads or on timing.
-fn run_tree(
+pub(super) fn run_tree(
     ctx: &Ctx<'_>,
     roots: Vec<Rect>,
     workers: &rayon::ThreadPool,
@@ -839,23 +885,24 @@ fn run_tree(
     Ok(leaves)
 }
 
-/// The whole-map check, independent of how the windows were made: an occupied cell is safe
-/// only if some barrier's window holds all of it and that barrier is proved negative over it.
-/// Rows are checked on the pool's workers.
-fn check_map(
-    grid: &OccupancyGrid,
-    labels: &[CellLabel],
-    near_band: &[bool],
+/// The whole-map check over `region` (the whole map, or where a refit changed it),
+/// independent of how the windows were made: an occupied cell is safe only if some barrier's
+/// window holds all of it and that barrier is proved negative over it. Rows are checked on the
+/// pool's workers.
+pub(super) fn check_map(
+    ctx: &Ctx<'_>,
+    region: Rect,
     set: &BarrierSet,
     workers: &rayon::ThreadPool,
     stats: &mut BarrierStats,
 ) {
+    let (grid, labels, near_band) = (ctx.grid, &ctx.labels, &ctx.near_occupied);
     let res = [grid.resolution_m, grid.resolution_m];
     let bounders: Vec<_> = set.barriers.iter().map(|b| b.cell_bounds(res)).collect();
     // (false safe, free cells in windows, false unsafe, core cells given up) in row `r`.
     let row = |r: usize| {
         let mut n = (0, 0, 0, 0);
-        for c in 0..grid.width {
+        for c in region.c0..region.c1 {
             let (lo, hi) = grid.cell_box(c, r);
             let mid = grid.cell_center(c, r);
             match labels[r * grid.width + c] {
@@ -888,7 +935,7 @@ fn check_map(
     };
     let (a, b, c, d) = workers.install(|| {
         use rayon::prelude::*;
-        (0..grid.height).into_par_iter().map(row).reduce(
+        (region.r0..region.r1).into_par_iter().map(row).reduce(
             || (0, 0, 0, 0),
             |x, y| (x.0 + y.0, x.1 + y.1, x.2 + y.2, x.3 + y.3),
         )

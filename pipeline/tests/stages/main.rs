@@ -13,4 +13,5 @@ mod ingest;
 mod live;
 mod perception;
 mod planning;
+mod refit;
 mod simulator;
