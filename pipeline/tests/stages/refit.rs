@@ -4,6 +4,8 @@
 //! changes of the kinds a live map makes (a box put down, one taken away, cells flickering at
 //! obstacle edges, unknown space seen), and only the windows near the change are fitted again.
 
+#![allow(clippy::unwrap_used)]
+
 use pipeline::barrier::{BarrierConfig, Certified, certify_map, check_whole_map, refit};
 use pipeline::grid::{Cell, OccupancyGrid, inflate};
 use pipeline::sim::maps;
