@@ -117,35 +117,8 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
             .iter()
             .position(|s| *s.name == *f.stream)
             .unwrap_or(0);
-        let kind = kind_of(&f.stream);
-        // Decimated once, here: the map and the recording take the same points.
-        let points = pipeline::ingest::for_the_grid(
-            pipeline::live::depth_voxel_m(cfg),
-            kind,
-            &f.cloud.points,
-        );
-        let frame = LiveFrame {
-            stream: &f.stream,
-            kind,
-            stamp_ns: f.timestamp_mono.map_or(0, |t| (t.max(0.0) * 1e9) as u64),
-            points: &points,
-            world_from_base: f.world_from_base,
-            base_from_sensor: f.base_from_sensor,
-        };
-        if let Err(e) = map.add(&frame) {
-            tracing::debug!("{}: frame {}: {e}", f.stream, f.seq);
-        }
-        if let Some(r) = record.as_mut()
-            && let Err(e) = r.add(
-                frame.stream,
-                frame.kind,
-                frame.stamp_ns,
-                frame.points,
-                &frame.world_from_base,
-                &frame.base_from_sensor,
-            )
-        {
-            record_error.get_or_insert_with(|| e.to_string());
+        if let Err(e) = take_frame(map, cfg, &f, record.as_deref_mut()) {
+            record_error.get_or_insert(e);
         }
         mapped[i] += 1;
         latencies[i].push(f.received.elapsed().as_secs_f64() * 1e3);
@@ -196,6 +169,43 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
         map,
         streams,
         record_error,
+    }
+}
+
+/// Maps one frame, decimated once here so that the map and the recording take the same
+/// points, and records it; the recording's error, if writing failed.
+pub fn take_frame<W: std::io::Write + std::io::Seek>(
+    map: &mut LiveMap,
+    cfg: &pipeline::Config,
+    f: &StreamFrame,
+    record: Option<&mut SessionRecorder<W>>,
+) -> Result<(), String> {
+    let kind = kind_of(&f.stream);
+    let points =
+        pipeline::ingest::for_the_grid(pipeline::live::depth_voxel_m(cfg), kind, &f.cloud.points);
+    let frame = LiveFrame {
+        stream: &f.stream,
+        kind,
+        stamp_ns: f.timestamp_mono.map_or(0, |t| (t.max(0.0) * 1e9) as u64),
+        points: &points,
+        world_from_base: f.world_from_base,
+        base_from_sensor: f.base_from_sensor,
+    };
+    if let Err(e) = map.add(&frame) {
+        tracing::debug!("{}: frame {}: {e}", f.stream, f.seq);
+    }
+    match record {
+        Some(r) => r
+            .add(
+                frame.stream,
+                frame.kind,
+                frame.stamp_ns,
+                frame.points,
+                &frame.world_from_base,
+                &frame.base_from_sensor,
+            )
+            .map_err(|e| e.to_string()),
+        None => Ok(()),
     }
 }
 

@@ -17,6 +17,9 @@ use rand::rngs::ChaCha8Rng;
 /// Depth frames per second.
 pub const DEPTH_RATE_HZ: f64 = 15.0;
 
+/// The world as the dynamic obstacles at these centres make it.
+type MovedWorld = (Vec<[f64; 2]>, std::sync::Arc<World>);
+
 /// A scene whose solids make no mesh to cast rays at.
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("the scene's geometry: {0}")]
@@ -28,6 +31,9 @@ pub struct SceneSensors {
     world: World,
     streams: Vec<(StreamSpec, Sensor)>,
     rng: Mutex<ChaCha8Rng>,
+    /// When each of the scene's dynamic obstacles appeared (the mock's clock), and the world
+    /// with those present now (rebuilt when they change).
+    dynamic: Mutex<(Vec<Option<f64>>, Option<MovedWorld>)>,
 }
 
 impl std::fmt::Debug for SceneSensors {
@@ -90,12 +96,69 @@ impl SceneSensors {
             })
             .collect();
         let rng = Mutex::new(ChaCha8Rng::seed_from_u64(scene.seed));
+        let dynamic = Mutex::new((vec![None; scene.dynamic.len()], None));
         Ok(SceneSensors {
             scene,
             world,
             streams,
             rng,
+            dynamic,
         })
+    }
+
+    /// The dynamic obstacles present at `t_s` (the mock's clock) with the robot's base at
+    /// `base_xy`: each one's centre, size and heights. An obstacle appears at its time, or the first
+    /// time this is asked with the robot within its distance.
+    pub fn dynamic_at(&self, t_s: f64, base_xy: [f64; 2]) -> Vec<([f64; 2], [f64; 2], [f64; 2])> {
+        let Ok(mut d) = self.dynamic.lock() else {
+            return vec![];
+        };
+        self.scene
+            .dynamic
+            .iter()
+            .zip(d.0.iter_mut())
+            .filter_map(|(o, appeared)| {
+                let near = o.appear_within_m.is_some_and(|r| {
+                    (base_xy[0] - o.center[0]).hypot(base_xy[1] - o.center[1]) <= r
+                });
+                if appeared.is_none() && (o.appear_at_s.is_some_and(|a| t_s >= a) || near) {
+                    *appeared = Some(t_s);
+                }
+                let c = o.center_after(t_s - (*appeared)?)?;
+                Some((c, o.size, o.z))
+            })
+            .collect()
+    }
+
+    /// What the sensors see at `t_s`: the scene, with its dynamic obstacles where they are.
+    fn world_at(&self, t_s: f64, base_xy: [f64; 2]) -> Option<std::sync::Arc<World>> {
+        if self.scene.dynamic.is_empty() {
+            return None;
+        }
+        let present = self.dynamic_at(t_s, base_xy);
+        let centers: Vec<[f64; 2]> = present.iter().map(|p| p.0).collect();
+        let mut d = self.dynamic.lock().ok()?;
+        if let Some((c, w)) = &d.1
+            && *c == centers
+        {
+            return Some(w.clone());
+        }
+        let mut scene = self.scene.clone();
+        scene
+            .obstacles
+            .extend(
+                present
+                    .iter()
+                    .map(|&(center, size, z)| pipeline::sim::Obstacle::Box {
+                        center,
+                        size,
+                        yaw: 0.0,
+                        z,
+                    }),
+            );
+        let w = std::sync::Arc::new(World::new(&scene).ok()?);
+        d.1 = Some((centers, w.clone()));
+        Some(w)
     }
 }
 
@@ -104,7 +167,12 @@ impl Sensors for SceneSensors {
         self.streams.iter().map(|(s, _)| s.clone()).collect()
     }
 
-    fn render(&self, stream: &StreamSpec, pose_at: &dyn Fn(f64) -> Isometry3<f64>) -> Vec<f32> {
+    fn render(
+        &self,
+        stream: &StreamSpec,
+        t_s: f64,
+        pose_at: &dyn Fn(f64) -> Isometry3<f64>,
+    ) -> Vec<f32> {
         let Some((spec, sensor)) = self.streams.iter().find(|(s, _)| s.name == stream.name) else {
             return vec![];
         };
@@ -121,13 +189,16 @@ impl Sensors for SceneSensors {
             stamp: Default::default(),
             frame_id: spec.name.clone(),
         };
+        let base = pose_at(0.0).translation.vector;
+        let moving = self.world_at(t_s, [base.x, base.y]);
+        let world = moving.as_deref().unwrap_or(&self.world);
         let cloud = {
             let Ok(mut rng) = self.rng.lock() else {
                 return vec![];
             };
             render_moving(
                 sensor,
-                &self.world,
+                world,
                 &*sensor_at,
                 header,
                 &self.scene.noise,

@@ -91,6 +91,10 @@ pub enum FollowError {
     Config(#[from] SettingError),
     #[error("a path to follow needs two waypoints, got {0}")]
     ShortPath(usize),
+    /// Velocity following on a live map: the map's side ended the walk (the way closed, the
+    /// goal became occupied, a stream died).
+    #[error("{0}")]
+    Live(String),
     #[error(transparent)]
     Client(#[from] ClientError),
 }

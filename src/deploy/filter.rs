@@ -33,6 +33,7 @@ impl SafetyFilter for CbfFilter<'_> {
             omega: f.omega,
             active: f.active,
             min_h: f.min_h,
+            map_version: 0,
         }
     }
 }

@@ -14,6 +14,7 @@
 
 mod filter;
 mod frames;
+pub mod live;
 
 use std::future::Future;
 use std::io::Read;

@@ -7,6 +7,7 @@ mod deploy_loop;
 mod follow;
 mod foxglove;
 mod foxglove_source;
+mod live_deploy;
 mod map;
 mod outputs;
 mod readme;

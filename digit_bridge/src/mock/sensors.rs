@@ -37,8 +37,14 @@ pub trait Sensors: Send + Sync + std::fmt::Debug {
     /// seconds from now (`pose_at(0.0)`: its true pose now; t < 0: before, for a sweep whose
     /// points each have their own time): the frame's float32 values,
     /// `format.channels()` per point, each point in the sensor's frame at its own time (as a
-    /// spinning LiDAR reports them; a camera's all share the frame's time).
-    fn render(&self, stream: &StreamSpec, pose_at: &dyn Fn(f64) -> Isometry3<f64>) -> Vec<f32>;
+    /// spinning LiDAR reports them; a camera's all share the frame's time). `t_s` is the
+    /// mock's clock (simulated seconds since it started): what moves in the world moves by it.
+    fn render(
+        &self,
+        stream: &StreamSpec,
+        t_s: f64,
+        pose_at: &dyn Fn(f64) -> Isometry3<f64>,
+    ) -> Vec<f32>;
 }
 
 /// A stream start the handler took: served by the server, which answers with the port.
@@ -190,7 +196,7 @@ pub(super) async fn serve_stream(
         }
         sent += 1;
         let nth = |every: Option<u64>| every.is_some_and(|n| sent.is_multiple_of(n));
-        let values = sensors.render(&spec, &pose_at);
+        let values = sensors.render(&spec, t_mono, &pose_at);
         let scale = if nth(faults.skew_every) { 1.01 } else { 1.0 };
         let mut bytes = frame_bytes_scaled(&spec, layout, &world_from_base, &values, t_mono, scale);
         if nth(faults.torn_every) {

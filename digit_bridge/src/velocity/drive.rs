@@ -10,7 +10,7 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 
 use super::pursuit::{Tracker, predict, reference};
-use super::{SafetyFilter, Tick, VelocityConfig};
+use super::{Live, LiveSays, SafetyFilter, Tick, VelocityConfig};
 use crate::client::{Client, ClientError};
 use crate::follow::{self, FollowError};
 use crate::protocol::{
@@ -53,6 +53,19 @@ pub async fn follow_velocity(
     cfg: &VelocityConfig,
     on_tick: &mut impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
+    follow_velocity_live(client, path, filter, cfg, None, on_tick).await
+}
+
+/// [`follow_velocity`] on a live map: at every tick `live` may hand over a new path (taken
+/// without stopping), hold the robot standing, or end the walk (the robot stands).
+pub async fn follow_velocity_live(
+    client: &Client,
+    path: &[Pose2],
+    filter: &dyn SafetyFilter,
+    cfg: &VelocityConfig,
+    live: Option<&dyn Live>,
+    on_tick: &mut impl FnMut(&Tick),
+) -> Result<Pose2, FollowError> {
     cfg.check()?;
     if path.len() < 2 {
         return Err(FollowError::ShortPath(path.len()));
@@ -60,7 +73,7 @@ pub async fn follow_velocity(
     follow::take_control(client, cfg.priority).await?;
     let period = 1.0 / cfg.rate_hz;
     let (query, pose_rx, watcher) = stamped_pose_watch(client, period / 2.0)?;
-    let out = drive(client, path, filter, cfg, pose_rx, on_tick).await;
+    let out = drive(client, path, filter, cfg, live, pose_rx, on_tick).await;
     watcher.abort();
     let _ = client.notify(&Request::CancelQuery { reference: query });
     client.forget(query);
@@ -99,6 +112,8 @@ struct Drive<'a> {
     unanswered_since: Option<Instant>,
     failing_since: Option<Instant>,
     blocked: Option<Blocked>,
+    /// Held standing by the live map, since when.
+    held: Option<Instant>,
 }
 
 /// The latest pose as this tick sees it.
@@ -305,6 +320,35 @@ impl<'a> Drive<'a> {
         Ok(())
     }
 
+    /// What the live map says this tick: a new path is taken at once; a hold stands the
+    /// robot (once) and skips the tick; an end stands it and ends the walk. Whether to skip.
+    async fn live(&mut self, live: &dyn Live, pose: Pose2) -> Result<bool, FollowError> {
+        match live.poll(pose) {
+            LiveSays::Go => {}
+            LiveSays::Path(p) if p.len() >= 2 => self.tracker.replace(p),
+            LiveSays::Path(p) => return Err(FollowError::ShortPath(p.len())),
+            LiveSays::Hold(why) => {
+                if self.held.is_none() {
+                    tracing::warn!("{why}: standing");
+                    self.client
+                        .note(&json!({"event": format!("{why}: standing")}));
+                    follow::stop(self.client).await;
+                    self.forget_latest();
+                    self.last_cmd = (0.0, 0.0);
+                    self.held = Some(Instant::now());
+                }
+                return Ok(true);
+            }
+            LiveSays::End(why) => return Err(FollowError::Live(why)),
+        }
+        if let Some(since) = self.held.take() {
+            let after = since.elapsed().as_secs_f64();
+            self.client
+                .note(&json!({"event": format!("held {after:.1} s: following again")}));
+        }
+        Ok(false)
+    }
+
     fn forget_latest(&mut self) {
         if let Some((old, _)) = self.latest.take() {
             self.client.forget(old);
@@ -317,6 +361,7 @@ async fn drive(
     path: &[Pose2],
     filter: &dyn SafetyFilter,
     cfg: &VelocityConfig,
+    live: Option<&dyn Live>,
     mut pose_rx: PoseWatch,
     on_tick: &mut impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
@@ -345,6 +390,7 @@ async fn drive(
         unanswered_since: None,
         failing_since: None,
         blocked: None,
+        held: None,
     };
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -353,6 +399,11 @@ async fn drive(
         let seen = d.fresh_pose(&pose_rx)?;
         d.check_keeping_up()?;
         d.read_statuses()?;
+        if let Some(live) = live
+            && d.live(live, seen.pose).await?
+        {
+            continue;
+        }
         if let Blockage::Wait = d.blockage().await? {
             continue;
         }

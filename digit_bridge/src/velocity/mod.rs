@@ -23,7 +23,7 @@ mod drive;
 mod pursuit;
 mod recovery;
 
-pub use drive::follow_velocity;
+pub use drive::{follow_velocity, follow_velocity_live};
 pub use pursuit::{predict, segment_distance};
 pub use recovery::{ReplanError, Step, follow_with_recovery};
 
@@ -38,6 +38,27 @@ pub struct Command {
     pub active: usize,
     /// The smallest barrier value there (`None`: none active).
     pub min_h: Option<f64>,
+    /// The version of the map the command was computed on (0: a map that does not change).
+    pub map_version: u64,
+}
+
+/// What a live map tells the drive loop at a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LiveSays {
+    /// Go on with the path in force.
+    Go,
+    /// Take this path (world frame, from where the robot is) without stopping.
+    Path(Vec<Pose2>),
+    /// Stand until told otherwise, for this reason (a stream gone stale, the way closed while
+    /// a replan is tried).
+    Hold(String),
+    /// Stand and end the walk, for this reason.
+    End(String),
+}
+
+/// The live side of velocity following: asked at every tick, with the robot's latest pose.
+pub trait Live: Send + Sync {
+    fn poll(&self, pose: Pose2) -> LiveSays;
 }
 
 /// Keeps commands safe: given a pose (world frame) and a reference, the command to send.

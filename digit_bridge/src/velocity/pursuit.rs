@@ -21,7 +21,7 @@ pub fn segment_distance(p: [f64; 2], a: Pose2, b: Pose2) -> (f64, f64) {
 /// the path, the look-ahead point and the length left.
 #[derive(Debug)]
 pub(super) struct Tracker<'a> {
-    path: &'a [Pose2],
+    path: std::borrow::Cow<'a, [Pose2]>,
     /// The segment the robot is on (from waypoint `seg` to `seg + 1`).
     pub(super) seg: usize,
 }
@@ -41,7 +41,16 @@ const SHARP_RAD: f64 = 1.2;
 impl<'a> Tracker<'a> {
     /// A tracker at the start of `path` (two waypoints at least).
     pub(super) fn new(path: &'a [Pose2]) -> Self {
-        Tracker { path, seg: 0 }
+        Tracker {
+            path: std::borrow::Cow::Borrowed(path),
+            seg: 0,
+        }
+    }
+
+    /// Tracks `path` instead, from its start (a new path from where the robot is).
+    pub(super) fn replace(&mut self, path: Vec<Pose2>) {
+        self.path = std::borrow::Cow::Owned(path);
+        self.seg = 0;
     }
 
     /// Whether the robot is on the last segment.

@@ -16,8 +16,10 @@ use crate::ground::{GroundError, GroundEstimator, PlaneSource};
 use crate::ingest::{SensorCloud, SensorKind};
 
 pub mod record;
+pub mod world;
 
 pub use record::{SESSION_METADATA, SessionRecorder, sensor_frame};
+pub use world::{Side, Version, VersionTimings, WorldConfig};
 
 /// The depth decimation of live maps: `ingest.depth_voxel_m`, else half a grid cell.
 pub fn depth_voxel_m(cfg: &Config) -> f64 {

@@ -23,6 +23,6 @@ pub use record::{
     Recording, SCENE_METADATA, SimError, Written, gt_path, optical_frame, pose_at, simulate,
     write_files, write_mcap,
 };
-pub use scene::{Obstacle, Scene, SceneError, Sensor, Solid, TfRoot};
+pub use scene::{Dynamic, Obstacle, Scene, SceneError, Sensor, Solid, TfRoot};
 pub use sensors::{VLP16_RATE_HZ, body_from_optical, render_moving, vlp16_elevations_deg};
 pub use world::{GT_BAND_M, Hit, World, ground_truth, rasterize};

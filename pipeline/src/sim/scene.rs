@@ -34,6 +34,10 @@ pub struct Scene {
     pub room: Room,
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    /// Obstacles that come, go or move while the mock robot walks (the mock's sensors see
+    /// them; recordings of the scene do not).
+    #[serde(default)]
+    pub dynamic: Vec<Dynamic>,
     pub trajectory: Trajectory,
     pub sensors: Vec<Sensor>,
     #[serde(default)]
@@ -110,6 +114,48 @@ pub enum Obstacle {
         #[serde(default = "default_chair_leg")]
         leg_width: f64,
     },
+}
+
+/// A box that appears at a time or when the robot comes within a distance of it, may vanish
+/// after a time, and moves at a constant velocity from when it appears (a person crossing).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Dynamic {
+    /// Where it appears (its centre), metres in the scene's frame.
+    pub center: P2,
+    pub size: P2,
+    /// Bottom and top heights above the floor.
+    #[serde(default = "default_dynamic_z")]
+    pub z: P2,
+    /// Appears this many seconds after the mock starts...
+    #[serde(default)]
+    pub appear_at_s: Option<f64>,
+    /// ...or once the robot's base is within this distance of its centre.
+    #[serde(default)]
+    pub appear_within_m: Option<f64>,
+    /// Gone this long after it appeared.
+    #[serde(default)]
+    pub vanish_after_s: Option<f64>,
+    /// Its velocity from when it appears (m/s).
+    #[serde(default)]
+    pub velocity: P2,
+}
+
+fn default_dynamic_z() -> P2 {
+    [0.0, 1.0]
+}
+
+impl Dynamic {
+    /// Its centre `dt` seconds after it appeared, or `None` once it vanished.
+    pub fn center_after(&self, dt: f64) -> Option<P2> {
+        if self.vanish_after_s.is_some_and(|v| dt >= v) || dt < 0.0 {
+            return None;
+        }
+        Some([
+            self.center[0] + self.velocity[0] * dt,
+            self.center[1] + self.velocity[1] * dt,
+        ])
+    }
 }
 
 fn default_table_height() -> f64 {
@@ -344,6 +390,31 @@ impl Scene {
                 "room",
                 "wall height and thickness must be positive",
             ));
+        }
+        for (i, d) in self.dynamic.iter().enumerate() {
+            let key = format!("dynamic[{i}]");
+            let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+            if !(d.size[0] > 0.0 && d.size[1] > 0.0 && finite(&d.size)) {
+                return Err(invalid(format!("{key}.size"), "must be positive"));
+            }
+            if !(finite(&d.center) && finite(&d.velocity) && d.z[1] > d.z[0] && finite(&d.z)) {
+                return Err(invalid(
+                    key,
+                    "center, velocity and z must be finite, z rising",
+                ));
+            }
+            for (k, v) in [
+                ("appear_at_s", d.appear_at_s),
+                ("appear_within_m", d.appear_within_m),
+                ("vanish_after_s", d.vanish_after_s),
+            ] {
+                if v.is_some_and(|v| !(v >= 0.0 && v.is_finite())) {
+                    return Err(invalid(format!("{key}.{k}"), "must be >= 0 and finite"));
+                }
+            }
+            if d.appear_at_s.is_none() && d.appear_within_m.is_none() {
+                return Err(invalid(key, "give appear_at_s or appear_within_m"));
+            }
         }
         for (i, o) in self.obstacles.iter().enumerate() {
             let key = format!("obstacles[{i}]");

@@ -1,0 +1,202 @@
+//! The worlds a walk on a live map plans and filters in, one version per map update: the live
+//! grid over a fixed area, inflated twice (at the inflation, for the follower's filter; at the
+//! inflation plus the following margin, for the planner), each with barriers refitted only
+//! where its cells changed ([`crate::barrier::refit`]), with the same certificate as a full fit.
+//!
+//! Unknown space: barriers stand for obstacles, so both sides fit them with unknown cells read
+//! as free, and inflate only what was seen occupied. The planner may plan through unknown
+//! cells inside the area (an optimistic assumption, `optimistic_unknown`; else only through
+//! known-free cells); the filter's world is the map as seen, where only known-free cells are
+//! traversable, so the robot only walks where it has seen free floor (its look-ahead stops at
+//! unknown space), and the path is checked again as the sensors see ahead.
+
+use std::time::Instant;
+
+use crate::Config;
+use crate::barrier::{BarrierError, Certified, RefitStats, certify_map, refit};
+use crate::grid::{Cell, Inflated, OccupancyGrid, inflate};
+use crate::plan::{Outcome, State, World};
+
+/// How the worlds are made.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct WorldConfig {
+    /// The filter's inflation (robot radius plus safety distance), metres.
+    pub inflation_m: f64,
+    /// Paths are planned this much further out.
+    pub follow_margin_m: f64,
+    /// The planner reads unknown cells as free (the filter never does).
+    pub optimistic_unknown: bool,
+    /// The goal (certified strictly safe in both barrier sets where it is traversable).
+    pub goal: [f64; 2],
+}
+
+/// One side's world: the grid it reads, its inflation and its barriers.
+#[derive(Debug, Clone)]
+pub struct Side {
+    pub grid: OccupancyGrid,
+    pub inflated: Inflated,
+    pub barriers: Certified,
+    pub refit: RefitStats,
+}
+
+impl Side {
+    pub fn world(&self) -> World<'_> {
+        World::new(&self.grid, &self.inflated, &self.barriers.set)
+    }
+
+    /// Inflates `grid` and refits its barriers; with `seen`, the side reads that grid instead
+    /// and only its known-free cells are traversable (unknown space is blocked on the robot's
+    /// way, not inflated as an obstacle).
+    fn make(
+        prev: Option<&Side>,
+        grid: OccupancyGrid,
+        seen: Option<OccupancyGrid>,
+        inflation_m: f64,
+        goal: [f64; 2],
+        cfg: &Config,
+    ) -> Result<Side, BarrierError> {
+        let mut inflated = inflate(&grid, inflation_m);
+        let points: Vec<[f64; 2]> = (inflated.place(&grid, goal)
+            == crate::grid::Place::Traversable)
+            .then_some(goal)
+            .into_iter()
+            .collect();
+        let (barriers, refit) = match prev {
+            Some(p) => refit(&p.barriers, &grid, &inflated, &points, &cfg.barrier)?,
+            None => {
+                let (c, stats) = certify_map(&grid, &inflated, &points, &cfg.barrier)?;
+                (
+                    c,
+                    RefitStats {
+                        full: true,
+                        fitted: stats.barriers,
+                        region_cells: grid.cells.len(),
+                        changed_cells: grid.cells.len(),
+                        barriers: stats,
+                        ..Default::default()
+                    },
+                )
+            }
+        };
+        let grid = match seen {
+            Some(seen) => {
+                for (t, c) in inflated.traversable.iter_mut().zip(&seen.cells) {
+                    *t &= *c == Cell::Free;
+                }
+                seen
+            }
+            None => grid,
+        };
+        Ok(Side {
+            grid,
+            inflated,
+            barriers,
+            refit,
+        })
+    }
+}
+
+/// Milliseconds spent making a version.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct VersionTimings {
+    /// Refitting the planner's barriers, and the filter's.
+    pub refit_plan_ms: f64,
+    pub refit_filter_ms: f64,
+    pub total_ms: f64,
+}
+
+/// One version of the live worlds.
+#[derive(Debug, Clone)]
+pub struct Version {
+    /// Counts from 1.
+    pub number: u64,
+    /// The planner's world (unknown read as free when optimistic), at the inflation plus the
+    /// following margin.
+    pub plan: Side,
+    /// The filter's world: the map as seen, at the inflation.
+    pub filter: Side,
+    pub timings: VersionTimings,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl Version {
+    /// The next version for `grid` (the live map over the area, the same shape every time),
+    /// refitted from `prev` where it changed.
+    pub fn next(
+        prev: Option<&Version>,
+        grid: OccupancyGrid,
+        wc: &WorldConfig,
+        cfg: &Config,
+    ) -> Result<Version, BarrierError> {
+        let t0 = Instant::now();
+        // Unknown read as free: what the barriers are fitted on (they stand for obstacles).
+        let mut open = grid.clone();
+        for c in &mut open.cells {
+            if *c == Cell::Unknown {
+                *c = Cell::Free;
+            }
+        }
+        let t = Instant::now();
+        let plan = Side::make(
+            prev.map(|p| &p.plan),
+            open.clone(),
+            (!wc.optimistic_unknown).then(|| grid.clone()),
+            wc.inflation_m + wc.follow_margin_m,
+            wc.goal,
+            cfg,
+        )?;
+        let refit_plan_ms = ms(t);
+        let t = Instant::now();
+        let filter = Side::make(
+            prev.map(|p| &p.filter),
+            open,
+            Some(grid),
+            wc.inflation_m,
+            wc.goal,
+            cfg,
+        )?;
+        let refit_filter_ms = ms(t);
+        Ok(Version {
+            number: prev.map_or(1, |p| p.number + 1),
+            plan,
+            filter,
+            timings: VersionTimings {
+                refit_plan_ms,
+                refit_filter_ms,
+                total_ms: ms(t0),
+            },
+        })
+    }
+
+    /// The first segment of `path` (from `from`, the robot's place on it) that the planner's
+    /// world no longer lets through (its cells and every active barrier, exactly), if any.
+    pub fn blocked_segment(&self, path: &[[f64; 2]]) -> Option<usize> {
+        let w = self.plan.world();
+        path.windows(2)
+            .position(|s| !w.edge_ok(s[0], s[1]) && !w.escape_ok(s[0], s[1]))
+    }
+
+    /// A new path from `start` (the robot's predicted pose) to the goal on the planner's
+    /// world, seeded `seed`.
+    pub fn replan(
+        &self,
+        start: State,
+        goal: [f64; 2],
+        goal_theta: Option<f64>,
+        cfg: &crate::plan::PlanConfig,
+        seed: u64,
+    ) -> Result<Outcome, crate::plan::PlanError> {
+        crate::run::plan_between(
+            &self.plan.world(),
+            start.p(),
+            Some(start.theta),
+            goal,
+            goal_theta,
+            cfg,
+            seed,
+        )
+    }
+}

@@ -1,0 +1,839 @@
+//! `deploy --live`: plan and walk on the map the robot's own sensors make while it walks.
+//!
+//! Three parts run at once:
+//! * the perception streams, each read and paced on its own, into one bounded queue;
+//! * the world thread: every frame into the [`LiveMap`]; after each batch of frames a new
+//!   [`Version`] of the worlds (barriers refitted where cells changed); the remaining path
+//!   checked exactly on it, and a replan from the robot's pose when an obstacle touches it;
+//! * the drive loop ([`follow_velocity_live`]): every tick filters its command on the latest
+//!   version (which the tick records), takes a new path without stopping, and stands while
+//!   a stream is stale or the way is closed ([`LiveSays`]).
+//!
+//! The recovery policy on a live map: a way that closes (no path on the current map) stands
+//! the robot; it is replanned at every new version for up to `wait` (10 s), then one more
+//! replan is counted, and two failed in a row end the walk. A stream silent for 3 of its
+//! periods stands the robot until it resumes, for up to `wait`, then ends the walk.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use digit_bridge::client::Client;
+use digit_bridge::follow::{self, FollowError};
+use digit_bridge::perception::{FrameQueue, Health, StreamConfig, StreamStats};
+use digit_bridge::protocol::Pose2;
+use digit_bridge::velocity::{
+    Command, Live, LiveSays, SafetyFilter, Tick, VelocityConfig, follow_velocity_live,
+};
+use futures_util::future::join_all;
+use pipeline::live::{LiveMap, Version, WorldConfig};
+use pipeline::plan::{Outcome, State};
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+use crate::mapping::{self, StreamReport};
+
+/// The session recording of a live walk.
+pub type Recorder = pipeline::live::SessionRecorder<std::io::BufWriter<std::fs::File>>;
+
+/// A live deploy's settings (the planning config aside).
+#[derive(Debug, Clone)]
+pub struct LiveConfig {
+    pub velocity: VelocityConfig,
+    pub follow_margin_m: f64,
+    /// The goal in Digit's `world`.
+    pub goal: [f64; 2],
+    pub goal_theta: Option<f64>,
+    pub seed: u64,
+    /// The planner reads unknown cells inside the area as free.
+    pub optimistic_unknown: bool,
+    /// How long a closed way or a stale stream holds the robot before the walk ends.
+    pub wait: Duration,
+    /// The map's area is the box around the start and the goal grown by this (m).
+    pub area_margin_m: f64,
+}
+
+impl LiveConfig {
+    pub fn new(velocity: VelocityConfig, goal: [f64; 2], goal_theta: Option<f64>) -> Self {
+        LiveConfig {
+            velocity,
+            follow_margin_m: 0.1,
+            goal,
+            goal_theta,
+            seed: 1,
+            optimistic_unknown: true,
+            wait: Duration::from_secs(10),
+            area_margin_m: 4.0,
+        }
+    }
+}
+
+/// A replan, for the report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Replan {
+    /// Seconds since the walk began.
+    pub t_s: f64,
+    pub reason: String,
+    pub planning_ms: f64,
+    pub map_version: u64,
+    /// `None`: a new path; else why there was none.
+    pub failed: Option<String>,
+}
+
+/// A map update, for the report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MapUpdate {
+    pub t_s: f64,
+    pub version: u64,
+    pub frames: usize,
+    /// From the receipt of the batch's first frame to the version's publication (ms).
+    pub latency_ms: f64,
+    pub refit_plan_ms: f64,
+    pub refit_filter_ms: f64,
+    pub changed_cells: usize,
+    pub windows_fitted: usize,
+}
+
+/// A tick whose command the filter changed.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Intervention {
+    pub t_s: f64,
+    pub reference: [f64; 2],
+    pub command: [f64; 2],
+    pub map_version: u64,
+}
+
+/// How a live walk ended, with its figures.
+#[derive(Debug)]
+pub struct LiveWalked {
+    /// The robot's final pose at the goal, or why it is not there.
+    pub end: Result<Pose2, LiveError>,
+    /// Whether any motion was sent.
+    pub moved: bool,
+    pub ticks: usize,
+    pub walk_s: f64,
+    pub replans: Vec<Replan>,
+    pub updates: Vec<MapUpdate>,
+    pub interventions: Vec<Intervention>,
+    pub streams: Vec<StreamReport>,
+    /// The map at the end.
+    pub map: LiveMap,
+    pub record_error: Option<String>,
+}
+
+/// Why a live walk ended without the robot at the goal.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error(
+        "--live needs a near-field depth stream (the LiDAR sees the floor only from about 4 m out); the robot offers {0}"
+    )]
+    NoNearField(String),
+    #[error("no frame was mapped within {secs:.0} s from {streams}; nothing sent")]
+    NoMap { secs: f64, streams: String },
+    /// No path on the first map: nothing sent (exit 2).
+    #[error("no path: {0}; nothing sent")]
+    NoPath(String),
+    #[error("the map's barriers: {0}")]
+    Barriers(#[from] pipeline::barrier::BarrierError),
+    #[error(transparent)]
+    Follow(#[from] FollowError),
+    #[error("{signal}: the robot was told to stand and left standing")]
+    Shutdown { signal: &'static str },
+}
+
+/// What the world thread and the drive loop share.
+#[derive(Debug, Default)]
+struct Shared {
+    version: Option<Arc<Version>>,
+    /// The robot's latest pose, as the drive loop saw it.
+    pose: Option<Pose2>,
+    /// The path in force (world) and the segment the robot is on.
+    path: Vec<Pose2>,
+    seg: usize,
+    /// A new path for the drive loop to take.
+    new_path: Option<Vec<Pose2>>,
+    /// The way is closed: since when, why, and the replans counted so far.
+    closed: Option<(Instant, String, u32)>,
+    end: Option<String>,
+    replans: Vec<Replan>,
+    updates: Vec<MapUpdate>,
+    /// Replans made, for their seeds.
+    n_replans: u64,
+    /// When the walk must end, recomputed at each replan.
+    deadline: Option<Instant>,
+}
+
+/// The walk bound for `path` from now: three times it at the walking speed plus 40 s, capped
+/// at 10 minutes.
+fn deadline(path: &[Pose2], speed_mps: f64) -> Instant {
+    let len: f64 = path
+        .windows(2)
+        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+        .sum();
+    Instant::now() + Duration::from_secs_f64((3.0 * len / speed_mps.max(0.05) + 40.0).min(600.0))
+}
+
+fn to_pose(s: &State) -> Pose2 {
+    Pose2 {
+        x: s.x,
+        y: s.y,
+        yaw: s.theta,
+    }
+}
+
+/// The robot's place on `path` (the nearest of the next few segments, never going back) and
+/// the path left from there.
+fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f64; 2]> {
+    if path.len() < 2 {
+        return vec![];
+    }
+    let n = path.len();
+    let mut best = (f64::INFINITY, *seg, 0.0);
+    for k in *seg..(*seg + 6).min(n - 1) {
+        let (d, s) = digit_bridge::velocity::segment_distance(p, path[k], path[k + 1]);
+        if d < best.0 {
+            best = (d, k, s);
+        }
+    }
+    *seg = best.1;
+    let (a, b) = (path[best.1], path[best.1 + 1]);
+    let on = [a.x + best.2 * (b.x - a.x), a.y + best.2 * (b.y - a.y)];
+    let mut out = vec![on];
+    out.extend(path[best.1 + 1..].iter().map(|q| [q.x, q.y]));
+    out
+}
+
+/// The world thread's settings.
+struct WorldJob {
+    queue: Arc<FrameQueue>,
+    shared: Arc<Mutex<Shared>>,
+    cfg: pipeline::Config,
+    wc: WorldConfig,
+    live: LiveConfig,
+    record: Option<Recorder>,
+    stop: Arc<AtomicBool>,
+    started: Instant,
+}
+
+/// What the world thread leaves.
+struct WorldDone {
+    map: LiveMap,
+    record: Option<Recorder>,
+    record_error: Option<String>,
+    /// Frames mapped per stream, and their latencies from receipt to the map (ms).
+    mapped: std::collections::BTreeMap<String, Vec<f64>>,
+}
+
+impl WorldJob {
+    /// Until `stop`: frames into the map, a version per batch, the path checked on it.
+    fn run(mut self, rt: tokio::runtime::Handle) -> WorldDone {
+        let mut map = LiveMap::new(&self.cfg);
+        let mut record_error = None;
+        let mut mapped: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+        while !self.stop.load(Ordering::Relaxed) {
+            let first = rt.block_on(async {
+                tokio::time::timeout(Duration::from_millis(100), self.queue.pop()).await
+            });
+            let Ok(first) = first else {
+                self.retry_closed();
+                continue;
+            };
+            let received = first.received;
+            let mut frames = vec![first];
+            while frames.len() < 16
+                && let Some(f) = self.queue.try_pop()
+            {
+                frames.push(f);
+            }
+            for f in &frames {
+                if let Err(e) = mapping::take_frame(&mut map, &self.cfg, f, self.record.as_mut()) {
+                    record_error.get_or_insert(e);
+                }
+                mapped
+                    .entry(f.stream.to_string())
+                    .or_default()
+                    .push(f.received.elapsed().as_secs_f64() * 1e3);
+            }
+            let grid = match map.grid() {
+                Ok(g) => g,
+                Err(e) => {
+                    tracing::debug!("the live map: {e}");
+                    continue;
+                }
+            };
+            let prev = self.lock().version.clone();
+            let v = match Version::next(prev.as_deref(), grid, &self.wc, &self.cfg) {
+                Ok(v) => Arc::new(v),
+                Err(e) => {
+                    self.lock().end = Some(format!("the live map's barriers: {e}"));
+                    continue;
+                }
+            };
+            {
+                let mut sh = self.lock();
+                sh.updates.push(MapUpdate {
+                    t_s: self.started.elapsed().as_secs_f64(),
+                    version: v.number,
+                    frames: frames.len(),
+                    latency_ms: received.elapsed().as_secs_f64() * 1e3,
+                    refit_plan_ms: v.timings.refit_plan_ms,
+                    refit_filter_ms: v.timings.refit_filter_ms,
+                    changed_cells: v.plan.refit.changed_cells,
+                    windows_fitted: v.plan.refit.fitted + v.filter.refit.fitted,
+                });
+                sh.version = Some(v.clone());
+            }
+            self.check_path(&v);
+        }
+        WorldDone {
+            map,
+            record: self.record,
+            record_error,
+            mapped,
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
+        self.shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The path left, checked exactly on `v`; a replan when an obstacle touches it; the goal
+    /// occupied ends the walk.
+    fn check_path(&self, v: &Version) {
+        let (path, mut seg, pose, closed) = {
+            let sh = self.lock();
+            (sh.path.clone(), sh.seg, sh.pose, sh.closed.is_some())
+        };
+        let Some(pose) = pose else { return };
+        if path.len() < 2 {
+            return;
+        }
+        let g = &v.filter.grid;
+        if g.cell_of(self.live.goal)
+            .is_some_and(|(c, r)| g.get(c, r) == pipeline::grid::Cell::Occupied)
+        {
+            self.lock().end = Some(format!(
+                "the goal ({:.2}, {:.2}) became occupied (map version {})",
+                self.live.goal[0], self.live.goal[1], v.number
+            ));
+            return;
+        }
+        let left = remaining(&path, &mut seg, [pose.x, pose.y]);
+        self.lock().seg = seg;
+        if closed {
+            self.retry_closed_on(v, pose);
+            return;
+        }
+        if let Some(k) = v.blocked_segment(&left) {
+            let reason = format!(
+                "an obstacle on the path, {:.2} m ahead",
+                left.windows(2)
+                    .take(k)
+                    .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                    .sum::<f64>()
+            );
+            self.replan(v, pose, reason, false);
+        }
+    }
+
+    /// While the way is closed: replan at every version; past the wait, the failed replan
+    /// counts again and a second ends the walk.
+    fn retry_closed(&self) {
+        let (v, pose) = {
+            let sh = self.lock();
+            (sh.version.clone(), sh.pose)
+        };
+        if let (Some(v), Some(pose)) = (v, pose) {
+            self.retry_closed_on(&v, pose);
+        }
+    }
+
+    fn retry_closed_on(&self, v: &Version, pose: Pose2) {
+        let Some((since, why, _)) = self.lock().closed.clone() else {
+            return;
+        };
+        let counted = since.elapsed() >= self.live.wait;
+        let reason = if counted {
+            format!(
+                "the way stayed closed for {:.0} s ({why})",
+                self.live.wait.as_secs_f64()
+            )
+        } else {
+            "retry while the way is closed".to_string()
+        };
+        self.replan(v, pose, reason, counted);
+    }
+
+    /// Replans from `pose` on `v`; `counted`: a failure is the second in a row.
+    fn replan(&self, v: &Version, pose: Pose2, reason: String, counted: bool) {
+        let n = {
+            let mut sh = self.lock();
+            sh.n_replans += 1;
+            sh.n_replans
+        };
+        let t = std::time::Instant::now();
+        let start = State {
+            x: pose.x,
+            y: pose.y,
+            theta: pose.yaw,
+        };
+        let out = v.replan(
+            start,
+            self.live.goal,
+            self.live.goal_theta,
+            &self.cfg.plan,
+            self.live.seed + n,
+        );
+        let planning_ms = t.elapsed().as_secs_f64() * 1e3;
+        let failed = match out {
+            Ok(Outcome::Solved(plan)) => {
+                let path: Vec<Pose2> = plan.waypoints.iter().map(to_pose).collect();
+                let mut sh = self.lock();
+                if sh.closed.take().is_some() {
+                    tracing::info!("the way is open again: following the new path");
+                }
+                sh.deadline = Some(deadline(&path, self.live.velocity.speed_mps));
+                sh.path = path.clone();
+                sh.seg = 0;
+                sh.new_path = Some(path);
+                None
+            }
+            Ok(Outcome::NoPath { why, stats, .. }) => Some(why.explain(&stats)),
+            Ok(Outcome::BadEndpoint { which, why }) => Some(format!("the {which}: {why}")),
+            Err(e) => Some(e.to_string()),
+        };
+        let quiet = reason.starts_with("retry") && failed.is_some();
+        let mut sh = self.lock();
+        if let Some(why) = &failed {
+            match &mut sh.closed {
+                None => {
+                    tracing::warn!(
+                        "{reason}: no path ({why}); standing, waiting up to {:.0} s",
+                        self.live.wait.as_secs_f64()
+                    );
+                    sh.closed = Some((Instant::now(), why.clone(), 1));
+                }
+                Some(c) if counted => {
+                    c.2 += 1;
+                    sh.end = Some(format!(
+                        "the way is closed: two replans in a row found no path ({why})"
+                    ));
+                }
+                Some(_) => {}
+            }
+        }
+        if !quiet {
+            sh.replans.push(Replan {
+                t_s: self.started.elapsed().as_secs_f64(),
+                reason,
+                planning_ms,
+                map_version: v.number,
+                failed,
+            });
+        }
+    }
+}
+
+/// The drive loop's view of the live side.
+struct LiveSide {
+    shared: Arc<Mutex<Shared>>,
+    health: Vec<(String, watch::Receiver<Health>)>,
+    /// Since when some stream has been silent.
+    stale_since: Mutex<Option<std::time::Instant>>,
+    wait: Duration,
+}
+
+impl LiveSide {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
+        self.shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+impl Live for LiveSide {
+    fn poll(&self, pose: Pose2) -> LiveSays {
+        let stale = self.health.iter().find_map(|(name, h)| match *h.borrow() {
+            Health::Stale { silent_s } => Some(format!("stream {name} silent for {silent_s:.1} s")),
+            Health::Restarting { attempt } => {
+                Some(format!("stream {name} cut (restart {attempt})"))
+            }
+            Health::Stopped => Some(format!("stream {name} stopped")),
+            _ => None,
+        });
+        {
+            let mut since = self
+                .stale_since
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            match (&stale, *since) {
+                (Some(why), Some(t)) if t.elapsed() >= self.wait => {
+                    return LiveSays::End(format!(
+                        "{why}: it did not resume within {:.0} s",
+                        self.wait.as_secs_f64()
+                    ));
+                }
+                (Some(why), s) => {
+                    since.get_or_insert(s.unwrap_or_else(std::time::Instant::now));
+                    return LiveSays::Hold(why.clone());
+                }
+                (None, _) => *since = None,
+            }
+        }
+        let mut sh = self.lock();
+        sh.pose = Some(pose);
+        if let Some(why) = sh.end.take() {
+            return LiveSays::End(why);
+        }
+        if sh.deadline.is_some_and(|d| Instant::now() > d) {
+            return LiveSays::End(
+                "the walk took longer than its bound (3 x the path left at the walking speed, plus 40 s, at the last replan)".into(),
+            );
+        }
+        if let Some(mut p) = sh.new_path.take() {
+            p[0] = pose;
+            return LiveSays::Path(p);
+        }
+        if let Some((_, why, _)) = &sh.closed {
+            return LiveSays::Hold(format!("the way is closed ({why})"));
+        }
+        LiveSays::Go
+    }
+}
+
+/// The CBF filter on the latest version's filter world (the map as seen, at the inflation).
+struct LiveFilter {
+    shared: Arc<Mutex<Shared>>,
+    cfg: pipeline::plan::filter::FilterConfig,
+}
+
+impl SafetyFilter for LiveFilter {
+    fn filter(
+        &self,
+        pose: Pose2,
+        current: Option<digit_bridge::protocol::Velocity2>,
+        v: f64,
+        omega: f64,
+    ) -> Command {
+        let version = self
+            .shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .version
+            .clone();
+        let Some(version) = version else {
+            // No map yet: nothing moves.
+            return Command {
+                v: 0.0,
+                omega: 0.0,
+                active: 0,
+                min_h: None,
+                map_version: 0,
+            };
+        };
+        let world = version.filter.world();
+        let f = pipeline::plan::filter::SafetyFilter::new(&world, self.cfg.clone()).filter(
+            State {
+                x: pose.x,
+                y: pose.y,
+                theta: pose.yaw,
+            },
+            current.map(|c| (c.vx, c.wz)),
+            v,
+            omega,
+        );
+        Command {
+            v: f.v,
+            omega: f.omega,
+            active: f.active,
+            min_h: f.min_h,
+            map_version: version.number,
+        }
+    }
+}
+
+/// Walks the robot from where it stands to `live.goal` on the map its `streams` make, until
+/// it arrives, the walk ends, or `shutdown` completes; the robot stands on every way out.
+#[allow(clippy::too_many_arguments)]
+pub async fn walk_live(
+    client: Client,
+    host: &str,
+    streams: &[StreamConfig],
+    cfg: &pipeline::Config,
+    live: &LiveConfig,
+    record: Option<Recorder>,
+    shutdown: impl std::future::Future<Output = &'static str>,
+    mut on_tick: impl FnMut(&Tick),
+) -> LiveWalked {
+    let started = Instant::now();
+    let mut walked = LiveWalked {
+        end: Err(LiveError::NoPath(String::new())),
+        moved: false,
+        ticks: 0,
+        walk_s: 0.0,
+        replans: vec![],
+        updates: vec![],
+        interventions: vec![],
+        streams: vec![],
+        map: LiveMap::new(cfg),
+        record_error: None,
+    };
+    let near_field = streams
+        .iter()
+        .any(|s| mapping::kind_of(&s.name) == pipeline::ingest::SensorKind::Depth);
+    if !near_field {
+        let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
+        walked.end = Err(LiveError::NoNearField(names.join(", ")));
+        client.close().await;
+        return walked;
+    }
+    let pose = match follow::base_pose(&client).await {
+        Ok(p) => p,
+        Err(e) => {
+            walked.end = Err(e.into());
+            client.close().await;
+            return walked;
+        }
+    };
+    // The map's area: the box around the start and the goal, grown.
+    let m = live.area_margin_m;
+    let mut cfg = cfg.clone();
+    let res = cfg.grid.resolution_m;
+    let snap = |v: f64| (v / res).floor() * res;
+    cfg.grid.extents = Some([
+        [
+            snap(pose.x.min(live.goal[0]) - m),
+            snap(pose.y.min(live.goal[1]) - m),
+        ],
+        [
+            snap(pose.x.max(live.goal[0]) + m),
+            snap(pose.y.max(live.goal[1]) + m),
+        ],
+    ]);
+    let wc = WorldConfig {
+        inflation_m: cfg.inflation_m,
+        follow_margin_m: live.follow_margin_m,
+        optimistic_unknown: live.optimistic_unknown,
+        goal: live.goal,
+    };
+    let shared = Arc::new(Mutex::new(Shared::default()));
+    let queue = FrameQueue::new(mapping::QUEUE_BYTES);
+    let stop_world = Arc::new(AtomicBool::new(false));
+    let job = WorldJob {
+        queue: queue.clone(),
+        shared: shared.clone(),
+        cfg: cfg.clone(),
+        wc,
+        live: live.clone(),
+        record,
+        stop: stop_world.clone(),
+        started,
+    };
+    let rt = tokio::runtime::Handle::current();
+    let world = std::thread::Builder::new()
+        .name("live-world".into())
+        .spawn(move || job.run(rt));
+    let world = match world {
+        Ok(w) => w,
+        Err(e) => {
+            walked.end = Err(LiveError::Follow(FollowError::Live(format!(
+                "the world thread: {e}"
+            ))));
+            client.close().await;
+            return walked;
+        }
+    };
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let mut health = Vec::new();
+    let runs: Vec<_> = streams
+        .iter()
+        .map(|s| {
+            let (tx, rx) = watch::channel(Health::Starting);
+            health.push((s.name.clone(), rx));
+            let mut stop = stop_rx.clone();
+            let (client, queue) = (&client, &queue);
+            async move {
+                let r = digit_bridge::perception::stream::run(
+                    client,
+                    host,
+                    s,
+                    queue,
+                    &tx,
+                    async move {
+                        let _ = stop.wait_for(|v| *v).await;
+                    },
+                )
+                .await;
+                (s.name.clone(), r)
+            }
+        })
+        .collect();
+    let side = LiveSide {
+        shared: shared.clone(),
+        health,
+        stale_since: Mutex::new(None),
+        wait: live.wait,
+    };
+    let filter = LiveFilter {
+        shared: shared.clone(),
+        cfg: pipeline::plan::filter::FilterConfig {
+            v_max: live.velocity.speed_mps.max(0.05),
+            ..Default::default()
+        },
+    };
+    let mut ticks = 0usize;
+    let mut interventions = Vec::new();
+    let (end, results) = {
+        let all = join_all(runs);
+        tokio::pin!(all);
+        let mut results: Option<Vec<(String, Result<StreamStats, _>)>> = None;
+        let walk = async {
+            // The first map, then the first path on it.
+            let first = tokio::time::timeout(Duration::from_secs(5), async {
+                loop {
+                    if let Some(v) = shared.lock().ok().and_then(|s| s.version.clone()) {
+                        return v;
+                    }
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                }
+            })
+            .await;
+            let Ok(v) = first else {
+                return Err(LiveError::NoMap {
+                    secs: 5.0,
+                    streams: streams
+                        .iter()
+                        .map(|s| s.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                });
+            };
+            let start = State {
+                x: pose.x,
+                y: pose.y,
+                theta: pose.yaw,
+            };
+            let path: Vec<Pose2> = match v
+                .replan(start, live.goal, live.goal_theta, &cfg.plan, live.seed)
+                .map_err(|e| LiveError::NoPath(e.to_string()))?
+            {
+                Outcome::Solved(p) => p.waypoints.iter().map(to_pose).collect(),
+                Outcome::NoPath { why, stats, .. } => {
+                    return Err(LiveError::NoPath(why.explain(&stats)));
+                }
+                Outcome::BadEndpoint { which, why } => {
+                    return Err(LiveError::NoPath(format!("the {which}: {why}")));
+                }
+            };
+            {
+                let mut sh = shared
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+                sh.deadline = Some(deadline(&path, live.velocity.speed_mps));
+                sh.path = path.clone();
+                sh.pose = Some(pose);
+            }
+            tracing::info!(
+                "path of {} points on map version {}: walking",
+                path.len(),
+                v.number
+            );
+            follow_velocity_live(
+                &client,
+                &path,
+                &filter,
+                &live.velocity,
+                Some(&side),
+                &mut |t: &Tick| {
+                    ticks += 1;
+                    let c = t.command;
+                    if c.v + 1e-3 < t.reference[0].min(live.velocity.speed_mps)
+                        || (c.omega - t.reference[1]).abs() > 1e-3
+                    {
+                        interventions.push(Intervention {
+                            t_s: t.t_s,
+                            reference: t.reference,
+                            command: [c.v, c.omega],
+                            map_version: c.map_version,
+                        });
+                    }
+                    on_tick(t);
+                },
+            )
+            .await
+            .map_err(LiveError::Follow)
+        };
+        tokio::pin!(walk);
+        tokio::pin!(shutdown);
+        let end = loop {
+            tokio::select! {
+                r = &mut walk => break r,
+                r = &mut all, if results.is_none() => results = Some(r),
+                signal = &mut shutdown => {
+                    follow::stop(&client).await;
+                    break Err(LiveError::Shutdown { signal });
+                }
+            }
+        };
+        // Streams stopped (perception-stream-stop), the world thread ended.
+        let _ = stop_tx.send(true);
+        let results = match results {
+            Some(r) => r,
+            None => all.await,
+        };
+        (end, results)
+    };
+    walked.moved = ticks > 0;
+    stop_world.store(true, Ordering::Relaxed);
+    let done = tokio::task::spawn_blocking(move || world.join()).await;
+    match &end {
+        Ok(_) => follow::shutdown(client).await,
+        Err(_) => {
+            follow::stop(&client).await;
+            client.close().await;
+        }
+    }
+    let sh = std::mem::take(
+        &mut *shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner),
+    );
+    walked.replans = sh.replans;
+    walked.updates = sh.updates;
+    walked.interventions = interventions;
+    walked.ticks = ticks;
+    walked.walk_s = started.elapsed().as_secs_f64();
+    walked.end = end;
+    if let Ok(Ok(done)) = done {
+        walked.record_error = done.record_error;
+        if let Some(r) = done.record
+            && let Err(e) = r.finish()
+        {
+            walked.record_error.get_or_insert(e.to_string());
+        }
+        walked.streams = results
+            .into_iter()
+            .map(|(name, r)| {
+                let mut l = done.mapped.get(&name).cloned().unwrap_or_default();
+                l.sort_by(f64::total_cmp);
+                let (stats, error) = match r {
+                    Ok(s) => (Some(s), None),
+                    Err(e) => (None, Some(e.to_string())),
+                };
+                StreamReport {
+                    kind: mapping::kind_of(&name),
+                    mapped: l.len() as u64,
+                    latency_ms_median: l.get(l.len() / 2).copied(),
+                    latency_ms_max: l.last().copied(),
+                    stream: name,
+                    stats,
+                    error,
+                }
+            })
+            .collect();
+        walked.map = done.map;
+    }
+    walked
+}

@@ -1,0 +1,187 @@
+//! `deploy --live` as a library, in real time, against the realistic mock in process with a
+//! scene's sensors served as Digit's perception streams over real sockets (127.0.0.1:0), the
+//! world changing while the robot walks. Judged at the mock's true poses and the dynamic
+//! obstacles' true places, sampled every 20 ms.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use digit_bridge::client::{Client, ConnectOptions};
+use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
+use digit_bridge::protocol::Pose2;
+use digit_bridge::velocity::VelocityConfig;
+use digit_planner::deploy::live::{LiveConfig, LiveWalked, walk_live};
+use digit_planner::sim_sensors::SceneSensors;
+
+/// The sensors of lab_room's scene (a VLP-16 and three depth cameras on the pelvis).
+fn sensors_of_lab_room() -> String {
+    let text =
+        std::fs::read_to_string(super::root().join("recordings/scenes/lab_room.toml")).unwrap();
+    let at = text.find("[[sensors]]").unwrap();
+    let end = text.find("[planning]").unwrap();
+    text[at..end].to_string()
+}
+
+/// A 7 m x 4 m room, a few `obstacles` and `dynamic` ones (TOML), lab_room's sensors.
+fn scene(obstacles: &str, dynamic: &str) -> pipeline::sim::Scene {
+    let text = format!(
+        r#"name = "live"
+seed = 5
+[room]
+min = [0.0, 0.0]
+max = [7.0, 4.0]
+{obstacles}
+{dynamic}
+[trajectory]
+poses = [[0.0, 0.6, 2.0, 0.0], [1.0, 0.6, 2.0, 0.0]]
+{sensors}
+[planning]
+start = [0.6, 2.0]
+goal = [5.0, 2.0]
+"#,
+        sensors = sensors_of_lab_room()
+    );
+    pipeline::sim::Scene::from_toml(&text).unwrap()
+}
+
+/// The robot's true poses (with the mock's clock) while it walks, every 20 ms.
+type Track = Arc<std::sync::Mutex<Vec<(f64, Pose2, f64)>>>;
+
+struct Outcome {
+    walked: LiveWalked,
+    track: Vec<(f64, Pose2, f64)>,
+    sensors: Arc<SceneSensors>,
+}
+
+/// Walks from (0.6, 2.0) to `goal` in `scene` on the live map.
+async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], faults: &str) -> Outcome {
+    let sensors = Arc::new(SceneSensors::new(scene).unwrap());
+    let mock = Arc::new(Mock::start(MockConfig {
+        pose: Pose2 {
+            x: 0.6,
+            y: 2.0,
+            yaw: 0.0,
+        },
+        faults: Faults::parse(faults).unwrap(),
+        realism: Some(Realism::default()),
+        sensors: Some(sensors.clone()),
+        ..Default::default()
+    }));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let m = mock.clone();
+    let server = tokio::spawn(async move {
+        while let Ok((s, _)) = listener.accept().await {
+            m.serve(s);
+        }
+    });
+    let track: Track = Arc::default();
+    let (t2, m2) = (track.clone(), mock.clone());
+    let sampler = tokio::spawn(async move {
+        let mut iv = tokio::time::interval(Duration::from_millis(20));
+        loop {
+            iv.tick().await;
+            if let (Some(p), Some(t), Some(v)) = (m2.pose(), m2.time(), m2.velocity()) {
+                t2.lock().unwrap().push((t, p, v.vx.abs()));
+            }
+        }
+    });
+    let url = format!("ws://{addr}");
+    let client = Client::connect(&url, ConnectOptions::default())
+        .await
+        .unwrap();
+    let cfg = pipeline::Config::default();
+    let streams = digit_planner::mapping::streams_to_map(&client, &[], &cfg)
+        .await
+        .unwrap();
+    let live = LiveConfig::new(
+        VelocityConfig {
+            speed_mps: 0.4,
+            ..Default::default()
+        },
+        goal,
+        None,
+    );
+    let walked = walk_live(
+        client,
+        &addr.ip().to_string(),
+        &streams,
+        &cfg,
+        &live,
+        None,
+        std::future::pending(),
+        |_| {},
+    )
+    .await;
+    sampler.abort();
+    server.abort();
+    let track = track.lock().unwrap().clone();
+    Outcome {
+        walked,
+        track,
+        sensors,
+    }
+}
+
+/// The smallest distance from the robot's true centre to a dynamic obstacle while it moved
+/// faster than 0.05 m/s.
+fn closest_while_moving(o: &Outcome) -> f64 {
+    let mut best = f64::INFINITY;
+    for &(t, p, v) in &o.track {
+        if v <= 0.05 {
+            continue;
+        }
+        for (c, size, _) in o.sensors.dynamic_at(t, [p.x, p.y]) {
+            let dx = ((p.x - c[0]).abs() - size[0] / 2.0).max(0.0);
+            let dy = ((p.y - c[1]).abs() - size[1] / 2.0).max(0.0);
+            best = best.min(dx.hypot(dy));
+        }
+    }
+    best
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_box_put_down_on_the_path_is_walked_around() {
+    let dynamic = r#"
+[[dynamic]]
+center = [2.6, 2.0]
+size = [0.5, 0.5]
+appear_within_m = 1.7
+"#;
+    let o = walk(scene("", dynamic), [5.0, 2.0], "").await;
+    let w = &o.walked;
+    eprintln!(
+        "end {:?}; {} ticks, {:.1} s, {} replans {:?}, {} map updates, {} interventions",
+        w.end,
+        w.ticks,
+        w.walk_s,
+        w.replans.len(),
+        w.replans,
+        w.updates.len(),
+        w.interventions.len()
+    );
+    let mut lat: Vec<f64> = w.updates.iter().map(|u| u.latency_ms).collect();
+    lat.sort_by(f64::total_cmp);
+    let mut refit: Vec<f64> = w
+        .updates
+        .iter()
+        .map(|u| u.refit_plan_ms + u.refit_filter_ms)
+        .collect();
+    refit.sort_by(f64::total_cmp);
+    eprintln!(
+        "update latency median {:.1} ms p95 {:.1}; refits median {:.1} p95 {:.1}",
+        lat[lat.len() / 2],
+        lat[lat.len() * 95 / 100],
+        refit[refit.len() / 2],
+        refit[refit.len() * 95 / 100]
+    );
+    let closest = closest_while_moving(&o);
+    eprintln!("closest to the box while moving: {closest:.3} m");
+    let end = w.end.as_ref().expect("arrived");
+    assert!((end.x - 5.0).hypot(end.y - 2.0) < 0.15, "{end:?}");
+    assert!(!w.replans.is_empty(), "the box made no replan");
+    assert!(
+        closest >= 0.4 - 0.05,
+        "the robot came within {closest:.3} m of the box"
+    );
+}
