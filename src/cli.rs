@@ -265,7 +265,7 @@ pub enum QpArg {
 }
 
 #[derive(Debug, clap::Args)]
-#[command(group(clap::ArgGroup::new("source").required(true).args(["recording", "map"])))]
+#[command(group(clap::ArgGroup::new("source").args(["recording", "map"])))]
 pub struct DeployArgs {
     /// The robot, ws://HOST:PORT (e.g. ws://10.10.1.1:8080); not needed with --dry-run --pose.
     #[arg(long, value_parser = parse_robot_url, required_unless_present = "pose")]
@@ -318,6 +318,17 @@ pub struct DeployArgs {
     /// Priority of the change-action-command privilege (also when reconnecting).
     #[arg(long, default_value_t = 0)]
     pub priority: i64,
+    /// Plan and walk on the map the robot's perception streams make while it walks, replanning
+    /// as it changes (velocity following; the goal is in Digit's `world`). Needs a near-field
+    /// depth stream. A prior map (--recording, --map) is not taken yet.
+    #[arg(long, requires = "robot", conflicts_with_all = ["recording", "map", "dry_run"])]
+    pub live: bool,
+    /// With --live: the perception streams to map (default: every point stream offered).
+    #[arg(long, value_delimiter = ',', requires = "live")]
+    pub streams: Vec<String>,
+    /// With --live: record the session (every frame the map took, as `map --record` does).
+    #[arg(long, requires = "live")]
+    pub record: Option<PathBuf>,
 }
 
 /// How `deploy` walks the path.

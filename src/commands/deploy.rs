@@ -169,6 +169,9 @@ fn say_pose(d: &DeployConfig, pose: Pose2) {
 pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
     let cfg = super::config(&a.planning, |cfg| a.reading.apply(cfg))?;
     let d = deploy_config(a, &cfg)?;
+    if a.live {
+        return run_live(a, &cfg, &d);
+    }
     let rt = super::runtime()?;
     let mut view = match &a.view.view {
         Some(addr) => Some(rt.block_on(View::bind(addr, "digit-planner deploy"))?),
@@ -449,4 +452,137 @@ fn now_ns() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// `deploy --live`: the walk on the live map, its report and exit code (0 at the goal; 1 when
+/// the walk ended with the robot elsewhere; 2 when no path existed and nothing was sent).
+fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow::Result<ExitCode> {
+    use digit_planner::deploy::live::{LiveConfig, LiveError, walk_live};
+    let url = a
+        .robot
+        .clone()
+        .ok_or_else(|| anyhow::anyhow!("give --robot ws://HOST:PORT"))?;
+    let record_file = match &a.record {
+        None => None,
+        Some(p) => {
+            Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
+        }
+    };
+    let mut live = LiveConfig::new(d.velocity.clone(), [a.goal.x, a.goal.y], a.goal.theta);
+    live.follow_margin_m = d.follow_margin_m;
+    live.seed = d.seed;
+    let host = url
+        .trim_start_matches("ws://")
+        .rsplit_once(':')
+        .map_or("127.0.0.1", |(h, _)| h)
+        .trim_matches(|c| c == '[' || c == ']')
+        .to_string();
+    let rt = super::runtime()?;
+    rt.block_on(async {
+        let client = digit_bridge::client::Client::connect(&url, ConnectOptions::default()).await?;
+        let streams = digit_planner::mapping::streams_to_map(&client, &a.streams, cfg).await?;
+        let record = match record_file {
+            Some(f) => {
+                let kinds: Vec<String> = streams
+                    .iter()
+                    .map(|s| {
+                        let kind = format!("{:?}", digit_planner::mapping::kind_of(&s.name));
+                        format!("{}={}", s.name, kind.to_lowercase())
+                    })
+                    .collect();
+                let meta = std::collections::BTreeMap::from([
+                    ("robot".to_string(), url.clone()),
+                    ("seed".to_string(), d.seed.to_string()),
+                    ("config".to_string(), cfg.to_commented_toml_for(None)),
+                    ("streams".to_string(), kinds.join(",")),
+                    ("prior".to_string(), "none".to_string()),
+                ]);
+                Some(pipeline::live::SessionRecorder::new(
+                    std::io::BufWriter::new(f),
+                    meta,
+                )?)
+            }
+            None => None,
+        };
+        let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
+        println!(
+            "walking live to ({:.2}, {:.2}) in world, mapping {}",
+            a.goal.x,
+            a.goal.y,
+            names.join(", ")
+        );
+        let pb = crate::cli::progress_bar();
+        let walked = walk_live(
+            client,
+            &host,
+            &streams,
+            cfg,
+            &live,
+            record,
+            stop_signal(),
+            |t| {
+                if let Some(pb) = &pb {
+                    pb.set_message(format!(
+                        "{:.2} m left, {:.2} m/s, map version {}",
+                        t.remaining_m, t.command.v, t.command.map_version
+                    ));
+                }
+            },
+        )
+        .await;
+        if let Some(pb) = &pb {
+            pb.finish_and_clear();
+        }
+        for r in &walked.replans {
+            println!(
+                "  replan at {:.1} s on map version {}: {} ({:.1} ms){}",
+                r.t_s,
+                r.map_version,
+                r.reason,
+                r.planning_ms,
+                r.failed
+                    .as_ref()
+                    .map_or(String::new(), |f| format!("; no path: {f}"))
+            );
+        }
+        if let Some(e) = &walked.record_error {
+            eprintln!("warning: the recording stopped: {e}");
+        }
+        if let Some(path) = &a.report {
+            let report = serde_json::json!({
+                "mode": "live",
+                "outcome": match &walked.end {
+                    Ok(_) => "arrived".to_string(),
+                    Err(e) => e.to_string(),
+                },
+                "final_pose": walked.end.as_ref().ok().map(|p| [p.x, p.y, p.yaw]),
+                "walk_s": walked.walk_s,
+                "ticks": walked.ticks,
+                "replans": walked.replans,
+                "interventions": walked.interventions,
+                "map_updates": walked.updates,
+                "streams": walked.streams,
+                "map": walked.map.stats,
+            });
+            std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(match walked.end {
+            Ok(p) => {
+                println!(
+                    "at the goal: the robot reports ({:.2}, {:.2}) in world",
+                    p.x, p.y
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e @ LiveError::NoPath(_)) if !walked.moved => {
+                eprintln!("{e}");
+                ExitCode::from(2)
+            }
+            Err(e) => {
+                eprintln!("error: {e}; the robot stands");
+                ExitCode::from(1)
+            }
+        })
+    })
 }
