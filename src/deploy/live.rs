@@ -354,6 +354,9 @@ impl WorldJob {
         let Some((since, why, _)) = self.lock().closed.clone() else {
             return;
         };
+        if self.lock().end.is_some() {
+            return;
+        }
         let counted = since.elapsed() >= self.live.wait;
         let reason = if counted {
             format!(

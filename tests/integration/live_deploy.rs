@@ -53,8 +53,14 @@ struct Outcome {
     sensors: Arc<SceneSensors>,
 }
 
-/// Walks from (0.6, 2.0) to `goal` in `scene` on the live map.
-async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], faults: &str) -> Outcome {
+/// Walks from (0.6, 2.0) to `goal` in `scene` on the live map; a closed way or a stale
+/// stream holds the robot for `wait` before the walk ends (10 s in a deploy).
+async fn walk(
+    scene: pipeline::sim::Scene,
+    goal: [f64; 2],
+    faults: &str,
+    wait: Duration,
+) -> Outcome {
     let sensors = Arc::new(SceneSensors::new(scene).unwrap());
     let mock = Arc::new(Mock::start(MockConfig {
         pose: Pose2 {
@@ -94,7 +100,7 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], faults: &str) -> Outc
     let streams = digit_planner::mapping::streams_to_map(&client, &[], &cfg)
         .await
         .unwrap();
-    let live = LiveConfig::new(
+    let mut live = LiveConfig::new(
         VelocityConfig {
             speed_mps: 0.4,
             ..Default::default()
@@ -102,6 +108,7 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], faults: &str) -> Outc
         goal,
         None,
     );
+    live.wait = wait;
     let walked = walk_live(
         client,
         &addr.ip().to_string(),
@@ -148,7 +155,7 @@ center = [2.6, 2.0]
 size = [0.5, 0.5]
 appear_within_m = 1.7
 "#;
-    let o = walk(scene("", dynamic), [5.0, 2.0], "").await;
+    let o = walk(scene("", dynamic), [5.0, 2.0], "", Duration::from_secs(10)).await;
     let w = &o.walked;
     eprintln!(
         "end {:?}; {} ticks, {:.1} s, {} replans {:?}, {} map updates, {} interventions",
@@ -184,4 +191,93 @@ appear_within_m = 1.7
         closest >= 0.4 - 0.05,
         "the robot came within {closest:.3} m of the box"
     );
+}
+
+/// The robot's true speed at mock time `t` (the nearest sample).
+fn speed_at(track: &[(f64, Pose2, f64)], t: f64) -> f64 {
+    track
+        .iter()
+        .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+        .map_or(f64::NAN, |s| s.2)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_doorway_closed_by_a_box_stops_the_robot_short_and_ends_the_walk() {
+    // A wall across the room at x = 3.5 with one 1.4 m door (room for the robot and its
+    // margins); a box closes the door once the robot is within 2.0 m of it.
+    let wall = r#"
+[[obstacles]]
+kind = "box"
+center = [3.5, 0.65]
+size = [0.2, 1.3]
+z = [0.0, 2.0]
+
+[[obstacles]]
+kind = "box"
+center = [3.5, 3.35]
+size = [0.2, 1.3]
+z = [0.0, 2.0]
+"#;
+    let dynamic = r#"
+[[dynamic]]
+center = [3.5, 2.0]
+size = [0.3, 1.5]
+z = [0.0, 1.2]
+appear_within_m = 2.0
+"#;
+    let o = walk(scene(wall, dynamic), [5.5, 2.0], "", Duration::from_secs(2)).await;
+    let w = &o.walked;
+    eprintln!(
+        "end {:?}; {:.1} s, replans {:?}",
+        w.end, w.walk_s, w.replans
+    );
+    let Err(e) = &w.end else {
+        panic!("the robot went through a closed door")
+    };
+    assert!(e.to_string().contains("the way is closed"), "{e}");
+    let closest = closest_while_moving(&o);
+    assert!(
+        closest >= 0.35,
+        "the robot came within {closest:.3} m of the box"
+    );
+    assert!(
+        w.replans.iter().any(|r| r.failed.is_some()),
+        "{:?}",
+        w.replans
+    );
+    assert!(w.moved, "the door was open when the walk began");
+    // It stands, short of the door.
+    let &(_, last, v) = o.track.last().unwrap();
+    assert!(v < 0.05 && last.x < 3.5 - 0.35, "{last:?} at {v} m/s");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_stall_mid_walk_stands_the_robot_then_ends_the_walk() {
+    // Every stream goes silent 3 s after it started, for 20 s.
+    let o = walk(
+        scene("", ""),
+        [5.0, 2.0],
+        "stream-stall=3:20",
+        Duration::from_secs(2),
+    )
+    .await;
+    let w = &o.walked;
+    eprintln!("end {:?}; {:.1} s", w.end, w.walk_s);
+    let Err(e) = &w.end else {
+        panic!("arrived with no sensors")
+    };
+    assert!(e.to_string().contains("did not resume"), "{e}");
+    assert!(w.moved);
+    // The stall is detected 3 periods (at least 0.5 s) after the last frame; the robot stands
+    // within 0.5 s of that, plus braking from 0.4 m/s at 1 m/s^2.
+    let last_frame = w.updates.last().unwrap().t_s;
+    let t0 = o.track.first().unwrap().0;
+    let by = t0 + last_frame + 0.5 + 0.5 + 0.4;
+    assert!(
+        speed_at(&o.track, by) < 0.05,
+        "still walking {:.2} s after the last map update",
+        by - t0 - last_frame
+    );
+    let &(_, _, v) = o.track.last().unwrap();
+    assert!(v < 0.05);
 }
