@@ -282,7 +282,21 @@ pub fn refit(
     }
     stats.barriers = barriers.len();
     let set = index(barriers, grid);
-    check_map(&ctx, region, &set, &workers, &mut stats);
+    // Only the barriers that reach into the region can be active at its cells.
+    let (lo, _) = grid.cell_box(region.c0, region.r0);
+    let (_, hi) = grid.cell_box(region.c1 - 1, region.r1 - 1);
+    let reaching: Vec<Barrier> = set
+        .barriers
+        .iter()
+        .filter(|b| {
+            b.window.min[0] <= hi[0]
+                && b.window.max[0] >= lo[0]
+                && b.window.min[1] <= hi[1]
+                && b.window.max[1] >= lo[1]
+        })
+        .cloned()
+        .collect();
+    check_map(&ctx, region, &index(reaching, grid), &workers, &mut stats);
     Ok((
         Certified {
             set,

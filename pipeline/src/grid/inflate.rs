@@ -238,6 +238,88 @@ pub fn inflate(grid: &OccupancyGrid, radius_m: f64) -> Inflated {
     }
 }
 
+/// [`inflate`] with both clearances capped at `cap_m` (at least the radius): what a live map
+/// keeps, so that [`inflate_update`] can bring it up to date near what changed.
+pub fn inflate_capped(grid: &OccupancyGrid, radius_m: f64, cap_m: f64) -> Inflated {
+    let mut i = inflate(grid, radius_m);
+    for d in i
+        .clearance_to_occupied_m
+        .iter_mut()
+        .chain(i.clearance_to_blocked_m.iter_mut())
+    {
+        *d = d.min(cap_m);
+    }
+    i
+}
+
+/// `prev`, made by [`inflate_capped`] of `prev_grid` (the same shape as `grid`), brought up to
+/// `grid`: the same as `inflate_capped(grid, ..)`, but the distance transforms run only over
+/// the cells within `cap_m` of a changed cell (and as far again around them, where their
+/// nearest blocked cells can be). Capped clearances depend on nothing farther.
+pub fn inflate_update(
+    prev: &Inflated,
+    prev_grid: &OccupancyGrid,
+    grid: &OccupancyGrid,
+    cap_m: f64,
+) -> Inflated {
+    let (w, h, res) = (grid.width, grid.height, grid.resolution_m);
+    let r_m = prev.radius_m;
+    if prev_grid.width != w || prev_grid.height != h || !(cap_m >= r_m) {
+        return inflate_capped(grid, r_m, cap_m);
+    }
+    let mut bbox: Option<(usize, usize, usize, usize)> = None;
+    for (i, (a, b)) in prev_grid.cells.iter().zip(&grid.cells).enumerate() {
+        if a != b {
+            let (c, r) = (i % w, i / w);
+            bbox = Some(match bbox {
+                None => (c, r, c + 1, r + 1),
+                Some(b) => (b.0.min(c), b.1.min(r), b.2.max(c + 1), b.3.max(r + 1)),
+            });
+        }
+    }
+    let Some((c0, r0, c1, r1)) = bbox else {
+        return prev.clone();
+    };
+    let k = (cap_m / res).ceil() as usize + 2;
+    // Cells whose capped clearance may change, and the cells their nearest blocked cells lie in.
+    let (a0, b0, a1, b1) = (
+        c0.saturating_sub(k),
+        r0.saturating_sub(k),
+        (c1 + k).min(w),
+        (r1 + k).min(h),
+    );
+    let (s0, t0, s1, t1) = (
+        a0.saturating_sub(k),
+        b0.saturating_sub(k),
+        (a1 + k).min(w),
+        (b1 + k).min(h),
+    );
+    let (sw, sh) = (s1 - s0, t1 - t0);
+    let sub = |f: &dyn Fn(Cell) -> bool| -> Vec<bool> {
+        (t0..t1)
+            .flat_map(|r| grid.cells[r * w + s0..r * w + s1].iter().map(|&c| f(c)))
+            .collect()
+    };
+    let occ = sub(&|c| c == Cell::Occupied);
+    let not_free = sub(&|c| c != Cell::Free);
+    let d_occ = clearance_m(&occ, sw, sh, res, false);
+    // The sub-grid's outside counts as blocked: where it is the map's outside, rightly; where
+    // it is not, it lies more than `cap_m` from every cell written back.
+    let d_all = clearance_m(&not_free, sw, sh, res, true);
+    let mut out = prev.clone();
+    for r in b0..b1 {
+        for c in a0..a1 {
+            let (i, j) = (r * w + c, (r - t0) * sw + (c - s0));
+            let (d, e) = (d_occ[j].min(cap_m), d_all[j].min(cap_m));
+            out.clearance_to_occupied_m[i] = d;
+            out.clearance_to_blocked_m[i] = e;
+            out.occupied[i] = occ[j] || d < r_m;
+            out.traversable[i] = grid.cells[i] == Cell::Free && e >= r_m;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -267,6 +349,30 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
+        /// The incremental inflation is the capped inflation of the new grid, cell for cell.
+        #[test]
+        fn the_update_is_the_inflation_of_the_new_grid(w in 20usize..90, h in 20usize..90, seed in proptest::collection::vec(0u8..20, 8100), patch in (0usize..90, 0usize..90, 1usize..15, 1usize..15, 0u8..3)) {
+            let cell = |v: u8| match v { 0 => Cell::Occupied, 1 => Cell::Unknown, _ => Cell::Free };
+            let mut g = OccupancyGrid::new([0.0, 0.0], 0.05, w, h, Cell::Free);
+            for (i, c) in g.cells.iter_mut().enumerate() {
+                *c = cell(seed[i].min(2));
+            }
+            let prev = inflate_capped(&g, 0.4, 0.6);
+            let mut g2 = g.clone();
+            let (pc, pr, pw, ph, k) = patch;
+            for r in pr.min(h - 1)..(pr + ph).min(h) {
+                for c in pc.min(w - 1)..(pc + pw).min(w) {
+                    g2.set(c, r, cell(k));
+                }
+            }
+            let up = inflate_update(&prev, &g, &g2, 0.6);
+            let want = inflate_capped(&g2, 0.4, 0.6);
+            prop_assert_eq!(up.occupied, want.occupied);
+            prop_assert_eq!(up.traversable, want.traversable);
+            prop_assert_eq!(up.clearance_to_occupied_m, want.clearance_to_occupied_m);
+            prop_assert_eq!(up.clearance_to_blocked_m, want.clearance_to_blocked_m);
+        }
+
         /// The bounded dilation agrees with the distance transform's threshold.
         #[test]
         fn within_matches_the_clearance(w in 1usize..40, h in 1usize..40, r_m in 0.01f64..1.5, seed in proptest::collection::vec(0u8..12, 1600)) {

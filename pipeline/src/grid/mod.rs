@@ -10,7 +10,10 @@ mod map_io;
 mod trace;
 
 pub use build::{GridBuilder, GridConfig, GridError};
-pub use inflate::{Inflated, Place, clearance_m, inflate, squared_distance, within_m};
+pub use inflate::{
+    Inflated, Place, clearance_m, inflate, inflate_capped, inflate_update, squared_distance,
+    within_m,
+};
 pub use map_io::{MAX_COORD_M, MapError, PgmError, parse_map, read_map, write_map};
 pub use trace::{floor_i, for_each_cell};
 

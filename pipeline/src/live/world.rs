@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use crate::Config;
 use crate::barrier::{BarrierError, Certified, RefitStats, certify_map, refit};
-use crate::grid::{Cell, Inflated, OccupancyGrid, inflate};
+use crate::grid::{Cell, Inflated, OccupancyGrid, inflate_capped, inflate_update};
 use crate::plan::{Outcome, State, World};
 
 /// How the worlds are made.
@@ -30,18 +30,34 @@ pub struct WorldConfig {
     pub goal: [f64; 2],
 }
 
+/// Clearances of live worlds are kept up to this (m): an update recomputes them only this far
+/// around what changed.
+pub const CLEARANCE_CAP_M: f64 = 2.0;
+
 /// One side's world: the grid it reads, its inflation and its barriers.
 #[derive(Debug, Clone)]
 pub struct Side {
     pub grid: OccupancyGrid,
+    /// The grid that was inflated and fitted (unknown read as free).
+    pub fitted: OccupancyGrid,
+    /// Its inflation.
     pub inflated: Inflated,
+    /// Where the side's world may go: the inflation's traversable cells, and with a seen grid
+    /// only its known-free ones.
+    pub traversable: Vec<bool>,
     pub barriers: Certified,
     pub refit: RefitStats,
 }
 
 impl Side {
     pub fn world(&self) -> World<'_> {
-        World::new(&self.grid, &self.inflated, &self.barriers.set)
+        World {
+            grid: &self.grid,
+            traversable: &self.traversable,
+            barriers: &self.barriers.set,
+            clearance_m: &self.inflated.clearance_to_occupied_m,
+            clearance_blocked_m: &self.inflated.clearance_to_blocked_m,
+        }
     }
 
     /// Inflates `grid` and refits its barriers; with `seen`, the side reads that grid instead
@@ -55,7 +71,12 @@ impl Side {
         goal: [f64; 2],
         cfg: &Config,
     ) -> Result<Side, BarrierError> {
-        let mut inflated = inflate(&grid, inflation_m);
+        let inflated = match prev {
+            Some(p) if p.inflated.radius_m == inflation_m => {
+                inflate_update(&p.inflated, &p.fitted, &grid, CLEARANCE_CAP_M)
+            }
+            _ => inflate_capped(&grid, inflation_m, CLEARANCE_CAP_M),
+        };
         let points: Vec<[f64; 2]> = (inflated.place(&grid, goal)
             == crate::grid::Place::Traversable)
             .then_some(goal)
@@ -78,18 +99,22 @@ impl Side {
                 )
             }
         };
+        let fitted = grid;
+        let mut traversable = inflated.traversable.clone();
         let grid = match seen {
             Some(seen) => {
-                for (t, c) in inflated.traversable.iter_mut().zip(&seen.cells) {
+                for (t, c) in traversable.iter_mut().zip(&seen.cells) {
                     *t &= *c == Cell::Free;
                 }
                 seen
             }
-            None => grid,
+            None => fitted.clone(),
         };
         Ok(Side {
             grid,
+            fitted,
             inflated,
+            traversable,
             barriers,
             refit,
         })
@@ -139,26 +164,37 @@ impl Version {
                 *c = Cell::Free;
             }
         }
-        let t = Instant::now();
-        let plan = Side::make(
-            prev.map(|p| &p.plan),
-            open.clone(),
-            (!wc.optimistic_unknown).then(|| grid.clone()),
-            wc.inflation_m + wc.follow_margin_m,
-            wc.goal,
-            cfg,
-        )?;
-        let refit_plan_ms = ms(t);
-        let t = Instant::now();
-        let filter = Side::make(
-            prev.map(|p| &p.filter),
-            open,
-            Some(grid),
-            wc.inflation_m,
-            wc.goal,
-            cfg,
-        )?;
-        let refit_filter_ms = ms(t);
+        // The two sides do not depend on each other: made side by side.
+        let plan_grid = (!wc.optimistic_unknown).then(|| grid.clone());
+        let (plan, filter) = std::thread::scope(|s| {
+            let open2 = open.clone();
+            let plan = s.spawn(move || {
+                let t = Instant::now();
+                let side = Side::make(
+                    prev.map(|p| &p.plan),
+                    open2,
+                    plan_grid,
+                    wc.inflation_m + wc.follow_margin_m,
+                    wc.goal,
+                    cfg,
+                );
+                (side, ms(t))
+            });
+            let t = Instant::now();
+            let filter = Side::make(
+                prev.map(|p| &p.filter),
+                open,
+                Some(grid),
+                wc.inflation_m,
+                wc.goal,
+                cfg,
+            );
+            let filter = (filter, ms(t));
+            let plan = plan.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+            (plan, filter)
+        });
+        let ((plan, refit_plan_ms), (filter, refit_filter_ms)) = (plan, filter);
+        let (plan, filter) = (plan?, filter?);
         Ok(Version {
             number: prev.map_or(1, |p| p.number + 1),
             plan,
