@@ -560,6 +560,8 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                 "ticks": walked.ticks,
                 "replans": walked.replans,
                 "interventions": walked.interventions,
+                "obstacle_to_command_ms": walked.obstacle_to_command_ms,
+                "late_ticks": walked.late_ticks,
                 "map_updates": walked.updates,
                 "streams": walked.streams,
                 "map": walked.map.stats,

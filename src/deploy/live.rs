@@ -115,6 +115,13 @@ pub struct LiveWalked {
     pub replans: Vec<Replan>,
     pub updates: Vec<MapUpdate>,
     pub interventions: Vec<Intervention>,
+    /// Per replan that found a path: from the receipt of the first frame of the map update
+    /// that showed the obstacle on the path to the first command computed on that map or a
+    /// later one (ms).
+    pub obstacle_to_command_ms: Vec<f64>,
+    /// Commands sent more than 20 ms after their slot (one period after the one before), of
+    /// the ticks that had one before them.
+    pub late_ticks: usize,
     pub streams: Vec<StreamReport>,
     /// The map at the end.
     pub map: LiveMap,
@@ -144,6 +151,8 @@ pub enum LiveError {
 /// What the world thread and the drive loop share.
 #[derive(Debug, Default)]
 struct Shared {
+    /// Told when a new path, a hold or an end is set (the drive loop ticks at once).
+    news: Arc<tokio::sync::Notify>,
     version: Option<Arc<Version>>,
     /// The robot's latest pose, as the drive loop saw it.
     pose: Option<Pose2>,
@@ -401,6 +410,7 @@ impl WorldJob {
                 sh.path = path.clone();
                 sh.seg = 0;
                 sh.new_path = Some(path);
+                sh.news.notify_one();
                 None
             }
             Ok(Outcome::NoPath { why, stats, .. }) => Some(why.explain(&stats)),
@@ -417,6 +427,7 @@ impl WorldJob {
                         self.live.wait.as_secs_f64()
                     );
                     sh.closed = Some((Instant::now(), why.clone(), 1));
+                    sh.news.notify_one();
                 }
                 Some(c) if counted => {
                     c.2 += 1;
@@ -457,6 +468,11 @@ impl LiveSide {
 }
 
 impl Live for LiveSide {
+    fn news(&self) -> std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send + '_>> {
+        let news = self.lock().news.clone();
+        Box::pin(async move { news.notified().await })
+    }
+
     fn poll(&self, pose: Pose2) -> LiveSays {
         let stale = self.health.iter().find_map(|(name, h)| match *h.borrow() {
             Health::Stale { silent_s } => Some(format!("stream {name} silent for {silent_s:.1} s")),
@@ -579,6 +595,8 @@ pub async fn walk_live(
         replans: vec![],
         updates: vec![],
         interventions: vec![],
+        obstacle_to_command_ms: vec![],
+        late_ticks: 0,
         streams: vec![],
         map: LiveMap::new(cfg),
         record_error: None,
@@ -688,6 +706,8 @@ pub async fn walk_live(
     };
     let mut ticks = 0usize;
     let mut interventions = Vec::new();
+    // When each command was sent (s since the walk began) and its map version.
+    let mut sent: Vec<(f64, u64)> = Vec::new();
     let (end, results) = {
         let all = join_all(runs);
         tokio::pin!(all);
@@ -752,6 +772,7 @@ pub async fn walk_live(
                 &mut |t: &Tick| {
                     ticks += 1;
                     let c = t.command;
+                    sent.push((started.elapsed().as_secs_f64(), c.map_version));
                     if c.v + 1e-3 < t.reference[0].min(live.velocity.speed_mps)
                         || (c.omega - t.reference[1]).abs() > 1e-3
                     {
@@ -803,6 +824,26 @@ pub async fn walk_live(
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner),
     );
+    let period = 1.0 / live.velocity.rate_hz;
+    walked.late_ticks = sent
+        .windows(2)
+        .filter(|w| {
+            let gap = w[1].0 - w[0].0;
+            // A gap of several periods is a hold (no command sent), not a late one.
+            gap > period + 0.02 && gap < 2.5 * period
+        })
+        .count();
+    walked.obstacle_to_command_ms = sh
+        .replans
+        .iter()
+        .filter(|r| r.failed.is_none() && !r.reason.starts_with("retry"))
+        .filter_map(|r| {
+            let u = sh.updates.iter().find(|u| u.version == r.map_version)?;
+            let received = u.t_s - u.latency_ms / 1e3;
+            let first = sent.iter().find(|(_, v)| *v >= r.map_version)?;
+            Some((first.0 - received) * 1e3)
+        })
+        .collect();
     walked.replans = sh.replans;
     walked.updates = sh.updates;
     walked.interventions = interventions;

@@ -182,6 +182,10 @@ appear_within_m = 1.7
         refit[refit.len() / 2],
         refit[refit.len() * 95 / 100]
     );
+    eprintln!(
+        "from the frames that showed the box on the path to the first command on that map: {:?} ms; late ticks {} of {}",
+        w.obstacle_to_command_ms, w.late_ticks, w.ticks
+    );
     let closest = closest_while_moving(&o);
     eprintln!("closest to the box while moving: {closest:.3} m");
     let end = w.end.as_ref().expect("arrived");

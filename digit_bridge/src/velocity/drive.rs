@@ -395,7 +395,17 @@ async fn drive(
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
-        ticker.tick().await;
+        match live {
+            Some(l) => {
+                tokio::select! {
+                    _ = ticker.tick() => {}
+                    () = l.news() => {}
+                }
+            }
+            None => {
+                ticker.tick().await;
+            }
+        }
         let seen = d.fresh_pose(&pose_rx)?;
         d.check_keeping_up()?;
         d.read_statuses()?;

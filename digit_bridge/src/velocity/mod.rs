@@ -59,6 +59,11 @@ pub enum LiveSays {
 /// The live side of velocity following: asked at every tick, with the robot's latest pose.
 pub trait Live: Send + Sync {
     fn poll(&self, pose: Pose2) -> LiveSays;
+    /// Resolves when the live side has news (a new path, a hold, an end) that should not wait
+    /// for the next tick: the drive loop ticks at once, then keeps its rate.
+    fn news(&self) -> std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send + '_>> {
+        Box::pin(std::future::pending())
+    }
 }
 
 /// Keeps commands safe: given a pose (world frame) and a reference, the command to send.
