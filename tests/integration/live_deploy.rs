@@ -285,3 +285,40 @@ async fn a_stream_stall_mid_walk_stands_the_robot_then_ends_the_walk() {
     let &(_, _, v) = o.track.last().unwrap();
     assert!(v < 0.05);
 }
+
+/// Opt-in: no contact in 6 of 6 runs (closest 0.56-0.63 m from the robot's centre), but the
+/// robot arrived in 2 only. In the others the person's trail across the room (it walks 3.5 m
+/// at 0.5 m/s) stays in the map beside the robot's heading, outside the depth cameras' view,
+/// so nothing sees through it to forget it while the robot stands facing the goal, and the
+/// walk ends after the 10 s wait with the way closed. Looking around while waiting is not done.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "arrives in 2 of 6 runs: a trail outside the cameras' view is not forgotten"]
+async fn a_person_crossing_the_path_is_not_touched_and_the_robot_arrives() {
+    // A person (0.4 m square) walks across the room at 0.5 m/s, from below the path to above
+    // it, starting once the robot is within 2.6 m; gone after 7 s.
+    let dynamic = r#"
+[[dynamic]]
+center = [3.0, 0.5]
+size = [0.4, 0.4]
+z = [0.0, 1.7]
+appear_within_m = 2.6
+velocity = [0.0, 0.5]
+vanish_after_s = 7.0
+"#;
+    let o = walk(scene("", dynamic), [5.0, 2.0], "", Duration::from_secs(10)).await;
+    let w = &o.walked;
+    eprintln!(
+        "end {:?}; {:.1} s, {} replans {:?}, {} interventions",
+        w.end,
+        w.walk_s,
+        w.replans.len(),
+        w.replans,
+        w.interventions.len()
+    );
+    // Contact: the robot's 0.25 m disc overlaps the person while it moves.
+    let closest = closest_while_moving(&o);
+    eprintln!("closest to the person while moving: {closest:.3} m");
+    assert!(closest > 0.25, "contact: {closest:.3} m");
+    let end = w.end.as_ref().expect("arrived");
+    assert!((end.x - 5.0).hypot(end.y - 2.0) < 0.15, "{end:?}");
+}

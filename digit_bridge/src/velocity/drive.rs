@@ -397,9 +397,12 @@ async fn drive(
     loop {
         match live {
             Some(l) => {
+                // News ticks at once, but not within half a period of the last command: a
+                // command must be answered before the next replaces it.
+                let may_wake = d.latest_sent.elapsed() >= period / 2;
                 tokio::select! {
                     _ = ticker.tick() => {}
-                    () = l.news() => {}
+                    () = l.news(), if may_wake => {}
                 }
             }
             None => {
