@@ -320,8 +320,9 @@ pub struct DeployArgs {
     pub priority: i64,
     /// Plan and walk on the map the robot's perception streams make while it walks, replanning
     /// as it changes (velocity following; the goal is in Digit's `world`). Needs a near-field
-    /// depth stream. A prior map (--recording, --map) is not taken yet.
-    #[arg(long, requires = "robot", conflicts_with_all = ["recording", "map", "dry_run"])]
+    /// depth stream or a prior: --recording or --map, placed by --map-to-world, then the goal
+    /// is in the prior's frame. What the sensors see replaces the prior, cell by cell.
+    #[arg(long, requires = "robot", conflicts_with_all = ["dry_run", "follow"])]
     pub live: bool,
     /// With --live: the perception streams to map (default: every point stream offered).
     #[arg(long, value_delimiter = ',', requires = "live")]

@@ -468,7 +468,42 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
         }
     };
-    let mut live = LiveConfig::new(d.velocity.clone(), [a.goal.x, a.goal.y], a.goal.theta);
+    // With a prior, the goal is in its frame.
+    let prior = match (&a.recording, &a.map) {
+        (None, None) => None,
+        _ => {
+            let (name, source) = source(a)?;
+            let grid = match source {
+                Source::Recording(r) => pipeline::perception::perceive(r, &name, cfg)?.grid,
+                Source::Map { grid, .. } => grid,
+            };
+            Some(digit_planner::deploy::live::Prior {
+                grid,
+                world_from_map: d.world_from_map,
+            })
+        }
+    };
+    let goal = match prior {
+        Some(_) => {
+            d.world_from_map
+                * Pose2 {
+                    x: a.goal.x,
+                    y: a.goal.y,
+                    yaw: a.goal.theta.unwrap_or(0.0),
+                }
+        }
+        None => Pose2 {
+            x: a.goal.x,
+            y: a.goal.y,
+            yaw: a.goal.theta.unwrap_or(0.0),
+        },
+    };
+    let mut live = LiveConfig::new(
+        d.velocity.clone(),
+        [goal.x, goal.y],
+        a.goal.theta.map(|_| goal.yaw),
+    );
+    live.prior = prior;
     live.follow_margin_m = d.follow_margin_m;
     live.seed = d.seed;
     let host = url

@@ -36,6 +36,39 @@ use crate::mapping::{self, StreamReport};
 /// The session recording of a live walk.
 pub type Recorder = pipeline::live::SessionRecorder<std::io::BufWriter<std::fs::File>>;
 
+/// A map made earlier, placed in Digit's `world`: where the live map has seen nothing yet, it
+/// says what is there; what the sensors see replaces it, cell by cell.
+#[derive(Debug, Clone)]
+pub struct Prior {
+    pub grid: pipeline::grid::OccupancyGrid,
+    pub world_from_map: super::WorldFromMap,
+}
+
+impl Prior {
+    /// The prior's cell at each cell centre of `shape` (its frame placed in `world`).
+    fn resample(&self, shape: &pipeline::grid::OccupancyGrid) -> Vec<pipeline::grid::Cell> {
+        let mut out = Vec::with_capacity(shape.cells.len());
+        for r in 0..shape.height {
+            for c in 0..shape.width {
+                let p = shape.cell_center(c, r);
+                let m = self.world_from_map.to_map(Pose2 {
+                    x: p[0],
+                    y: p[1],
+                    yaw: 0.0,
+                });
+                out.push(
+                    self.grid
+                        .cell_of([m.x, m.y])
+                        .map_or(pipeline::grid::Cell::Unknown, |(pc, pr)| {
+                            self.grid.get(pc, pr)
+                        }),
+                );
+            }
+        }
+        out
+    }
+}
+
 /// A live deploy's settings (the planning config aside).
 #[derive(Debug, Clone)]
 pub struct LiveConfig {
@@ -51,6 +84,8 @@ pub struct LiveConfig {
     pub wait: Duration,
     /// The map's area is the box around the start and the goal grown by this (m).
     pub area_margin_m: f64,
+    /// A map made earlier, if any.
+    pub prior: Option<Prior>,
 }
 
 impl LiveConfig {
@@ -64,6 +99,7 @@ impl LiveConfig {
             optimistic_unknown: true,
             wait: Duration::from_secs(10),
             area_margin_m: 4.0,
+            prior: None,
         }
     }
 }
@@ -132,7 +168,7 @@ pub struct LiveWalked {
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
     #[error(
-        "--live needs a near-field depth stream (the LiDAR sees the floor only from about 4 m out); the robot offers {0}"
+        "--live needs a near-field depth stream (the LiDAR sees the floor only from about 4 m out) or a prior map (--recording, --map); the robot offers {0}"
     )]
     NoNearField(String),
     #[error("no frame was mapped within {secs:.0} s from {streams}; nothing sent")]
@@ -238,6 +274,8 @@ impl WorldJob {
     fn run(mut self, rt: tokio::runtime::Handle) -> WorldDone {
         let mut map = LiveMap::new(&self.cfg);
         let mut record_error = None;
+        // The prior at the live grid's cells, once its shape is known.
+        let mut prior: Option<Vec<pipeline::grid::Cell>> = None;
         let mut mapped: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
         while !self.stop.load(Ordering::Relaxed) {
             let first = rt.block_on(async {
@@ -263,13 +301,23 @@ impl WorldJob {
                     .or_default()
                     .push(f.received.elapsed().as_secs_f64() * 1e3);
             }
-            let grid = match map.grid() {
+            let mut grid = match map.grid() {
                 Ok(g) => g,
                 Err(e) => {
                     tracing::debug!("the live map: {e}");
                     continue;
                 }
             };
+            if let Some(p) = &self.live.prior {
+                let cells = prior.get_or_insert_with(|| p.resample(&grid));
+                if cells.len() == grid.cells.len() {
+                    for (c, &q) in grid.cells.iter_mut().zip(cells.iter()) {
+                        if *c == pipeline::grid::Cell::Unknown {
+                            *c = q;
+                        }
+                    }
+                }
+            }
             let prev = self.lock().version.clone();
             let v = match Version::next(prev.as_deref(), grid, &self.wc, &self.cfg) {
                 Ok(v) => Arc::new(v),
@@ -604,7 +652,7 @@ pub async fn walk_live(
     let near_field = streams
         .iter()
         .any(|s| mapping::kind_of(&s.name) == pipeline::ingest::SensorKind::Depth);
-    if !near_field {
+    if !near_field && live.prior.is_none() {
         let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
         walked.end = Err(LiveError::NoNearField(names.join(", ")));
         client.close().await;

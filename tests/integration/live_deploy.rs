@@ -10,7 +10,8 @@ use digit_bridge::client::{Client, ConnectOptions};
 use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::VelocityConfig;
-use digit_planner::deploy::live::{LiveConfig, LiveWalked, walk_live};
+use digit_planner::deploy::WorldFromMap;
+use digit_planner::deploy::live::{LiveConfig, LiveWalked, Prior, walk_live};
 use digit_planner::sim_sensors::SceneSensors;
 
 /// The sensors of lab_room's scene (a VLP-16 and three depth cameras on the pelvis).
@@ -61,6 +62,18 @@ async fn walk(
     faults: &str,
     wait: Duration,
 ) -> Outcome {
+    walk_with(scene, goal, faults, wait, None, &[]).await
+}
+
+/// [`walk`] with a prior map and only the streams named (all when empty).
+async fn walk_with(
+    scene: pipeline::sim::Scene,
+    goal: [f64; 2],
+    faults: &str,
+    wait: Duration,
+    prior: Option<Prior>,
+    only: &[String],
+) -> Outcome {
     let sensors = Arc::new(SceneSensors::new(scene).unwrap());
     let mock = Arc::new(Mock::start(MockConfig {
         pose: Pose2 {
@@ -97,7 +110,7 @@ async fn walk(
         .await
         .unwrap();
     let cfg = pipeline::Config::default();
-    let streams = digit_planner::mapping::streams_to_map(&client, &[], &cfg)
+    let streams = digit_planner::mapping::streams_to_map(&client, only, &cfg)
         .await
         .unwrap();
     let mut live = LiveConfig::new(
@@ -109,6 +122,7 @@ async fn walk(
         None,
     );
     live.wait = wait;
+    live.prior = prior;
     let walked = walk_live(
         client,
         &addr.ip().to_string(),
@@ -321,4 +335,54 @@ vanish_after_s = 7.0
     assert!(closest > 0.25, "contact: {closest:.3} m");
     let end = w.end.as_ref().expect("arrived");
     assert!((end.x - 5.0).hypot(end.y - 2.0) < 0.15, "{end:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_prior_in_its_own_frame_guides_the_walk_and_what_is_seen_replaces_it() {
+    // The prior was made when a box stood at (2.6, 2.0) on the straight way, in a frame whose
+    // origin lies at (1.0, 0.5) in Digit's world; the box has been taken away since. Only the
+    // LiDAR maps (a prior stands in for the near field).
+    let then = scene(
+        r#"
+[[obstacles]]
+kind = "box"
+center = [2.6, 2.0]
+size = [0.5, 0.5]
+z = [0.0, 1.0]
+"#,
+        "",
+    );
+    let mut grid = pipeline::sim::ground_truth(&then);
+    grid.origin = [grid.origin[0] - 1.0, grid.origin[1] - 0.5];
+    let prior = Prior {
+        grid,
+        world_from_map: WorldFromMap {
+            x: 1.0,
+            y: 0.5,
+            theta: 0.0,
+        },
+    };
+    let o = walk_with(
+        scene("", ""),
+        [5.0, 2.0],
+        "",
+        Duration::from_secs(10),
+        Some(prior),
+        &["upper-velodyne-vlp16/depth/points".to_string()],
+    )
+    .await;
+    let w = &o.walked;
+    eprintln!(
+        "end {:?}; {:.1} s, replans {:?}",
+        w.end, w.walk_s, w.replans
+    );
+    let end = w.end.as_ref().expect("arrived");
+    assert!((end.x - 5.0).hypot(end.y - 2.0) < 0.15, "{end:?}");
+    // The path went around the prior's box: the robot never crossed its footprint.
+    assert!(
+        o.track
+            .iter()
+            .all(|(_, p, _)| (p.x - 2.6).abs() > 0.5 || (p.y - 2.0).abs() > 0.5),
+        "walked through where the prior has a box"
+    );
 }
