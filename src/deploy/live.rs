@@ -189,6 +189,8 @@ pub enum LiveError {
 struct Shared {
     /// Told when a new path, a hold or an end is set (the drive loop ticks at once).
     news: Arc<tokio::sync::Notify>,
+    /// Events for the session recording (when, topic, what), written by the world thread.
+    events: Vec<(std::time::Instant, &'static str, serde_json::Value)>,
     version: Option<Arc<Version>>,
     /// The robot's latest pose, as the drive loop saw it.
     pose: Option<Pose2>,
@@ -276,6 +278,9 @@ impl WorldJob {
         let mut record_error = None;
         // The prior at the live grid's cells, once its shape is known.
         let mut prior: Option<Vec<pipeline::grid::Cell>> = None;
+        // The robot's clock at a moment of ours (the last frame's receipt and stamp), to stamp
+        // the walk's events in the recording.
+        let mut clock: Option<(std::time::Instant, u64)> = None;
         let mut mapped: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
         while !self.stop.load(Ordering::Relaxed) {
             let first = rt.block_on(async {
@@ -295,6 +300,9 @@ impl WorldJob {
             for f in &frames {
                 if let Err(e) = mapping::take_frame(&mut map, &self.cfg, f, self.record.as_mut()) {
                     record_error.get_or_insert(e);
+                }
+                if let Some(t) = f.timestamp_mono {
+                    clock = Some((f.received.into_std(), (t.max(0.0) * 1e9) as u64));
                 }
                 mapped
                     .entry(f.stream.to_string())
@@ -341,6 +349,17 @@ impl WorldJob {
                 sh.version = Some(v.clone());
             }
             self.check_path(&v);
+            let events = std::mem::take(&mut self.lock().events);
+            if let (Some(r), Some((at, mono))) = (self.record.as_mut(), clock) {
+                for (t, topic, value) in events {
+                    let dt = t.saturating_duration_since(at).as_nanos() as u64;
+                    let early = at.saturating_duration_since(t).as_nanos() as u64;
+                    let stamp = (mono + dt).saturating_sub(early);
+                    if let Err(e) = r.add_event(topic, stamp, &value) {
+                        record_error.get_or_insert(e.to_string());
+                    }
+                }
+            }
         }
         WorldDone {
             map,
@@ -487,13 +506,27 @@ impl WorldJob {
             }
         }
         if !quiet {
-            sh.replans.push(Replan {
+            let r = Replan {
                 t_s: self.started.elapsed().as_secs_f64(),
                 reason,
                 planning_ms,
                 map_version: v.number,
                 failed,
-            });
+            };
+            if self.record.is_some() {
+                let mut e = serde_json::to_value(&r).unwrap_or_default();
+                if r.failed.is_none() {
+                    e["path"] = serde_json::json!(
+                        sh.path
+                            .iter()
+                            .map(|q| [q.x, q.y, q.yaw])
+                            .collect::<Vec<_>>()
+                    );
+                }
+                sh.events
+                    .push((std::time::Instant::now(), "/deploy/replan", e));
+            }
+            sh.replans.push(r);
         }
     }
 }
@@ -690,6 +723,7 @@ pub async fn walk_live(
     let shared = Arc::new(Mutex::new(Shared::default()));
     let queue = FrameQueue::new(mapping::QUEUE_BYTES);
     let stop_world = Arc::new(AtomicBool::new(false));
+    let recording = record.is_some();
     let job = WorldJob {
         queue: queue.clone(),
         shared: shared.clone(),
@@ -821,6 +855,24 @@ pub async fn walk_live(
                     ticks += 1;
                     let c = t.command;
                     sent.push((started.elapsed().as_secs_f64(), c.map_version));
+                    if recording {
+                        let now = std::time::Instant::now();
+                        let mut sh = shared
+                            .lock()
+                            .unwrap_or_else(std::sync::PoisonError::into_inner);
+                        sh.events.push((now, "/deploy/pose", serde_json::json!({
+                            "x": t.pose.x, "y": t.pose.y, "yaw": t.pose.yaw, "age_s": t.pose_age_s,
+                        })));
+                        sh.events.push((
+                            now,
+                            "/deploy/command",
+                            serde_json::json!({
+                                "v": c.v, "omega": c.omega,
+                                "v_ref": t.reference[0], "omega_ref": t.reference[1],
+                                "map_version": c.map_version, "min_h": c.min_h,
+                            }),
+                        ));
+                    }
                     if c.v + 1e-3 < t.reference[0].min(live.velocity.speed_mps)
                         || (c.omega - t.reference[1]).abs() > 1e-3
                     {
@@ -889,6 +941,10 @@ pub async fn walk_live(
             let u = sh.updates.iter().find(|u| u.version == r.map_version)?;
             let received = u.t_s - u.latency_ms / 1e3;
             let first = sent.iter().find(|(_, v)| *v >= r.map_version)?;
+            tracing::debug!(
+                "replan on version {}: frames received at {received:.3} s, version published at {:.3} s, replanned by {:.3} s, first command at {:.3} s",
+                r.map_version, u.t_s, r.t_s, first.0
+            );
             Some((first.0 - received) * 1e3)
         })
         .collect();

@@ -74,6 +74,19 @@ async fn walk_with(
     prior: Option<Prior>,
     only: &[String],
 ) -> Outcome {
+    walk_recorded(scene, goal, faults, wait, prior, only, None).await
+}
+
+/// [`walk_with`], the session recorded into `record` if given.
+async fn walk_recorded(
+    scene: pipeline::sim::Scene,
+    goal: [f64; 2],
+    faults: &str,
+    wait: Duration,
+    prior: Option<Prior>,
+    only: &[String],
+    record: Option<&std::path::Path>,
+) -> Outcome {
     let sensors = Arc::new(SceneSensors::new(scene).unwrap());
     let mock = Arc::new(Mock::start(MockConfig {
         pose: Pose2 {
@@ -129,7 +142,10 @@ async fn walk_with(
         &streams,
         &cfg,
         &live,
-        None,
+        record.map(|p| {
+            let f = std::io::BufWriter::new(std::fs::File::create(p).unwrap());
+            pipeline::live::SessionRecorder::new(f, Default::default()).unwrap()
+        }),
         std::future::pending(),
         |_| {},
     )
@@ -169,8 +185,40 @@ center = [2.6, 2.0]
 size = [0.5, 0.5]
 appear_within_m = 1.7
 "#;
-    let o = walk(scene("", dynamic), [5.0, 2.0], "", Duration::from_secs(10)).await;
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("session.mcap");
+    let o = walk_recorded(
+        scene("", dynamic),
+        [5.0, 2.0],
+        "",
+        Duration::from_secs(10),
+        None,
+        &[],
+        Some(&session),
+    )
+    .await;
     let w = &o.walked;
+    assert!(w.record_error.is_none(), "{:?}", w.record_error);
+    // The session: the frames the map took, and every pose, command and replan of the walk.
+    let bytes = std::fs::read(&session).unwrap();
+    let mut count = std::collections::BTreeMap::<String, usize>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        *count.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    assert_eq!(count.get("/deploy/command"), Some(&w.ticks), "{count:?}");
+    assert_eq!(count.get("/deploy/pose"), Some(&w.ticks));
+    assert_eq!(count.get("/deploy/replan"), Some(&w.replans.len()));
+    let replayed = pipeline::perception::perceive(
+        std::io::Cursor::new(&bytes),
+        "session",
+        &pipeline::Config::default(),
+    )
+    .unwrap();
+    assert!(
+        replayed.summary.stats.clouds > 100,
+        "{}",
+        replayed.summary.stats.clouds
+    );
     eprintln!(
         "end {:?}; {} ticks, {:.1} s, {} replans {:?}, {} map updates, {} interventions",
         w.end,

@@ -399,10 +399,13 @@ async fn drive(
             Some(l) => {
                 // News ticks at once, but not within half a period of the last command: a
                 // command must be answered before the next replaces it.
-                let may_wake = d.latest_sent.elapsed() >= period / 2;
+                let earliest = d.latest_sent + period / 2;
                 tokio::select! {
                     _ = ticker.tick() => {}
-                    () = l.news(), if may_wake => {}
+                    () = async {
+                        tokio::time::sleep_until(earliest).await;
+                        l.news().await;
+                    } => {}
                 }
             }
             None => {

@@ -40,6 +40,8 @@ pub struct SessionRecorder<W: Write + Seek> {
     tf: u16,
     pc_schema: u16,
     clouds: BTreeMap<String, u16>,
+    /// JSON channels (`/deploy/...`), by topic.
+    events: BTreeMap<String, u16>,
     seq: BTreeMap<u16, u32>,
     pub frames: u64,
 }
@@ -66,6 +68,7 @@ impl<W: Write + Seek> SessionRecorder<W> {
             tf,
             pc_schema,
             clouds: BTreeMap::new(),
+            events: BTreeMap::new(),
             seq: BTreeMap::new(),
             frames: 0,
         })
@@ -129,6 +132,25 @@ impl<W: Write + Seek> SessionRecorder<W> {
         self.write(ch, stamp_ns, &cloud(points, kind, &frame, stamp).to_cdr())?;
         self.frames += 1;
         Ok(())
+    }
+
+    /// Records an event of the walk (a reported pose, a command, a replan) as JSON on `topic`,
+    /// a channel with no schema that `replay` passes over.
+    pub fn add_event(
+        &mut self,
+        topic: &str,
+        stamp_ns: u64,
+        value: &serde_json::Value,
+    ) -> Result<(), mcap::McapError> {
+        let ch = match self.events.get(topic) {
+            Some(c) => *c,
+            None => {
+                let c = self.w.add_channel(0, topic, "json", &BTreeMap::new())?;
+                self.events.insert(topic.to_string(), c);
+                c
+            }
+        };
+        self.write(ch, stamp_ns, value.to_string().as_bytes())
     }
 
     /// Closes the recording (the summary and the footer).
