@@ -206,18 +206,23 @@ struct Shared {
     updates: Vec<MapUpdate>,
     /// Replans made, for their seeds.
     n_replans: u64,
-    /// When the walk must end, recomputed at each replan.
+    /// When the walk must end, recomputed at each replan, and the latest it may be.
     deadline: Option<Instant>,
+    cap: Option<Instant>,
+    /// When the last replan for a blocked path ran.
+    last_replan: Option<Instant>,
 }
 
-/// The walk bound for `path` from now: three times it at the walking speed plus 40 s, capped
-/// at 10 minutes.
-fn deadline(path: &[Pose2], speed_mps: f64) -> Instant {
+/// The walk bound for `path` from now: three times it at the walking speed plus 40 s; never
+/// past `cap` (twice the first path's bound from the walk's start, so that replans cannot put
+/// it off for ever).
+fn deadline(path: &[Pose2], speed_mps: f64, cap: Option<Instant>) -> Instant {
     let len: f64 = path
         .windows(2)
         .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
         .sum();
-    Instant::now() + Duration::from_secs_f64((3.0 * len / speed_mps.max(0.05) + 40.0).min(600.0))
+    let t = Instant::now() + Duration::from_secs_f64(3.0 * len / speed_mps.max(0.05) + 40.0);
+    cap.map_or(t, |c| t.min(c))
 }
 
 fn to_pose(s: &State) -> Pose2 {
@@ -249,6 +254,9 @@ fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f64; 2]> {
     out.extend(path[best.1 + 1..].iter().map(|q| [q.x, q.y]));
     out
 }
+
+/// The shortest time between two replans of a blocked path.
+const REPLAN_EVERY: Duration = Duration::from_millis(200);
 
 /// The world thread's settings.
 struct WorldJob {
@@ -403,13 +411,21 @@ impl WorldJob {
             return;
         }
         if let Some(k) = v.blocked_segment(&left) {
-            let reason = format!(
-                "an obstacle on the path, {:.2} m ahead",
-                left.windows(2)
-                    .take(k)
-                    .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-                    .sum::<f64>()
-            );
+            let ahead_m: f64 = left
+                .windows(2)
+                .take(k)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum();
+            // A path blocked where the robot already is (it walks inside the planner's margin,
+            // which the filter allows) is replanned at most once per `REPLAN_EVERY`: the
+            // filter keeps every command safe meanwhile, and a new path would start there too.
+            let mut sh = self.lock();
+            if ahead_m < 0.3 && sh.last_replan.is_some_and(|t| t.elapsed() < REPLAN_EVERY) {
+                return;
+            }
+            sh.last_replan = Some(Instant::now());
+            drop(sh);
+            let reason = format!("an obstacle on the path, {ahead_m:.2} m ahead");
             self.replan(v, pose, reason, false);
         }
     }
@@ -473,7 +489,7 @@ impl WorldJob {
                 if sh.closed.take().is_some() {
                     tracing::info!("the way is open again: following the new path");
                 }
-                sh.deadline = Some(deadline(&path, self.live.velocity.speed_mps));
+                sh.deadline = Some(deadline(&path, self.live.velocity.speed_mps, sh.cap));
                 sh.path = path.clone();
                 sh.seg = 0;
                 sh.new_path = Some(path);
@@ -836,7 +852,9 @@ pub async fn walk_live(
                 let mut sh = shared
                     .lock()
                     .unwrap_or_else(std::sync::PoisonError::into_inner);
-                sh.deadline = Some(deadline(&path, live.velocity.speed_mps));
+                let first = deadline(&path, live.velocity.speed_mps, None);
+                sh.cap = Some(first + first.saturating_duration_since(Instant::now()));
+                sh.deadline = Some(first);
                 sh.path = path.clone();
                 sh.pose = Some(pose);
             }

@@ -434,3 +434,102 @@ z = [0.0, 1.0]
         "walked through where the prior has a box"
     );
 }
+
+/// A seeded random dynamic scene: one or two static boxes, and a box that appears near the
+/// straight way once the robot is 1.6 to 2.6 m from it (never on a standing robot); one in
+/// four times it is a screen across the room. The
+/// expected outcome comes from a search on the final world (every box in place): arrival when
+/// the goal can be reached at the planner's inflation, else the way closes.
+fn random_scene(seed: u64) -> (pipeline::sim::Scene, bool) {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
+    let mut statics = String::new();
+    let mut placed = 0;
+    while placed < rng.random_range(1..=2) {
+        let (x, y) = (rng.random_range(1.8..4.2), rng.random_range(0.5..3.5));
+        let size = [rng.random_range(0.3..0.9), rng.random_range(0.3..0.9)];
+        // Start and goal keep a metre of clearance (where a deploy may start and end).
+        let gap = |p: [f64; 2]| {
+            ((p[0] - x).abs() - size[0] / 2.0)
+                .max(0.0)
+                .hypot(((p[1] - y).abs() - size[1] / 2.0).max(0.0))
+        };
+        if gap([0.6, 2.0]) < 1.0 || gap([5.0, 2.0]) < 1.0 {
+            continue;
+        }
+        placed += 1;
+        statics += &format!(
+            "[[obstacles]]\nkind = \"box\"\ncenter = [{x:.2}, {y:.2}]\nsize = [{:.2}, {:.2}]\nz = [0.0, 1.0]\n",
+            size[0], size[1]
+        );
+    }
+    let (x, y) = (rng.random_range(2.2..4.0), rng.random_range(1.4..2.6));
+    // One in four closes the room: a screen across it.
+    let (y, size) = if rng.random_bool(0.25) {
+        (2.0, [0.3, 4.0])
+    } else {
+        (y, [rng.random_range(0.3..0.8), rng.random_range(0.3..1.2)])
+    };
+    let dynamic = format!(
+        "[[dynamic]]\ncenter = [{x:.2}, {y:.2}]\nsize = [{:.2}, {:.2}]\nz = [0.0, 1.0]\nappear_within_m = {:.2}\n",
+        size[0],
+        size[1],
+        rng.random_range(1.6..2.6)
+    );
+    if std::env::var_os("LIVE_PRINT").is_some() {
+        eprintln!("{statics}{dynamic}");
+    }
+    let s = scene(&statics, &dynamic);
+    // The final world: the dynamic box as a static one.
+    let mut all = s.clone();
+    for d in &s.dynamic {
+        all.obstacles.push(pipeline::sim::Obstacle::Box {
+            center: d.center,
+            size: d.size,
+            yaw: 0.0,
+            z: d.z,
+        });
+    }
+    let gt = pipeline::sim::ground_truth(&all);
+    let inflated = pipeline::grid::inflate(&gt, 0.5);
+    let reach = match (gt.cell_of([0.6, 2.0]), gt.cell_of([5.0, 2.0])) {
+        (Some(a), Some(b)) => pipeline::plan::reachable(&gt, &inflated.traversable, a, b),
+        _ => false,
+    };
+    (s, reach)
+}
+
+/// Opt-in: `cargo test --release --test integration random_dynamic_scenes -- --ignored`
+/// (about 15 s a scene; `LIVE_SCENES=N` for N of them, 20 by default, from seed `LIVE_FROM`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "about 15 s a scene, real time"]
+async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
+    let n: u64 = std::env::var("LIVE_SCENES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    let from: u64 = std::env::var("LIVE_FROM")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    let mut bad = Vec::new();
+    for seed in from..from + n {
+        let (s, reachable) = random_scene(seed);
+        let o = walk(s, [5.0, 2.0], "", Duration::from_secs(10)).await;
+        let closest = closest_while_moving(&o);
+        let arrived = o.walked.end.is_ok();
+        eprintln!(
+            "scene {seed}: reachable {reachable}, end {:?}, closest {closest:.3} m, {} replans",
+            o.walked
+                .end
+                .as_ref()
+                .map(|_| "arrived")
+                .map_err(|e| e.to_string()),
+            o.walked.replans.len()
+        );
+        if closest <= 0.25 || arrived != reachable {
+            bad.push(seed);
+        }
+    }
+    assert!(bad.is_empty(), "scenes {bad:?} did not end as expected");
+}
