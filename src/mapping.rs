@@ -74,6 +74,70 @@ pub struct StreamReport {
     pub error: Option<String>,
 }
 
+impl StreamReport {
+    /// A stream's figures from the latencies of the frames the map took (ms) and how its run
+    /// ended.
+    pub fn new(
+        stream: String,
+        mut latencies_ms: Vec<f64>,
+        run: Result<StreamStats, StreamError>,
+    ) -> Self {
+        latencies_ms.sort_by(f64::total_cmp);
+        let (stats, error) = match run {
+            Ok(s) => (Some(s), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        StreamReport {
+            kind: kind_of(&stream),
+            stream,
+            mapped: latencies_ms.len() as u64,
+            latency_ms_median: latencies_ms.get(latencies_ms.len() / 2).copied(),
+            latency_ms_max: latencies_ms.last().copied(),
+            stats,
+            error,
+        }
+    }
+}
+
+/// The host a robot's stream ports are on: the one in its `ws://HOST:PORT`.
+pub fn stream_host(robot_url: &str) -> String {
+    robot_url
+        .trim_start_matches("ws://")
+        .rsplit_once(':')
+        .map_or("127.0.0.1", |(h, _)| h)
+        .trim_matches(|c| c == '[' || c == ']')
+        .to_string()
+}
+
+/// Each stream as `name=kind`, for the session's metadata.
+pub fn stream_kinds(streams: &[StreamConfig]) -> Vec<String> {
+    streams
+        .iter()
+        .map(|s| {
+            let kind = format!("{:?}", kind_of(&s.name)).to_lowercase();
+            format!("{}={kind}", s.name)
+        })
+        .collect()
+}
+
+/// A session recording's metadata: the source, the seed, the config, the streams' kinds and
+/// the prior (`none` if there is none).
+pub fn session_metadata(
+    source: &str,
+    seed: u64,
+    cfg: &pipeline::Config,
+    kinds: &[String],
+    prior: &str,
+) -> std::collections::BTreeMap<String, String> {
+    std::collections::BTreeMap::from([
+        ("robot".to_string(), source.to_string()),
+        ("seed".to_string(), seed.to_string()),
+        ("config".to_string(), cfg.to_commented_toml_for(None)),
+        ("streams".to_string(), kinds.join(",")),
+        ("prior".to_string(), prior.to_string()),
+    ])
+}
+
 /// What a session made.
 #[derive(Debug)]
 pub struct Session {
@@ -111,7 +175,6 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
     });
     let mut map = LiveMap::new(cfg);
     let mut latencies: Vec<Vec<f64>> = vec![Vec::new(); streams.len()];
-    let mut mapped = vec![0u64; streams.len()];
     let mut take = |f: StreamFrame, map: &mut LiveMap| {
         let i = streams
             .iter()
@@ -120,7 +183,6 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
         if let Err(e) = take_frame(map, cfg, &f, record.as_deref_mut()) {
             record_error.get_or_insert(e);
         }
-        mapped[i] += 1;
         latencies[i].push(f.received.elapsed().as_secs_f64() * 1e3);
     };
     let all = join_all(runs);
@@ -147,23 +209,7 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
     let streams = results
         .into_iter()
         .enumerate()
-        .map(|(i, (name, r))| {
-            let mut l = std::mem::take(&mut latencies[i]);
-            l.sort_by(f64::total_cmp);
-            let (stats, error) = match r {
-                Ok(s) => (Some(s), None),
-                Err(e) => (None, Some(e.to_string())),
-            };
-            StreamReport {
-                kind: kind_of(&name),
-                stream: name,
-                mapped: mapped[i],
-                latency_ms_median: l.get(l.len() / 2).copied(),
-                latency_ms_max: l.last().copied(),
-                stats,
-                error,
-            }
-        })
+        .map(|(i, (name, r))| StreamReport::new(name, std::mem::take(&mut latencies[i]), r))
         .collect();
     Session {
         map,

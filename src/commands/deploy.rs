@@ -506,32 +506,25 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
     live.prior = prior;
     live.follow_margin_m = d.follow_margin_m;
     live.seed = d.seed;
-    let host = url
-        .trim_start_matches("ws://")
-        .rsplit_once(':')
-        .map_or("127.0.0.1", |(h, _)| h)
-        .trim_matches(|c| c == '[' || c == ']')
-        .to_string();
+    let host = digit_planner::mapping::stream_host(&url);
     let rt = super::runtime()?;
     rt.block_on(async {
         let client = digit_bridge::client::Client::connect(&url, ConnectOptions::default()).await?;
         let streams = digit_planner::mapping::streams_to_map(&client, &a.streams, cfg).await?;
         let record = match record_file {
             Some(f) => {
-                let kinds: Vec<String> = streams
-                    .iter()
-                    .map(|s| {
-                        let kind = format!("{:?}", digit_planner::mapping::kind_of(&s.name));
-                        format!("{}={}", s.name, kind.to_lowercase())
-                    })
-                    .collect();
-                let meta = std::collections::BTreeMap::from([
-                    ("robot".to_string(), url.clone()),
-                    ("seed".to_string(), d.seed.to_string()),
-                    ("config".to_string(), cfg.to_commented_toml_for(None)),
-                    ("streams".to_string(), kinds.join(",")),
-                    ("prior".to_string(), "none".to_string()),
-                ]);
+                let prior = a
+                    .recording
+                    .as_ref()
+                    .or(a.map.as_ref())
+                    .map_or("none".to_string(), |p| p.display().to_string());
+                let meta = digit_planner::mapping::session_metadata(
+                    &url,
+                    d.seed,
+                    cfg,
+                    &digit_planner::mapping::stream_kinds(&streams),
+                    &prior,
+                );
                 Some(pipeline::live::SessionRecorder::new(
                     std::io::BufWriter::new(f),
                     meta,
@@ -616,8 +609,12 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                 eprintln!("{e}");
                 ExitCode::from(2)
             }
-            Err(e) => {
+            Err(e) if walked.moved => {
                 eprintln!("error: {e}; the robot stands");
+                ExitCode::from(1)
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
                 ExitCode::from(1)
             }
         })

@@ -37,13 +37,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         let (Some(f), Some(p)) = (record_file.as_ref(), &a.record) else {
             return Ok(None);
         };
-        let meta = std::collections::BTreeMap::from([
-            ("robot".to_string(), source.to_string()),
-            ("seed".to_string(), a.planning.seed.to_string()),
-            ("config".to_string(), cfg.to_commented_toml_for(None)),
-            ("streams".to_string(), kinds.join(",")),
-            ("prior".to_string(), "none".to_string()),
-        ]);
+        let meta = mapping::session_metadata(source, a.planning.seed, &cfg, &kinds, "none");
         let f = f
             .try_clone()
             .with_context(|| format!("writing {}", p.display()))?;
@@ -222,12 +216,7 @@ async fn from_robot(
     record: &mut Option<Recorder>,
     recorder: &impl Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>>,
 ) -> anyhow::Result<mapping::Session> {
-    let host = robot
-        .trim_start_matches("ws://")
-        .rsplit_once(':')
-        .map_or("127.0.0.1", |(h, _)| h)
-        .trim_matches(|c| c == '[' || c == ']')
-        .to_string();
+    let host = mapping::stream_host(robot);
     let client = Client::connect(robot, ConnectOptions::default()).await?;
     let mut streams = mapping::streams_to_map(&client, &a.streams, cfg).await?;
     for s in &mut streams {
@@ -236,14 +225,7 @@ async fn from_robot(
     if streams.is_empty() {
         anyhow::bail!("{robot} offers no point streams to map");
     }
-    let kinds: Vec<String> = streams
-        .iter()
-        .map(|s| {
-            let kind = format!("{:?}", mapping::kind_of(&s.name)).to_lowercase();
-            format!("{}={kind}", s.name)
-        })
-        .collect();
-    *record = recorder(kinds, robot)?;
+    *record = recorder(mapping::stream_kinds(&streams), robot)?;
     let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
     println!(
         "mapping from {robot}: {}{}",

@@ -168,7 +168,7 @@ pub struct LiveWalked {
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
     #[error(
-        "--live needs a near-field depth stream (the LiDAR sees the floor only from about 4 m out) or a prior map (--recording, --map); the robot offers {0}"
+        "--live needs a near-field depth stream (the LiDAR sees the floor only from about 4 m out) or a prior map (--recording, --map); the robot offers {0}; nothing sent"
     )]
     NoNearField(String),
     #[error("no frame was mapped within {secs:.0} s from {streams}; nothing sent")]
@@ -176,6 +176,9 @@ pub enum LiveError {
     /// No path on the first map: nothing sent (exit 2).
     #[error("no path: {0}; nothing sent")]
     NoPath(String),
+    /// The start or the goal cannot be planned from or to on the first map: nothing sent.
+    #[error("{0}; nothing sent")]
+    Endpoint(String),
     #[error("the map's barriers: {0}")]
     Barriers(#[from] pipeline::barrier::BarrierError),
     #[error(transparent)]
@@ -189,6 +192,8 @@ pub enum LiveError {
 struct Shared {
     /// Told when a new path, a hold or an end is set (the drive loop ticks at once).
     news: Arc<tokio::sync::Notify>,
+    /// The streams that delivered a frame to the map.
+    seen: std::collections::BTreeSet<String>,
     /// Events for the session recording (when, topic, what), written by the world thread.
     events: Vec<(std::time::Instant, &'static str, serde_json::Value)>,
     version: Option<Arc<Version>>,
@@ -355,6 +360,11 @@ impl WorldJob {
                     windows_fitted: v.plan.refit.fitted + v.filter.refit.fitted,
                 });
                 sh.version = Some(v.clone());
+                for f in &frames {
+                    if !sh.seen.contains(&*f.stream) {
+                        sh.seen.insert(f.stream.to_string());
+                    }
+                }
             }
             self.check_path(&v);
             let events = std::mem::take(&mut self.lock().events);
@@ -497,6 +507,19 @@ impl WorldJob {
                 None
             }
             Ok(Outcome::NoPath { why, stats, .. }) => Some(why.explain(&stats)),
+            Ok(Outcome::BadEndpoint {
+                which: pipeline::plan::Which::Goal,
+                why,
+            }) => {
+                // The goal is no longer a place the robot can stand: the walk ends.
+                let mut sh = self.lock();
+                sh.end = Some(format!(
+                    "the goal ({:.2}, {:.2}) became occupied (map version {}): {why}",
+                    self.live.goal[0], self.live.goal[1], v.number
+                ));
+                sh.news.notify_one();
+                Some(format!("the goal: {why}"))
+            }
             Ok(Outcome::BadEndpoint { which, why }) => Some(format!("the {which}: {why}")),
             Err(e) => Some(e.to_string()),
         };
@@ -650,22 +673,14 @@ impl SafetyFilter for LiveFilter {
             };
         };
         let world = version.filter.world();
-        let f = pipeline::plan::filter::SafetyFilter::new(&world, self.cfg.clone()).filter(
-            State {
-                x: pose.x,
-                y: pose.y,
-                theta: pose.yaw,
-            },
-            current.map(|c| (c.vx, c.wz)),
-            v,
-            omega,
-        );
+        // The live map is in `world` itself.
+        let cbf = super::CbfFilter {
+            filter: pipeline::plan::filter::SafetyFilter::new(&world, self.cfg.clone()),
+            world_from_map: super::WorldFromMap::default(),
+        };
         Command {
-            v: f.v,
-            omega: f.omega,
-            active: f.active,
-            min_h: f.min_h,
             map_version: version.number,
+            ..cbf.filter(pose, current, v, omega)
         }
     }
 }
@@ -838,14 +853,14 @@ pub async fn walk_live(
             };
             let path: Vec<Pose2> = match v
                 .replan(start, live.goal, live.goal_theta, &cfg.plan, live.seed)
-                .map_err(|e| LiveError::NoPath(e.to_string()))?
+                .map_err(|e| LiveError::Endpoint(e.to_string()))?
             {
                 Outcome::Solved(p) => p.waypoints.iter().map(to_pose).collect(),
                 Outcome::NoPath { why, stats, .. } => {
                     return Err(LiveError::NoPath(why.explain(&stats)));
                 }
                 Outcome::BadEndpoint { which, why } => {
-                    return Err(LiveError::NoPath(format!("the {which}: {why}")));
+                    return Err(LiveError::Endpoint(format!("the {which}: {why}")));
                 }
             };
             {
@@ -982,21 +997,8 @@ pub async fn walk_live(
         walked.streams = results
             .into_iter()
             .map(|(name, r)| {
-                let mut l = done.mapped.get(&name).cloned().unwrap_or_default();
-                l.sort_by(f64::total_cmp);
-                let (stats, error) = match r {
-                    Ok(s) => (Some(s), None),
-                    Err(e) => (None, Some(e.to_string())),
-                };
-                StreamReport {
-                    kind: mapping::kind_of(&name),
-                    mapped: l.len() as u64,
-                    latency_ms_median: l.get(l.len() / 2).copied(),
-                    latency_ms_max: l.last().copied(),
-                    stream: name,
-                    stats,
-                    error,
-                }
+                let l = done.mapped.get(&name).cloned().unwrap_or_default();
+                StreamReport::new(name, l, r)
             })
             .collect();
         walked.map = done.map;

@@ -533,3 +533,43 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
     }
     assert!(bad.is_empty(), "scenes {bad:?} did not end as expected");
 }
+
+/// `deploy --live` as a process against `mock-robot --scene`: refusals send nothing and exit
+/// as the README says; a goal under a desk is refused (exit 1, the goal named): at once when
+/// the first map holds the desk, or once a later one does.
+#[test]
+fn deploy_live_from_the_command_line_refuses_and_exits_as_documented() {
+    let mock = super::map::lab_room_mock(&["--realism"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |args: &[&str]| {
+        let mut all = vec!["deploy", "--robot", mock.url.as_str(), "--live"];
+        all.extend_from_slice(args);
+        super::run(tmp.path(), &all)
+    };
+    // LiDAR only and no prior: refused before anything is sent.
+    let o = run(&[
+        "--goal",
+        "3.6,3.0",
+        "--streams",
+        "upper-velodyne-vlp16/depth/points",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", super::text(&o));
+    assert!(
+        super::text(&o).contains("near-field depth stream"),
+        "{}",
+        super::text(&o)
+    );
+    // A goal under the desk at (3.5, 0.4).
+    let o = run(&["--goal", "3.5,0.4"]);
+    assert_eq!(o.status.code(), Some(1), "{}", super::text(&o));
+    let t = super::text(&o);
+    assert!(
+        t.contains("the goal (3.50, 0.40) became occupied")
+            || (t.contains("the goal: it is not in traversable space")
+                && t.contains("nothing sent")),
+        "{t}"
+    );
+    // --live takes no goto following.
+    let o = run(&["--goal", "3.6,3.0", "--follow", "goto"]);
+    assert_eq!(o.status.code(), Some(1), "{}", super::text(&o));
+}
