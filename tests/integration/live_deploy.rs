@@ -54,39 +54,40 @@ struct Outcome {
     sensors: Arc<SceneSensors>,
 }
 
-/// Walks from (0.6, 2.0) to `goal` in `scene` on the live map; a closed way or a stale
-/// stream holds the robot for `wait` before the walk ends (10 s in a deploy).
-async fn walk(
-    scene: pipeline::sim::Scene,
-    goal: [f64; 2],
-    faults: &str,
-    wait: Duration,
-) -> Outcome {
-    walk_with(scene, goal, faults, wait, None, &[]).await
-}
-
-/// [`walk`] with a prior map and only the streams named (all when empty).
-async fn walk_with(
-    scene: pipeline::sim::Scene,
-    goal: [f64; 2],
-    faults: &str,
+/// How a test walk is set up.
+struct Walk<'a> {
+    /// The mock's `--faults`.
+    faults: &'a str,
+    /// How long a closed way or a stale stream holds the robot (10 s in a deploy).
     wait: Duration,
     prior: Option<Prior>,
-    only: &[String],
-) -> Outcome {
-    walk_recorded(scene, goal, faults, wait, prior, only, None).await
+    /// The streams to map (all when empty).
+    only: &'a [String],
+    /// Record the session here.
+    record: Option<&'a std::path::Path>,
 }
 
-/// [`walk_with`], the session recorded into `record` if given.
-async fn walk_recorded(
-    scene: pipeline::sim::Scene,
-    goal: [f64; 2],
-    faults: &str,
-    wait: Duration,
-    prior: Option<Prior>,
-    only: &[String],
-    record: Option<&std::path::Path>,
-) -> Outcome {
+impl Default for Walk<'_> {
+    fn default() -> Self {
+        Walk {
+            faults: "",
+            wait: Duration::from_secs(10),
+            prior: None,
+            only: &[],
+            record: None,
+        }
+    }
+}
+
+/// Walks from (0.6, 2.0) to `goal` in `scene` on the live map, set up as `how` says.
+async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Outcome {
+    let Walk {
+        faults,
+        wait,
+        prior,
+        only,
+        record,
+    } = how;
     let sensors = Arc::new(SceneSensors::new(scene).unwrap());
     let mock = Arc::new(Mock::start(MockConfig {
         pose: Pose2 {
@@ -187,14 +188,13 @@ appear_within_m = 1.7
 "#;
     let tmp = tempfile::tempdir().unwrap();
     let session = tmp.path().join("session.mcap");
-    let o = walk_recorded(
+    let o = walk(
         scene("", dynamic),
         [5.0, 2.0],
-        "",
-        Duration::from_secs(10),
-        None,
-        &[],
-        Some(&session),
+        Walk {
+            record: Some(&session),
+            ..Walk::default()
+        },
     )
     .await;
     let w = &o.walked;
@@ -291,7 +291,15 @@ size = [0.3, 1.5]
 z = [0.0, 1.2]
 appear_within_m = 2.0
 "#;
-    let o = walk(scene(wall, dynamic), [5.5, 2.0], "", Duration::from_secs(2)).await;
+    let o = walk(
+        scene(wall, dynamic),
+        [5.5, 2.0],
+        Walk {
+            wait: Duration::from_secs(2),
+            ..Walk::default()
+        },
+    )
+    .await;
     let w = &o.walked;
     eprintln!(
         "end {:?}; {:.1} s, replans {:?}",
@@ -323,8 +331,11 @@ async fn a_stream_stall_mid_walk_stands_the_robot_then_ends_the_walk() {
     let o = walk(
         scene("", ""),
         [5.0, 2.0],
-        "stream-stall=3:20",
-        Duration::from_secs(2),
+        Walk {
+            faults: "stream-stall=3:20",
+            wait: Duration::from_secs(2),
+            ..Walk::default()
+        },
     )
     .await;
     let w = &o.walked;
@@ -367,7 +378,7 @@ appear_within_m = 2.6
 velocity = [0.0, 0.5]
 vanish_after_s = 7.0
 "#;
-    let o = walk(scene("", dynamic), [5.0, 2.0], "", Duration::from_secs(10)).await;
+    let o = walk(scene("", dynamic), [5.0, 2.0], Walk::default()).await;
     let w = &o.walked;
     eprintln!(
         "end {:?}; {:.1} s, {} replans {:?}, {} interventions",
@@ -410,13 +421,15 @@ z = [0.0, 1.0]
             theta: 0.0,
         },
     };
-    let o = walk_with(
+    let lidar = ["upper-velodyne-vlp16/depth/points".to_string()];
+    let o = walk(
         scene("", ""),
         [5.0, 2.0],
-        "",
-        Duration::from_secs(10),
-        Some(prior),
-        &["upper-velodyne-vlp16/depth/points".to_string()],
+        Walk {
+            prior: Some(prior),
+            only: &lidar,
+            ..Walk::default()
+        },
     )
     .await;
     let w = &o.walked;
@@ -515,7 +528,7 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
     let mut bad = Vec::new();
     for seed in from..from + n {
         let (s, reachable) = random_scene(seed);
-        let o = walk(s, [5.0, 2.0], "", Duration::from_secs(10)).await;
+        let o = walk(s, [5.0, 2.0], Walk::default()).await;
         let closest = closest_while_moving(&o);
         let arrived = o.walked.end.is_ok();
         eprintln!(

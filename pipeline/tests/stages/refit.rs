@@ -107,8 +107,14 @@ fn many_small_changes_in_a_row_keep_the_certificate() {
                         }
                     }
                 }
-                // A box put down away from the goal.
-                2 => {
+                // A box put down away from the goal; or a patch becomes unknown (not seen
+                // again), then free.
+                k => {
+                    let (half, cell) = if k == 2 {
+                        ([0.3, 0.2], Cell::Occupied)
+                    } else {
+                        ([0.4, 0.4], Cell::Unknown)
+                    };
                     let p = [
                         rng.random_range(1.0..grid.max_corner()[0] - 1.0),
                         rng.random_range(1.0..grid.max_corner()[1] - 1.0),
@@ -116,28 +122,11 @@ fn many_small_changes_in_a_row_keep_the_certificate() {
                     if (p[0] - m.goal[0]).hypot(p[1] - m.goal[1]) > 1.5 {
                         maps::fill(
                             &mut grid,
-                            p[0] - 0.3,
-                            p[1] - 0.2,
-                            p[0] + 0.3,
-                            p[1] + 0.2,
-                            Cell::Occupied,
-                        );
-                    }
-                }
-                // A patch becomes unknown (not seen again), then free.
-                _ => {
-                    let p = [
-                        rng.random_range(1.0..grid.max_corner()[0] - 1.0),
-                        rng.random_range(1.0..grid.max_corner()[1] - 1.0),
-                    ];
-                    if (p[0] - m.goal[0]).hypot(p[1] - m.goal[1]) > 1.5 {
-                        maps::fill(
-                            &mut grid,
-                            p[0] - 0.4,
-                            p[1] - 0.4,
-                            p[0] + 0.4,
-                            p[1] + 0.4,
-                            Cell::Unknown,
+                            p[0] - half[0],
+                            p[1] - half[1],
+                            p[0] + half[0],
+                            p[1] + half[1],
+                            cell,
                         );
                     }
                 }
