@@ -339,7 +339,24 @@ impl WorldJob {
                     }
                 }
             }
-            let prev = self.lock().version.clone();
+            let prev = {
+                let mut sh = self.lock();
+                for f in &frames {
+                    if !sh.seen.contains(&*f.stream) {
+                        sh.seen.insert(f.stream.to_string());
+                    }
+                }
+                sh.version.clone()
+            };
+            if prev
+                .as_ref()
+                .is_some_and(|p| p.filter.grid.cells == grid.cells)
+            {
+                // The frames changed no cell: the version in force stands (and the path was
+                // checked on it).
+                self.retry_closed();
+                continue;
+            }
             let v = match Version::next(prev.as_deref(), grid, &self.wc, &self.cfg) {
                 Ok(v) => Arc::new(v),
                 Err(e) => {
@@ -360,11 +377,6 @@ impl WorldJob {
                     windows_fitted: v.plan.refit.fitted + v.filter.refit.fitted,
                 });
                 sh.version = Some(v.clone());
-                for f in &frames {
-                    if !sh.seen.contains(&*f.stream) {
-                        sh.seen.insert(f.stream.to_string());
-                    }
-                }
             }
             self.check_path(&v);
             let events = std::mem::take(&mut self.lock().events);
