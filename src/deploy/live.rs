@@ -192,6 +192,9 @@ pub enum LiveError {
 struct Shared {
     /// Told when a new path, a hold or an end is set (the drive loop ticks at once).
     news: Arc<tokio::sync::Notify>,
+    /// When the world thread last went round its loop (it does at least every 100 ms): a map
+    /// that stops being updated stands the robot like a stale stream.
+    heartbeat: Option<std::time::Instant>,
     /// The streams that delivered a frame to the map.
     seen: std::collections::BTreeSet<String>,
     /// Events for the session recording (when, topic, what), written by the world thread.
@@ -260,6 +263,9 @@ fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f64; 2]> {
     out
 }
 
+/// A live map not updated for this long stands the robot.
+const MAP_STALE: Duration = Duration::from_millis(500);
+
 /// The shortest time between two replans of a blocked path.
 const REPLAN_EVERY: Duration = Duration::from_millis(200);
 
@@ -296,6 +302,8 @@ impl WorldJob {
         let mut clock: Option<(std::time::Instant, u64)> = None;
         let mut mapped: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
         while !self.stop.load(Ordering::Relaxed) {
+            self.lock().heartbeat = Some(std::time::Instant::now());
+            self.write_events(clock, &mut record_error);
             let first = rt.block_on(async {
                 tokio::time::timeout(Duration::from_millis(100), self.queue.pop()).await
             });
@@ -379,18 +387,8 @@ impl WorldJob {
                 sh.version = Some(v.clone());
             }
             self.check_path(&v);
-            let events = std::mem::take(&mut self.lock().events);
-            if let (Some(r), Some((at, mono))) = (self.record.as_mut(), clock) {
-                for (t, topic, value) in events {
-                    let dt = t.saturating_duration_since(at).as_nanos() as u64;
-                    let early = at.saturating_duration_since(t).as_nanos() as u64;
-                    let stamp = (mono + dt).saturating_sub(early);
-                    if let Err(e) = r.add_event(topic, stamp, &value) {
-                        record_error.get_or_insert(e.to_string());
-                    }
-                }
-            }
         }
+        self.write_events(clock, &mut record_error);
         WorldDone {
             map,
             record: self.record,
@@ -403,6 +401,28 @@ impl WorldJob {
         self.shared
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Writes the walk's events into the recording (they are taken every round, so they never
+    /// pile up), stamped on the robot's clock by `clock` (a moment of ours and the robot's
+    /// stamp then); without a recording or a clock yet they are dropped.
+    fn write_events(
+        &mut self,
+        clock: Option<(std::time::Instant, u64)>,
+        record_error: &mut Option<String>,
+    ) {
+        let events = std::mem::take(&mut self.lock().events);
+        let (Some(r), Some((at, mono))) = (self.record.as_mut(), clock) else {
+            return;
+        };
+        for (t, topic, value) in events {
+            let dt = t.saturating_duration_since(at).as_nanos() as u64;
+            let early = at.saturating_duration_since(t).as_nanos() as u64;
+            let stamp = (mono + dt).saturating_sub(early);
+            if let Err(e) = r.add_event(topic, stamp, &value) {
+                record_error.get_or_insert(e.to_string());
+            }
+        }
     }
 
     /// The path left, checked exactly on `v`; a replan when an obstacle touches it; the goal
@@ -637,6 +657,23 @@ impl Live for LiveSide {
         sh.pose = Some(pose);
         if let Some(why) = sh.end.take() {
             return LiveSays::End(why);
+        }
+        // The map must keep up: a world thread that stopped (or fell far behind) stands the
+        // robot, and past the wait ends the walk.
+        if let Some(beat) = sh.heartbeat {
+            let age = beat.elapsed();
+            if age >= self.wait {
+                return LiveSays::End(format!(
+                    "the live map has not been updated for {:.1} s",
+                    age.as_secs_f64()
+                ));
+            }
+            if age >= MAP_STALE {
+                return LiveSays::Hold(format!(
+                    "the live map has not been updated for {:.1} s",
+                    age.as_secs_f64()
+                ));
+            }
         }
         if sh.deadline.is_some_and(|d| Instant::now() > d) {
             return LiveSays::End(
@@ -959,10 +996,13 @@ pub async fn walk_live(
     let done = tokio::task::spawn_blocking(move || world.join()).await;
     match &end {
         Ok(_) => follow::shutdown(client).await,
-        Err(_) => {
+        // Motion was sent: stand (again; the follower stood it on its way out).
+        Err(_) if ticks > 0 => {
             follow::stop(&client).await;
             client.close().await;
         }
+        // Nothing was sent (no map, no path, a refused goal): nothing to stand.
+        Err(_) => client.close().await,
     }
     let sh = std::mem::take(
         &mut *shared

@@ -217,7 +217,14 @@ pub fn refit(
     // Every inflated cell no kept window holds lies in `dirty`: it was in a dropped window, or
     // it changed.
     let Some(dirty) = region else {
-        unreachable!("a changed cell makes a region");
+        // No changed cell after all (cannot happen: `changed_cells` > 0): nothing to refit.
+        return Ok((
+            prev.clone(),
+            RefitStats {
+                kept: prev.set.barriers.len(),
+                ..Default::default()
+            },
+        ));
     };
     let ctx_cells = |m: f64| (m / res).ceil() as usize;
     // New windows reach `margin` beyond `dirty`; their strips, rings and bands lie within this.
