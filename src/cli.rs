@@ -330,6 +330,15 @@ pub struct DeployArgs {
     /// With --live: record the session (every frame the map took, as `map --record` does).
     #[arg(long, requires = "live")]
     pub record: Option<PathBuf>,
+    /// With --live: the clouds from a Foxglove WebSocket server (foxglove_bridge),
+    /// ws://HOST:PORT, instead of Digit's perception streams; the pose and the motion stay with
+    /// --robot. --map-to-world places the clouds' planning frame (--frame, or chosen from the TF
+    /// tree as replay chooses it) in Digit's `world`, and the goal is in that frame.
+    #[arg(long, value_parser = parse_foxglove_url, requires = "live", conflicts_with = "streams")]
+    pub foxglove: Option<String>,
+    /// With --foxglove: the cloud topics to map (default: every PointCloud2 topic).
+    #[arg(long, value_delimiter = ',', requires = "foxglove")]
+    pub topics: Vec<String>,
 }
 
 /// How `deploy` walks the path.

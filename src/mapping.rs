@@ -26,6 +26,18 @@ pub fn kind_of(stream: &str) -> SensorKind {
     }
 }
 
+/// What a live map keeps of a sensor's points: its range from the config's `[ingest]`, and
+/// nothing inside the robot's body (the downward camera sees Digit's legs).
+pub fn point_filter(cfg: &pipeline::Config, kind: SensorKind) -> PointFilter {
+    PointFilter {
+        max_range_m: match kind {
+            SensorKind::Lidar => cfg.ingest.lidar_max_range_m,
+            SensorKind::Depth => cfg.ingest.depth_max_range_m,
+        },
+        ..PointFilter::default()
+    }
+}
+
 /// The settings of each stream to map: the names asked for, or every point stream the robot
 /// offers; their ranges from the config's `[ingest]`.
 pub async fn streams_to_map(
@@ -47,13 +59,7 @@ pub async fn streams_to_map(
         .iter()
         .map(|n| {
             let mut s = StreamConfig::new(n);
-            s.filter = PointFilter {
-                max_range_m: match kind_of(n) {
-                    SensorKind::Lidar => cfg.ingest.lidar_max_range_m,
-                    SensorKind::Depth => cfg.ingest.depth_max_range_m,
-                },
-                ..PointFilter::default()
-            };
+            s.filter = point_filter(cfg, kind_of(n));
             s
         })
         .collect())
@@ -75,20 +81,32 @@ pub struct StreamReport {
 }
 
 impl StreamReport {
-    /// A stream's figures from the latencies of the frames the map took (ms) and how its run
-    /// ended.
-    pub fn new(
+    /// A Digit stream's figures from the latencies of the frames the map took (ms) and how its
+    /// run ended.
+    pub fn of_stream(
+        latencies_ms: Vec<f64>,
         stream: String,
-        mut latencies_ms: Vec<f64>,
         run: Result<StreamStats, StreamError>,
     ) -> Self {
+        let kind = kind_of(&stream);
+        match run {
+            Ok(s) => Self::new(latencies_ms, stream, kind, Some(s), None),
+            Err(e) => Self::new(latencies_ms, stream, kind, None, Some(e.to_string())),
+        }
+    }
+
+    /// A stream's figures from the latencies of the frames the map took (ms), its reader's
+    /// figures and why it ended early, if it did.
+    pub fn new(
+        mut latencies_ms: Vec<f64>,
+        stream: String,
+        kind: SensorKind,
+        stats: Option<StreamStats>,
+        error: Option<String>,
+    ) -> Self {
         latencies_ms.sort_by(f64::total_cmp);
-        let (stats, error) = match run {
-            Ok(s) => (Some(s), None),
-            Err(e) => (None, Some(e.to_string())),
-        };
         StreamReport {
-            kind: kind_of(&stream),
+            kind,
             stream,
             mapped: latencies_ms.len() as u64,
             latency_ms_median: latencies_ms.get(latencies_ms.len() / 2).copied(),
@@ -180,7 +198,7 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
             .iter()
             .position(|s| *s.name == *f.stream)
             .unwrap_or(0);
-        if let Err(e) = take_frame(map, cfg, &f, record.as_deref_mut()) {
+        if let Err(e) = take_frame(map, cfg, &f, kind_of(&f.stream), record.as_deref_mut()) {
             record_error.get_or_insert(e);
         }
         latencies[i].push(f.received.elapsed().as_secs_f64() * 1e3);
@@ -209,7 +227,7 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
     let streams = results
         .into_iter()
         .enumerate()
-        .map(|(i, (name, r))| StreamReport::new(name, std::mem::take(&mut latencies[i]), r))
+        .map(|(i, (name, r))| StreamReport::of_stream(std::mem::take(&mut latencies[i]), name, r))
         .collect();
     Session {
         map,
@@ -219,26 +237,22 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
 }
 
 /// Maps one frame, decimated once here so that the map and the recording take the same
-/// points, and records it; the recording's error, if writing failed.
-pub fn take_frame<W: std::io::Write + std::io::Seek>(
+/// points, and records it; the recording's error, if writing failed. Every live source (Digit's
+/// streams, a Foxglove server) goes through here.
+pub fn take<W: std::io::Write + std::io::Seek>(
     map: &mut LiveMap,
     cfg: &pipeline::Config,
-    f: &StreamFrame,
+    f: &LiveFrame<'_>,
     record: Option<&mut SessionRecorder<W>>,
 ) -> Result<(), String> {
-    let kind = kind_of(&f.stream);
     let points =
-        pipeline::ingest::for_the_grid(pipeline::live::depth_voxel_m(cfg), kind, &f.cloud.points);
+        pipeline::ingest::for_the_grid(pipeline::live::depth_voxel_m(cfg), f.kind, f.points);
     let frame = LiveFrame {
-        stream: &f.stream,
-        kind,
-        stamp_ns: f.timestamp_mono.map_or(0, |t| (t.max(0.0) * 1e9) as u64),
         points: &points,
-        world_from_base: f.world_from_base,
-        base_from_sensor: f.base_from_sensor,
+        ..*f
     };
     if let Err(e) = map.add(&frame) {
-        tracing::debug!("{}: frame {}: {e}", f.stream, f.seq);
+        tracing::debug!("{}: {e}", f.stream);
     }
     match record {
         Some(r) => r
@@ -253,6 +267,25 @@ pub fn take_frame<W: std::io::Write + std::io::Seek>(
             .map_err(|e| e.to_string()),
         None => Ok(()),
     }
+}
+
+/// [`take`] for a stream's frame, of the sensor `kind`.
+pub fn take_frame<W: std::io::Write + std::io::Seek>(
+    map: &mut LiveMap,
+    cfg: &pipeline::Config,
+    f: &StreamFrame,
+    kind: SensorKind,
+    record: Option<&mut SessionRecorder<W>>,
+) -> Result<(), String> {
+    let frame = LiveFrame {
+        stream: &f.stream,
+        kind,
+        stamp_ns: f.timestamp_mono.map_or(0, |t| (t.max(0.0) * 1e9) as u64),
+        points: &f.cloud.points,
+        world_from_base: f.world_from_base,
+        base_from_sensor: f.base_from_sensor,
+    };
+    take(map, cfg, &frame, record)
 }
 
 /// Resolves after `secs` (or never, for `None`) or at Ctrl-C.

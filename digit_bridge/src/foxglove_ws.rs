@@ -58,6 +58,20 @@ pub struct Counts {
     pub ignored: u64,
 }
 
+impl Counts {
+    /// Adds another connection's counts (its last bad frame, if any, is the last).
+    pub fn absorb(&mut self, o: &Counts) {
+        self.messages += o.messages;
+        self.not_subscribed += o.not_subscribed;
+        self.unadvertised += o.unadvertised;
+        self.bad_frames += o.bad_frames;
+        self.ignored += o.ignored;
+        if o.last_bad.is_some() {
+            self.last_bad.clone_from(&o.last_bad);
+        }
+    }
+}
+
 /// Which channels to subscribe.
 #[derive(Debug, Clone)]
 pub struct Wanted {

@@ -457,7 +457,7 @@ fn now_ns() -> u64 {
 /// `deploy --live`: the walk on the live map, its report and exit code (0 at the goal; 1 when
 /// the walk ended with the robot elsewhere; 2 when no path existed and nothing was sent).
 fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow::Result<ExitCode> {
-    use digit_planner::deploy::live::{LiveConfig, LiveError, walk_live};
+    use digit_planner::deploy::live::{Frames, LiveConfig, LiveError, walk_live};
     let url = a
         .robot
         .clone()
@@ -483,21 +483,17 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             })
         }
     };
-    let goal = match prior {
-        Some(_) => {
-            d.world_from_map
-                * Pose2 {
-                    x: a.goal.x,
-                    y: a.goal.y,
-                    yaw: a.goal.theta.unwrap_or(0.0),
-                }
-        }
-        None => Pose2 {
-            x: a.goal.x,
-            y: a.goal.y,
-            yaw: a.goal.theta.unwrap_or(0.0),
-        },
+    // With a prior or a Foxglove source, the goal is in their frame (--map-to-world places it).
+    let goal = Pose2 {
+        x: a.goal.x,
+        y: a.goal.y,
+        yaw: a.goal.theta.unwrap_or(0.0),
     };
+    let goal = match (&prior, &a.foxglove) {
+        (None, None) => goal,
+        _ => d.world_from_map * goal,
+    };
+    let prior_or_ros = prior.is_some() || a.foxglove.is_some();
     let mut live = LiveConfig::new(
         d.velocity.clone(),
         [goal.x, goal.y],
@@ -507,10 +503,28 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
     live.follow_margin_m = d.follow_margin_m;
     live.seed = d.seed;
     let host = digit_planner::mapping::stream_host(&url);
+    let foxglove = a
+        .foxglove
+        .as_ref()
+        .map(|f| digit_planner::ros_live::FoxgloveLive {
+            url: f.clone(),
+            topics: a.topics.clone(),
+            world_from_frame: d.world_from_map.isometry(),
+        });
     let rt = super::runtime()?;
     rt.block_on(async {
         let client = digit_bridge::client::Client::connect(&url, ConnectOptions::default()).await?;
-        let streams = digit_planner::mapping::streams_to_map(&client, &a.streams, cfg).await?;
+        let streams = match &foxglove {
+            Some(_) => vec![],
+            None => digit_planner::mapping::streams_to_map(&client, &a.streams, cfg).await?,
+        };
+        let frames = match &foxglove {
+            Some(f) => Frames::Foxglove(f),
+            None => Frames::Digit {
+                host: &host,
+                streams: &streams,
+            },
+        };
         let record = match record_file {
             Some(f) => {
                 let prior = a
@@ -519,7 +533,7 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                     .or(a.map.as_ref())
                     .map_or("none".to_string(), |p| p.display().to_string());
                 let meta = digit_planner::mapping::session_metadata(
-                    &url,
+                    a.foxglove.as_ref().unwrap_or(&url),
                     d.seed,
                     cfg,
                     &digit_planner::mapping::stream_kinds(&streams),
@@ -532,31 +546,26 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             }
             None => None,
         };
-        let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
         println!(
-            "walking live to ({:.2}, {:.2}) in world, mapping {}",
+            "walking live to ({:.2}, {:.2}) in {}, mapping {}",
             a.goal.x,
             a.goal.y,
-            names.join(", ")
+            if prior_or_ros {
+                "the map's frame"
+            } else {
+                "world"
+            },
+            frames.describe()
         );
         let pb = crate::cli::progress_bar();
-        let walked = walk_live(
-            client,
-            &host,
-            &streams,
-            cfg,
-            &live,
-            record,
-            stop_signal(),
-            |t| {
-                if let Some(pb) = &pb {
-                    pb.set_message(format!(
-                        "{:.2} m left, {:.2} m/s, map version {}",
-                        t.remaining_m, t.command.v, t.command.map_version
-                    ));
-                }
-            },
-        )
+        let walked = walk_live(client, frames, cfg, &live, record, stop_signal(), |t| {
+            if let Some(pb) = &pb {
+                pb.set_message(format!(
+                    "{:.2} m left, {:.2} m/s, map version {}",
+                    t.remaining_m, t.command.v, t.command.map_version
+                ));
+            }
+        })
         .await;
         if let Some(pb) = &pb {
             pb.finish_and_clear();
@@ -592,6 +601,7 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                 "late_ticks": walked.late_ticks,
                 "map_updates": walked.updates,
                 "streams": walked.streams,
+                "foxglove": walked.foxglove,
                 "map": walked.map.stats,
             });
             std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")

@@ -15,6 +15,14 @@ pub struct WorldFromMap {
 }
 
 impl WorldFromMap {
+    /// The same placement in 3D: a turn about z and a shift in the floor's plane.
+    pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::new(
+            nalgebra::Vector3::new(self.x, self.y, 0.0),
+            nalgebra::Vector3::z() * self.theta,
+        )
+    }
+
     /// The pose in the map frame of `pose_in_world`: `map_from_world * pose_in_world`.
     pub fn to_map(&self, pose_in_world: Pose2) -> Pose2 {
         let (s, c) = self.theta.sin_cos();
@@ -66,5 +74,9 @@ mod tests {
         assert!((back.x - p.x).abs() < 1e-12 && (back.y - p.y).abs() < 1e-12);
         assert!((back.yaw - p.yaw).abs() < 1e-12);
         assert_eq!(WorldFromMap::default() * p, p);
+        // In 3D: the same placement, z untouched.
+        let q = world_from_map.isometry() * nalgebra::Point3::new(p.x, p.y, 0.7);
+        assert!((q.x - w.x).abs() < 1e-12 && (q.y - w.y).abs() < 1e-12);
+        assert!((q.z - 0.7).abs() < 1e-12);
     }
 }

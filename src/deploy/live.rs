@@ -26,12 +26,55 @@ use digit_bridge::velocity::{
     Command, Live, LiveSays, SafetyFilter, Tick, VelocityConfig, follow_velocity_live,
 };
 use futures_util::future::join_all;
+use pipeline::ingest::SensorKind;
 use pipeline::live::{LiveMap, Version, WorldConfig};
 use pipeline::plan::{Outcome, State};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
 use crate::mapping::{self, StreamReport};
+use crate::ros_live::{FoxgloveLive, RosFigures};
+
+/// Where a live walk's frames come from.
+#[derive(Debug, Clone, Copy)]
+pub enum Frames<'a> {
+    /// Digit's perception streams, on `host`.
+    Digit {
+        host: &'a str,
+        streams: &'a [StreamConfig],
+    },
+    /// ROS 2 clouds from a Foxglove WebSocket server (`foxglove_bridge`), their planning frame
+    /// placed in Digit's `world`.
+    Foxglove(&'a FoxgloveLive),
+}
+
+impl Frames<'_> {
+    /// What the source is, for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            Frames::Digit { streams, .. } => streams
+                .iter()
+                .map(|s| s.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            Frames::Foxglove(f) if f.topics.is_empty() => {
+                format!("every PointCloud2 topic of {}", f.url)
+            }
+            Frames::Foxglove(f) => format!("{} from {}", f.topics.join(", "), f.url),
+        }
+    }
+}
+
+/// How a source's reading ended.
+enum Ended {
+    Digit(
+        Vec<(
+            String,
+            Result<StreamStats, digit_bridge::perception::StreamError>,
+        )>,
+    ),
+    Foxglove(Box<RosFigures>),
+}
 
 /// The session recording of a live walk.
 pub type Recorder = pipeline::live::SessionRecorder<std::io::BufWriter<std::fs::File>>;
@@ -159,6 +202,8 @@ pub struct LiveWalked {
     /// the ticks that had one before them.
     pub late_ticks: usize,
     pub streams: Vec<StreamReport>,
+    /// The Foxglove source's figures, when the frames came from one.
+    pub foxglove: Option<RosFigures>,
     /// The map at the end.
     pub map: LiveMap,
     pub record_error: Option<String>,
@@ -195,8 +240,11 @@ struct Shared {
     /// When the world thread last went round its loop (it does at least every 100 ms): a map
     /// that stops being updated stands the robot like a stale stream.
     heartbeat: Option<std::time::Instant>,
-    /// The streams that delivered a frame to the map.
+    /// The streams that delivered a frame to the map, and those the first path waits for.
     seen: std::collections::BTreeSet<String>,
+    expected: std::collections::BTreeSet<String>,
+    /// Each stream's sensor kind, where its source told it (else from its name).
+    kinds: std::collections::BTreeMap<String, SensorKind>,
     /// Events for the session recording (when, topic, what), written by the world thread.
     events: Vec<(std::time::Instant, &'static str, serde_json::Value)>,
     version: Option<Arc<Version>>,
@@ -319,7 +367,11 @@ impl WorldJob {
                 frames.push(f);
             }
             for f in &frames {
-                if let Err(e) = mapping::take_frame(&mut map, &self.cfg, f, self.record.as_mut()) {
+                let kind = self.lock().kinds.get(&*f.stream).copied();
+                let kind = kind.unwrap_or_else(|| mapping::kind_of(&f.stream));
+                if let Err(e) =
+                    mapping::take_frame(&mut map, &self.cfg, f, kind, self.record.as_mut())
+                {
                     record_error.get_or_insert(e);
                 }
                 if let Some(t) = f.timestamp_mono {
@@ -605,6 +657,7 @@ impl WorldJob {
 /// The drive loop's view of the live side.
 struct LiveSide {
     shared: Arc<Mutex<Shared>>,
+    /// Each source's health, named (`stream NAME`, `the Foxglove server URL`).
     health: Vec<(String, watch::Receiver<Health>)>,
     /// Since when some stream has been silent.
     stale_since: Mutex<Option<std::time::Instant>>,
@@ -627,11 +680,9 @@ impl Live for LiveSide {
 
     fn poll(&self, pose: Pose2) -> LiveSays {
         let stale = self.health.iter().find_map(|(name, h)| match *h.borrow() {
-            Health::Stale { silent_s } => Some(format!("stream {name} silent for {silent_s:.1} s")),
-            Health::Restarting { attempt } => {
-                Some(format!("stream {name} cut (restart {attempt})"))
-            }
-            Health::Stopped => Some(format!("stream {name} stopped")),
+            Health::Stale { silent_s } => Some(format!("{name} silent for {silent_s:.1} s")),
+            Health::Restarting { attempt } => Some(format!("{name} cut (restart {attempt})")),
+            Health::Stopped => Some(format!("{name} stopped")),
             _ => None,
         });
         {
@@ -734,13 +785,11 @@ impl SafetyFilter for LiveFilter {
     }
 }
 
-/// Walks the robot from where it stands to `live.goal` on the map its `streams` make, until
-/// it arrives, the walk ends, or `shutdown` completes; the robot stands on every way out.
-#[allow(clippy::too_many_arguments)]
+/// Walks the robot from where it stands to `live.goal` on the map its `frames` make, until it
+/// arrives, the walk ends, or `shutdown` completes; the robot stands on every way out.
 pub async fn walk_live(
     client: Client,
-    host: &str,
-    streams: &[StreamConfig],
+    frames: Frames<'_>,
     cfg: &pipeline::Config,
     live: &LiveConfig,
     record: Option<Recorder>,
@@ -759,15 +808,18 @@ pub async fn walk_live(
         obstacle_to_command_ms: vec![],
         late_ticks: 0,
         streams: vec![],
+        foxglove: None,
         map: LiveMap::new(cfg),
         record_error: None,
     };
-    let near_field = streams
-        .iter()
-        .any(|s| mapping::kind_of(&s.name) == pipeline::ingest::SensorKind::Depth);
-    if !near_field && live.prior.is_none() {
-        let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
-        walked.end = Err(LiveError::NoNearField(names.join(", ")));
+    // Digit's streams are known by name; a Foxglove server's clouds by their first frames.
+    if let Frames::Digit { streams, .. } = frames
+        && live.prior.is_none()
+        && !streams
+            .iter()
+            .any(|s| mapping::kind_of(&s.name) == SensorKind::Depth)
+    {
+        walked.end = Err(LiveError::NoNearField(frames.describe()));
         client.close().await;
         return walked;
     }
@@ -830,29 +882,69 @@ pub async fn walk_live(
     };
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut health = Vec::new();
-    let runs: Vec<_> = streams
-        .iter()
-        .map(|s| {
-            let (tx, rx) = watch::channel(Health::Starting);
-            health.push((s.name.clone(), rx));
-            let mut stop = stop_rx.clone();
-            let (client, queue) = (&client, &queue);
-            async move {
-                let r = digit_bridge::perception::stream::run(
-                    client,
-                    host,
-                    s,
-                    queue,
-                    &tx,
-                    async move {
-                        let _ = stop.wait_for(|v| *v).await;
-                    },
-                )
-                .await;
-                (s.name.clone(), r)
+    let reading: std::pin::Pin<Box<dyn std::future::Future<Output = Ended> + Send + '_>> =
+        match frames {
+            Frames::Digit { host, streams } => {
+                shared
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .expected = streams.iter().map(|s| s.name.clone()).collect();
+                let runs: Vec<_> = streams
+                    .iter()
+                    .map(|s| {
+                        let (tx, rx) = watch::channel(Health::Starting);
+                        health.push((format!("stream {}", s.name), rx));
+                        let mut stop = stop_rx.clone();
+                        let (client, queue) = (&client, &queue);
+                        async move {
+                            let r = digit_bridge::perception::stream::run(
+                                client,
+                                host,
+                                s,
+                                queue,
+                                &tx,
+                                async move {
+                                    let _ = stop.wait_for(|v| *v).await;
+                                },
+                            )
+                            .await;
+                            (s.name.clone(), r)
+                        }
+                    })
+                    .collect();
+                Box::pin(async move { Ended::Digit(join_all(runs).await) })
             }
-        })
-        .collect();
+            Frames::Foxglove(src) => {
+                shared
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .expected = src.topics.iter().cloned().collect();
+                let (tx, rx) = watch::channel(Health::Starting);
+                health.push((format!("the Foxglove server {}", src.url), rx));
+                let (stop, queue, shared, cfg) = (stop_rx.clone(), &queue, shared.clone(), &cfg);
+                Box::pin(async move {
+                    // Every cloud topic that comes is waited for by the first path; its kind
+                    // is known once its first cloud is ready.
+                    let seen = |topic: &str, kind: Option<SensorKind>| {
+                        let mut sh = shared
+                            .lock()
+                            .unwrap_or_else(std::sync::PoisonError::into_inner);
+                        match kind {
+                            None if !sh.expected.contains(topic) => {
+                                sh.expected.insert(topic.to_string());
+                            }
+                            Some(k) if !sh.kinds.contains_key(topic) => {
+                                sh.kinds.insert(topic.to_string(), k);
+                            }
+                            _ => {}
+                        }
+                    };
+                    let figures =
+                        crate::ros_live::stream_foxglove(src, cfg, queue, seen, &tx, stop).await;
+                    Ended::Foxglove(Box::new(figures))
+                })
+            }
+        };
     let side = LiveSide {
         shared: shared.clone(),
         health,
@@ -871,11 +963,11 @@ pub async fn walk_live(
     // When each command was sent (s since the walk began) and its map version.
     let mut sent: Vec<(f64, u64)> = Vec::new();
     let (end, results) = {
-        let all = join_all(runs);
-        tokio::pin!(all);
-        let mut results: Option<Vec<(String, Result<StreamStats, _>)>> = None;
+        let mut all = reading;
+        let mut results: Option<Ended> = None;
         let walk = async {
-            // The first map, then the first path on it.
+            // The first map, then the first path on it once every stream expected has given a
+            // frame (or 3 s have passed).
             let first = tokio::time::timeout(Duration::from_secs(5), async {
                 loop {
                     if let Some(v) = shared.lock().ok().and_then(|s| s.version.clone()) {
@@ -885,16 +977,37 @@ pub async fn walk_live(
                 }
             })
             .await;
-            let Ok(v) = first else {
+            let Ok(mut v) = first else {
                 return Err(LiveError::NoMap {
                     secs: 5.0,
-                    streams: streams
-                        .iter()
-                        .map(|s| s.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", "),
+                    streams: frames.describe(),
                 });
             };
+            let all_seen = || {
+                shared.lock().ok().is_none_or(|s| {
+                    s.expected.iter().all(|e| s.seen.contains(e)) && !s.seen.is_empty()
+                })
+            };
+            while !all_seen() && started.elapsed() < Duration::from_secs(3) {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            if let Some(newer) = shared.lock().ok().and_then(|s| s.version.clone()) {
+                v = newer;
+            }
+            if let Frames::Foxglove(_) = frames
+                && live.prior.is_none()
+            {
+                let kinds = shared.lock().map(|s| s.kinds.clone()).unwrap_or_default();
+                if !kinds.values().any(|k| *k == SensorKind::Depth) {
+                    let topics: Vec<String> =
+                        kinds.iter().map(|(t, k)| format!("{t} ({k:?})")).collect();
+                    return Err(LiveError::NoNearField(format!(
+                        "{}: {}",
+                        frames.describe(),
+                        topics.join(", ")
+                    )));
+                }
+            }
             let start = State {
                 x: pose.x,
                 y: pose.y,
@@ -1046,13 +1159,25 @@ pub async fn walk_live(
         {
             walked.record_error.get_or_insert(e.to_string());
         }
-        walked.streams = results
-            .into_iter()
-            .map(|(name, r)| {
-                let l = done.mapped.get(&name).cloned().unwrap_or_default();
-                StreamReport::new(name, l, r)
-            })
-            .collect();
+        let latencies = |name: &str| done.mapped.get(name).cloned().unwrap_or_default();
+        walked.streams = match results {
+            Ended::Digit(runs) => runs
+                .into_iter()
+                .map(|(name, r)| StreamReport::of_stream(latencies(&name), name, r))
+                .collect(),
+            Ended::Foxglove(figures) => {
+                let reports = figures
+                    .topics
+                    .iter()
+                    .map(|(topic, (_, kind))| {
+                        let error = figures.error.clone();
+                        StreamReport::new(latencies(topic), topic.clone(), *kind, None, error)
+                    })
+                    .collect();
+                walked.foxglove = Some(*figures);
+                reports
+            }
+        };
         walked.map = done.map;
     }
     walked

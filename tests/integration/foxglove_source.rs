@@ -29,19 +29,19 @@ fn messages(path: &std::path::Path, topics: &[&str]) -> Vec<(String, String, Vec
         .collect()
 }
 
-struct Subscribed(Arc<AtomicUsize>, Arc<tokio::sync::Notify>);
+pub(crate) struct Subscribed(Arc<AtomicUsize>, Arc<tokio::sync::Notify>);
 
 /// The SDK's WebSocket server on `ctx` (its channels made before it starts: the SDK's advertise
 /// race), on 127.0.0.1:0: its handle, its URL, and a way to wait for `n` subscriptions.
-struct SdkServer {
-    handle: foxglove::WebSocketServerHandle,
-    url: String,
+pub(crate) struct SdkServer {
+    pub(crate) handle: foxglove::WebSocketServerHandle,
+    pub(crate) url: String,
     count: Arc<AtomicUsize>,
     notify: Arc<tokio::sync::Notify>,
 }
 
 impl SdkServer {
-    async fn start(ctx: &Arc<foxglove::Context>, name: &str) -> SdkServer {
+    pub(crate) async fn start(ctx: &Arc<foxglove::Context>, name: &str) -> SdkServer {
         let (count, notify) = (
             Arc::new(AtomicUsize::new(0)),
             Arc::new(tokio::sync::Notify::new()),
@@ -63,7 +63,7 @@ impl SdkServer {
         }
     }
 
-    async fn subscribed(&self, n: usize) {
+    pub(crate) async fn subscribed(&self, n: usize) {
         while self.count.load(Ordering::SeqCst) < n {
             self.notify.notified().await;
         }

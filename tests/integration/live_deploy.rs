@@ -11,7 +11,8 @@ use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::VelocityConfig;
 use digit_planner::deploy::WorldFromMap;
-use digit_planner::deploy::live::{LiveConfig, LiveWalked, Prior, walk_live};
+use digit_planner::deploy::live::{Frames, LiveConfig, LiveWalked, Prior, walk_live};
+use digit_planner::ros_live::FoxgloveLive;
 use digit_planner::sim_sensors::SceneSensors;
 
 /// The sensors of lab_room's scene (a VLP-16 and three depth cameras on the pelvis).
@@ -65,6 +66,11 @@ struct Walk<'a> {
     only: &'a [String],
     /// Record the session here.
     record: Option<&'a std::path::Path>,
+    /// Take the clouds from a ROS 2 side through a Foxglove server instead of Digit's
+    /// streams, its `odom` placed here in Digit's `world`.
+    ros: Option<WorldFromMap>,
+    /// The Foxglove server goes away this long after it started.
+    ros_stop_after: Option<Duration>,
 }
 
 impl Default for Walk<'_> {
@@ -75,20 +81,17 @@ impl Default for Walk<'_> {
             prior: None,
             only: &[],
             record: None,
+            ros: None,
+            ros_stop_after: None,
         }
     }
 }
 
-/// Walks from (0.6, 2.0) to `goal` in `scene` on the live map, set up as `how` says.
-async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Outcome {
-    let Walk {
-        faults,
-        wait,
-        prior,
-        only,
-        record,
-    } = how;
-    let sensors = Arc::new(SceneSensors::new(scene).unwrap());
+/// The realistic mock at (0.6, 2.0) seeing `sensors`, served on 127.0.0.1:0 in process.
+async fn serve_mock(
+    sensors: &Arc<SceneSensors>,
+    faults: &str,
+) -> (Arc<Mock>, std::net::SocketAddr, tokio::task::JoinHandle<()>) {
     let mock = Arc::new(Mock::start(MockConfig {
         pose: Pose2 {
             x: 0.6,
@@ -108,6 +111,22 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
             m.serve(s);
         }
     });
+    (mock, addr, server)
+}
+
+/// Walks from (0.6, 2.0) to `goal` in `scene` on the live map, set up as `how` says.
+async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Outcome {
+    let Walk {
+        faults,
+        wait,
+        prior,
+        only,
+        record,
+        ros,
+        ros_stop_after,
+    } = how;
+    let sensors = Arc::new(SceneSensors::new(scene).unwrap());
+    let (mock, addr, server) = serve_mock(&sensors, faults).await;
     let track: Track = Arc::default();
     let (t2, m2) = (track.clone(), mock.clone());
     let sampler = tokio::spawn(async move {
@@ -127,6 +146,34 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     let streams = digit_planner::mapping::streams_to_map(&client, only, &cfg)
         .await
         .unwrap();
+    let host = addr.ip().to_string();
+    let bridge = match ros {
+        Some(w) => Some((
+            super::ros_bridge::RosBridge::start(
+                mock.clone(),
+                sensors.clone(),
+                w.isometry(),
+                only,
+                ros_stop_after,
+            )
+            .await,
+            w,
+        )),
+        None => None,
+    };
+    // The topics named, as `--topics` names them (the process test reads every cloud topic).
+    let foxglove = bridge.as_ref().map(|(b, w)| FoxgloveLive {
+        url: b.url.clone(),
+        topics: b.topics.clone(),
+        world_from_frame: w.isometry(),
+    });
+    let frames = match &foxglove {
+        Some(f) => Frames::Foxglove(f),
+        None => Frames::Digit {
+            host: &host,
+            streams: &streams,
+        },
+    };
     let mut live = LiveConfig::new(
         VelocityConfig {
             speed_mps: 0.4,
@@ -139,8 +186,7 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     live.prior = prior;
     let walked = walk_live(
         client,
-        &addr.ip().to_string(),
-        &streams,
+        frames,
         &cfg,
         &live,
         record.map(|p| {
@@ -256,6 +302,139 @@ appear_within_m = 1.7
     assert!(
         closest >= 0.4 - 0.05,
         "the robot came within {closest:.3} m of the box"
+    );
+}
+
+/// The same box, with the clouds from the robot's ROS 2 side through a Foxglove server (as a
+/// lab with a ROS computer on Digit runs it) and only the pose and the motion from Digit's
+/// API; the ROS `odom` frame is not Digit's `world`, and `--map-to-world` relates them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clouds_from_a_foxglove_server_are_walked_on_in_digits_world() {
+    let dynamic = r#"
+[[dynamic]]
+center = [2.6, 2.0]
+size = [0.5, 0.5]
+appear_within_m = 1.7
+"#;
+    let odom = WorldFromMap {
+        x: 2.0,
+        y: -1.0,
+        theta: 0.4,
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("session.mcap");
+    let o = walk(
+        scene("", dynamic),
+        [5.0, 2.0],
+        Walk {
+            ros: Some(odom),
+            record: Some(&session),
+            ..Walk::default()
+        },
+    )
+    .await;
+    let w = &o.walked;
+    let f = w.foxglove.as_ref().expect("the Foxglove source's figures");
+    // The session as with Digit's streams: the clouds the map took under their ROS topics,
+    // in Digit's world, and the walk's events; replay reads it.
+    assert!(w.record_error.is_none(), "{:?}", w.record_error);
+    let bytes = std::fs::read(&session).unwrap();
+    let mut count = std::collections::BTreeMap::<String, usize>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        *count.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    for s in &w.streams {
+        assert_eq!(
+            count.get(&s.stream),
+            Some(&(s.mapped as usize)),
+            "{count:?}"
+        );
+    }
+    assert_eq!(count.get("/deploy/command"), Some(&w.ticks), "{count:?}");
+    assert_eq!(count.get("/deploy/replan"), Some(&w.replans.len()));
+    let replayed = pipeline::perception::perceive(
+        std::io::Cursor::new(&bytes),
+        "session",
+        &pipeline::Config::default(),
+    )
+    .unwrap();
+    let mapped: u64 = w.streams.iter().map(|s| s.mapped).sum();
+    assert_eq!(replayed.summary.stats.clouds as u64, mapped);
+    eprintln!(
+        "end {:?}; {} ticks, {:.1} s, replans {:?}; foxglove {f:?}; streams {:?}",
+        w.end, w.ticks, w.walk_s, w.replans, w.streams
+    );
+    assert_eq!(
+        f.frame.as_ref().map(|(f, _)| f.as_str()),
+        Some("odom"),
+        "{f:?}"
+    );
+    assert_eq!(f.base_frame.as_deref(), Some("base_link"));
+    assert_eq!(f.reconnects, 0);
+    assert_eq!(f.undecodable, 0);
+    let kinds: Vec<_> = f.topics.values().map(|(_, k)| *k).collect();
+    assert_eq!(kinds.len(), 4, "{:?}", f.topics);
+    assert_eq!(
+        kinds
+            .iter()
+            .filter(|k| **k == pipeline::ingest::SensorKind::Lidar)
+            .count(),
+        1,
+        "{:?}",
+        f.topics
+    );
+    assert!(w.streams.iter().all(|s| s.mapped > 10), "{:?}", w.streams);
+    let end = w.end.as_ref().expect("arrived");
+    assert!((end.x - 5.0).hypot(end.y - 2.0) < 0.15, "{end:?}");
+    assert!(!w.replans.is_empty(), "the box made no replan");
+    let closest = closest_while_moving(&o);
+    assert!(
+        closest >= 0.4 - 0.05,
+        "the robot came within {closest:.3} m of the box"
+    );
+}
+
+/// The Foxglove server goes away mid-walk: the robot stands at once, the source connects
+/// again with backoff, and when nothing comes back within the wait the walk ends, naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_foxglove_server_that_goes_away_stands_the_robot_and_ends_the_walk() {
+    let o = walk(
+        scene("", ""),
+        [5.0, 2.0],
+        Walk {
+            ros: Some(WorldFromMap::default()),
+            ros_stop_after: Some(Duration::from_secs(4)),
+            wait: Duration::from_secs(2),
+            ..Walk::default()
+        },
+    )
+    .await;
+    let w = &o.walked;
+    let f = w.foxglove.as_ref().expect("the Foxglove source's figures");
+    eprintln!("end {:?}; {:.1} s; foxglove {f:?}", w.end, w.walk_s);
+    let Err(e) = &w.end else {
+        panic!("the walk went on without clouds")
+    };
+    let e = e.to_string();
+    assert!(e.contains(&f.url) && e.contains("did not resume"), "{e}");
+    assert!(w.moved);
+    assert!(f.reconnects >= 1, "{f:?}");
+    assert!(
+        f.error.as_ref().is_some_and(|e| e.contains("connect")),
+        "{f:?}"
+    );
+    // Standing, not at the goal, well before the walk ended.
+    let &(t_end, last, v) = o.track.last().unwrap();
+    assert!(v < 0.05 && last.x < 4.5, "{last:?} at {v} m/s");
+    let stood_at = o
+        .track
+        .iter()
+        .rev()
+        .find(|s| s.2 >= 0.05)
+        .map_or(0.0, |s| s.0);
+    assert!(
+        t_end - stood_at > 1.5,
+        "stood at {stood_at:.2} s, ended {t_end:.2} s"
     );
 }
 
@@ -585,4 +764,56 @@ fn deploy_live_from_the_command_line_refuses_and_exits_as_documented() {
     // --live takes no goto following.
     let o = run(&["--goal", "3.6,3.0", "--follow", "goto"]);
     assert_eq!(o.status.code(), Some(1), "{}", super::text(&o));
+}
+
+/// `deploy --live --foxglove` as a process: the pose from the mock, the clouds from a ROS side
+/// that has only its LiDAR: refused, naming the topics it saw, nothing sent.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn deploy_live_foxglove_from_the_command_line_refuses_a_lidar_only_source() {
+    let sensors = Arc::new(SceneSensors::new(scene("", "")).unwrap());
+    let (mock, addr, server) = serve_mock(&sensors, "").await;
+    let lidar = ["upper-velodyne-vlp16/depth/points".to_string()];
+    let bridge = super::ros_bridge::RosBridge::start(
+        mock.clone(),
+        sensors.clone(),
+        nalgebra::Isometry3::identity(),
+        &lidar,
+        None,
+    )
+    .await;
+    let tmp = tempfile::tempdir().unwrap();
+    let (robot, fox) = (format!("ws://{addr}"), bridge.url.clone());
+    let dir = tmp.path().to_path_buf();
+    let o = tokio::task::spawn_blocking(move || {
+        super::run(
+            &dir,
+            &[
+                "deploy",
+                "--robot",
+                &robot,
+                "--live",
+                "--foxglove",
+                &fox,
+                "--goal",
+                "5,2",
+            ],
+        )
+    })
+    .await
+    .unwrap();
+    let t = super::text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("near-field depth stream")
+            && t.contains("/upper_velodyne_vlp16/velodyne_points (Lidar)")
+            && t.contains("nothing sent"),
+        "{t}"
+    );
+    assert_eq!(mock.velocity().map(|v| v.vx), Some(0.0));
+    assert!(
+        matches!(mock.action(), None | Some("stand")),
+        "{:?}",
+        mock.action()
+    );
+    server.abort();
 }

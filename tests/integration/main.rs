@@ -12,6 +12,7 @@ mod map;
 mod outputs;
 mod readme;
 mod replay;
+mod ros_bridge;
 mod simulate;
 
 use std::path::{Path, PathBuf};

@@ -114,6 +114,49 @@ impl Motion {
     }
 }
 
+impl PointFilter {
+    /// The point, unless it is not finite, at (0, 0, 0) or out of range (counted in `c`).
+    fn screen(&self, [x, y, z]: [f32; 3], c: &mut PointCounts) -> Option<Point3<f64>> {
+        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+            c.non_finite += 1;
+            return None;
+        }
+        if x == 0.0 && y == 0.0 && z == 0.0 {
+            c.zero += 1;
+            return None;
+        }
+        let p = Point3::new(f64::from(x), f64::from(y), f64::from(z));
+        let r = p.coords.norm();
+        if !(r <= self.max_range_m && r >= self.min_range_m) {
+            c.out_of_range += 1;
+            return None;
+        }
+        Some(p)
+    }
+
+    /// The points (in the sensor's frame) this filter keeps: as [`cloud`] keeps a frame's,
+    /// for clouds that come from elsewhere (a ROS driver's, with no per-point times to
+    /// de-skew by).
+    pub fn keep(&self, points: &[[f32; 3]], base_from_sensor: &Isometry3<f64>) -> Cloud {
+        let mut out = Cloud {
+            points: Vec::with_capacity(points.len()),
+            counts: PointCounts::default(),
+        };
+        for &v in points {
+            let Some(p) = self.screen(v, &mut out.counts) else {
+                continue;
+            };
+            if self.body.contains(&(base_from_sensor * p)) {
+                out.counts.body += 1;
+                continue;
+            }
+            out.counts.kept += 1;
+            out.points.push(v);
+        }
+        out
+    }
+}
+
 /// A cloud's usable points in the sensor frame (de-skewed to the frame's stamp).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Cloud {
@@ -144,21 +187,9 @@ pub fn cloud(
         let f = |k: usize| {
             f32::from_le_bytes([rec[4 * k], rec[4 * k + 1], rec[4 * k + 2], rec[4 * k + 3]])
         };
-        let (x, y, z) = (f(0), f(1), f(2));
-        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-            c.non_finite += 1;
+        let Some(mut p) = filter.screen([f(0), f(1), f(2)], c) else {
             continue;
-        }
-        if x == 0.0 && y == 0.0 && z == 0.0 {
-            c.zero += 1;
-            continue;
-        }
-        let mut p = Point3::new(f64::from(x), f64::from(y), f64::from(z));
-        let r = p.coords.norm();
-        if !(r <= filter.max_range_m && r >= filter.min_range_m) {
-            c.out_of_range += 1;
-            continue;
-        }
+        };
         let mut q = base_from_sensor * p;
         if let (Format::Xyzirt, Some(m)) = (format, motion) {
             let t = f64::from(f(5));

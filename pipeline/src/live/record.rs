@@ -1,6 +1,7 @@
 //! Session recordings (`map --record`): an MCAP of exactly the frames a live map consumed, in
 //! that order, as ROS 2 messages `replay` reads back into the same map: one
-//! `sensor_msgs/msg/PointCloud2` channel per stream (`/` + the stream's name; points in the
+//! `sensor_msgs/msg/PointCloud2` channel per stream (`/` + the stream's name, or a ROS topic as
+//! it is; points in the
 //! sensor's frame, `x y z` float32, LiDAR clouds with a per-point `t` of zero, for they are
 //! de-skewed already), and `/tf` with `world -> base_link` and `base_link -> sensor` per frame,
 //! the transforms as the map used them. Stamps are the frames' own. Written in 1 MiB zstd
@@ -23,6 +24,7 @@ pub const SESSION_METADATA: &str = "digit-planner/session";
 /// as ROS names them).
 pub fn sensor_frame(stream: &str, kind: SensorKind) -> String {
     let base: String = stream
+        .trim_start_matches('/')
         .trim_end_matches("/points")
         .trim_end_matches("/depth")
         .chars()
@@ -31,6 +33,14 @@ pub fn sensor_frame(stream: &str, kind: SensorKind) -> String {
     match kind {
         SensorKind::Lidar => base,
         SensorKind::Depth => format!("{base}_optical"),
+    }
+}
+
+/// A stream's topic: `/` + its name (a ROS topic, already absolute, as it is).
+pub fn topic_of(stream: &str) -> String {
+    match stream.strip_prefix('/') {
+        Some(_) => stream.to_string(),
+        None => format!("/{stream}"),
     }
 }
 
@@ -119,7 +129,7 @@ impl<W: Write + Seek> SessionRecorder<W> {
             None => {
                 let c = self.w.add_channel(
                     self.pc_schema,
-                    &format!("/{stream}"),
+                    &topic_of(stream),
                     "cdr",
                     &BTreeMap::new(),
                 )?;
