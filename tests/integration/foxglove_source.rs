@@ -326,6 +326,8 @@ fn map_from_a_foxglove_server_is_replays_map() {
                 "live.toml",
                 "--out",
                 "o",
+                "--record",
+                "session.mcap",
             ])
             .current_dir(tmp.path())
             .output();
@@ -386,4 +388,28 @@ fn map_from_a_foxglove_server_is_replays_map() {
         live.width, live.height, replay.width, replay.height
     );
     assert!(differ * 1000 <= cells, "{differ} of {cells} cells differ");
+    // The session it recorded replays to the live map, cell for cell.
+    let o = super::run(
+        tmp.path(),
+        &[
+            "replay",
+            "session.mcap",
+            "--config",
+            "live.toml",
+            "--out",
+            "s",
+        ],
+    );
+    assert!(o.status.success(), "{}", super::text(&o));
+    let session = pipeline::grid::read_map(&tmp.path().join("s/map.yaml")).unwrap();
+    let mut differ = 0;
+    for r in 0..live.height {
+        for c in 0..live.width {
+            let p = live.cell_center(c, r);
+            let s = session.cell_of(p).map(|(sc, sr)| session.get(sc, sr));
+            differ += usize::from(s != Some(live.get(c, r)));
+        }
+    }
+    println!("session replayed: {differ} cells differ from the live map");
+    assert_eq!(differ, 0, "the session's replay differs from the live map");
 }
