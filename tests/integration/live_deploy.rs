@@ -438,6 +438,93 @@ async fn a_foxglove_server_that_goes_away_stands_the_robot_and_ends_the_walk() {
     );
 }
 
+/// A box appears beside the robot, about 0.33 m from its centre: inside the 0.4 m inflation, outside
+/// its 0.25 m disc. From then until it is out of the margin again the robot may only move so
+/// that its clearance rises (the planner's escape edges and the filter), or stand and end the
+/// walk (exit 1); the test says which it did. No contact either way.
+/// Opt-in (16 s of real time; CI runs the filter's own test of the rule,
+/// `plan::filter::tests::inside_the_margin_only_motion_that_raises_clearance_is_allowed`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "16 s, real time; the filter's unit test of the rule runs in CI"]
+async fn inside_the_margin_of_a_new_obstacle_the_robot_only_backs_away_or_stands() {
+    let dynamic = r#"
+[[dynamic]]
+center = [2.5, 2.42]
+size = [0.4, 0.2]
+appear_within_m = 0.5
+"#;
+    let o = walk(
+        scene("", dynamic),
+        [5.0, 2.0],
+        Walk {
+            wait: Duration::from_secs(2),
+            ..Walk::default()
+        },
+    )
+    .await;
+    let w = &o.walked;
+    let inflation = pipeline::Config::default().inflation_m;
+    // Clearance to the box (edge to the robot's centre) at each sample once it is there.
+    let clear: Vec<(f64, f64, f64)> = o
+        .track
+        .iter()
+        .filter_map(|&(t, p, v)| {
+            let d = o.sensors.dynamic_at(t, [p.x, p.y]);
+            let (c, size, _) = d.first()?;
+            let dx = ((p.x - c[0]).abs() - size[0] / 2.0).max(0.0);
+            let dy = ((p.y - c[1]).abs() - size[1] / 2.0).max(0.0);
+            Some((t, dx.hypot(dy), v))
+        })
+        .collect();
+    assert!(
+        !clear.is_empty(),
+        "the box never appeared: {:?}, track ends {:?}",
+        w.end,
+        o.track.last()
+    );
+    let first = clear[0].1;
+    assert!(
+        first < inflation && first > 0.25,
+        "the box appeared {first:.3} m away: not inside the margin"
+    );
+    // First the robot brakes (it walked at 0.4 m/s when the box appeared): until it has
+    // slowed to 0.05 m/s, or for 1 s, its clearance may fall. From then on, over every stretch
+    // it moves (faster than 0.05 m/s) inside the margin, its clearance never falls by more
+    // than 1 cm (the gait sways its pelvis).
+    let appeared = clear[0].0;
+    let settled = clear
+        .iter()
+        .find(|c| c.2 <= 0.05 || c.0 >= appeared + 1.0)
+        .map_or(appeared, |c| c.0);
+    let mut worst_drop: f64 = 0.0;
+    let mut stretch_start: Option<f64> = None;
+    for &(_, c, v) in clear.iter().filter(|c| c.0 >= settled) {
+        if v > 0.05 && c < inflation {
+            let from = *stretch_start.get_or_insert(c);
+            worst_drop = worst_drop.max(from - c);
+        } else {
+            stretch_start = None;
+        }
+    }
+    let min_clear = clear.iter().map(|c| c.1).fold(f64::INFINITY, f64::min);
+    let which = match &w.end {
+        Ok(p) => format!(
+            "backed out of the margin and arrived at ({:.2}, {:.2})",
+            p.x, p.y
+        ),
+        Err(e) => format!("stood and ended the walk (exit 1): {e}"),
+    };
+    eprintln!(
+        "box appeared {first:.3} m away; {which}; clearance fell by at most {worst_drop:.4} m over a stretch of motion inside the margin after braking; least clearance {min_clear:.3} m; replans {:?}",
+        w.replans
+    );
+    assert!(
+        worst_drop <= 0.01,
+        "clearance fell by {worst_drop:.4} m over a stretch of motion inside the margin"
+    );
+    assert!(min_clear > 0.25, "contact: {min_clear:.3} m");
+}
+
 /// The robot's true speed at mock time `t` (the nearest sample).
 fn speed_at(track: &[(f64, Pose2, f64)], t: f64) -> f64 {
     track

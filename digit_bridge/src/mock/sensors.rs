@@ -175,7 +175,7 @@ pub(super) async fn serve_stream(
         let world_from_base = base_iso(pose);
         // Where the base stood `t` seconds from now (t < 0: before), at its current speed and
         // turn rate.
-        let pose_at = |t: f64| {
+        let pose_at = move |t: f64| {
             let yaw = pose.yaw + w * t;
             let mid = pose.yaw + w * t / 2.0;
             base_iso(crate::protocol::Pose2 {
@@ -196,7 +196,14 @@ pub(super) async fn serve_stream(
         }
         sent += 1;
         let nth = |every: Option<u64>| every.is_some_and(|n| sent.is_multiple_of(n));
-        let values = sensors.render(&spec, t_mono, &pose_at);
+        // Rendered off the async workers, so that a slow render never delays the mock's
+        // replies to commands (a real robot renders on hardware of its own).
+        let (sensors2, spec2) = (sensors.clone(), spec.clone());
+        let Ok(values) =
+            tokio::task::spawn_blocking(move || sensors2.render(&spec2, t_mono, &pose_at)).await
+        else {
+            return;
+        };
         let scale = if nth(faults.skew_every) { 1.01 } else { 1.0 };
         let mut bytes = frame_bytes_scaled(&spec, layout, &world_from_base, &values, t_mono, scale);
         if nth(faults.torn_every) {

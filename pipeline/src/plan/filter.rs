@@ -163,7 +163,10 @@ impl<'w> SafetyFilter<'w> {
     }
 
     /// The arc from `s` at (v, omega) over the horizon, as 4 chords, each with its two sides
-    /// `tube_m` away, passes the exact checks.
+    /// `tube_m` away, passes the exact checks. A robot that finds itself outside the safe set
+    /// (an obstacle appeared inside its margin) may only move away: until a chord passes the
+    /// exact check, every chord must be an escape ([`World::escape_ok`]: seen-free cells,
+    /// clearance never falling), so the only motion allowed there raises clearance.
     /// (A chord's sagitta is at most v^2 dt^2 |omega| / 8 with dt the horizon / 4: under a
     /// millimetre at Digit's speeds.)
     pub fn arc_ok(&self, s: State, v: f64, omega: f64) -> bool {
@@ -172,18 +175,24 @@ impl<'w> SafetyFilter<'w> {
         let t = self.cfg.horizon_s + v / (2.0 * self.cfg.decel_mps2);
         let dt = t / f64::from(n);
         let d = self.cfg.tube_m;
+        let mut escaping = !self.world.point_ok(s.p());
         let mut a = s;
         for _ in 0..n {
             let b = a.arc(v, omega, dt);
             // The chord and its two sides at the tube's half-width.
             let (sn, c) = a.theta.sin_cos();
+            let mut exact = true;
             for k in [0.0, d, -d] {
                 let off = [-sn * k, c * k];
                 let (pa, pb) = ([a.x + off[0], a.y + off[1]], [b.x + off[0], b.y + off[1]]);
                 if !self.world.edge_ok(pa, pb) {
-                    return false;
+                    if !(escaping && self.world.escape_ok(pa, pb)) {
+                        return false;
+                    }
+                    exact = false;
                 }
             }
+            escaping &= !exact;
             a = b;
         }
         true
@@ -292,6 +301,53 @@ mod tests {
         let x = stopped_at.expect("it stops");
         // The inflated wall starts at 4.0 - 0.4 = 3.6 m.
         assert!(x < 3.6 && x > 2.8, "stopped at x = {x}");
+    }
+
+    /// Inside the margin of an obstacle that appeared there (0.3 m from the wall's inflated
+    /// edge): driving on towards the wall is refused, turning away and driving off is allowed,
+    /// and every tick of it raises the clearance until the robot is back in the safe set.
+    #[test]
+    fn inside_the_margin_only_motion_that_raises_clearance_is_allowed() {
+        let (g, inf, b) = wall_world();
+        let world = World::new(&g, &inf, &b);
+        let f = SafetyFilter::new(&world, FilterConfig::default());
+        let inside = State {
+            x: 3.7,
+            y: 2.0,
+            theta: 0.0,
+        };
+        assert!(!world.point_ok(inside.p()));
+        let toward = f.filter(inside, None, 0.3, 0.0);
+        assert_eq!(toward.v, 0.0, "{toward:?}");
+        // Sideways along the wall: the clearance would not rise.
+        let along = f.filter(
+            State {
+                theta: std::f64::consts::FRAC_PI_2,
+                ..inside
+            },
+            None,
+            0.3,
+            0.0,
+        );
+        assert_eq!(along.v, 0.0, "{along:?}");
+        let mut s = State {
+            theta: std::f64::consts::PI,
+            ..inside
+        };
+        let mut moved = false;
+        for k in 0..40 {
+            let before = world.clearance(s.p());
+            let out = f.filter(s, None, 0.3, 0.0);
+            moved |= out.v > 0.0;
+            s = s.arc(out.v, out.omega, 0.1);
+            assert!(
+                world.clearance(s.p()) >= before,
+                "tick {k}: the clearance fell at {:?}",
+                s.p()
+            );
+        }
+        assert!(moved, "it never drove away");
+        assert!(world.point_ok(s.p()), "still outside the safe set at {s:?}");
     }
 
     /// Away from obstacles the reference passes unchanged.
