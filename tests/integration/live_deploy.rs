@@ -525,6 +525,58 @@ appear_within_m = 0.5
     assert!(min_clear > 0.25, "contact: {min_clear:.3} m");
 }
 
+/// The box that appears on the path 2 m ahead costs at most 30 % of the walk planned with the
+/// box known from the start, plus 3 s (the two walks one after the other, the same start and
+/// goal; the known box is in the scene, the other appears when the robot is 2 m from its
+/// edge). Opt-in: two walks of real time.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "two walks, about 35 s of real time"]
+async fn a_box_that_appears_costs_at_most_30_percent_of_the_walk_with_it_known() {
+    let known = walk(
+        scene(
+            r#"
+[[obstacles]]
+kind = "box"
+center = [2.85, 2.0]
+size = [0.5, 0.5]
+z = [0.0, 1.0]
+"#,
+            "",
+        ),
+        [5.0, 2.0],
+        Walk::default(),
+    )
+    .await;
+    let appears = walk(
+        scene(
+            "",
+            r#"
+[[dynamic]]
+center = [2.85, 2.0]
+size = [0.5, 0.5]
+appear_within_m = 2.25
+"#,
+        ),
+        [5.0, 2.0],
+        Walk::default(),
+    )
+    .await;
+    let (a, b) = (&known.walked, &appears.walked);
+    assert!(a.end.is_ok(), "{:?}", a.end);
+    assert!(b.end.is_ok(), "{:?}", b.end);
+    assert!(!b.replans.is_empty(), "the box made no replan");
+    let bound = 1.3 * a.walk_s + 3.0;
+    eprintln!(
+        "known from the start: {:.1} s; appearing 2 m ahead: {:.1} s ({} replans); bound {bound:.1} s, ratio {:.2}",
+        a.walk_s,
+        b.walk_s,
+        b.replans.len(),
+        b.walk_s / a.walk_s
+    );
+    assert!(b.walk_s <= bound, "{:.1} s > {bound:.1} s", b.walk_s);
+    assert!(closest_while_moving(&appears) >= 0.35);
+}
+
 /// The robot's true speed at mock time `t` (the nearest sample).
 fn speed_at(track: &[(f64, Pose2, f64)], t: f64) -> f64 {
     track
