@@ -339,6 +339,12 @@ pub struct DeployArgs {
     /// With --foxglove: the cloud topics to map (default: every PointCloud2 topic).
     #[arg(long, value_delimiter = ',', requires = "foxglove")]
     pub topics: Vec<String>,
+    /// With --live: plan only through cells seen free (or free in the prior), for use with a
+    /// prior: without one the goal must already be seen free when the walk starts. By default
+    /// the planner may plan through unknown cells inside the map's area (the robot still walks
+    /// only where it has seen free floor, and the path is checked again as it sees ahead).
+    #[arg(long, requires = "live")]
+    pub known_only: bool,
 }
 
 /// How `deploy` walks the path.

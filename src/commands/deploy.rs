@@ -501,6 +501,7 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
     );
     live.prior = prior;
     live.follow_margin_m = d.follow_margin_m;
+    live.optimistic_unknown = !a.known_only;
     live.seed = d.seed;
     let host = digit_planner::mapping::stream_host(&url);
     let foxglove = a

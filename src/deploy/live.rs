@@ -1022,7 +1022,14 @@ pub async fn walk_live(
                     return Err(LiveError::NoPath(why.explain(&stats)));
                 }
                 Outcome::BadEndpoint { which, why } => {
-                    return Err(LiveError::Endpoint(format!("the {which}: {why}")));
+                    let hint = if live.optimistic_unknown
+                        || !matches!(which, pipeline::plan::Which::Goal)
+                    {
+                        ""
+                    } else {
+                        " (planning through cells seen free only: the goal must be seen first, or free in a prior)"
+                    };
+                    return Err(LiveError::Endpoint(format!("the {which}: {why}{hint}")));
                 }
             };
             {
