@@ -267,6 +267,8 @@ struct Shared {
     cap: Option<Instant>,
     /// When the last replan for a blocked path ran.
     last_replan: Option<Instant>,
+    /// Since when the robot has stood near a goal it has not seen free.
+    goal_unseen: Option<std::time::Instant>,
 }
 
 /// The walk bound for `path` from now: three times it at the walking speed plus 40 s; never
@@ -313,6 +315,10 @@ fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f64; 2]> {
 
 /// A live map not updated for this long stands the robot.
 const MAP_STALE: Duration = Duration::from_millis(500);
+
+/// The last stretch to the goal, this close, is walked only once the goal is seen free (or
+/// free in the prior): from here the cameras see it.
+const GOAL_SEEN_WITHIN_M: f64 = 1.5;
 
 /// The shortest time between two replans of a blocked path.
 const REPLAN_EVERY: Duration = Duration::from_millis(200);
@@ -662,6 +668,7 @@ struct LiveSide {
     /// Since when some stream has been silent.
     stale_since: Mutex<Option<std::time::Instant>>,
     wait: Duration,
+    goal: [f64; 2],
 }
 
 impl LiveSide {
@@ -731,6 +738,28 @@ impl Live for LiveSide {
                 "the walk took longer than its bound (3 x the path left at the walking speed, plus 40 s, at the last replan)".into(),
             );
         }
+        // The last stretch is walked only once the goal is seen free: the planner may have
+        // planned to it through unknown space.
+        let unseen = sh.version.as_ref().is_some_and(|v| {
+            let g = &v.filter.grid;
+            g.cell_of(self.goal)
+                .is_none_or(|(c, r)| g.get(c, r) == pipeline::grid::Cell::Unknown)
+        });
+        if unseen && (pose.x - self.goal[0]).hypot(pose.y - self.goal[1]) < GOAL_SEEN_WITHIN_M {
+            let since = *sh.goal_unseen.get_or_insert_with(std::time::Instant::now);
+            let why = format!(
+                "the goal ({:.2}, {:.2}) is not seen free yet",
+                self.goal[0], self.goal[1]
+            );
+            if since.elapsed() >= self.wait {
+                return LiveSays::End(format!(
+                    "{why}: not within {:.0} s of coming {GOAL_SEEN_WITHIN_M} m from it",
+                    self.wait.as_secs_f64()
+                ));
+            }
+            return LiveSays::Hold(why);
+        }
+        sh.goal_unseen = None;
         if let Some(mut p) = sh.new_path.take() {
             p[0] = pose;
             return LiveSays::Path(p);
@@ -950,6 +979,7 @@ pub async fn walk_live(
         health,
         stale_since: Mutex::new(None),
         wait: live.wait,
+        goal: live.goal,
     };
     let filter = LiveFilter {
         shared: shared.clone(),
@@ -1188,4 +1218,65 @@ pub async fn walk_live(
         walked.map = done.map;
     }
     walked
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pipeline::grid::{Cell, OccupancyGrid};
+
+    fn side_on(goal_cell: Cell, wait: Duration) -> LiveSide {
+        let mut g = OccupancyGrid::new([0.0, 0.0], 0.05, 120, 80, Cell::Free);
+        let goal = [5.0, 2.0];
+        for r in 30..50 {
+            for c in 90..110 {
+                g.set(c, r, goal_cell);
+            }
+        }
+        let wc = WorldConfig {
+            inflation_m: 0.4,
+            follow_margin_m: 0.1,
+            optimistic_unknown: true,
+            goal,
+        };
+        let v = Version::next(None, g, &wc, &pipeline::Config::default()).unwrap();
+        let shared = Arc::new(Mutex::new(Shared {
+            version: Some(Arc::new(v)),
+            ..Shared::default()
+        }));
+        LiveSide {
+            shared,
+            health: vec![],
+            stale_since: Mutex::new(None),
+            wait,
+            goal,
+        }
+    }
+
+    fn at(x: f64) -> Pose2 {
+        Pose2 {
+            x,
+            y: 2.0,
+            yaw: 0.0,
+        }
+    }
+
+    /// Planned through unknown space, the last 1.5 m to the goal waits until the goal is seen
+    /// free; past the wait the walk ends, naming why; a goal seen free is walked to.
+    #[test]
+    fn the_last_stretch_waits_for_the_goal_to_be_seen_free() {
+        let side = side_on(Cell::Unknown, Duration::from_millis(50));
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        match side.poll(at(3.8)) {
+            LiveSays::Hold(why) => assert!(why.contains("not seen free"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+        std::thread::sleep(Duration::from_millis(60));
+        match side.poll(at(3.8)) {
+            LiveSays::End(why) => assert!(why.contains("(5.00, 2.00) is not seen free"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+        let seen = side_on(Cell::Free, Duration::from_millis(50));
+        assert!(matches!(seen.poll(at(3.8)), LiveSays::Go));
+    }
 }
