@@ -29,6 +29,19 @@ fn messages(path: &std::path::Path, topics: &[&str]) -> Vec<(String, String, Vec
         .collect()
 }
 
+/// A raw `cdr` channel of ROS 2 schema `schema` on `ctx`.
+pub(crate) fn raw_channel(
+    ctx: &Arc<foxglove::Context>,
+    topic: &str,
+    schema: &str,
+) -> Arc<foxglove::RawChannel> {
+    ctx.channel_builder(topic)
+        .message_encoding("cdr")
+        .schema(foxglove::Schema::new(schema, "ros2msg", b"".to_vec()))
+        .build_raw()
+        .unwrap()
+}
+
 pub(crate) struct Subscribed(Arc<AtomicUsize>, Arc<tokio::sync::Notify>);
 
 /// The SDK's WebSocket server on `ctx` (its channels made before it starts: the SDK's advertise
@@ -93,13 +106,7 @@ fn reads_the_sdk_servers_cdr_channels_byte_for_byte() {
     rt.block_on(async {
         let ctx = foxglove::Context::new();
         // Channels made before the server starts (the SDK's advertise race).
-        let raw = |topic: &str, schema: &str| {
-            ctx.channel_builder(topic)
-                .message_encoding("cdr")
-                .schema(foxglove::Schema::new(schema, "ros2msg", b"".to_vec()))
-                .build_raw()
-                .unwrap()
-        };
+        let raw = |topic: &str, schema: &str| raw_channel(&ctx, topic, schema);
         let points = raw("/velodyne_points", "sensor_msgs/msg/PointCloud2");
         let tf = raw("/tf", "tf2_msgs/msg/TFMessage");
         let _image = raw("/camera/image", "sensor_msgs/msg/Image");
@@ -303,14 +310,8 @@ fn map_from_a_foxglove_server_is_replays_map() {
         let channels: Vec<_> = topics
             .iter()
             .map(|t| {
-                let schema = sent.iter().find(|m| m.0 == *t).unwrap().1.clone();
-                let ch = ctx
-                    .channel_builder(*t)
-                    .message_encoding("cdr")
-                    .schema(foxglove::Schema::new(schema, "ros2msg", b"".to_vec()))
-                    .build_raw()
-                    .unwrap();
-                (t.to_string(), ch)
+                let schema = &sent.iter().find(|m| m.0 == *t).unwrap().1;
+                (t.to_string(), raw_channel(&ctx, t, schema))
             })
             .collect();
         let server = SdkServer::start(&ctx, "foxglove_bridge").await;

@@ -207,6 +207,13 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     }
 }
 
+/// The distance from the robot's centre at `p` to a box of `size` centred at `c`.
+fn box_clearance(p: Pose2, c: [f64; 2], size: [f64; 2]) -> f64 {
+    let dx = ((p.x - c[0]).abs() - size[0] / 2.0).max(0.0);
+    let dy = ((p.y - c[1]).abs() - size[1] / 2.0).max(0.0);
+    dx.hypot(dy)
+}
+
 /// The smallest distance from the robot's true centre to a dynamic obstacle while it moved
 /// faster than 0.05 m/s.
 fn closest_while_moving(o: &Outcome) -> f64 {
@@ -216,40 +223,32 @@ fn closest_while_moving(o: &Outcome) -> f64 {
             continue;
         }
         for (c, size, _) in o.sensors.dynamic_at(t, [p.x, p.y]) {
-            let dx = ((p.x - c[0]).abs() - size[0] / 2.0).max(0.0);
-            let dy = ((p.y - c[1]).abs() - size[1] / 2.0).max(0.0);
-            best = best.min(dx.hypot(dy));
+            best = best.min(box_clearance(p, c, size));
         }
     }
     best
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_box_put_down_on_the_path_is_walked_around() {
-    let dynamic = r#"
+/// A box put down on the path 1.7 m ahead of the robot (from its centre).
+const BOX_ON_THE_PATH: &str = r#"
 [[dynamic]]
 center = [2.6, 2.0]
 size = [0.5, 0.5]
 appear_within_m = 1.7
 "#;
-    let tmp = tempfile::tempdir().unwrap();
-    let session = tmp.path().join("session.mcap");
-    let o = walk(
-        scene("", dynamic),
-        [5.0, 2.0],
-        Walk {
-            record: Some(&session),
-            ..Walk::default()
-        },
-    )
-    .await;
-    let w = &o.walked;
+
+/// The session a walk recorded: every frame the map took under its stream's topic, every
+/// pose, command and replan of the walk, and replay reads back exactly the clouds mapped.
+fn check_session(w: &LiveWalked, session: &std::path::Path) {
     assert!(w.record_error.is_none(), "{:?}", w.record_error);
-    // The session: the frames the map took, and every pose, command and replan of the walk.
-    let bytes = std::fs::read(&session).unwrap();
+    let bytes = std::fs::read(session).unwrap();
     let mut count = std::collections::BTreeMap::<String, usize>::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         *count.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    for s in &w.streams {
+        let topic = pipeline::live::topic_of(&s.stream);
+        assert_eq!(count.get(&topic), Some(&(s.mapped as usize)), "{count:?}");
     }
     assert_eq!(count.get("/deploy/command"), Some(&w.ticks), "{count:?}");
     assert_eq!(count.get("/deploy/pose"), Some(&w.ticks));
@@ -260,11 +259,26 @@ appear_within_m = 1.7
         &pipeline::Config::default(),
     )
     .unwrap();
-    assert!(
-        replayed.summary.stats.clouds > 100,
-        "{}",
-        replayed.summary.stats.clouds
-    );
+    let mapped: u64 = w.streams.iter().map(|s| s.mapped).sum();
+    assert!(mapped > 100, "{mapped} frames mapped");
+    assert_eq!(replayed.summary.stats.clouds as u64, mapped);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_box_put_down_on_the_path_is_walked_around() {
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("session.mcap");
+    let o = walk(
+        scene("", BOX_ON_THE_PATH),
+        [5.0, 2.0],
+        Walk {
+            record: Some(&session),
+            ..Walk::default()
+        },
+    )
+    .await;
+    let w = &o.walked;
+    check_session(w, &session);
     eprintln!(
         "end {:?}; {} ticks, {:.1} s, {} replans {:?}, {} map updates, {} interventions",
         w.end,
@@ -310,12 +324,6 @@ appear_within_m = 1.7
 /// API; the ROS `odom` frame is not Digit's `world`, and `--map-to-world` relates them.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn clouds_from_a_foxglove_server_are_walked_on_in_digits_world() {
-    let dynamic = r#"
-[[dynamic]]
-center = [2.6, 2.0]
-size = [0.5, 0.5]
-appear_within_m = 1.7
-"#;
     let odom = WorldFromMap {
         x: 2.0,
         y: -1.0,
@@ -324,7 +332,7 @@ appear_within_m = 1.7
     let tmp = tempfile::tempdir().unwrap();
     let session = tmp.path().join("session.mcap");
     let o = walk(
-        scene("", dynamic),
+        scene("", BOX_ON_THE_PATH),
         [5.0, 2.0],
         Walk {
             ros: Some(odom),
@@ -335,31 +343,7 @@ appear_within_m = 1.7
     .await;
     let w = &o.walked;
     let f = w.foxglove.as_ref().expect("the Foxglove source's figures");
-    // The session as with Digit's streams: the clouds the map took under their ROS topics,
-    // in Digit's world, and the walk's events; replay reads it.
-    assert!(w.record_error.is_none(), "{:?}", w.record_error);
-    let bytes = std::fs::read(&session).unwrap();
-    let mut count = std::collections::BTreeMap::<String, usize>::new();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        *count.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
-    }
-    for s in &w.streams {
-        assert_eq!(
-            count.get(&s.stream),
-            Some(&(s.mapped as usize)),
-            "{count:?}"
-        );
-    }
-    assert_eq!(count.get("/deploy/command"), Some(&w.ticks), "{count:?}");
-    assert_eq!(count.get("/deploy/replan"), Some(&w.replans.len()));
-    let replayed = pipeline::perception::perceive(
-        std::io::Cursor::new(&bytes),
-        "session",
-        &pipeline::Config::default(),
-    )
-    .unwrap();
-    let mapped: u64 = w.streams.iter().map(|s| s.mapped).sum();
-    assert_eq!(replayed.summary.stats.clouds as u64, mapped);
+    check_session(w, &session);
     eprintln!(
         "end {:?}; {} ticks, {:.1} s, replans {:?}; foxglove {f:?}; streams {:?}",
         w.end, w.ticks, w.walk_s, w.replans, w.streams
@@ -470,10 +454,8 @@ appear_within_m = 0.5
         .iter()
         .filter_map(|&(t, p, v)| {
             let d = o.sensors.dynamic_at(t, [p.x, p.y]);
-            let (c, size, _) = d.first()?;
-            let dx = ((p.x - c[0]).abs() - size[0] / 2.0).max(0.0);
-            let dy = ((p.y - c[1]).abs() - size[1] / 2.0).max(0.0);
-            Some((t, dx.hypot(dy), v))
+            let &(c, size, _) = d.first()?;
+            Some((t, box_clearance(p, c, size), v))
         })
         .collect();
     assert!(

@@ -18,7 +18,7 @@ use pipeline::msg::{
     Datatype, Header, PointCloud2, PointField, TfMessage, Time, Transform, TransformStamped,
 };
 
-use super::foxglove_source::SdkServer;
+use super::foxglove_source::{SdkServer, raw_channel};
 
 /// The bridge's server and its publishing task (stopped on drop).
 pub struct RosBridge {
@@ -135,13 +135,7 @@ impl RosBridge {
         stop_after: Option<Duration>,
     ) -> RosBridge {
         let ctx = foxglove::Context::new();
-        let raw = |topic: &str, schema: &str| {
-            ctx.channel_builder(topic)
-                .message_encoding("cdr")
-                .schema(foxglove::Schema::new(schema, "ros2msg", b"".to_vec()))
-                .build_raw()
-                .unwrap()
-        };
+        let raw = |topic: &str, schema: &str| raw_channel(&ctx, topic, schema);
         let tf = raw("/tf", "tf2_msgs/msg/TFMessage");
         let tf_static = raw("/tf_static", "tf2_msgs/msg/TFMessage");
         let specs: Vec<StreamSpec> = sensors

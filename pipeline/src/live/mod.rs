@@ -18,7 +18,7 @@ use crate::ingest::{SensorCloud, SensorKind};
 pub mod record;
 pub mod world;
 
-pub use record::{SESSION_METADATA, SessionRecorder, sensor_frame};
+pub use record::{SESSION_METADATA, SessionRecorder, sensor_frame, topic_of};
 pub use world::{Side, Version, VersionTimings, WorldConfig};
 
 /// The depth decimation of live maps: `ingest.depth_voxel_m`, else half a grid cell.
