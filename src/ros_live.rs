@@ -479,17 +479,19 @@ pub async fn stream_foxglove(
             let mut iv = tokio::time::interval(Duration::from_millis(50));
             loop {
                 iv.tick().await;
-                let state = match pace.lock().ok().and_then(|p| {
-                    p.stale(Instant::now())
-                        .map(|(t, s)| (t.to_string(), s))
-                        .or_else(|| (!p.0.is_empty()).then(|| (String::new(), 0.0)))
-                }) {
-                    Some((t, silent_s)) if !t.is_empty() => {
-                        tracing::debug!("{t} silent for {silent_s:.1} s");
-                        Health::Stale { silent_s }
+                let state = {
+                    let Ok(p) = pace.lock() else { continue };
+                    if p.0.is_empty() {
+                        // No cloud yet (or since the server came back): the state stands.
+                        continue;
                     }
-                    Some(_) => Health::Live,
-                    None => continue,
+                    match p.stale(Instant::now()) {
+                        Some((topic, silent_s)) => {
+                            tracing::debug!("{topic} silent for {silent_s:.1} s");
+                            Health::Stale { silent_s }
+                        }
+                        None => Health::Live,
+                    }
                 };
                 health.send_if_modified(|h| {
                     let changed = std::mem::discriminant(h) != std::mem::discriminant(&state)

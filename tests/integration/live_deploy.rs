@@ -69,8 +69,8 @@ struct Walk<'a> {
     /// Take the clouds from a ROS 2 side through a Foxglove server instead of Digit's
     /// streams, its `odom` placed here in Digit's `world`.
     ros: Option<WorldFromMap>,
-    /// The Foxglove server goes away this long after it started.
-    ros_stop_after: Option<Duration>,
+    /// The Foxglove server fails this long after it started, this way.
+    ros_stop_after: Option<(Duration, super::ros_bridge::Fault)>,
 }
 
 impl Default for Walk<'_> {
@@ -387,7 +387,7 @@ async fn a_foxglove_server_that_goes_away_stands_the_robot_and_ends_the_walk() {
         [5.0, 2.0],
         Walk {
             ros: Some(WorldFromMap::default()),
-            ros_stop_after: Some(Duration::from_secs(4)),
+            ros_stop_after: Some((Duration::from_secs(4), super::ros_bridge::Fault::Away)),
             wait: Duration::from_secs(2),
             ..Walk::default()
         },
@@ -557,6 +557,48 @@ appear_within_m = 2.25
     );
     assert!(b.walk_s <= bound, "{:.1} s > {bound:.1} s", b.walk_s);
     assert!(closest_while_moving(&appears) >= 0.35);
+}
+
+/// The Foxglove server stays up but its topics go silent mid-walk: stale after 3 of their
+/// periods (at least 0.5 s), the robot stands, and the walk ends after the wait, naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_foxglove_topics_stand_the_robot_and_end_the_walk() {
+    let o = walk(
+        scene("", ""),
+        [5.0, 2.0],
+        Walk {
+            ros: Some(WorldFromMap::default()),
+            ros_stop_after: Some((Duration::from_secs(4), super::ros_bridge::Fault::Mute)),
+            wait: Duration::from_secs(2),
+            ..Walk::default()
+        },
+    )
+    .await;
+    let w = &o.walked;
+    let f = w.foxglove.as_ref().expect("the Foxglove source's figures");
+    eprintln!("end {:?}; {:.1} s; foxglove {f:?}", w.end, w.walk_s);
+    let Err(e) = &w.end else {
+        panic!("the walk went on without clouds")
+    };
+    let e = e.to_string();
+    assert!(
+        e.contains(&f.url) && e.contains("silent") && e.contains("did not resume"),
+        "{e}"
+    );
+    assert!(w.moved);
+    assert_eq!(f.reconnects, 0, "{f:?}");
+    let &(t_end, last, v) = o.track.last().unwrap();
+    assert!(v < 0.05 && last.x < 4.5, "{last:?} at {v} m/s");
+    let stood_at = o
+        .track
+        .iter()
+        .rev()
+        .find(|s| s.2 >= 0.05)
+        .map_or(0.0, |s| s.0);
+    assert!(
+        t_end - stood_at > 1.5,
+        "stood at {stood_at:.2} s, ended {t_end:.2} s"
+    );
 }
 
 /// The robot's true speed at mock time `t` (the nearest sample).

@@ -20,6 +20,15 @@ use pipeline::msg::{
 
 use super::foxglove_source::{SdkServer, raw_channel};
 
+/// How the bridge fails, when told to.
+#[derive(Debug, Clone, Copy)]
+pub enum Fault {
+    /// The server stops: connections close and new ones are refused.
+    Away,
+    /// The server stays up, its channels advertised, but nothing more is published.
+    Mute,
+}
+
 /// The bridge's server and its publishing task (stopped on drop).
 pub struct RosBridge {
     pub url: String,
@@ -126,13 +135,14 @@ fn cloud(spec: &StreamSpec, frame: &str, stamp: Time, values: &[f32]) -> PointCl
 
 impl RosBridge {
     /// Publishes `sensors` (the streams named in `only`, or all) at `mock`'s true pose, with
-    /// `odom` at `world_from_odom` in Digit's world; after `stop_after`, the server goes away.
+    /// `odom` at `world_from_odom` in Digit's world; after `stop_after`, the server goes away
+    /// (`Fault::Away`) or stays up and publishes nothing more (`Fault::Mute`).
     pub async fn start(
         mock: Arc<Mock>,
         sensors: Arc<dyn Sensors>,
         world_from_odom: Isometry3<f64>,
         only: &[String],
-        stop_after: Option<Duration>,
+        stop_after: Option<(Duration, Fault)>,
     ) -> RosBridge {
         let ctx = foxglove::Context::new();
         let raw = |topic: &str, schema: &str| raw_channel(&ctx, topic, schema);
@@ -162,14 +172,17 @@ impl RosBridge {
             loop {
                 iv.tick().await;
                 let now = start.elapsed().as_secs_f64();
-                if stop_after.is_some_and(|d| start.elapsed() >= d)
-                    && let Some(s) = server.take()
-                {
-                    // Every client's connection closes; nothing listens any more.
-                    s.handle.stop().wait().await;
-                }
-                if server.is_none() {
-                    continue;
+                match stop_after {
+                    Some((d, _)) if start.elapsed() < d => {}
+                    Some((_, Fault::Away)) => {
+                        if let Some(s) = server.take() {
+                            // Every client's connection closes; nothing listens any more.
+                            s.handle.stop().wait().await;
+                        }
+                        continue;
+                    }
+                    Some((_, Fault::Mute)) => continue,
+                    None => {}
                 }
                 let (Some(p), Some(t)) = (mock.pose(), mock.time()) else {
                     continue;
