@@ -372,9 +372,13 @@ impl WorldJob {
             {
                 frames.push(f);
             }
+            // The kinds a source told (a Foxglove server's, from its first clouds).
+            let kinds = self.lock().kinds.clone();
             for f in &frames {
-                let kind = self.lock().kinds.get(&*f.stream).copied();
-                let kind = kind.unwrap_or_else(|| mapping::kind_of(&f.stream));
+                let kind = kinds
+                    .get(&*f.stream)
+                    .copied()
+                    .unwrap_or_else(|| mapping::kind_of(&f.stream));
                 if let Err(e) =
                     mapping::take_frame(&mut map, &self.cfg, f, kind, self.record.as_mut())
                 {

@@ -378,23 +378,25 @@ async fn clouds_from_a_foxglove_server_are_walked_on_in_digits_world() {
     );
 }
 
-/// The Foxglove server goes away mid-walk: the robot stands at once, the source connects
-/// again with backoff, and when nothing comes back within the wait the walk ends, naming it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_foxglove_server_that_goes_away_stands_the_robot_and_ends_the_walk() {
+/// A walk whose clouds come from a ROS side that fails 4 s in, as `fault` says, with a 2 s
+/// wait: it must end with an error naming the server, the robot standing short of the goal
+/// well before the end (more than 1.5 s). The error and the source's figures.
+async fn foxglove_fails(
+    fault: super::ros_bridge::Fault,
+) -> (String, digit_planner::ros_live::RosFigures) {
     let o = walk(
         scene("", ""),
         [5.0, 2.0],
         Walk {
             ros: Some(WorldFromMap::default()),
-            ros_stop_after: Some((Duration::from_secs(4), super::ros_bridge::Fault::Away)),
+            ros_stop_after: Some((Duration::from_secs(4), fault)),
             wait: Duration::from_secs(2),
             ..Walk::default()
         },
     )
     .await;
     let w = &o.walked;
-    let f = w.foxglove.as_ref().expect("the Foxglove source's figures");
+    let f = w.foxglove.clone().expect("the Foxglove source's figures");
     eprintln!("end {:?}; {:.1} s; foxglove {f:?}", w.end, w.walk_s);
     let Err(e) = &w.end else {
         panic!("the walk went on without clouds")
@@ -402,11 +404,6 @@ async fn a_foxglove_server_that_goes_away_stands_the_robot_and_ends_the_walk() {
     let e = e.to_string();
     assert!(e.contains(&f.url) && e.contains("did not resume"), "{e}");
     assert!(w.moved);
-    assert!(f.reconnects >= 1, "{f:?}");
-    assert!(
-        f.error.as_ref().is_some_and(|e| e.contains("connect")),
-        "{f:?}"
-    );
     // Standing, not at the goal, well before the walk ended.
     let &(t_end, last, v) = o.track.last().unwrap();
     assert!(v < 0.05 && last.x < 4.5, "{last:?} at {v} m/s");
@@ -420,6 +417,28 @@ async fn a_foxglove_server_that_goes_away_stands_the_robot_and_ends_the_walk() {
         t_end - stood_at > 1.5,
         "stood at {stood_at:.2} s, ended {t_end:.2} s"
     );
+    (e, f)
+}
+
+/// The Foxglove server goes away mid-walk: the robot stands at once, the source connects
+/// again with backoff, and when nothing comes back within the wait the walk ends, naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_foxglove_server_that_goes_away_stands_the_robot_and_ends_the_walk() {
+    let (_, f) = foxglove_fails(super::ros_bridge::Fault::Away).await;
+    assert!(f.reconnects >= 1, "{f:?}");
+    assert!(
+        f.error.as_ref().is_some_and(|e| e.contains("connect")),
+        "{f:?}"
+    );
+}
+
+/// The Foxglove server stays up but its topics go silent mid-walk: stale after 3 of their
+/// periods (at least 0.5 s), the robot stands, and the walk ends after the wait, naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_foxglove_topics_stand_the_robot_and_end_the_walk() {
+    let (e, f) = foxglove_fails(super::ros_bridge::Fault::Mute).await;
+    assert!(e.contains("silent"), "{e}");
+    assert_eq!(f.reconnects, 0, "{f:?}");
 }
 
 /// A box appears beside the robot, about 0.33 m from its centre: inside the 0.4 m inflation, outside
@@ -557,48 +576,6 @@ appear_within_m = 2.25
     );
     assert!(b.walk_s <= bound, "{:.1} s > {bound:.1} s", b.walk_s);
     assert!(closest_while_moving(&appears) >= 0.35);
-}
-
-/// The Foxglove server stays up but its topics go silent mid-walk: stale after 3 of their
-/// periods (at least 0.5 s), the robot stands, and the walk ends after the wait, naming it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn silent_foxglove_topics_stand_the_robot_and_end_the_walk() {
-    let o = walk(
-        scene("", ""),
-        [5.0, 2.0],
-        Walk {
-            ros: Some(WorldFromMap::default()),
-            ros_stop_after: Some((Duration::from_secs(4), super::ros_bridge::Fault::Mute)),
-            wait: Duration::from_secs(2),
-            ..Walk::default()
-        },
-    )
-    .await;
-    let w = &o.walked;
-    let f = w.foxglove.as_ref().expect("the Foxglove source's figures");
-    eprintln!("end {:?}; {:.1} s; foxglove {f:?}", w.end, w.walk_s);
-    let Err(e) = &w.end else {
-        panic!("the walk went on without clouds")
-    };
-    let e = e.to_string();
-    assert!(
-        e.contains(&f.url) && e.contains("silent") && e.contains("did not resume"),
-        "{e}"
-    );
-    assert!(w.moved);
-    assert_eq!(f.reconnects, 0, "{f:?}");
-    let &(t_end, last, v) = o.track.last().unwrap();
-    assert!(v < 0.05 && last.x < 4.5, "{last:?} at {v} m/s");
-    let stood_at = o
-        .track
-        .iter()
-        .rev()
-        .find(|s| s.2 >= 0.05)
-        .map_or(0.0, |s| s.0);
-    assert!(
-        t_end - stood_at > 1.5,
-        "stood at {stood_at:.2} s, ended {t_end:.2} s"
-    );
 }
 
 /// The robot's true speed at mock time `t` (the nearest sample).
