@@ -1,6 +1,7 @@
 //! Refitting where the map changed: a live map changes a few cells per frame, and a window
 //! whose cells (and the ring and tolerance band its certificate reads) did not change keeps
-//! its certificate. Only the windows that read a changed cell are dropped; the inflated cells
+//! its certificate. A window that reads a changed cell is certified again on the new cells,
+//! by the test a fresh fit of it must pass, and dropped only if it fails; the inflated cells
 //! no kept window holds are split into pieces and fitted as [`build_barriers`] fits a map
 //! (the same windows, splits, covers and certificate), and the whole-map check runs over the
 //! region that changed. Outside that region every occupied cell lies in a kept window, which
@@ -35,7 +36,10 @@ pub struct RefitStats {
     pub changed_cells: usize,
     /// Windows kept as they were.
     pub kept: usize,
-    /// Windows dropped because they read a changed cell.
+    /// Windows that read a changed cell, certified again on the new cells and kept (counted in
+    /// `kept` too).
+    pub rechecked: usize,
+    /// Windows that read a changed cell and failed that test: dropped.
     pub dropped: usize,
     /// Windows fitted anew.
     pub fitted: usize,
@@ -70,14 +74,33 @@ pub fn certify_map(
     ))
 }
 
-/// Counts of a boolean mask over rectangles in O(1) (a summed-area table).
-struct SummedArea {
-    w: usize,
+/// The changed cells, counted over rectangles in O(1) (a summed-area table over the box that
+/// holds them).
+struct Changes {
+    /// The box holding every changed cell.
+    at: Rect,
     sums: Vec<u32>,
+    /// Distinct changed cells.
+    count: usize,
 }
 
-impl SummedArea {
-    fn new(mask: &[bool], w: usize, h: usize) -> Self {
+impl Changes {
+    /// `None` when no cell changed.
+    fn new(cells: &[(usize, usize)]) -> Option<Self> {
+        let at = cells.iter().fold(None, |b: Option<Rect>, &(c, r)| {
+            let cell = Rect {
+                c0: c,
+                r0: r,
+                c1: c + 1,
+                r1: r + 1,
+            };
+            Some(b.map_or(cell, |b| union(b, cell)))
+        })?;
+        let (w, h) = (at.c1 - at.c0, at.r1 - at.r0);
+        let mut mask = vec![false; w * h];
+        for &(c, r) in cells {
+            mask[(r - at.r0) * w + (c - at.c0)] = true;
+        }
         let mut sums = vec![0u32; (w + 1) * (h + 1)];
         for r in 0..h {
             let mut run = 0u32;
@@ -86,12 +109,20 @@ impl SummedArea {
                 sums[(r + 1) * (w + 1) + c + 1] = sums[r * (w + 1) + c + 1] + run;
             }
         }
-        SummedArea { w, sums }
+        let count = sums[h * (w + 1) + w] as usize;
+        Some(Changes { at, sums, count })
     }
 
+    /// Whether a changed cell lies in `r`.
     fn any(&self, r: Rect) -> bool {
-        let s = |c: usize, row: usize| self.sums[row * (self.w + 1) + c];
-        s(r.c1, r.r1) + s(r.c0, r.r0) > s(r.c0, r.r1) + s(r.c1, r.r0)
+        let (c0, r0) = (r.c0.max(self.at.c0), r.r0.max(self.at.r0));
+        let (c1, r1) = (r.c1.min(self.at.c1), r.r1.min(self.at.r1));
+        if c0 >= c1 || r0 >= r1 {
+            return false;
+        }
+        let w = self.at.c1 - self.at.c0 + 1;
+        let s = |c: usize, row: usize| self.sums[(row - self.at.r0) * w + (c - self.at.c0)];
+        s(c1, r1) + s(c0, r0) > s(c0, r1) + s(c1, r0)
     }
 }
 
@@ -116,15 +147,12 @@ fn grow(r: Rect, by: usize, w: usize, h: usize) -> Rect {
     }
 }
 
-fn union(a: Option<Rect>, b: Rect) -> Rect {
-    match a {
-        None => b,
-        Some(a) => Rect {
-            c0: a.c0.min(b.c0),
-            r0: a.r0.min(b.r0),
-            c1: a.c1.max(b.c1),
-            r1: a.r1.max(b.r1),
-        },
+fn union(a: Rect, b: Rect) -> Rect {
+    Rect {
+        c0: a.c0.min(b.c0),
+        r0: a.r0.min(b.r0),
+        c1: a.c1.max(b.c1),
+        r1: a.r1.max(b.r1),
     }
 }
 
@@ -158,23 +186,27 @@ pub fn refit(
     }
     let (w, h, res) = (grid.width, grid.height, grid.resolution_m);
     let labels = labels_of(grid, inflated);
-    let mut changed: Vec<bool> = labels
-        .iter()
-        .zip(&prev.labels)
-        .map(|(a, b)| a != b)
-        .collect();
+    let mut changes: Vec<(usize, usize)> = Vec::new();
+    for (r, (new, old)) in labels
+        .chunks_exact(w)
+        .zip(prev.labels.chunks_exact(w))
+        .enumerate()
+    {
+        for (c, (a, b)) in new.iter().zip(old).enumerate() {
+            if a != b {
+                changes.push((c, r));
+            }
+        }
+    }
     // A start or goal that came or went is a change where it lies.
     for p in points
         .iter()
         .filter(|p| !prev.points.contains(p))
         .chain(prev.points.iter().filter(|p| !points.contains(p)))
     {
-        if let Some((c, r)) = grid.cell_of(*p) {
-            changed[r * w + c] = true;
-        }
+        changes.extend(grid.cell_of(*p));
     }
-    let changed_cells = changed.iter().filter(|&&c| c).count();
-    if changed_cells == 0 {
+    let Some(changes) = Changes::new(&changes) else {
         let kept = prev.set.barriers.len();
         return Ok((
             prev.clone(),
@@ -183,56 +215,31 @@ pub fn refit(
                 ..Default::default()
             },
         ));
-    }
-    let mut region: Option<Rect> = None;
-    for r in 0..h {
-        for c in 0..w {
-            if changed[r * w + c] {
-                region = Some(union(
-                    region,
-                    Rect {
-                        c0: c,
-                        r0: r,
-                        c1: c + 1,
-                        r1: r + 1,
-                    },
-                ));
-            }
-        }
-    }
+    };
+    let (changed_box, changed_cells) = (changes.at, changes.count);
     // A window's certificate reads its cells, the ring just outside, and the tolerance band
-    // (`strip_exempt_m`) around both.
+    // (`strip_exempt_m`) around both: a window that reads no changed cell keeps it as it is.
     let band = (cfg.strip_exempt_m / res).ceil() as usize + 1;
-    let sat = SummedArea::new(&changed, w, h);
-    let (mut kept, mut dropped) = (Vec::new(), 0usize);
+    let (mut kept, mut touched) = (Vec::new(), Vec::new());
+    let mut reach = changed_box;
     for b in &prev.set.barriers {
         let rect = rect_of(&b.window, grid);
-        if sat.any(grow(rect, 1 + band, w, h)) {
-            dropped += 1;
-            region = Some(union(region, rect));
+        if changes.any(grow(rect, 1 + band, w, h)) {
+            reach = union(reach, rect);
+            touched.push((b.clone(), rect));
         } else {
-            kept.push((b.clone(), rect));
+            kept.push((b.clone(), rect, Vec::new()));
         }
     }
-    // Every inflated cell no kept window holds lies in `dirty`: it was in a dropped window, or
-    // it changed.
-    let Some(dirty) = region else {
-        // No changed cell after all (cannot happen: `changed_cells` > 0): nothing to refit.
-        return Ok((
-            prev.clone(),
-            RefitStats {
-                kept: prev.set.barriers.len(),
-                ..Default::default()
-            },
-        ));
-    };
     let ctx_cells = |m: f64| (m / res).ceil() as usize;
-    // New windows reach `margin` beyond `dirty`; their strips, rings and bands lie within this.
-    let region = grow(dirty, ctx_cells(cfg.margin_m) + 1 + band + 1, w, h);
+    // New windows reach `margin` beyond what is refitted; their strips, rings and bands lie
+    // within this (and so do the rings of the windows that read a change).
+    let context = |r: Rect| grow(r, ctx_cells(cfg.margin_m) + 1 + band + 1, w, h);
     let mut near = vec![false; w * h];
     {
-        // The band over the region, from the labels around it.
-        let around = grow(region, band + 1, w, h);
+        // The band over that area, from the labels around it.
+        let area = context(reach);
+        let around = grow(area, band + 1, w, h);
         let (aw, ah) = (around.c1 - around.c0, around.r1 - around.r0);
         let sub: Vec<CellLabel> = (around.r0..around.r1)
             .flat_map(|r| labels[r * w + around.c0..r * w + around.c1].iter().copied())
@@ -245,22 +252,77 @@ pub fn refit(
             cells: Vec::new(),
         };
         let sub_near = near_occupied(&sub, &sub_grid, cfg);
-        for r in region.r0..region.r1 {
-            for c in region.c0..region.c1 {
+        for r in area.r0..area.r1 {
+            for c in area.c0..area.c1 {
                 near[r * w + c] = sub_near[(r - around.r0) * aw + (c - around.c0)];
             }
         }
     }
-    // The inflated cells of `dirty` that no kept window holds, as pieces.
+    let workers = pool(cfg.threads.clamp(1, MAX_THREADS))?;
+    let ctx = Ctx::new(grid, labels, near, points, cfg);
+    // A window that reads a changed cell is certified again on the cells as they are now, as
+    // a fresh fit of it would be judged. Most pass: a box put down beside a window changes its
+    // ring and band, and one put down inside it only adds occupied cells where it is positive,
+    // which a new window covers (a cell is safe only where every active barrier is). Those
+    // that fail are dropped and their inflated cells fitted again.
+    let rechecked: Vec<Option<Vec<(usize, usize)>>> = workers.install(|| {
+        use rayon::prelude::*;
+        touched
+            .par_iter()
+            .map(|(b, rect)| ctx.recheck(b, *rect))
+            .collect()
+    });
+    // Every inflated cell no kept window proves negative lies in `dirty`: it was in a dropped
+    // window, or it changed.
+    let (mut dirty, mut dropped, mut n_rechecked) = (changed_box, 0usize, 0usize);
+    for ((b, rect), recheck) in touched.into_iter().zip(rechecked) {
+        match recheck {
+            Some(missed) => {
+                n_rechecked += 1;
+                kept.push((b, rect, missed));
+            }
+            None => {
+                dropped += 1;
+                dirty = union(dirty, rect);
+            }
+        }
+    }
+    for (_, _, missed) in &kept {
+        for &(c, r) in missed {
+            dirty = union(
+                dirty,
+                Rect {
+                    c0: c,
+                    r0: r,
+                    c1: c + 1,
+                    r1: r + 1,
+                },
+            );
+        }
+    }
+    let region = context(dirty);
+    let labels = &ctx.labels;
+    // The inflated cells of `dirty` that no kept window proves negative, as pieces.
     let (dw, dh) = (dirty.c1 - dirty.c0, dirty.r1 - dirty.r0);
     let mut uncovered: Vec<CellLabel> = (dirty.r0..dirty.r1)
         .flat_map(|r| labels[r * w + dirty.c0..r * w + dirty.c1].iter().copied())
         .collect();
-    for (_, rect) in kept.iter().filter(|(_, r)| overlaps(*r, dirty)) {
+    // How many kept windows prove each cell negative: their cells less their misses.
+    let mut proving = vec![0u32; dw * dh];
+    let at = |c: usize, r: usize| (r - dirty.r0) * dw + (c - dirty.c0);
+    for (_, rect, missed) in kept.iter().filter(|(_, r, _)| overlaps(*r, dirty)) {
         for r in rect.r0.max(dirty.r0)..rect.r1.min(dirty.r1) {
             for c in rect.c0.max(dirty.c0)..rect.c1.min(dirty.c1) {
-                uncovered[(r - dirty.r0) * dw + (c - dirty.c0)] = CellLabel::Free;
+                proving[at(c, r)] += 1;
             }
+        }
+        for &(c, r) in missed {
+            proving[at(c, r)] -= 1;
+        }
+    }
+    for (u, n) in uncovered.iter_mut().zip(&proving) {
+        if *n > 0 {
+            *u = CellLabel::Free;
         }
     }
     let pieces: Vec<Rect> = components(&uncovered, dw, dh)
@@ -272,8 +334,6 @@ pub fn refit(
             r1: p.r1 + dirty.r0,
         })
         .collect();
-    let workers = pool(cfg.threads.clamp(1, MAX_THREADS))?;
-    let ctx = Ctx::new(grid, labels, near, points, cfg);
     let roots = ctx.roots(pieces);
     let mut stats = BarrierStats {
         regions: roots.len(),
@@ -282,7 +342,7 @@ pub fn refit(
     let leaves = run_tree(&ctx, roots, &workers, &mut stats)?;
     let fitted = leaves.len();
     let n_kept = kept.len();
-    let mut barriers: Vec<Barrier> = kept.into_iter().map(|(b, _)| b).collect();
+    let mut barriers: Vec<Barrier> = kept.into_iter().map(|(b, _, _)| b).collect();
     for leaf in leaves {
         stats.lowered_offsets += usize::from(leaf.lowered);
         barriers.push(leaf.barrier);
@@ -314,6 +374,7 @@ pub fn refit(
         RefitStats {
             changed_cells,
             kept: n_kept,
+            rechecked: n_rechecked,
             dropped,
             fitted,
             region_cells: (region.c1 - region.c0) * (region.r1 - region.r0),

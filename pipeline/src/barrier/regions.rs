@@ -515,6 +515,36 @@ impl Ctx<'_> {
         Outcome::Leaf(Box::new(Leaf { barrier, lowered }), work)
     }
 
+    /// What `b`, a kept window's barrier over `w`, still proves on the cells as they are now:
+    /// `None` when it fails the free side a fresh fit of `w` must pass, or proves no occupied
+    /// cell negative any more; else the occupied cells (column, row) it does not prove negative
+    /// (cells that became occupied where it is positive, for other windows to cover). A
+    /// constant window holds only while every cell of it is still inflated-occupied.
+    pub(super) fn recheck(&self, b: &Barrier, w: Rect) -> Option<Vec<(usize, usize)>> {
+        if b.monomials.len() == 1 {
+            let all =
+                (w.r0..w.r1).all(|r| (w.c0..w.c1).all(|c| self.label(c, r) == CellLabel::Occupied));
+            return all.then(Vec::new);
+        }
+        let s = self.sample(w);
+        let cert = certify_window(b, &s.cells, &s.points);
+        let occupied = s
+            .cells
+            .iter()
+            .filter(|c| c.label == CellLabel::Occupied)
+            .count();
+        if cert.missed.len() == occupied || !passes_free_side(&cert, self.cfg.max_false_unsafe) {
+            return None;
+        }
+        // Only the window's own cells are labelled occupied (its ring holds edges).
+        Some(
+            cert.missed
+                .iter()
+                .map(|&k| (w.c0 + k % w.w(), w.r0 + k / w.w()))
+                .collect(),
+        )
+    }
+
     /// The cells just outside `w` (in the grid) that are free beyond the tolerance band, as
     /// their edges on the closed window.
     fn edge_ring(&self, w: Rect, window: &Window) -> Vec<CellBox> {

@@ -76,6 +76,48 @@ fn a_box_put_down_and_taken_away_is_refitted_near_it_only() {
 }
 
 #[test]
+fn a_box_put_down_beside_an_obstacle_keeps_its_windows_and_is_covered_by_its_own() {
+    // The box lands inside the windows of an obstacle 0.3 to 0.6 m away: those windows are
+    // certified again, kept, and leave the box's cells where they are positive to a window of
+    // the box's own. Taken away, its place is safe again.
+    let m = maps::scattered(3, (30.0, 30.0), 56);
+    let c0 = first(&m.grid, m.goal);
+    let spot = (0..20_000)
+        .map(|k| [1.0 + (k % 200) as f64 * 0.14, 1.0 + (k / 200) as f64 * 0.14])
+        .find(|p| {
+            let d = m.grid.clearance_at(*p, 2.0);
+            (0.55..0.6).contains(&d) && (p[0] - m.goal[0]).hypot(p[1] - m.goal[1]) > 3.0
+        })
+        .unwrap();
+    let mut grid = m.grid.clone();
+    maps::fill(
+        &mut grid,
+        spot[0] - 0.1,
+        spot[1] - 0.1,
+        spot[0] + 0.1,
+        spot[1] + 0.1,
+        Cell::Occupied,
+    );
+    let inflated = inflate(&grid, INFLATION_M);
+    let (_, stats) = refit(&c0, &grid, &inflated, &[m.goal], &BarrierConfig::default()).unwrap();
+    assert!(stats.rechecked >= 1 && stats.dropped == 0, "{stats:?}");
+    assert_eq!(
+        stats.barriers.regions, 1,
+        "the box alone is fitted: {stats:?}"
+    );
+    let c1 = refit_and_check(&c0, &grid, m.goal);
+    assert!(
+        c1.set.min_h(spot).is_some_and(|h| h < 0.0),
+        "the box is unsafe"
+    );
+    let c2 = refit_and_check(&c1, &m.grid, m.goal);
+    assert!(
+        c2.set.min_h(spot).is_none_or(|h| h > 0.0),
+        "its place is safe again"
+    );
+}
+
+#[test]
 fn many_small_changes_in_a_row_keep_the_certificate() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for m in [
