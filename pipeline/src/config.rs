@@ -364,6 +364,11 @@ fn rules(c: &Config) -> Vec<Rule> {
         (0.0..1.0).contains(&p.guide_bias) && p.guide_bias + p.goal_bias < 1.0,
     );
     r(
+        "plan.unknown_cost",
+        "extra cost per metre through unknown space, >= 0 and finite",
+        nonneg(p.unknown_cost),
+    );
+    r(
         "inflation_m",
         "metres, >= 0 and finite",
         nonneg(c.inflation_m),
@@ -874,6 +879,7 @@ mod tests {
             ("plan.dedup_m", "[plan]\ndedup_m = -0.01"),
             ("plan.max_escape_m", "[plan]\nmax_escape_m = nan"),
             ("plan.guide_bias", "[plan]\nguide_bias = 0.99"),
+            ("plan.unknown_cost", "[plan]\nunknown_cost = -1.0"),
             ("inflation_m", "inflation_m = -0.1"),
             ("inflation_m", "inflation_m = nan"),
             // Not a value rule: a wrong type and an unknown key are named too.

@@ -57,6 +57,7 @@ impl Side {
             barriers: &self.barriers.set,
             clearance_m: &self.inflated.clearance_to_occupied_m,
             clearance_blocked_m: &self.inflated.clearance_to_blocked_m,
+            unknown_cost: None,
         }
     }
 
@@ -140,6 +141,8 @@ pub struct Version {
     pub plan: Side,
     /// The filter's world: the map as seen, at the inflation.
     pub filter: Side,
+    /// The planner plans through unknown cells (at `plan.unknown_cost`).
+    pub optimistic: bool,
     pub timings: VersionTimings,
 }
 
@@ -199,6 +202,7 @@ impl Version {
             number: prev.map_or(1, |p| p.number + 1),
             plan,
             filter,
+            optimistic: wc.optimistic_unknown,
             timings: VersionTimings {
                 refit_plan_ms,
                 refit_filter_ms,
@@ -216,7 +220,8 @@ impl Version {
     }
 
     /// A new path from `start` (the robot's predicted pose) to the goal on the planner's
-    /// world, seeded `seed`.
+    /// world, seeded `seed`; through unknown cells (when optimistic) at `cfg.unknown_cost`
+    /// per metre beyond the length, read from the map as seen (the filter's grid).
     pub fn replan(
         &self,
         start: State,
@@ -225,8 +230,15 @@ impl Version {
         cfg: &crate::plan::PlanConfig,
         seed: u64,
     ) -> Result<Outcome, crate::plan::PlanError> {
+        let mut world = self.plan.world();
+        if self.optimistic {
+            world.unknown_cost = Some(crate::plan::UnknownCost {
+                seen: &self.filter.grid,
+                extra_per_m: cfg.unknown_cost,
+            });
+        }
         crate::run::plan_between(
-            &self.plan.world(),
+            &world,
             start.p(),
             Some(start.theta),
             goal,

@@ -5,6 +5,14 @@
 use crate::barrier::BarrierSet;
 use crate::grid::{OccupancyGrid, for_each_cell};
 
+/// Planning through unknown space at a cost: the map as seen (the same shape as the world's
+/// grid), and what a metre through its unknown cells costs beyond a metre.
+#[derive(Debug, Clone, Copy)]
+pub struct UnknownCost<'a> {
+    pub seen: &'a OccupancyGrid,
+    pub extra_per_m: f64,
+}
+
 /// What edges are checked against.
 #[derive(Debug)]
 pub struct World<'a> {
@@ -16,6 +24,9 @@ pub struct World<'a> {
     pub clearance_m: &'a [f64],
     /// Clearance of each cell to occupied and unknown cells: escape edges never lower it.
     pub clearance_blocked_m: &'a [f64],
+    /// What planning through unknown cells costs, where the world lets it (else `None`: an
+    /// edge costs its length).
+    pub unknown_cost: Option<UnknownCost<'a>>,
 }
 
 impl<'a> World<'a> {
@@ -31,7 +42,40 @@ impl<'a> World<'a> {
             barriers,
             clearance_m: &inflated.clearance_to_occupied_m,
             clearance_blocked_m: &inflated.clearance_to_blocked_m,
+            unknown_cost: None,
         }
+    }
+
+    /// What the planner pays for the straight edge from `a` to `b` beyond its length `len`:
+    /// with an unknown cost, `extra_per_m` times the length through unknown cells (the share
+    /// of its cells that are unknown); else 0. Never negative, so the length stays a lower
+    /// bound of an edge's cost.
+    pub fn extra_cost(&self, a: [f64; 2], b: [f64; 2], len: f64) -> f64 {
+        match self.unknown_cost.filter(|u| u.extra_per_m > 0.0) {
+            Some(u) => len * u.extra_per_m * self.unknown_share(u.seen, a, b),
+            None => 0.0,
+        }
+    }
+
+    /// The share of the cells from `a` to `b` that are unknown in `seen`.
+    fn unknown_share(&self, seen: &OccupancyGrid, a: [f64; 2], b: [f64; 2]) -> f64 {
+        let (mut n, mut unknown) = (0usize, 0usize);
+        for_each_cell(a, b, seen.origin, seen.resolution_m, |c, r| {
+            n += 1;
+            let inside =
+                c >= 0 && r >= 0 && (c as usize) < seen.width && (r as usize) < seen.height;
+            unknown += usize::from(
+                inside && seen.get(c as usize, r as usize) == crate::grid::Cell::Unknown,
+            );
+        });
+        unknown as f64 / n.max(1) as f64
+    }
+
+    /// Whether the cell at (`c`, `r`) costs extra (unknown, with an unknown cost).
+    pub fn costs_extra(&self, c: usize, r: usize) -> Option<f64> {
+        self.unknown_cost
+            .filter(|u| u.extra_per_m > 0.0 && u.seen.get(c, r) == crate::grid::Cell::Unknown)
+            .map(|u| u.extra_per_m)
     }
 
     fn cell_ok(&self, c: i64, r: i64) -> bool {

@@ -137,11 +137,15 @@ pub fn chain(world: &World<'_>, from: [f64; 2], to: [f64; 2]) -> Option<Vec<[f64
         );
         for (cc, rr, diagonal) in next {
             let j = rr as usize * w + cc as usize;
-            let nd = d + if diagonal {
+            let step = if diagonal {
                 std::f64::consts::SQRT_2 * res
             } else {
                 res
             };
+            // A step into unknown space costs more where the world plans through it at a cost
+            // (the heuristic, the octile length, stays a lower bound).
+            let extra = world.costs_extra(cc as usize, rr as usize).unwrap_or(0.0);
+            let nd = d + step * (1.0 + extra);
             if nd < dist[j] {
                 dist[j] = nd;
                 prev[j] = i as u32;

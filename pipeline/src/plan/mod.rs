@@ -22,7 +22,7 @@ mod qp;
 mod rrt_star;
 
 pub use cbf::{Row, State, hocbf_row};
-pub use check::{World, reachable};
+pub use check::{UnknownCost, World, reachable};
 pub use guide::chain as safe_chain;
 pub use index::NodeIndex;
 pub use qp::{Clarabel, ClosedForm, QpSolver, ZERO_COEFF};

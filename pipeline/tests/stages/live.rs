@@ -345,3 +345,59 @@ fn an_hour_of_sweeps_stays_within_150_mb() {
     );
     assert!(after <= 150_000_000, "{after} bytes");
 }
+
+/// A live world plans through unknown space at a cost: with a known-free way round a patch
+/// never seen, the path keeps to what was seen when the detour is short, and crosses the patch
+/// when unknown space costs as much as free space.
+#[test]
+fn unknown_space_costs_extra_and_paths_keep_to_what_was_seen() {
+    use pipeline::grid::OccupancyGrid;
+    use pipeline::live::{Version, WorldConfig};
+    use pipeline::plan::{Outcome, State};
+    // 12 m x 8 m, all seen free but a 4 m x 3 m patch across the straight line.
+    let mut seen = OccupancyGrid::new([0.0, 0.0], 0.05, 240, 160, Cell::Free);
+    pipeline::sim::maps::fill(&mut seen, 4.0, 2.5, 8.0, 5.5, Cell::Unknown);
+    let (start, goal) = ([1.0, 4.0], [11.0, 4.0]);
+    let wc = WorldConfig {
+        inflation_m: 0.4,
+        follow_margin_m: 0.1,
+        optimistic_unknown: true,
+        goal,
+    };
+    let through_unknown = |unknown_cost: f64| {
+        let mut cfg = pipeline::Config::default();
+        cfg.plan.unknown_cost = unknown_cost;
+        let v = Version::next(None, seen.clone(), &wc, &cfg).unwrap();
+        let from = State {
+            x: start[0],
+            y: start[1],
+            theta: 0.0,
+        };
+        let Ok(Outcome::Solved(plan)) = v.replan(from, goal, None, &cfg.plan, 7) else {
+            panic!("no path at unknown_cost {unknown_cost}");
+        };
+        // Metres of the path over unknown cells, sampled every 1 cm.
+        let mut metres = 0.0;
+        for w in plan.waypoints.windows(2) {
+            let (a, b) = (w[0].p(), w[1].p());
+            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+            let n = (len / 0.01).ceil().max(1.0) as usize;
+            for k in 0..n {
+                let s = (k as f64 + 0.5) / n as f64;
+                let p = [a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])];
+                let (c, r) = seen.cell_of(p).unwrap();
+                if seen.get(c, r) == Cell::Unknown {
+                    metres += len / n as f64;
+                }
+            }
+        }
+        metres
+    };
+    let free = through_unknown(0.0);
+    let costly = through_unknown(1.0);
+    assert!(
+        free > 3.0,
+        "at no cost the path crosses the patch: {free:.2} m"
+    );
+    assert!(costly < 0.5, "at a cost it goes round: {costly:.2} m");
+}

@@ -39,6 +39,10 @@ pub struct PlanConfig {
     /// verified) joins the tree as the first solution; refinement then goes on as usual.
     /// `None`: never (the sampler alone, as in the paper).
     pub guide_after_iterations: Option<usize>,
+    /// Where unknown space is planned through (a live deploy's optimistic planner): a metre
+    /// through unknown cells costs `1 + unknown_cost` metres, so paths keep to space seen free
+    /// where that costs no long detour. 0: unknown costs as much as known free space.
+    pub unknown_cost: f64,
 }
 
 impl Default for PlanConfig {
@@ -63,6 +67,7 @@ impl Default for PlanConfig {
             guide_bias: 0.25,
             guide_from_iteration: 200,
             guide_after_iterations: Some(1000),
+            unknown_cost: 1.0,
         }
     }
 }

@@ -21,8 +21,12 @@ impl Planner<'_, '_> {
             .collect();
         let goal_p = self.goal_p;
         let best = self.at_goal.iter().copied().min_by(|&a, &b| {
-            let ca = t.nodes[a as usize].cost + dist(t.nodes[a as usize].s.p(), goal_p);
-            let cb = t.nodes[b as usize].cost + dist(t.nodes[b as usize].s.p(), goal_p);
+            let to_goal = |k: u32| {
+                let p = t.nodes[k as usize].s.p();
+                let len = dist(p, goal_p);
+                t.nodes[k as usize].cost + len + self.world.extra_cost(p, goal_p, len)
+            };
+            let (ca, cb) = (to_goal(a), to_goal(b));
             ca.total_cmp(&cb).then(a.cmp(&b))
         });
         let Some(best) = best else {

@@ -238,7 +238,9 @@ impl<'p, 'a> Planner<'p, 'a> {
                 )));
             }
             let theta = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
-            let cost = self.t.nodes[parent as usize].cost + dist(w[0], w[1]);
+            let len = dist(w[0], w[1]);
+            let cost =
+                self.t.nodes[parent as usize].cost + len + self.world.extra_cost(w[0], w[1], len);
             let id = self.add_node(
                 State {
                     x: w[1][0],
@@ -340,7 +342,8 @@ impl<'p, 'a> Planner<'p, 'a> {
     }
 
     /// ChooseParent: the steering predecessor `pred` (at `from`), or a cheaper near node with
-    /// a verified straight edge to `to` (candidates cheapest first, so most are never checked).
+    /// a verified straight edge to `to` (candidates by the lower bound of their cost, the
+    /// straight length, cheapest first, so most are never checked).
     fn choose_parent(
         &mut self,
         pred: u32,
@@ -349,19 +352,28 @@ impl<'p, 'a> Planner<'p, 'a> {
         near_set: &[(u32, f64)],
     ) -> (u32, f64) {
         let mut parent = pred;
-        let mut cost = self.t.nodes[pred as usize].cost + dist(from, to);
-        let mut cands: Vec<(f64, u32)> = near_set
+        let len = dist(from, to);
+        let mut cost =
+            self.t.nodes[pred as usize].cost + len + self.world.extra_cost(from, to, len);
+        let mut cands: Vec<(f64, f64, u32)> = near_set
             .iter()
-            .map(|&(k, d2)| (self.t.nodes[k as usize].cost + d2.sqrt(), k))
-            .filter(|&(c, k)| k != pred && c < cost)
+            .map(|&(k, d2)| (self.t.nodes[k as usize].cost + d2.sqrt(), d2.sqrt(), k))
+            .filter(|&(c, _, k)| k != pred && c < cost)
             .collect();
-        cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        for (c, k) in cands {
+        cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
+        for (bound, len, k) in cands {
+            if bound >= cost {
+                break;
+            }
+            let at = self.t.nodes[k as usize].s.p();
+            let c = bound + self.world.extra_cost(at, to, len);
+            if c >= cost {
+                continue;
+            }
             self.stats.edge_checks += 1;
-            if self.world.edge_ok(self.t.nodes[k as usize].s.p(), to) {
+            if self.world.edge_ok(at, to) {
                 parent = k;
                 cost = c;
-                break;
             }
         }
         (parent, cost)
@@ -395,15 +407,18 @@ impl<'p, 'a> Planner<'p, 'a> {
         let p = self.t.nodes[id as usize].s.p();
         let cost = self.t.nodes[id as usize].cost;
         for &(k, d2) in near_set {
-            let via = cost + d2.sqrt();
-            if k == parent
-                || via >= self.t.nodes[k as usize].cost - 1e-12
-                || self.t.is_ancestor(k, id)
-            {
+            let old = self.t.nodes[k as usize].cost - 1e-12;
+            let len = d2.sqrt();
+            if k == parent || cost + len >= old || self.t.is_ancestor(k, id) {
+                continue;
+            }
+            let at = self.t.nodes[k as usize].s.p();
+            let via = cost + len + self.world.extra_cost(p, at, len);
+            if via >= old {
                 continue;
             }
             self.stats.edge_checks += 1;
-            if self.world.edge_ok(p, self.t.nodes[k as usize].s.p()) {
+            if self.world.edge_ok(p, at) {
                 self.t.reparent(k, id, via);
             }
         }
