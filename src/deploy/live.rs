@@ -1265,6 +1265,29 @@ mod tests {
         }
     }
 
+    /// A world thread that stops going round its loop (it died, or fell far behind): the
+    /// robot stands once the map is 0.5 s old, and past the wait the walk ends, naming it.
+    #[test]
+    fn a_map_that_stops_being_updated_stands_the_robot_then_ends_the_walk() {
+        let side = side_on(Cell::Free, Duration::from_secs(2));
+        let beat = |ago_ms: u64| {
+            side.shared.lock().unwrap().heartbeat =
+                std::time::Instant::now().checked_sub(Duration::from_millis(ago_ms));
+        };
+        beat(50);
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        beat(600);
+        match side.poll(at(2.0)) {
+            LiveSays::Hold(why) => assert!(why.contains("has not been updated for 0.6 s"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+        beat(2100);
+        match side.poll(at(2.0)) {
+            LiveSays::End(why) => assert!(why.contains("has not been updated for 2.1 s"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
     /// Planned through unknown space, the last 1.5 m to the goal waits until the goal is seen
     /// free; past the wait the walk ends, naming why; a goal seen free is walked to.
     #[test]
