@@ -320,6 +320,11 @@ const MAP_STALE: Duration = Duration::from_millis(500);
 /// free in the prior): from here the cameras see it.
 const GOAL_SEEN_WITHIN_M: f64 = 1.5;
 
+/// While the way is closed, the robot looks towards the goal, then this far to its right and
+/// its left (its forward camera sees about 0.75 rad to either side), each look held this long.
+const LOOK_OFFSETS_RAD: [f64; 4] = [0.0, -0.75, 0.75, 0.0];
+const LOOK_PHASE_S: f64 = 2.5;
+
 /// The shortest time between two replans of a blocked path.
 const REPLAN_EVERY: Duration = Duration::from_millis(200);
 
@@ -768,8 +773,17 @@ impl Live for LiveSide {
             p[0] = pose;
             return LiveSays::Path(p);
         }
-        if let Some((_, why, _)) = &sh.closed {
-            return LiveSays::Hold(format!("the way is closed ({why})"));
+        if let Some((since, why, _)) = &sh.closed {
+            // What closed the way lies towards the goal, often out of the cameras' view (the
+            // robot braked facing along its last detour): while it stands, it looks towards
+            // the goal, then to either side of it, so that the cameras see through what they
+            // can (a person's trail is forgotten only where beams pass through it).
+            let towards = (self.goal[1] - pose.y).atan2(self.goal[0] - pose.x);
+            let phase = (since.elapsed().as_secs_f64() / LOOK_PHASE_S) as usize;
+            return LiveSays::Look {
+                heading: towards + LOOK_OFFSETS_RAD[phase % LOOK_OFFSETS_RAD.len()],
+                why: format!("the way is closed ({why})"),
+            };
         }
         LiveSays::Go
     }
@@ -1263,6 +1277,32 @@ mod tests {
             y: 2.0,
             yaw: 0.0,
         }
+    }
+
+    /// While the way is closed the robot looks towards the goal, then to its right and its
+    /// left, a phase each.
+    #[test]
+    fn a_closed_way_looks_towards_the_goal_then_to_either_side() {
+        let side = side_on(Cell::Free, Duration::from_secs(10));
+        let look = |ago_s: f64| {
+            side.shared.lock().unwrap().closed = Some((
+                Instant::now() - Duration::from_secs_f64(ago_s),
+                "no path".into(),
+                1,
+            ));
+            match side.poll(at(2.0)) {
+                LiveSays::Look { heading, why } => {
+                    assert!(why.contains("the way is closed (no path)"), "{why}");
+                    heading
+                }
+                other => panic!("{other:?}"),
+            }
+        };
+        // The goal (5, 2) lies straight ahead of (2, 2).
+        assert!(look(0.1).abs() < 1e-9);
+        assert!((look(LOOK_PHASE_S + 0.1) + 0.75).abs() < 1e-9);
+        assert!((look(2.0 * LOOK_PHASE_S + 0.1) - 0.75).abs() < 1e-9);
+        assert!(look(3.0 * LOOK_PHASE_S + 0.1).abs() < 1e-9);
     }
 
     /// A world thread that stops going round its loop (it died, or fell far behind): the

@@ -14,7 +14,7 @@ use super::{Live, LiveSays, SafetyFilter, Tick, VelocityConfig};
 use crate::client::{Client, ClientError};
 use crate::follow::{self, FollowError};
 use crate::protocol::{
-    self, Action, Event, Frame, KinematicsQuery, Pose2, Request, Status, Velocity2,
+    self, Action, Event, Frame, KinematicsQuery, Pose2, Request, Status, Velocity2, wrap_angle,
 };
 
 /// The latest pose, the velocity the robot reports (forward speed, turn rate) and when it
@@ -321,32 +321,64 @@ impl<'a> Drive<'a> {
     }
 
     /// What the live map says this tick: a new path is taken at once; a hold stands the
-    /// robot (once) and skips the tick; an end stands it and ends the walk. Whether to skip.
-    async fn live(&mut self, live: &dyn Live, pose: Pose2) -> Result<bool, FollowError> {
-        match live.poll(pose) {
-            LiveSays::Go => {}
-            LiveSays::Path(p) if p.len() >= 2 => self.tracker.replace(p),
-            LiveSays::Path(p) => return Err(FollowError::ShortPath(p.len())),
-            LiveSays::Hold(why) => {
-                if self.held.is_none() {
-                    tracing::warn!("{why}: standing");
-                    self.client
-                        .note(&json!({"event": format!("{why}: standing")}));
-                    follow::stop(self.client).await;
-                    self.forget_latest();
-                    self.last_cmd = (0.0, 0.0);
-                    self.held = Some(Instant::now());
-                }
-                return Ok(true);
+    /// robot (once) and skips the tick; a look turns it in place towards a heading, then
+    /// holds; an end stands it and ends the walk.
+    async fn live(&mut self, live: &dyn Live, seen: &Seen) -> Result<LiveTick, FollowError> {
+        let pose = seen.pose;
+        let why = match live.poll(pose) {
+            LiveSays::Go => return Ok(self.resume()),
+            LiveSays::Path(p) if p.len() >= 2 => {
+                self.tracker.replace(p);
+                return Ok(self.resume());
             }
+            LiveSays::Path(p) => return Err(FollowError::ShortPath(p.len())),
             LiveSays::End(why) => return Err(FollowError::Live(why)),
+            LiveSays::Look { heading, why } => {
+                let off = wrap_angle(heading - pose.yaw);
+                if off.abs() > LOOK_TOLERANCE_RAD {
+                    let omega =
+                        (self.cfg.turn_gain * off).clamp(-self.cfg.omega_max, self.cfg.omega_max);
+                    if self.held.take().is_some() || self.last_cmd.1 == 0.0 {
+                        self.client.note(&json!({"event": format!(
+                            "{why}: turning to look towards {heading:.2} rad"
+                        )}));
+                    }
+                    let command = self.filter.filter(pose, seen.measured_vel, 0.0, omega);
+                    return Ok(LiveTick::Turn(Tick {
+                        t_s: self.started.elapsed().as_secs_f64(),
+                        pose,
+                        pose_age_s: seen.age.as_secs_f64(),
+                        predicted: pose,
+                        reference: [0.0, omega],
+                        command,
+                        cross_track_m: 0.0,
+                        remaining_m: 0.0,
+                    }));
+                }
+                why
+            }
+            LiveSays::Hold(why) => why,
+        };
+        if self.held.is_none() {
+            tracing::warn!("{why}: standing");
+            self.client
+                .note(&json!({"event": format!("{why}: standing")}));
+            follow::stop(self.client).await;
+            self.forget_latest();
+            self.last_cmd = (0.0, 0.0);
+            self.held = Some(Instant::now());
         }
+        Ok(LiveTick::Skip)
+    }
+
+    /// Following again after a hold, if there was one.
+    fn resume(&mut self) -> LiveTick {
         if let Some(since) = self.held.take() {
             let after = since.elapsed().as_secs_f64();
             self.client
                 .note(&json!({"event": format!("held {after:.1} s: following again")}));
         }
-        Ok(false)
+        LiveTick::Follow
     }
 
     fn forget_latest(&mut self) {
@@ -355,6 +387,19 @@ impl<'a> Drive<'a> {
         }
     }
 }
+
+/// What a tick does after asking the live side.
+enum LiveTick {
+    /// Follow the path in force.
+    Follow,
+    /// Send nothing (the robot stands).
+    Skip,
+    /// Send this turn in place.
+    Turn(Tick),
+}
+
+/// A look is done once the robot faces its heading this closely.
+const LOOK_TOLERANCE_RAD: f64 = 0.1;
 
 async fn drive(
     client: &Client,
@@ -415,10 +460,16 @@ async fn drive(
         let seen = d.fresh_pose(&pose_rx)?;
         d.check_keeping_up()?;
         d.read_statuses()?;
-        if let Some(live) = live
-            && d.live(live, seen.pose).await?
-        {
-            continue;
+        if let Some(live) = live {
+            match d.live(live, &seen).await? {
+                LiveTick::Follow => {}
+                LiveTick::Skip => continue,
+                LiveTick::Turn(tick) => {
+                    d.send(&tick)?;
+                    on_tick(&tick);
+                    continue;
+                }
+            }
         }
         if let Blockage::Wait = d.blockage().await? {
             continue;

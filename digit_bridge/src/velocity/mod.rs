@@ -52,6 +52,10 @@ pub enum LiveSays {
     /// Stand until told otherwise, for this reason (a stream gone stale, the way closed while
     /// a replan is tried).
     Hold(String),
+    /// Stand, for this reason, but first turn in place (under the filter) to face `heading`
+    /// (world yaw), so that the sensors see what closed the way (a trail a person left beside
+    /// the robot, out of its cameras' view, is forgotten only once seen through).
+    Look { heading: f64, why: String },
     /// Stand and end the walk, for this reason.
     End(String),
 }
