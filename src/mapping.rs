@@ -26,17 +26,24 @@ pub fn kind_of(stream: &str) -> SensorKind {
     }
 }
 
-/// What a live map keeps of a sensor's points: its range from the config's `[ingest]`, and
-/// nothing inside the robot's body (the downward camera sees Digit's legs).
+/// What a live map keeps of a sensor's points: those within `CLEARING_REACH` times its
+/// marking range from the config's `[ingest]` (beyond the marking range a point marks nothing,
+/// but its beam clears up to it: `GridConfig::forget`), and nothing inside the robot's body
+/// (the downward camera sees Digit's legs).
 pub fn point_filter(cfg: &pipeline::Config, kind: SensorKind) -> PointFilter {
     PointFilter {
-        max_range_m: match kind {
-            SensorKind::Lidar => cfg.ingest.lidar_max_range_m,
-            SensorKind::Depth => cfg.ingest.depth_max_range_m,
-        },
+        max_range_m: CLEARING_REACH
+            * match kind {
+                SensorKind::Lidar => cfg.ingest.lidar_max_range_m,
+                SensorKind::Depth => cfg.ingest.depth_max_range_m,
+            },
         ..PointFilter::default()
     }
 }
+
+/// Points this many times farther than their marking range are dropped (counted out of range):
+/// a depth camera's farthest returns are its noisiest.
+pub const CLEARING_REACH: f64 = 3.0;
 
 /// The settings of each stream to map: the names asked for, or every point stream the robot
 /// offers; their ranges from the config's `[ingest]`.

@@ -678,13 +678,14 @@ async fn a_stream_stall_mid_walk_stands_the_robot_then_ends_the_walk() {
     assert!(v < 0.05);
 }
 
-/// Opt-in: no contact in 6 of 6 runs (closest 0.56-0.63 m from the robot's centre), but the
-/// robot arrived in 2 only. In the others the person's trail across the room (it walks 3.5 m
-/// at 0.5 m/s) stays in the map beside the robot's heading, outside the depth cameras' view,
-/// so nothing sees through it to forget it while the robot stands facing the goal, and the
-/// walk ends after the 10 s wait with the way closed. Looking around while waiting is not done.
+/// Opt-in (about 25 s of real time): no contact and arrival in 6 of 6 runs (closest 0.545-0.574
+/// m from the robot's centre, arrival in 24.4-31.8 s). Before three changes it arrived in 2 of
+/// 6: the person's trail across the room stayed in the map and closed the way. Now the robot
+/// looks while the way is closed (towards the goal, then to either side), beams beyond the
+/// marking range clear up to it, and a beam forgets hits it passes within 2 cm of (a LiDAR
+/// ring's hits lie at one height, which the same ring crosses again from nowhere else).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "arrives in 2 of 6 runs: a trail outside the cameras' view is not forgotten"]
+#[ignore = "about 25 s of real time"]
 async fn a_person_crossing_the_path_is_not_touched_and_the_robot_arrives() {
     // A person (0.4 m square) walks across the room at 0.5 m/s, from below the path to above
     // it, starting once the robot is within 2.6 m; gone after 7 s.

@@ -34,14 +34,16 @@ pub struct GridConfig {
     pub max_cells: usize,
     /// Evidence forgets, at its own height: in each cell, every height voxel of
     /// `forget_voxel_m` keeps a score that a hit raises by 3 (up to 12) and a beam passing
-    /// through it where its hits were lowers by 1 (one beam per end cell and height voxel per
-    /// cloud: the beams of a sweep that end together cross the same cells; a beam through only
-    /// the empty part of a voxel, over a desk top at its bottom, lowers nothing), and the
-    /// cell's hits count while a voxel scores 3 or more. So a
-    /// person who walked away is cleared once the sensors see through where they stood (a few
-    /// sweeps), a surface hit again at every sweep outlasts the beams that graze it, and a desk
-    /// top is never erased by the beams under it (other voxels). On for live maps; off by
-    /// default, so that a recording of a still room keeps every hit ("a hit beats a pass").
+    /// through it within 1 cm of where its hits were lowers by 1 (one beam per end cell and
+    /// height voxel per cloud: the beams of a sweep that end together cross the same cells; a
+    /// beam through only the empty part of a voxel, over a desk top at its bottom, lowers
+    /// nothing), and the cell's hits count while a voxel scores 3 or more. A point beyond its
+    /// sensor's marking range marks nothing, but its beam clears (and forgets) up to that
+    /// range. So a person who walked away is cleared once the sensors see through where they
+    /// stood (a few sweeps), a surface hit again at every sweep outlasts the beams that graze
+    /// it, and a desk top is never erased by the beams under it (other voxels). On for live
+    /// maps; off by default, so that a recording of a still room keeps every hit ("a hit beats
+    /// a pass").
     pub forget: bool,
     /// The height voxels of `forget` (m).
     pub forget_voxel_m: f64,
@@ -127,6 +129,14 @@ fn inside(o: [f64; 2], d: [f64; 2], ij: [i64; 2], size: f64) -> (f64, f64) {
 /// `forget`: what a hit adds to its voxel's score, the score's cap (a pass takes 1 away).
 const FORGET_HIT: u8 = 3;
 const FORGET_CAP: u8 = 12;
+/// `forget`: a beam lowers a voxel's score when it passes within this of the heights its hits
+/// spanned. A LiDAR ring hits a person at one height; after they leave, the same ring crosses
+/// where they stood at another height from anywhere else the robot stands, so an exact span
+/// kept such hits for ever (a person's trail closed the way in 1 of 6 walks). The beams that
+/// graze a desk top at a shallow angle, just over the noise of its hits, erase it: a walk
+/// through lab_room mapped live kept a recall of 0.97 with an exact span, 0.89 at 1 cm and 0.85
+/// at 2 cm (and a precision of 0.92, 0.94, 0.94).
+const FORGET_NEAR_M: f64 = 0.01;
 
 /// One height voxel of a cell (`forget`): its score, and the heights its hits spanned while it
 /// scored, in 1/255ths of the voxel from its bottom.
@@ -156,7 +166,7 @@ fn hit(column: &mut [Voxel], h: f64, lo: f64, vox: f64) {
 }
 
 /// A beam through `column` between heights `h0` and `h1`: each voxel it crosses where that
-/// voxel's hits were loses a point. A beam through only the free part of a voxel (over a desk
+/// voxel's hits were (within `FORGET_NEAR_M`) loses a point. A beam through only the free part of a voxel (over a desk
 /// top at its bottom) says nothing about the hits, and takes nothing. Whether the column is
 /// now empty (every score 0: it holds nothing until its next hit).
 fn pass(column: &mut [Voxel], h0: f64, h1: f64, lo: f64, vox: f64) -> bool {
@@ -168,7 +178,10 @@ fn pass(column: &mut [Voxel], h0: f64, h1: f64, lo: f64, vox: f64) -> bool {
     let mut lowered = false;
     for j in first.max(0) as usize..=(last as usize).min(column.len() - 1) {
         let v = &mut column[j];
-        if v.score > 0 && in_voxel(a, j, lo, vox) <= v.hi && in_voxel(b, j, lo, vox) >= v.lo {
+        if v.score > 0
+            && in_voxel(a - FORGET_NEAR_M, j, lo, vox) <= v.hi
+            && in_voxel(b + FORGET_NEAR_M, j, lo, vox) >= v.lo
+        {
             v.score -= 1;
             lowered = true;
         }
@@ -278,6 +291,28 @@ impl GridBuilder {
         let range = seg.max_range_m;
         let o = seg.origin;
         let near = |p: &Labelled| (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]) <= range;
+        // With `forget` (live maps), a beam whose point lies beyond the range marks nothing
+        // but still clears what it crosses up to the range: a depth camera looking past its
+        // marking range through where a person stood is what forgets them at those heights.
+        let forget = self.cfg.forget;
+        let short_of = |p: &Labelled| {
+            let d = (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]);
+            let s = range / d;
+            (forget && d > range).then(|| Labelled {
+                xy: [
+                    o.xy[0] + s * (p.xy[0] - o.xy[0]),
+                    o.xy[1] + s * (p.xy[1] - o.xy[1]),
+                ],
+                h: o.h + s * (p.h - o.h),
+            })
+        };
+        for p in seg.ground.iter().chain(&seg.rest) {
+            if let Some(q) = short_of(p)
+                && self.in_extents(q.xy)
+            {
+                self.clear_beam(o, q);
+            }
+        }
         for p in &seg.ground {
             if !near(p) || !self.in_extents(p.xy) {
                 continue;
@@ -642,6 +677,52 @@ mod tests {
             "a high beam clears nothing"
         );
         assert_eq!(cell(&g, 3.0, 1.02), Cell::Occupied);
+    }
+
+    /// With `forget`, a beam whose point lies beyond the marking range marks nothing but
+    /// forgets the hits it passes within 1 cm of, up to the range (a person who left, seen
+    /// through towards a far wall); 3 cm off, it forgets nothing. Without `forget` (replay's
+    /// default) such a beam says nothing.
+    #[test]
+    fn beams_beyond_the_range_forget_near_their_heights_with_forget_only() {
+        // The beam from (0, 1.3 m) that crosses x = 5.025 at height `at`, ending 20 m out.
+        let beam_through = |at: f64| {
+            let h = 1.3 + (at - 1.3) * 20.0 / 5.025;
+            l(20.0, 0.025, h)
+        };
+        for (forget, off, kept) in [
+            (false, 0.006, true),
+            (true, 0.006, false),
+            (true, -0.006, false),
+            (true, 0.03, true),
+            (true, -0.03, true),
+        ] {
+            let mut b = GridBuilder::new(GridConfig {
+                forget,
+                ..Default::default()
+            });
+            // A person at x = 5, hit twice at 0.9 m.
+            let person = vec![l(5.02, 0.02, 0.9), l(5.03, 0.03, 0.9)];
+            b.add(&seg(l(0.0, 0.025, 1.3), vec![], person));
+            // They leave: the beams end on a wall 20 m away, beyond the 12 m range.
+            for _ in 0..12 {
+                b.add(&seg(
+                    l(0.0, 0.025, 1.3),
+                    vec![],
+                    vec![beam_through(0.9 + off)],
+                ));
+            }
+            let g = b.finish().unwrap();
+            assert_eq!(
+                cell(&g, 5.025, 0.025) == Cell::Occupied,
+                kept,
+                "forget {forget}, {off} m off"
+            );
+            assert!(
+                g.cell_of([20.0, 0.025]).is_none(),
+                "the far point marks nothing"
+            );
+        }
     }
 
     #[test]
