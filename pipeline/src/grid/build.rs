@@ -306,15 +306,16 @@ impl GridBuilder {
                 h: o.h + s * (p.h - o.h),
             })
         };
-        for p in seg.ground.iter().chain(&seg.rest) {
-            if let Some(q) = short_of(p)
-                && self.in_extents(q.xy)
-            {
-                self.clear_beam(o, q);
-            }
-        }
         for p in &seg.ground {
-            if !near(p) || !self.in_extents(p.xy) {
+            if !near(p) {
+                if let Some(q) = short_of(p)
+                    && self.in_extents(q.xy)
+                {
+                    self.clear_beam(o, q);
+                }
+                continue;
+            }
+            if !self.in_extents(p.xy) {
                 continue;
             }
             self.ground_points += 1;
@@ -324,7 +325,15 @@ impl GridBuilder {
         }
         let [lo, hi] = self.cfg.band_m;
         for p in &seg.rest {
-            if !near(p) || !self.in_extents(p.xy) {
+            if !near(p) {
+                if let Some(q) = short_of(p)
+                    && self.in_extents(q.xy)
+                {
+                    self.clear_beam(o, q);
+                }
+                continue;
+            }
+            if !self.in_extents(p.xy) {
                 continue;
             }
             self.clear_beam(o, *p);
