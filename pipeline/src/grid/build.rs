@@ -291,28 +291,9 @@ impl GridBuilder {
         let range = seg.max_range_m;
         let o = seg.origin;
         let near = |p: &Labelled| (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]) <= range;
-        // With `forget` (live maps), a beam whose point lies beyond the range marks nothing
-        // but still clears what it crosses up to the range: a depth camera looking past its
-        // marking range through where a person stood is what forgets them at those heights.
-        let forget = self.cfg.forget;
-        let short_of = |p: &Labelled| {
-            let d = (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]);
-            let s = range / d;
-            (forget && d > range).then(|| Labelled {
-                xy: [
-                    o.xy[0] + s * (p.xy[0] - o.xy[0]),
-                    o.xy[1] + s * (p.xy[1] - o.xy[1]),
-                ],
-                h: o.h + s * (p.h - o.h),
-            })
-        };
         for p in &seg.ground {
             if !near(p) {
-                if let Some(q) = short_of(p)
-                    && self.in_extents(q.xy)
-                {
-                    self.clear_beam(o, q);
-                }
+                self.clear_to_range(o, p, range);
                 continue;
             }
             if !self.in_extents(p.xy) {
@@ -326,11 +307,7 @@ impl GridBuilder {
         let [lo, hi] = self.cfg.band_m;
         for p in &seg.rest {
             if !near(p) {
-                if let Some(q) = short_of(p)
-                    && self.in_extents(q.xy)
-                {
-                    self.clear_beam(o, q);
-                }
+                self.clear_to_range(o, p, range);
                 continue;
             }
             if !self.in_extents(p.xy) {
@@ -366,6 +343,27 @@ impl GridBuilder {
                         .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
                 }
             }
+        }
+    }
+
+    /// With `forget` (live maps), the beam from `o` to `p`, a point beyond `range`, marks
+    /// nothing but still clears what it crosses up to the range: a depth camera looking past
+    /// its marking range through where a person stood is what forgets them at those heights.
+    fn clear_to_range(&mut self, o: Labelled, p: &Labelled, range: f64) {
+        let d = (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]);
+        if !self.cfg.forget || !(d > range) {
+            return;
+        }
+        let s = range / d;
+        let q = Labelled {
+            xy: [
+                o.xy[0] + s * (p.xy[0] - o.xy[0]),
+                o.xy[1] + s * (p.xy[1] - o.xy[1]),
+            ],
+            h: o.h + s * (p.h - o.h),
+        };
+        if self.in_extents(q.xy) {
+            self.clear_beam(o, q);
         }
     }
 
