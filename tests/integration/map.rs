@@ -416,7 +416,7 @@ fn stream_faults_are_counted_and_named_and_the_map_survives() {
 
 /// Mapping while someone else walks the robot: `deploy` walks the mock through lab_room (goto
 /// mode, real time) while `map` only watches; the map of the walk meets the same bars.
-/// Opt-in: its precision is 0.931 to 0.944 on an idle machine (4 runs; 0.911 to 0.929, once
+/// Opt-in: its precision is 0.931 to 0.944 on an idle machine (5 runs; 0.911 to 0.929, once
 /// below the 0.9 bar with the rest of the suite running beside it, before forgetting allowed
 /// 1 cm: the false positives lie 2 to 3 cells in front of the walls, from the depth cameras'
 /// noise over many frames); recall is 0.86 to 0.89 (0.97 to 0.99 before: beams grazing the desk
