@@ -295,6 +295,17 @@ pub fn take_frame<W: std::io::Write + std::io::Seek>(
     take(map, cfg, &frame, record)
 }
 
+/// `cfg` for maps from Digit's perception streams: the floor lies Digit's pelvis height
+/// under its base (`robot-frame: base`, the pelvis) unless `[ground] base_height_m` says
+/// otherwise, so that a first frame that sees no floor cannot make a box top the floor.
+pub fn for_digit_streams(cfg: &pipeline::Config) -> pipeline::Config {
+    let mut cfg = cfg.clone();
+    cfg.ground
+        .base_height_m
+        .get_or_insert(digit_bridge::mock::PELVIS_HEIGHT_M);
+    cfg
+}
+
 /// Resolves after `secs` (or never, for `None`) or at Ctrl-C.
 pub async fn for_seconds_or_ctrl_c(secs: Option<f64>) {
     let timer = async {

@@ -172,6 +172,11 @@ fn rules(c: &Config) -> Vec<Rule> {
         g.prior_floor_z_m.is_none_or(f64::is_finite),
     );
     r(
+        "ground.base_height_m",
+        "metres, > 0 and finite",
+        g.base_height_m.is_none_or(pos),
+    );
+    r(
         "ground.prior_tolerance_m",
         "metres, > 0 and finite",
         pos(g.prior_tolerance_m),
@@ -527,7 +532,7 @@ impl Config {
         }
         out.push_str(
             "\n# Optional keys, unset by default: ingest.planning_frame, ingest.base_frame, ingest.depth_voxel_m,\n\
-             # ground.prior_floor_z_m,\n\
+             # ground.prior_floor_z_m, ground.base_height_m,\n\
              # grid.extents = [[x0, y0], [x1, y1]], plan.time_budget_ms; per-topic sensor rules:\n\
              # [[ingest.sensors]]\n# topic = \"/lidar/points\"\n# kind = \"lidar\"   # or \"depth\"\n# max_range_m = 12.0\n# min_range_m = 0.3\n",
         );
@@ -808,6 +813,7 @@ mod tests {
                 "[ground]\nground_tolerance_m = -0.1",
             ),
             ("ground.prior_floor_z_m", "[ground]\nprior_floor_z_m = nan"),
+            ("ground.base_height_m", "[ground]\nbase_height_m = -0.95"),
             (
                 "ground.prior_tolerance_m",
                 "[ground]\nprior_tolerance_m = 0.0",

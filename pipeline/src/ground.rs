@@ -37,6 +37,14 @@ pub struct GroundConfig {
     /// The floor's height in the planning frame; unset: found from the first clouds.
     pub prior_floor_z_m: Option<f64>,
     pub prior_tolerance_m: f64,
+    /// How high the robot's base frame stands above the floor it walks on. Set, the floor is
+    /// taken to lie that far under the base where the first cloud was seen (each cloud's plane
+    /// is then fitted within `prior_tolerance_m` of it), instead of being found in that cloud:
+    /// a first LiDAR sweep that sees no floor, only a box top 0.35 m under the sensor, made
+    /// the box top the floor of a whole live session, and the box invisible. Unset for
+    /// recordings (a base frame may stand at the floor, as REP 105's `base_footprint`); maps
+    /// from Digit's perception streams use Digit's pelvis height unless it is set.
+    pub base_height_m: Option<f64>,
     pub min_drop_below_sensor_m: f64,
     pub no_tf_max_tilt_deg: f64,
     pub max_iterations: usize,
@@ -56,6 +64,7 @@ impl Default for GroundConfig {
             ground_tolerance_m: 0.05,
             prior_floor_z_m: None,
             prior_tolerance_m: 0.3,
+            base_height_m: None,
             min_drop_below_sensor_m: 0.3,
             no_tf_max_tilt_deg: 30.0,
             max_iterations: 400,
@@ -218,6 +227,22 @@ impl GroundEstimator {
 
     /// The floor's height for a cloud with TF: known, or found in this cloud.
     fn floor_z(&mut self, cloud: &SensorCloud, pts: &[Vector3<f64>]) -> Option<f64> {
+        if let (None, Some(h), Some(b)) = (&self.floor, self.cfg.base_height_m, cloud.base_z) {
+            tracing::info!(
+                "floor at z = {:.3} m in the planning frame: {h} m under the base at {} message {}",
+                b - h,
+                cloud.topic,
+                cloud.index
+            );
+            self.floor = Some(Floor {
+                z_m: b - h,
+                from: format!(
+                    "{h} m under the base at {} message {}",
+                    cloud.topic, cloud.index
+                ),
+                fitted_z_m: None,
+            });
+        }
         if self.floor.is_none() {
             // A stream of its own (fixed, so still deterministic), so that finding the floor
             // changes no cloud's RANSAC draws.
@@ -457,6 +482,7 @@ mod tests {
             kind: crate::ingest::SensorKind::Lidar,
             max_range_m: 12.0,
             has_tf,
+            base_z: None,
         }
     }
 

@@ -512,6 +512,10 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             topics: a.topics.clone(),
             world_from_frame: d.world_from_map.isometry(),
         });
+    let cfg = &match &foxglove {
+        Some(_) => cfg.clone(),
+        None => digit_planner::mapping::for_digit_streams(cfg),
+    };
     let rt = super::runtime()?;
     rt.block_on(async {
         let client = digit_bridge::client::Client::connect(&url, ConnectOptions::default()).await?;

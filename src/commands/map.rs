@@ -19,6 +19,9 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     if a.frame.is_some() {
         cfg.ingest.planning_frame = a.frame.clone();
     }
+    if a.robot.is_some() {
+        cfg = mapping::for_digit_streams(&cfg);
+    }
     let rt = super::runtime()?;
     // Bound before any work: a port in use fails at once.
     let mut view = match &a.view.view {

@@ -142,7 +142,10 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     let client = Client::connect(&url, ConnectOptions::default())
         .await
         .unwrap();
-    let cfg = pipeline::Config::default();
+    let cfg = match ros {
+        Some(_) => pipeline::Config::default(),
+        None => digit_planner::mapping::for_digit_streams(&pipeline::Config::default()),
+    };
     let streams = digit_planner::mapping::streams_to_map(&client, only, &cfg)
         .await
         .unwrap();
@@ -227,6 +230,34 @@ fn closest_while_moving(o: &Outcome) -> f64 {
         }
     }
     best
+}
+
+/// What a walk did, for `LIVE_PRINT`: the true track each half second (with the least
+/// clearance to a dynamic obstacle there) and the replans.
+fn print_walk(o: &Outcome) {
+    let mut next = f64::NEG_INFINITY;
+    for &(t, p, v) in &o.track {
+        if t < next {
+            continue;
+        }
+        next = t + 0.5;
+        let c = o
+            .sensors
+            .dynamic_at(t, [p.x, p.y])
+            .iter()
+            .map(|&(c, size, _)| box_clearance(p, c, size))
+            .fold(f64::INFINITY, f64::min);
+        eprintln!(
+            "  t {t:6.2} at ({:.2}, {:.2}, {:+.2}) {v:.2} m/s, clearance {c:.3}",
+            p.x, p.y, p.yaw
+        );
+    }
+    for r in &o.walked.replans {
+        eprintln!(
+            "  replan {:6.2} v{} {:.1} ms {}: {:?}",
+            r.t_s, r.map_version, r.planning_ms, r.reason, r.failed
+        );
+    }
 }
 
 /// A box put down on the path 1.7 m ahead of the robot (from its centre).
@@ -848,7 +879,18 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
     let mut bad = Vec::new();
     for seed in from..from + n {
         let (s, reachable) = random_scene(seed);
-        let o = walk(s, [5.0, 2.0], Walk::default()).await;
+        let rec = std::env::var("LIVE_RECORD")
+            .ok()
+            .map(std::path::PathBuf::from);
+        let o = walk(
+            s,
+            [5.0, 2.0],
+            Walk {
+                record: rec.as_deref(),
+                ..Walk::default()
+            },
+        )
+        .await;
         let closest = closest_while_moving(&o);
         let arrived = o.walked.end.is_ok();
         eprintln!(
@@ -860,6 +902,9 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
                 .map_err(|e| e.to_string()),
             o.walked.replans.len()
         );
+        if std::env::var_os("LIVE_PRINT").is_some() {
+            print_walk(&o);
+        }
         if closest <= 0.25 || arrived != reachable {
             bad.push(seed);
         }

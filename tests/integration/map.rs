@@ -234,9 +234,13 @@ fn map_from_the_mocks_streams_matches_the_scene() {
             "{}",
             text(&o)
         );
-        // Record, then replay (with the live map's rule: evidence forgets at its height): the
-        // same map, cell for cell.
-        std::fs::write(tmp.path().join("f.toml"), "[grid]\nforget = true\n").unwrap();
+        // Record, then replay (with the live map's rules: evidence forgets at its height, the
+        // floor lies Digit's pelvis height under the base): the same map, cell for cell.
+        std::fs::write(
+            tmp.path().join("f.toml"),
+            "[grid]\nforget = true\n[ground]\nbase_height_m = 0.95\n",
+        )
+        .unwrap();
         let o = run(
             tmp.path(),
             &["replay", "s.mcap", "--config", "f.toml", "--out", "r"],

@@ -152,6 +152,9 @@ pub struct SensorCloud {
     /// False when the recording has no transforms and the cloud no pose of its own: points are
     /// in the cloud's own frame, whose z need not be up.
     pub has_tf: bool,
+    /// The robot's base (its origin's height in the planning frame) at the cloud's stamp,
+    /// when the transforms give it: where `[ground] base_height_m` seeks the floor.
+    pub base_z: Option<f64>,
 }
 
 /// Counts over a whole recording.

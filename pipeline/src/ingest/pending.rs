@@ -176,6 +176,14 @@ impl State<'_> {
             s.points += points.len();
         }
         let o = planning_from_cloud.translation.vector;
+        let base_z = match &self.cfg.base_frame {
+            _ if !has_tf || self.tree.is_empty() => None,
+            Some(b) => self.tree.lookup(&planning, b, stamp).ok(),
+            None => super::BASE_FRAMES
+                .iter()
+                .find_map(|b| self.tree.lookup(&planning, b, stamp).ok()),
+        }
+        .map(|t| t.translation.vector.z);
         Some(SensorCloud {
             topic: p.topic,
             index: p.index,
@@ -186,6 +194,7 @@ impl State<'_> {
             kind: sensor.kind,
             max_range_m: sensor.max_range_m,
             has_tf,
+            base_z,
         })
     }
 }

@@ -126,6 +126,7 @@ impl LiveMap {
                 SensorKind::Depth => self.depth_range_m,
             },
             has_tf: true,
+            base_z: Some(b.z),
         };
         self.stats.frames += 1;
         self.stats.points += f.points.len() as u64;

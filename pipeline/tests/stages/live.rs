@@ -401,3 +401,97 @@ fn unknown_space_costs_extra_and_paths_keep_to_what_was_seen() {
     );
     assert!(costly < 0.5, "at a cost it goes round: {costly:.2} m");
 }
+
+/// A first LiDAR sweep that sees no floor, only the top of a 1 m screen 0.35 m under the
+/// sensor (the LiDAR sees the floor from about 4 m out, and the screen hides it), then a depth
+/// frame that sees the floor and the screen's face. Found in a walk: the first sweep made the
+/// screen's top the floor of the whole session, its face fell below the obstacle band and the
+/// robot walked into it. With `[ground] base_height_m` (maps from Digit's streams set it) the
+/// floor lies that far under the base and the screen is an obstacle; unset, as for
+/// recordings, the first sweep decides.
+#[test]
+fn a_first_sweep_with_no_floor_in_it_does_not_set_the_floor_under_the_base() {
+    let world_from_base = Isometry3::translation(0.0, 0.0, 0.95);
+    let lidar = Isometry3::translation(0.0, 0.0, 0.4);
+    let camera = Isometry3::translation(0.1, 0.0, 0.0);
+    // The screen: x in [1.5, 1.8], y in [-2, 2], z in [0, 1] (world).
+    let top: Vec<[f32; 3]> = (0..15)
+        .flat_map(|i| (0..200).map(move |j| (i, j)))
+        .map(|(i, j)| [1.5 + 0.02 * i as f32, -2.0 + 0.02 * j as f32, 1.0 - 1.35])
+        .collect();
+    // The depth frame (sensor at 0.95 m): floor from 0.3 m to the screen, and its face.
+    let mut depth: Vec<[f32; 3]> = (0..60)
+        .flat_map(|i| (0..100).map(move |j| (i, j)))
+        .map(|(i, j)| [0.2 + 0.02 * i as f32, -1.0 + 0.02 * j as f32, -0.95])
+        .collect();
+    depth.extend(
+        (0..100)
+            .flat_map(|j| (0..50).map(move |k| (j, k)))
+            .map(|(j, k)| [1.4, -1.0 + 0.02 * j as f32, -0.95 + 0.02 * k as f32]),
+    );
+    // The live map, and `replay` of the session it recorded (the base from its `/tf`).
+    let face_cells = |base_height_m: Option<f64>, replay: bool| {
+        let mut cfg = pipeline::Config::default();
+        cfg.ground.base_height_m = base_height_m;
+        cfg.grid.forget = true;
+        let mut live = LiveMap::new(&cfg);
+        let mut session = pipeline::live::SessionRecorder::new(
+            std::io::Cursor::new(Vec::new()),
+            Default::default(),
+        )
+        .unwrap();
+        for (k, (stream, kind, points, base_from_sensor)) in [
+            ("lidar", pipeline::ingest::SensorKind::Lidar, &top, lidar),
+            ("depth", pipeline::ingest::SensorKind::Depth, &depth, camera),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let f = LiveFrame {
+                stream,
+                kind,
+                stamp_ns: 1_000_000_000 + k as u64 * 50_000_000,
+                points,
+                world_from_base,
+                base_from_sensor,
+            };
+            let _ = live.add(&f);
+            session
+                .add(
+                    stream,
+                    kind,
+                    f.stamp_ns,
+                    points,
+                    &world_from_base,
+                    &base_from_sensor,
+                )
+                .unwrap();
+        }
+        let (g, floor) = if replay {
+            let bytes = session.finish().unwrap().into_inner();
+            let p = pipeline::perception::perceive(std::io::Cursor::new(&bytes), "session", &cfg)
+                .unwrap();
+            (p.grid, p.floor.map(|f| f.z_m))
+        } else {
+            (live.grid().unwrap(), live.floor().map(|f| f.z_m))
+        };
+        let occupied = (0..20)
+            .filter(|j| {
+                let y = -0.5 + 0.05 * f64::from(*j);
+                g.cell_of([1.51, y])
+                    .is_some_and(|(c, r)| g.get(c, r) == Cell::Occupied)
+            })
+            .count();
+        (floor, occupied)
+    };
+    for replay in [false, true] {
+        let (floor, occupied) = face_cells(Some(0.95), replay);
+        assert!(floor.is_some_and(|z| z.abs() < 1e-6), "{floor:?}");
+        assert_eq!(
+            occupied, 20,
+            "the screen's face, 20 cells along it (replay {replay})"
+        );
+        let (floor, occupied) = face_cells(None, replay);
+        println!("unset: the floor at {floor:?}, {occupied} of 20 face cells occupied");
+    }
+}
