@@ -297,12 +297,14 @@ pub fn take_frame<W: std::io::Write + std::io::Seek>(
 
 /// `cfg` for maps from Digit's perception streams: the floor lies Digit's pelvis height
 /// under its base (`robot-frame: base`, the pelvis) unless `[ground] base_height_m` says
-/// otherwise, so that a first frame that sees no floor cannot make a box top the floor.
+/// otherwise, so that a first frame that sees no floor cannot make a box top the floor; and
+/// Digit's `world` is level, so each frame's floor is a level plane (`[ground] level_floor`).
 pub fn for_digit_streams(cfg: &pipeline::Config) -> pipeline::Config {
     let mut cfg = cfg.clone();
     cfg.ground
         .base_height_m
         .get_or_insert(digit_bridge::mock::PELVIS_HEIGHT_M);
+    cfg.ground.level_floor = true;
     cfg
 }
 

@@ -45,6 +45,13 @@ pub struct GroundConfig {
     /// recordings (a base frame may stand at the floor, as REP 105's `base_footprint`); maps
     /// from Digit's perception streams use Digit's pelvis height unless it is set.
     pub base_height_m: Option<f64>,
+    /// The planning frame is level (z up, as Digit's `world` is): once the floor's height is
+    /// known, each cloud's floor is a level plane and only its height is fitted. A tilt fitted
+    /// to a depth camera's noise over its near patch (0.5 to 2 degrees seen) and carried to a
+    /// LiDAR sweep's floor returns 5 m out put them 5 to 20 cm up, in the obstacle band: a
+    /// goal 4.4 m away in an empty room became occupied. Off for recordings (an `odom` frame
+    /// or a sensor frame may be tilted); maps from Digit's streams turn it on.
+    pub level_floor: bool,
     pub min_drop_below_sensor_m: f64,
     pub no_tf_max_tilt_deg: f64,
     pub max_iterations: usize,
@@ -65,6 +72,7 @@ impl Default for GroundConfig {
             prior_floor_z_m: None,
             prior_tolerance_m: 0.3,
             base_height_m: None,
+            level_floor: false,
             min_drop_below_sensor_m: 0.3,
             no_tf_max_tilt_deg: 30.0,
             max_iterations: 400,
@@ -320,6 +328,29 @@ impl GroundEstimator {
         )
     }
 
+    /// `level_floor`: the level plane at the height that holds the most of `cand` within the
+    /// inlier threshold (their mean height); `None` if too few inliers.
+    fn level(&self, cand: &[Vector3<f64>]) -> Option<(Plane, usize)> {
+        let thr = self.cfg.inlier_threshold_m;
+        let mut z: Vec<f64> = cand.iter().map(|p| p.z).collect();
+        z.sort_by(f64::total_cmp);
+        // The window of 2 thr holding the most heights (two pointers over the sorted heights).
+        let (mut best, mut at, mut j) = (0, 0, 0);
+        for i in 0..z.len() {
+            while z[j] < z[i] - 2.0 * thr {
+                j += 1;
+            }
+            if i + 1 - j > best {
+                (best, at) = (i + 1 - j, j);
+            }
+        }
+        if best < self.cfg.min_inliers.max(3) {
+            return None;
+        }
+        let mean = z[at..at + best].iter().sum::<f64>() / best as f64;
+        Some((Plane::horizontal(mean), best))
+    }
+
     /// RANSAC over `cand` with the tilt limit; `None` if too few inliers.
     fn ransac(
         &self,
@@ -412,7 +443,11 @@ impl GroundEstimator {
                 )
             }
         };
-        let fitted = self.ransac(&cand, tilt, rng).filter(|(pl, _)| {
+        let fitted = match floor_z {
+            Some(_) if cfg.level_floor => self.level(&cand),
+            _ => self.ransac(&cand, tilt, rng),
+        };
+        let fitted = fitted.filter(|(pl, _)| {
             // With TF, the plane must pass near the floor under the sensor too.
             floor_z.is_none_or(|z| pl.height([o.x, o.y, z]).abs() <= cfg.prior_tolerance_m)
         });

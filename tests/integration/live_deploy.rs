@@ -252,6 +252,24 @@ fn print_walk(o: &Outcome) {
             p.x, p.y, p.yaw
         );
     }
+    if let Ok(g) = o.walked.map.grid() {
+        let near: Vec<_> = (0..g.height)
+            .flat_map(|r| (0..g.width).map(move |c| (c, r)))
+            .filter(|&(c, r)| g.get(c, r) == pipeline::grid::Cell::Occupied)
+            .map(|(c, r)| g.cell_center(c, r))
+            .filter(|p| (p[0] - 5.0).hypot(p[1] - 2.0) < 0.8)
+            .collect();
+        eprintln!("  occupied within 0.8 m of (5, 2): {near:?}");
+        let pts: Vec<_> = o
+            .walked
+            .map
+            .obstacle_sample()
+            .iter()
+            .filter(|p| (p[0] - 5.0).hypot(p[1] - 2.0) < 0.8)
+            .collect();
+        eprintln!("  obstacle samples there: {pts:?}");
+        eprintln!("  floor {:?}", o.walked.map.floor());
+    }
     for r in &o.walked.replans {
         eprintln!(
             "  replan {:6.2} v{} {:.1} ms {}: {:?}",

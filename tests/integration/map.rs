@@ -235,10 +235,10 @@ fn map_from_the_mocks_streams_matches_the_scene() {
             text(&o)
         );
         // Record, then replay (with the live map's rules: evidence forgets at its height, the
-        // floor lies Digit's pelvis height under the base): the same map, cell for cell.
+        // floor lies Digit's pelvis height under the base, level): the same map, cell for cell.
         std::fs::write(
             tmp.path().join("f.toml"),
-            "[grid]\nforget = true\n[ground]\nbase_height_m = 0.95\n",
+            "[grid]\nforget = true\n[ground]\nbase_height_m = 0.95\nlevel_floor = true\n",
         )
         .unwrap();
         let o = run(

@@ -495,3 +495,59 @@ fn a_first_sweep_with_no_floor_in_it_does_not_set_the_floor_under_the_base() {
         println!("unset: the floor at {floor:?}, {occupied} of 20 face cells occupied");
     }
 }
+
+/// A depth camera whose near floor patch reads 1 degree tilted, falling away (calibration or
+/// noise), then a LiDAR sweep with too few floor returns of its own (70 cells, 5 m out, two
+/// each) that takes the last good plane. Carried 5 m, the tilt puts those returns 9 cm up, in the obstacle
+/// band; with `[ground] level_floor` (maps from Digit's streams) the floor is a level plane and
+/// they stay floor.
+#[test]
+fn a_tilt_fitted_near_one_camera_does_not_raise_far_floor_returns_with_a_level_floor() {
+    let world_from_base = Isometry3::translation(0.0, 0.0, 0.95);
+    let tilt = 1f32.to_radians().tan();
+    let depth: Vec<[f32; 3]> = (0..60)
+        .flat_map(|i| (0..100).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            let x = 0.3 + 0.02 * i as f32;
+            [x, -1.0 + 0.02 * j as f32, -0.95 - tilt * x]
+        })
+        .collect();
+    let lidar: Vec<[f32; 3]> = (0..140)
+        .map(|k| {
+            let a = (k / 2) as f32 * 0.014 - 0.5;
+            [5.0 * a.cos(), 5.0 * a.sin(), -1.35]
+        })
+        .collect();
+    let occupied_far = |level_floor: bool| {
+        let mut cfg = pipeline::Config::default();
+        cfg.ground.base_height_m = Some(0.95);
+        cfg.ground.level_floor = level_floor;
+        let mut live = LiveMap::new(&cfg);
+        for (k, (kind, points, z)) in [
+            (pipeline::ingest::SensorKind::Depth, &depth, 0.0),
+            (pipeline::ingest::SensorKind::Lidar, &lidar, 0.4),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            live.add(&LiveFrame {
+                stream: "s",
+                kind,
+                stamp_ns: k as u64,
+                points,
+                world_from_base,
+                base_from_sensor: Isometry3::translation(0.0, 0.0, z),
+            })
+            .unwrap();
+        }
+        let g = live.grid().unwrap();
+        (0..g.height)
+            .flat_map(|r| (0..g.width).map(move |c| (c, r)))
+            .filter(|&(c, r)| g.get(c, r) == Cell::Occupied)
+            .count()
+    };
+    let tilted = occupied_far(false);
+    println!("with the tilted plane: {tilted} cells occupied");
+    assert!(tilted > 0, "the case does not arise");
+    assert_eq!(occupied_far(true), 0);
+}
