@@ -727,12 +727,12 @@ async fn a_stream_stall_mid_walk_stands_the_robot_then_ends_the_walk() {
     assert!(v < 0.05);
 }
 
-/// Opt-in (about 25 s of real time): no contact and arrival in 6 of 6 runs (closest 0.545-0.574
-/// m from the robot's centre, arrival in 24.4-31.8 s). Before three changes it arrived in 2 of
-/// 6: the person's trail across the room stayed in the map and closed the way. Now the robot
-/// looks while the way is closed (towards the goal, then to either side), beams beyond the
-/// marking range clear up to it, and a beam forgets hits it passes within 2 cm of (a LiDAR
-/// ring's hits lie at one height, which the same ring crosses again from nowhere else).
+/// Opt-in (about 25 s of real time): no contact and arrival in 6 of 6 runs (closest 0.55-0.61 m
+/// from the robot's centre, arrival in 20-26 s). Before three changes it arrived in 2 of 6: the
+/// person's trail across the room stayed in the map and closed the way. Now the robot looks
+/// while the way is closed (towards the goal, then to either side), beams beyond the marking
+/// range clear up to it, and a beam forgets hits it passes within 1 cm of (a LiDAR ring's hits
+/// lie at one height, which the same ring crosses again from nowhere else).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "about 25 s of real time"]
 async fn a_person_crossing_the_path_is_not_touched_and_the_robot_arrives() {
