@@ -420,11 +420,11 @@ fn stream_faults_are_counted_and_named_and_the_map_survives() {
 
 /// Mapping while someone else walks the robot: `deploy` walks the mock through lab_room (goto
 /// mode, real time) while `map` only watches; the map of the walk meets the same bars.
-/// Opt-in: its precision is 0.931 to 0.944 on an idle machine (5 runs; 0.911 to 0.929, once
+/// Opt-in: its precision is 0.934 to 0.948 on an idle machine (4 runs; 0.911 to 0.929, once
 /// below the 0.9 bar with the rest of the suite running beside it, before forgetting allowed
 /// 1 cm: the false positives lie 2 to 3 cells in front of the walls, from the depth cameras'
-/// noise over many frames); recall is 0.86 to 0.89 (0.97 to 0.99 before: beams grazing the desk
-/// tops). `cargo test --release --test integration -- --ignored map_while`.
+/// noise over many frames); recall is 0.91 to 0.94 (0.86 to 0.89 with a tilted floor plane
+/// per frame, 0.97 to 0.99 before the 1 cm: beams grazing the desk tops). `cargo test --release --test integration -- --ignored map_while`.
 #[test]
 #[ignore]
 fn map_while_the_robot_walks_through_the_room() {
