@@ -583,13 +583,58 @@ impl WorldJob {
             y: pose.y,
             theta: pose.yaw,
         };
-        let out = v.replan(
-            start,
-            self.live.goal,
-            self.live.goal_theta,
-            &self.cfg.plan,
-            self.live.seed + n,
-        );
+        let plan_on = |v: &Version| {
+            v.replan(
+                start,
+                self.live.goal,
+                self.live.goal_theta,
+                &self.cfg.plan,
+                self.live.seed + n,
+            )
+        };
+        let mut out = plan_on(v);
+        // Refitted barriers hold the certificate of a fresh fit but not always its windows,
+        // which can leave a narrow passage barrier-safe only in a fresh fit (random scene 52:
+        // a 1.18 m gap, closed for the refitted sets, open to a fresh fit of the same map).
+        // Before the way is called closed, the same map is fitted afresh and planned on once
+        // more; when that finds a path, its version is the one in force (the filter's too).
+        let mut fresh_v = None;
+        if matches!(out, Ok(Outcome::NoPath { .. })) && !(v.plan.refit.full && v.filter.refit.full)
+        {
+            match Version::next(None, v.filter.grid.clone(), &self.wc, &self.cfg) {
+                Ok(mut f) => {
+                    f.number = v.number + 1;
+                    let again = plan_on(&f);
+                    if matches!(again, Ok(Outcome::Solved(_))) {
+                        tracing::info!(
+                            "no path on the refitted barriers; one on a fresh fit of the same map (version {})",
+                            f.number
+                        );
+                        out = again;
+                        fresh_v = Some(Arc::new(f));
+                    }
+                }
+                Err(e) => tracing::warn!("a fresh fit of the live map: {e}"),
+            }
+        }
+        let v = match &fresh_v {
+            Some(f) => {
+                let mut sh = self.lock();
+                sh.updates.push(MapUpdate {
+                    t_s: self.started.elapsed().as_secs_f64(),
+                    version: f.number,
+                    frames: 0,
+                    latency_ms: 0.0,
+                    refit_plan_ms: f.timings.refit_plan_ms,
+                    refit_filter_ms: f.timings.refit_filter_ms,
+                    changed_cells: 0,
+                    windows_fitted: f.plan.refit.fitted + f.filter.refit.fitted,
+                });
+                sh.version = Some(f.clone());
+                &**f
+            }
+            None => v,
+        };
         let planning_ms = t.elapsed().as_secs_f64() * 1e3;
         let failed = match out {
             Ok(Outcome::Solved(plan)) => {

@@ -269,6 +269,9 @@ fn print_walk(o: &Outcome) {
             .collect();
         eprintln!("  obstacle samples there: {pts:?}");
         eprintln!("  floor {:?}", o.walked.map.floor());
+        if let Some(p) = std::env::var_os("LIVE_MAP_OUT") {
+            pipeline::grid::write_map(&g, std::path::Path::new(&p)).unwrap();
+        }
     }
     for r in &o.walked.replans {
         eprintln!(
