@@ -886,6 +886,9 @@ fn random_scene(seed: u64) -> (pipeline::sim::Scene, bool) {
 
 /// Opt-in: `cargo test --release --test integration random_dynamic_scenes -- --ignored`
 /// (about 15 s a scene; `LIVE_SCENES=N` for N of them, 20 by default, from seed `LIVE_FROM`).
+/// To look into one: `LIVE_PRINT=1` prints the scene, the true track, the final map near the
+/// goal and every replan; `LIVE_RECORD=FILE` records the session; `LIVE_MAP_OUT=DIR/map.yaml`
+/// writes the final live map (for `plan --map`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "about 15 s a scene, real time"]
 async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
