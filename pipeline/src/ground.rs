@@ -251,6 +251,13 @@ impl GroundEstimator {
                 fitted_z_m: None,
             });
         }
+        if self.floor.is_none() && self.cfg.base_height_m.is_some() && cloud.base_z.is_none() {
+            tracing::warn!(
+                "[ground] base_height_m is set, but {} message {} has no base pose (no base frame in the transforms): its floor is sought in the cloud",
+                cloud.topic,
+                cloud.index
+            );
+        }
         if self.floor.is_none() {
             // A stream of its own (fixed, so still deterministic), so that finding the floor
             // changes no cloud's RANSAC draws.

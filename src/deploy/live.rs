@@ -598,9 +598,16 @@ impl WorldJob {
         // a 1.18 m gap, closed for the refitted sets, open to a fresh fit of the same map).
         // Before the way is called closed, the same map is fitted afresh and planned on once
         // more; when that finds a path, its version is the one in force (the filter's too).
+        // Not when the grid itself does not connect them: a fresh fit has the same grid.
         let mut fresh_v = None;
-        if matches!(out, Ok(Outcome::NoPath { .. })) && !(v.plan.refit.full && v.filter.refit.full)
-        {
+        let barriers_in_the_way = matches!(
+            out,
+            Ok(Outcome::NoPath {
+                why: pipeline::plan::NoPath::Barriers | pipeline::plan::NoPath::Budget,
+                ..
+            })
+        );
+        if barriers_in_the_way && !(v.plan.refit.full && v.filter.refit.full) {
             match Version::next(None, v.filter.grid.clone(), &self.wc, &self.cfg) {
                 Ok(mut f) => {
                     f.number = v.number + 1;
@@ -620,11 +627,19 @@ impl WorldJob {
         let v = match &fresh_v {
             Some(f) => {
                 let mut sh = self.lock();
+                // Of the frames `v` was made of: its latency runs from their receipt, so that
+                // the obstacle-to-command figure of a path on it counts from there too.
+                let now_s = self.started.elapsed().as_secs_f64();
+                let received_s = sh
+                    .updates
+                    .iter()
+                    .rfind(|u| u.version == v.number)
+                    .map_or(now_s, |u| u.t_s - u.latency_ms / 1e3);
                 sh.updates.push(MapUpdate {
-                    t_s: self.started.elapsed().as_secs_f64(),
+                    t_s: now_s,
                     version: f.number,
                     frames: 0,
-                    latency_ms: 0.0,
+                    latency_ms: (now_s - received_s) * 1e3,
                     refit_plan_ms: f.timings.refit_plan_ms,
                     refit_filter_ms: f.timings.refit_filter_ms,
                     changed_cells: 0,
