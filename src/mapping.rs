@@ -145,8 +145,8 @@ pub fn stream_kinds(streams: &[StreamConfig]) -> Vec<String> {
         .collect()
 }
 
-/// A session recording's metadata: the source, the seed, the config, the streams' kinds and
-/// the prior (`none` if there is none).
+/// A session recording's metadata: the source, the seed, the config the live map used
+/// (`LiveMap::config(cfg)`), the streams' kinds and the prior (`none` if there is none).
 pub fn session_metadata(
     source: &str,
     seed: u64,
@@ -157,7 +157,10 @@ pub fn session_metadata(
     std::collections::BTreeMap::from([
         ("robot".to_string(), source.to_string()),
         ("seed".to_string(), seed.to_string()),
-        ("config".to_string(), cfg.to_commented_toml_for(None)),
+        (
+            "config".to_string(),
+            LiveMap::config(cfg).to_commented_toml_for(None),
+        ),
         ("streams".to_string(), kinds.join(",")),
         ("prior".to_string(), prior.to_string()),
     ])

@@ -9,7 +9,7 @@ mod replay;
 mod simulate;
 mod view;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -61,10 +61,20 @@ pub fn config(
     a: &crate::cli::PlanningArgs,
     also: impl FnOnce(&mut pipeline::Config),
 ) -> anyhow::Result<pipeline::Config> {
+    config_or(a, None, also)
+}
+
+/// `config`, with `default_file` (a name and its TOML) in place of the file when no
+/// `--config` is given.
+pub fn config_or(
+    a: &crate::cli::PlanningArgs,
+    default_file: Option<(PathBuf, String)>,
+    also: impl FnOnce(&mut pipeline::Config),
+) -> anyhow::Result<pipeline::Config> {
     let file = match a.config.as_deref() {
-        None => None,
+        None => default_file,
         Some(p) => Some((
-            p,
+            p.to_path_buf(),
             std::fs::read_to_string(p)
                 .with_context(|| format!("reading config {}", p.display()))?,
         )),

@@ -25,7 +25,14 @@ impl Args {
 }
 
 pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
-    let cfg = super::config(&a.planning, |cfg| {
+    let session = session_config(a)?;
+    if let Some((name, _)) = &session {
+        println!(
+            "config: {} (--config or --preset overrides)",
+            name.display()
+        );
+    }
+    let cfg = super::config_or(&a.planning, session, |cfg| {
         if !a.topics.is_empty() {
             cfg.ingest.topics = a.topics.clone();
         }
@@ -42,4 +49,28 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         rt.block_on(view.serve_until_ctrl_c(|s, _| outputs::show_run(s, &run, stamp_ns)))?;
     }
     Ok(code)
+}
+
+/// A session recording's config (its `digit-planner/session` metadata), when neither
+/// `--config` nor `--preset` is given: the config its live map used, so that `replay` of the
+/// session gives that map without being told how it was made.
+fn session_config(a: &Args) -> anyhow::Result<Option<(PathBuf, String)>> {
+    if a.planning.config.is_some() || a.planning.preset.is_some() {
+        return Ok(None);
+    }
+    let name = a.recording.display().to_string();
+    // A file `info` cannot read is left for the replay itself to name.
+    let Ok(info) = pipeline::ingest::info(super::open(&a.recording)?, &name) else {
+        return Ok(None);
+    };
+    Ok(info
+        .metadata
+        .get(pipeline::live::SESSION_METADATA)
+        .and_then(|m| m.get("config"))
+        .map(|text| {
+            (
+                PathBuf::from(format!("{name}'s session metadata")),
+                text.clone(),
+            )
+        }))
 }

@@ -389,18 +389,9 @@ fn map_from_a_foxglove_server_is_replays_map() {
         live.width, live.height, replay.width, replay.height
     );
     assert!(differ * 1000 <= cells, "{differ} of {cells} cells differ");
-    // The session it recorded replays to the live map, cell for cell.
-    let o = super::run(
-        tmp.path(),
-        &[
-            "replay",
-            "session.mcap",
-            "--config",
-            "live.toml",
-            "--out",
-            "s",
-        ],
-    );
+    // The session it recorded replays to the live map, cell for cell, with the config in its
+    // metadata.
+    let o = super::run(tmp.path(), &["replay", "session.mcap", "--out", "s"]);
     assert!(o.status.success(), "{}", super::text(&o));
     let session = pipeline::grid::read_map(&tmp.path().join("s/map.yaml")).unwrap();
     let mut differ = 0;

@@ -234,18 +234,16 @@ fn map_from_the_mocks_streams_matches_the_scene() {
             "{}",
             text(&o)
         );
-        // Record, then replay (with the live map's rules: evidence forgets at its height, the
-        // floor lies Digit's pelvis height under the base, level): the same map, cell for cell.
-        std::fs::write(
-            tmp.path().join("f.toml"),
-            "[grid]\nforget = true\n[ground]\nbase_height_m = 0.95\nlevel_floor = true\n",
-        )
-        .unwrap();
-        let o = run(
-            tmp.path(),
-            &["replay", "s.mcap", "--config", "f.toml", "--out", "r"],
-        );
+        // Record, then replay, told nothing (the session's metadata holds the live map's
+        // rules: evidence forgets at its height, the floor lies Digit's pelvis height under
+        // the base, level): the same map, cell for cell.
+        let o = run(tmp.path(), &["replay", "s.mcap", "--out", "r"]);
         assert!(o.status.success(), "{layout}: {}", text(&o));
+        assert!(
+            text(&o).contains("config: s.mcap's session metadata"),
+            "{}",
+            text(&o)
+        );
         let again = read_map(&tmp.path().join("r/map.yaml")).unwrap();
         assert_eq!(
             (again.width, again.height, again.origin),

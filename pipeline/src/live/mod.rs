@@ -69,17 +69,22 @@ pub struct LiveMap {
 }
 
 impl LiveMap {
-    /// An empty map with `cfg`'s ground and grid settings (RANSAC seeded `cfg.ground.seed`);
-    /// evidence forgets at its own height (`grid.forget`) whatever the config says, for the
-    /// world a robot walks in changes.
+    /// The config a live map made with `cfg` uses: evidence forgets at its own height
+    /// (`grid.forget`) whatever `cfg` says, for the world a robot walks in changes. A session
+    /// recording's metadata holds this one, so that `replay --config` with it gives the map.
+    pub fn config(cfg: &Config) -> Config {
+        let mut cfg = cfg.clone();
+        cfg.grid.forget = true;
+        cfg
+    }
+
+    /// An empty map with `LiveMap::config(cfg)`'s ground and grid settings (RANSAC seeded
+    /// `cfg.ground.seed`).
     pub fn new(cfg: &Config) -> Self {
-        let grid = crate::grid::GridConfig {
-            forget: true,
-            ..cfg.grid.clone()
-        };
+        let cfg = Self::config(cfg);
         LiveMap {
             ground: GroundEstimator::new(cfg.ground.clone()),
-            builder: GridBuilder::new(grid),
+            builder: GridBuilder::new(cfg.grid.clone()),
             rng: ChaCha8Rng::seed_from_u64(cfg.ground.seed),
             lidar_range_m: cfg.ingest.lidar_max_range_m,
             depth_range_m: cfg.ingest.depth_max_range_m,
