@@ -73,9 +73,9 @@ fn score(map: &OccupancyGrid, gt: &OccupancyGrid) -> (f64, f64, usize) {
 /// height (so that beams under it cannot clear it): cells whose centre and eight neighbours'
 /// centres all lie inside one such solid's footprint (the 1-cell tolerance). The bar is
 /// none; not met, and printed rather than asserted: replay of the same scenes has as many (6
-/// standing, 7 walking), all in a wall's second row of cells or a cabinet's edge, where depth
-/// returns that noise pushed into the wall let low beams cross the first row.
-fn free_inside_solids(map: &OccupancyGrid, scene: &std::path::Path, clearing_m: f64) -> usize {
+/// standing, 7 walking; a walk 2 to 5), all in a wall's second row of cells or a cabinet's,
+/// where depth returns that noise pushed into the solid let low beams cross the first row.
+fn free_inside_solids(map: &OccupancyGrid, scene: &std::path::Path, clearing_m: f64) -> Deep {
     let text = std::fs::read_to_string(scene).unwrap();
     let scene = pipeline::sim::Scene::from_toml(&text).unwrap();
     let solids: Vec<_> = scene
@@ -96,7 +96,7 @@ fn free_inside_solids(map: &OccupancyGrid, scene: &std::path::Path, clearing_m: 
         odd
     };
     let res = map.resolution_m;
-    let mut bad = 0;
+    let mut bad = Vec::new();
     for r in 0..map.height {
         for c in 0..map.width {
             if map.get(c, r) != Cell::Free {
@@ -113,10 +113,25 @@ fn free_inside_solids(map: &OccupancyGrid, scene: &std::path::Path, clearing_m: 
                     })
                 })
             });
-            bad += usize::from(deep);
+            if deep {
+                bad.push(q);
+            }
         }
     }
-    bad
+    Deep(bad)
+}
+
+/// Free cells inside solids (their centres): printed as their number and where they are.
+struct Deep(Vec<[f64; 2]>);
+
+impl std::fmt::Display for Deep {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0.len())?;
+        for q in self.0.iter().take(10) {
+            write!(f, " ({:.3}, {:.3})", q[0], q[1])?;
+        }
+        Ok(())
+    }
 }
 
 /// The recall `replay` reaches on a recording of the same scene seen the same way: live maps
@@ -417,14 +432,14 @@ fn stream_faults_are_counted_and_named_and_the_map_survives() {
 }
 
 /// Mapping while someone else walks the robot: `deploy` walks the mock through lab_room (goto
-/// mode, real time) while `map` only watches; the map of the walk meets the same bars.
-/// Opt-in: its precision is 0.934 to 0.948 on an idle machine (4 runs; 0.911 to 0.929, once
-/// below the 0.9 bar with the rest of the suite running beside it, before forgetting allowed
-/// 1 cm: the false positives lie 2 to 3 cells in front of the walls, from the depth cameras'
-/// noise over many frames); recall is 0.91 to 0.94 (0.86 to 0.89 with a tilted floor plane
-/// per frame, 0.97 to 0.99 before the 1 cm: beams grazing the desk tops). `cargo test --release --test integration -- --ignored map_while`.
+/// mode, real time) while `map` only watches; the map of the walk meets the same bars. Its
+/// precision is 0.978 to 0.983 (4 runs), recall 0.917 to 0.945. It was 0.934 to 0.948 (and
+/// opt-in, for it once fell below 0.9 with the suite running beside it) while the mock
+/// rendered each VLP-16 sweep at the turn rate of its last instant: a sweep that began before
+/// a turn did was drawn turning all along, so the client's de-skew (from the poses the mock
+/// reported) put far walls 10 to 25 cm off, on both sides. The mock now renders a sweep along
+/// the path the base took.
 #[test]
-#[ignore]
 fn map_while_the_robot_walks_through_the_room() {
     let scene = root().join("recordings/scenes/lab_room.toml");
     let gt = read_map(&root().join("recordings/lab_room_gt.yaml")).unwrap();

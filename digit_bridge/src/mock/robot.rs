@@ -108,7 +108,8 @@ pub(super) struct Robot {
     pub(super) pose: Pose2,
     /// Forward speed and turn rate (realism: limited in acceleration).
     pub(super) vel: (f64, f64),
-    /// Recent true poses, for reported poses with latency.
+    /// The true poses of the last second, for reported poses with latency and for sweeps
+    /// rendered along the path the base really took.
     pub(super) history: VecDeque<(f64, Pose2)>,
     /// The sway offset now part of `pose`.
     pub(super) sway: f64,
@@ -256,10 +257,10 @@ impl Robot {
             self.pose.x -= sn * d;
             self.pose.y += c * d;
             self.sway = sway;
-            self.history.push_back((t, self.pose));
-            while self.history.len() > 2 && self.history[1].0 < t - 1.0 {
-                self.history.pop_front();
-            }
+        }
+        self.history.push_back((t, self.pose));
+        while self.history.len() > 2 && self.history[1].0 < t - 1.0 {
+            self.history.pop_front();
         }
         let still = v.abs() < 0.01 && w.abs() < 0.02;
         self.still_since = match (still, self.still_since) {

@@ -18,7 +18,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use super::robot::Robot;
 use crate::perception::header::matrix_json;
 use crate::perception::{Format, Layout};
-use crate::protocol::FlowControl;
+use crate::protocol::{FlowControl, Pose2};
 
 /// One stream the robot offers.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,7 +60,30 @@ pub(super) struct PendingStart {
 pub const PELVIS_HEIGHT_M: f64 = 0.95;
 
 /// The base's pose in 3D (the pelvis above the floor).
-pub(super) fn base_iso(p: crate::protocol::Pose2) -> Isometry3<f64> {
+/// How much of the base's path a frame is rendered along (a VLP-16 sweep takes 0.1 s).
+const PATH_KEPT_S: f64 = 0.25;
+
+/// The base's pose at time `t` on `path` (true poses in time order; `now` after the last):
+/// interpolated between the two around `t`, the first before the path, `now` after it.
+fn path_at(path: &[(f64, Pose2)], now: Pose2, t: f64) -> Pose2 {
+    let i = path.partition_point(|(s, _)| *s <= t);
+    match (i.checked_sub(1).and_then(|k| path.get(k)), path.get(i)) {
+        // path[i - 1] <= t < path[i]
+        (Some(&(t0, a)), Some(&(t1, b))) => {
+            let s = (t - t0) / (t1 - t0);
+            Pose2 {
+                x: a.x + s * (b.x - a.x),
+                y: a.y + s * (b.y - a.y),
+                yaw: a.yaw + s * crate::protocol::wrap_angle(b.yaw - a.yaw),
+            }
+        }
+        (None, Some(&(_, first))) => first,
+        // At or after the last step (the pose now).
+        _ => now,
+    }
+}
+
+pub(super) fn base_iso(p: Pose2) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(p.x, p.y, PELVIS_HEIGHT_M),
         UnitQuaternion::from_euler_angles(0.0, 0.0, p.yaw),
@@ -161,11 +184,15 @@ pub(super) async fn serve_stream(
             }
         }
         next = tokio::time::Instant::now() + period;
-        let Some((pose, t_mono, (v, w), running)) = robot
-            .lock()
-            .ok()
-            .map(|r| (r.pose, r.t, r.vel, r.streams.contains(&spec.name)))
-        else {
+        let Some((pose, t_mono, path, running)) = robot.lock().ok().map(|r| {
+            let path: Vec<(f64, Pose2)> = r
+                .history
+                .iter()
+                .filter(|(t, _)| *t >= r.t - PATH_KEPT_S)
+                .copied()
+                .collect();
+            (r.pose, r.t, path, r.streams.contains(&spec.name))
+        }) else {
             return;
         };
         if !running {
@@ -173,17 +200,10 @@ pub(super) async fn serve_stream(
             return;
         }
         let world_from_base = base_iso(pose);
-        // Where the base stood `t` seconds from now (t < 0: before), at its current speed and
-        // turn rate.
-        let pose_at = move |t: f64| {
-            let yaw = pose.yaw + w * t;
-            let mid = pose.yaw + w * t / 2.0;
-            base_iso(crate::protocol::Pose2 {
-                x: pose.x + v * t * mid.cos(),
-                y: pose.y + v * t * mid.sin(),
-                yaw,
-            })
-        };
+        // Where the base stood `t` seconds from now (t <= 0): on the path it really took (a
+        // sweep that began before a turn did is straight at its start), between the 10 ms
+        // steps linearly.
+        let pose_at = move |t: f64| base_iso(path_at(&path, pose, t_mono + t));
         let elapsed = since.elapsed().as_secs_f64();
         if cut_at.is_some_and(|s| elapsed >= s) {
             return;
@@ -220,5 +240,35 @@ pub(super) async fn serve_stream(
         if tcp.write_all(&bytes).await.is_err() {
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(x: f64, yaw: f64) -> Pose2 {
+        Pose2 { x, y: 0.0, yaw }
+    }
+
+    /// A sweep is rendered along the path the base took: between steps linearly (yaw the
+    /// short way round), the first pose before the path, the pose now after it.
+    #[test]
+    fn the_path_is_interpolated_between_its_steps() {
+        let path = [
+            (1.0, p(0.0, 3.1)),
+            (1.01, p(0.01, -3.1)),
+            (1.02, p(0.03, -3.1)),
+        ];
+        let now = p(0.03, -3.1);
+        let mid = path_at(&path, now, 1.005);
+        assert!((mid.x - 0.005).abs() < 1e-12, "{mid:?}");
+        // Half of the 0.083 rad through +-pi, not of the 6.2 rad the long way.
+        assert!((mid.yaw - (3.1 + 0.5 * (2.0 * std::f64::consts::PI - 6.2))).abs() < 1e-9);
+        assert!((path_at(&path, now, 1.015).x - 0.02).abs() < 1e-12);
+        assert_eq!(path_at(&path, now, 0.5), path[0].1);
+        assert_eq!(path_at(&path, now, 1.02), now);
+        assert_eq!(path_at(&path, now, 2.0), now);
+        assert_eq!(path_at(&[], now, 0.0), now);
     }
 }
