@@ -822,10 +822,13 @@ z = [0.0, 1.0]
 
 /// A seeded random dynamic scene: one or two static boxes, and a box that appears near the
 /// straight way once the robot is 1.6 to 2.6 m from it (never on a standing robot); one in
-/// four times it is a screen across the room. The
-/// expected outcome comes from a search on the final world (every box in place): arrival when
-/// the goal can be reached at the planner's inflation, else the way closes.
-fn random_scene(seed: u64) -> (pipeline::sim::Scene, bool) {
+/// four times it is a screen across the room. The expected outcome comes from a search on the
+/// final world (every box in place) at the planner's inflation (0.5 m: 0.4 and the following
+/// margin), give or take the map's tolerance of one cell: arrival when the goal can be reached
+/// at one cell more, the way closed when it cannot at one cell less, either in between (a map
+/// within a cell of the truth may close a way with less than a cell to spare, or open one
+/// short of a cell; the robot must still never touch).
+fn random_scene(seed: u64) -> (pipeline::sim::Scene, Expect) {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
     let mut statics = String::new();
@@ -876,19 +879,37 @@ fn random_scene(seed: u64) -> (pipeline::sim::Scene, bool) {
         });
     }
     let gt = pipeline::sim::ground_truth(&all);
-    let inflated = pipeline::grid::inflate(&gt, 0.5);
-    let reach = match (gt.cell_of([0.6, 2.0]), gt.cell_of([5.0, 2.0])) {
-        (Some(a), Some(b)) => pipeline::plan::reachable(&gt, &inflated.traversable, a, b),
-        _ => false,
+    let reach = |inflation_m: f64| {
+        let inflated = pipeline::grid::inflate(&gt, inflation_m);
+        match (gt.cell_of([0.6, 2.0]), gt.cell_of([5.0, 2.0])) {
+            (Some(a), Some(b)) => pipeline::plan::reachable(&gt, &inflated.traversable, a, b),
+            _ => false,
+        }
     };
-    (s, reach)
+    let cell = gt.resolution_m;
+    let expect = match (reach(0.5 + cell), reach(0.5 - cell)) {
+        (true, _) => Expect::Arrive,
+        (false, false) => Expect::Close,
+        (false, true) => Expect::Either,
+    };
+    (s, expect)
+}
+
+/// What a random scene should end in (`random_scene`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Expect {
+    Arrive,
+    Close,
+    /// The way has less than the map's tolerance (a cell) to spare either way.
+    Either,
 }
 
 /// Opt-in: `cargo test --release --test integration random_dynamic_scenes -- --ignored`
 /// (about 15 s a scene; `LIVE_SCENES=N` for N of them, 20 by default, from seed `LIVE_FROM`).
 /// To look into one: `LIVE_PRINT=1` prints the scene, the true track, the final map near the
 /// goal and every replan; `LIVE_RECORD=FILE` records the session; `LIVE_MAP_OUT=DIR/map.yaml`
-/// writes the final live map (for `plan --map`).
+/// writes the final live map (for `plan --map`); `LIVE_DRY=1` only lists what each scene
+/// should end in.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "about 15 s a scene, real time"]
 async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
@@ -900,9 +921,13 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0);
-    let mut bad = Vec::new();
+    let (mut bad, mut marginal) = (Vec::new(), Vec::new());
     for seed in from..from + n {
-        let (s, reachable) = random_scene(seed);
+        let (s, expect) = random_scene(seed);
+        if std::env::var_os("LIVE_DRY").is_some() {
+            eprintln!("dry {seed} {expect:?}");
+            continue;
+        }
         let rec = std::env::var("LIVE_RECORD")
             .ok()
             .map(std::path::PathBuf::from);
@@ -918,7 +943,7 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
         let closest = closest_while_moving(&o);
         let arrived = o.walked.end.is_ok();
         eprintln!(
-            "scene {seed}: reachable {reachable}, end {:?}, closest {closest:.3} m, {} replans",
+            "scene {seed}: expected {expect:?}, end {:?}, closest {closest:.3} m, {} replans",
             o.walked
                 .end
                 .as_ref()
@@ -929,10 +954,23 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
         if std::env::var_os("LIVE_PRINT").is_some() {
             print_walk(&o);
         }
-        if closest <= 0.25 || arrived != reachable {
+        let as_expected = match expect {
+            Expect::Arrive => arrived,
+            Expect::Close => !arrived,
+            Expect::Either => {
+                marginal.push((seed, arrived));
+                true
+            }
+        };
+        if closest <= 0.25 || !as_expected {
             bad.push(seed);
         }
     }
+    eprintln!(
+        "{n} scenes from seed {from}: {} not as expected {bad:?}; {} marginal (seed, arrived): {marginal:?}",
+        bad.len(),
+        marginal.len()
+    );
     assert!(bad.is_empty(), "scenes {bad:?} did not end as expected");
 }
 
