@@ -128,6 +128,16 @@ fn rules(c: &Config) -> Vec<Rule> {
         pos(i.depth_max_range_m),
     );
     r(
+        "ingest.lidar_sigma_m",
+        "metres, >= 0 and finite (0: beams clear up to their points)",
+        i.lidar_sigma_m.is_none_or(nonneg),
+    );
+    r(
+        "ingest.depth_sigma_per_m2",
+        "per metre, >= 0 and finite (0: beams clear up to their points)",
+        i.depth_sigma_per_m2.is_none_or(nonneg),
+    );
+    r(
         "ingest.depth_voxel_m",
         "metres, >= 0 and finite (0: no decimation)",
         i.depth_voxel_m.is_none_or(|v| v == 0.0 || pos(v)),
@@ -532,6 +542,7 @@ impl Config {
         }
         out.push_str(
             "\n# Optional keys, unset by default: ingest.planning_frame, ingest.base_frame, ingest.depth_voxel_m,\n\
+             # ingest.lidar_sigma_m, ingest.depth_sigma_per_m2,\n\
              # ground.prior_floor_z_m, ground.base_height_m,\n\
              # grid.extents = [[x0, y0], [x1, y1]], plan.time_budget_ms; per-topic sensor rules:\n\
              # [[ingest.sensors]]\n# topic = \"/lidar/points\"\n# kind = \"lidar\"   # or \"depth\"\n# max_range_m = 12.0\n# min_range_m = 0.3\n",
@@ -790,6 +801,11 @@ mod tests {
             (
                 "ingest.depth_max_range_m",
                 "[ingest]\ndepth_max_range_m = -1.0",
+            ),
+            ("ingest.lidar_sigma_m", "[ingest]\nlidar_sigma_m = inf"),
+            (
+                "ingest.depth_sigma_per_m2",
+                "[ingest]\ndepth_sigma_per_m2 = -0.1",
             ),
             (
                 "ingest.sensors[0].topic",

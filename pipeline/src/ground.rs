@@ -133,6 +133,8 @@ pub struct Segmented {
     pub topic: String,
     /// The sensor's marking and clearing range.
     pub max_range_m: f64,
+    /// The sensor's range noise (`SensorCloud::noise`).
+    pub noise: crate::ingest::RangeNoise,
     /// The sensor: position and height above the floor.
     pub origin: Labelled,
     pub ground: Vec<Labelled>,
@@ -498,6 +500,7 @@ impl GroundEstimator {
         Ok(Segmented {
             topic: cloud.topic.clone(),
             max_range_m: cloud.max_range_m,
+            noise: cloud.noise,
             origin: label(&o),
             ground,
             rest,
@@ -523,6 +526,7 @@ mod tests {
             origin: [0.0, 0.0, if has_tf { 1.3 } else { 0.0 }],
             kind: crate::ingest::SensorKind::Lidar,
             max_range_m: 12.0,
+            noise: Default::default(),
             has_tf,
             base_z: None,
         }

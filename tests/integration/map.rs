@@ -72,9 +72,10 @@ fn score(map: &OccupancyGrid, gt: &OccupancyGrid) -> (f64, f64, usize) {
 /// Free cells of `map` inside a solid obstacle of the scene that reaches below the clearing
 /// height (so that beams under it cannot clear it): cells whose centre and eight neighbours'
 /// centres all lie inside one such solid's footprint (the 1-cell tolerance). The bar is
-/// none; not met, and printed rather than asserted: replay of the same scenes has as many (6
-/// standing, 7 walking; a walk 2 to 5), all in a wall's second row of cells or a cabinet's,
-/// where depth returns that noise pushed into the solid let low beams cross the first row.
+/// none. Live maps (beams clear 3 sigma short of their points) had none in every run measured;
+/// printed rather than asserted. Replay (beams clear up to their points, unless the config
+/// sets the sensors' noise) has a few, all in a wall's second row of cells or a cabinet's:
+/// floor returns at a wall's foot and low returns that noise pushed into the solid.
 fn free_inside_solids(map: &OccupancyGrid, scene: &std::path::Path, clearing_m: f64) -> Deep {
     let text = std::fs::read_to_string(scene).unwrap();
     let scene = pipeline::sim::Scene::from_toml(&text).unwrap();

@@ -17,6 +17,7 @@ use foldhash::fast::FixedState;
 use super::trace::{floor_i, for_each_cell};
 use super::{Cell, OccupancyGrid};
 use crate::ground::{Labelled, Segmented};
+use crate::ingest::RangeNoise;
 
 #[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
@@ -124,6 +125,27 @@ fn inside(o: [f64; 2], d: [f64; 2], ij: [i64; 2], size: f64) -> (f64, f64) {
         s1 = s1.min(t0.max(t1));
     }
     (s0, s1)
+}
+
+/// How far a beam from `o` to `p` surely reached, with range noise `noise`: 3 sigma short of
+/// `p` along it (`o` itself when the beam is shorter than that; `p` with no noise). A return
+/// that noise pushed behind a solid's face (a wall's foot, read as floor) then frees only the
+/// face's near side (3 sigma is 6 cm for a VLP-16; for a RealSense D430, 15 cm at 3.5 m and
+/// 1.2 cm at 1 m).
+fn short_of(o: Labelled, p: Labelled, noise: RangeNoise) -> Labelled {
+    if noise == RangeNoise::default() {
+        return p;
+    }
+    let (dx, dy, dh) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1], p.h - o.h);
+    let r = (dx * dx + dy * dy + dh * dh).sqrt();
+    if !(r > 0.0) {
+        return o;
+    }
+    let s = (1.0 - 3.0 * noise.sigma(r) / r).max(0.0);
+    Labelled {
+        xy: [o.xy[0] + s * dx, o.xy[1] + s * dy],
+        h: o.h + s * dh,
+    }
 }
 
 /// `forget`: what a hit adds to its voxel's score, the score's cap (a pass takes 1 away).
@@ -291,6 +313,7 @@ impl GridBuilder {
         let range = seg.max_range_m;
         let o = seg.origin;
         let near = |p: &Labelled| (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]) <= range;
+        let k = seg.noise;
         for p in &seg.ground {
             if !near(p) {
                 self.clear_to_range(o, p, range);
@@ -300,8 +323,10 @@ impl GridBuilder {
                 continue;
             }
             self.ground_points += 1;
-            self.clear_beam(o, *p);
-            let (c, r) = self.index(p.xy);
+            // The floor is seen free where the beam is sure to have reached.
+            let q = short_of(o, *p, k);
+            self.clear_beam(o, q);
+            let (c, r) = self.index(q.xy);
             self.cell(c, r).ground += 1;
         }
         let [lo, hi] = self.cfg.band_m;
@@ -313,7 +338,7 @@ impl GridBuilder {
             if !self.in_extents(p.xy) {
                 continue;
             }
-            self.clear_beam(o, *p);
+            self.clear_beam(o, short_of(o, *p, k));
             if p.h >= lo && p.h <= hi {
                 self.obstacle_points += 1;
                 let (c, r) = self.index(p.xy);
@@ -578,6 +603,7 @@ mod tests {
         Segmented {
             topic: "/t".into(),
             max_range_m: 12.0,
+            noise: Default::default(),
             origin,
             ground,
             rest,
@@ -687,6 +713,38 @@ mod tests {
     }
 
     /// With `forget`, a beam whose point lies beyond the marking range marks nothing but
+    /// A wall's face at x = 0 seen from 6.5 m: its foot read as floor, pushed 6 cm behind the
+    /// face by noise (3 sigma of a LiDAR's 2 cm), and a low return pushed 11 cm. Clearing up
+    /// to the points frees the wall's second row of cells; clearing 3 sigma short of them
+    /// frees only the room's side of the face.
+    #[test]
+    fn beams_clear_three_sigma_short_of_their_points() {
+        let o = l(6.5, 0.525, 1.35);
+        let face = |x: f64| (0..8).map(move |k| l(x, 0.525 + k as f64 * 0.002, 0.2));
+        for (sigma_m, freed) in [(0.0, true), (0.02, false)] {
+            let mut b = GridBuilder::new(GridConfig::default());
+            let mut s = seg(o, vec![l(-0.06, 0.525, -0.02)], vec![l(-0.11, 0.525, 0.2)]);
+            s.noise = RangeNoise {
+                sigma_m,
+                per_m2: 0.0,
+            };
+            // The face itself, hit often enough to be occupied.
+            s.rest.extend(face(-0.01));
+            b.add(&s);
+            let g = b.finish().unwrap();
+            assert_eq!(cell(&g, -0.025, 0.525), Cell::Occupied, "sigma {sigma_m}");
+            assert_eq!(
+                cell(&g, -0.075, 0.525) == Cell::Free,
+                freed,
+                "the wall's second row, sigma {sigma_m}"
+            );
+            assert_eq!(
+                cell(&g, 0.5, 0.525),
+                Cell::Free,
+                "the room, sigma {sigma_m}"
+            );
+        }
+    }
     /// forgets the hits it passes within 1 cm of, up to the range (a person who left, seen
     /// through towards a far wall); 3 cm off, it forgets nothing. Without `forget` (replay's
     /// default) such a beam says nothing.

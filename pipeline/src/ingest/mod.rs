@@ -103,6 +103,15 @@ pub struct IngestConfig {
     pub lidar_max_range_m: f64,
     /// Marking and clearing range of depth clouds (noise grows with range squared).
     pub depth_max_range_m: f64,
+    /// LiDAR range noise, sigma. A beam clears (and forgets, and marks the floor free) only
+    /// up to 3 sigma short of its point, so that a return noise pushed behind a solid's face
+    /// (a wall's foot, read as floor) does not free the solid's inside; 0 clears up to the
+    /// point. Unset: 0.02 (a VLP-16's +-3 cm) for live maps, 0 for recordings, so that
+    /// replay's results stay as they were.
+    pub lidar_sigma_m: Option<f64>,
+    /// Depth noise, sigma = k z^2 at depth z, used as `lidar_sigma_m` is. Unset: 0.004 (a
+    /// RealSense D430's, 5 cm at 3.5 m) for live maps, 0 for recordings.
+    pub depth_sigma_per_m2: Option<f64>,
     /// Depth clouds keep one point per cube of this side, in the camera's frame, before ground
     /// removal and ray tracing (a 848 x 480 frame is 400,000 points, most of them closer
     /// together than a grid cell); 0: every point. Unset: half a grid cell for live maps (a
@@ -124,8 +133,43 @@ impl Default for IngestConfig {
             strict: false,
             lidar_max_range_m: 12.0,
             depth_max_range_m: 3.5,
+            lidar_sigma_m: None,
+            depth_sigma_per_m2: None,
             depth_voxel_m: None,
             sensors: Vec::new(),
+        }
+    }
+}
+
+/// Live maps' range noise when the config sets none (`lidar_sigma_m`, `depth_sigma_per_m2`).
+pub const LIVE_LIDAR_SIGMA_M: f64 = 0.02;
+pub const LIVE_DEPTH_SIGMA_PER_M2: f64 = 0.004;
+
+/// A sensor's range noise: sigma = `sigma_m` + `per_m2` r^2 at range r.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RangeNoise {
+    pub sigma_m: f64,
+    pub per_m2: f64,
+}
+
+impl RangeNoise {
+    pub fn sigma(&self, r: f64) -> f64 {
+        self.sigma_m + self.per_m2 * r * r
+    }
+}
+
+impl IngestConfig {
+    /// The range noise of a sensor of `kind` (`lidar_sigma_m`, `depth_sigma_per_m2`).
+    pub fn noise(&self, kind: SensorKind) -> RangeNoise {
+        match kind {
+            SensorKind::Lidar => RangeNoise {
+                sigma_m: self.lidar_sigma_m.unwrap_or(0.0),
+                per_m2: 0.0,
+            },
+            SensorKind::Depth => RangeNoise {
+                sigma_m: 0.0,
+                per_m2: self.depth_sigma_per_m2.unwrap_or(0.0),
+            },
         }
     }
 }
@@ -149,6 +193,9 @@ pub struct SensorCloud {
     pub kind: SensorKind,
     /// Marking and clearing range, from the sensor in the horizontal plane.
     pub max_range_m: f64,
+    /// The sensor's range noise (`IngestConfig::noise`): beams clear up to 3 sigma short of
+    /// their points.
+    pub noise: RangeNoise,
     /// False when the recording has no transforms and the cloud no pose of its own: points are
     /// in the cloud's own frame, whose z need not be up.
     pub has_tf: bool,

@@ -193,6 +193,7 @@ impl State<'_> {
             origin: [o.x, o.y, o.z],
             kind: sensor.kind,
             max_range_m: sensor.max_range_m,
+            noise: self.cfg.noise(sensor.kind),
             has_tf,
             base_z,
         })

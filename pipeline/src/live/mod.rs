@@ -63,6 +63,7 @@ pub struct LiveMap {
     rng: ChaCha8Rng,
     lidar_range_m: f64,
     depth_range_m: f64,
+    ingest: crate::ingest::IngestConfig,
     pub stats: LiveStats,
     /// Where the base stood at the last frame (x, y, yaw in `world`).
     pub last_base: Option<[f64; 3]>,
@@ -70,11 +71,18 @@ pub struct LiveMap {
 
 impl LiveMap {
     /// The config a live map made with `cfg` uses: evidence forgets at its own height
-    /// (`grid.forget`) whatever `cfg` says, for the world a robot walks in changes. A session
-    /// recording's metadata holds this one, so that `replay --config` with it gives the map.
+    /// (`grid.forget`) whatever `cfg` says, for the world a robot walks in changes; beams
+    /// clear 3 sigma short of their points, with the sensors' noise unless `cfg` sets it
+    /// (`[ingest] lidar_sigma_m`, `depth_sigma_per_m2`). A session recording's metadata holds
+    /// this one, so that `replay` with it gives the map.
     pub fn config(cfg: &Config) -> Config {
         let mut cfg = cfg.clone();
         cfg.grid.forget = true;
+        let i = &mut cfg.ingest;
+        i.lidar_sigma_m
+            .get_or_insert(crate::ingest::LIVE_LIDAR_SIGMA_M);
+        i.depth_sigma_per_m2
+            .get_or_insert(crate::ingest::LIVE_DEPTH_SIGMA_PER_M2);
         cfg
     }
 
@@ -88,6 +96,7 @@ impl LiveMap {
             rng: ChaCha8Rng::seed_from_u64(cfg.ground.seed),
             lidar_range_m: cfg.ingest.lidar_max_range_m,
             depth_range_m: cfg.ingest.depth_max_range_m,
+            ingest: cfg.ingest.clone(),
             stats: LiveStats::default(),
             last_base: None,
         }
@@ -130,6 +139,7 @@ impl LiveMap {
                 SensorKind::Lidar => self.lidar_range_m,
                 SensorKind::Depth => self.depth_range_m,
             },
+            noise: self.ingest.noise(f.kind),
             has_tf: true,
             base_z: Some(b.z),
         };

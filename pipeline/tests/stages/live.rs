@@ -16,9 +16,9 @@ fn root() -> std::path::PathBuf {
 fn frames_of_a_recording_make_replays_map() {
     for name in ["lab_room", "paper_single"] {
         let path = root().join(format!("recordings/{name}.mcap"));
-        // The live map forgets at its height; replay does when the config says so.
-        let mut cfg = pipeline::Config::default();
-        cfg.grid.forget = true;
+        // The live map forgets at its height and clears 3 sigma short of its points; replay
+        // does when the config says so (`LiveMap::config`).
+        let cfg = LiveMap::config(&pipeline::Config::default());
         let bytes = std::fs::read(&path).unwrap();
         let replay =
             pipeline::perception::perceive(std::io::Cursor::new(&bytes), name, &cfg).unwrap();
