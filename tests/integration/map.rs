@@ -434,7 +434,8 @@ fn stream_faults_are_counted_and_named_and_the_map_survives() {
 
 /// Mapping while someone else walks the robot: `deploy` walks the mock through lab_room (goto
 /// mode, real time) while `map` only watches; the map of the walk meets the same bars. Its
-/// precision is 0.978 to 0.983 (4 runs), recall 0.917 to 0.945. It was 0.934 to 0.948 (and
+/// precision is 0.965 to 0.970 (4 runs), recall 0.941 to 0.966 (0.978 to 0.983 and 0.917 to
+/// 0.945 before beams cleared 3 sigma short of their points). It was 0.934 to 0.948 (and
 /// opt-in, for it once fell below 0.9 with the suite running beside it) while the mock
 /// rendered each VLP-16 sweep at the turn rate of its last instant: a sweep that began before
 /// a turn did was drawn turning all along, so the client's de-skew (from the poses the mock
