@@ -72,8 +72,8 @@ fn score(map: &OccupancyGrid, gt: &OccupancyGrid) -> (f64, f64, usize) {
 /// Free cells of `map` inside a solid obstacle of the scene that reaches below the clearing
 /// height (so that beams under it cannot clear it): cells whose centre and eight neighbours'
 /// centres all lie inside one such solid's footprint (the 1-cell tolerance). The bar is
-/// none. Live maps (beams clear 3 sigma short of their points) had none in every run measured;
-/// printed rather than asserted. Replay (beams clear up to their points, unless the config
+/// none. Live maps (beams clear 3 sigma short of their points) had none standing and 0 to 1
+/// walking (4 runs); printed rather than asserted. Replay (beams clear up to their points, unless the config
 /// sets the sensors' noise) has a few, all in a wall's second row of cells or a cabinet's:
 /// floor returns at a wall's foot and low returns that noise pushed into the solid.
 fn free_inside_solids(map: &OccupancyGrid, scene: &std::path::Path, clearing_m: f64) -> Deep {

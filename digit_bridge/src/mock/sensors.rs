@@ -59,7 +59,6 @@ pub(super) struct PendingStart {
 /// How high the mock's base (the pelvis) stands above the floor.
 pub const PELVIS_HEIGHT_M: f64 = 0.95;
 
-/// The base's pose in 3D (the pelvis above the floor).
 /// How much of the base's path a frame is rendered along (a VLP-16 sweep takes 0.1 s).
 const PATH_KEPT_S: f64 = 0.25;
 
@@ -83,6 +82,7 @@ fn path_at(path: &[(f64, Pose2)], now: Pose2, t: f64) -> Pose2 {
     }
 }
 
+/// The base's pose in 3D (the pelvis above the floor).
 pub(super) fn base_iso(p: Pose2) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(p.x, p.y, PELVIS_HEIGHT_M),

@@ -313,7 +313,7 @@ impl GridBuilder {
         let range = seg.max_range_m;
         let o = seg.origin;
         let near = |p: &Labelled| (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]) <= range;
-        let k = seg.noise;
+        let noise = seg.noise;
         for p in &seg.ground {
             if !near(p) {
                 self.clear_to_range(o, p, range);
@@ -324,7 +324,7 @@ impl GridBuilder {
             }
             self.ground_points += 1;
             // The floor is seen free where the beam is sure to have reached.
-            let q = short_of(o, *p, k);
+            let q = short_of(o, *p, noise);
             self.clear_beam(o, q);
             let (c, r) = self.index(q.xy);
             self.cell(c, r).ground += 1;
@@ -338,7 +338,7 @@ impl GridBuilder {
             if !self.in_extents(p.xy) {
                 continue;
             }
-            self.clear_beam(o, short_of(o, *p, k));
+            self.clear_beam(o, short_of(o, *p, noise));
             if p.h >= lo && p.h <= hi {
                 self.obstacle_points += 1;
                 let (c, r) = self.index(p.xy);
@@ -712,7 +712,6 @@ mod tests {
         assert_eq!(cell(&g, 3.0, 1.02), Cell::Occupied);
     }
 
-    /// With `forget`, a beam whose point lies beyond the marking range marks nothing but
     /// A wall's face at x = 0 seen from 6.5 m: its foot read as floor, pushed 6 cm behind the
     /// face by noise (3 sigma of a LiDAR's 2 cm), and a low return pushed 11 cm. Clearing up
     /// to the points frees the wall's second row of cells; clearing 3 sigma short of them
@@ -745,6 +744,8 @@ mod tests {
             );
         }
     }
+
+    /// With `forget`, a beam whose point lies beyond the marking range marks nothing but
     /// forgets the hits it passes within 1 cm of, up to the range (a person who left, seen
     /// through towards a far wall); 3 cm off, it forgets nothing. Without `forget` (replay's
     /// default) such a beam says nothing.

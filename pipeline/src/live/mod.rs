@@ -61,8 +61,7 @@ pub struct LiveMap {
     ground: GroundEstimator,
     builder: GridBuilder,
     rng: ChaCha8Rng,
-    lidar_range_m: f64,
-    depth_range_m: f64,
+    /// The sensors' ranges and noise.
     ingest: crate::ingest::IngestConfig,
     pub stats: LiveStats,
     /// Where the base stood at the last frame (x, y, yaw in `world`).
@@ -94,8 +93,6 @@ impl LiveMap {
             ground: GroundEstimator::new(cfg.ground.clone()),
             builder: GridBuilder::new(cfg.grid.clone()),
             rng: ChaCha8Rng::seed_from_u64(cfg.ground.seed),
-            lidar_range_m: cfg.ingest.lidar_max_range_m,
-            depth_range_m: cfg.ingest.depth_max_range_m,
             ingest: cfg.ingest.clone(),
             stats: LiveStats::default(),
             last_base: None,
@@ -136,8 +133,8 @@ impl LiveMap {
             origin: [o.x, o.y, o.z],
             kind: f.kind,
             max_range_m: match f.kind {
-                SensorKind::Lidar => self.lidar_range_m,
-                SensorKind::Depth => self.depth_range_m,
+                SensorKind::Lidar => self.ingest.lidar_max_range_m,
+                SensorKind::Depth => self.ingest.depth_max_range_m,
             },
             noise: self.ingest.noise(f.kind),
             has_tf: true,
