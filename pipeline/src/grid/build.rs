@@ -14,7 +14,7 @@ use std::collections::{HashMap, HashSet};
 
 use foldhash::fast::FixedState;
 
-use super::trace::{floor_i, for_each_cell};
+use super::trace::{floor_i, for_each_cell, key3};
 use super::{Cell, OccupancyGrid};
 use crate::ground::{Labelled, Segmented};
 use crate::ingest::RangeNoise;
@@ -111,20 +111,52 @@ fn column_bit(c: i64, r: i64) -> (usize, u64) {
     (block as usize, 1 << ((tr % BLOCK) * BLOCK + tc % BLOCK))
 }
 
+/// The reciprocal of a segment's direction `d`, per axis, for `inside` (`None` along an axis
+/// the segment does not move on).
+fn reciprocal(d: [f64; 2]) -> [Option<f64>; 2] {
+    d.map(|x| (x.abs() >= 1e-12).then(|| 1.0 / x))
+}
+
 /// The parameter interval `[s0, s1]` of the segment `o + s d` (s in [0, 1]) inside the square
-/// `size` wide at `(i, j) * size` (slabs); empty when `s0 > s1`.
-fn inside(o: [f64; 2], d: [f64; 2], ij: [i64; 2], size: f64) -> (f64, f64) {
+/// `size` wide at `(i, j) * size` (slabs), with `inv = reciprocal(d)`; empty when `s0 > s1`.
+fn inside(o: [f64; 2], inv: [Option<f64>; 2], ij: [i64; 2], size: f64) -> (f64, f64) {
     let (mut s0, mut s1) = (0.0f64, 1.0f64);
     for axis in 0..2 {
-        if d[axis].abs() < 1e-12 {
-            continue;
-        }
+        let Some(inv) = inv[axis] else { continue };
         let (a, b) = (ij[axis] as f64 * size, (ij[axis] + 1) as f64 * size);
-        let (t0, t1) = ((a - o[axis]) / d[axis], (b - o[axis]) / d[axis]);
+        let (t0, t1) = ((a - o[axis]) * inv, (b - o[axis]) * inv);
         s0 = s0.max(t0.min(t1));
         s1 = s1.min(t0.max(t1));
     }
     (s0, s1)
+}
+
+/// Which of the cells `cells` of an 8 x 8 block (`column_bit`'s bits) a segment inside the
+/// block may touch: in each row the segment spans, the columns between its ends in that row,
+/// widened by a little so that rounding never loses a cell (the caller tests each cell exactly
+/// with `inside`). `a` and `b` are the segment's ends in cells from the block's corner; `du_dv`
+/// is its slope (columns per row), `None` when it is level.
+fn beam_mask(cells: u64, a: [f64; 2], b: [f64; 2], du_dv: Option<f64>) -> u64 {
+    const PAD: f64 = 1e-6;
+    let (vlo, vhi) = (a[1].min(b[1]), a[1].max(b[1]));
+    let (ulo, uhi) = (a[0].min(b[0]), a[0].max(b[0]));
+    let cell = |x: f64| floor_i(x).clamp(0, BLOCK - 1);
+    let (j0, j1) = (cell(vlo - PAD), cell(vhi + PAD));
+    let columns = |i0: i64, i1: i64| ((1u64 << (i1 - i0 + 1)) - 1) << i0;
+    let mut mask = 0u64;
+    for j in j0..=j1 {
+        // The segment's columns between heights j and j + 1 (within its ends).
+        let (x, y) = match du_dv {
+            Some(k) => {
+                let u = |v: f64| a[0] + (v.clamp(vlo, vhi) - a[1]) * k;
+                let (x, y) = (u(j as f64 - PAD), u(j as f64 + 1.0 + PAD));
+                (x.min(y), x.max(y))
+            }
+            None => (ulo, uhi),
+        };
+        mask |= columns(cell(x - PAD), cell(y + PAD)) << (j * BLOCK);
+    }
+    cells & mask
 }
 
 /// How far a beam from `o` to `p` surely reached, with range noise `noise`: 3 sigma short of
@@ -174,8 +206,8 @@ fn in_voxel(h: f64, j: usize, lo: f64, vox: f64) -> u8 {
     (((h - lo) / vox - j as f64) * 255.0).clamp(0.0, 255.0) as u8
 }
 
-/// A hit at height `h` (above the band's floor `lo`) in `column`.
-fn hit(column: &mut [Voxel], h: f64, lo: f64, vox: f64) {
+/// A hit at height `h` (above the band's floor `lo`) in `column`; the voxel it scored.
+fn hit(column: &mut [Voxel], h: f64, lo: f64, vox: f64) -> usize {
     let j = (floor_i((h - lo) / vox).max(0) as usize).min(column.len() - 1);
     let q = in_voxel(h, j, lo, vox);
     let v = &mut column[j];
@@ -185,6 +217,18 @@ fn hit(column: &mut [Voxel], h: f64, lo: f64, vox: f64) {
         (v.lo, v.hi) = (v.lo.min(q), v.hi.max(q));
     }
     v.score = (v.score + FORGET_HIT).min(FORGET_CAP);
+    j
+}
+
+/// Height voxel `j`'s bit in `GridBuilder::block_heights` (the voxels from 63 up share one).
+fn height_bit(j: usize) -> u64 {
+    1 << j.min(63)
+}
+
+/// The bits of height voxels `first..=last` (`height_bit`).
+fn height_bits(first: usize, last: usize) -> u64 {
+    let (a, b) = (first.min(63), last.min(63));
+    (u64::MAX >> (63 - b)) & (u64::MAX << a)
 }
 
 /// A beam through `column` between heights `h0` and `h1`: each voxel it crosses where that
@@ -221,6 +265,10 @@ pub struct GridBuilder {
     /// bit test. A column forgotten to nothing loses its bit until its next hit, so the walk's
     /// cost follows what is there now, not all that ever was.
     column_bits: Vec<[u64; BLOCKS]>,
+    /// Per tile and block, the height voxels (`height_bit`) in which a column of the block may
+    /// score: every voxel that does is set (a voxel forgotten to nothing may stay set until its
+    /// column is emptied), so a beam that crosses a block only at other heights skips it.
+    block_heights: Vec<[u64; BLOCKS]>,
     tile_index: HashMap<(i64, i64), usize, FixedState>,
     /// The tile used last: beams and clouds stay in one tile for many cells in a row.
     last: Option<((i64, i64), usize)>,
@@ -229,14 +277,14 @@ pub struct GridBuilder {
     /// One obstacle point per 0.1 m voxel (x, y, height above the floor), for the Foxglove
     /// scene; bounded by the voxels the band holds.
     pub obstacle_sample: Vec<[f32; 3]>,
-    voxels: HashSet<(i64, i64, i64), FixedState>,
+    voxels: HashSet<u64, FixedState>,
     /// With `forget`: for each cell with hits, the score of each height voxel of the band,
     /// `voxel_count()` scores a cell, one after the other.
     columns: Vec<Voxel>,
     /// Evidence outside is ignored (`bound`).
     bound: Option<[[f64; 2]; 2]>,
     /// With `forget`: the beam ends (cell, height voxel) of the cloud being added.
-    beam_ends: HashSet<(i64, i64, i64), FixedState>,
+    beam_ends: HashSet<u64, FixedState>,
 }
 
 /// The decimation voxel of `obstacle_sample` (metres).
@@ -248,6 +296,7 @@ impl GridBuilder {
             cfg,
             tiles: Vec::new(),
             column_bits: Vec::new(),
+            block_heights: Vec::new(),
             tile_index: HashMap::default(),
             last: None,
             ground_points: 0,
@@ -280,6 +329,7 @@ impl GridBuilder {
                     self.tiles
                         .push(vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice());
                     self.column_bits.push([0; BLOCKS]);
+                    self.block_heights.push([0; BLOCKS]);
                 }
                 self.last = Some((key, t));
                 t
@@ -312,7 +362,10 @@ impl GridBuilder {
         // The sensor's range (`[ingest]`, per kind or per topic), in the plane of the map.
         let range = seg.max_range_m;
         let o = seg.origin;
-        let near = |p: &Labelled| (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]) <= range;
+        let near = |p: &Labelled| {
+            let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
+            dx * dx + dy * dy <= range * range
+        };
         let noise = seg.noise;
         for p in &seg.ground {
             if !near(p) {
@@ -355,15 +408,17 @@ impl GridBuilder {
                         }
                         k => k as usize - 1,
                     };
+                    let (lo, vox) = (self.cfg.band_m[0], self.cfg.forget_voxel_m);
+                    let j = hit(&mut self.columns[k * n..(k + 1) * n], p.h, lo, vox);
                     if let Some((_, t)) = self.last {
                         let (block, bit) = column_bit(c, r);
                         self.column_bits[t][block] |= bit;
+                        self.block_heights[t][block] |= height_bit(j);
                     }
-                    let (lo, vox) = (self.cfg.band_m[0], self.cfg.forget_voxel_m);
-                    hit(&mut self.columns[k * n..(k + 1) * n], p.h, lo, vox);
                 }
                 let v = |x: f64| floor_i(x / SAMPLE_VOXEL_M);
-                if self.voxels.insert((v(p.xy[0]), v(p.xy[1]), v(p.h))) {
+                // (A point beyond `key3`, 800 km out, is not sampled.)
+                if key3(v(p.xy[0]), v(p.xy[1]), v(p.h)).is_some_and(|k| self.voxels.insert(k)) {
                     self.obstacle_sample
                         .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
                 }
@@ -392,6 +447,29 @@ impl GridBuilder {
         }
     }
 
+    /// The height voxels in which the columns of block `block` of tile `t` score.
+    fn heights_of(&self, t: usize, block: usize) -> u64 {
+        let n = self.voxel_count();
+        let (bx, by) = (
+            (block as i64 % (TILE / BLOCK)) * BLOCK,
+            (block as i64 / (TILE / BLOCK)) * BLOCK,
+        );
+        let mut cells = self.column_bits[t][block];
+        let mut out = 0;
+        while cells != 0 {
+            let i = i64::from(cells.trailing_zeros() as u8);
+            cells &= cells - 1;
+            let k = self.tiles[t][((by + i / BLOCK) * TILE + bx + i % BLOCK) as usize].column;
+            let base = (k as usize).saturating_sub(1) * n;
+            for (j, v) in self.columns[base..base + n].iter().enumerate() {
+                if k > 0 && v.score > 0 {
+                    out |= height_bit(j);
+                }
+            }
+        }
+        out
+    }
+
     /// Lowers, in every cell the beam crosses before its end, the scores of the height voxels
     /// it passes through (`forget`). The beam is walked block by block first and cell by cell
     /// only in the blocks that hold a height column (most of a beam crosses none).
@@ -405,18 +483,42 @@ impl GridBuilder {
             self.cfg.band_m[0],
             self.voxel_count(),
         );
-        let (tiles, bits, index, columns) = (
+        let (tiles, bits, heights, index, columns) = (
             &self.tiles,
             &self.column_bits,
+            &self.block_heights,
             &self.tile_index,
             &mut self.columns,
         );
+        // Only where the beam is within the columns' heights can it lower a score (`pass`
+        // clamps to them, with `FORGET_NEAR_M`): most upward LiDAR rings leave them within a
+        // few metres.
+        let (h_lo, h_hi) = (
+            lo - 2.0 * FORGET_NEAR_M,
+            lo + n as f64 * vox + 2.0 * FORGET_NEAR_M,
+        );
+        let (sa, sb) = if dh.abs() < 1e-12 {
+            if o.h < h_lo || o.h > h_hi {
+                return;
+            }
+            (0.0, 1.0)
+        } else {
+            let (t0, t1) = ((h_lo - o.h) / dh, (h_hi - o.h) / dh);
+            (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
+        };
+        if sa > sb {
+            return;
+        }
+        let inv = reciprocal(d);
         let at = |s: f64| [o.xy[0] + s * d[0], o.xy[1] + s * d[1]];
+        // The beam in cells, for `beam_mask`.
+        let (oc, dc) = ([o.xy[0] / res, o.xy[1] / res], [d[0] / res, d[1] / res]);
+        let du_dv = (dc[1].abs() >= 1e-9).then(|| dc[0] / dc[1]);
         // The columns this beam forgot to nothing: (tile, block, bit).
         let mut emptied: Vec<(usize, usize, u64)> = Vec::new();
         // The tile looked up last (a beam stays in one for many blocks); no tile is made here.
         let mut last: Option<((i64, i64), Option<usize>)> = None;
-        for_each_cell(o.xy, p.xy, [0.0, 0.0], block_m, |bc, br| {
+        for_each_cell(at(sa), at(sb), [0.0, 0.0], block_m, |bc, br| {
             let key = (bc.div_euclid(TILE / BLOCK), br.div_euclid(TILE / BLOCK));
             let tile = match last {
                 Some((k, t)) if k == key => t,
@@ -427,38 +529,54 @@ impl GridBuilder {
                 }
             };
             let Some(t) = tile else { return };
-            let in_block = bits[t][column_bit(bc * BLOCK, br * BLOCK).0];
+            let block = column_bit(bc * BLOCK, br * BLOCK).0;
+            let in_block = bits[t][block];
             if in_block == 0 {
                 return;
             }
-            let (s0, s1) = inside(o.xy, d, [bc, br], block_m);
+            let (s0, s1) = inside(o.xy, inv, [bc, br], block_m);
+            let (s0, s1) = (s0.max(sa), s1.min(sb));
             if s0 > s1 {
                 return;
             }
-            for_each_cell(at(s0), at(s1), [0.0, 0.0], res, |c, r| {
-                if c.div_euclid(BLOCK) != bc || r.div_euclid(BLOCK) != br || (c, r) == end {
-                    return;
-                }
-                if in_block & column_bit(c, r).1 == 0 {
-                    return;
+            // The height voxels the beam can lower in this block (`pass`, with its margin).
+            let (ha, hb) = (o.h + s0 * dh, o.h + s1 * dh);
+            let voxel = |h: f64| floor_i((h - lo) / vox).clamp(0, n as i64 - 1) as usize;
+            let near = height_bits(
+                voxel(ha.min(hb) - FORGET_NEAR_M),
+                voxel(ha.max(hb) + FORGET_NEAR_M),
+            );
+            if heights[t][block] & near == 0 {
+                return;
+            }
+            let corner = [(bc * BLOCK) as f64, (br * BLOCK) as f64];
+            let local = |s: f64| [oc[0] + s * dc[0] - corner[0], oc[1] + s * dc[1] - corner[1]];
+            let mut candidates = beam_mask(in_block, local(s0), local(s1), du_dv);
+            while candidates != 0 {
+                let bit = candidates & candidates.wrapping_neg();
+                candidates ^= bit;
+                let i = i64::from(bit.trailing_zeros() as u8);
+                let (c, r) = (bc * BLOCK + i % BLOCK, br * BLOCK + i / BLOCK);
+                if (c, r) == end {
+                    continue;
                 }
                 let k = tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize].column;
                 // Where the beam is inside the cell's square, and its heights there.
-                let (s0, s1) = inside(o.xy, d, [c, r], res);
+                let (s0, s1) = inside(o.xy, inv, [c, r], res);
                 if s0 > s1 {
-                    return;
+                    continue;
                 }
                 let base = (k as usize - 1) * n;
                 if let Some(column) = columns.get_mut(base..base + n)
                     && pass(column, o.h + s0 * dh, o.h + s1 * dh, lo, vox)
                 {
-                    let (block, bit) = column_bit(c, r);
-                    emptied.push((t, block, bit));
+                    emptied.push((t, column_bit(c, r).0, bit));
                 }
-            });
+            }
         });
         for (t, block, bit) in emptied {
             self.column_bits[t][block] &= !bit;
+            self.block_heights[t][block] = self.heights_of(t, block);
         }
     }
 
@@ -466,12 +584,11 @@ impl GridBuilder {
     fn clear_beam(&mut self, o: Labelled, p: Labelled) {
         if self.cfg.forget {
             // One beam per end (cell and height voxel) per cloud: the beams of a sweep that end
-            // together cross the same cells (a 0.2 degree step is 7 mm at 2 m).
+            // together cross the same cells (a 0.2 degree step is 7 mm at 2 m). An end beyond
+            // `key3` is walked alone.
             let (c, r) = self.index(p.xy);
-            if self
-                .beam_ends
-                .insert((c, r, floor_i(p.h / self.cfg.forget_voxel_m)))
-            {
+            let end = key3(c, r, floor_i(p.h / self.cfg.forget_voxel_m));
+            if end.is_none_or(|k| self.beam_ends.insert(k)) {
                 self.forget_beam(o, p);
             }
         }
@@ -642,7 +759,17 @@ mod tests {
             if (c, r) == end || k == 0 {
                 continue;
             }
-            let (s0, s1) = inside(o.xy, d, [c, r], res);
+            // The beam's parameters inside the cell's square, by division (slabs).
+            let (mut s0, mut s1) = (0.0f64, 1.0f64);
+            for axis in 0..2 {
+                if d[axis].abs() < 1e-12 {
+                    continue;
+                }
+                let ij = [c, r][axis] as f64;
+                let t0 = (ij * res - o.xy[axis]) / d[axis];
+                let t1 = ((ij + 1.0) * res - o.xy[axis]) / d[axis];
+                (s0, s1) = (s0.max(t0.min(t1)), s1.min(t0.max(t1)));
+            }
             if s0 > s1 {
                 continue;
             }
@@ -657,6 +784,37 @@ mod tests {
         }
     }
 
+    /// A block whose one column is forgotten to nothing still forgets its others: which heights
+    /// a block holds is worked out again from what its columns still score.
+    #[test]
+    fn a_block_keeps_forgetting_its_other_columns_after_one_is_emptied() {
+        let cfg = GridConfig {
+            forget: true,
+            ..GridConfig::default()
+        };
+        let mut b = GridBuilder::new(cfg);
+        // Two columns in one 0.4 m block: a hit at 1.0 m and one at 0.5 m.
+        b.add(&seg(l(0.12, 0.12, 50.0), vec![], vec![l(0.12, 0.12, 1.0)]));
+        b.add(&seg(l(0.32, 0.12, 50.0), vec![], vec![l(0.32, 0.12, 0.5)]));
+        let mut reference = b.clone();
+        // Three level beams at 1.0 m empty the first; then one at 0.5 m crosses both.
+        let beams = [(1.0, 3), (0.5, 1)];
+        for (h, times) in beams {
+            for _ in 0..times {
+                let (o, p) = (l(-3.0, 0.125, h), l(0.6, 0.125, h));
+                b.forget_beam(o, p);
+                forget_beam_cell_by_cell(&mut reference, o, p);
+            }
+        }
+        assert_eq!(b.columns, reference.columns);
+        let second = b.columns.iter().filter(|v| v.score > 0).count();
+        assert_eq!(
+            second, 1,
+            "only the 0.5 m column still scores, lowered once"
+        );
+        assert!(b.columns.iter().any(|v| v.score == FORGET_HIT - 1));
+    }
+
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(11), cases: 64, ..Default::default() })]
         /// Walking a beam block by block, and cell by cell only in blocks that hold a height
@@ -664,22 +822,32 @@ mod tests {
         #[test]
         fn the_block_walk_forgets_what_the_cell_walk_forgets(
             hits in proptest::collection::vec((-8.0f64..8.0, -8.0f64..8.0, 0.0f64..2.0), 1..60),
-            beams in proptest::collection::vec((-9.0f64..9.0, -9.0f64..9.0, -0.2f64..2.0), 1..40),
-            o in (-3.0f64..3.0, -3.0f64..3.0, 0.2f64..1.6),
+            beams in proptest::collection::vec((-9.0f64..9.0, -9.0f64..9.0, -0.5f64..3.5), 1..40),
+            o in (-3.0f64..3.0, -3.0f64..3.0, 0.2f64..2.5),
         ) {
             let cfg = GridConfig { forget: true, ..GridConfig::default() };
             let mut b = GridBuilder::new(cfg);
             let origin = l(o.0, o.1, o.2);
             // Hits from far above (no beam of theirs crosses the band), so only columns appear.
             for &(x, y, h) in &hits {
-                b.add(&seg(l(x, y, 50.0), vec![], vec![l(x, y, h), l(x, y, h)]));
+                b.add(&seg(l(x, y, 50.0), vec![], vec![l(x, y, h)]));
             }
             let mut a = b.clone();
-            for &(x, y, h) in &beams {
-                a.forget_beam(origin, l(x, y, h));
-                forget_beam_cell_by_cell(&mut b, origin, l(x, y, h));
+            // Twice: the second time on columns the first beams emptied and hits made again.
+            for round in 0..2 {
+                for &(x, y, h) in &beams {
+                    a.forget_beam(origin, l(x, y, h));
+                    forget_beam_cell_by_cell(&mut b, origin, l(x, y, h));
+                }
+                proptest::prop_assert_eq!(&a.columns, &b.columns);
+                if round == 0 {
+                    for &(x, y, h) in hits.iter().step_by(2) {
+                        let hit = seg(l(x, y, 50.0), vec![], vec![l(x, y, h)]);
+                        a.add(&hit);
+                        b.add(&hit);
+                    }
+                }
             }
-            proptest::prop_assert_eq!(&a.columns, &b.columns);
         }
     }
 

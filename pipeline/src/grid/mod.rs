@@ -15,7 +15,7 @@ pub use inflate::{
     within_m,
 };
 pub use map_io::{MAX_COORD_M, MapError, PgmError, parse_map, read_map, write_map};
-pub use trace::{floor_i, for_each_cell};
+pub use trace::{floor_i, for_each_cell, key3};
 
 /// The 8-connected steps out of cell `(c, r)` into cells where `open` holds, without corner
 /// cutting (a diagonal step needs both cells beside it open): `step(c2, r2, diagonal)`.

@@ -14,6 +14,19 @@ pub fn floor_i(x: f64) -> i64 {
     i - i64::from((i as f64) > x)
 }
 
+/// Three cell or voxel indices as one key of a set (a beam's end cell and height voxel, a
+/// decimation cube): cheaper to hash than the three. `None` beyond what the key holds, 2^23
+/// from 0 in the first two (400 km at 5 cm) and 2^15 in the third; the caller then keeps the
+/// indices as they are.
+#[inline]
+pub fn key3(c: i64, r: i64, v: i64) -> Option<u64> {
+    const CELL: i64 = 1 << 23;
+    const VOXEL: i64 = 1 << 15;
+    let fits = |x: i64, half: i64| (-half..half).contains(&x);
+    (fits(c, CELL) && fits(r, CELL) && fits(v, VOXEL))
+        .then(|| ((c + CELL) as u64) | (((r + CELL) as u64) << 24) | (((v + VOXEL) as u64) << 48))
+}
+
 /// Calls `f(col, row)` for every cell the segment from `a` to `b` crosses, in order from `a`.
 pub fn for_each_cell(
     a: [f64; 2],

@@ -498,13 +498,18 @@ impl State<'_> {
 /// points' own frame), in order. Idempotent: decimated points decimate to themselves, so a
 /// session recorded after decimation replays to the same cloud.
 pub fn decimate<T: Copy + Into<f64>>(points: &[[T; 3]], voxel_m: f64) -> Vec<[T; 3]> {
-    let mut seen: std::collections::HashSet<[i64; 3], foldhash::fast::FixedState> =
-        std::collections::HashSet::with_capacity_and_hasher(points.len() / 4, Default::default());
+    type Set<K> = std::collections::HashSet<K, foldhash::fast::FixedState>;
+    let mut seen: Set<u64> = Set::with_capacity_and_hasher(points.len() / 4, Default::default());
+    // Cubes too far out for one key (`key3`), as they are.
+    let mut far: Set<[i64; 3]> = Set::default();
     points
         .iter()
         .filter(|p| {
-            let key = p.map(|v| crate::grid::floor_i(v.into() / voxel_m));
-            seen.insert(key)
+            let [a, b, c] = p.map(|v| crate::grid::floor_i(v.into() / voxel_m));
+            match crate::grid::key3(a, b, c) {
+                Some(k) => seen.insert(k),
+                None => far.insert([a, b, c]),
+            }
         })
         .copied()
         .collect()
@@ -527,6 +532,19 @@ pub fn for_the_grid<T: Copy + Into<f64>>(
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// Cubes too far out for one packed key are told apart all the same.
+    #[test]
+    fn decimation_tells_far_cubes_apart() {
+        let far = 1.0e6; // 4e7 cubes of 2.5 cm out: beyond `key3`
+        let pts = [
+            [far, 0.0, 1.0],
+            [far + 0.001, 0.0, 1.0],
+            [far + 0.05, 0.0, 1.0],
+            [0.0, 0.0, 1.0],
+        ];
+        assert_eq!(decimate(&pts, 0.025), vec![pts[0], pts[2], pts[3]]);
+    }
 
     proptest! {
         #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(5), cases: 64, ..ProptestConfig::default() })]
