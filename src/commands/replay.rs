@@ -59,18 +59,20 @@ fn session_config(a: &Args) -> anyhow::Result<Option<(PathBuf, String)>> {
         return Ok(None);
     }
     let name = a.recording.display().to_string();
-    // A file `info` cannot read is left for the replay itself to name.
-    let Ok(info) = pipeline::ingest::info(super::open(&a.recording)?, &name) else {
+    // Only the records before the first message are read. A file that cannot be read is left
+    // for the replay itself to name.
+    let session = pipeline::ingest::leading_metadata(
+        super::open(&a.recording)?,
+        &name,
+        pipeline::live::SESSION_METADATA,
+    );
+    let Ok(session) = session else {
         return Ok(None);
     };
-    Ok(info
-        .metadata
-        .get(pipeline::live::SESSION_METADATA)
-        .and_then(|m| m.get("config"))
-        .map(|text| {
-            (
-                PathBuf::from(format!("{name}'s session metadata")),
-                text.clone(),
-            )
-        }))
+    Ok(session.as_ref().and_then(|m| m.get("config")).map(|text| {
+        (
+            PathBuf::from(format!("{name}'s session metadata")),
+            text.clone(),
+        )
+    }))
 }

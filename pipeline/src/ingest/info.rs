@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use std::io::Read;
 
 use super::records::{Damage, Item};
-use super::{IngestError, TfTree, add_tf, decode, is_static_topic, read_all};
+use super::{IngestError, TfTree, add_tf, decode, is_static_topic, read_all, read_until};
 
 /// A topic's line in [`Info`].
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -72,4 +72,24 @@ pub fn info<R: Read>(r: R, path: &str) -> Result<Info, IngestError> {
         metadata,
         damage: out.damage,
     })
+}
+
+/// The metadata record `name` if the file has one before its first message, where a session
+/// recording (`map --record`) writes its own; the rest of the file is not read. A file that is
+/// no MCAP, or cannot be read, is an error.
+pub fn leading_metadata<R: Read>(
+    r: R,
+    path: &str,
+    name: &str,
+) -> Result<Option<BTreeMap<String, String>>, IngestError> {
+    let mut found = None;
+    read_until(r, path, |item| match item {
+        Item::Metadata { name: n, metadata } if n == name => {
+            found = Some(metadata);
+            std::ops::ControlFlow::Break(())
+        }
+        Item::Metadata { .. } => std::ops::ControlFlow::Continue(()),
+        Item::Message { .. } => std::ops::ControlFlow::Break(()),
+    })?;
+    Ok(found)
 }

@@ -52,7 +52,7 @@ use nalgebra::Isometry3;
 pub use decode::Kind;
 pub use frames::choose_planning_frame;
 use frames::frames_list;
-pub use info::{Info, TopicInfo, info};
+pub use info::{Info, TopicInfo, info, leading_metadata};
 use pending::Pending;
 pub use records::{Damage, MAX_RECORD_BYTES};
 use records::{Fatal, Item};
@@ -253,14 +253,14 @@ pub struct IngestSummary {
     pub trajectory: Vec<(u64, Isometry3<f64>)>,
 }
 
-/// Reads the file, mapping what cannot be read at all to errors; one warning for damage.
-fn read_all<R: Read>(
+/// Reads the file until `f` breaks, past damage; only a file that is no MCAP at all, or that
+/// cannot be read, is an error.
+fn read_until<R: Read>(
     r: R,
     path: &str,
-    strict: bool,
-    f: impl FnMut(Item<'_>),
+    f: impl FnMut(Item<'_>) -> std::ops::ControlFlow<()>,
 ) -> Result<records::Outcome, IngestError> {
-    let out = records::stream(r, f).map_err(|e| match e {
+    records::stream(r, f).map_err(|e| match e {
         Fatal::Io(source) => IngestError::Io {
             path: path.to_string(),
             source,
@@ -269,6 +269,19 @@ fn read_all<R: Read>(
             path: path.to_string(),
             msg,
         },
+    })
+}
+
+/// Reads the file, mapping what cannot be read at all to errors; one warning for damage.
+fn read_all<R: Read>(
+    r: R,
+    path: &str,
+    strict: bool,
+    mut f: impl FnMut(Item<'_>),
+) -> Result<records::Outcome, IngestError> {
+    let out = read_until(r, path, |item| {
+        f(item);
+        std::ops::ControlFlow::Continue(())
     })?;
     if let Some(first) = out.damage.first() {
         if strict {

@@ -12,6 +12,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Read;
+use std::ops::ControlFlow;
 
 use mcap::records::{Record, op};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
@@ -249,9 +250,11 @@ struct Records<'f, F> {
     schemas: BTreeMap<u16, String>,
     messages: usize,
     f: &'f mut F,
+    /// `f` asked to stop.
+    stop: bool,
 }
 
-impl<F: FnMut(Item<'_>)> Records<'_, F> {
+impl<F: FnMut(Item<'_>) -> ControlFlow<()>> Records<'_, F> {
     /// Handles one record that is not a chunk.
     fn record(&mut self, opcode: u8, body: &[u8]) -> Result<(), RecordError> {
         if !matches!(
@@ -284,16 +287,20 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
                     .get(&header.channel_id)
                     .ok_or(RecordError::UnknownChannel(header.channel_id))?;
                 self.messages += 1;
-                (self.f)(Item::Message {
+                let flow = (self.f)(Item::Message {
                     channel,
                     log_time: header.log_time,
                     data: &data,
                 });
+                self.stop |= flow.is_break();
             }
-            Record::Metadata(m) => (self.f)(Item::Metadata {
-                name: m.name,
-                metadata: m.metadata,
-            }),
+            Record::Metadata(m) => {
+                let flow = (self.f)(Item::Metadata {
+                    name: m.name,
+                    metadata: m.metadata,
+                });
+                self.stop |= flow.is_break();
+            }
             _ => {}
         }
         Ok(())
@@ -335,14 +342,20 @@ impl<F: FnMut(Item<'_>)> Records<'_, F> {
                 }
                 LinearReadEvent::Record { opcode, data } => self.record(opcode, data)?,
             }
+            if self.stop {
+                break;
+            }
         }
         Ok(())
     }
 }
 
 /// Streams the file's messages and metadata records through `f`, in file order, past any
-/// damage that leaves later records readable.
-pub(super) fn stream<R: Read>(r: R, mut f: impl FnMut(Item<'_>)) -> Result<Outcome, Fatal> {
+/// damage that leaves later records readable, until `f` breaks.
+pub(super) fn stream<R: Read>(
+    r: R,
+    mut f: impl FnMut(Item<'_>) -> ControlFlow<()>,
+) -> Result<Outcome, Fatal> {
     let mut r = Counting {
         inner: r,
         offset: 0,
@@ -361,6 +374,7 @@ pub(super) fn stream<R: Read>(r: R, mut f: impl FnMut(Item<'_>)) -> Result<Outco
         schemas: BTreeMap::new(),
         messages: 0,
         f: &mut f,
+        stop: false,
     };
     let mut damage = Vec::new();
     let mut data_ended = false;
@@ -417,6 +431,9 @@ pub(super) fn stream<R: Read>(r: R, mut f: impl FnMut(Item<'_>)) -> Result<Outco
                 offset: at,
                 why: what.into(),
             });
+            break;
+        }
+        if rec.stop {
             break;
         }
         if let Err(why) = res {

@@ -209,3 +209,84 @@ fn cloud(points: &[[f32; 3]], kind: SensorKind, frame: &str, stamp: Time) -> Poi
         is_dense: true,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::{Cursor, Read};
+
+    /// Counts what is read through it.
+    struct Counted<R> {
+        inner: R,
+        read: usize,
+    }
+
+    impl<R: Read> Read for Counted<R> {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.inner.read(buf)?;
+            self.read += n;
+            Ok(n)
+        }
+    }
+
+    /// A session's metadata is found before its first message, and the rest is not read; a
+    /// file whose record of that name comes after a message has none.
+    #[test]
+    fn a_sessions_metadata_is_read_from_its_head_alone() {
+        let meta = BTreeMap::from([("config".to_string(), "[grid]\nforget = true\n".to_string())]);
+        let mut rec = SessionRecorder::new(Cursor::new(Vec::new()), meta.clone()).unwrap();
+        let points: Vec<[f32; 3]> = (0..20_000).map(|i| [i as f32 * 1e-3, 1.0, 0.5]).collect();
+        let pose = Isometry3::identity();
+        for k in 0..20 {
+            rec.add(
+                "lidar",
+                SensorKind::Lidar,
+                k * 100_000_000,
+                &points,
+                &pose,
+                &pose,
+            )
+            .unwrap();
+        }
+        let bytes = rec.finish().unwrap().into_inner();
+        let mut r = Counted {
+            inner: Cursor::new(&bytes),
+            read: 0,
+        };
+        let found = crate::ingest::leading_metadata(&mut r, "s.mcap", SESSION_METADATA).unwrap();
+        assert_eq!(found, Some(meta.clone()));
+        assert!(
+            r.read < bytes.len() / 4,
+            "read {} of {} bytes",
+            r.read,
+            bytes.len()
+        );
+
+        // The same record after a message.
+        let mut w = mcap::Writer::new(Cursor::new(Vec::new())).unwrap();
+        let ch = w
+            .add_channel(0, "/events", "json", &BTreeMap::new())
+            .unwrap();
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: 1,
+            log_time: 1,
+            publish_time: 1,
+        };
+        w.write_to_known_channel(&header, b"{}").unwrap();
+        w.write_metadata(&mcap::records::Metadata {
+            name: SESSION_METADATA.to_string(),
+            metadata: meta,
+        })
+        .unwrap();
+        w.finish().unwrap();
+        let late = w.into_inner().into_inner();
+        let found =
+            crate::ingest::leading_metadata(Cursor::new(&late), "late.mcap", SESSION_METADATA);
+        assert_eq!(found.unwrap(), None);
+        // Not an MCAP at all: an error that names the file.
+        let e = crate::ingest::leading_metadata(&b"not an mcap"[..], "x.txt", SESSION_METADATA)
+            .unwrap_err();
+        assert!(e.to_string().contains("x.txt"), "{e}");
+    }
+}
