@@ -601,6 +601,7 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                 "walk_s": walked.walk_s,
                 "ticks": walked.ticks,
                 "replans": walked.replans,
+                "retries_while_closed": walked.quiet_retries,
                 "interventions": walked.interventions,
                 "obstacle_to_command_ms": walked.obstacle_to_command_ms,
                 "late_ticks": walked.late_ticks,

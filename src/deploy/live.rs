@@ -10,8 +10,9 @@
 //!   a stream is stale or the way is closed ([`LiveSays`]).
 //!
 //! The recovery policy on a live map: a way that closes (no path on the current map) stands
-//! the robot; it is replanned at every new version for up to `wait` (10 s), then one more
-//! replan is counted, and two failed in a row end the walk. A stream silent for 3 of its
+//! the robot; it is replanned on the newest version, at most every `REPLAN_EVERY` (0.2 s),
+//! for up to `wait` (10 s), then one more replan is counted, and two failed in a row end the
+//! walk. A stream silent for 3 of its
 //! periods stands the robot until it resumes, for up to `wait`, then ends the walk.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -192,6 +193,9 @@ pub struct LiveWalked {
     pub ticks: usize,
     pub walk_s: f64,
     pub replans: Vec<Replan>,
+    /// Failed retries while the way was closed, at most one per `REPLAN_EVERY` (not listed
+    /// in `replans`).
+    pub quiet_retries: u64,
     pub updates: Vec<MapUpdate>,
     pub interventions: Vec<Intervention>,
     /// Per replan that found a path: from the receipt of the first frame of the map update
@@ -259,13 +263,15 @@ struct Shared {
     closed: Option<(Instant, String, u32)>,
     end: Option<String>,
     replans: Vec<Replan>,
+    /// Failed retries while the way was closed (not listed in `replans`).
+    quiet_retries: u64,
     updates: Vec<MapUpdate>,
     /// Replans made, for their seeds.
     n_replans: u64,
     /// When the walk must end, recomputed at each replan, and the latest it may be.
     deadline: Option<Instant>,
     cap: Option<Instant>,
-    /// When the last replan for a blocked path ran.
+    /// When the last replan of a path blocked where the robot is, or of a closed way, ran.
     last_replan: Option<Instant>,
     /// Since when the robot has stood near a goal it has not seen free.
     goal_unseen: Option<std::time::Instant>,
@@ -325,7 +331,10 @@ const GOAL_SEEN_WITHIN_M: f64 = 1.5;
 const LOOK_OFFSETS_RAD: [f64; 4] = [0.0, -0.75, 0.75, 0.0];
 const LOOK_PHASE_S: f64 = 2.5;
 
-/// The shortest time between two replans of a blocked path.
+/// The shortest time between two replans of a path blocked where the robot is, or of a way
+/// that is closed. A closed way was once retried at every version (25 a second with a LiDAR and
+/// two depth cameras), each failure with a fresh barrier fit: 225 replans in random scene 129
+/// starved the control loop until the robot's replies fell behind.
 const REPLAN_EVERY: Duration = Duration::from_millis(200);
 
 /// The world thread's settings.
@@ -558,6 +567,13 @@ impl WorldJob {
         if self.lock().end.is_some() {
             return;
         }
+        {
+            let mut sh = self.lock();
+            if sh.last_replan.is_some_and(|t| t.elapsed() < REPLAN_EVERY) {
+                return;
+            }
+            sh.last_replan = Some(Instant::now());
+        }
         let counted = since.elapsed() >= self.live.wait;
         let reason = if counted {
             format!(
@@ -703,7 +719,9 @@ impl WorldJob {
                 Some(_) => {}
             }
         }
-        if !quiet {
+        if quiet {
+            sh.quiet_retries += 1;
+        } else {
             let r = Replan {
                 t_s: self.started.elapsed().as_secs_f64(),
                 reason,
@@ -910,6 +928,7 @@ pub async fn walk_live(
         ticks: 0,
         walk_s: 0.0,
         replans: vec![],
+        quiet_retries: 0,
         updates: vec![],
         interventions: vec![],
         obstacle_to_command_ms: vec![],
@@ -1262,6 +1281,7 @@ pub async fn walk_live(
         })
         .collect();
     walked.replans = sh.replans;
+    walked.quiet_retries = sh.quiet_retries;
     walked.updates = sh.updates;
     walked.interventions = interventions;
     walked.ticks = ticks;

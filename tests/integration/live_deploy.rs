@@ -691,6 +691,15 @@ appear_within_m = 2.0
         w.replans
     );
     assert!(w.moved, "the door was open when the walk began");
+    // While it stood, the closed way was retried at most every 0.2 s (once at every map
+    // version, 25 a second, it starved the control loop).
+    let closed_at = w.replans.iter().find(|r| r.failed.is_some()).unwrap().t_s;
+    let closed_s = w.walk_s - closed_at;
+    assert!(
+        w.quiet_retries >= 1 && (w.quiet_retries as f64) <= closed_s / 0.2 + 1.0,
+        "{} retries in the {closed_s:.1} s the way was closed",
+        w.quiet_retries,
+    );
     // It stands, short of the door.
     let &(_, last, v) = o.track.last().unwrap();
     assert!(v < 0.05 && last.x < 3.5 - 0.35, "{last:?} at {v} m/s");
@@ -943,13 +952,14 @@ async fn random_dynamic_scenes_end_as_the_ground_truth_expects() {
         let closest = closest_while_moving(&o);
         let arrived = o.walked.end.is_ok();
         eprintln!(
-            "scene {seed}: expected {expect:?}, end {:?}, closest {closest:.3} m, {} replans",
+            "scene {seed}: expected {expect:?}, end {:?}, closest {closest:.3} m, {} replans, {} retries while closed",
             o.walked
                 .end
                 .as_ref()
                 .map(|_| "arrived")
                 .map_err(|e| e.to_string()),
-            o.walked.replans.len()
+            o.walked.replans.len(),
+            o.walked.quiet_retries
         );
         if std::env::var_os("LIVE_PRINT").is_some() {
             print_walk(&o);

@@ -376,11 +376,15 @@ impl GridBuilder {
                 continue;
             }
             self.ground_points += 1;
-            // The floor is seen free where the beam is sure to have reached.
+            // The floor is seen free where the beam is sure to have reached, if it is still
+            // under the clearing height there (as a pass must be): 3 sigma nearer the sensor
+            // it has risen, by 2 cm for a VLP-16's floor returns 4 m out.
             let q = short_of(o, *p, noise);
             self.clear_beam(o, q);
-            let (c, r) = self.index(q.xy);
-            self.cell(c, r).ground += 1;
+            if q.h < self.cfg.clearing_height_m {
+                let (c, r) = self.index(q.xy);
+                self.cell(c, r).ground += 1;
+            }
         }
         let [lo, hi] = self.cfg.band_m;
         for p in &seg.rest {
@@ -909,6 +913,33 @@ mod tests {
                 cell(&g, 0.5, 0.525),
                 Cell::Free,
                 "the room, sigma {sigma_m}"
+            );
+        }
+    }
+
+    /// A floor return moved 3 sigma nearer the sensor marks its cell free only where the beam
+    /// is still under the clearing height: a noisy sensor close above the floor sees it steeply.
+    #[test]
+    fn a_floor_mark_moved_short_stays_under_the_clearing_height() {
+        let o = l(0.0, 0.025, 1.0);
+        for (sigma_m, free) in [(0.0, true), (0.01, true), (0.2, false)] {
+            let mut b = GridBuilder::new(GridConfig {
+                extents: Some([[-1.0, -1.0], [1.0, 1.0]]),
+                ..GridConfig::default()
+            });
+            let mut s = seg(o, vec![l(0.5, 0.025, 0.0)], vec![]);
+            s.noise = RangeNoise {
+                sigma_m,
+                per_m2: 0.0,
+            };
+            b.add(&s);
+            // 0.6 m short, the beam is 0.54 m up: that cell is not seen free.
+            let q = short_of(o, s.ground[0], s.noise);
+            let g = b.finish().unwrap();
+            assert_eq!(
+                cell(&g, q.xy[0], q.xy[1]) == Cell::Free,
+                free,
+                "sigma {sigma_m}"
             );
         }
     }
