@@ -464,9 +464,11 @@ impl GridBuilder {
             let i = i64::from(cells.trailing_zeros() as u8);
             cells &= cells - 1;
             let k = self.tiles[t][((by + i / BLOCK) * TILE + bx + i % BLOCK) as usize].column;
-            let base = (k as usize).saturating_sub(1) * n;
+            let Some(base) = (k as usize).checked_sub(1).map(|k| k * n) else {
+                continue;
+            };
             for (j, v) in self.columns[base..base + n].iter().enumerate() {
-                if k > 0 && v.score > 0 {
+                if v.score > 0 {
                     out |= height_bit(j);
                 }
             }
@@ -475,8 +477,10 @@ impl GridBuilder {
     }
 
     /// Lowers, in every cell the beam crosses before its end, the scores of the height voxels
-    /// it passes through (`forget`). The beam is walked block by block first and cell by cell
-    /// only in the blocks that hold a height column (most of a beam crosses none).
+    /// it passes through (`forget`). Only the part of the beam within the columns' heights is
+    /// walked, block by block; a block is looked into only if it holds a height column that
+    /// scores at the heights the beam crosses it at (most of a beam crosses none), and then
+    /// only its cells the beam may touch that hold one, each tested exactly.
     fn forget_beam(&mut self, o: Labelled, p: Labelled) {
         let res = self.cfg.resolution_m;
         let block_m = res * BLOCK as f64;
@@ -495,8 +499,7 @@ impl GridBuilder {
             &mut self.columns,
         );
         // Only where the beam is within the columns' heights can it lower a score (`pass`
-        // clamps to them, with `FORGET_NEAR_M`): most upward LiDAR rings leave them within a
-        // few metres.
+        // clamps to them, with `FORGET_NEAR_M`): upward LiDAR rings leave them.
         let (h_lo, h_hi) = (
             lo - 2.0 * FORGET_NEAR_M,
             lo + n as f64 * vox + 2.0 * FORGET_NEAR_M,
