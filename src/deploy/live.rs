@@ -12,8 +12,8 @@
 //! The recovery policy on a live map: a way that closes (no path on the current map) stands
 //! the robot; it is replanned on the newest version, at most every `REPLAN_EVERY` (0.2 s),
 //! for up to `wait` (10 s), then one more replan is counted, and two failed in a row end the
-//! walk. A stream silent for 3 of its
-//! periods stands the robot until it resumes, for up to `wait`, then ends the walk.
+//! walk. A stream silent for 3 of its periods stands the robot until it resumes, for up to
+//! `wait`, then ends the walk.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
