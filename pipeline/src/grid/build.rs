@@ -97,6 +97,9 @@ struct Stats {
     footprint: bool,
     /// The cell's height column in `columns`, plus one; 0: none (`forget`).
     column: u32,
+    /// `forget`: the height voxels (`height_bit`) in which the column scores, so that a beam
+    /// skips a column that holds nothing at its heights without reading it.
+    scoring: u64,
 }
 
 const TILE: i64 = 64;
@@ -201,15 +204,31 @@ struct Voxel {
     hi: u8,
 }
 
-/// Where height `h` lies in voxel `j` (its bottom at `lo + j vox`), in 1/255ths, clamped.
-fn in_voxel(h: f64, j: usize, lo: f64, vox: f64) -> u8 {
-    (((h - lo) / vox - j as f64) * 255.0).clamp(0.0, 255.0) as u8
+/// Heights in height voxels above the band's floor (`forget`): `(h - lo) per_m`, with `per_m`
+/// one over the voxel's height (multiplied, not divided: beams take many).
+#[derive(Debug, Clone, Copy)]
+struct VoxelScale {
+    lo: f64,
+    per_m: f64,
+    /// `FORGET_NEAR_M` in voxels.
+    near: f64,
 }
 
-/// A hit at height `h` (above the band's floor `lo`) in `column`; the voxel it scored.
-fn hit(column: &mut [Voxel], h: f64, lo: f64, vox: f64) -> usize {
-    let j = (floor_i((h - lo) / vox).max(0) as usize).min(column.len() - 1);
-    let q = in_voxel(h, j, lo, vox);
+impl VoxelScale {
+    fn of(h: f64, s: &Self) -> f64 {
+        (h - s.lo) * s.per_m
+    }
+}
+
+/// Where height `v` (in voxels, `VoxelScale`) lies in voxel `j`, in 1/255ths, clamped.
+fn in_voxel(v: f64, j: usize) -> u8 {
+    ((v - j as f64) * 255.0).clamp(0.0, 255.0) as u8
+}
+
+/// A hit at height `v` (in voxels, `VoxelScale`) in `column`; the voxel it scored.
+fn hit(column: &mut [Voxel], v: f64) -> usize {
+    let j = (floor_i(v).max(0) as usize).min(column.len() - 1);
+    let q = in_voxel(v, j);
     let v = &mut column[j];
     if v.score == 0 {
         (v.lo, v.hi) = (q, q);
@@ -231,28 +250,35 @@ fn height_bits(first: usize, last: usize) -> u64 {
     (u64::MAX >> (63 - b)) & (u64::MAX << a)
 }
 
-/// A beam through `column` between heights `h0` and `h1`: each voxel it crosses where that
-/// voxel's hits were (within `FORGET_NEAR_M`) loses a point. A beam through only the free part of a voxel (over a desk
-/// top at its bottom) says nothing about the hits, and takes nothing. Whether the column is
-/// now empty (every score 0: it holds nothing until its next hit).
-fn pass(column: &mut [Voxel], h0: f64, h1: f64, lo: f64, vox: f64) -> bool {
-    let (a, b) = (h0.min(h1), h0.max(h1));
-    let (first, last) = (floor_i((a - lo) / vox), floor_i((b - lo) / vox));
+/// The height voxels in which `column` scores (`height_bit`).
+fn scoring(column: &[Voxel]) -> u64 {
+    column
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| v.score > 0)
+        .fold(0, |bits, (j, _)| bits | height_bit(j))
+}
+
+/// A beam through `column` between heights `v0` and `v1` (in voxels, `VoxelScale`, whose
+/// `near` it is given): each voxel it crosses where that voxel's hits were (within
+/// `FORGET_NEAR_M`) loses a point. A beam through only the free part of a voxel (over a desk top
+/// at its bottom) says nothing about the hits, and takes nothing. Whether a voxel's score fell
+/// to 0.
+fn pass(column: &mut [Voxel], v0: f64, v1: f64, near: f64) -> bool {
+    let (a, b) = (v0.min(v1), v0.max(v1));
+    let (first, last) = (floor_i(a), floor_i(b));
     if last < 0 || first >= column.len() as i64 {
         return false;
     }
-    let mut lowered = false;
+    let mut zeroed = false;
     for j in first.max(0) as usize..=(last as usize).min(column.len() - 1) {
         let v = &mut column[j];
-        if v.score > 0
-            && in_voxel(a - FORGET_NEAR_M, j, lo, vox) <= v.hi
-            && in_voxel(b + FORGET_NEAR_M, j, lo, vox) >= v.lo
-        {
+        if v.score > 0 && in_voxel(a - near, j) <= v.hi && in_voxel(b + near, j) >= v.lo {
             v.score -= 1;
-            lowered = true;
+            zeroed |= v.score == 0;
         }
     }
-    lowered && column.iter().all(|v| v.score == 0)
+    zeroed
 }
 
 /// Accumulates evidence; `finish` turns it into a grid.
@@ -316,6 +342,15 @@ impl GridBuilder {
 
     fn voxel_count(&self) -> usize {
         self.voxel(self.cfg.band_m[1]) + 1
+    }
+
+    fn scale(&self) -> VoxelScale {
+        let per_m = 1.0 / self.cfg.forget_voxel_m;
+        VoxelScale {
+            lo: self.cfg.band_m[0],
+            per_m,
+            near: FORGET_NEAR_M * per_m,
+        }
     }
 
     fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
@@ -412,8 +447,9 @@ impl GridBuilder {
                         }
                         k => k as usize - 1,
                     };
-                    let (lo, vox) = (self.cfg.band_m[0], self.cfg.forget_voxel_m);
-                    let j = hit(&mut self.columns[k * n..(k + 1) * n], p.h, lo, vox);
+                    let v = VoxelScale::of(p.h, &self.scale());
+                    let j = hit(&mut self.columns[k * n..(k + 1) * n], v);
+                    self.cell(c, r).scoring |= height_bit(j);
                     if let Some((_, t)) = self.last {
                         let (block, bit) = column_bit(c, r);
                         self.column_bits[t][block] |= bit;
@@ -453,7 +489,6 @@ impl GridBuilder {
 
     /// The height voxels in which the columns of block `block` of tile `t` score.
     fn heights_of(&self, t: usize, block: usize) -> u64 {
-        let n = self.voxel_count();
         let (bx, by) = (
             (block as i64 % (TILE / BLOCK)) * BLOCK,
             (block as i64 / (TILE / BLOCK)) * BLOCK,
@@ -463,15 +498,7 @@ impl GridBuilder {
         while cells != 0 {
             let i = i64::from(cells.trailing_zeros() as u8);
             cells &= cells - 1;
-            let k = self.tiles[t][((by + i / BLOCK) * TILE + bx + i % BLOCK) as usize].column;
-            let Some(base) = (k as usize).checked_sub(1).map(|k| k * n) else {
-                continue;
-            };
-            for (j, v) in self.columns[base..base + n].iter().enumerate() {
-                if v.score > 0 {
-                    out |= height_bit(j);
-                }
-            }
+            out |= self.tiles[t][((by + i / BLOCK) * TILE + bx + i % BLOCK) as usize].scoring;
         }
         out
     }
@@ -486,13 +513,9 @@ impl GridBuilder {
         let block_m = res * BLOCK as f64;
         let end = self.index(p.xy);
         let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
-        let (vox, lo, n) = (
-            self.cfg.forget_voxel_m,
-            self.cfg.band_m[0],
-            self.voxel_count(),
-        );
+        let (scale, n) = (self.scale(), self.voxel_count());
         let (tiles, bits, heights, index, columns) = (
-            &self.tiles,
+            &mut self.tiles,
             &self.column_bits,
             &self.block_heights,
             &self.tile_index,
@@ -500,6 +523,7 @@ impl GridBuilder {
         );
         // Only where the beam is within the columns' heights can it lower a score (`pass`
         // clamps to them, with `FORGET_NEAR_M`): upward LiDAR rings leave them.
+        let (lo, vox) = (scale.lo, self.cfg.forget_voxel_m);
         let (h_lo, h_hi) = (
             lo - 2.0 * FORGET_NEAR_M,
             lo + n as f64 * vox + 2.0 * FORGET_NEAR_M,
@@ -518,6 +542,14 @@ impl GridBuilder {
         }
         let inv = reciprocal(d);
         let at = |s: f64| [o.xy[0] + s * d[0], o.xy[1] + s * d[1]];
+        // The beam's height at s, in voxels.
+        let height = |s: f64| VoxelScale::of(o.h + s * dh, &scale);
+        // The height voxels the beam may lower between s0 and s1 (`pass`, with its margin).
+        let near = |s0: f64, s1: f64| {
+            let (a, b) = (height(s0), height(s1));
+            let voxel = |v: f64| floor_i(v).clamp(0, n as i64 - 1) as usize;
+            height_bits(voxel(a.min(b) - scale.near), voxel(a.max(b) + scale.near))
+        };
         // The beam in cells, for `beam_mask`.
         let (oc, dc) = ([o.xy[0] / res, o.xy[1] / res], [d[0] / res, d[1] / res]);
         let du_dv = (dc[1].abs() >= 1e-9).then(|| dc[0] / dc[1]);
@@ -546,14 +578,8 @@ impl GridBuilder {
             if s0 > s1 {
                 return;
             }
-            // The height voxels the beam can lower in this block (`pass`, with its margin).
-            let (ha, hb) = (o.h + s0 * dh, o.h + s1 * dh);
-            let voxel = |h: f64| floor_i((h - lo) / vox).clamp(0, n as i64 - 1) as usize;
-            let near = height_bits(
-                voxel(ha.min(hb) - FORGET_NEAR_M),
-                voxel(ha.max(hb) + FORGET_NEAR_M),
-            );
-            if heights[t][block] & near == 0 {
+            let near_block = near(s0, s1);
+            if heights[t][block] & near_block == 0 {
                 return;
             }
             let corner = [(bc * BLOCK) as f64, (br * BLOCK) as f64];
@@ -564,20 +590,25 @@ impl GridBuilder {
                 candidates ^= bit;
                 let i = i64::from(bit.trailing_zeros() as u8);
                 let (c, r) = (bc * BLOCK + i % BLOCK, br * BLOCK + i / BLOCK);
-                if (c, r) == end {
+                let cell = &mut tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize];
+                // A column that scores at none of the heights the beam crosses its block at is
+                // passed by without reading it.
+                if (c, r) == end || cell.scoring & near_block == 0 {
                     continue;
                 }
-                let k = tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize].column;
                 // Where the beam is inside the cell's square, and its heights there.
                 let (s0, s1) = inside(o.xy, inv, [c, r], res);
                 if s0 > s1 {
                     continue;
                 }
-                let base = (k as usize - 1) * n;
+                let base = (cell.column as usize - 1) * n;
                 if let Some(column) = columns.get_mut(base..base + n)
-                    && pass(column, o.h + s0 * dh, o.h + s1 * dh, lo, vox)
+                    && pass(column, height(s0), height(s1), scale.near)
                 {
-                    emptied.push((t, column_bit(c, r).0, bit));
+                    cell.scoring = scoring(column);
+                    if cell.scoring == 0 {
+                        emptied.push((t, column_bit(c, r).0, bit));
+                    }
                 }
             }
         });
@@ -754,7 +785,7 @@ mod tests {
         let res = b.cfg.resolution_m;
         let end = b.index(p.xy);
         let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
-        let (vox, lo, n) = (b.cfg.forget_voxel_m, b.cfg.band_m[0], b.voxel_count());
+        let n = b.voxel_count();
         let mut visits = Vec::new();
         for_each_cell(o.xy, p.xy, [0.0, 0.0], res, |c, r| visits.push((c, r)));
         for (c, r) in visits {
@@ -781,12 +812,13 @@ mod tests {
                 continue;
             }
             let base = (k as usize - 1) * n;
+            let scale = b.scale();
+            let height = |s: f64| VoxelScale::of(o.h + s * dh, &scale);
             pass(
                 &mut b.columns[base..base + n],
-                o.h + s0 * dh,
-                o.h + s1 * dh,
-                lo,
-                vox,
+                height(s0),
+                height(s1),
+                scale.near,
             );
         }
     }
