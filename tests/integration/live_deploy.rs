@@ -279,6 +279,64 @@ fn print_walk(o: &Outcome) {
             r.t_s, r.map_version, r.planning_ms, r.reason, r.failed
         );
     }
+    // The longest the robot stood (under 0.05 m/s) before its last pose, and the filter's
+    // interventions then.
+    let (mut stood, mut since) = ((0.0, 0.0), None);
+    for &(t, _, v) in &o.track {
+        match (v < 0.05, since) {
+            (true, None) => since = Some(t),
+            (false, Some(t0)) => {
+                if t - t0 > stood.1 - stood.0 {
+                    stood = (t0, t);
+                }
+                since = None;
+            }
+            _ => {}
+        }
+    }
+    let held: Vec<_> = o
+        .walked
+        .interventions
+        .iter()
+        .filter(|i| i.t_s >= stood.0 && i.t_s <= stood.1)
+        .collect();
+    eprintln!(
+        "  stood longest from {:.2} to {:.2} s, {} interventions then (of {} in all), the first:",
+        stood.0,
+        stood.1,
+        held.len(),
+        o.walked.interventions.len()
+    );
+    for i in held.iter().take(6) {
+        eprintln!(
+            "    t {:.2} v{} reference {:.3?} command {:.3?}",
+            i.t_s, i.map_version, i.reference, i.command
+        );
+    }
+    if let (Ok(g), Some(&(_, p, _))) = (o.walked.map.grid(), o.track.last()) {
+        eprintln!(
+            "  the map round the robot's last pose (@ robot, # occupied, . free, ? unknown; north up):"
+        );
+        for dy in (-20..=20).rev() {
+            let row: String = (-20..=40)
+                .map(|dx| {
+                    let q = [
+                        p.x + dx as f64 * g.resolution_m,
+                        p.y + dy as f64 * g.resolution_m,
+                    ];
+                    if dx == 0 && dy == 0 {
+                        return '@';
+                    }
+                    match g.cell_of(q).map(|(c, r)| g.get(c, r)) {
+                        Some(pipeline::grid::Cell::Occupied) => '#',
+                        Some(pipeline::grid::Cell::Free) => '.',
+                        _ => '?',
+                    }
+                })
+                .collect();
+            eprintln!("    {row}");
+        }
+    }
 }
 
 /// A box put down on the path 1.7 m ahead of the robot (from its centre).

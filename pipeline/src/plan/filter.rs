@@ -7,7 +7,8 @@
 //! `(grad h . e(theta)) v >= -alpha h` (hard) keeps `h >= 0`; `v = 0` always satisfies it, so the
 //! filter can always stop. For turning, the same constraint at a point `lookahead_m` ahead of
 //! the robot, `p = x + l e(theta)`, involves both controls (`dp/dt = e(theta) v + l e'(theta)
-//! omega`) and is kept softly (a slack with a large weight). The QP, `min (v - v_ref)^2 +
+//! omega`) and is kept softly (a slack with a large weight), while the reference drives forward:
+//! turning in place moves no part of the robot's disc. The QP, `min (v - v_ref)^2 +
 //! w_turn (omega - omega_ref)^2 + w_slack s^2` over box limits, is solved by clarabel.
 //!
 //! The continuous-time constraint does not cover the time between ticks, so the command is
@@ -120,12 +121,18 @@ impl<'w> SafetyFilter<'w> {
             let a_v = j.grad[0] * e[0] + j.grad[1] * e[1];
             rows.push(([a_v, 0.0, 0.0], -c.alpha * j.h));
         }
-        let ahead = [s.x + c.lookahead_m * cos, s.y + c.lookahead_m * sin];
-        for b in self.world.barriers.active(ahead) {
-            let j = b.jet(ahead);
-            let a_v = j.grad[0] * e[0] + j.grad[1] * e[1];
-            let a_w = c.lookahead_m * (j.grad[0] * de[0] + j.grad[1] * de[1]);
-            rows.push(([a_v, a_w, 1.0], -c.alpha * j.h));
+        // The look-ahead point's rows steer motion forward. A reference that only turns
+        // (`v_ref = 0`) moves no part of the robot's disc, so they do not hold it: a robot
+        // turning in place towards its new path beside an obstacle was held where the point
+        // met h = 0, facing neither the path nor away, for as long as the walk lasted.
+        if v_ref > 0.0 {
+            let ahead = [s.x + c.lookahead_m * cos, s.y + c.lookahead_m * sin];
+            for b in self.world.barriers.active(ahead) {
+                let j = b.jet(ahead);
+                let a_v = j.grad[0] * e[0] + j.grad[1] * e[1];
+                let a_w = c.lookahead_m * (j.grad[0] * de[0] + j.grad[1] * de[1]);
+                rows.push(([a_v, a_w, 1.0], -c.alpha * j.h));
+            }
         }
         let (mut v, omega) = self
             .solve(&rows, v_ref, omega_ref)
@@ -301,6 +308,43 @@ mod tests {
         let x = stopped_at.expect("it stops");
         // The inflated wall starts at 4.0 - 0.4 = 3.6 m.
         assert!(x < 3.6 && x > 2.8, "stopped at x = {x}");
+    }
+
+    /// Stopped short of a wall and facing along it, a robot asked to turn in place towards the
+    /// wall turns at the rate asked (its disc does not move), and then may not drive on.
+    #[test]
+    fn turning_in_place_beside_a_wall_is_not_held() {
+        let (g, inf, b) = wall_world();
+        let world = World::new(&g, &inf, &b);
+        let f = SafetyFilter::new(&world, FilterConfig::default());
+        let mut s = State {
+            x: 1.0,
+            y: 2.0,
+            theta: 0.0,
+        };
+        while f.filter(s, None, 0.5, 0.0).v > 0.0 {
+            s = s.arc(f.filter(s, None, 0.5, 0.0).v, 0.0, 0.1);
+        }
+        let stopped = s;
+        s.theta = std::f64::consts::FRAC_PI_2;
+        let mut ticks = 0;
+        while s.theta > 0.02 {
+            let out = f.filter(s, None, 0.0, -0.8);
+            assert!(
+                out.v == 0.0 && (out.omega + 0.8).abs() < 1e-6,
+                "tick {ticks} at {s:?}: {out:?}"
+            );
+            s = s.arc(out.v, out.omega, 0.1);
+            ticks += 1;
+            assert!(ticks <= 20, "still turning at {:?}", s);
+        }
+        assert_eq!((s.x, s.y), (stopped.x, stopped.y));
+        // Facing the wall, driving on stays inside the safe set, short of the inflated wall.
+        for _ in 0..100 {
+            let out = f.filter(s, None, 0.5, 0.0);
+            s = s.arc(out.v, out.omega, 0.1);
+            assert!(world.point_ok(s.p()) && s.x < 3.6, "{s:?}");
+        }
     }
 
     /// Inside the margin of an obstacle that appeared there (0.3 m from the wall's inflated
