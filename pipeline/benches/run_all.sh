@@ -12,6 +12,7 @@ cargo bench -p pipeline --features bench --bench stages
 cargo bench -p pipeline --features bench --bench planning
 cargo run --release -p pipeline --example scaling
 cargo run --release -p pipeline --example replan_timing -- 20
+cargo run --release -p pipeline --example sweep_timing -- 5
 if python3 -c "import ompl" 2>/dev/null; then
   python3 pipeline/benches/vs_ompl.py 5
 else
