@@ -12,7 +12,6 @@
 
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use pipeline::Config;
 use pipeline::ingest::SensorKind;
 use pipeline::live::{LiveFrame, LiveMap};
@@ -34,46 +33,10 @@ fn main() {
     );
     let scene = pipeline::sim::Scene::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
     let world = pipeline::sim::World::new(&scene).unwrap();
-    let lidar = scene
-        .sensors
-        .iter()
-        .find(|s| matches!(s, pipeline::sim::Sensor::Vlp16 { .. }))
-        .unwrap();
-    let (xyz, rpy) = lidar.mount();
-    let base_from_sensor = Isometry3::from_parts(
-        Translation3::new(xyz[0], xyz[1], xyz[2]),
-        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-    );
     let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(1);
-    let lap: Vec<(Isometry3<f64>, Vec<[f32; 3]>)> = (0..200)
-        .map(|k| {
-            let a = k as f64 / 200.0 * std::f64::consts::TAU;
-            let (x, y) = (5.0 + 1.5 * a.cos(), 3.7 + 0.8 * a.sin());
-            let base = Isometry3::new(
-                Vector3::new(x, y, scene.trajectory.base_height_m),
-                Vector3::new(0.0, 0.0, a + std::f64::consts::FRAC_PI_2),
-            );
-            let at = base * base_from_sensor;
-            let header = pipeline::msg::Header::default();
-            let cloud = pipeline::sim::render_moving(
-                lidar,
-                &world,
-                &|_| at,
-                header,
-                &scene.noise,
-                &mut rng,
-            );
-            let mut pts = vec![];
-            cloud
-                .for_each_point(["x", "y", "z"], |[x, y, z]| {
-                    if x.is_finite() && y.is_finite() && z.is_finite() {
-                        pts.push([x as f32, y as f32, z as f32]);
-                    }
-                })
-                .unwrap();
-            (base, pts)
-        })
-        .collect();
+    let patrol =
+        pipeline::sim::patrol(&scene, &world, [5.0, 3.7], [1.5, 0.8], 200, &mut rng).unwrap();
+    let (base_from_sensor, lap) = (patrol.base_from_sensor, patrol.sweeps);
     let points: Vec<f64> = lap.iter().map(|(_, p)| p.len() as f64).collect();
     let cfg = Config::default();
     let mut live = LiveMap::new(&cfg);

@@ -24,5 +24,7 @@ pub use record::{
     write_files, write_mcap,
 };
 pub use scene::{Dynamic, Obstacle, Scene, SceneError, Sensor, Solid, TfRoot};
-pub use sensors::{VLP16_RATE_HZ, body_from_optical, render_moving, vlp16_elevations_deg};
+pub use sensors::{
+    Patrol, VLP16_RATE_HZ, body_from_optical, patrol, render_moving, vlp16_elevations_deg,
+};
 pub use world::{GT_BAND_M, Hit, World, ground_truth, rasterize};

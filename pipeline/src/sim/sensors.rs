@@ -233,3 +233,62 @@ fn render_depth(
         is_dense: false,
     }
 }
+
+/// A robot patrolling an ellipse of a scene, seen by its VLP-16 (`patrol`).
+#[derive(Debug, Clone)]
+pub struct Patrol {
+    /// The VLP-16's mount on the base.
+    pub base_from_sensor: Isometry3<f64>,
+    /// Each pose of the lap: the base in the map, and the sweep there (points in the
+    /// sensor's frame, float32; beams without a return left out).
+    pub sweeps: Vec<(Isometry3<f64>, Vec<[f32; 3]>)>,
+}
+
+/// `poses` sweeps of `scene`'s VLP-16 from a base walking once round the ellipse at `centre`
+/// with semi-axes `radii`, facing along it, each rendered at its pose standing still; `None`
+/// when the scene has no VLP-16.
+pub fn patrol(
+    scene: &super::Scene,
+    world: &World,
+    centre: [f64; 2],
+    radii: [f64; 2],
+    poses: usize,
+    rng: &mut ChaCha8Rng,
+) -> Option<Patrol> {
+    let lidar = scene
+        .sensors
+        .iter()
+        .find(|s| matches!(s, Sensor::Vlp16 { .. }))?;
+    let (xyz, rpy) = lidar.mount();
+    let base_from_sensor = Isometry3::from_parts(
+        nalgebra::Translation3::new(xyz[0], xyz[1], xyz[2]),
+        nalgebra::UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    );
+    let mut sweeps = Vec::with_capacity(poses);
+    for k in 0..poses {
+        let a = k as f64 / poses as f64 * std::f64::consts::TAU;
+        let base = Isometry3::new(
+            Vector3::new(
+                centre[0] + radii[0] * a.cos(),
+                centre[1] + radii[1] * a.sin(),
+                scene.trajectory.base_height_m,
+            ),
+            Vector3::new(0.0, 0.0, a + std::f64::consts::FRAC_PI_2),
+        );
+        let at = base * base_from_sensor;
+        let cloud = render_moving(lidar, world, &|_| at, Header::default(), &scene.noise, rng);
+        let mut pts = vec![];
+        cloud
+            .for_each_point(["x", "y", "z"], |[x, y, z]| {
+                if x.is_finite() && y.is_finite() && z.is_finite() {
+                    pts.push([x as f32, y as f32, z as f32]);
+                }
+            })
+            .ok()?;
+        sweeps.push((base, pts));
+    }
+    Some(Patrol {
+        base_from_sensor,
+        sweeps,
+    })
+}

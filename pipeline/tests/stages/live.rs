@@ -268,47 +268,11 @@ fn an_hour_of_sweeps_stays_within_150_mb() {
     let text = std::fs::read_to_string(root().join("recordings/scenes/lab_room.toml")).unwrap();
     let scene = pipeline::sim::Scene::from_toml(&text).unwrap();
     let world = pipeline::sim::World::new(&scene).unwrap();
-    let lidar = scene
-        .sensors
-        .iter()
-        .find(|s| matches!(s, pipeline::sim::Sensor::Vlp16 { .. }))
-        .unwrap();
-    let (xyz, rpy) = lidar.mount();
-    let base_from_sensor = Isometry3::from_parts(
-        nalgebra::Translation3::new(xyz[0], xyz[1], xyz[2]),
-        nalgebra::UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-    );
     let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(1);
     // 200 poses round the loop (x 3.5..6.5, y 2.9..4.5): one lap is 20 s at 10 Hz.
-    let lap: Vec<(Isometry3<f64>, Vec<[f32; 3]>)> = (0..200)
-        .map(|k| {
-            let a = k as f64 / 200.0 * std::f64::consts::TAU;
-            let (x, y) = (5.0 + 1.5 * a.cos(), 3.7 + 0.8 * a.sin());
-            let yaw = a + std::f64::consts::FRAC_PI_2;
-            let base = Isometry3::new(
-                nalgebra::Vector3::new(x, y, scene.trajectory.base_height_m),
-                nalgebra::Vector3::new(0.0, 0.0, yaw),
-            );
-            let at = base * base_from_sensor;
-            let cloud = pipeline::sim::render_moving(
-                lidar,
-                &world,
-                &|_| at,
-                pipeline::msg::Header::default(),
-                &scene.noise,
-                &mut rng,
-            );
-            let mut pts = vec![];
-            cloud
-                .for_each_point(["x", "y", "z"], |[x, y, z]| {
-                    if x.is_finite() && y.is_finite() && z.is_finite() {
-                        pts.push([x as f32, y as f32, z as f32]);
-                    }
-                })
-                .unwrap();
-            (base, pts)
-        })
-        .collect();
+    let patrol =
+        pipeline::sim::patrol(&scene, &world, [5.0, 3.7], [1.5, 0.8], 200, &mut rng).unwrap();
+    let (base_from_sensor, lap) = (patrol.base_from_sensor, patrol.sweeps);
     let cfg = pipeline::Config::default();
     let mut live = LiveMap::new(&cfg);
     let before = resident_bytes();
