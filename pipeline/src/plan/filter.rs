@@ -134,7 +134,7 @@ impl<'w> SafetyFilter<'w> {
                 rows.push(([a_v, a_w, 1.0], -c.alpha * j.h));
             }
         }
-        let (mut v, omega) = self
+        let (mut v, mut omega) = self
             .solve(&rows, v_ref, omega_ref)
             .unwrap_or((0.0, omega_ref));
         // The exact check of the arc the command drives until its action-duration ends.
@@ -145,6 +145,15 @@ impl<'w> SafetyFilter<'w> {
         }
         if v <= 1e-4 {
             v = 0.0;
+            // A robot still moving brakes along the fan of its current and commanded turn
+            // rates: a turn that fan does not pass gives way to the current rate, then none.
+            if current.is_some_and(|(v0, _)| v0 > 1e-4) && !self.fan_ok(s, current, 0.0, omega) {
+                let w0 = current.map_or(0.0, |(_, w0)| w0);
+                omega = [w0, 0.0]
+                    .into_iter()
+                    .find(|&w| self.fan_ok(s, current, 0.0, w))
+                    .unwrap_or(w0);
+            }
         }
         Filtered {
             v,
@@ -345,6 +354,35 @@ mod tests {
             s = s.arc(out.v, out.omega, 0.1);
             assert!(world.point_ok(s.p()) && s.x < 3.6, "{s:?}");
         }
+    }
+
+    /// Braking beside a wall, a stop's turn rate passes the fan of arcs the robot brakes
+    /// along (from its current turn rate to the commanded one, at its current speed) whenever
+    /// the current rate or none does.
+    #[test]
+    fn a_stop_while_moving_turns_only_along_arcs_that_pass() {
+        let (g, inf, b) = wall_world();
+        let world = World::new(&g, &inf, &b);
+        let f = SafetyFilter::new(&world, FilterConfig::default());
+        let mut cases = 0;
+        for k in 0..60 {
+            let s = State {
+                x: 3.0 + 0.01 * f64::from(k),
+                y: 2.0,
+                theta: std::f64::consts::FRAC_PI_2,
+            };
+            if !world.point_ok(s.p()) {
+                continue;
+            }
+            let current = Some((0.4, 0.0));
+            let out = f.filter(s, current, 0.0, -0.8);
+            assert_eq!(out.v, 0.0);
+            if [0.0, -0.8].iter().any(|&w| f.fan_ok(s, current, 0.0, w)) {
+                cases += 1;
+                assert!(f.fan_ok(s, current, 0.0, out.omega), "{s:?}: {out:?}");
+            }
+        }
+        assert!(cases > 10, "{cases}");
     }
 
     /// Inside the margin of an obstacle that appeared there (0.3 m from the wall's inflated
