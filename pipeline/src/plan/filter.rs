@@ -320,7 +320,8 @@ mod tests {
     }
 
     /// Stopped short of a wall and facing along it, a robot asked to turn in place towards the
-    /// wall turns at the rate asked (its disc does not move), and then may not drive on.
+    /// wall turns at the rate asked (its disc does not move); driving on from there keeps it
+    /// inside the safe set.
     #[test]
     fn turning_in_place_beside_a_wall_is_not_held() {
         let (g, inf, b) = wall_world();
@@ -331,8 +332,12 @@ mod tests {
             y: 2.0,
             theta: 0.0,
         };
-        while f.filter(s, None, 0.5, 0.0).v > 0.0 {
-            s = s.arc(f.filter(s, None, 0.5, 0.0).v, 0.0, 0.1);
+        loop {
+            let v = f.filter(s, None, 0.5, 0.0).v;
+            if v == 0.0 {
+                break;
+            }
+            s = s.arc(v, 0.0, 0.1);
         }
         let stopped = s;
         s.theta = std::f64::consts::FRAC_PI_2;
