@@ -215,8 +215,8 @@ struct VoxelScale {
 }
 
 impl VoxelScale {
-    fn of(h: f64, s: &Self) -> f64 {
-        (h - s.lo) * s.per_m
+    fn of(&self, h: f64) -> f64 {
+        (h - self.lo) * self.per_m
     }
 }
 
@@ -447,7 +447,7 @@ impl GridBuilder {
                         }
                         k => k as usize - 1,
                     };
-                    let v = VoxelScale::of(p.h, &self.scale());
+                    let v = self.scale().of(p.h);
                     let j = hit(&mut self.columns[k * n..(k + 1) * n], v);
                     self.cell(c, r).scoring |= height_bit(j);
                     if let Some((_, t)) = self.last {
@@ -543,7 +543,7 @@ impl GridBuilder {
         let inv = reciprocal(d);
         let at = |s: f64| [o.xy[0] + s * d[0], o.xy[1] + s * d[1]];
         // The beam's height at s, in voxels.
-        let height = |s: f64| VoxelScale::of(o.h + s * dh, &scale);
+        let height = |s: f64| scale.of(o.h + s * dh);
         // The height voxels the beam may lower between s0 and s1 (`pass`, with its margin).
         let near = |s0: f64, s1: f64| {
             let (a, b) = (height(s0), height(s1));
@@ -813,7 +813,7 @@ mod tests {
             }
             let base = (k as usize - 1) * n;
             let scale = b.scale();
-            let height = |s: f64| VoxelScale::of(o.h + s * dh, &scale);
+            let height = |s: f64| scale.of(o.h + s * dh);
             pass(
                 &mut b.columns[base..base + n],
                 height(s0),
