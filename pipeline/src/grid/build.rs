@@ -134,34 +134,6 @@ fn inside(o: [f64; 2], inv: [Option<f64>; 2], ij: [i64; 2], size: f64) -> (f64, 
     (s0, s1)
 }
 
-/// Which of the cells `cells` of an 8 x 8 block (`column_bit`'s bits) a segment inside the
-/// block may touch: in each row the segment spans, the columns between its ends in that row,
-/// widened by a little so that rounding never loses a cell (the caller tests each cell exactly
-/// with `inside`). `a` and `b` are the segment's ends in cells from the block's corner; `du_dv`
-/// is its slope (columns per row), `None` when it is level.
-fn beam_mask(cells: u64, a: [f64; 2], b: [f64; 2], du_dv: Option<f64>) -> u64 {
-    const PAD: f64 = 1e-6;
-    let (vlo, vhi) = (a[1].min(b[1]), a[1].max(b[1]));
-    let (ulo, uhi) = (a[0].min(b[0]), a[0].max(b[0]));
-    let cell = |x: f64| floor_i(x).clamp(0, BLOCK - 1);
-    let (j0, j1) = (cell(vlo - PAD), cell(vhi + PAD));
-    let columns = |i0: i64, i1: i64| ((1u64 << (i1 - i0 + 1)) - 1) << i0;
-    let mut mask = 0u64;
-    for j in j0..=j1 {
-        // The segment's columns between heights j and j + 1 (within its ends).
-        let (x, y) = match du_dv {
-            Some(k) => {
-                let u = |v: f64| a[0] + (v.clamp(vlo, vhi) - a[1]) * k;
-                let (x, y) = (u(j as f64 - PAD), u(j as f64 + 1.0 + PAD));
-                (x.min(y), x.max(y))
-            }
-            None => (ulo, uhi),
-        };
-        mask |= columns(cell(x - PAD), cell(y + PAD)) << (j * BLOCK);
-    }
-    cells & mask
-}
-
 /// How far a beam from `o` to `p` surely reached, with range noise `noise`: 3 sigma short of
 /// `p` along it (`o` itself when the beam is shorter than that; `p` with no noise). A return
 /// that noise pushed behind a solid's face (a wall's foot, read as floor) then frees only the
@@ -239,7 +211,7 @@ fn hit(column: &mut [Voxel], v: f64) -> usize {
     j
 }
 
-/// Height voxel `j`'s bit in `GridBuilder::block_heights` (the voxels from 63 up share one).
+/// Height voxel `j`'s bit in `Stats::scoring` (the voxels from 63 up share one).
 fn height_bit(j: usize) -> u64 {
     1 << j.min(63)
 }
@@ -281,20 +253,199 @@ fn pass(column: &mut [Voxel], v0: f64, v1: f64, near: f64) -> bool {
     zeroed
 }
 
+/// `forget`: the directions from a cloud's origin are binned in this many bins of
+/// `pseudo_angle`, so that a column finds the beams that may cross it among those of its
+/// directions.
+const FAN_BINS: usize = 1024;
+
+/// The direction of `(dx, dy)` as a number in [0, 4) that grows with its angle
+/// counter-clockwise from +x (0 along +x, 1 along +y, 2 along -x, 3 along -y), without a call
+/// to `atan2`; NaN for (0, 0).
+fn pseudo_angle(dx: f64, dy: f64) -> f64 {
+    let p = dy / (dx.abs() + dy.abs());
+    if dx < 0.0 {
+        2.0 - p
+    } else if dy < 0.0 {
+        4.0 + p
+    } else {
+        p
+    }
+}
+
+/// The distance from `o` to the square `size` wide with its lower corner at `corner`.
+fn to_square(o: [f64; 2], corner: [f64; 2], size: f64) -> f64 {
+    let dx = (corner[0] - o[0]).max(o[0] - corner[0] - size).max(0.0);
+    let dy = (corner[1] - o[1]).max(o[1] - corner[1] - size).max(0.0);
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// The distance from `o` to the farthest point of the square `size` wide at `corner`.
+fn across_square(o: [f64; 2], corner: [f64; 2], size: f64) -> f64 {
+    let dx = (corner[0] - o[0])
+        .abs()
+        .max((corner[0] + size - o[0]).abs());
+    let dy = (corner[1] - o[1])
+        .abs()
+        .max((corner[1] + size - o[1]).abs());
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// The slopes (height per metre in the plane) of the beams from height `h` that may be within
+/// heights `[lo, hi]` somewhere between `near` and `far` from their origin in the plane.
+fn slopes(h: f64, [lo, hi]: [f64; 2], near: f64, far: f64) -> (f64, f64) {
+    let (a, b) = (lo - h, hi - h);
+    let min = if a > 0.0 {
+        a / far
+    } else if near > 0.0 {
+        a / near
+    } else {
+        f64::NEG_INFINITY
+    };
+    let max = if b < 0.0 {
+        b / far
+    } else if near > 0.0 {
+        b / near
+    } else {
+        f64::INFINITY
+    };
+    (min, max)
+}
+
+/// One beam of a `Fan`.
+#[derive(Debug, Clone, Copy, Default)]
+struct FanBeam {
+    inv: [Option<f64>; 2],
+    dh: f64,
+    /// Height per metre in the plane.
+    slope: f64,
+    /// How far from the origin (in the plane) the beam is still within the columns' heights:
+    /// no column farther away can lose a point to it.
+    reach: f64,
+    /// The cell it ends in, which it does not forget.
+    end: (i64, i64),
+}
+
+/// `forget`: the beams of one cloud, by direction from its origin (`FAN_BINS`), each bin's by
+/// slope. A column looks only at the bins its square spans, and in each only at the beams whose
+/// slopes may take them through its heights.
+#[derive(Debug, Clone, Default)]
+struct Fan {
+    beams: Vec<FanBeam>,
+    /// Bin `b`'s beams are `beams[start[b]..start[b + 1]]`.
+    start: Vec<usize>,
+    /// Per bin, the farthest `reach` of its beams.
+    reach: Vec<f64>,
+    binned: Vec<(usize, FanBeam)>,
+}
+
+impl Fan {
+    /// The beams from `o` to `ends` that pass within the columns' heights (`h_band`, metres),
+    /// binned; `res` is the grid's cell size.
+    fn build(&mut self, o: Labelled, ends: &[Labelled], h_band: [f64; 2], res: f64) {
+        self.binned.clear();
+        for p in ends {
+            let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
+            let length = (d[0] * d[0] + d[1] * d[1]).sqrt();
+            // The part of the beam within the heights (`pass` lowers nothing outside them).
+            let (sa, sb) = if dh.abs() < 1e-12 {
+                if o.h < h_band[0] || o.h > h_band[1] {
+                    continue;
+                }
+                (0.0, 1.0)
+            } else {
+                let (t0, t1) = ((h_band[0] - o.h) / dh, (h_band[1] - o.h) / dh);
+                (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
+            };
+            if sa > sb || !(length > 0.0) {
+                continue;
+            }
+            let bin = (pseudo_angle(d[0], d[1]) * (FAN_BINS / 4) as f64) as usize;
+            self.binned.push((
+                bin.min(FAN_BINS - 1),
+                FanBeam {
+                    inv: reciprocal(d),
+                    dh,
+                    slope: dh / length,
+                    reach: sb * length,
+                    end: (floor_i(p.xy[0] / res), floor_i(p.xy[1] / res)),
+                },
+            ));
+        }
+        self.start.clear();
+        self.start.resize(FAN_BINS + 1, 0);
+        for &(bin, _) in &self.binned {
+            self.start[bin + 1] += 1;
+        }
+        for b in 0..FAN_BINS {
+            self.start[b + 1] += self.start[b];
+        }
+        self.beams.clear();
+        self.beams.resize(self.binned.len(), FanBeam::default());
+        let mut next = self.start.clone();
+        for &(bin, beam) in &self.binned {
+            self.beams[next[bin]] = beam;
+            next[bin] += 1;
+        }
+        self.reach.clear();
+        for b in 0..FAN_BINS {
+            let bin = &mut self.beams[self.start[b]..self.start[b + 1]];
+            bin.sort_unstable_by(|x, y| x.slope.total_cmp(&y.slope));
+            self.reach
+                .push(bin.iter().map(|x| x.reach).fold(0.0, f64::max));
+        }
+    }
+
+    /// The bins the square `size` wide at `corner` spans as seen from `o`, as a first bin and a
+    /// count (wrapping round).
+    fn bins(&self, o: [f64; 2], corner: [f64; 2], size: f64) -> (usize, usize) {
+        let pad = size * 1e-9;
+        // (The square holds `o`: every direction.)
+        let (x0, y0, x1, y1) = (
+            corner[0] - o[0],
+            corner[1] - o[1],
+            corner[0] + size - o[0],
+            corner[1] + size - o[1],
+        );
+        if x0 <= pad && x1 >= -pad && y0 <= pad && y1 >= -pad {
+            return (0, FAN_BINS);
+        }
+        let centre = pseudo_angle((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        // (Rounding apart, a beam through a corner has that corner's pseudo-angle.)
+        const PAD: f64 = 1e-9;
+        let (mut lo, mut hi) = (0.0f64, 0.0f64);
+        for (x, y) in [(x0, y0), (x1, y0), (x0, y1), (x1, y1)] {
+            let mut a = pseudo_angle(x, y) - centre;
+            if a > 2.0 {
+                a -= 4.0;
+            } else if a < -2.0 {
+                a += 4.0;
+            }
+            (lo, hi) = (lo.min(a), hi.max(a));
+        }
+        let per = (FAN_BINS / 4) as f64;
+        let first = floor_i((centre + lo - PAD) * per);
+        let count = (floor_i((centre + hi + PAD) * per) - first + 1).min(FAN_BINS as i64);
+        (first.rem_euclid(FAN_BINS as i64) as usize, count as usize)
+    }
+
+    /// The farthest reach of the beams in `bins` (`Fan::bins`).
+    fn farthest(&self, (first, count): (usize, usize)) -> f64 {
+        (0..count)
+            .map(|k| self.reach[(first + k) % FAN_BINS])
+            .fold(0.0, f64::max)
+    }
+}
+
 /// Accumulates evidence; `finish` turns it into a grid.
 #[derive(Debug, Clone)]
 pub struct GridBuilder {
     pub cfg: GridConfig,
     tiles: Vec<Box<[Stats]>>,
     /// Per tile, which of its cells hold a height column that scores (`forget`), a `u64` per
-    /// 8 x 8 block: compact, so a beam skips the blocks and cells without one at the cost of a
-    /// bit test. A column forgotten to nothing loses its bit until its next hit, so the walk's
-    /// cost follows what is there now, not all that ever was.
+    /// 8 x 8 block: compact, so that `forget` finds the columns at the cost of a bit test per
+    /// block. A column forgotten to nothing loses its bit until its next hit, so the cost
+    /// follows what is there now, not all that ever was.
     column_bits: Vec<[u64; BLOCKS]>,
-    /// Per tile and block, the height voxels (`height_bit`) in which a column of the block may
-    /// score: every voxel that does is set (a voxel forgotten to nothing may stay set until its
-    /// column is emptied), so a beam that crosses a block only at other heights skips it.
-    block_heights: Vec<[u64; BLOCKS]>,
     tile_index: HashMap<(i64, i64), usize, FixedState>,
     /// The tile used last: beams and clouds stay in one tile for many cells in a row.
     last: Option<((i64, i64), usize)>,
@@ -309,8 +460,11 @@ pub struct GridBuilder {
     columns: Vec<Voxel>,
     /// Evidence outside is ignored (`bound`).
     bound: Option<[[f64; 2]; 2]>,
-    /// With `forget`: the beam ends (cell, height voxel) of the cloud being added.
+    /// With `forget`: the beam ends (cell, height voxel) of the cloud being added, and one beam
+    /// to each, binned.
     beam_ends: HashSet<u64, FixedState>,
+    fan_ends: Vec<Labelled>,
+    fan: Fan,
 }
 
 /// The decimation voxel of `obstacle_sample` (metres).
@@ -322,7 +476,6 @@ impl GridBuilder {
             cfg,
             tiles: Vec::new(),
             column_bits: Vec::new(),
-            block_heights: Vec::new(),
             tile_index: HashMap::default(),
             last: None,
             ground_points: 0,
@@ -331,6 +484,8 @@ impl GridBuilder {
             voxels: Default::default(),
             columns: Vec::new(),
             beam_ends: HashSet::default(),
+            fan_ends: Vec::new(),
+            fan: Fan::default(),
             bound: None,
         }
     }
@@ -364,7 +519,6 @@ impl GridBuilder {
                     self.tiles
                         .push(vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice());
                     self.column_bits.push([0; BLOCKS]);
-                    self.block_heights.push([0; BLOCKS]);
                 }
                 self.last = Some((key, t));
                 t
@@ -391,245 +545,223 @@ impl GridBuilder {
         self.bound = Some(area);
     }
 
-    /// Adds one labelled cloud.
-    pub fn add(&mut self, seg: &Segmented) {
-        self.beam_ends.clear();
-        // The sensor's range (`[ingest]`, per kind or per topic), in the plane of the map.
-        let range = seg.max_range_m;
-        let o = seg.origin;
-        let near = |p: &Labelled| {
-            let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
-            dx * dx + dy * dy <= range * range
-        };
-        let noise = seg.noise;
-        for p in &seg.ground {
-            if !near(p) {
-                self.clear_to_range(o, p, range);
-                continue;
-            }
-            if !self.in_extents(p.xy) {
-                continue;
-            }
-            self.ground_points += 1;
-            // The floor is seen free where the beam is sure to have reached, if it is still
-            // under the clearing height there (as a pass must be): 3 sigma nearer the sensor
-            // it has risen, by 2 cm for a VLP-16's floor returns 4 m out.
-            let q = short_of(o, *p, noise);
-            self.clear_beam(o, q);
-            if q.h < self.cfg.clearing_height_m {
-                let (c, r) = self.index(q.xy);
-                self.cell(c, r).ground += 1;
-            }
+    /// The beam that clears for point `p` of `seg`, and whether `p` marks: to 3 sigma short of
+    /// `p` (`short_of`) when `p` lies within the sensor's range and the map's extents; with
+    /// `forget` (live maps), to the range when `p` lies beyond it (a depth camera looking past
+    /// its marking range through where a person stood is what forgets them at those heights), a
+    /// beam that marks nothing; else none.
+    fn beam(&self, seg: &Segmented, p: &Labelled) -> Option<(Labelled, bool)> {
+        let (o, range) = (seg.origin, seg.max_range_m);
+        let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
+        if dx * dx + dy * dy <= range * range {
+            return self
+                .in_extents(p.xy)
+                .then(|| (short_of(o, *p, seg.noise), true));
         }
-        let [lo, hi] = self.cfg.band_m;
-        for p in &seg.rest {
-            if !near(p) {
-                self.clear_to_range(o, p, range);
-                continue;
-            }
-            if !self.in_extents(p.xy) {
-                continue;
-            }
-            self.clear_beam(o, short_of(o, *p, noise));
-            if p.h >= lo && p.h <= hi {
-                self.obstacle_points += 1;
-                let (c, r) = self.index(p.xy);
-                self.cell(c, r).hits += 1;
-                if self.cfg.forget {
-                    let n = self.voxel_count();
-                    let k = match self.cell(c, r).column {
-                        0 => {
-                            let k = self.columns.len() / n;
-                            self.columns
-                                .resize(self.columns.len() + n, Voxel::default());
-                            self.cell(c, r).column = k as u32 + 1;
-                            k
-                        }
-                        k => k as usize - 1,
-                    };
-                    let v = self.scale().of(p.h);
-                    let j = hit(&mut self.columns[k * n..(k + 1) * n], v);
-                    self.cell(c, r).scoring |= height_bit(j);
-                    if let Some((_, t)) = self.last {
-                        let (block, bit) = column_bit(c, r);
-                        self.column_bits[t][block] |= bit;
-                        self.block_heights[t][block] |= height_bit(j);
-                    }
-                }
-                let v = |x: f64| floor_i(x / SAMPLE_VOXEL_M);
-                // (A point beyond `key3`, 800 km out, is not sampled.)
-                if key3(v(p.xy[0]), v(p.xy[1]), v(p.h)).is_some_and(|k| self.voxels.insert(k)) {
-                    self.obstacle_sample
-                        .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
-                }
-            }
-        }
-    }
-
-    /// With `forget` (live maps), the beam from `o` to `p`, a point beyond `range`, marks
-    /// nothing but still clears what it crosses up to the range: a depth camera looking past
-    /// its marking range through where a person stood is what forgets them at those heights.
-    fn clear_to_range(&mut self, o: Labelled, p: &Labelled, range: f64) {
-        let d = (p.xy[0] - o.xy[0]).hypot(p.xy[1] - o.xy[1]);
+        let d = dx.hypot(dy);
         if !self.cfg.forget || !(d > range) {
-            return;
+            return None;
         }
         let s = range / d;
         let q = Labelled {
-            xy: [
-                o.xy[0] + s * (p.xy[0] - o.xy[0]),
-                o.xy[1] + s * (p.xy[1] - o.xy[1]),
-            ],
+            xy: [o.xy[0] + s * dx, o.xy[1] + s * dy],
             h: o.h + s * (p.h - o.h),
         };
-        if self.in_extents(q.xy) {
-            self.clear_beam(o, q);
-        }
+        self.in_extents(q.xy).then_some((q, false))
     }
 
-    /// The height voxels in which the columns of block `block` of tile `t` score.
-    fn heights_of(&self, t: usize, block: usize) -> u64 {
-        let (bx, by) = (
-            (block as i64 % (TILE / BLOCK)) * BLOCK,
-            (block as i64 / (TILE / BLOCK)) * BLOCK,
-        );
-        let mut cells = self.column_bits[t][block];
-        let mut out = 0;
-        while cells != 0 {
-            let i = i64::from(cells.trailing_zeros() as u8);
-            cells &= cells - 1;
-            out |= self.tiles[t][((by + i / BLOCK) * TILE + bx + i % BLOCK) as usize].scoring;
-        }
-        out
-    }
-
-    /// Lowers, in every cell the beam crosses before its end, the scores of the height voxels
-    /// it passes through (`forget`). Only the part of the beam within the columns' heights is
-    /// walked, block by block; a block is looked into only if it holds a height column that
-    /// scores at the heights the beam crosses it at (most of a beam crosses none), and then
-    /// only its cells the beam may touch that hold one, each tested exactly.
-    fn forget_beam(&mut self, o: Labelled, p: Labelled) {
-        let res = self.cfg.resolution_m;
-        let block_m = res * BLOCK as f64;
-        let end = self.index(p.xy);
-        let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
-        let (scale, n) = (self.scale(), self.voxel_count());
-        let (tiles, bits, heights, index, columns) = (
-            &mut self.tiles,
-            &self.column_bits,
-            &self.block_heights,
-            &self.tile_index,
-            &mut self.columns,
-        );
-        // Only where the beam is within the columns' heights can it lower a score (`pass`
-        // clamps to them, with `FORGET_NEAR_M`): upward LiDAR rings leave them.
-        let (lo, vox) = (scale.lo, self.cfg.forget_voxel_m);
-        let (h_lo, h_hi) = (
-            lo - 2.0 * FORGET_NEAR_M,
-            lo + n as f64 * vox + 2.0 * FORGET_NEAR_M,
-        );
-        let (sa, sb) = if dh.abs() < 1e-12 {
-            if o.h < h_lo || o.h > h_hi {
-                return;
-            }
-            (0.0, 1.0)
-        } else {
-            let (t0, t1) = ((h_lo - o.h) / dh, (h_hi - o.h) / dh);
-            (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
-        };
-        if sa > sb {
-            return;
-        }
-        let inv = reciprocal(d);
-        let at = |s: f64| [o.xy[0] + s * d[0], o.xy[1] + s * d[1]];
-        // The beam's height at s, in voxels.
-        let height = |s: f64| scale.of(o.h + s * dh);
-        // The height voxels the beam may lower between s0 and s1 (`pass`, with its margin).
-        let near = |s0: f64, s1: f64| {
-            let (a, b) = (height(s0), height(s1));
-            let voxel = |v: f64| floor_i(v).clamp(0, n as i64 - 1) as usize;
-            height_bits(voxel(a.min(b) - scale.near), voxel(a.max(b) + scale.near))
-        };
-        // The beam in cells, for `beam_mask`.
-        let (oc, dc) = ([o.xy[0] / res, o.xy[1] / res], [d[0] / res, d[1] / res]);
-        let du_dv = (dc[1].abs() >= 1e-9).then(|| dc[0] / dc[1]);
-        // The columns this beam forgot to nothing: (tile, block, bit).
-        let mut emptied: Vec<(usize, usize, u64)> = Vec::new();
-        // The tile looked up last (a beam stays in one for many blocks); no tile is made here.
-        let mut last: Option<((i64, i64), Option<usize>)> = None;
-        for_each_cell(at(sa), at(sb), [0.0, 0.0], block_m, |bc, br| {
-            let key = (bc.div_euclid(TILE / BLOCK), br.div_euclid(TILE / BLOCK));
-            let tile = match last {
-                Some((k, t)) if k == key => t,
-                _ => {
-                    let t = index.get(&key).copied();
-                    last = Some((key, t));
-                    t
-                }
+    /// Adds one labelled cloud. With `forget`, one beam per end (cell and height voxel): the
+    /// beams of a sweep that end together cross the same cells (a 0.2 degree step is 7 mm at
+    /// 2 m); and the cloud's beams forget before its hits mark, so that a cloud never lowers
+    /// its own hits and the map does not depend on the order of its points.
+    pub fn add(&mut self, seg: &Segmented) {
+        let (o, forget) = (seg.origin, self.cfg.forget);
+        let ch = self.cfg.clearing_height_m;
+        self.beam_ends.clear();
+        let mut ends = std::mem::take(&mut self.fan_ends);
+        ends.clear();
+        let points =
+            (seg.ground.iter().map(|p| (true, p))).chain(seg.rest.iter().map(|p| (false, p)));
+        for (ground, p) in points {
+            let Some((q, marks)) = self.beam(seg, p) else {
+                continue;
             };
-            let Some(t) = tile else { return };
-            let block = column_bit(bc * BLOCK, br * BLOCK).0;
-            let in_block = bits[t][block];
-            if in_block == 0 {
-                return;
+            // (An end beyond `key3` is walked alone.)
+            let (c, r) = self.index(q.xy);
+            let key = key3(c, r, floor_i(q.h / self.cfg.forget_voxel_m));
+            if !forget || key.is_none_or(|k| self.beam_ends.insert(k)) {
+                if forget {
+                    ends.push(q);
+                }
+                self.clear_beam(o, q);
             }
-            let (s0, s1) = inside(o.xy, inv, [bc, br], block_m);
-            let (s0, s1) = (s0.max(sa), s1.min(sb));
-            if s0 > s1 {
-                return;
+            if ground && marks {
+                self.ground_points += 1;
+                // The floor is seen free where the beam is sure to have reached, if it is still
+                // under the clearing height there (as a pass must be): 3 sigma nearer the
+                // sensor it has risen, by 2 cm for a VLP-16's floor returns 4 m out.
+                if q.h < ch {
+                    self.cell(c, r).ground += 1;
+                }
             }
-            let near_block = near(s0, s1);
-            if heights[t][block] & near_block == 0 {
-                return;
+        }
+        if forget {
+            self.forget(o, &ends);
+        }
+        self.fan_ends = ends;
+        let [lo, hi] = self.cfg.band_m;
+        let range = seg.max_range_m;
+        for p in &seg.rest {
+            let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
+            if !(dx * dx + dy * dy <= range * range
+                && self.in_extents(p.xy)
+                && p.h >= lo
+                && p.h <= hi)
+            {
+                continue;
             }
-            let corner = [(bc * BLOCK) as f64, (br * BLOCK) as f64];
-            let local = |s: f64| [oc[0] + s * dc[0] - corner[0], oc[1] + s * dc[1] - corner[1]];
-            let mut candidates = beam_mask(in_block, local(s0), local(s1), du_dv);
-            while candidates != 0 {
-                let bit = candidates & candidates.wrapping_neg();
-                candidates ^= bit;
-                let i = i64::from(bit.trailing_zeros() as u8);
-                let (c, r) = (bc * BLOCK + i % BLOCK, br * BLOCK + i / BLOCK);
-                let cell = &mut tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize];
-                // A column that scores at none of the heights the beam crosses its block at is
-                // passed by without reading it.
-                if (c, r) == end || cell.scoring & near_block == 0 {
+            self.obstacle_points += 1;
+            let (c, r) = self.index(p.xy);
+            self.cell(c, r).hits += 1;
+            if forget {
+                let n = self.voxel_count();
+                let k = match self.cell(c, r).column {
+                    0 => {
+                        let k = self.columns.len() / n;
+                        self.columns
+                            .resize(self.columns.len() + n, Voxel::default());
+                        self.cell(c, r).column = k as u32 + 1;
+                        k
+                    }
+                    k => k as usize - 1,
+                };
+                let v = self.scale().of(p.h);
+                let j = hit(&mut self.columns[k * n..(k + 1) * n], v);
+                self.cell(c, r).scoring |= height_bit(j);
+                if let Some((_, t)) = self.last {
+                    let (block, bit) = column_bit(c, r);
+                    self.column_bits[t][block] |= bit;
+                }
+            }
+            let v = |x: f64| floor_i(x / SAMPLE_VOXEL_M);
+            // (A point beyond `key3`, 800 km out, is not sampled.)
+            if key3(v(p.xy[0]), v(p.xy[1]), v(p.h)).is_some_and(|k| self.voxels.insert(k)) {
+                self.obstacle_sample
+                    .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
+            }
+        }
+    }
+
+    /// Lowers, in every cell a beam from `o` to one of `ends` crosses before its end, the scores
+    /// of the height voxels it passes through (`forget`, `pass`). Column by column rather than
+    /// beam by beam: the beams are binned by direction (`Fan`), and each column that still
+    /// scores within their reach looks only at the beams of the directions its square spans
+    /// that reach it, each tested exactly (a beam crosses a square where `inside` says). The
+    /// scores lowered are those of walking every beam cell by cell, in any order, for a pass
+    /// only ever takes a point while there is one.
+    fn forget(&mut self, o: Labelled, ends: &[Labelled]) {
+        let res = self.cfg.resolution_m;
+        let (scale, n) = (self.scale(), self.voxel_count());
+        let h_band = [
+            scale.lo - 2.0 * FORGET_NEAR_M,
+            scale.lo + n as f64 * self.cfg.forget_voxel_m + 2.0 * FORGET_NEAR_M,
+        ];
+        let fan = &mut self.fan;
+        fan.build(o, ends, h_band, res);
+        let fan = &self.fan;
+        let farthest = fan.reach.iter().copied().fold(0.0, f64::max);
+        let (tiles, bits, columns) = (&mut self.tiles, &mut self.column_bits, &mut self.columns);
+        let (tile_m, block_m) = (TILE as f64 * res, BLOCK as f64 * res);
+        let voxel = |v: f64| floor_i(v).clamp(0, n as i64 - 1) as usize;
+        let vox = self.cfg.forget_voxel_m;
+        for (&(tx, ty), &t) in &self.tile_index {
+            if to_square(o.xy, [tx as f64 * tile_m, ty as f64 * tile_m], tile_m) > farthest {
+                continue;
+            }
+            for (block, block_bits) in bits[t].iter_mut().enumerate() {
+                let mut cells = *block_bits;
+                if cells == 0 {
                     continue;
                 }
-                // Where the beam is inside the cell's square, and its heights there.
-                let (s0, s1) = inside(o.xy, inv, [c, r], res);
-                if s0 > s1 {
+                let (bc, br) = (
+                    tx * TILE + (block as i64 % (TILE / BLOCK)) * BLOCK,
+                    ty * TILE + (block as i64 / (TILE / BLOCK)) * BLOCK,
+                );
+                let corner = [bc as f64 * res, br as f64 * res];
+                let near = to_square(o.xy, corner, block_m);
+                if near > farthest || fan.farthest(fan.bins(o.xy, corner, block_m)) < near {
                     continue;
                 }
-                let base = (cell.column as usize - 1) * n;
-                if let Some(column) = columns.get_mut(base..base + n)
-                    && pass(column, height(s0), height(s1), scale.near)
-                {
-                    cell.scoring = scoring(column);
-                    if cell.scoring == 0 {
-                        emptied.push((t, column_bit(c, r).0, bit));
+                while cells != 0 {
+                    let bit = cells & cells.wrapping_neg();
+                    cells ^= bit;
+                    let i = i64::from(bit.trailing_zeros() as u8);
+                    let (c, r) = (bc + i % BLOCK, br + i / BLOCK);
+                    let cell =
+                        &mut tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize];
+                    let base = (cell.column as usize).wrapping_sub(1).wrapping_mul(n);
+                    let Some(column) = columns.get_mut(base..base.wrapping_add(n)) else {
+                        continue;
+                    };
+                    let corner = [c as f64 * res, r as f64 * res];
+                    let (near, far) = (
+                        to_square(o.xy, corner, res),
+                        across_square(o.xy, corner, res),
+                    );
+                    // The heights at which the column scores, with `pass`'s margin.
+                    let (j0, j1) = (
+                        cell.scoring.trailing_zeros() as f64,
+                        (63 - cell.scoring.leading_zeros()).min(n as u32 - 1) as f64 + 1.0,
+                    );
+                    let heights = [
+                        scale.lo + j0 * vox - FORGET_NEAR_M,
+                        scale.lo + j1 * vox + FORGET_NEAR_M,
+                    ];
+                    let (min, max) = slopes(o.h, heights, near, far);
+                    let (min, max) = (
+                        min - 1e-9 * (1.0 + min.abs()),
+                        max + 1e-9 * (1.0 + max.abs()),
+                    );
+                    let (first, count) = fan.bins(o.xy, corner, res);
+                    'bins: for k in 0..count {
+                        let b = (first + k) % FAN_BINS;
+                        let bin = &fan.beams[fan.start[b]..fan.start[b + 1]];
+                        let from = bin.partition_point(|x| x.slope < min);
+                        for beam in &bin[from..] {
+                            if beam.slope > max {
+                                break;
+                            }
+                            if beam.reach < near || beam.end == (c, r) {
+                                continue;
+                            }
+                            let (s0, s1) = inside(o.xy, beam.inv, [c, r], res);
+                            if s0 > s1 {
+                                continue;
+                            }
+                            let (a, b) =
+                                (scale.of(o.h + s0 * beam.dh), scale.of(o.h + s1 * beam.dh));
+                            let crossed = height_bits(
+                                voxel(a.min(b) - scale.near),
+                                voxel(a.max(b) + scale.near),
+                            );
+                            if cell.scoring & crossed == 0 || !pass(column, a, b, scale.near) {
+                                continue;
+                            }
+                            cell.scoring = scoring(column);
+                            if cell.scoring == 0 {
+                                // Forgotten to nothing: its bit goes until its next hit.
+                                *block_bits &= !bit;
+                                break 'bins;
+                            }
+                        }
                     }
                 }
             }
-        });
-        for (t, block, bit) in emptied {
-            self.column_bits[t][block] &= !bit;
-            self.block_heights[t][block] = self.heights_of(t, block);
         }
     }
 
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
     fn clear_beam(&mut self, o: Labelled, p: Labelled) {
-        if self.cfg.forget {
-            // One beam per end (cell and height voxel) per cloud: the beams of a sweep that end
-            // together cross the same cells (a 0.2 degree step is 7 mm at 2 m). An end beyond
-            // `key3` is walked alone.
-            let (c, r) = self.index(p.xy);
-            let end = key3(c, r, floor_i(p.h / self.cfg.forget_voxel_m));
-            if end.is_none_or(|k| self.beam_ends.insert(k)) {
-                self.forget_beam(o, p);
-            }
-        }
         let ch = self.cfg.clearing_height_m;
         // The beam's height at parameter s: o.h + s (p.h - o.h); keep the part below ch.
         let (s0, s1) = match (o.h < ch, p.h < ch) {
@@ -780,7 +912,8 @@ mod tests {
         g.get(c, r)
     }
 
-    /// `forget_beam` as it was first written: every cell of the beam, looked up one by one.
+    /// `forget` as it was first written, for one beam: every cell of the beam, looked up one by
+    /// one.
     fn forget_beam_cell_by_cell(b: &mut GridBuilder, o: Labelled, p: Labelled) {
         let res = b.cfg.resolution_m;
         let end = b.index(p.xy);
@@ -823,8 +956,7 @@ mod tests {
         }
     }
 
-    /// A block whose one column is forgotten to nothing still forgets its others: which heights
-    /// a block holds is worked out again from what its columns still score.
+    /// A block whose one column is forgotten to nothing still forgets its others.
     #[test]
     fn a_block_keeps_forgetting_its_other_columns_after_one_is_emptied() {
         let cfg = GridConfig {
@@ -841,7 +973,7 @@ mod tests {
         for (h, times) in beams {
             for _ in 0..times {
                 let (o, p) = (l(-3.0, 0.125, h), l(0.6, 0.125, h));
-                b.forget_beam(o, p);
+                b.forget(o, &[p]);
                 forget_beam_cell_by_cell(&mut reference, o, p);
             }
         }
@@ -856,12 +988,16 @@ mod tests {
 
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(11), cases: 64, ..Default::default() })]
-        /// Walking a beam block by block, and cell by cell only in blocks that hold a height
-        /// column, lowers exactly the scores a walk of every cell lowers.
+        /// Forgetting column by column among the beams binned by direction lowers exactly the
+        /// scores a walk of every cell of every beam lowers: beams anywhere, and beams aimed
+        /// through hits and by the corners of their cells (the edges of a column's directions:
+        /// a micrometre off, for a beam through a corner touches the cell at a point, where the
+        /// two tests' roundings may differ), at the hits' heights.
         #[test]
-        fn the_block_walk_forgets_what_the_cell_walk_forgets(
+        fn forgetting_by_columns_lowers_what_the_cell_walk_lowers(
             hits in proptest::collection::vec((-8.0f64..8.0, -8.0f64..8.0, 0.0f64..2.0), 1..60),
             beams in proptest::collection::vec((-9.0f64..9.0, -9.0f64..9.0, -0.5f64..3.5), 1..40),
+            aimed in proptest::collection::vec((0usize..60, 1.0f64..3.0, -0.03f64..0.03, 0usize..9), 0..60),
             o in (-3.0f64..3.0, -3.0f64..3.0, 0.2f64..2.5),
         ) {
             let cfg = GridConfig { forget: true, ..GridConfig::default() };
@@ -874,9 +1010,30 @@ mod tests {
             let mut a = b.clone();
             // Twice: the second time on columns the first beams emptied and hits made again.
             for round in 0..2 {
-                for &(x, y, h) in &beams {
-                    a.forget_beam(origin, l(x, y, h));
-                    forget_beam_cell_by_cell(&mut b, origin, l(x, y, h));
+                let res = a.cfg.resolution_m;
+                let through = aimed.iter().map(|&(i, k, dh, corner)| {
+                    let (x, y, h) = hits[i % hits.len()];
+                    let [x, y] = match corner {
+                        0 => [x, y],
+                        c => {
+                            // Corner c % 4 of the hit's cell, 1 um inside it (c < 5) or outside.
+                            let (dx, dy) = (c as i64 & 1, c as i64 >> 1 & 1);
+                            let off = if c < 5 { 1e-6 } else { -1e-6 };
+                            let inwards = |k: i64| if k == 0 { off } else { -off };
+                            [
+                                (floor_i(x / res) + dx) as f64 * res + inwards(dx),
+                                (floor_i(y / res) + dy) as f64 * res + inwards(dy),
+                            ]
+                        }
+                    };
+                    let h = h + dh;
+                    let o = origin;
+                    l(o.xy[0] + k * (x - o.xy[0]), o.xy[1] + k * (y - o.xy[1]), o.h + k * (h - o.h))
+                });
+                let ends: Vec<Labelled> = beams.iter().map(|&(x, y, h)| l(x, y, h)).chain(through).collect();
+                a.forget(origin, &ends);
+                for &p in &ends {
+                    forget_beam_cell_by_cell(&mut b, origin, p);
                 }
                 proptest::prop_assert_eq!(&a.columns, &b.columns);
                 if round == 0 {
