@@ -107,6 +107,11 @@ const TILE: i64 = 64;
 const BLOCK: i64 = 8;
 const BLOCKS: usize = ((TILE / BLOCK) * (TILE / BLOCK)) as usize;
 
+/// Where cell `(c, r)` is in its tile.
+fn in_tile(c: i64, r: i64) -> usize {
+    (r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize
+}
+
 /// Where cell `(c, r)` is in its tile's `column_bits`: the block's index and the cell's bit.
 fn column_bit(c: i64, r: i64) -> (usize, u64) {
     let (tc, tr) = (c.rem_euclid(TILE), r.rem_euclid(TILE));
@@ -455,6 +460,8 @@ pub struct GridBuilder {
     /// scene; bounded by the voxels the band holds.
     pub obstacle_sample: Vec<[f32; 3]>,
     voxels: HashSet<u64, FixedState>,
+    /// Some of `voxels`, by a hash of their key: the ones met last (`u64::MAX`: none).
+    sampled_last: Box<[u64; 256]>,
     /// With `forget`: for each cell with hits, the score of each height voxel of the band,
     /// `voxel_count()` scores a cell, one after the other.
     columns: Vec<Voxel>,
@@ -482,6 +489,7 @@ impl GridBuilder {
             obstacle_points: 0,
             obstacle_sample: Vec::new(),
             voxels: Default::default(),
+            sampled_last: Box::new([u64::MAX; 256]),
             columns: Vec::new(),
             beam_ends: HashSet::default(),
             fan_ends: Vec::new(),
@@ -508,9 +516,10 @@ impl GridBuilder {
         }
     }
 
-    fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
+    /// The tile of cell `(c, r)`, made if new.
+    fn tile(&mut self, c: i64, r: i64) -> usize {
         let key = (c.div_euclid(TILE), r.div_euclid(TILE));
-        let t = match self.last {
+        match self.last {
             Some((k, t)) if k == key => t,
             _ => {
                 let n = self.tiles.len();
@@ -523,8 +532,12 @@ impl GridBuilder {
                 self.last = Some((key, t));
                 t
             }
-        };
-        &mut self.tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize]
+        }
+    }
+
+    fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
+        let t = self.tile(c, r);
+        &mut self.tiles[t][in_tile(c, r)]
     }
 
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
@@ -611,6 +624,7 @@ impl GridBuilder {
         self.fan_ends = ends;
         let [lo, hi] = self.cfg.band_m;
         let range = seg.max_range_m;
+        let (n, scale) = (self.voxel_count(), self.scale());
         for p in &seg.rest {
             let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
             if !(dx * dx + dy * dy <= range * range
@@ -622,32 +636,35 @@ impl GridBuilder {
             }
             self.obstacle_points += 1;
             let (c, r) = self.index(p.xy);
-            self.cell(c, r).hits += 1;
+            let t = self.tile(c, r);
+            let cell = &mut self.tiles[t][in_tile(c, r)];
+            cell.hits += 1;
             if forget {
-                let n = self.voxel_count();
-                let k = match self.cell(c, r).column {
-                    0 => {
-                        let k = self.columns.len() / n;
-                        self.columns
-                            .resize(self.columns.len() + n, Voxel::default());
-                        self.cell(c, r).column = k as u32 + 1;
-                        k
-                    }
-                    k => k as usize - 1,
-                };
-                let v = self.scale().of(p.h);
-                let j = hit(&mut self.columns[k * n..(k + 1) * n], v);
-                self.cell(c, r).scoring |= height_bit(j);
-                if let Some((_, t)) = self.last {
-                    let (block, bit) = column_bit(c, r);
-                    self.column_bits[t][block] |= bit;
+                if cell.column == 0 {
+                    cell.column = (self.columns.len() / n) as u32 + 1;
+                    self.columns
+                        .resize(self.columns.len() + n, Voxel::default());
                 }
+                let base = (cell.column as usize - 1) * n;
+                let j = hit(&mut self.columns[base..base + n], scale.of(p.h));
+                cell.scoring |= height_bit(j);
+                let (block, bit) = column_bit(c, r);
+                self.column_bits[t][block] |= bit;
             }
             let v = |x: f64| floor_i(x / SAMPLE_VOXEL_M);
-            // (A point beyond `key3`, 800 km out, is not sampled.)
-            if key3(v(p.xy[0]), v(p.xy[1]), v(p.h)).is_some_and(|k| self.voxels.insert(k)) {
-                self.obstacle_sample
-                    .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
+            // (A point beyond `key3`, 800 km out, is not sampled.) The voxels met last stand
+            // before the set of all: a surface's points come in runs.
+            let Some(k) = key3(v(p.xy[0]), v(p.xy[1]), v(p.h)) else {
+                continue;
+            };
+            let slot =
+                &mut self.sampled_last[(k.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 56) as usize];
+            if *slot != k {
+                *slot = k;
+                if self.voxels.insert(k) {
+                    self.obstacle_sample
+                        .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
+                }
             }
         }
     }
