@@ -474,8 +474,10 @@ pub struct GridBuilder {
     fan: Fan,
 }
 
-/// The decimation voxel of `obstacle_sample` (metres).
+/// The decimation voxel of `obstacle_sample` (metres), and one over it (multiplied, not
+/// divided: every obstacle point takes three).
 const SAMPLE_VOXEL_M: f64 = 0.1;
+const PER_SAMPLE_VOXEL: f64 = 1.0 / SAMPLE_VOXEL_M;
 
 impl GridBuilder {
     pub fn new(cfg: GridConfig) -> Self {
@@ -590,6 +592,7 @@ impl GridBuilder {
     pub fn add(&mut self, seg: &Segmented) {
         let (o, forget) = (seg.origin, self.cfg.forget);
         let ch = self.cfg.clearing_height_m;
+        let per_voxel = self.scale().per_m;
         self.beam_ends.clear();
         let mut ends = std::mem::take(&mut self.fan_ends);
         ends.clear();
@@ -601,7 +604,7 @@ impl GridBuilder {
             };
             // (An end beyond `key3` is walked alone.)
             let (c, r) = self.index(q.xy);
-            let key = key3(c, r, floor_i(q.h / self.cfg.forget_voxel_m));
+            let key = key3(c, r, floor_i(q.h * per_voxel));
             if !forget || key.is_none_or(|k| self.beam_ends.insert(k)) {
                 if forget {
                     ends.push(q);
@@ -651,7 +654,7 @@ impl GridBuilder {
                 let (block, bit) = column_bit(c, r);
                 self.column_bits[t][block] |= bit;
             }
-            let v = |x: f64| floor_i(x / SAMPLE_VOXEL_M);
+            let v = |x: f64| floor_i(x * PER_SAMPLE_VOXEL);
             // (A point beyond `key3`, 800 km out, is not sampled.) The voxels met last stand
             // before the set of all: a surface's points come in runs.
             let Some(k) = key3(v(p.xy[0]), v(p.xy[1]), v(p.h)) else {
