@@ -262,6 +262,19 @@ fn pass(column: &mut [Voxel], v0: f64, v1: f64, near: f64) -> bool {
 /// `pseudo_angle`, so that a column finds the beams that may cross it among those of its
 /// directions.
 const FAN_BINS: usize = 1024;
+/// ... and each direction's beams in this many bins of slope (`slope_bin`).
+const SLOPE_BINS: usize = 32;
+
+/// The bin of slope `s` (height per metre in the plane): even bins of `s / (0.25 + |s|)`, so
+/// that a VLP-16's rings (slopes within +-0.27) take about one each; the first and last for
+/// slopes beyond `f64` (and NaN the first).
+fn slope_bin(s: f64) -> usize {
+    if s == f64::INFINITY {
+        return SLOPE_BINS - 1;
+    }
+    let u = s / (0.25 + s.abs());
+    (((u + 1.0) * (SLOPE_BINS / 2) as f64) as usize).min(SLOPE_BINS - 1)
+}
 
 /// The direction of `(dx, dy)` as a number in [0, 4) that grows with its angle
 /// counter-clockwise from +x (0 along +x, 1 along +y, 2 along -x, 3 along -y), without a call
@@ -321,8 +334,6 @@ fn slopes(h: f64, [lo, hi]: [f64; 2], near: f64, far: f64) -> (f64, f64) {
 struct FanBeam {
     inv: [Option<f64>; 2],
     dh: f64,
-    /// Height per metre in the plane.
-    slope: f64,
     /// How far from the origin (in the plane) the beam is still within the columns' heights:
     /// no column farther away can lose a point to it.
     reach: f64,
@@ -330,15 +341,16 @@ struct FanBeam {
     end: (i64, i64),
 }
 
-/// `forget`: the beams of one cloud, by direction from its origin (`FAN_BINS`), each bin's by
-/// slope. A column looks only at the bins its square spans, and in each only at the beams whose
-/// slopes may take them through its heights.
+/// `forget`: the beams of one cloud, binned by direction from its origin (`FAN_BINS`) and then
+/// by slope (`SLOPE_BINS`). A column looks only at the directions its square spans, and in each
+/// only at the beams whose slopes may take them through its heights.
 #[derive(Debug, Clone, Default)]
 struct Fan {
     beams: Vec<FanBeam>,
-    /// Bin `b`'s beams are `beams[start[b]..start[b + 1]]`.
+    /// The beams of direction `b` and slope bin `k` are `beams[start[i]..start[i + 1]]`, with
+    /// `i = b * SLOPE_BINS + k`.
     start: Vec<usize>,
-    /// Per bin, the farthest `reach` of its beams.
+    /// Per direction, the farthest `reach` of its beams.
     reach: Vec<f64>,
     binned: Vec<(usize, FanBeam)>,
 }
@@ -364,24 +376,25 @@ impl Fan {
             if sa > sb || !(length > 0.0) {
                 continue;
             }
-            let bin = (pseudo_angle(d[0], d[1]) * (FAN_BINS / 4) as f64) as usize;
+            let bin =
+                ((pseudo_angle(d[0], d[1]) * (FAN_BINS / 4) as f64) as usize).min(FAN_BINS - 1);
+            let slope = dh / length;
             self.binned.push((
-                bin.min(FAN_BINS - 1),
+                bin * SLOPE_BINS + slope_bin(slope),
                 FanBeam {
                     inv: reciprocal(d),
                     dh,
-                    slope: dh / length,
                     reach: sb * length,
                     end: (floor_i(p.xy[0] / res), floor_i(p.xy[1] / res)),
                 },
             ));
         }
         self.start.clear();
-        self.start.resize(FAN_BINS + 1, 0);
+        self.start.resize(FAN_BINS * SLOPE_BINS + 1, 0);
         for &(bin, _) in &self.binned {
             self.start[bin + 1] += 1;
         }
-        for b in 0..FAN_BINS {
+        for b in 0..FAN_BINS * SLOPE_BINS {
             self.start[b + 1] += self.start[b];
         }
         self.beams.clear();
@@ -393,8 +406,7 @@ impl Fan {
         }
         self.reach.clear();
         for b in 0..FAN_BINS {
-            let bin = &mut self.beams[self.start[b]..self.start[b + 1]];
-            bin.sort_unstable_by(|x, y| x.slope.total_cmp(&y.slope));
+            let bin = &self.beams[self.start[b * SLOPE_BINS]..self.start[(b + 1) * SLOPE_BINS]];
             self.reach
                 .push(bin.iter().map(|x| x.reach).fold(0.0, f64::max));
         }
@@ -742,15 +754,11 @@ impl GridBuilder {
                         min - 1e-9 * (1.0 + min.abs()),
                         max + 1e-9 * (1.0 + max.abs()),
                     );
+                    let (k0, k1) = (slope_bin(min), slope_bin(max));
                     let (first, count) = fan.bins(o.xy, corner, res);
                     'bins: for k in 0..count {
-                        let b = (first + k) % FAN_BINS;
-                        let bin = &fan.beams[fan.start[b]..fan.start[b + 1]];
-                        let from = bin.partition_point(|x| x.slope < min);
-                        for beam in &bin[from..] {
-                            if beam.slope > max {
-                                break;
-                            }
+                        let row = (first + k) % FAN_BINS * SLOPE_BINS;
+                        for beam in &fan.beams[fan.start[row + k0]..fan.start[row + k1 + 1]] {
                             if beam.reach < near || beam.end == (c, r) {
                                 continue;
                             }
