@@ -629,7 +629,8 @@ impl GridBuilder {
                 // under the clearing height there (as a pass must be): 3 sigma nearer the
                 // sensor it has risen, by 2 cm for a VLP-16's floor returns 4 m out.
                 if q.h < ch {
-                    self.cell(c, r).ground += 1;
+                    let cell = self.cell(c, r);
+                    cell.ground = cell.ground.saturating_add(1);
                 }
             }
         }
@@ -653,7 +654,7 @@ impl GridBuilder {
             let (c, r) = self.index(p.xy);
             let t = self.tile(c, r);
             let cell = &mut self.tiles[t][in_tile(c, r)];
-            cell.hits += 1;
+            cell.hits = cell.hits.saturating_add(1);
             if forget {
                 if cell.column == 0 {
                     cell.column = (self.columns.len() / n) as u32 + 1;
@@ -809,7 +810,9 @@ impl GridBuilder {
         let res = self.cfg.resolution_m;
         for_each_cell(a, b, [0.0, 0.0], res, |c, r| {
             if (c, r) != end {
-                self.cell(c, r).passes += 1;
+                let cell = self.cell(c, r);
+                // (A cell beside a robot that maps for days is crossed billions of times.)
+                cell.passes = cell.passes.saturating_add(1);
             }
         });
     }

@@ -11,7 +11,7 @@
 #[inline]
 pub fn floor_i(x: f64) -> i64 {
     let i = x as i64;
-    i - i64::from((i as f64) > x)
+    i.saturating_sub(i64::from((i as f64) > x))
 }
 
 /// Three cell or voxel indices as one key of a set (a beam's end cell and height voxel, a
@@ -120,6 +120,16 @@ mod tests {
             [(0, 0), (1, 0), (0, 1), (1, 1)]
         );
         assert_eq!(cells([0.2, 0.2], [0.8, 0.3]), [(0, 0)]);
+    }
+
+    /// Beyond `i64`, the floor saturates (it once overflowed below: a panic with overflow
+    /// checks, as the release build has).
+    #[test]
+    fn floor_i_saturates() {
+        assert_eq!(floor_i(-1e300), i64::MIN);
+        assert_eq!(floor_i(f64::NEG_INFINITY), i64::MIN);
+        assert_eq!(floor_i(1e300), i64::MAX);
+        assert_eq!(floor_i(f64::NAN), 0);
     }
 
     proptest! {
