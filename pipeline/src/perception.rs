@@ -124,7 +124,7 @@ pub fn perceive<R: Read>(r: R, path: &str, cfg: &Config) -> Result<Perception, P
         grid,
         ground_points: builder.ground_points,
         obstacle_points: builder.obstacle_points,
-        obstacle_sample: std::mem::take(&mut builder.obstacle_sample),
+        obstacle_sample: builder.obstacle_sample(),
         last_cloud_ns,
         planes,
         floor: ground.floor().cloned().map(|mut f| {

@@ -273,10 +273,11 @@ fn show_live(scene: &Scene, map: &pipeline::live::LiveMap, frame: &str) {
         tree: &[],
         path: &[],
     };
+    let points = map.obstacle_sample();
     let info = pipeline::render::SceneInfo {
         frame_id: frame,
         stamp_ns,
-        points: map.obstacle_sample(),
+        points: &points,
         placed: map.last_base.map(|p| ("base_link", p)),
     };
     scene.log_plan(&grid, &overlay, &info);

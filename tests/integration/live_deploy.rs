@@ -264,7 +264,7 @@ fn print_walk(o: &Outcome) {
             .walked
             .map
             .obstacle_sample()
-            .iter()
+            .into_iter()
             .filter(|p| (p[0] - 5.0).hypot(p[1] - 2.0) < 0.8)
             .collect();
         eprintln!("  obstacle samples there: {pts:?}");

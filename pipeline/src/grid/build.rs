@@ -468,9 +468,8 @@ pub struct GridBuilder {
     last: Option<((i64, i64), usize)>,
     pub ground_points: usize,
     pub obstacle_points: usize,
-    /// One obstacle point per 0.1 m voxel (x, y, height above the floor), for the Foxglove
-    /// scene; bounded by the voxels the band holds.
-    pub obstacle_sample: Vec<[f32; 3]>,
+    /// Without `forget`: one obstacle point per 0.1 m voxel (`obstacle_sample`).
+    sample: Vec<[f32; 3]>,
     voxels: HashSet<u64, FixedState>,
     /// Some of `voxels`, by a hash of their key: the ones met last (`u64::MAX`: none).
     sampled_last: Box<[u64; 256]>,
@@ -486,7 +485,7 @@ pub struct GridBuilder {
     fan: Fan,
 }
 
-/// The decimation voxel of `obstacle_sample` (metres), and one over it (multiplied, not
+/// The decimation voxel of `sample` (metres), and one over it (multiplied, not
 /// divided: every obstacle point takes three).
 const SAMPLE_VOXEL_M: f64 = 0.1;
 const PER_SAMPLE_VOXEL: f64 = 1.0 / SAMPLE_VOXEL_M;
@@ -501,7 +500,7 @@ impl GridBuilder {
             last: None,
             ground_points: 0,
             obstacle_points: 0,
-            obstacle_sample: Vec::new(),
+            sample: Vec::new(),
             voxels: Default::default(),
             sampled_last: Box::new([u64::MAX; 256]),
             columns: Vec::new(),
@@ -667,6 +666,9 @@ impl GridBuilder {
                 let (block, bit) = column_bit(c, r);
                 self.column_bits[t][block] |= bit;
             }
+            if forget {
+                continue;
+            }
             let v = |x: f64| floor_i(x * PER_SAMPLE_VOXEL);
             // (A point beyond `key3`, 800 km out, is not sampled.) The voxels met last stand
             // before the set of all: a surface's points come in runs.
@@ -678,11 +680,49 @@ impl GridBuilder {
             if *slot != k {
                 *slot = k;
                 if self.voxels.insert(k) {
-                    self.obstacle_sample
+                    self.sample
                         .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
                 }
             }
         }
+    }
+
+    /// Obstacle points (x, y, height above the floor) for the Foxglove scene, bounded by the
+    /// voxels the band holds. Without `forget`, the first point of each 0.1 m voxel. With it,
+    /// what the map holds now: in each cell whose hits count, one per height voxel whose hits
+    /// count (as `finish` counts them), at the cell's centre and the middle of the heights its
+    /// hits spanned in the voxel; a person who walked away leaves none.
+    pub fn obstacle_sample(&self) -> Vec<[f32; 3]> {
+        if !self.cfg.forget {
+            return self.sample.clone();
+        }
+        let (res, n, vox) = (
+            self.cfg.resolution_m,
+            self.voxel_count(),
+            self.cfg.forget_voxel_m,
+        );
+        let mut out = Vec::new();
+        for (&(tx, ty), &t) in &self.tile_index {
+            for (i, s) in self.tiles[t].iter().enumerate() {
+                if s.column == 0 || s.hits < self.cfg.min_hits {
+                    continue;
+                }
+                let base = (s.column as usize - 1) * n;
+                let Some(column) = self.columns.get(base..base + n) else {
+                    continue;
+                };
+                let (c, r) = (tx * TILE + i as i64 % TILE, ty * TILE + i as i64 / TILE);
+                let xy = [(c as f64 + 0.5) * res, (r as f64 + 0.5) * res];
+                for (j, v) in column.iter().enumerate() {
+                    if v.score >= FORGET_HIT {
+                        let mid = (f64::from(v.lo) + f64::from(v.hi)) / 2.0 / 255.0;
+                        let h = self.cfg.band_m[0] + (j as f64 + mid) * vox;
+                        out.push([xy[0] as f32, xy[1] as f32, h as f32]);
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Lowers, in every cell a beam from `o` to one of `ends` crosses before its end, the scores

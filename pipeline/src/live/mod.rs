@@ -172,9 +172,9 @@ impl LiveMap {
         self.builder.finish()
     }
 
-    /// Non-ground points in the height band, one per 0.1 m voxel (x, y, height above floor).
-    pub fn obstacle_sample(&self) -> &[[f32; 3]] {
-        &self.builder.obstacle_sample
+    /// The obstacle points the map holds now (`GridBuilder::obstacle_sample`).
+    pub fn obstacle_sample(&self) -> Vec<[f32; 3]> {
+        self.builder.obstacle_sample()
     }
 
     /// The floor's height in `world`, once known.

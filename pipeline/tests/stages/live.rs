@@ -173,6 +173,16 @@ fn a_person_who_leaves_is_forgotten_a_desk_top_is_not() {
     );
     println!("person, desk, wall cells with the person there: {seen:?}");
     assert!(seen.0 >= 3 && seen.1 >= 10 && seen.2 >= 10, "{seen:?}");
+    // The obstacle points shown in Foxglove: what the map holds.
+    let sampled = |live: &LiveMap, [x0, x1, y0, y1]: [f64; 4]| {
+        live.obstacle_sample()
+            .iter()
+            .filter(|p| {
+                (x0..=x1).contains(&f64::from(p[0])) && (y0..=y1).contains(&f64::from(p[1]))
+            })
+            .count()
+    };
+    assert!(sampled(&live, person) > 0 && sampled(&live, desk) > 0);
     // The person leaves: within 2 s (20 sweeps) their cells are free again.
     let mut cleared_after = None;
     for k in 10..30 {
@@ -189,6 +199,12 @@ fn a_person_who_leaves_is_forgotten_a_desk_top_is_not() {
     );
     println!("the person's cells were cleared after {n} sweeps; then {after:?}");
     assert_eq!(after.0, 0);
+    assert_eq!(
+        sampled(&live, person),
+        0,
+        "the person's points are gone from the view"
+    );
+    assert!(sampled(&live, desk) > 0, "the desk top's are not");
     assert!(
         after.1 * 10 >= seen.1 * 9,
         "the desk top is kept: {seen:?} -> {after:?}"
