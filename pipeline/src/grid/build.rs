@@ -602,7 +602,7 @@ impl GridBuilder {
     /// its own hits and the map does not depend on the order of its points.
     pub fn add(&mut self, seg: &Segmented) {
         let (o, forget) = (seg.origin, self.cfg.forget);
-        let ch = self.cfg.clearing_height_m;
+        let (ch, band) = (self.cfg.clearing_height_m, self.cfg.band_m);
         let per_voxel = self.scale().per_m;
         self.beam_ends.clear();
         let mut ends = std::mem::take(&mut self.fan_ends);
@@ -613,9 +613,13 @@ impl GridBuilder {
             let Some((q, marks)) = self.beam(seg, p) else {
                 continue;
             };
+            // The floor is seen free where the beam is sure to have reached, if it is still
+            // under the clearing height there (as a pass must be): 3 sigma nearer the sensor it
+            // has risen, by 2 cm for a VLP-16's floor returns 4 m out.
+            let floor = ground && marks && q.h < ch;
+            let end = (forget || floor).then(|| self.index(q.xy));
             // (An end beyond `key3` is walked alone.)
-            let (c, r) = self.index(q.xy);
-            let key = key3(c, r, floor_i(q.h * per_voxel));
+            let key = end.and_then(|(c, r)| key3(c, r, floor_i(q.h * per_voxel)));
             if !forget || key.is_none_or(|k| self.beam_ends.insert(k)) {
                 if forget {
                     ends.push(q);
@@ -624,65 +628,67 @@ impl GridBuilder {
             }
             if ground && marks {
                 self.ground_points += 1;
-                // The floor is seen free where the beam is sure to have reached, if it is still
-                // under the clearing height there (as a pass must be): 3 sigma nearer the
-                // sensor it has risen, by 2 cm for a VLP-16's floor returns 4 m out.
-                if q.h < ch {
-                    let cell = self.cell(c, r);
-                    cell.ground = cell.ground.saturating_add(1);
-                }
+            }
+            if let (true, Some((c, r))) = (floor, end) {
+                let cell = self.cell(c, r);
+                cell.ground = cell.ground.saturating_add(1);
+            }
+            // Without `forget` the order of marks does not matter.
+            if !ground && marks && !forget && p.h >= band[0] && p.h <= band[1] {
+                self.mark_hit(p);
             }
         }
         if forget {
             self.forget(o, &ends);
+            let range = seg.max_range_m;
+            for p in &seg.rest {
+                let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
+                if dx * dx + dy * dy <= range * range
+                    && self.in_extents(p.xy)
+                    && p.h >= band[0]
+                    && p.h <= band[1]
+                {
+                    self.mark_hit(p);
+                }
+            }
         }
         self.fan_ends = ends;
-        let [lo, hi] = self.cfg.band_m;
-        let range = seg.max_range_m;
+    }
+
+    /// Marks obstacle point `p` (within range, extents and band): a hit in its cell, and with
+    /// `forget` in its height voxel; without, the sample's first point of its voxel.
+    fn mark_hit(&mut self, p: &Labelled) {
+        self.obstacle_points += 1;
         let (n, scale) = (self.voxel_count(), self.scale());
-        for p in &seg.rest {
-            let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
-            if !(dx * dx + dy * dy <= range * range
-                && self.in_extents(p.xy)
-                && p.h >= lo
-                && p.h <= hi)
-            {
-                continue;
+        let (c, r) = self.index(p.xy);
+        let t = self.tile(c, r);
+        let cell = &mut self.tiles[t][in_tile(c, r)];
+        cell.hits = cell.hits.saturating_add(1);
+        if self.cfg.forget {
+            if cell.column == 0 {
+                cell.column = (self.columns.len() / n) as u32 + 1;
+                self.columns
+                    .resize(self.columns.len() + n, Voxel::default());
             }
-            self.obstacle_points += 1;
-            let (c, r) = self.index(p.xy);
-            let t = self.tile(c, r);
-            let cell = &mut self.tiles[t][in_tile(c, r)];
-            cell.hits = cell.hits.saturating_add(1);
-            if forget {
-                if cell.column == 0 {
-                    cell.column = (self.columns.len() / n) as u32 + 1;
-                    self.columns
-                        .resize(self.columns.len() + n, Voxel::default());
-                }
-                let base = (cell.column as usize - 1) * n;
-                let j = hit(&mut self.columns[base..base + n], scale.of(p.h));
-                cell.scoring |= height_bit(j);
-                let (block, bit) = column_bit(c, r);
-                self.column_bits[t][block] |= bit;
-            }
-            if forget {
-                continue;
-            }
-            let v = |x: f64| floor_i(x * PER_SAMPLE_VOXEL);
-            // (A point beyond `key3`, 800 km out, is not sampled.) The voxels met last stand
-            // before the set of all: a surface's points come in runs.
-            let Some(k) = key3(v(p.xy[0]), v(p.xy[1]), v(p.h)) else {
-                continue;
-            };
-            let slot =
-                &mut self.sampled_last[(k.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 56) as usize];
-            if *slot != k {
-                *slot = k;
-                if self.voxels.insert(k) {
-                    self.sample
-                        .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
-                }
+            let base = (cell.column as usize - 1) * n;
+            let j = hit(&mut self.columns[base..base + n], scale.of(p.h));
+            cell.scoring |= height_bit(j);
+            let (block, bit) = column_bit(c, r);
+            self.column_bits[t][block] |= bit;
+            return;
+        }
+        let v = |x: f64| floor_i(x * PER_SAMPLE_VOXEL);
+        // (A point beyond `key3`, 800 km out, is not sampled.) The voxels met last stand before
+        // the set of all: a surface's points come in runs.
+        let Some(k) = key3(v(p.xy[0]), v(p.xy[1]), v(p.h)) else {
+            return;
+        };
+        let slot = &mut self.sampled_last[(k.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 56) as usize];
+        if *slot != k {
+            *slot = k;
+            if self.voxels.insert(k) {
+                self.sample
+                    .push([p.xy[0] as f32, p.xy[1] as f32, p.h as f32]);
             }
         }
     }

@@ -11,7 +11,7 @@
 #[inline]
 pub fn floor_i(x: f64) -> i64 {
     let i = x as i64;
-    i.saturating_sub(i64::from((i as f64) > x))
+    i - i64::from((i as f64) > x && i != i64::MIN)
 }
 
 /// Three cell or voxel indices as one key of a set (a beam's end cell and height voxel, a
