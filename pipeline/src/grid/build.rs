@@ -38,7 +38,8 @@ pub struct GridConfig {
     /// through it within 1 cm of where its hits were lowers by 1 (one beam per end cell and
     /// height voxel per cloud: the beams of a sweep that end together cross the same cells; a
     /// beam through only the empty part of a voxel, over a desk top at its bottom, lowers
-    /// nothing), and the cell's hits count while a voxel scores 3 or more. A point beyond its
+    /// nothing; a cloud's beams before its hits), and the cell's hits count while a voxel
+    /// scores 3 or more. A point beyond its
     /// sensor's marking range marks nothing, but its beam clears (and forgets) up to that
     /// range. So a person who walked away is cleared once the sensors see through where they
     /// stood (a few sweeps), a surface hit again at every sweep outlasts the beams that graze
@@ -599,7 +600,7 @@ impl GridBuilder {
     /// Adds one labelled cloud. With `forget`, one beam per end (cell and height voxel): the
     /// beams of a sweep that end together cross the same cells (a 0.2 degree step is 7 mm at
     /// 2 m); and the cloud's beams forget before its hits mark, so that a cloud never lowers
-    /// its own hits and the map does not depend on the order of its points.
+    /// its own hits (nor do its later points' beams lower its earlier points' hits).
     pub fn add(&mut self, seg: &Segmented) {
         let (o, forget) = (seg.origin, self.cfg.forget);
         let (ch, band) = (self.cfg.clearing_height_m, self.cfg.band_m);
