@@ -39,9 +39,8 @@ pub struct GridConfig {
     /// height voxel per cloud: the beams of a sweep that end together cross the same cells; a
     /// beam through only the empty part of a voxel, over a desk top at its bottom, lowers
     /// nothing; a cloud's beams before its hits), and the cell's hits count while a voxel
-    /// scores 3 or more. A point beyond its
-    /// sensor's marking range marks nothing, but its beam clears (and forgets) up to that
-    /// range. So a person who walked away is cleared once the sensors see through where they
+    /// scores 3 or more. A point beyond its sensor's marking range marks nothing, but its beam
+    /// clears (and forgets) up to that range. So a person who walked away is cleared once the sensors see through where they
     /// stood (a few sweeps), a surface hit again at every sweep outlasts the beams that graze
     /// it, and a desk top is never erased by the beams under it (other voxels). On for live
     /// maps; off by default, so that a recording of a still room keeps every hit ("a hit beats
