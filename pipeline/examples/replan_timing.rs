@@ -49,7 +49,8 @@ fn main() {
             y: m.start[1],
             theta: 0.8,
         };
-        let Ok(Outcome::Solved(plan)) = v0.replan(start, m.goal, None, &cfg.plan, seed) else {
+        let Ok((Outcome::Solved(plan), on)) = v0.replan(start, m.goal, None, &cfg.plan, seed)
+        else {
             continue;
         };
         // The robot 4 m along the path; the box 2 m further on.
@@ -88,11 +89,11 @@ fn main() {
         full.push(ms(t));
         let path: Vec<[f64; 2]> = plan.waypoints.iter().map(|s| s.p()).collect();
         assert!(
-            v1.blocked_segment(&path).is_some(),
+            v1.blocked_segment(&path, on).is_some(),
             "seed {seed}: the box is not on the path"
         );
         let t = Instant::now();
-        let out = v1.replan(robot, m.goal, None, &cfg.plan, seed + 1).unwrap();
+        let (out, _) = v1.replan(robot, m.goal, None, &cfg.plan, seed + 1).unwrap();
         let t_plan = ms(t);
         if matches!(out, Outcome::Solved(_)) {
             solved += 1;

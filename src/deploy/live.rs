@@ -28,7 +28,7 @@ use digit_bridge::velocity::{
 };
 use futures_util::future::join_all;
 use pipeline::ingest::SensorKind;
-use pipeline::live::{LiveMap, Version, WorldConfig};
+use pipeline::live::{LiveMap, PlannedOn, Version, WorldConfig};
 use pipeline::plan::{Outcome, State};
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -158,6 +158,9 @@ pub struct Replan {
     pub map_version: u64,
     /// `None`: a new path; else why there was none.
     pub failed: Option<String>,
+    /// The world the new path was planned on: the planner's (`margin`), or the filter's
+    /// (`inflation`: a passage too narrow for the following margin).
+    pub planned_on: Option<PlannedOn>,
 }
 
 /// A map update, for the report.
@@ -254,9 +257,11 @@ struct Shared {
     version: Option<Arc<Version>>,
     /// The robot's latest pose, as the drive loop saw it.
     pose: Option<Pose2>,
-    /// The path in force (world) and the segment the robot is on.
+    /// The path in force (world), the segment the robot is on, and the world it was planned
+    /// on (which checks it).
     path: Vec<Pose2>,
     seg: usize,
+    planned_on: PlannedOn,
     /// A new path for the drive loop to take.
     new_path: Option<Vec<Pose2>>,
     /// The way is closed: since when, why, and the replans counted so far.
@@ -523,12 +528,16 @@ impl WorldJob {
             return;
         }
         let left = remaining(&path, &mut seg, [pose.x, pose.y]);
-        self.lock().seg = seg;
+        let on = {
+            let mut sh = self.lock();
+            sh.seg = seg;
+            sh.planned_on
+        };
         if closed {
             self.retry_closed_on(v, pose);
             return;
         }
-        if let Some(k) = v.blocked_segment(&left) {
+        if let Some(k) = v.blocked_segment(&left, on) {
             let ahead_m: f64 = left
                 .windows(2)
                 .take(k)
@@ -609,6 +618,8 @@ impl WorldJob {
             )
         };
         let mut out = plan_on(v);
+        // (Each plan tries the filter's world when the planner's barriers close the way:
+        // `Version::replan`.)
         // Refitted barriers hold the certificate of a fresh fit but not always its windows,
         // which can leave a narrow passage barrier-safe only in a fresh fit (random scene 52:
         // a 1.18 m gap, closed for the refitted sets, open to a fresh fit of the same map).
@@ -618,17 +629,20 @@ impl WorldJob {
         let mut fresh_v = None;
         let barriers_in_the_way = matches!(
             out,
-            Ok(Outcome::NoPath {
-                why: pipeline::plan::NoPath::Barriers | pipeline::plan::NoPath::Budget,
-                ..
-            })
+            Ok((
+                Outcome::NoPath {
+                    why: pipeline::plan::NoPath::Barriers | pipeline::plan::NoPath::Budget,
+                    ..
+                },
+                _
+            ))
         );
         if barriers_in_the_way && !(v.plan.refit.full && v.filter.refit.full) {
             match Version::next(None, v.filter.grid.clone(), &self.wc, &self.cfg) {
                 Ok(mut f) => {
                     f.number = v.number + 1;
                     let again = plan_on(&f);
-                    if matches!(again, Ok(Outcome::Solved(_))) {
+                    if matches!(again, Ok((Outcome::Solved(_), _))) {
                         tracing::info!(
                             "no path on the refitted barriers; one on a fresh fit of the same map (version {})",
                             f.number
@@ -667,13 +681,21 @@ impl WorldJob {
             None => v,
         };
         let planning_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut planned_on = None;
         let failed = match out {
-            Ok(Outcome::Solved(plan)) => {
+            Ok((Outcome::Solved(plan), on)) => {
                 let path: Vec<Pose2> = plan.waypoints.iter().map(to_pose).collect();
                 let mut sh = self.lock();
                 if sh.closed.take().is_some() {
                     tracing::info!("the way is open again: following the new path");
                 }
+                if on == PlannedOn::Inflation {
+                    tracing::info!(
+                        "a path at the inflation alone, through seen-free cells: the passage is too narrow for the following margin"
+                    );
+                }
+                planned_on = Some(on);
+                sh.planned_on = on;
                 sh.deadline = Some(deadline(&path, self.live.velocity.speed_mps, sh.cap));
                 sh.path = path.clone();
                 sh.seg = 0;
@@ -681,11 +703,14 @@ impl WorldJob {
                 sh.news.notify_one();
                 None
             }
-            Ok(Outcome::NoPath { why, stats, .. }) => Some(why.explain(&stats)),
-            Ok(Outcome::BadEndpoint {
-                which: pipeline::plan::Which::Goal,
-                why,
-            }) => {
+            Ok((Outcome::NoPath { why, stats, .. }, _)) => Some(why.explain(&stats)),
+            Ok((
+                Outcome::BadEndpoint {
+                    which: pipeline::plan::Which::Goal,
+                    why,
+                },
+                _,
+            )) => {
                 // The goal is no longer a place the robot can stand: the walk ends.
                 let mut sh = self.lock();
                 sh.end = Some(format!(
@@ -695,7 +720,7 @@ impl WorldJob {
                 sh.news.notify_one();
                 Some(format!("the goal: {why}"))
             }
-            Ok(Outcome::BadEndpoint { which, why }) => Some(format!("the {which}: {why}")),
+            Ok((Outcome::BadEndpoint { which, why }, _)) => Some(format!("the {which}: {why}")),
             Err(e) => Some(e.to_string()),
         };
         let quiet = reason.starts_with("retry") && failed.is_some();
@@ -728,6 +753,7 @@ impl WorldJob {
                 planning_ms,
                 map_version: v.number,
                 failed,
+                planned_on,
             };
             if self.record.is_some() {
                 let mut e = serde_json::to_value(&r).unwrap_or_default();
@@ -1140,10 +1166,10 @@ pub async fn walk_live(
                 y: pose.y,
                 theta: pose.yaw,
             };
-            let path: Vec<Pose2> = match v
+            let (out, planned_on) = v
                 .replan(start, live.goal, live.goal_theta, &cfg.plan, live.seed)
-                .map_err(|e| LiveError::Endpoint(e.to_string()))?
-            {
+                .map_err(|e| LiveError::Endpoint(e.to_string()))?;
+            let path: Vec<Pose2> = match out {
                 Outcome::Solved(p) => p.waypoints.iter().map(to_pose).collect(),
                 Outcome::NoPath { why, stats, .. } => {
                     return Err(LiveError::NoPath(why.explain(&stats)));
@@ -1167,6 +1193,7 @@ pub async fn walk_live(
                 sh.cap = Some(first + first.saturating_duration_since(Instant::now()));
                 sh.deadline = Some(first);
                 sh.path = path.clone();
+                sh.planned_on = planned_on;
                 sh.pose = Some(pose);
             }
             tracing::info!(

@@ -19,7 +19,7 @@ pub mod record;
 pub mod world;
 
 pub use record::{SESSION_METADATA, SessionRecorder, sensor_frame, topic_of};
-pub use world::{Side, Version, VersionTimings, WorldConfig};
+pub use world::{PlannedOn, Side, Version, VersionTimings, WorldConfig};
 
 /// The depth decimation of live maps: `ingest.depth_voxel_m`, else half a grid cell.
 pub fn depth_voxel_m(cfg: &Config) -> f64 {

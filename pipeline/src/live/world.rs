@@ -211,17 +211,27 @@ impl Version {
         })
     }
 
-    /// The first segment of `path` (from `from`, the robot's place on it) that the planner's
-    /// world no longer lets through (its cells and every active barrier, exactly), if any.
-    pub fn blocked_segment(&self, path: &[[f64; 2]]) -> Option<usize> {
-        let w = self.plan.world();
+    /// The first segment of `path` (from `from`, the robot's place on it) that the world it
+    /// was planned on (`on`) no longer lets through (its cells and every active barrier,
+    /// exactly), if any.
+    pub fn blocked_segment(&self, path: &[[f64; 2]], on: PlannedOn) -> Option<usize> {
+        let w = match on {
+            PlannedOn::Margin => self.plan.world(),
+            PlannedOn::Inflation => self.filter.world(),
+        };
         path.windows(2)
             .position(|s| !w.edge_ok(s[0], s[1]) && !w.escape_ok(s[0], s[1]))
     }
 
-    /// A new path from `start` (the robot's predicted pose) to the goal on the planner's
-    /// world, seeded `seed`; through unknown cells (when optimistic) at `cfg.unknown_cost`
-    /// per metre beyond the length, read from the map as seen (the filter's grid).
+    /// A new path from `start` (the robot's predicted pose) to the goal, seeded `seed`, and
+    /// the world it was planned on: the planner's, through unknown cells (when optimistic) at
+    /// `cfg.unknown_cost` per metre beyond the length, read from the map as seen (the filter's
+    /// grid). When the barriers close the way there (`NoPath::Barriers` or `Budget`), the
+    /// filter's world is tried once: at the inflation alone and through seen-free cells only,
+    /// with the filter's own barriers, so that a passage the following margin and the
+    /// barriers' tolerance band close together (a 1.19 m gap: 0.19 m to spare at the
+    /// planner's 0.5 m, all of it within the band) is walked with the filter's clearance. Not
+    /// when the grid does not connect them: the filter's grid connects less.
     pub fn replan(
         &self,
         start: State,
@@ -229,7 +239,7 @@ impl Version {
         goal_theta: Option<f64>,
         cfg: &crate::plan::PlanConfig,
         seed: u64,
-    ) -> Result<Outcome, crate::plan::PlanError> {
+    ) -> Result<(Outcome, PlannedOn), crate::plan::PlanError> {
         let mut world = self.plan.world();
         if self.optimistic {
             world.unknown_cost = Some(crate::plan::UnknownCost {
@@ -237,14 +247,42 @@ impl Version {
                 extra_per_m: cfg.unknown_cost,
             });
         }
-        crate::run::plan_between(
-            &world,
-            start.p(),
-            Some(start.theta),
-            goal,
-            goal_theta,
-            cfg,
-            seed,
-        )
+        let on = |world: &World<'_>| {
+            crate::run::plan_between(
+                world,
+                start.p(),
+                Some(start.theta),
+                goal,
+                goal_theta,
+                cfg,
+                seed,
+            )
+        };
+        let out = on(&world)?;
+        if !matches!(
+            out,
+            Outcome::NoPath {
+                why: crate::plan::NoPath::Barriers | crate::plan::NoPath::Budget,
+                ..
+            }
+        ) {
+            return Ok((out, PlannedOn::Margin));
+        }
+        match on(&self.filter.world())? {
+            solved @ Outcome::Solved(_) => Ok((solved, PlannedOn::Inflation)),
+            _ => Ok((out, PlannedOn::Margin)),
+        }
     }
+}
+
+/// The world a path was planned on (`Version::replan`), and so the one that checks it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannedOn {
+    /// The planner's: at the inflation plus the following margin.
+    #[default]
+    Margin,
+    /// The filter's: at the inflation, through seen-free cells only (a passage too narrow for
+    /// the margin).
+    Inflation,
 }
