@@ -158,8 +158,8 @@ pub struct Replan {
     pub map_version: u64,
     /// `None`: a new path; else why there was none.
     pub failed: Option<String>,
-    /// The world the new path was planned on: the planner's (`margin`), or the filter's
-    /// (`inflation`: a passage too narrow for the following margin).
+    /// The world the new path was planned on: the planner's (`planner`), or its cells with the
+    /// filter's barriers (`filter_barriers`: a narrow passage the planner's barriers close).
     pub planned_on: Option<PlannedOn>,
 }
 
@@ -618,7 +618,7 @@ impl WorldJob {
             )
         };
         let mut out = plan_on(v);
-        // (Each plan tries the filter's world when the planner's barriers close the way:
+        // (Each plan tries the filter's barriers when the planner's close the way:
         // `Version::replan`.)
         // Refitted barriers hold the certificate of a fresh fit but not always its windows,
         // which can leave a narrow passage barrier-safe only in a fresh fit (random scene 52:
@@ -689,9 +689,9 @@ impl WorldJob {
                 if sh.closed.take().is_some() {
                     tracing::info!("the way is open again: following the new path");
                 }
-                if on == PlannedOn::Inflation {
+                if on == PlannedOn::FilterBarriers {
                     tracing::info!(
-                        "a path at the inflation alone, through seen-free cells: the passage is too narrow for the following margin"
+                        "a path checked against the filter's barriers: the planner's close a narrow passage"
                     );
                 }
                 planned_on = Some(on);

@@ -143,6 +143,9 @@ pub struct Version {
     pub filter: Side,
     /// The planner plans through unknown cells (at `plan.unknown_cost`).
     pub optimistic: bool,
+    /// The cells both sides let through: the planner's (clear by the inflation plus the
+    /// margin) that the robot has seen free (`Version::world_on`, `PlannedOn::FilterBarriers`).
+    pub narrow_traversable: Vec<bool>,
     pub timings: VersionTimings,
 }
 
@@ -198,11 +201,15 @@ impl Version {
         });
         let ((plan, refit_plan_ms), (filter, refit_filter_ms)) = (plan, filter);
         let (plan, filter) = (plan?, filter?);
+        let narrow_traversable = (plan.traversable.iter().zip(&filter.traversable))
+            .map(|(a, b)| *a && *b)
+            .collect();
         Ok(Version {
             number: prev.map_or(1, |p| p.number + 1),
             plan,
             filter,
             optimistic: wc.optimistic_unknown,
+            narrow_traversable,
             timings: VersionTimings {
                 refit_plan_ms,
                 refit_filter_ms,
@@ -215,23 +222,37 @@ impl Version {
     /// was planned on (`on`) no longer lets through (its cells and every active barrier,
     /// exactly), if any.
     pub fn blocked_segment(&self, path: &[[f64; 2]], on: PlannedOn) -> Option<usize> {
-        let w = match on {
-            PlannedOn::Margin => self.plan.world(),
-            PlannedOn::Inflation => self.filter.world(),
-        };
+        let w = self.world_on(on);
         path.windows(2)
             .position(|s| !w.edge_ok(s[0], s[1]) && !w.escape_ok(s[0], s[1]))
+    }
+
+    /// The world a path planned on `on` is checked in.
+    pub fn world_on(&self, on: PlannedOn) -> World<'_> {
+        match on {
+            PlannedOn::Planner => self.plan.world(),
+            PlannedOn::FilterBarriers => World {
+                grid: &self.filter.grid,
+                traversable: &self.narrow_traversable,
+                barriers: &self.filter.barriers.set,
+                clearance_m: &self.filter.inflated.clearance_to_occupied_m,
+                clearance_blocked_m: &self.filter.inflated.clearance_to_blocked_m,
+                unknown_cost: None,
+            },
+        }
     }
 
     /// A new path from `start` (the robot's predicted pose) to the goal, seeded `seed`, and
     /// the world it was planned on: the planner's, through unknown cells (when optimistic) at
     /// `cfg.unknown_cost` per metre beyond the length, read from the map as seen (the filter's
-    /// grid). When the barriers close the way there (`NoPath::Barriers` or `Budget`), the
-    /// filter's world is tried once: at the inflation alone and through seen-free cells only,
-    /// with the filter's own barriers, so that a passage the following margin and the
-    /// barriers' tolerance band close together (a 1.19 m gap: 0.19 m to spare at the
-    /// planner's 0.5 m, all of it within the band) is walked with the filter's clearance. Not
-    /// when the grid does not connect them: the filter's grid connects less.
+    /// grid). When the planner's barriers close the way there (`NoPath::Barriers` or
+    /// `Budget`), it is tried once more through the same cells (clear by the inflation plus
+    /// the margin, and seen free) against the filter's barriers, the ones every command is
+    /// filtered by: the planner's barriers, fitted at 0.5 m, are negative where they like
+    /// within their 0.1 m tolerance band, and so can close a passage that the margin leaves
+    /// 0.19 m of (random scene 103: a 1.19 m gap); the filter's, fitted at 0.4 m, must be
+    /// positive there. The path keeps the margin on the grid, so the filter leaves the follower
+    /// its usual room. Not when the grid does not connect them.
     pub fn replan(
         &self,
         start: State,
@@ -266,11 +287,11 @@ impl Version {
                 ..
             }
         ) {
-            return Ok((out, PlannedOn::Margin));
+            return Ok((out, PlannedOn::Planner));
         }
-        match on(&self.filter.world())? {
-            solved @ Outcome::Solved(_) => Ok((solved, PlannedOn::Inflation)),
-            _ => Ok((out, PlannedOn::Margin)),
+        match on(&self.world_on(PlannedOn::FilterBarriers))? {
+            solved @ Outcome::Solved(_) => Ok((solved, PlannedOn::FilterBarriers)),
+            _ => Ok((out, PlannedOn::Planner)),
         }
     }
 }
@@ -279,10 +300,10 @@ impl Version {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PlannedOn {
-    /// The planner's: at the inflation plus the following margin.
+    /// The planner's world: its cells (the inflation plus the following margin) and barriers.
     #[default]
-    Margin,
-    /// The filter's: at the inflation, through seen-free cells only (a passage too narrow for
-    /// the margin).
-    Inflation,
+    Planner,
+    /// The planner's cells that were seen free, and the filter's barriers (a passage the
+    /// planner's barriers close).
+    FilterBarriers,
 }

@@ -353,7 +353,7 @@ fn unknown_space_costs_extra_and_paths_keep_to_what_was_seen() {
             y: start[1],
             theta: 0.0,
         };
-        let Ok(Outcome::Solved(plan)) = v.replan(from, goal, None, &cfg.plan, 7) else {
+        let Ok((Outcome::Solved(plan), _)) = v.replan(from, goal, None, &cfg.plan, 7) else {
             panic!("no path at unknown_cost {unknown_cost}");
         };
         // Metres of the path over unknown cells, sampled every 1 cm.
@@ -380,6 +380,110 @@ fn unknown_space_costs_extra_and_paths_keep_to_what_was_seen() {
         "at no cost the path crosses the patch: {free:.2} m"
     );
     assert!(costly < 0.5, "at a cost it goes round: {costly:.2} m");
+}
+
+/// Random dynamic scene 103's live map at the end of a walk (`pipeline/tests/data/
+/// scene103_live.yaml`): the way from (0.6, 2.0) to (5.0, 2.0) runs through a 1.19 m gap
+/// between a box and the room's wall. At the planner's 0.5 m (the inflation and the following
+/// margin) 0.19 m of it is traversable, all within the barriers' 0.1 m tolerance band, where
+/// the planner's barriers (fitted at 0.5 m) may be negative, and are: the way is closed to
+/// them. The filter's barriers (fitted at 0.4 m) must be positive there, so the replan walks
+/// the same cells against those, keeping the margin on the grid, and the path is checked in
+/// that world from then on. An open room is planned as before; a gap the grid closes stays
+/// closed.
+#[test]
+fn a_passage_the_planners_barriers_close_is_planned_against_the_filters() {
+    use pipeline::grid::OccupancyGrid;
+    use pipeline::live::{PlannedOn, Version, WorldConfig};
+    use pipeline::plan::{NoPath, Outcome, State};
+    let (start, goal) = ([0.6, 2.0], [5.0, 2.0]);
+    let wc = WorldConfig {
+        inflation_m: 0.4,
+        follow_margin_m: 0.1,
+        optimistic_unknown: true,
+        goal,
+    };
+    let cfg = pipeline::Config::default();
+    let from = State {
+        x: start[0],
+        y: start[1],
+        theta: 0.0,
+    };
+    let map = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/scene103_live.yaml");
+    let v = Version::next(
+        None,
+        pipeline::grid::read_map(std::path::Path::new(map)).unwrap(),
+        &wc,
+        &cfg,
+    )
+    .unwrap();
+    // The planner's world alone has no way (it was the end of the walk, before).
+    let alone =
+        pipeline::run::plan_between(&v.plan.world(), start, Some(0.0), goal, None, &cfg.plan, 7)
+            .unwrap();
+    assert!(
+        matches!(
+            alone,
+            Outcome::NoPath {
+                why: NoPath::Barriers | NoPath::Budget,
+                ..
+            }
+        ),
+        "the planner's world found a way"
+    );
+    let (out, on) = v.replan(from, goal, None, &cfg.plan, 7).unwrap();
+    let Outcome::Solved(plan) = out else {
+        panic!("no path through the 1.19 m gap");
+    };
+    assert_eq!(on, PlannedOn::FilterBarriers);
+    let path: Vec<[f64; 2]> = plan.waypoints.iter().map(|w| w.p()).collect();
+    assert_eq!(v.blocked_segment(&path, PlannedOn::FilterBarriers), None);
+    assert!(v.blocked_segment(&path, PlannedOn::Planner).is_some());
+    // The margin is kept on the grid: 0.5 m from every obstacle (to within a cell's
+    // rounding of the clearances).
+    assert!(
+        plan.stats.min_clearance_m >= 0.5 - 1e-9,
+        "{}",
+        plan.stats.min_clearance_m
+    );
+    // Every waypoint on a cell the robot has seen free.
+    for p in &path {
+        let (c, r) = v.filter.grid.cell_of(*p).unwrap();
+        assert_eq!(v.filter.grid.get(c, r), Cell::Free, "{p:?}");
+    }
+    // A wall across a room with a gap: 3 m wide, planned on the planner's world as before;
+    // 0.75 m, closed to both (the grid does not connect them).
+    let room = |gap_m: f64| {
+        let mut g = OccupancyGrid::new([0.0, 0.0], 0.05, 160, 120, Cell::Free);
+        pipeline::sim::maps::fill(&mut g, 3.9, 0.0, 4.1, 3.0 - gap_m / 2.0, Cell::Occupied);
+        pipeline::sim::maps::fill(&mut g, 3.9, 3.0 + gap_m / 2.0, 4.1, 6.0, Cell::Occupied);
+        let wc = WorldConfig {
+            goal: [7.0, 3.0],
+            ..wc.clone()
+        };
+        Version::next(None, g, &wc, &cfg).unwrap()
+    };
+    let from = State {
+        x: 1.0,
+        y: 3.0,
+        theta: 0.0,
+    };
+    let (out, on) = room(3.0)
+        .replan(from, [7.0, 3.0], None, &cfg.plan, 7)
+        .unwrap();
+    assert!(matches!(out, Outcome::Solved(_)) && on == PlannedOn::Planner);
+    let (out, on) = room(0.75)
+        .replan(from, [7.0, 3.0], None, &cfg.plan, 7)
+        .unwrap();
+    assert!(
+        matches!(
+            out,
+            Outcome::NoPath {
+                why: NoPath::Grid,
+                ..
+            }
+        ) && on == PlannedOn::Planner
+    );
 }
 
 /// A first LiDAR sweep that sees no floor, only the top of a 1 m screen 0.35 m under the
