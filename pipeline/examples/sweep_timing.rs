@@ -61,6 +61,7 @@ fn main() {
             }
         }
     }
+
     let line = |what: &str, ms: &[f64]| {
         println!(
             "{what}: {} sweeps, median {:.2} ms, p99 {:.2} ms, slowest {:.2} ms, fastest {:.2} ms",
@@ -92,4 +93,27 @@ fn main() {
             .collect();
         line("later laps, each pose's fastest", &best);
     }
+    // What the map holds at the end, as one number: a change that should leave the maps as they
+    // were (a faster walk) must leave it too.
+    use std::hash::{Hash, Hasher};
+    let grid = live.grid().unwrap();
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    grid.cells.hash(&mut h);
+    let mut sample = live.obstacle_sample();
+    sample.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    for p in &sample {
+        p.map(f32::to_bits).hash(&mut h);
+    }
+    let occupied = grid
+        .cells
+        .iter()
+        .filter(|c| **c == pipeline::grid::Cell::Occupied)
+        .count();
+    println!(
+        "the map at the end: {} x {} cells, {occupied} occupied, {} obstacle points, fingerprint {:016x}",
+        grid.width,
+        grid.height,
+        sample.len(),
+        h.finish()
+    );
 }

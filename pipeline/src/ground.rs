@@ -170,6 +170,11 @@ pub struct GroundEstimator {
     pub cfg: GroundConfig,
     last_good: Option<Plane>,
     floor: Option<Floor>,
+    /// Buffers kept from cloud to cloud (a sweep's would otherwise be allocated, and their
+    /// pages faulted in, at every cloud): the floor's candidates, and the labelled points of
+    /// the clouds given back (`recycle`).
+    cand: Vec<Vector3<f64>>,
+    spare: (Vec<Labelled>, Vec<Labelled>),
 }
 
 fn plane_through(a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>) -> Option<Plane> {
@@ -188,12 +193,13 @@ fn plane_through(a: Vector3<f64>, b: Vector3<f64>, c: Vector3<f64>) -> Option<Pl
     })
 }
 
-/// Least-squares plane (smallest principal axis) through points.
-fn refit(points: &[Vector3<f64>]) -> Option<Plane> {
-    if points.len() < 3 {
+/// Least-squares plane (smallest principal axis) through points (an iterator walked twice).
+fn refit<'a>(points: impl Iterator<Item = &'a Vector3<f64>> + Clone) -> Option<Plane> {
+    let len = points.clone().count();
+    if len < 3 {
         return None;
     }
-    let c = points.iter().sum::<Vector3<f64>>() / points.len() as f64;
+    let c = points.clone().sum::<Vector3<f64>>() / len as f64;
     let mut cov = Matrix3::zeros();
     for p in points {
         let d = p - c;
@@ -227,6 +233,8 @@ impl GroundEstimator {
             cfg,
             last_good: None,
             floor,
+            cand: Vec::new(),
+            spare: Default::default(),
         }
     }
 
@@ -236,7 +244,7 @@ impl GroundEstimator {
     }
 
     /// The floor's height for a cloud with TF: known, or found in this cloud.
-    fn floor_z(&mut self, cloud: &SensorCloud, pts: &[Vector3<f64>]) -> Option<f64> {
+    fn floor_z(&mut self, cloud: &SensorCloud) -> Option<f64> {
         if let (None, Some(h), Some(b)) = (&self.floor, self.cfg.base_height_m, cloud.base_z) {
             tracing::info!(
                 "floor at z = {:.3} m in the planning frame: {h} m under the base at {} message {}",
@@ -264,7 +272,8 @@ impl GroundEstimator {
             // A stream of its own (fixed, so still deterministic), so that finding the floor
             // changes no cloud's RANSAC draws.
             let mut own = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0x0f100);
-            let z = self.find_floor(pts, cloud.origin, &mut own)?;
+            let pts: Vec<Vector3<f64>> = cloud.points.iter().map(|&p| p.into()).collect();
+            let z = self.find_floor(&pts, cloud.origin, &mut own)?;
             tracing::info!(
                 "floor at z = {z:.3} m in the planning frame, found in {} message {}",
                 cloud.topic,
@@ -405,17 +414,20 @@ impl GroundEstimator {
             }
         }
         let (pl, _) = best?;
-        let inl: Vec<Vector3<f64>> = cand
-            .iter()
-            .filter(|p| pl.height([p.x, p.y, p.z]).abs() < thr)
-            .copied()
-            .collect();
-        let fit = refit(&inl)?;
+        let fit = refit(
+            cand.iter()
+                .filter(|p| pl.height([p.x, p.y, p.z]).abs() < thr),
+        )?;
         let inl2 = cand
             .iter()
             .filter(|p| fit.height([p.x, p.y, p.z]).abs() < thr)
             .count();
         (fit.normal[2] >= min_nz && inl2 >= cfg.min_inliers).then_some((fit, inl2))
+    }
+
+    /// Takes back a cloud's labelled points, whose buffers the next cloud's will fill.
+    pub fn recycle(&mut self, seg: Segmented) {
+        self.spare = (seg.ground, seg.rest);
     }
 
     /// Finds the floor of one cloud and labels its points.
@@ -426,36 +438,32 @@ impl GroundEstimator {
     ) -> Result<Segmented, GroundError> {
         let cfg = self.cfg.clone();
         let o = Vector3::from(cloud.origin);
-        let pts: Vec<Vector3<f64>> = cloud.points.iter().map(|p| Vector3::from(*p)).collect();
+        let pts = cloud.points.iter().map(|&p| Vector3::from(p));
         let floor_z = if cloud.has_tf {
-            self.floor_z(cloud, &pts)
+            self.floor_z(cloud)
         } else {
             None
         };
-        let (cand, tilt): (Vec<Vector3<f64>>, f64) = match floor_z {
+        let mut cand = std::mem::take(&mut self.cand);
+        cand.clear();
+        let tilt = match floor_z {
             Some(z) => {
                 let (lo, hi) = (z - cfg.prior_tolerance_m, z + cfg.prior_tolerance_m);
-                (
-                    pts.iter()
-                        .filter(|p| p.z > lo && p.z < hi)
-                        .copied()
-                        .collect(),
-                    cfg.max_tilt_deg,
-                )
+                cand.extend(pts.clone().filter(|p| p.z > lo && p.z < hi));
+                cfg.max_tilt_deg
             }
-            None if cloud.has_tf => (Vec::new(), cfg.max_tilt_deg),
+            None if cloud.has_tf => cfg.max_tilt_deg,
             None => {
                 let top = o.z - cfg.min_drop_below_sensor_m;
-                (
-                    pts.iter().filter(|p| p.z < top).copied().collect(),
-                    cfg.no_tf_max_tilt_deg,
-                )
+                cand.extend(pts.clone().filter(|p| p.z < top));
+                cfg.no_tf_max_tilt_deg
             }
         };
         let fitted = match floor_z {
             Some(_) if cfg.level_floor => self.level(&cand),
             _ => self.ransac(&cand, tilt, rng),
         };
+        self.cand = cand;
         let fitted = fitted.filter(|(pl, _)| {
             // With TF, the plane must pass near the floor under the sensor too.
             floor_z.is_none_or(|z| pl.height([o.x, o.y, z]).abs() <= cfg.prior_tolerance_m)
@@ -488,9 +496,11 @@ impl GroundEstimator {
                 h: plane.height([p.x, p.y, p.z]),
             }
         };
-        let (mut ground, mut rest) = (Vec::new(), Vec::new());
-        for p in &pts {
-            let l = label(p);
+        let (mut ground, mut rest) = std::mem::take(&mut self.spare);
+        ground.clear();
+        rest.clear();
+        for p in pts {
+            let l = label(&p);
             if l.h.abs() <= cfg.ground_tolerance_m {
                 ground.push(l);
             } else {

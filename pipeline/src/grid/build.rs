@@ -50,7 +50,7 @@ pub struct GridConfig {
     pub forget_voxel_m: f64,
     /// A live map keeps evidence only within a square of this side centred where the robot
     /// first stood (unless `extents` fixes the map), so its memory is bounded by an area
-    /// (at most (side / resolution)^2 cells, about 24 bytes each), not by how long it runs.
+    /// (at most (side / resolution)^2 cells, 16 bytes each and 10 more where hits landed), not by how long it runs.
     pub live_extent_m: f64,
 }
 
@@ -95,15 +95,10 @@ struct Stats {
     ground: u32,
     passes: u32,
     footprint: bool,
-    /// The cell's height column in `columns`, plus one; 0: none (`forget`).
-    column: u32,
-    /// `forget`: the height voxels (`height_bit`) in which the column scores, so that a beam
-    /// skips a column that holds nothing at its heights without reading it.
-    scoring: u64,
 }
 
 const TILE: i64 = 64;
-/// Cells per side of a block: a block's 8 x 8 cells are one `u64` of `GridBuilder::column_bits`.
+/// Cells per side of a block (`Block`): its 8 x 8 cells are the bits of a `u64`.
 const BLOCK: i64 = 8;
 const BLOCKS: usize = ((TILE / BLOCK) * (TILE / BLOCK)) as usize;
 
@@ -112,7 +107,7 @@ fn in_tile(c: i64, r: i64) -> usize {
     (r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize
 }
 
-/// Where cell `(c, r)` is in its tile's `column_bits`: the block's index and the cell's bit.
+/// Where cell `(c, r)` is in its tile's blocks: the block's index and the cell's bit.
 fn column_bit(c: i64, r: i64) -> (usize, u64) {
     let (tc, tr) = (c.rem_euclid(TILE), r.rem_euclid(TILE));
     let block = (tr / BLOCK) * (TILE / BLOCK) + tc / BLOCK;
@@ -353,6 +348,8 @@ struct Fan {
     /// Per direction, the farthest `reach` of its beams.
     reach: Vec<f64>,
     binned: Vec<(usize, FanBeam)>,
+    /// Where the next beam of each bin goes, while binning.
+    next: Vec<usize>,
 }
 
 impl Fan {
@@ -399,10 +396,10 @@ impl Fan {
         }
         self.beams.clear();
         self.beams.resize(self.binned.len(), FanBeam::default());
-        let mut next = self.start.clone();
+        self.next.clone_from(&self.start);
         for &(bin, beam) in &self.binned {
-            self.beams[next[bin]] = beam;
-            next[bin] += 1;
+            self.beams[self.next[bin]] = beam;
+            self.next[bin] += 1;
         }
         self.reach.clear();
         for b in 0..FAN_BINS {
@@ -453,19 +450,201 @@ impl Fan {
     }
 }
 
+/// `TILE` x `TILE` cells, made when evidence first lands in them.
+#[derive(Debug, Clone)]
+struct Tile {
+    /// Its tile coordinates: cell `(c, r)` is in tile `(c / TILE, r / TILE)`, rounded down.
+    key: (i64, i64),
+    cells: Box<[Stats]>,
+    /// With `forget`, once a cell of the tile is hit: its `BLOCKS` blocks, row by row.
+    blocks: Vec<Block>,
+}
+
+/// With `forget`: the height columns of 8 x 8 cells (the cell `(c, r)` of a tile is bit
+/// `(r % 8) * 8 + c % 8` of block `(r / 8) * 8 + c / 8`). A block's columns are its own, so
+/// that blocks forget apart, on two threads.
+#[derive(Debug, Clone)]
+struct Block {
+    /// Which cells hold a column that scores: compact, so that `forget` finds the columns at
+    /// the cost of a bit test per block. A column forgotten to nothing loses its bit until its
+    /// next hit, so the cost follows what is there now, not all that ever was.
+    bits: u64,
+    /// Per cell, its column in `columns` plus one; 0: none.
+    column: [u8; 64],
+    /// Per cell, the height voxels (`height_bit`) in which its column scores, so that a beam
+    /// skips a column that holds nothing at its heights without reading it.
+    scoring: [u64; 64],
+    /// For each cell with hits, the score of each height voxel of the band, `voxel_count()`
+    /// scores a cell, one after the other.
+    columns: Vec<Voxel>,
+}
+
+impl Default for Block {
+    fn default() -> Self {
+        Block {
+            bits: 0,
+            column: [0; 64],
+            scoring: [0; 64],
+            columns: Vec::new(),
+        }
+    }
+}
+
+impl Block {
+    /// The column of the cell of bit `bit` (`column_bit`), of `n` voxels; none without hits.
+    fn column(&self, bit: u64, n: usize) -> Option<&[Voxel]> {
+        let k = usize::from(self.column[bit.trailing_zeros() as usize]);
+        (k > 0).then(|| &self.columns[(k - 1) * n..k * n])
+    }
+}
+
+/// The tiles, and where each is.
+#[derive(Debug, Clone, Default)]
+struct Tiles {
+    all: Vec<Tile>,
+    index: HashMap<(i64, i64), usize, FixedState>,
+    /// The tile used last: beams and clouds stay in one tile for many cells in a row.
+    last: Option<((i64, i64), usize)>,
+}
+
+impl Tiles {
+    /// The tile of cell `(c, r)`, made if new.
+    fn tile(&mut self, c: i64, r: i64) -> &mut Tile {
+        let key = (c.div_euclid(TILE), r.div_euclid(TILE));
+        let t = match self.last {
+            Some((k, t)) if k == key => t,
+            _ => {
+                let n = self.all.len();
+                let t = *self.index.entry(key).or_insert(n);
+                if t == n {
+                    self.all.push(Tile {
+                        key,
+                        cells: vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice(),
+                        blocks: Vec::new(),
+                    });
+                }
+                self.last = Some((key, t));
+                t
+            }
+        };
+        &mut self.all[t]
+    }
+
+    fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
+        &mut self.tile(c, r).cells[in_tile(c, r)]
+    }
+}
+
+impl Tile {
+    /// The height column of cell `(c, r)`, of this tile (`forget`), of `n` voxels; none
+    /// without hits.
+    fn column(&self, c: i64, r: i64, n: usize) -> Option<&[Voxel]> {
+        let (block, bit) = column_bit(c, r);
+        self.blocks.get(block)?.column(bit, n)
+    }
+}
+
+/// `GridBuilder::forget` for one cloud: its fan and the grid's scales, for each tile.
+struct Forgetting<'a> {
+    fan: &'a Fan,
+    o: Labelled,
+    res: f64,
+    scale: VoxelScale,
+    /// `voxel_count()`, and the voxel's height.
+    n: usize,
+    vox: f64,
+    /// The farthest reach of the fan's beams.
+    farthest: f64,
+}
+
+/// `forget` splits a cloud's tiles between two threads from this many columns that score
+/// within its reach (fewer are not worth a thread).
+const PARALLEL_COLUMNS: u32 = 1000;
+
+impl Forgetting<'_> {
+    /// Forgets in the columns of `block`, whose lower left cell is `(bc, br)`.
+    fn block(&self, block: &mut Block, (bc, br): (i64, i64)) {
+        let Forgetting {
+            fan,
+            o,
+            res,
+            scale,
+            n,
+            vox,
+            farthest,
+        } = *self;
+        let corner = [bc as f64 * res, br as f64 * res];
+        let block_m = BLOCK as f64 * res;
+        let near = to_square(o.xy, corner, block_m);
+        if near > farthest || fan.farthest(fan.bins(o.xy, corner, block_m)) < near {
+            return;
+        }
+        let voxel = |v: f64| floor_i(v).clamp(0, n as i64 - 1) as usize;
+        let mut cells = block.bits;
+        while cells != 0 {
+            let bit = cells & cells.wrapping_neg();
+            cells ^= bit;
+            let i = bit.trailing_zeros() as usize;
+            let (c, r) = (bc + i as i64 % BLOCK, br + i as i64 / BLOCK);
+            let base = usize::from(block.column[i]).wrapping_sub(1).wrapping_mul(n);
+            let Some(column) = block.columns.get_mut(base..base.wrapping_add(n)) else {
+                continue;
+            };
+            let scoring = &mut block.scoring[i];
+            let corner = [c as f64 * res, r as f64 * res];
+            let (near, far) = (
+                to_square(o.xy, corner, res),
+                across_square(o.xy, corner, res),
+            );
+            // The heights at which the column scores, with `pass`'s margin.
+            let (j0, j1) = (
+                scoring.trailing_zeros() as f64,
+                (63 - scoring.leading_zeros()).min(n as u32 - 1) as f64 + 1.0,
+            );
+            let heights = [
+                scale.lo + j0 * vox - FORGET_NEAR_M,
+                scale.lo + j1 * vox + FORGET_NEAR_M,
+            ];
+            let (min, max) = slopes(o.h, heights, near, far);
+            let (min, max) = (
+                min - 1e-9 * (1.0 + min.abs()),
+                max + 1e-9 * (1.0 + max.abs()),
+            );
+            let (k0, k1) = (slope_bin(min), slope_bin(max));
+            let (first, count) = fan.bins(o.xy, corner, res);
+            'bins: for k in 0..count {
+                let row = (first + k) % FAN_BINS * SLOPE_BINS;
+                for beam in &fan.beams[fan.start[row + k0]..fan.start[row + k1 + 1]] {
+                    if beam.reach < near || beam.end == (c, r) {
+                        continue;
+                    }
+                    let (s0, s1) = inside(o.xy, beam.inv, [c, r], res);
+                    if s0 > s1 {
+                        continue;
+                    }
+                    let (a, b) = (scale.of(o.h + s0 * beam.dh), scale.of(o.h + s1 * beam.dh));
+                    let crossed =
+                        height_bits(voxel(a.min(b) - scale.near), voxel(a.max(b) + scale.near));
+                    if *scoring & crossed == 0 || !pass(column, a, b, scale.near) {
+                        continue;
+                    }
+                    *scoring = self::scoring(column);
+                    if *scoring == 0 {
+                        // Forgotten to nothing: its bit goes until its next hit.
+                        block.bits &= !bit;
+                        break 'bins;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Accumulates evidence; `finish` turns it into a grid.
 #[derive(Debug, Clone)]
 pub struct GridBuilder {
     pub cfg: GridConfig,
-    tiles: Vec<Box<[Stats]>>,
-    /// Per tile, which of its cells hold a height column that scores (`forget`), a `u64` per
-    /// 8 x 8 block: compact, so that `forget` finds the columns at the cost of a bit test per
-    /// block. A column forgotten to nothing loses its bit until its next hit, so the cost
-    /// follows what is there now, not all that ever was.
-    column_bits: Vec<[u64; BLOCKS]>,
-    tile_index: HashMap<(i64, i64), usize, FixedState>,
-    /// The tile used last: beams and clouds stay in one tile for many cells in a row.
-    last: Option<((i64, i64), usize)>,
+    tiles: Tiles,
     pub ground_points: usize,
     pub obstacle_points: usize,
     /// Without `forget`: one obstacle point per 0.1 m voxel (`obstacle_sample`).
@@ -473,9 +652,6 @@ pub struct GridBuilder {
     voxels: HashSet<u64, FixedState>,
     /// Some of `voxels`, by a hash of their key: the ones met last (`u64::MAX`: none).
     sampled_last: Box<[u64; 256]>,
-    /// With `forget`: for each cell with hits, the score of each height voxel of the band,
-    /// `voxel_count()` scores a cell, one after the other.
-    columns: Vec<Voxel>,
     /// Evidence outside is ignored (`bound`).
     bound: Option<[[f64; 2]; 2]>,
     /// With `forget`: the beam ends (cell, height voxel) of the cloud being added, and one beam
@@ -494,16 +670,12 @@ impl GridBuilder {
     pub fn new(cfg: GridConfig) -> Self {
         GridBuilder {
             cfg,
-            tiles: Vec::new(),
-            column_bits: Vec::new(),
-            tile_index: HashMap::default(),
-            last: None,
+            tiles: Tiles::default(),
             ground_points: 0,
             obstacle_points: 0,
             sample: Vec::new(),
             voxels: Default::default(),
             sampled_last: Box::new([u64::MAX; 256]),
-            columns: Vec::new(),
             beam_ends: HashSet::default(),
             fan_ends: Vec::new(),
             fan: Fan::default(),
@@ -529,28 +701,8 @@ impl GridBuilder {
         }
     }
 
-    /// The tile of cell `(c, r)`, made if new.
-    fn tile(&mut self, c: i64, r: i64) -> usize {
-        let key = (c.div_euclid(TILE), r.div_euclid(TILE));
-        match self.last {
-            Some((k, t)) if k == key => t,
-            _ => {
-                let n = self.tiles.len();
-                let t = *self.tile_index.entry(key).or_insert(n);
-                if t == n {
-                    self.tiles
-                        .push(vec![Stats::default(); (TILE * TILE) as usize].into_boxed_slice());
-                    self.column_bits.push([0; BLOCKS]);
-                }
-                self.last = Some((key, t));
-                t
-            }
-        }
-    }
-
     fn cell(&mut self, c: i64, r: i64) -> &mut Stats {
-        let t = self.tile(c, r);
-        &mut self.tiles[t][in_tile(c, r)]
+        self.tiles.cell(c, r)
     }
 
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
@@ -576,6 +728,7 @@ impl GridBuilder {
     /// `forget` (live maps), to the range when `p` lies beyond it (a depth camera looking past
     /// its marking range through where a person stood is what forgets them at those heights), a
     /// beam that marks nothing; else none.
+    #[inline(always)]
     fn beam(&self, seg: &Segmented, p: &Labelled) -> Option<(Labelled, bool)> {
         let (o, range) = (seg.origin, seg.max_range_m);
         let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
@@ -603,7 +756,8 @@ impl GridBuilder {
     pub fn add(&mut self, seg: &Segmented) {
         let (o, forget) = (seg.origin, self.cfg.forget);
         let (ch, band) = (self.cfg.clearing_height_m, self.cfg.band_m);
-        let per_voxel = self.scale().per_m;
+        let (scale, n) = (self.scale(), self.voxel_count());
+        let per_voxel = scale.per_m;
         self.beam_ends.clear();
         let mut ends = std::mem::take(&mut self.fan_ends);
         ends.clear();
@@ -635,7 +789,7 @@ impl GridBuilder {
             }
             // Without `forget` the order of marks does not matter.
             if !ground && marks && !forget && p.h >= band[0] && p.h <= band[1] {
-                self.mark_hit(p);
+                self.mark_hit(p, n, scale);
             }
         }
         if forget {
@@ -648,7 +802,7 @@ impl GridBuilder {
                     && p.h >= band[0]
                     && p.h <= band[1]
                 {
-                    self.mark_hit(p);
+                    self.mark_hit(p, n, scale);
                 }
             }
         }
@@ -657,24 +811,29 @@ impl GridBuilder {
 
     /// Marks obstacle point `p` (within range, extents and band): a hit in its cell, and with
     /// `forget` in its height voxel; without, the sample's first point of its voxel.
-    fn mark_hit(&mut self, p: &Labelled) {
+    /// (`n` and `scale` are `voxel_count()` and `scale()`, taken once per cloud.)
+    fn mark_hit(&mut self, p: &Labelled, n: usize, scale: VoxelScale) {
         self.obstacle_points += 1;
-        let (n, scale) = (self.voxel_count(), self.scale());
         let (c, r) = self.index(p.xy);
-        let t = self.tile(c, r);
-        let cell = &mut self.tiles[t][in_tile(c, r)];
+        let forget = self.cfg.forget;
+        let tile = self.tiles.tile(c, r);
+        let cell = &mut tile.cells[in_tile(c, r)];
         cell.hits = cell.hits.saturating_add(1);
-        if self.cfg.forget {
-            if cell.column == 0 {
-                cell.column = (self.columns.len() / n) as u32 + 1;
-                self.columns
-                    .resize(self.columns.len() + n, Voxel::default());
+        if forget {
+            if tile.blocks.is_empty() {
+                tile.blocks.resize(BLOCKS, Block::default());
             }
-            let base = (cell.column as usize - 1) * n;
-            let j = hit(&mut self.columns[base..base + n], scale.of(p.h));
-            cell.scoring |= height_bit(j);
             let (block, bit) = column_bit(c, r);
-            self.column_bits[t][block] |= bit;
+            let (block, i) = (&mut tile.blocks[block], bit.trailing_zeros() as usize);
+            let columns = &mut block.columns;
+            if block.column[i] == 0 {
+                block.column[i] = (columns.len() / n) as u8 + 1;
+                columns.resize(columns.len() + n, Voxel::default());
+            }
+            let base = (usize::from(block.column[i]) - 1) * n;
+            let j = hit(&mut columns[base..base + n], scale.of(p.h));
+            block.scoring[i] |= height_bit(j);
+            block.bits |= bit;
             return;
         }
         let v = |x: f64| floor_i(x * PER_SAMPLE_VOXEL);
@@ -708,16 +867,16 @@ impl GridBuilder {
             self.cfg.forget_voxel_m,
         );
         let mut out = Vec::new();
-        for (&(tx, ty), &t) in &self.tile_index {
-            for (i, s) in self.tiles[t].iter().enumerate() {
-                if s.column == 0 || s.hits < self.cfg.min_hits {
-                    continue;
-                }
-                let base = (s.column as usize - 1) * n;
-                let Some(column) = self.columns.get(base..base + n) else {
+        for tile in &self.tiles.all {
+            let (tx, ty) = tile.key;
+            for (i, s) in tile.cells.iter().enumerate() {
+                let (c, r) = (tx * TILE + i as i64 % TILE, ty * TILE + i as i64 / TILE);
+                let Some(column) = tile.column(c, r, n) else {
                     continue;
                 };
-                let (c, r) = (tx * TILE + i as i64 % TILE, ty * TILE + i as i64 / TILE);
+                if s.hits < self.cfg.min_hits {
+                    continue;
+                }
                 let xy = [(c as f64 + 0.5) * res, (r as f64 + 0.5) * res];
                 for (j, v) in column.iter().enumerate() {
                     if v.score >= FORGET_HIT {
@@ -745,94 +904,59 @@ impl GridBuilder {
             scale.lo - 2.0 * FORGET_NEAR_M,
             scale.lo + n as f64 * self.cfg.forget_voxel_m + 2.0 * FORGET_NEAR_M,
         ];
-        let fan = &mut self.fan;
-        fan.build(o, ends, h_band, res);
-        let fan = &self.fan;
-        let farthest = fan.reach.iter().copied().fold(0.0, f64::max);
-        let (tiles, bits, columns) = (&mut self.tiles, &mut self.column_bits, &mut self.columns);
-        let (tile_m, block_m) = (TILE as f64 * res, BLOCK as f64 * res);
-        let voxel = |v: f64| floor_i(v).clamp(0, n as i64 - 1) as usize;
-        let vox = self.cfg.forget_voxel_m;
-        for (&(tx, ty), &t) in &self.tile_index {
-            if to_square(o.xy, [tx as f64 * tile_m, ty as f64 * tile_m], tile_m) > farthest {
+        self.fan.build(o, ends, h_band, res);
+        let job = Forgetting {
+            fan: &self.fan,
+            o,
+            res,
+            scale,
+            n,
+            vox: self.cfg.forget_voxel_m,
+            farthest: self.fan.reach.iter().copied().fold(0.0, f64::max),
+        };
+        // The blocks with columns that score, in the tiles within the beams' reach, dealt to
+        // two threads by their columns (each block's columns are its own: the threads share
+        // only the fan).
+        let tile_m = TILE as f64 * res;
+        type Half<'a> = (Vec<(&'a mut Block, (i64, i64))>, u32);
+        let mut halves: [Half; 2] = Default::default();
+        for tile in &mut self.tiles.all {
+            let (tx, ty) = tile.key;
+            let corner = [tx as f64 * tile_m, ty as f64 * tile_m];
+            if tile.blocks.is_empty() || to_square(o.xy, corner, tile_m) > job.farthest {
                 continue;
             }
-            for (block, block_bits) in bits[t].iter_mut().enumerate() {
-                let mut cells = *block_bits;
-                if cells == 0 {
+            for (k, block) in tile.blocks.iter_mut().enumerate() {
+                let scoring = block.bits.count_ones();
+                if scoring == 0 {
                     continue;
                 }
-                let (bc, br) = (
-                    tx * TILE + (block as i64 % (TILE / BLOCK)) * BLOCK,
-                    ty * TILE + (block as i64 / (TILE / BLOCK)) * BLOCK,
+                let at = (
+                    tx * TILE + (k as i64 % (TILE / BLOCK)) * BLOCK,
+                    ty * TILE + (k as i64 / (TILE / BLOCK)) * BLOCK,
                 );
-                let corner = [bc as f64 * res, br as f64 * res];
-                let near = to_square(o.xy, corner, block_m);
-                if near > farthest || fan.farthest(fan.bins(o.xy, corner, block_m)) < near {
-                    continue;
-                }
-                while cells != 0 {
-                    let bit = cells & cells.wrapping_neg();
-                    cells ^= bit;
-                    let i = i64::from(bit.trailing_zeros() as u8);
-                    let (c, r) = (bc + i % BLOCK, br + i / BLOCK);
-                    let cell =
-                        &mut tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize];
-                    let base = (cell.column as usize).wrapping_sub(1).wrapping_mul(n);
-                    let Some(column) = columns.get_mut(base..base.wrapping_add(n)) else {
-                        continue;
-                    };
-                    let corner = [c as f64 * res, r as f64 * res];
-                    let (near, far) = (
-                        to_square(o.xy, corner, res),
-                        across_square(o.xy, corner, res),
-                    );
-                    // The heights at which the column scores, with `pass`'s margin.
-                    let (j0, j1) = (
-                        cell.scoring.trailing_zeros() as f64,
-                        (63 - cell.scoring.leading_zeros()).min(n as u32 - 1) as f64 + 1.0,
-                    );
-                    let heights = [
-                        scale.lo + j0 * vox - FORGET_NEAR_M,
-                        scale.lo + j1 * vox + FORGET_NEAR_M,
-                    ];
-                    let (min, max) = slopes(o.h, heights, near, far);
-                    let (min, max) = (
-                        min - 1e-9 * (1.0 + min.abs()),
-                        max + 1e-9 * (1.0 + max.abs()),
-                    );
-                    let (k0, k1) = (slope_bin(min), slope_bin(max));
-                    let (first, count) = fan.bins(o.xy, corner, res);
-                    'bins: for k in 0..count {
-                        let row = (first + k) % FAN_BINS * SLOPE_BINS;
-                        for beam in &fan.beams[fan.start[row + k0]..fan.start[row + k1 + 1]] {
-                            if beam.reach < near || beam.end == (c, r) {
-                                continue;
-                            }
-                            let (s0, s1) = inside(o.xy, beam.inv, [c, r], res);
-                            if s0 > s1 {
-                                continue;
-                            }
-                            let (a, b) =
-                                (scale.of(o.h + s0 * beam.dh), scale.of(o.h + s1 * beam.dh));
-                            let crossed = height_bits(
-                                voxel(a.min(b) - scale.near),
-                                voxel(a.max(b) + scale.near),
-                            );
-                            if cell.scoring & crossed == 0 || !pass(column, a, b, scale.near) {
-                                continue;
-                            }
-                            cell.scoring = scoring(column);
-                            if cell.scoring == 0 {
-                                // Forgotten to nothing: its bit goes until its next hit.
-                                *block_bits &= !bit;
-                                break 'bins;
-                            }
-                        }
-                    }
-                }
+                let half = &mut halves[usize::from(halves[0].1 > halves[1].1)];
+                half.0.push((block, at));
+                half.1 += scoring;
             }
         }
+        let [(mine, a), (theirs, b)] = halves;
+        if a + b < PARALLEL_COLUMNS {
+            for (block, at) in mine.into_iter().chain(theirs) {
+                job.block(block, at);
+            }
+            return;
+        }
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                for (block, at) in theirs {
+                    job.block(block, at);
+                }
+            });
+            for (block, at) in mine {
+                job.block(block, at);
+            }
+        });
     }
 
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
@@ -897,8 +1021,9 @@ impl GridBuilder {
             }
             None => {
                 let mut b = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
-                for (&(tc, tr), &t) in &self.tile_index {
-                    for (i, s) in self.tiles[t].iter().enumerate() {
+                for tile in &self.tiles.all {
+                    let (tc, tr) = tile.key;
+                    for (i, s) in tile.cells.iter().enumerate() {
                         if s.hits > 0 || s.ground > 0 || s.passes > 0 || s.footprint {
                             let (c, r) = (tc * TILE + i as i64 % TILE, tr * TILE + i as i64 / TILE);
                             b = (b.0.min(c), b.1.min(r), b.2.max(c), b.3.max(r));
@@ -922,8 +1047,10 @@ impl GridBuilder {
         }
         let mut g =
             OccupancyGrid::new([c0 as f64 * res, r0 as f64 * res], res, w, h, Cell::Unknown);
-        for (&(tc, tr), &t) in &self.tile_index {
-            for (i, s) in self.tiles[t].iter().enumerate() {
+        let n = self.voxel_count();
+        for tile in &self.tiles.all {
+            let (tc, tr) = tile.key;
+            for (i, s) in tile.cells.iter().enumerate() {
                 let (c, r) = (
                     tc * TILE + i as i64 % TILE - c0,
                     tr * TILE + i as i64 / TILE - r0,
@@ -931,18 +1058,10 @@ impl GridBuilder {
                 if c < 0 || r < 0 || c >= w as i64 || r >= h as i64 {
                     continue;
                 }
-                let hits = match s.column {
-                    0 => s.hits,
-                    k => {
-                        let n = self.voxel_count();
-                        let base = (k as usize - 1) * n;
-                        let scores = self.columns.get(base..base + n).unwrap_or(&[]);
-                        if scores.iter().any(|v| v.score >= FORGET_HIT) {
-                            s.hits
-                        } else {
-                            0
-                        }
-                    }
+                let hits = match tile.column(c + c0, r + r0, n) {
+                    None => s.hits,
+                    Some(scores) if scores.iter().any(|v| v.score >= FORGET_HIT) => s.hits,
+                    Some(_) => 0,
                 };
                 let cell = if hits >= self.cfg.min_hits {
                     Cell::Occupied
@@ -1000,10 +1119,15 @@ mod tests {
         for_each_cell(o.xy, p.xy, [0.0, 0.0], res, |c, r| visits.push((c, r)));
         for (c, r) in visits {
             let key = (c.div_euclid(TILE), r.div_euclid(TILE));
-            let Some(&t) = b.tile_index.get(&key) else {
+            let Some(&t) = b.tiles.index.get(&key) else {
                 continue;
             };
-            let k = b.tiles[t][(r.rem_euclid(TILE) * TILE + c.rem_euclid(TILE)) as usize].column;
+            let (block, bit) = column_bit(c, r);
+            let scale = b.scale();
+            let Some(block) = b.tiles.all[t].blocks.get_mut(block) else {
+                continue;
+            };
+            let k = usize::from(block.column[bit.trailing_zeros() as usize]);
             if (c, r) == end || k == 0 {
                 continue;
             }
@@ -1021,16 +1145,20 @@ mod tests {
             if s0 > s1 {
                 continue;
             }
-            let base = (k as usize - 1) * n;
-            let scale = b.scale();
             let height = |s: f64| scale.of(o.h + s * dh);
             pass(
-                &mut b.columns[base..base + n],
+                &mut block.columns[(k - 1) * n..k * n],
                 height(s0),
                 height(s1),
                 scale.near,
             );
         }
+    }
+
+    /// Every voxel of every column, tile by tile and block by block.
+    fn columns(b: &GridBuilder) -> Vec<Voxel> {
+        let blocks = b.tiles.all.iter().flat_map(|t| &t.blocks);
+        blocks.flat_map(|k| k.columns.iter().copied()).collect()
     }
 
     /// A block whose one column is forgotten to nothing still forgets its others.
@@ -1054,13 +1182,62 @@ mod tests {
                 forget_beam_cell_by_cell(&mut reference, o, p);
             }
         }
-        assert_eq!(b.columns, reference.columns);
-        let second = b.columns.iter().filter(|v| v.score > 0).count();
+        assert_eq!(columns(&b), columns(&reference));
+        let second = columns(&b).iter().filter(|v| v.score > 0).count();
         assert_eq!(
             second, 1,
             "only the 0.5 m column still scores, lowered once"
         );
-        assert!(b.columns.iter().any(|v| v.score == FORGET_HIT - 1));
+        assert!(columns(&b).iter().any(|v| v.score == FORGET_HIT - 1));
+    }
+
+    /// Enough columns within the beams' reach for `forget` to deal its blocks to two threads:
+    /// the scores lowered are still the cell walk's.
+    #[test]
+    fn forgetting_on_two_threads_lowers_what_the_cell_walk_lowers() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(5);
+        let cfg = GridConfig {
+            forget: true,
+            ..GridConfig::default()
+        };
+        let mut a = GridBuilder::new(cfg);
+        let hits: Vec<Labelled> = (0..4000)
+            .map(|_| {
+                let (x, y) = (rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0));
+                l(x, y, rng.random_range(0.0..2.0))
+            })
+            .collect();
+        for &p in &hits {
+            a.add(&seg(l(p.xy[0], p.xy[1], 50.0), vec![], vec![p]));
+        }
+        let scoring: u32 = (a.tiles.all.iter().flat_map(|t| &t.blocks))
+            .map(|k| k.bits.count_ones())
+            .sum();
+        assert!(scoring >= PARALLEL_COLUMNS, "{scoring} columns");
+        let mut b = a.clone();
+        let origin = l(0.3, -0.2, 1.2);
+        let ends: Vec<Labelled> = (0..3000)
+            .map(|i| {
+                let p = hits[i % hits.len()];
+                let k = rng.random_range(0.9..1.5);
+                let o = origin;
+                l(
+                    o.xy[0] + k * (p.xy[0] - o.xy[0]),
+                    o.xy[1] + k * (p.xy[1] - o.xy[1]),
+                    o.h + k * (p.h - o.h),
+                )
+            })
+            .collect();
+        a.forget(origin, &ends);
+        for &p in &ends {
+            forget_beam_cell_by_cell(&mut b, origin, p);
+        }
+        let (a, b) = (columns(&a), columns(&b));
+        let lowered = a.iter().filter(|v| v.score % FORGET_HIT != 0).count();
+        assert!(lowered > 100, "{lowered} voxels lowered");
+        let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+        assert_eq!((a.len(), differ), (b.len(), 0), "voxels that differ");
     }
 
     proptest::proptest! {
@@ -1112,7 +1289,7 @@ mod tests {
                 for &p in &ends {
                     forget_beam_cell_by_cell(&mut b, origin, p);
                 }
-                proptest::prop_assert_eq!(&a.columns, &b.columns);
+                proptest::prop_assert_eq!(columns(&a), columns(&b));
                 if round == 0 {
                     for &(x, y, h) in hits.iter().step_by(2) {
                         let hit = seg(l(x, y, 50.0), vec![], vec![l(x, y, h)]);

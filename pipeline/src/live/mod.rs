@@ -66,6 +66,8 @@ pub struct LiveMap {
     pub stats: LiveStats,
     /// Where the base stood at the last frame (x, y, yaw in `world`).
     pub last_base: Option<[f64; 3]>,
+    /// The last frame's points in `world`, a buffer kept for the next.
+    points: Vec<[f64; 3]>,
 }
 
 impl LiveMap {
@@ -96,6 +98,7 @@ impl LiveMap {
             ingest: cfg.ingest.clone(),
             stats: LiveStats::default(),
             last_base: None,
+            points: Vec::new(),
         }
     }
 
@@ -104,15 +107,13 @@ impl LiveMap {
         // Composed as `replay` composes a recording's transforms, so that a session recorded
         // and replayed gives this map.
         let world_from_sensor = f.world_from_base * f.base_from_sensor;
-        let points = f
-            .points
-            .iter()
-            .map(|p| {
-                let q = world_from_sensor
-                    * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                [q.x, q.y, q.z]
-            })
-            .collect();
+        let mut points = std::mem::take(&mut self.points);
+        points.clear();
+        points.extend(f.points.iter().map(|p| {
+            let q =
+                world_from_sensor * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            [q.x, q.y, q.z]
+        }));
         let o = world_from_sensor.translation.vector;
         let b = f.world_from_base.translation.vector;
         let base_xy = [b.x, b.y];
@@ -143,7 +144,9 @@ impl LiveMap {
         self.stats.frames += 1;
         self.stats.points += f.points.len() as u64;
         self.stats.last_stamp_ns = self.stats.last_stamp_ns.max(f.stamp_ns);
-        let seg = match self.ground.segment(&cloud, &mut self.rng) {
+        let seg = self.ground.segment(&cloud, &mut self.rng);
+        self.points = cloud.points;
+        let seg = match seg {
             Ok(s) => s,
             Err(e) => {
                 self.stats.ground_errors += 1;
@@ -157,6 +160,7 @@ impl LiveMap {
             PlaneSource::Prior => 2,
         }] += 1;
         self.builder.add(&seg);
+        self.ground.recycle(seg);
         self.builder.add_footprint(base_xy);
         Ok(())
     }
