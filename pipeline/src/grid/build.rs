@@ -49,8 +49,9 @@ pub struct GridConfig {
     /// The height voxels of `forget` (m).
     pub forget_voxel_m: f64,
     /// A live map keeps evidence only within a square of this side centred where the robot
-    /// first stood (unless `extents` fixes the map), so its memory is bounded by an area
-    /// (at most (side / resolution)^2 cells, 16 bytes each and 10 more where hits landed), not by how long it runs.
+    /// first stood (unless `extents` fixes the map), so its memory is bounded by an area (at
+    /// most (side / resolution)^2 cells, 16 bytes each and 10 more in tiles hits landed in),
+    /// not by how long it runs.
     pub live_extent_m: f64,
 }
 
