@@ -545,7 +545,8 @@ impl Tile {
     }
 }
 
-/// `GridBuilder::forget` for one cloud: its fan and the grid's scales, for each tile.
+/// `GridBuilder::forget` for one cloud: its fan and the grid's scales, for each block.
+#[derive(Debug, Clone, Copy)]
 struct Forgetting<'a> {
     fan: &'a Fan,
     o: Labelled,
@@ -558,11 +559,18 @@ struct Forgetting<'a> {
     farthest: f64,
 }
 
-/// `forget` splits a cloud's tiles between two threads from this many columns that score
-/// within its reach (fewer are not worth a thread).
+/// `forget` deals a cloud's blocks to two threads from this many columns that score within
+/// its reach (fewer are not worth sharing).
 const PARALLEL_COLUMNS: u32 = 1000;
 
 impl Forgetting<'_> {
+    /// Forgets in the columns of `blocks` (each with its lower left cell).
+    fn blocks<'b>(&self, blocks: impl IntoIterator<Item = (&'b mut Block, (i64, i64))>) {
+        for (block, at) in blocks {
+            self.block(block, at);
+        }
+    }
+
     /// Forgets in the columns of `block`, whose lower left cell is `(bc, br)`.
     fn block(&self, block: &mut Block, (bc, br): (i64, i64)) {
         let Forgetting {
@@ -641,6 +649,112 @@ impl Forgetting<'_> {
     }
 }
 
+/// Whether `p` lies within both areas `[lo, hi]` (each, if given).
+fn within(p: [f64; 2], extents: Option<[[f64; 2]; 2]>, bound: Option<[[f64; 2]; 2]>) -> bool {
+    let inside =
+        |[lo, hi]: [[f64; 2]; 2]| p[0] >= lo[0] && p[1] >= lo[1] && p[0] < hi[0] && p[1] < hi[1];
+    extents.is_none_or(inside) && bound.is_none_or(inside)
+}
+
+/// Where a cloud's beams go (`Aim::beam`): what of the builder and the cloud that takes, apart
+/// from both, so that a helper thread can aim half of a cloud's beams.
+#[derive(Debug, Clone, Copy)]
+struct Aim {
+    o: Labelled,
+    range: f64,
+    noise: RangeNoise,
+    forget: bool,
+    extents: Option<[[f64; 2]; 2]>,
+    bound: Option<[[f64; 2]; 2]>,
+    res: f64,
+    /// One over the height voxel (`forget`).
+    per_voxel: f64,
+}
+
+impl Aim {
+    fn index(&self, p: [f64; 2]) -> (i64, i64) {
+        (floor_i(p[0] / self.res), floor_i(p[1] / self.res))
+    }
+
+    fn in_extents(&self, p: [f64; 2]) -> bool {
+        within(p, self.extents, self.bound)
+    }
+
+    /// The beam that clears for point `p`, and whether `p` marks: to 3 sigma short of `p`
+    /// (`short_of`) when `p` lies within the sensor's range and the map's extents; with
+    /// `forget` (live maps), to the range when `p` lies beyond it (a depth camera looking past
+    /// its marking range through where a person stood is what forgets them at those heights), a
+    /// beam that marks nothing; else none.
+    #[inline(always)]
+    fn beam(&self, p: &Labelled) -> Option<(Labelled, bool)> {
+        let (o, range) = (self.o, self.range);
+        let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
+        if dx * dx + dy * dy <= range * range {
+            return self
+                .in_extents(p.xy)
+                .then(|| (short_of(o, *p, self.noise), true));
+        }
+        let d = dx.hypot(dy);
+        if !self.forget || !(d > range) {
+            return None;
+        }
+        let s = range / d;
+        let q = Labelled {
+            xy: [o.xy[0] + s * dx, o.xy[1] + s * dy],
+            h: o.h + s * (p.h - o.h),
+        };
+        self.in_extents(q.xy).then_some((q, false))
+    }
+}
+
+/// `forget`: a run of a cloud's points (`(whether a ground point, the point)`), aimed: their
+/// beams, and which of them are the first to end in their cell and height voxel.
+#[derive(Debug, Clone, Default)]
+struct Aimed {
+    /// Each beam's end, whether its point marks and whether it is a ground point.
+    beams: Vec<(Labelled, bool, bool)>,
+    /// The beams first to their end in the run, and their ends' keys (`None` beyond `key3`: a
+    /// beam walked alone).
+    firsts: Vec<(u32, Option<u64>)>,
+    seen: HashSet<u64, FixedState>,
+}
+
+impl Aimed {
+    fn aim<'p>(&mut self, aim: &Aim, points: impl Iterator<Item = (bool, &'p Labelled)>) {
+        self.beams.clear();
+        self.firsts.clear();
+        self.seen.clear();
+        for (ground, p) in points {
+            let Some((q, marks)) = aim.beam(p) else {
+                continue;
+            };
+            let (c, r) = aim.index(q.xy);
+            let key = key3(c, r, floor_i(q.h * aim.per_voxel));
+            if key.is_none_or(|k| self.seen.insert(k)) {
+                self.firsts.push((self.beams.len() as u32, key));
+            }
+            self.beams.push((q, marks, ground));
+        }
+    }
+
+    /// The ends of the beams first to their end in both runs, `self` the cloud's first run
+    /// and `then` the rest, in order.
+    fn firsts(&self, then: &Aimed, ends: &mut Vec<Labelled>) {
+        ends.clear();
+        ends.extend(self.firsts.iter().map(|&(i, _)| self.beams[i as usize].0));
+        let later =
+            (then.firsts.iter()).filter(|(_, key)| key.is_none_or(|k| !self.seen.contains(&k)));
+        ends.extend(later.map(|&(i, _)| then.beams[i as usize].0));
+    }
+}
+
+/// `forget` aims a cloud's beams, and forgets, on two threads from this many points (fewer
+/// are not worth a thread).
+const PARALLEL_POINTS: usize = 8192;
+
+/// `forget`: the blocks a helper thread forgets in (`GridBuilder::forget`).
+type Dealt<'a> = (Forgetting<'a>, Vec<(&'a mut Block, (i64, i64))>);
+
 /// Accumulates evidence; `finish` turns it into a grid.
 #[derive(Debug, Clone)]
 pub struct GridBuilder {
@@ -655,9 +769,9 @@ pub struct GridBuilder {
     sampled_last: Box<[u64; 256]>,
     /// Evidence outside is ignored (`bound`).
     bound: Option<[[f64; 2]; 2]>,
-    /// With `forget`: the beam ends (cell, height voxel) of the cloud being added, and one beam
-    /// to each, binned.
-    beam_ends: HashSet<u64, FixedState>,
+    /// With `forget`: the cloud being added, aimed in two runs, the ends of its beams first to
+    /// their end (cell, height voxel), and those beams binned.
+    aimed: [Aimed; 2],
     fan_ends: Vec<Labelled>,
     fan: Fan,
 }
@@ -677,7 +791,7 @@ impl GridBuilder {
             sample: Vec::new(),
             voxels: Default::default(),
             sampled_last: Box::new([u64::MAX; 256]),
-            beam_ends: HashSet::default(),
+            aimed: Default::default(),
             fan_ends: Vec::new(),
             fan: Fan::default(),
             bound: None,
@@ -711,11 +825,22 @@ impl GridBuilder {
         (floor_i(p[0] / res), floor_i(p[1] / res))
     }
 
+    /// Where the beams of clouds from `seg`'s sensor go.
+    fn aim(&self, seg: &Segmented) -> Aim {
+        Aim {
+            o: seg.origin,
+            range: seg.max_range_m,
+            noise: seg.noise,
+            forget: self.cfg.forget,
+            extents: self.cfg.extents,
+            bound: self.bound,
+            res: self.cfg.resolution_m,
+            per_voxel: self.scale().per_m,
+        }
+    }
+
     fn in_extents(&self, p: [f64; 2]) -> bool {
-        let within = |[lo, hi]: [[f64; 2]; 2]| {
-            p[0] >= lo[0] && p[1] >= lo[1] && p[0] < hi[0] && p[1] < hi[1]
-        };
-        self.cfg.extents.is_none_or(within) && self.bound.is_none_or(within)
+        within(p, self.cfg.extents, self.bound)
     }
 
     /// Keeps evidence only within `[lo, hi]` from now on, without fixing the grid's extents
@@ -724,90 +849,103 @@ impl GridBuilder {
         self.bound = Some(area);
     }
 
-    /// The beam that clears for point `p` of `seg`, and whether `p` marks: to 3 sigma short of
-    /// `p` (`short_of`) when `p` lies within the sensor's range and the map's extents; with
-    /// `forget` (live maps), to the range when `p` lies beyond it (a depth camera looking past
-    /// its marking range through where a person stood is what forgets them at those heights), a
-    /// beam that marks nothing; else none.
-    #[inline(always)]
-    fn beam(&self, seg: &Segmented, p: &Labelled) -> Option<(Labelled, bool)> {
-        let (o, range) = (seg.origin, seg.max_range_m);
-        let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
-        if dx * dx + dy * dy <= range * range {
-            return self
-                .in_extents(p.xy)
-                .then(|| (short_of(o, *p, seg.noise), true));
-        }
-        let d = dx.hypot(dy);
-        if !self.cfg.forget || !(d > range) {
-            return None;
-        }
-        let s = range / d;
-        let q = Labelled {
-            xy: [o.xy[0] + s * dx, o.xy[1] + s * dy],
-            h: o.h + s * (p.h - o.h),
-        };
-        self.in_extents(q.xy).then_some((q, false))
-    }
-
-    /// Adds one labelled cloud. With `forget`, one beam per end (cell and height voxel): the
-    /// beams of a sweep that end together cross the same cells (a 0.2 degree step is 7 mm at
-    /// 2 m); and the cloud's beams forget before its hits mark, so that a cloud never lowers
-    /// its own hits (nor do its later points' beams lower its earlier points' hits).
+    /// Adds one labelled cloud: each point's beam (`Aim::beam`) clears, ground points within
+    /// range are the floor seen, obstacle points within range and the band mark hits.
     pub fn add(&mut self, seg: &Segmented) {
-        let (o, forget) = (seg.origin, self.cfg.forget);
-        let (ch, band) = (self.cfg.clearing_height_m, self.cfg.band_m);
+        if self.cfg.forget {
+            let points = seg.ground.len() + seg.rest.len();
+            return self.add_forgetting(seg, points >= PARALLEL_POINTS);
+        }
+        let aim = self.aim(seg);
+        let band = self.cfg.band_m;
         let (scale, n) = (self.scale(), self.voxel_count());
-        let per_voxel = scale.per_m;
-        self.beam_ends.clear();
-        let mut ends = std::mem::take(&mut self.fan_ends);
-        ends.clear();
         let points =
             (seg.ground.iter().map(|p| (true, p))).chain(seg.rest.iter().map(|p| (false, p)));
         for (ground, p) in points {
-            let Some((q, marks)) = self.beam(seg, p) else {
+            let Some((q, marks)) = aim.beam(p) else {
                 continue;
             };
-            // The floor is seen free where the beam is sure to have reached, if it is still
-            // under the clearing height there (as a pass must be): 3 sigma nearer the sensor it
-            // has risen, by 2 cm for a VLP-16's floor returns 4 m out.
-            let floor = ground && marks && q.h < ch;
-            let end = (forget || floor).then(|| self.index(q.xy));
-            // (An end beyond `key3` is walked alone.)
-            let key = end.and_then(|(c, r)| key3(c, r, floor_i(q.h * per_voxel)));
-            if !forget || key.is_none_or(|k| self.beam_ends.insert(k)) {
-                if forget {
-                    ends.push(q);
-                }
-                self.clear_beam(o, q);
-            }
-            if ground && marks {
-                self.ground_points += 1;
-            }
-            if let (true, Some((c, r))) = (floor, end) {
-                let cell = self.cell(c, r);
-                cell.ground = cell.ground.saturating_add(1);
-            }
-            // Without `forget` the order of marks does not matter.
-            if !ground && marks && !forget && p.h >= band[0] && p.h <= band[1] {
+            self.clear_beam(aim.o, q);
+            self.floor_seen(q, ground && marks);
+            if !ground && marks && p.h >= band[0] && p.h <= band[1] {
                 self.mark_hit(p, n, scale);
             }
         }
-        if forget {
-            self.forget(o, &ends);
-            let range = seg.max_range_m;
-            for p in &seg.rest {
-                let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
-                if dx * dx + dy * dy <= range * range
-                    && self.in_extents(p.xy)
-                    && p.h >= band[0]
-                    && p.h <= band[1]
-                {
-                    self.mark_hit(p, n, scale);
-                }
+    }
+
+    /// With `forget`: one beam per end (cell and height voxel), for the beams of a sweep that
+    /// end together cross the same cells (a 0.2 degree step is 7 mm at 2 m); the cloud's beams
+    /// forget before its hits mark, so that a cloud never lowers its own hits (nor do its later
+    /// points' beams lower its earlier points' hits). On `two_threads`, a helper aims the
+    /// second half of the points and then forgets in half of the blocks; the map is the same.
+    fn add_forgetting(&mut self, seg: &Segmented, two_threads: bool) {
+        let aim = self.aim(seg);
+        let points =
+            || (seg.ground.iter().map(|p| (true, p))).chain(seg.rest.iter().map(|p| (false, p)));
+        let [mut first, mut second] = std::mem::take(&mut self.aimed);
+        let mut ends = std::mem::take(&mut self.fan_ends);
+        if two_threads {
+            let half = (seg.ground.len() + seg.rest.len()) / 2;
+            second = std::thread::scope(|s| {
+                let (give, back) = std::sync::mpsc::channel();
+                let (deal, dealt) = std::sync::mpsc::channel::<Dealt>();
+                s.spawn(move || {
+                    second.aim(&aim, points().skip(half));
+                    // (A send or receive fails only when the other thread has panicked.)
+                    let _ = give.send(second);
+                    if let Ok((job, blocks)) = dealt.recv() {
+                        job.blocks(blocks);
+                    }
+                });
+                first.aim(&aim, points().take(half));
+                let second = back.recv().unwrap_or_default();
+                first.firsts(&second, &mut ends);
+                self.forget(aim.o, &ends, Some(&deal));
+                second
+            });
+        } else {
+            first.aim(&aim, points());
+            second.aim(&aim, std::iter::empty());
+            first.firsts(&second, &mut ends);
+            self.forget(aim.o, &ends, None);
+        }
+        // The beams' passes and the floor seen (which forgetting does not read), then the hits.
+        for &q in &ends {
+            self.clear_beam(aim.o, q);
+        }
+        for &(q, marks, ground) in first.beams.iter().chain(&second.beams) {
+            self.floor_seen(q, ground && marks);
+        }
+        let (band, (scale, n)) = (self.cfg.band_m, (self.scale(), self.voxel_count()));
+        let o = aim.o;
+        for p in &seg.rest {
+            let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
+            if dx * dx + dy * dy <= aim.range * aim.range
+                && aim.in_extents(p.xy)
+                && p.h >= band[0]
+                && p.h <= band[1]
+            {
+                self.mark_hit(p, n, scale);
             }
         }
+        self.aimed = [first, second];
         self.fan_ends = ends;
+    }
+
+    /// A ground point's beam `q` (`floor`: within range): the floor is seen free where the beam
+    /// is sure to have reached, if it is still under the clearing height there (as a pass must
+    /// be): 3 sigma nearer the sensor it has risen, by 2 cm for a VLP-16's floor returns 4 m
+    /// out.
+    fn floor_seen(&mut self, q: Labelled, floor: bool) {
+        if !floor {
+            return;
+        }
+        self.ground_points += 1;
+        if q.h < self.cfg.clearing_height_m {
+            let (c, r) = self.index(q.xy);
+            let cell = self.cell(c, r);
+            cell.ground = cell.ground.saturating_add(1);
+        }
     }
 
     /// Marks obstacle point `p` (within range, extents and band): a hit in its cell, and with
@@ -898,7 +1036,14 @@ impl GridBuilder {
     /// that reach it, each tested exactly (a beam crosses a square where `inside` says). The
     /// scores lowered are those of walking every beam cell by cell, in any order, for a pass
     /// only ever takes a point while there is one.
-    fn forget(&mut self, o: Labelled, ends: &[Labelled]) {
+    /// With `helper`, half of the blocks (by their columns) are dealt to the thread that
+    /// receives.
+    fn forget<'a>(
+        &'a mut self,
+        o: Labelled,
+        ends: &[Labelled],
+        helper: Option<&std::sync::mpsc::Sender<Dealt<'a>>>,
+    ) {
         let res = self.cfg.resolution_m;
         let (scale, n) = (self.scale(), self.voxel_count());
         let h_band = [
@@ -906,14 +1051,18 @@ impl GridBuilder {
             scale.lo + n as f64 * self.cfg.forget_voxel_m + 2.0 * FORGET_NEAR_M,
         ];
         self.fan.build(o, ends, h_band, res);
+        let GridBuilder {
+            fan, tiles, cfg, ..
+        } = self;
+        let fan: &'a Fan = fan;
         let job = Forgetting {
-            fan: &self.fan,
+            fan,
             o,
             res,
             scale,
             n,
-            vox: self.cfg.forget_voxel_m,
-            farthest: self.fan.reach.iter().copied().fold(0.0, f64::max),
+            vox: cfg.forget_voxel_m,
+            farthest: fan.reach.iter().copied().fold(0.0, f64::max),
         };
         // The blocks with columns that score, in the tiles within the beams' reach, dealt to
         // two threads by their columns (each block's columns are its own: the threads share
@@ -921,7 +1070,7 @@ impl GridBuilder {
         let tile_m = TILE as f64 * res;
         type Half<'a> = (Vec<(&'a mut Block, (i64, i64))>, u32);
         let mut halves: [Half; 2] = Default::default();
-        for tile in &mut self.tiles.all {
+        for tile in &mut tiles.all {
             let (tx, ty) = tile.key;
             let corner = [tx as f64 * tile_m, ty as f64 * tile_m];
             if tile.blocks.is_empty() || to_square(o.xy, corner, tile_m) > job.farthest {
@@ -942,22 +1091,16 @@ impl GridBuilder {
             }
         }
         let [(mine, a), (theirs, b)] = halves;
-        if a + b < PARALLEL_COLUMNS {
-            for (block, at) in mine.into_iter().chain(theirs) {
-                job.block(block, at);
-            }
-            return;
-        }
-        std::thread::scope(|s| {
-            s.spawn(|| {
-                for (block, at) in theirs {
-                    job.block(block, at);
+        match helper {
+            Some(helper) if a + b >= PARALLEL_COLUMNS => {
+                // (The helper is gone only if it panicked; its blocks are then forgotten here.)
+                if let Err(std::sync::mpsc::SendError((_, theirs))) = helper.send((job, theirs)) {
+                    job.blocks(theirs);
                 }
-            });
-            for (block, at) in mine {
-                job.block(block, at);
             }
-        });
+            _ => job.blocks(theirs),
+        }
+        job.blocks(mine);
     }
 
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
@@ -1156,6 +1299,49 @@ mod tests {
         }
     }
 
+    /// A sweep of a room full of columns, added on two threads (`add_forgetting`) and on one:
+    /// the same evidence, cell for cell and voxel for voxel.
+    #[test]
+    fn a_cloud_added_on_two_threads_is_added_as_on_one() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(8);
+        let cfg = GridConfig {
+            forget: true,
+            ..GridConfig::default()
+        };
+        let mut one = GridBuilder::new(cfg);
+        let mut point = |h: std::ops::Range<f64>| {
+            let (x, y) = (rng.random_range(-7.0..7.0), rng.random_range(-7.0..7.0));
+            l(x, y, rng.random_range(h))
+        };
+        let sweeps: Vec<Segmented> = (0..4)
+            .map(|k| {
+                let ground = (0..6000).map(|_| point(-0.02..0.02)).collect();
+                let rest = (0..9000).map(|_| point(0.0..2.5)).collect();
+                seg(l(0.5 * k as f64, -0.3, 1.4), ground, rest)
+            })
+            .collect();
+        let mut two = one.clone();
+        for sweep in &sweeps {
+            one.add_forgetting(sweep, false);
+            two.add_forgetting(sweep, true);
+        }
+        let stats = |b: &GridBuilder| {
+            let cells = b.tiles.all.iter().flat_map(|t| t.cells.iter());
+            cells
+                .map(|s| (s.hits, s.ground, s.passes))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(columns(&one), columns(&two));
+        assert_eq!(stats(&one), stats(&two));
+        assert_eq!(one.finish(), two.finish());
+        let lowered = columns(&one)
+            .iter()
+            .filter(|v| v.score % FORGET_HIT != 0)
+            .count();
+        assert!(lowered > 100, "{lowered} voxels lowered");
+    }
+
     /// Every voxel of every column, tile by tile and block by block.
     fn columns(b: &GridBuilder) -> Vec<Voxel> {
         let blocks = b.tiles.all.iter().flat_map(|t| &t.blocks);
@@ -1179,7 +1365,7 @@ mod tests {
         for (h, times) in beams {
             for _ in 0..times {
                 let (o, p) = (l(-3.0, 0.125, h), l(0.6, 0.125, h));
-                b.forget(o, &[p]);
+                b.forget(o, &[p], None);
                 forget_beam_cell_by_cell(&mut reference, o, p);
             }
         }
@@ -1230,7 +1416,16 @@ mod tests {
                 )
             })
             .collect();
-        a.forget(origin, &ends);
+        std::thread::scope(|s| {
+            let (deal, dealt) = std::sync::mpsc::channel::<Dealt>();
+            let helper = s.spawn(move || dealt.recv().map(|(job, blocks)| job.blocks(blocks)));
+            a.forget(origin, &ends, Some(&deal));
+            drop(deal);
+            assert!(
+                helper.join().unwrap().is_ok(),
+                "the helper had blocks to forget in"
+            );
+        });
         for &p in &ends {
             forget_beam_cell_by_cell(&mut b, origin, p);
         }
@@ -1286,7 +1481,7 @@ mod tests {
                     l(o.xy[0] + k * (x - o.xy[0]), o.xy[1] + k * (y - o.xy[1]), o.h + k * (h - o.h))
                 });
                 let ends: Vec<Labelled> = beams.iter().map(|&(x, y, h)| l(x, y, h)).chain(through).collect();
-                a.forget(origin, &ends);
+                a.forget(origin, &ends, None);
                 for &p in &ends {
                     forget_beam_cell_by_cell(&mut b, origin, p);
                 }
