@@ -14,7 +14,7 @@ use std::collections::{HashMap, HashSet};
 
 use foldhash::fast::FixedState;
 
-use super::trace::{floor_i, for_each_cell, key3};
+use super::trace::{floor_div, floor_i, for_each_cell, key3};
 use super::{Cell, OccupancyGrid};
 use crate::ground::{Labelled, Segmented};
 use crate::ingest::RangeNoise;
@@ -673,7 +673,8 @@ struct Aim {
 
 impl Aim {
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
-        (floor_i(p[0] / self.res), floor_i(p[1] / self.res))
+        let (res, inv) = (self.res, 1.0 / self.res);
+        (floor_div(p[0], res, inv), floor_div(p[1], res, inv))
     }
 
     fn in_extents(&self, p: [f64; 2]) -> bool {
@@ -822,7 +823,8 @@ impl GridBuilder {
 
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
         let res = self.cfg.resolution_m;
-        (floor_i(p[0] / res), floor_i(p[1] / res))
+        let inv = 1.0 / res;
+        (floor_div(p[0], res, inv), floor_div(p[1], res, inv))
     }
 
     /// Where the beams of clouds from `seg`'s sensor go.

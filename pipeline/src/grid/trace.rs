@@ -14,6 +14,25 @@ pub fn floor_i(x: f64) -> i64 {
     i - i64::from((i as f64) > x && i != i64::MIN)
 }
 
+/// `floor_i(x / d)` exactly (the quotient rounded as `/` rounds it, then floored), given
+/// `inv = 1 / d`: by a multiplication where that cannot change the result, for a division
+/// waits three times as long. The two quotients differ by at most 3 units of the last place
+/// (2^-53 relative each for `inv`, the product and the quotient), 4e-10 below 2^20; a
+/// product further than 1e-6 from an integer, and below 2^20, floors as the quotient does.
+/// Anywhere else (an integer's neighbourhood, far out, NaN), the division decides.
+#[inline]
+pub fn floor_div(x: f64, d: f64, inv: f64) -> i64 {
+    const FAR: f64 = (1u64 << 20) as f64;
+    let q = x * inv;
+    let c = floor_i(q);
+    let f = q - c as f64;
+    if q.abs() < FAR && f > 1e-6 && f < 1.0 - 1e-6 {
+        c
+    } else {
+        floor_i(x / d)
+    }
+}
+
 /// Three cell or voxel indices as one key of a set (a beam's end cell and height voxel, a
 /// decimation cube): cheaper to hash than the three. `None` beyond what the key holds, 2^23
 /// from 0 in the first two (400 km at 5 cm) and 2^15 in the third; the caller then keeps the
@@ -120,6 +139,39 @@ mod tests {
             [(0, 0), (1, 0), (0, 1), (1, 1)]
         );
         assert_eq!(cells([0.2, 0.2], [0.8, 0.3]), [(0, 0)]);
+    }
+
+    /// The multiplication's floor is the quotient's, next to integers and far out too.
+    #[test]
+    fn floor_div_floors_the_quotient() {
+        let mut rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(2);
+        for d in [0.05, 0.1, 0.3, 1.0 / 3.0, 0.025, 7.0] {
+            let inv = 1.0 / d;
+            let near = (-40_000i64..40_000).map(|k| {
+                // Integers of the quotient, and a few units of the last place either side.
+                let x = k as f64 * d;
+                let ulps = rand::RngExt::random_range(&mut rng, -4i64..=4);
+                f64::from_bits((x.to_bits() as i64 + ulps) as u64)
+            });
+            let wide = [
+                0.0,
+                -0.0,
+                1e-300,
+                -1e-300,
+                5e4,
+                -5e4,
+                1e7,
+                3e9,
+                -3e9,
+                1e300,
+                f64::NAN,
+            ]
+            .into_iter()
+            .chain([f64::INFINITY, f64::NEG_INFINITY]);
+            for x in near.chain(wide) {
+                assert_eq!(floor_div(x, d, inv), floor_i(x / d), "{x} / {d}");
+            }
+        }
     }
 
     /// Beyond `i64`, the floor saturates (it once overflowed below: a panic with overflow
