@@ -345,19 +345,26 @@ struct Fan {
     beams: Vec<FanBeam>,
     /// The beams of direction `b` and slope bin `k` are `beams[start[i]..start[i + 1]]`, with
     /// `i = b * SLOPE_BINS + k`.
-    start: Vec<usize>,
+    start: Vec<u32>,
     /// Per direction, the farthest `reach` of its beams.
     reach: Vec<f64>,
-    binned: Vec<(usize, FanBeam)>,
-    /// Where the next beam of each bin goes, while binning.
-    next: Vec<usize>,
+    binned: Vec<(u32, FanBeam)>,
 }
 
 impl Fan {
     /// The beams from `o` to `ends` that pass within the columns' heights (`h_band`, metres),
     /// binned; `res` is the grid's cell size.
     fn build(&mut self, o: Labelled, ends: &[Labelled], h_band: [f64; 2], res: f64) {
+        const BINS: usize = FAN_BINS * SLOPE_BINS;
         self.binned.clear();
+        self.reach.clear();
+        self.reach.resize(FAN_BINS, 0.0);
+        // Each bin's count at `start[bin + 2]`, so that the prefix sums leave at `start[bin + 1]`
+        // where the bin begins: placing its beams there moves it to where it ends, which is
+        // where the next bin begins.
+        self.start.clear();
+        self.start.resize(BINS + 2, 0);
+        let inv = 1.0 / res;
         for p in ends {
             let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
             let length = (d[0] * d[0] + d[1] * d[1]).sqrt();
@@ -377,37 +384,36 @@ impl Fan {
             let bin =
                 ((pseudo_angle(d[0], d[1]) * (FAN_BINS / 4) as f64) as usize).min(FAN_BINS - 1);
             let slope = dh / length;
+            let reach = sb * length;
+            self.reach[bin] = self.reach[bin].max(reach);
+            let slot = bin * SLOPE_BINS + slope_bin(slope);
+            self.start[slot + 2] += 1;
             self.binned.push((
-                bin * SLOPE_BINS + slope_bin(slope),
+                slot as u32,
                 FanBeam {
                     inv: reciprocal(d),
                     dh,
-                    reach: sb * length,
-                    end: (floor_i(p.xy[0] / res), floor_i(p.xy[1] / res)),
+                    reach,
+                    end: (floor_div(p.xy[0], res, inv), floor_div(p.xy[1], res, inv)),
                 },
             ));
         }
-        self.start.clear();
-        self.start.resize(FAN_BINS * SLOPE_BINS + 1, 0);
-        for &(bin, _) in &self.binned {
-            self.start[bin + 1] += 1;
-        }
-        for b in 0..FAN_BINS * SLOPE_BINS {
-            self.start[b + 1] += self.start[b];
+        for b in 2..BINS + 2 {
+            self.start[b] += self.start[b - 1];
         }
         self.beams.clear();
         self.beams.resize(self.binned.len(), FanBeam::default());
-        self.next.clone_from(&self.start);
-        for &(bin, beam) in &self.binned {
-            self.beams[self.next[bin]] = beam;
-            self.next[bin] += 1;
+        for &(slot, beam) in &self.binned {
+            let at = &mut self.start[slot as usize + 1];
+            self.beams[*at as usize] = beam;
+            *at += 1;
         }
-        self.reach.clear();
-        for b in 0..FAN_BINS {
-            let bin = &self.beams[self.start[b * SLOPE_BINS]..self.start[(b + 1) * SLOPE_BINS]];
-            self.reach
-                .push(bin.iter().map(|x| x.reach).fold(0.0, f64::max));
-        }
+        self.start.pop();
+    }
+
+    /// The beams of slope bins `k0..=k1` of the direction whose first slope bin is `row`.
+    fn beams(&self, row: usize, k0: usize, k1: usize) -> &[FanBeam] {
+        &self.beams[self.start[row + k0] as usize..self.start[row + k1 + 1] as usize]
     }
 
     /// The bins the square `size` wide at `corner` spans as seen from `o`, as a first bin and a
@@ -623,7 +629,7 @@ impl Forgetting<'_> {
             let (first, count) = fan.bins(o.xy, corner, res);
             'bins: for k in 0..count {
                 let row = (first + k) % FAN_BINS * SLOPE_BINS;
-                for beam in &fan.beams[fan.start[row + k0]..fan.start[row + k1 + 1]] {
+                for beam in fan.beams(row, k0, k1) {
                     if beam.reach < near || beam.end == (c, r) {
                         continue;
                     }
