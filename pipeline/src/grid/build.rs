@@ -348,63 +348,81 @@ struct Fan {
     start: Vec<u32>,
     /// Per direction, the farthest `reach` of its beams.
     reach: Vec<f64>,
-    binned: Vec<(u32, FanBeam)>,
+}
+
+/// `Fan::entry` of a beam that passes outside the columns' heights, or whose end is seen
+/// first in another run (`Aimed::merge`): not binned.
+const UNBINNED: u32 = u32::MAX;
+
+/// Where a fan's beams come from and what they may cross (`Fan::entry`).
+#[derive(Debug, Clone, Copy)]
+struct FanFrame {
+    o: Labelled,
+    /// The columns' heights (metres) with `pass`'s margin.
+    h_band: [f64; 2],
+    res: f64,
 }
 
 impl Fan {
-    /// The beams from `o` to `ends` that pass within the columns' heights (`h_band`, metres),
-    /// binned; `res` is the grid's cell size.
-    fn build(&mut self, o: Labelled, ends: &[Labelled], h_band: [f64; 2], res: f64) {
+    /// The bin of the beam from `f.o` to `p` and the beam, as binned (`UNBINNED` when the
+    /// beam passes outside the columns' heights: `pass` lowers nothing outside them).
+    fn entry(f: &FanFrame, p: &Labelled) -> (u32, FanBeam) {
+        let (o, h_band, res) = (f.o, f.h_band, f.res);
+        let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
+        let length = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        // The part of the beam within the heights.
+        let (sa, sb) = if dh.abs() < 1e-12 {
+            if o.h < h_band[0] || o.h > h_band[1] {
+                return (UNBINNED, FanBeam::default());
+            }
+            (0.0, 1.0)
+        } else {
+            let (t0, t1) = ((h_band[0] - o.h) / dh, (h_band[1] - o.h) / dh);
+            (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
+        };
+        if sa > sb || !(length > 0.0) {
+            return (UNBINNED, FanBeam::default());
+        }
+        let bin = ((pseudo_angle(d[0], d[1]) * (FAN_BINS / 4) as f64) as usize).min(FAN_BINS - 1);
+        let inv = 1.0 / res;
+        let beam = FanBeam {
+            inv: reciprocal(d),
+            dh,
+            reach: sb * length,
+            end: (floor_div(p.xy[0], res, inv), floor_div(p.xy[1], res, inv)),
+        };
+        ((bin * SLOPE_BINS + slope_bin(dh / length)) as u32, beam)
+    }
+
+    /// The beams of `runs` (`Fan::entry`, in order; `UNBINNED` ones left out), binned.
+    fn place(&mut self, runs: [&[(u32, FanBeam)]; 2]) {
         const BINS: usize = FAN_BINS * SLOPE_BINS;
-        self.binned.clear();
-        self.reach.clear();
-        self.reach.resize(FAN_BINS, 0.0);
+        let entries = || {
+            runs.into_iter()
+                .flatten()
+                .filter(|(bin, _)| *bin != UNBINNED)
+        };
         // Each bin's count at `start[bin + 2]`, so that the prefix sums leave at `start[bin + 1]`
         // where the bin begins: placing its beams there moves it to where it ends, which is
         // where the next bin begins.
         self.start.clear();
         self.start.resize(BINS + 2, 0);
-        let inv = 1.0 / res;
-        for p in ends {
-            let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
-            let length = (d[0] * d[0] + d[1] * d[1]).sqrt();
-            // The part of the beam within the heights (`pass` lowers nothing outside them).
-            let (sa, sb) = if dh.abs() < 1e-12 {
-                if o.h < h_band[0] || o.h > h_band[1] {
-                    continue;
-                }
-                (0.0, 1.0)
-            } else {
-                let (t0, t1) = ((h_band[0] - o.h) / dh, (h_band[1] - o.h) / dh);
-                (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
-            };
-            if sa > sb || !(length > 0.0) {
-                continue;
-            }
-            let bin =
-                ((pseudo_angle(d[0], d[1]) * (FAN_BINS / 4) as f64) as usize).min(FAN_BINS - 1);
-            let slope = dh / length;
-            let reach = sb * length;
-            self.reach[bin] = self.reach[bin].max(reach);
-            let slot = bin * SLOPE_BINS + slope_bin(slope);
-            self.start[slot + 2] += 1;
-            self.binned.push((
-                slot as u32,
-                FanBeam {
-                    inv: reciprocal(d),
-                    dh,
-                    reach,
-                    end: (floor_div(p.xy[0], res, inv), floor_div(p.xy[1], res, inv)),
-                },
-            ));
+        self.reach.clear();
+        self.reach.resize(FAN_BINS, 0.0);
+        let mut count = 0;
+        for &(bin, beam) in entries() {
+            self.start[bin as usize + 2] += 1;
+            let direction = &mut self.reach[bin as usize / SLOPE_BINS];
+            *direction = direction.max(beam.reach);
+            count += 1;
         }
         for b in 2..BINS + 2 {
             self.start[b] += self.start[b - 1];
         }
         self.beams.clear();
-        self.beams.resize(self.binned.len(), FanBeam::default());
-        for &(slot, beam) in &self.binned {
-            let at = &mut self.start[slot as usize + 1];
+        self.beams.resize(count, FanBeam::default());
+        for &(bin, beam) in entries() {
+            let at = &mut self.start[bin as usize + 1];
             self.beams[*at as usize] = beam;
             *at += 1;
         }
@@ -724,6 +742,8 @@ struct Aimed {
     /// beam walked alone).
     firsts: Vec<(u32, Option<u64>)>,
     seen: HashSet<u64, FixedState>,
+    /// The fan's entries of `firsts` (`Fan::entry`), one for one.
+    binned: Vec<(u32, FanBeam)>,
 }
 
 impl Aimed {
@@ -744,14 +764,25 @@ impl Aimed {
         }
     }
 
+    /// Takes the fan's entries of the run's firsts.
+    fn bin(&mut self, f: &FanFrame) {
+        self.binned.clear();
+        let ends = self.firsts.iter().map(|&(i, _)| &self.beams[i as usize].0);
+        self.binned.extend(ends.map(|p| Fan::entry(f, p)));
+    }
+
     /// The ends of the beams first to their end in both runs, `self` the cloud's first run
-    /// and `then` the rest, in order.
-    fn firsts(&self, then: &Aimed, ends: &mut Vec<Labelled>) {
+    /// and `then` the rest, in order; `then`'s firsts whose ends `self` saw are unbinned.
+    fn merge(&self, then: &mut Aimed, ends: &mut Vec<Labelled>) {
         ends.clear();
         ends.extend(self.firsts.iter().map(|&(i, _)| self.beams[i as usize].0));
-        let later =
-            (then.firsts.iter()).filter(|(_, key)| key.is_none_or(|k| !self.seen.contains(&k)));
-        ends.extend(later.map(|&(i, _)| then.beams[i as usize].0));
+        for (&(i, key), entry) in then.firsts.iter().zip(&mut then.binned) {
+            if key.is_some_and(|k| self.seen.contains(&k)) {
+                entry.0 = UNBINNED;
+            } else {
+                ends.push(then.beams[i as usize].0);
+            }
+        }
     }
 }
 
@@ -892,6 +923,7 @@ impl GridBuilder {
             || (seg.ground.iter().map(|p| (true, p))).chain(seg.rest.iter().map(|p| (false, p)));
         let [mut first, mut second] = std::mem::take(&mut self.aimed);
         let mut ends = std::mem::take(&mut self.fan_ends);
+        let frame = self.fan_frame(aim.o);
         if two_threads {
             let half = (seg.ground.len() + seg.rest.len()) / 2;
             second = std::thread::scope(|s| {
@@ -899,6 +931,7 @@ impl GridBuilder {
                 let (deal, dealt) = std::sync::mpsc::channel::<Dealt>();
                 s.spawn(move || {
                     second.aim(&aim, points().skip(half));
+                    second.bin(&frame);
                     // (A send or receive fails only when the other thread has panicked.)
                     let _ = give.send(second);
                     if let Ok((job, blocks)) = dealt.recv() {
@@ -906,16 +939,21 @@ impl GridBuilder {
                     }
                 });
                 first.aim(&aim, points().take(half));
-                let second = back.recv().unwrap_or_default();
-                first.firsts(&second, &mut ends);
-                self.forget(aim.o, &ends, Some(&deal));
+                first.bin(&frame);
+                let mut second = back.recv().unwrap_or_default();
+                first.merge(&mut second, &mut ends);
+                self.fan.place([&first.binned, &second.binned]);
+                self.forget(aim.o, Some(&deal));
                 second
             });
         } else {
             first.aim(&aim, points());
+            first.bin(&frame);
             second.aim(&aim, std::iter::empty());
-            first.firsts(&second, &mut ends);
-            self.forget(aim.o, &ends, None);
+            second.binned.clear();
+            first.merge(&mut second, &mut ends);
+            self.fan.place([&first.binned, &[]]);
+            self.forget(aim.o, None);
         }
         // The beams' passes and the floor seen (which forgetting does not read), then the hits.
         for &q in &ends {
@@ -1037,28 +1075,30 @@ impl GridBuilder {
         out
     }
 
-    /// Lowers, in every cell a beam from `o` to one of `ends` crosses before its end, the scores
-    /// of the height voxels it passes through (`forget`, `pass`). Column by column rather than
+    /// Where the beams of a fan from `o` come from and what they may cross.
+    fn fan_frame(&self, o: Labelled) -> FanFrame {
+        let (scale, n) = (self.scale(), self.voxel_count());
+        FanFrame {
+            o,
+            h_band: [
+                scale.lo - 2.0 * FORGET_NEAR_M,
+                scale.lo + n as f64 * self.cfg.forget_voxel_m + 2.0 * FORGET_NEAR_M,
+            ],
+            res: self.cfg.resolution_m,
+        }
+    }
+
+    /// Lowers, in every cell a beam of the fan (from `o`) crosses before its end, the scores of
+    /// the height voxels it passes through (`forget`, `pass`). Column by column rather than
     /// beam by beam: the beams are binned by direction (`Fan`), and each column that still
     /// scores within their reach looks only at the beams of the directions its square spans
     /// that reach it, each tested exactly (a beam crosses a square where `inside` says). The
     /// scores lowered are those of walking every beam cell by cell, in any order, for a pass
-    /// only ever takes a point while there is one.
-    /// With `helper`, half of the blocks (by their columns) are dealt to the thread that
-    /// receives.
-    fn forget<'a>(
-        &'a mut self,
-        o: Labelled,
-        ends: &[Labelled],
-        helper: Option<&std::sync::mpsc::Sender<Dealt<'a>>>,
-    ) {
+    /// only ever takes a point while there is one. With `helper`, half of the blocks (by their
+    /// columns) are dealt to the thread that receives.
+    fn forget<'a>(&'a mut self, o: Labelled, helper: Option<&std::sync::mpsc::Sender<Dealt<'a>>>) {
         let res = self.cfg.resolution_m;
         let (scale, n) = (self.scale(), self.voxel_count());
-        let h_band = [
-            scale.lo - 2.0 * FORGET_NEAR_M,
-            scale.lo + n as f64 * self.cfg.forget_voxel_m + 2.0 * FORGET_NEAR_M,
-        ];
-        self.fan.build(o, ends, h_band, res);
         let GridBuilder {
             fan, tiles, cfg, ..
         } = self;
@@ -1350,6 +1390,19 @@ mod tests {
         assert!(lowered > 100, "{lowered} voxels lowered");
     }
 
+    /// `forget` of the beams from `o` to `ends`.
+    fn bin_and_forget<'a>(
+        b: &'a mut GridBuilder,
+        o: Labelled,
+        ends: &[Labelled],
+        helper: Option<&std::sync::mpsc::Sender<Dealt<'a>>>,
+    ) {
+        let f = b.fan_frame(o);
+        let binned: Vec<_> = ends.iter().map(|p| Fan::entry(&f, p)).collect();
+        b.fan.place([&binned, &[]]);
+        b.forget(o, helper);
+    }
+
     /// Every voxel of every column, tile by tile and block by block.
     fn columns(b: &GridBuilder) -> Vec<Voxel> {
         let blocks = b.tiles.all.iter().flat_map(|t| &t.blocks);
@@ -1373,7 +1426,7 @@ mod tests {
         for (h, times) in beams {
             for _ in 0..times {
                 let (o, p) = (l(-3.0, 0.125, h), l(0.6, 0.125, h));
-                b.forget(o, &[p], None);
+                bin_and_forget(&mut b, o, &[p], None);
                 forget_beam_cell_by_cell(&mut reference, o, p);
             }
         }
@@ -1427,7 +1480,7 @@ mod tests {
         std::thread::scope(|s| {
             let (deal, dealt) = std::sync::mpsc::channel::<Dealt>();
             let helper = s.spawn(move || dealt.recv().map(|(job, blocks)| job.blocks(blocks)));
-            a.forget(origin, &ends, Some(&deal));
+            bin_and_forget(&mut a, origin, &ends, Some(&deal));
             drop(deal);
             assert!(
                 helper.join().unwrap().is_ok(),
@@ -1489,7 +1542,7 @@ mod tests {
                     l(o.xy[0] + k * (x - o.xy[0]), o.xy[1] + k * (y - o.xy[1]), o.h + k * (h - o.h))
                 });
                 let ends: Vec<Labelled> = beams.iter().map(|&(x, y, h)| l(x, y, h)).chain(through).collect();
-                a.forget(origin, &ends, None);
+                bin_and_forget(&mut a, origin, &ends, None);
                 for &p in &ends {
                     forget_beam_cell_by_cell(&mut b, origin, p);
                 }
