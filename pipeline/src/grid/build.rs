@@ -771,11 +771,15 @@ impl Aimed {
         self.binned.extend(ends.map(|p| Fan::entry(f, p)));
     }
 
-    /// The ends of the beams first to their end in both runs, `self` the cloud's first run
-    /// and `then` the rest, in order; `then`'s firsts whose ends `self` saw are unbinned.
-    fn merge(&self, then: &mut Aimed, ends: &mut Vec<Labelled>) {
+    /// The ends of the beams first to their end in the cloud's first run, `self`.
+    fn ends(&self, ends: &mut Vec<Labelled>) {
         ends.clear();
         ends.extend(self.firsts.iter().map(|&(i, _)| self.beams[i as usize].0));
+    }
+
+    /// Then the ends of the beams first to their end in the rest, `then`, in order; `then`'s
+    /// firsts whose ends `self` saw are unbinned.
+    fn merge(&self, then: &mut Aimed, ends: &mut Vec<Labelled>) {
         for (&(i, key), entry) in then.firsts.iter().zip(&mut then.binned) {
             if key.is_some_and(|k| self.seen.contains(&k)) {
                 entry.0 = UNBINNED;
@@ -926,7 +930,8 @@ impl GridBuilder {
         let frame = self.fan_frame(aim.o);
         if two_threads {
             let half = (seg.ground.len() + seg.rest.len()) / 2;
-            second = std::thread::scope(|s| {
+            let seen;
+            (second, seen) = std::thread::scope(|s| {
                 let (give, back) = std::sync::mpsc::channel();
                 let (deal, dealt) = std::sync::mpsc::channel::<Dealt>();
                 s.spawn(move || {
@@ -940,27 +945,25 @@ impl GridBuilder {
                 });
                 first.aim(&aim, points().take(half));
                 first.bin(&frame);
+                first.ends(&mut ends);
+                // While the helper aims: the first run's passes (its firsts are the cloud's).
+                self.passes(aim.o, &ends, &first);
                 let mut second = back.recv().unwrap_or_default();
+                let seen = ends.len();
                 first.merge(&mut second, &mut ends);
                 self.fan.place([&first.binned, &second.binned]);
                 self.forget(aim.o, Some(&deal));
-                second
+                (second, seen)
             });
+            self.passes(aim.o, &ends[seen..], &second);
         } else {
             first.aim(&aim, points());
             first.bin(&frame);
-            second.aim(&aim, std::iter::empty());
-            second.binned.clear();
-            first.merge(&mut second, &mut ends);
+            first.ends(&mut ends);
             self.fan.place([&first.binned, &[]]);
             self.forget(aim.o, None);
-        }
-        // The beams' passes and the floor seen (which forgetting does not read), then the hits.
-        for &q in &ends {
-            self.clear_beam(aim.o, q);
-        }
-        for &(q, marks, ground) in first.beams.iter().chain(&second.beams) {
-            self.floor_seen(q, ground && marks);
+            self.passes(aim.o, &ends, &first);
+            second.beams.clear();
         }
         let (band, (scale, n)) = (self.cfg.band_m, (self.scale(), self.voxel_count()));
         let o = aim.o;
@@ -976,6 +979,17 @@ impl GridBuilder {
         }
         self.aimed = [first, second];
         self.fan_ends = ends;
+    }
+
+    /// The passes of the beams to `ends`, and the floor seen by the beams of `run`: evidence
+    /// that forgetting does not read.
+    fn passes(&mut self, o: Labelled, ends: &[Labelled], run: &Aimed) {
+        for &q in ends {
+            self.clear_beam(o, q);
+        }
+        for &(q, marks, ground) in &run.beams {
+            self.floor_seen(q, ground && marks);
+        }
     }
 
     /// A ground point's beam `q` (`floor`: within range): the floor is seen free where the beam
