@@ -691,8 +691,9 @@ struct Aim {
     extents: Option<[[f64; 2]; 2]>,
     bound: Option<[[f64; 2]; 2]>,
     res: f64,
-    /// One over the height voxel (`forget`).
-    per_voxel: f64,
+    /// Heights in height voxels (`forget`), and the band in which points are obstacles.
+    scale: VoxelScale,
+    band: [f64; 2],
 }
 
 impl Aim {
@@ -744,6 +745,9 @@ struct Aimed {
     seen: HashSet<u64, FixedState>,
     /// The fan's entries of `firsts` (`Fan::entry`), one for one.
     binned: Vec<(u32, FanBeam)>,
+    /// The hits of the run's obstacle points within range, the extents and the band: their
+    /// cells and heights (in voxels, `VoxelScale`), in order.
+    hits: Vec<((i64, i64), f64)>,
 }
 
 impl Aimed {
@@ -751,12 +755,17 @@ impl Aimed {
         self.beams.clear();
         self.firsts.clear();
         self.seen.clear();
+        self.hits.clear();
+        let band = aim.band;
         for (ground, p) in points {
             let Some((q, marks)) = aim.beam(p) else {
                 continue;
             };
+            if !ground && marks && p.h >= band[0] && p.h <= band[1] {
+                self.hits.push((aim.index(p.xy), aim.scale.of(p.h)));
+            }
             let (c, r) = aim.index(q.xy);
-            let key = key3(c, r, floor_i(q.h * aim.per_voxel));
+            let key = key3(c, r, floor_i(q.h * aim.scale.per_m));
             if key.is_none_or(|k| self.seen.insert(k)) {
                 self.firsts.push((self.beams.len() as u32, key));
             }
@@ -878,7 +887,8 @@ impl GridBuilder {
             extents: self.cfg.extents,
             bound: self.bound,
             res: self.cfg.resolution_m,
-            per_voxel: self.scale().per_m,
+            scale: self.scale(),
+            band: self.cfg.band_m,
         }
     }
 
@@ -964,18 +974,11 @@ impl GridBuilder {
             self.forget(aim.o, None);
             self.passes(aim.o, &ends, &first);
             second.beams.clear();
+            second.hits.clear();
         }
-        let (band, (scale, n)) = (self.cfg.band_m, (self.scale(), self.voxel_count()));
-        let o = aim.o;
-        for p in &seg.rest {
-            let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
-            if dx * dx + dy * dy <= aim.range * aim.range
-                && aim.in_extents(p.xy)
-                && p.h >= band[0]
-                && p.h <= band[1]
-            {
-                self.mark_hit(p, n, scale);
-            }
+        let n = self.voxel_count();
+        for &(cell, v) in first.hits.iter().chain(&second.hits) {
+            self.mark(cell, v, n);
         }
         self.aimed = [first, second];
         self.fan_ends = ends;
@@ -1012,29 +1015,41 @@ impl GridBuilder {
     /// `forget` in its height voxel; without, the sample's first point of its voxel.
     /// (`n` and `scale` are `voxel_count()` and `scale()`, taken once per cloud.)
     fn mark_hit(&mut self, p: &Labelled, n: usize, scale: VoxelScale) {
+        self.mark(self.index(p.xy), scale.of(p.h), n);
+        if !self.cfg.forget {
+            self.sample(p);
+        }
+    }
+
+    /// A hit in cell `(c, r)`, and with `forget` at height `v` (in voxels, `VoxelScale`) in
+    /// its column of `n` voxels.
+    fn mark(&mut self, (c, r): (i64, i64), v: f64, n: usize) {
         self.obstacle_points += 1;
-        let (c, r) = self.index(p.xy);
         let forget = self.cfg.forget;
         let tile = self.tiles.tile(c, r);
         let cell = &mut tile.cells[in_tile(c, r)];
         cell.hits = cell.hits.saturating_add(1);
-        if forget {
-            if tile.blocks.is_empty() {
-                tile.blocks.resize(BLOCKS, Block::default());
-            }
-            let (block, bit) = column_bit(c, r);
-            let (block, i) = (&mut tile.blocks[block], bit.trailing_zeros() as usize);
-            let columns = &mut block.columns;
-            if block.column[i] == 0 {
-                block.column[i] = (columns.len() / n) as u8 + 1;
-                columns.resize(columns.len() + n, Voxel::default());
-            }
-            let base = (usize::from(block.column[i]) - 1) * n;
-            let j = hit(&mut columns[base..base + n], scale.of(p.h));
-            block.scoring[i] |= height_bit(j);
-            block.bits |= bit;
+        if !forget {
             return;
         }
+        if tile.blocks.is_empty() {
+            tile.blocks.resize(BLOCKS, Block::default());
+        }
+        let (block, bit) = column_bit(c, r);
+        let (block, i) = (&mut tile.blocks[block], bit.trailing_zeros() as usize);
+        let columns = &mut block.columns;
+        if block.column[i] == 0 {
+            block.column[i] = (columns.len() / n) as u8 + 1;
+            columns.resize(columns.len() + n, Voxel::default());
+        }
+        let base = (usize::from(block.column[i]) - 1) * n;
+        let j = hit(&mut columns[base..base + n], v);
+        block.scoring[i] |= height_bit(j);
+        block.bits |= bit;
+    }
+
+    /// The sample's first point of its voxel (without `forget`).
+    fn sample(&mut self, p: &Labelled) {
         let v = |x: f64| floor_i(x * PER_SAMPLE_VOXEL);
         // (A point beyond `key3`, 800 km out, is not sampled.) The voxels met last stand before
         // the set of all: a surface's points come in runs.
