@@ -691,6 +691,8 @@ struct Aim {
     extents: Option<[[f64; 2]; 2]>,
     bound: Option<[[f64; 2]; 2]>,
     res: f64,
+    /// One over `res`.
+    per_cell: f64,
     /// Heights in height voxels (`forget`), and the band in which points are obstacles.
     scale: VoxelScale,
     band: [f64; 2],
@@ -698,7 +700,7 @@ struct Aim {
 
 impl Aim {
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
-        let (res, inv) = (self.res, 1.0 / self.res);
+        let (res, inv) = (self.res, self.per_cell);
         (floor_div(p[0], res, inv), floor_div(p[1], res, inv))
     }
 
@@ -887,6 +889,7 @@ impl GridBuilder {
             extents: self.cfg.extents,
             bound: self.bound,
             res: self.cfg.resolution_m,
+            per_cell: 1.0 / self.cfg.resolution_m,
             scale: self.scale(),
             band: self.cfg.band_m,
         }
@@ -918,8 +921,8 @@ impl GridBuilder {
             let Some((q, marks)) = aim.beam(p) else {
                 continue;
             };
-            self.clear_beam(aim.o, q);
-            self.floor_seen(q, ground && marks);
+            self.clear_beam(&aim, q);
+            self.floor_seen(&aim, q, ground && marks);
             if !ground && marks && p.h >= band[0] && p.h <= band[1] {
                 self.mark_hit(p, n, scale);
             }
@@ -957,7 +960,7 @@ impl GridBuilder {
                 first.bin(&frame);
                 first.ends(&mut ends);
                 // While the helper aims: the first run's passes (its firsts are the cloud's).
-                self.passes(aim.o, &ends, &first);
+                self.passes(&aim, &ends, &first);
                 let mut second = back.recv().unwrap_or_default();
                 let seen = ends.len();
                 first.merge(&mut second, &mut ends);
@@ -965,14 +968,14 @@ impl GridBuilder {
                 self.forget(aim.o, Some(&deal));
                 (second, seen)
             });
-            self.passes(aim.o, &ends[seen..], &second);
+            self.passes(&aim, &ends[seen..], &second);
         } else {
             first.aim(&aim, points());
             first.bin(&frame);
             first.ends(&mut ends);
             self.fan.place([&first.binned, &[]]);
             self.forget(aim.o, None);
-            self.passes(aim.o, &ends, &first);
+            self.passes(&aim, &ends, &first);
             second.beams.clear();
             second.hits.clear();
         }
@@ -986,12 +989,12 @@ impl GridBuilder {
 
     /// The passes of the beams to `ends`, and the floor seen by the beams of `run`: evidence
     /// that forgetting does not read.
-    fn passes(&mut self, o: Labelled, ends: &[Labelled], run: &Aimed) {
+    fn passes(&mut self, aim: &Aim, ends: &[Labelled], run: &Aimed) {
         for &q in ends {
-            self.clear_beam(o, q);
+            self.clear_beam(aim, q);
         }
         for &(q, marks, ground) in &run.beams {
-            self.floor_seen(q, ground && marks);
+            self.floor_seen(aim, q, ground && marks);
         }
     }
 
@@ -999,13 +1002,13 @@ impl GridBuilder {
     /// is sure to have reached, if it is still under the clearing height there (as a pass must
     /// be): 3 sigma nearer the sensor it has risen, by 2 cm for a VLP-16's floor returns 4 m
     /// out.
-    fn floor_seen(&mut self, q: Labelled, floor: bool) {
+    fn floor_seen(&mut self, aim: &Aim, q: Labelled, floor: bool) {
         if !floor {
             return;
         }
         self.ground_points += 1;
         if q.h < self.cfg.clearing_height_m {
-            let (c, r) = self.index(q.xy);
+            let (c, r) = aim.index(q.xy);
             let cell = self.cell(c, r);
             cell.ground = cell.ground.saturating_add(1);
         }
@@ -1181,8 +1184,8 @@ impl GridBuilder {
     }
 
     /// Marks the cells a beam crosses below the clearing height (its end cell excluded).
-    fn clear_beam(&mut self, o: Labelled, p: Labelled) {
-        let ch = self.cfg.clearing_height_m;
+    fn clear_beam(&mut self, aim: &Aim, p: Labelled) {
+        let (o, ch) = (aim.o, self.cfg.clearing_height_m);
         // The beam's height at parameter s: o.h + s (p.h - o.h); keep the part below ch.
         let (s0, s1) = match (o.h < ch, p.h < ch) {
             (true, true) => (0.0, 1.0),
@@ -1196,7 +1199,7 @@ impl GridBuilder {
                 o.xy[1] + s * (p.xy[1] - o.xy[1]),
             ]
         };
-        let end = self.index(p.xy);
+        let end = aim.index(p.xy);
         let (a, b) = (at(s0), at(s1));
         let res = self.cfg.resolution_m;
         for_each_cell(a, b, [0.0, 0.0], res, |c, r| {
