@@ -699,6 +699,7 @@ struct Aim {
 }
 
 impl Aim {
+    #[inline]
     fn index(&self, p: [f64; 2]) -> (i64, i64) {
         let (res, inv) = (self.res, self.per_cell);
         (floor_div(p[0], res, inv), floor_div(p[1], res, inv))
