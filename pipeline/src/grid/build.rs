@@ -948,10 +948,12 @@ impl GridBuilder {
             (second, seen) = std::thread::scope(|s| {
                 let (give, back) = std::sync::mpsc::channel();
                 let (deal, dealt) = std::sync::mpsc::channel::<Dealt>();
-                s.spawn(move || {
+                let helper = std::thread::Builder::new().name("map-helper".into());
+                let spawned = helper.spawn_scoped(s, move || {
                     second.aim(&aim, points().skip(half));
                     second.bin(&frame);
-                    // (A send or receive fails only when the other thread has panicked.)
+                    // (A send fails only when the other thread has panicked; a receive, also
+                    // when it deals no blocks.)
                     let _ = give.send(second);
                     if let Ok((job, blocks)) = dealt.recv() {
                         job.blocks(blocks);
@@ -962,7 +964,22 @@ impl GridBuilder {
                 first.ends(&mut ends);
                 // While the helper aims: the first run's passes (its firsts are the cloud's).
                 self.passes(&aim, &ends, &first);
-                let mut second = back.recv().unwrap_or_default();
+                // (Without a helper, as when the system has no thread to give, this thread
+                // aims the second half too, and `forget` keeps the blocks it cannot send.)
+                let mut second = match spawned.map(|_| back.recv()) {
+                    Ok(Ok(second)) => second,
+                    failed => {
+                        if let Err(e) = failed {
+                            tracing::warn!(
+                                "live map: no helper thread ({e}); one thread adds the sweep"
+                            );
+                        }
+                        let mut second = Aimed::default();
+                        second.aim(&aim, points().skip(half));
+                        second.bin(&frame);
+                        second
+                    }
+                };
                 let seen = ends.len();
                 first.merge(&mut second, &mut ends);
                 self.fan.place([&first.binned, &second.binned]);
