@@ -361,13 +361,15 @@ struct FanFrame {
     /// The columns' heights (metres) with `pass`'s margin.
     h_band: [f64; 2],
     res: f64,
+    /// One over `res`.
+    per_cell: f64,
 }
 
 impl Fan {
     /// The bin of the beam from `f.o` to `p` and the beam, as binned (`UNBINNED` when the
     /// beam passes outside the columns' heights: `pass` lowers nothing outside them).
     fn entry(f: &FanFrame, p: &Labelled) -> (u32, FanBeam) {
-        let (o, h_band, res) = (f.o, f.h_band, f.res);
+        let (o, h_band, res, inv) = (f.o, f.h_band, f.res, f.per_cell);
         let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
         let length = (d[0] * d[0] + d[1] * d[1]).sqrt();
         // The part of the beam within the heights.
@@ -384,7 +386,6 @@ impl Fan {
             return (UNBINNED, FanBeam::default());
         }
         let bin = ((pseudo_angle(d[0], d[1]) * (FAN_BINS / 4) as f64) as usize).min(FAN_BINS - 1);
-        let inv = 1.0 / res;
         let beam = FanBeam {
             inv: reciprocal(d),
             dh,
@@ -1135,6 +1136,7 @@ impl GridBuilder {
                 scale.lo + n as f64 * self.cfg.forget_voxel_m + 2.0 * FORGET_NEAR_M,
             ],
             res: self.cfg.resolution_m,
+            per_cell: 1.0 / self.cfg.resolution_m,
         }
     }
 
@@ -1403,11 +1405,7 @@ mod tests {
     fn a_cloud_added_on_two_threads_is_added_as_on_one() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(8);
-        let cfg = GridConfig {
-            forget: true,
-            ..GridConfig::default()
-        };
-        let mut one = GridBuilder::new(cfg);
+        let mut one = forgetting();
         let mut point = |h: std::ops::Range<f64>| {
             let (x, y) = (rng.random_range(-7.0..7.0), rng.random_range(-7.0..7.0));
             l(x, y, rng.random_range(h))
@@ -1440,6 +1438,14 @@ mod tests {
         assert!(lowered > 100, "{lowered} voxels lowered");
     }
 
+    /// An empty builder whose evidence forgets, the grid's other settings the defaults.
+    fn forgetting() -> GridBuilder {
+        GridBuilder::new(GridConfig {
+            forget: true,
+            ..GridConfig::default()
+        })
+    }
+
     /// `forget` of the beams from `o` to `ends`.
     fn bin_and_forget<'a>(
         b: &'a mut GridBuilder,
@@ -1462,11 +1468,7 @@ mod tests {
     /// A block whose one column is forgotten to nothing still forgets its others.
     #[test]
     fn a_block_keeps_forgetting_its_other_columns_after_one_is_emptied() {
-        let cfg = GridConfig {
-            forget: true,
-            ..GridConfig::default()
-        };
-        let mut b = GridBuilder::new(cfg);
+        let mut b = forgetting();
         // Two columns in one 0.4 m block: a hit at 1.0 m and one at 0.5 m.
         b.add(&seg(l(0.12, 0.12, 50.0), vec![], vec![l(0.12, 0.12, 1.0)]));
         b.add(&seg(l(0.32, 0.12, 50.0), vec![], vec![l(0.32, 0.12, 0.5)]));
@@ -1495,11 +1497,7 @@ mod tests {
     fn forgetting_on_two_threads_lowers_what_the_cell_walk_lowers() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(5);
-        let cfg = GridConfig {
-            forget: true,
-            ..GridConfig::default()
-        };
-        let mut a = GridBuilder::new(cfg);
+        let mut a = forgetting();
         let hits: Vec<Labelled> = (0..4000)
             .map(|_| {
                 let (x, y) = (rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0));
@@ -1561,8 +1559,7 @@ mod tests {
             aimed in proptest::collection::vec((0usize..60, 1.0f64..3.0, -0.03f64..0.03, 0usize..9), 0..60),
             o in (-3.0f64..3.0, -3.0f64..3.0, 0.2f64..2.5),
         ) {
-            let cfg = GridConfig { forget: true, ..GridConfig::default() };
-            let mut b = GridBuilder::new(cfg);
+            let mut b = forgetting();
             let origin = l(o.0, o.1, o.2);
             // Hits from far above (no beam of theirs crosses the band), so only columns appear.
             for &(x, y, h) in &hits {
