@@ -34,6 +34,9 @@ pub struct SceneSensors {
     /// When each of the scene's dynamic obstacles appeared (the mock's clock), and the world
     /// with those present now (rebuilt when they change).
     dynamic: Mutex<(Vec<Option<f64>>, Option<MovedWorld>)>,
+    /// The footprints of the scene's solids in the body's height band (what Digit's own
+    /// obstacle map holds of the fixed scene).
+    footprints: Vec<Vec<[f64; 2]>>,
 }
 
 impl std::fmt::Debug for SceneSensors {
@@ -97,12 +100,19 @@ impl SceneSensors {
             .collect();
         let rng = Mutex::new(ChaCha8Rng::seed_from_u64(scene.seed));
         let dynamic = Mutex::new((vec![None; scene.dynamic.len()], None));
+        let footprints = scene
+            .solids()
+            .into_iter()
+            .filter(|s| in_body_band(s.z))
+            .map(|s| s.footprint)
+            .collect();
         Ok(SceneSensors {
             scene,
             world,
             streams,
             rng,
             dynamic,
+            footprints,
         })
     }
 
@@ -110,6 +120,19 @@ impl SceneSensors {
     /// `base_xy`: each one's centre, size and heights. An obstacle appears at its time, or the first
     /// time this is asked with the robot within its distance.
     pub fn dynamic_at(&self, t_s: f64, base_xy: [f64; 2]) -> Vec<([f64; 2], [f64; 2], [f64; 2])> {
+        self.present(t_s, Some(base_xy))
+            .into_iter()
+            .map(|(o, c)| (c, o.size, o.z))
+            .collect()
+    }
+
+    /// The dynamic obstacles present at `t_s`, each with its centre now; with the base at
+    /// `base_xy`, those it comes near appear.
+    fn present(
+        &self,
+        t_s: f64,
+        base_xy: Option<[f64; 2]>,
+    ) -> Vec<(&pipeline::sim::Dynamic, [f64; 2])> {
         let Ok(mut d) = self.dynamic.lock() else {
             return vec![];
         };
@@ -118,24 +141,31 @@ impl SceneSensors {
             .iter()
             .zip(d.0.iter_mut())
             .filter_map(|(o, appeared)| {
-                let near = o.appear_within_m.is_some_and(|r| {
-                    (base_xy[0] - o.center[0]).hypot(base_xy[1] - o.center[1]) <= r
-                });
+                let near = o
+                    .appear_within_m
+                    .zip(base_xy)
+                    .is_some_and(|(r, b)| (b[0] - o.center[0]).hypot(b[1] - o.center[1]) <= r);
                 if appeared.is_none() && (o.appear_at_s.is_some_and(|a| t_s >= a) || near) {
                     *appeared = Some(t_s);
                 }
                 let c = o.center_after(t_s - (*appeared)?)?;
-                Some((c, o.size, o.z))
+                Some((o, c))
             })
             .collect()
     }
 
-    /// What the sensors see at `t_s`: the scene, with its dynamic obstacles where they are.
+    /// What the sensors see at `t_s`: the scene, with its dynamic obstacles where they are
+    /// (the `unseen` ones left out).
     fn world_at(&self, t_s: f64, base_xy: [f64; 2]) -> Option<std::sync::Arc<World>> {
-        if self.scene.dynamic.is_empty() {
+        if self.scene.dynamic.iter().all(|o| o.unseen) {
             return None;
         }
-        let present = self.dynamic_at(t_s, base_xy);
+        let present: Vec<([f64; 2], [f64; 2], [f64; 2])> = self
+            .present(t_s, Some(base_xy))
+            .into_iter()
+            .filter(|(o, _)| !o.unseen)
+            .map(|(o, c)| (c, o.size, o.z))
+            .collect();
         let centers: Vec<[f64; 2]> = present.iter().map(|p| p.0).collect();
         let mut d = self.dynamic.lock().ok()?;
         if let Some((c, w)) = &d.1
@@ -162,9 +192,35 @@ impl SceneSensors {
     }
 }
 
+/// The heights Digit's own obstacle map holds (m above the floor): anything the body could
+/// meet, from just above the floor to above its head.
+const BODY_BAND_M: [f64; 2] = [0.05, 1.8];
+
+fn in_body_band(z: [f64; 2]) -> bool {
+    z[0] < BODY_BAND_M[1] && z[1] > BODY_BAND_M[0]
+}
+
 impl Sensors for SceneSensors {
     fn streams(&self) -> Vec<StreamSpec> {
         self.streams.iter().map(|(s, _)| s.clone()).collect()
+    }
+
+    /// Every solid of the scene in the body's height band (walls, furniture), the dynamic
+    /// obstacles present (the `unseen` ones too): the nearest's distance from `xy`.
+    fn clearance_m(&self, t_s: f64, xy: [f64; 2]) -> f64 {
+        let fixed = self
+            .footprints
+            .iter()
+            .map(|f| pipeline::geom::distance_to_polygon(f, xy))
+            .fold(f64::INFINITY, f64::min);
+        // A point looked at ahead makes nothing appear: only the base does, as it renders.
+        self.present(t_s, None)
+            .into_iter()
+            .filter(|(o, _)| in_body_band(o.z))
+            .map(|(o, c)| {
+                pipeline::geom::distance_to_polygon(&pipeline::geom::rect(c, o.size, 0.0), xy)
+            })
+            .fold(fixed, f64::min)
     }
 
     fn render(

@@ -1,23 +1,28 @@
-//! Walking Digit along verified waypoints.
+//! Walking Digit along verified waypoints, and the rules every follower shares.
 //!
 //! The privilege is acquired first (no action is ever sent before it is granted) and the
 //! operation mode checked; the base pose is watched through a periodic `query-group`. Each
-//! waypoint is one `action-goto` in the world frame, wrapped in `action-timeout` sized from the
-//! leg's length and a walking speed, so the robot bounds its own motion even if this client
-//! vanishes. Status follows the SDK's rule: `success` is done; a `failure` that lasts longer
-//! than `failure_grace` fails (a failure may turn back into `running`); `inactive` means
-//! cancelled (replaced, removed, privilege stolen); an `error` fails. On any fault, on drift
-//! off the leg beyond `drift_tolerance_m`, and on cancellation, the robot is stopped: stand,
-//! then `remove-action`.
+//! waypoint is one `action-goto` in the world frame, with Digit's own obstacle avoidance as the
+//! config says ([`Mobility`]); the goto ends at its verified waypoint (at most 1 m away), and a
+//! transient session's actions end when its connection closes, so the robot bounds the motion
+//! if this client vanishes. Our own deadline (the leg at the walking speed, plus a margin)
+//! stops it otherwise. Status: `success` is done; `inactive` means cancelled (replaced,
+//! removed, privilege stolen); an `error` fails.
+//!
+//! **A robot stop is the robot's verdict** ([`StopPolicy`], shared with velocity following):
+//! the first `failure` of a motion (Digit's own avoidance saw an imminent collision, or it has
+//! no clear way) stands the robot at once (a stand sent and seen) and is never re-sent over;
+//! nothing moves until the next probe (the `n`th stop waits `n` x `probe_every`: at most one
+//! probe a second), which sends the motion again; the `max_stops`th stop ends the walk
+//! standing ([`FollowError::RobotStopped`]). On any other fault, on drift off the leg beyond
+//! `drift_tolerance_m`, and on cancellation, the robot is stood.
 
 use std::time::Duration;
-
-use tokio::time::Instant;
 
 use tokio::sync::watch;
 
 use crate::client::{Client, ClientError};
-use crate::protocol::{self, Action, Event, KinematicsQuery, Pose2, Request, Status};
+use crate::protocol::{self, Action, Event, KinematicsQuery, Mobility, Pose2, Request, Status};
 use crate::velocity::segment_distance;
 
 #[derive(Debug, Clone)]
@@ -28,9 +33,11 @@ pub struct FollowConfig {
     pub speed_mps: f64,
     pub timeout_margin_s: f64,
     pub drift_tolerance_m: f64,
-    pub failure_grace: Duration,
     pub poll_period_s: f64,
     pub priority: i64,
+    /// Digit's own obstacle avoidance, sent with every goto.
+    pub mobility: Mobility,
+    pub stops: StopPolicy,
 }
 
 impl Default for FollowConfig {
@@ -41,9 +48,10 @@ impl Default for FollowConfig {
             speed_mps: 0.1,
             timeout_margin_s: 10.0,
             drift_tolerance_m: 0.15,
-            failure_grace: Duration::from_secs(1),
             poll_period_s: 0.1,
             priority: 0,
+            mobility: Mobility::default(),
+            stops: StopPolicy::default(),
         }
     }
 }
@@ -83,8 +91,12 @@ pub enum FollowError {
         "the robot has not answered a command for {age_s:.2} s: it falls behind the control rate (its replies queue up), so streamed commands would run late: stopping"
     )]
     SlowReplies { age_s: f64 },
-    #[error("the way is blocked: the motion has reported failure for {secs:.1} s")]
-    Blocked { secs: f64 },
+    /// The robot stopped the walk's motions `stops` times (its own avoidance saw an imminent
+    /// collision, or a goto found no clear way): the walk ends standing.
+    #[error(
+        "the robot stopped the motion {stops} times (its own obstacle avoidance, or no clear way; the last: {info}): the walk ends standing"
+    )]
+    RobotStopped { stops: u32, info: String },
     #[error("the goto succeeded but the robot's fresh pose is {off_m:.2} m from the goal")]
     NotArrived { off_m: f64 },
     #[error("follower settings: {0}")]
@@ -97,6 +109,28 @@ pub enum FollowError {
     Live(String),
     #[error(transparent)]
     Client(#[from] ClientError),
+}
+
+impl FollowError {
+    /// The error's kind in one word, for reports (`robot_stopped`, `stale_pose`, ...).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            FollowError::Privilege => "privilege",
+            FollowError::Mode(_) => "mode",
+            FollowError::Failed { .. } => "failed",
+            FollowError::Cancelled { .. } | FollowError::MotionCancelled { .. } => "cancelled",
+            FollowError::Drift { .. } => "drift",
+            FollowError::Timeout { .. } => "timeout",
+            FollowError::StalePose { .. } => "stale_pose",
+            FollowError::SlowReplies { .. } => "slow_replies",
+            FollowError::RobotStopped { .. } => "robot_stopped",
+            FollowError::NotArrived { .. } => "not_arrived",
+            FollowError::Config(_) => "config",
+            FollowError::ShortPath(_) => "short_path",
+            FollowError::Live(_) => "live",
+            FollowError::Client(_) => "link",
+        }
+    }
 }
 
 /// Progress: waypoint `index` of `count`, distance left along the remaining legs.
@@ -115,6 +149,59 @@ pub struct SettingError {
     pub setting: &'static str,
     pub value: f64,
     pub want: &'static str,
+}
+
+/// What the robot's own side did during a walk (the report's figures).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FollowStats {
+    /// Motions the robot stopped with `failure` (its own avoidance, no clear way).
+    pub robot_stops: u32,
+    /// Streamed motions whose bound fired: the sequence reached its `action-idle` because no
+    /// newer command came in time (late ticks), never arrival.
+    pub bound_stops: u32,
+}
+
+/// How a robot stop is met: stand at once; the `n`th stop waits `n` x `probe_every` before the
+/// next probe; the `max_stops`th ends the walk.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopPolicy {
+    pub probe_every: Duration,
+    pub max_stops: u32,
+}
+
+impl Default for StopPolicy {
+    fn default() -> Self {
+        StopPolicy {
+            probe_every: Duration::from_secs(1),
+            max_stops: 3,
+        }
+    }
+}
+
+/// The robot stopped a motion with `failure` (`info`): stand it (sent and seen), count the
+/// stop, and say how long to stand before the next probe; at the policy's last stop, the walk
+/// ends ([`FollowError::RobotStopped`]).
+pub async fn robot_stop(
+    client: &Client,
+    stats: &mut FollowStats,
+    policy: &StopPolicy,
+    info: &str,
+) -> Result<Duration, FollowError> {
+    stats.robot_stops += 1;
+    let n = stats.robot_stops;
+    tracing::warn!(
+        "the robot stopped the motion ({info}): standing (robot stop {n} of at most {})",
+        policy.max_stops
+    );
+    client.note(&serde_json::json!({"event": format!("robot stop {n}: {info}"), "robot_stops": n}));
+    stop(client).await;
+    if n >= policy.max_stops {
+        return Err(FollowError::RobotStopped {
+            stops: n,
+            info: info.to_string(),
+        });
+    }
+    Ok(policy.probe_every * n)
 }
 
 /// Stops the robot: `action-stand`, then waits (at most 1 s) to see it running. The stand is
@@ -173,11 +260,13 @@ pub async fn base_pose(client: &Client) -> Result<Pose2, FollowError> {
     })
 }
 
-/// Walks `waypoints` (world frame; the first is where the robot stands now).
+/// Walks `waypoints` (world frame; the first is where the robot stands now); `stats` counts
+/// the robot's stops.
 pub async fn follow(
     client: &Client,
     waypoints: &[Pose2],
     cfg: &FollowConfig,
+    stats: &mut FollowStats,
     mut progress: impl FnMut(Progress),
 ) -> Result<Pose2, FollowError> {
     take_control(client, cfg.priority).await?;
@@ -194,7 +283,7 @@ pub async fn follow(
             }
         }
     });
-    let out = walk(client, waypoints, cfg, pose_rx, &mut progress).await;
+    let out = walk(client, waypoints, cfg, pose_rx, stats, &mut progress).await;
     watcher.abort();
     let _ = client.notify(&Request::CancelQuery { reference: query });
     client.forget(query);
@@ -207,11 +296,19 @@ pub async fn follow(
     }
 }
 
+/// How one goto ended.
+enum Leg {
+    Done,
+    /// The robot stopped it (`failure`), with its info.
+    Stopped(String),
+}
+
 async fn walk(
     client: &Client,
     wps: &[Pose2],
     cfg: &FollowConfig,
     mut pose_rx: watch::Receiver<Option<Pose2>>,
+    stats: &mut FollowStats,
     progress: &mut impl FnMut(Progress),
 ) -> Result<Pose2, FollowError> {
     let n = wps.len();
@@ -221,38 +318,32 @@ async fn walk(
         y: 0.0,
         yaw: 0.0,
     });
-    for i in 1..n {
+    let mut i = 1;
+    while i < n {
         let len = leg_len(i);
         let timeout_s = len / cfg.speed_mps.max(1e-3) + cfg.timeout_margin_s;
         let goto = protocol::goto(
             wps[i],
             cfg.position_tolerance_m,
             cfg.orientation_tolerance_rad,
+            cfg.mobility,
         );
-        let (refnum, mut statuses) = client.send(&Request::Action(Action::Timeout {
-            action: Box::new(goto),
-            seconds: timeout_s,
-        }))?;
-        let deadline =
-            tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s + cfg.timeout_margin_s);
-        let mut failing_since: Option<Instant> = None;
-        let mut info = String::new();
+        let (refnum, mut statuses) = client.send(&Request::Action(goto))?;
+        let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s);
         let result = loop {
-            let grace = failing_since.map(|t| cfg.failure_grace.saturating_sub(t.elapsed()));
             tokio::select! {
                 f = statuses.recv() => {
                     let Some(f) = f else { break Err(FollowError::Client(ClientError::Lost)) };
-                    let (status, text) = match Event::read(&f) {
+                    let (status, info) = match Event::read(&f) {
                         Event::Error { info } => break Err(FollowError::Failed { index: i, info }),
                         Event::ActionStatus { status, info } => (status, info),
                         _ => continue,
                     };
-                    info = text;
                     match status {
-                        Status::Success => break Ok(()),
-                        Status::Running => failing_since = None,
-                        Status::Failure => { failing_since.get_or_insert_with(Instant::now); }
-                        Status::Inactive => break Err(FollowError::Cancelled { index: i, info: info.clone() }),
+                        Status::Success => break Ok(Leg::Done),
+                        Status::Running => {}
+                        Status::Failure => break Ok(Leg::Stopped(info)),
+                        Status::Inactive => break Err(FollowError::Cancelled { index: i, info }),
                     }
                 }
                 changed = pose_rx.changed() => {
@@ -274,21 +365,27 @@ async fn walk(
                         progress(Progress { index: i, count: n - 1, remaining_m: here + rest, pose: p });
                     }
                 }
-                _ = async { match grace { Some(g) => tokio::time::sleep(g).await, None => std::future::pending().await } } => {
-                    break Err(FollowError::Failed { index: i, info: format!("failure lasting over {:.1} s: {info}", cfg.failure_grace.as_secs_f64()) });
-                }
-                _ = tokio::time::sleep_until(deadline) => break Err(FollowError::Timeout { index: i, secs: timeout_s + cfg.timeout_margin_s }),
+                _ = tokio::time::sleep_until(deadline) => break Err(FollowError::Timeout { index: i, secs: timeout_s }),
             }
         };
         client.forget(refnum);
-        result?;
+        match result? {
+            Leg::Done => i += 1,
+            Leg::Stopped(info) => {
+                // Stand, then probe with the same goto (the leg is verified from anywhere
+                // along the one before it).
+                let wait =
+                    robot_stop(client, stats, &cfg.stops, &format!("waypoint {i}: {info}")).await?;
+                tokio::time::sleep(wait).await;
+            }
+        }
     }
-    // Done: the last goto succeeded and is over; the robot stands where it ended.
+    // Done: the last goto succeeded; the robot stands where it ended.
     Ok(pose)
 }
 
-/// After a lost connection nothing could be sent (the `action-timeout` bounded the motion):
-/// reconnect with backoff, take the privilege again and stand the robot. Returns where it
+/// After a lost connection (the robot idled as its transient session ended, or its bounded
+/// motion ran out): reconnect with backoff, take the privilege again and stand the robot. Returns where it
 /// stands, or why that could not be done.
 pub async fn recover(
     url: &str,

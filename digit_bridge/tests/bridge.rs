@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use digit_bridge::client::{Client, ConnectOptions, FrameLog};
-use digit_bridge::follow::{FollowConfig, FollowError, base_pose, follow};
+use digit_bridge::follow::{FollowConfig, FollowError, FollowStats, base_pose, follow};
 use digit_bridge::mock::{self, Faults, MockConfig};
 use digit_bridge::protocol::Pose2;
 use serde_json::json;
@@ -58,9 +58,13 @@ async fn walks_the_mock_to_the_goal() {
     let c = connect(&m).await;
     let wps = [p(0.0, 0.0, 0.0), p(1.0, 0.0, 0.0), p(1.0, 1.0, 1.57)];
     let mut seen = vec![];
-    let end = follow(&c, &wps, &FollowConfig::default(), |pr| seen.push(pr))
-        .await
-        .unwrap();
+    let mut stats = FollowStats::default();
+    let end = follow(&c, &wps, &FollowConfig::default(), &mut stats, |pr| {
+        seen.push(pr)
+    })
+    .await
+    .unwrap();
+    assert_eq!(stats, FollowStats::default());
     assert!((end.x - 1.0).hypot(end.y - 1.0) < 0.15, "{end:?}");
     let now = base_pose(&c).await.unwrap();
     assert!((now.x - 1.0).hypot(now.y - 1.0) <= 0.1 + 1e-9, "{now:?}");
@@ -71,31 +75,40 @@ async fn walks_the_mock_to_the_goal() {
     );
 }
 
+/// A goto's `failure` is a robot stop: the robot stands at once, the goto is sent again after
+/// 1 s, then 2 s, and the third stop ends the walk standing where it started (every goto of
+/// `fail-goto` fails for its first seconds, so every probe fails too).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn rides_out_a_transient_failure_and_fails_on_a_lasting_one() {
-    // 2 simulated seconds of failure are 0.1 s of real time: within the 1 s grace.
-    let m = start(p(0.0, 0.0, 0.0), "fail-goto=2").await;
+async fn a_failing_goto_is_a_robot_stop_probed_twice_then_the_end() {
+    let m = start(p(0.0, 0.0, 0.0), "fail-goto=1000").await;
     let c = connect(&m).await;
-    follow(
+    let cfg = FollowConfig {
+        stops: digit_bridge::follow::StopPolicy {
+            probe_every: Duration::from_millis(200),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut stats = FollowStats::default();
+    let t0 = std::time::Instant::now();
+    let e = follow(
         &c,
         &[p(0.0, 0.0, 0.0), p(0.5, 0.0, 0.0)],
-        &FollowConfig::default(),
+        &cfg,
+        &mut stats,
         |_| {},
     )
     .await
-    .unwrap();
-    let m = start(p(0.0, 0.0, 0.0), "fail-goto=1000").await;
-    let c = connect(&m).await;
-    // At 20x simulated time the robot's own 15 s action-timeout is 0.75 s real: a shorter grace.
-    let cfg = FollowConfig {
-        failure_grace: Duration::from_millis(300),
-        ..Default::default()
-    };
-    let e = follow(&c, &[p(0.0, 0.0, 0.0), p(0.5, 0.0, 0.0)], &cfg, |_| {})
-        .await
-        .unwrap_err();
-    assert!(matches!(e, FollowError::Failed { index: 1, .. }), "{e}");
-    // It stopped the robot: it is where it started.
+    .unwrap_err();
+    let took = t0.elapsed().as_secs_f64();
+    assert!(
+        matches!(e, FollowError::RobotStopped { stops: 3, .. }),
+        "{e}"
+    );
+    assert_eq!(stats.robot_stops, 3);
+    // Probes after 0.2 s and 0.4 s (each stop also waits up to 1 s to see its stand).
+    assert!(took >= 0.6, "took {took:.2} s");
+    // It never moved: it is where it started.
     let now = base_pose(&c).await.unwrap();
     assert!(now.x.abs() < 1e-9);
 }
@@ -108,6 +121,7 @@ async fn a_stolen_privilege_stops_the_walk() {
         &c,
         &[p(0.0, 0.0, 0.0), p(5.0, 0.0, 0.0)],
         &FollowConfig::default(),
+        &mut FollowStats::default(),
         |_| {},
     )
     .await
@@ -124,6 +138,7 @@ async fn a_dropped_connection_is_reported_and_bounded_in_both_modes() {
             &c,
             &[p(0.0, 0.0, 0.0), p(3.0, 0.0, 0.0)],
             &FollowConfig::default(),
+            &mut FollowStats::default(),
             |_| {},
         )
         .await
@@ -135,7 +150,7 @@ async fn a_dropped_connection_is_reported_and_bounded_in_both_modes() {
             ),
             "{mode}: {e}"
         );
-        // Reconnect and look: standing, or still walking (bounded by its action-timeout).
+        // Reconnect and look: standing, or still walking (to its goto's target, 3 m away).
         let c2 = connect(&m).await;
         let a = base_pose(&c2).await.unwrap();
         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -163,6 +178,7 @@ async fn drift_off_the_leg_stops_the_robot() {
         &c,
         &[p(0.0, 0.0, 0.0), p(2.0, 0.0, 0.0)],
         &FollowConfig::default(),
+        &mut FollowStats::default(),
         |_| {},
     )
     .await
@@ -200,6 +216,7 @@ async fn no_action_is_sent_before_the_privilege_is_granted() {
         &c,
         &[p(0.0, 0.0, 0.0), p(1.0, 0.0, 0.0)],
         &FollowConfig::default(),
+        &mut FollowStats::default(),
         |_| {},
     )
     .await
@@ -292,50 +309,51 @@ fn fault_specs_parse_or_say_why() {
     );
 }
 
-/// The status-timing rule on tokio's paused clock over an in-memory duplex stream: exact and
-/// instant, whatever the machine's load.
+/// The robot-stop rule's timing on tokio's paused clock over an in-memory duplex stream:
+/// exact and instant, whatever the machine's load. Each goto of `fail-goto=0.9` fails for its
+/// first 0.9 s, so every probe fails: stops at 0 s, 1 s (the first probe) and 3 s (the second,
+/// 2 s later), and the walk ends there, the robot never having moved.
 #[tokio::test(start_paused = true)]
-async fn failure_grace_on_a_paused_clock() {
-    for (fail_s, rides_out) in [(0.9, true), (1000.0, false)] {
-        let cfg = MockConfig {
-            faults: Faults {
-                fail_goto_s: Some(fail_s),
-                ..Default::default()
-            },
+async fn robot_stops_on_a_paused_clock() {
+    let cfg = MockConfig {
+        faults: Faults {
+            fail_goto_s: Some(0.9),
             ..Default::default()
-        };
-        let mock = digit_bridge::mock::Mock::start(cfg);
-        let (a, b) = tokio::io::duplex(1 << 16);
-        mock.serve(b);
-        let c = Client::over(a, ConnectOptions::default()).await.unwrap();
-        let t0 = tokio::time::Instant::now();
-        let r = follow(
-            &c,
-            &[p(0.0, 0.0, 0.0), p(0.3, 0.0, 0.0)],
-            &FollowConfig::default(),
-            |_| {},
-        )
-        .await;
-        let took = t0.elapsed().as_secs_f64();
-        if rides_out {
-            r.unwrap();
-            // 0.9 s of failure, then 0.2 m more at 0.5 m/s.
-            assert!((1.0..1.6).contains(&took), "took {took} s");
-            assert!((mock.pose().unwrap().x - 0.3).abs() <= 0.1);
-        } else {
-            assert!(matches!(r, Err(FollowError::Failed { .. })), "{r:?}");
-            // The 1 s grace, to within the 10 ms tick.
-            assert!((1.0..1.1).contains(&took), "took {took} s");
-            assert!(
-                mock.pose().unwrap().x.abs() < 1e-9,
-                "stopped where it stood"
-            );
-        }
-    }
+        },
+        ..Default::default()
+    };
+    let mock = digit_bridge::mock::Mock::start(cfg);
+    let (a, b) = tokio::io::duplex(1 << 16);
+    mock.serve(b);
+    let c = Client::over(a, ConnectOptions::default()).await.unwrap();
+    let t0 = tokio::time::Instant::now();
+    let mut stats = FollowStats::default();
+    let r = follow(
+        &c,
+        &[p(0.0, 0.0, 0.0), p(0.3, 0.0, 0.0)],
+        &FollowConfig::default(),
+        &mut stats,
+        |_| {},
+    )
+    .await;
+    let took = t0.elapsed().as_secs_f64();
+    assert!(
+        matches!(r, Err(FollowError::RobotStopped { stops: 3, .. })),
+        "{r:?}"
+    );
+    assert_eq!(stats.robot_stops, 3);
+    assert!((3.0..3.1).contains(&took), "took {took} s");
+    assert!(mock.pose().unwrap().x.abs() < 1e-9, "never moved");
+    // Each stop stood the robot at once: every goto was followed by a stand, never by
+    // another goto (and the follower's way out stands it once more).
+    let kinds: Vec<String> = mock.commanded().into_iter().map(|(_, k)| k).collect();
+    let mut want = ["action-goto", "action-stand"].repeat(3);
+    want.push("action-stand");
+    assert_eq!(kinds, want);
 }
 
 /// The mock is as strict as the SDK's robot: periodic results typed `query-group`,
-/// `remove-action` only with its refnum, `reference-frame`, `mobility-parameters` and the
+/// `remove-action` of a refnum it does not hold refused, `reference-frame`, `mobility-parameters` and the
 /// representation honoured or refused, never ignored; another operation mode refuses motion.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_mock_honours_or_refuses_every_field() {
@@ -361,8 +379,11 @@ async fn the_mock_honours_or_refuses_every_field() {
     let axy = &f.get("queries").unwrap()[0][1]["transform"]["axy"];
     assert!((axy[1].as_f64().unwrap() - 1.0).abs() < 1e-9, "{axy}");
     c.forget(q);
-    let e = c.request_raw("remove-action", json!({})).await.unwrap_err();
-    assert!(e.to_string().contains("reference-number"), "{e}");
+    let e = c
+        .request_raw("remove-action", json!({"reference-number": 99}))
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("reference-number 99"), "{e}");
     let e = c
         .request_raw(
             "action-goto",
@@ -374,11 +395,11 @@ async fn the_mock_honours_or_refuses_every_field() {
     let e = c
         .request_raw(
             "action-goto",
-            json!({"target": {"xy": [2, 2]}, "mobility-parameters": {"avoid-obstacles": true}}),
+            json!({"target": {"xy": [2, 2]}, "mobility-parameters": {"velocity-max": [1, 1, 1]}}),
         )
         .await
         .unwrap_err();
-    assert!(e.to_string().contains("avoid-obstacles"), "{e}");
+    assert!(e.to_string().contains("velocity-max"), "{e}");
     let e = c
         .request_raw(
             "get-object-kinematics",

@@ -115,7 +115,7 @@ fn main() -> anyhow::Result<()> {
     for (i, f) in robot.iter().enumerate() {
         write(&bridge, "client_frame", &format!("robot{i}"), f.as_bytes())?;
     }
-    use digit_bridge::protocol::{Action, Pose2, Request};
+    use digit_bridge::protocol::{Action, Mobility, Pose2, Request};
     let session: Vec<String> = [
         Request::privilege(0),
         Request::GetRobotStatus,
@@ -123,12 +123,18 @@ fn main() -> anyhow::Result<()> {
             queries: vec![digit_bridge::protocol::KinematicsQuery::base()],
             period_s: 0.05,
         },
+        Request::Action(digit_bridge::protocol::bounded_move(
+            [0.2, 0.3, 0.0],
+            Mobility::default(),
+            0.3,
+        )),
         Request::Action(Action::Duration {
             action: Box::new(Action::Move {
                 axy: [0.2, 0.3, 0.0],
                 mobility: None,
             }),
             seconds: 0.3,
+            after_success: true,
         }),
         Request::Action(digit_bridge::protocol::goto(
             Pose2 {
@@ -138,8 +144,10 @@ fn main() -> anyhow::Result<()> {
             },
             0.05,
             0.2,
+            Mobility::default(),
         )),
-        Request::RemoveAction { reference: 5 },
+        Request::RemoveAction { reference: Some(5) },
+        Request::RemoveAction { reference: None },
         Request::Action(Action::Stand),
     ]
     .iter()

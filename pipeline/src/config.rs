@@ -13,27 +13,44 @@ pub struct Config {
     pub grid: grid::GridConfig,
     pub barrier: barrier::BarrierConfig,
     pub plan: plan::PlanConfig,
-    pub robot: RobotLimits,
+    pub robot: RobotConfig,
     /// Robot radius plus safety distance (0.25 + 0.15 m).
     pub inflation_m: f64,
 }
 
-/// What the robot may be asked for: the planner's and the follower's speeds are checked
-/// against these (a cap chosen for walking among people, not Digit's top speed).
+/// The robot: what it may be asked for (the planner's and the follower's speeds are checked
+/// against these; a cap chosen for walking among people, not Digit's top speed), and how its
+/// own obstacle avoidance is set.
 #[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct RobotLimits {
+pub struct RobotConfig {
     /// The fastest walk any command may ask for (m/s).
     pub max_speed_mps: f64,
     /// The fastest turn any command may ask for (rad/s).
     pub max_turn_rps: f64,
+    /// Digit's own obstacle avoidance (`mobility-parameters.avoid-obstacles`), a second layer
+    /// under the CBF filter: on unless set false. Agility's manual: "Disabling
+    /// avoid-obstacles is not advised and can lead to unsafe behavior. Only expert users that
+    /// have a good reason to disable avoid-obstacles should do so."
+    pub avoid_obstacles: bool,
+    /// The distance Digit's avoidance keeps from obstacles (`obstacle-threshold`, m, sent with
+    /// every motion). `grid.robot_radius_m` plus this must not exceed `inflation_m`, or the
+    /// robot's own avoidance would stop the walks the planner plans. Unset: 0.1 m, less
+    /// where the inflation leaves less room (see [`Config::obstacle_threshold_m`]).
+    pub obstacle_threshold_m: Option<f64>,
 }
 
-impl Default for RobotLimits {
+/// The room the default obstacle threshold leaves between the robot's avoidance and the
+/// planner's inflation, for pose noise and sway (m).
+const THRESHOLD_SLACK_M: f64 = 0.05;
+
+impl Default for RobotConfig {
     fn default() -> Self {
-        RobotLimits {
+        RobotConfig {
             max_speed_mps: 1.0,
             max_turn_rps: 1.0,
+            avoid_obstacles: true,
+            obstacle_threshold_m: None,
         }
     }
 }
@@ -328,6 +345,16 @@ fn rules(c: &Config) -> Vec<Rule> {
         pos(lim.max_turn_rps),
     );
     r(
+        "robot.obstacle_threshold_m",
+        "metres, >= 0, with grid.robot_radius_m + it <= inflation_m (else the robot's own avoidance stops the walks the planner plans)",
+        lim.obstacle_threshold_m.is_none_or(|t| {
+            nonneg(t)
+                && (!lim.avoid_obstacles
+                    || !nonneg(c.inflation_m)
+                    || c.grid.robot_radius_m + t <= c.inflation_m + 1e-9)
+        }),
+    );
+    r(
         "plan.v_mps",
         "m/s, > 0 and at most robot.max_speed_mps",
         pos(p.v_mps) && p.v_mps <= lim.max_speed_mps,
@@ -419,6 +446,15 @@ impl Config {
     /// Parses TOML over the defaults and checks every value.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         Self::from_toml_over(&Config::default(), text)
+    }
+
+    /// The obstacle threshold Digit's own avoidance is sent: `robot.obstacle_threshold_m`, or
+    /// unset 0.1 m, less where the inflation leaves less room beyond the robot's radius
+    /// (keeping 5 cm for pose noise and sway), never below 0.
+    pub fn obstacle_threshold_m(&self) -> f64 {
+        self.robot.obstacle_threshold_m.unwrap_or_else(|| {
+            (self.inflation_m - self.grid.robot_radius_m - THRESHOLD_SLACK_M).clamp(0.0, 0.1)
+        })
     }
 
     /// The preset `name`: `default`, or `paper` (the paper's Table I/II planner values).
@@ -886,6 +922,15 @@ mod tests {
             ("plan.omega_max", "[robot]\nmax_turn_rps = 0.5"),
             ("robot.max_speed_mps", "[robot]\nmax_speed_mps = 0.0"),
             ("robot.max_turn_rps", "[robot]\nmax_turn_rps = nan"),
+            (
+                "robot.obstacle_threshold_m",
+                "[robot]\nobstacle_threshold_m = -0.1",
+            ),
+            // 0.25 + 0.2 > 0.4: the robot's avoidance would stop the planner's walks.
+            (
+                "robot.obstacle_threshold_m",
+                "[robot]\nobstacle_threshold_m = 0.2",
+            ),
             ("ground.seed", "[ground]\nseed = -1"),
             ("plan.dt_s", "[plan]\ndt_s = -0.5"),
             ("plan.steps", "[plan]\nsteps = 0"),
@@ -933,5 +978,23 @@ mod tests {
             toml::to_string(&back).unwrap(),
             toml::to_string(&Config::default()).unwrap()
         );
+    }
+
+    /// The threshold's bound holds only while Digit's own avoidance is on.
+    #[test]
+    fn the_obstacle_threshold_is_bounded_by_the_inflation_only_with_avoidance_on() {
+        let c = Config::from_toml("[robot]\navoid_obstacles = false\nobstacle_threshold_m = 0.2")
+            .unwrap();
+        assert!(!c.robot.avoid_obstacles);
+        let c =
+            Config::from_toml("inflation_m = 0.5\n[robot]\nobstacle_threshold_m = 0.25").unwrap();
+        assert_eq!(c.obstacle_threshold_m(), 0.25);
+        assert!(Config::default().robot.avoid_obstacles, "on by default");
+        // Unset, it follows the room the inflation leaves, never past 0.1 m.
+        assert_eq!(Config::default().obstacle_threshold_m(), 0.1);
+        let c = Config::from_toml("inflation_m = 0.35").unwrap();
+        assert!((c.obstacle_threshold_m() - 0.05).abs() < 1e-12);
+        let c = Config::from_toml("inflation_m = 0.2").unwrap();
+        assert_eq!(c.obstacle_threshold_m(), 0.0);
     }
 }

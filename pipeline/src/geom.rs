@@ -163,6 +163,27 @@ pub fn intersects_box(poly: &[P2], lo: P2, hi: P2) -> bool {
     })
 }
 
+/// The distance from `p` to the polygon (its boundary and inside): 0 inside.
+pub fn distance_to_polygon(poly: &[P2], p: P2) -> f64 {
+    if poly.len() >= 3 && contains(poly, p) {
+        return 0.0;
+    }
+    let n = poly.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let len2 = dx * dx + dy * dy;
+            let t = if len2 > 0.0 {
+                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (p[0] - (a[0] + t * dx)).hypot(p[1] - (a[1] + t * dy))
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// A rectangle of size `size` centred at `center`, rotated by `yaw`, counter-clockwise.
 pub fn rect(center: P2, size: P2, yaw: f64) -> Vec<P2> {
     let (s, c) = yaw.sin_cos();
@@ -254,6 +275,35 @@ mod tests {
             prop_assert_eq!(tris.len(), n - 2);
             let sum: f64 = tris.iter().map(|&t| tri_area2(&poly, t)).sum();
             prop_assert!((sum - signed_area2(&poly)).abs() < 1e-9);
+        }
+
+        /// The distance to a polygon is the distance to its closest boundary point (sampled
+        /// densely, an upper bound within the sampling step), 0 inside.
+        #[test]
+        fn distance_to_polygon_matches_its_boundary(
+            radii in proptest::collection::vec(0.2f64..2.0, 3..12),
+            px in -3.0f64..3.0, py in -3.0f64..3.0,
+        ) {
+            let n = radii.len();
+            let poly: Vec<P2> = radii.iter().enumerate().map(|(k, r)| {
+                let a = std::f64::consts::TAU * k as f64 / n as f64;
+                [r * a.cos(), r * a.sin()]
+            }).collect();
+            let d = distance_to_polygon(&poly, [px, py]);
+            if contains(&poly, [px, py]) {
+                prop_assert_eq!(d, 0.0);
+            } else {
+                let mut best = f64::INFINITY;
+                for i in 0..n {
+                    let (a, b) = (poly[i], poly[(i + 1) % n]);
+                    for k in 0..=1000 {
+                        let t = k as f64 / 1000.0;
+                        let q = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+                        best = best.min((q[0] - px).hypot(q[1] - py));
+                    }
+                }
+                prop_assert!(d <= best + 1e-12 && d >= best - 4e-3, "{} vs {}", d, best);
+            }
         }
 
         #[test]

@@ -20,7 +20,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use digit_bridge::client::Client;
-use digit_bridge::follow::{self, FollowError};
+use digit_bridge::follow::{self, FollowError, FollowStats};
 use digit_bridge::perception::{FrameQueue, Health, StreamConfig, StreamStats};
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::{
@@ -214,6 +214,8 @@ pub struct LiveWalked {
     /// The map at the end.
     pub map: LiveMap,
     pub record_error: Option<String>,
+    /// The robot's stops and the bounds that fired.
+    pub stats: FollowStats,
 }
 
 /// Why a live walk ended without the robot at the goal.
@@ -231,6 +233,9 @@ pub enum LiveError {
     /// The start or the goal cannot be planned from or to on the first map: nothing sent.
     #[error("{0}; nothing sent")]
     Endpoint(String),
+    /// Digit's own avoidance would stop short of the goal: nothing sent.
+    #[error(transparent)]
+    Avoidance(#[from] super::AvoidanceWouldStop),
     #[error("the map's barriers: {0}")]
     Barriers(#[from] pipeline::barrier::BarrierError),
     #[error(transparent)]
@@ -963,7 +968,9 @@ pub async fn walk_live(
         foxglove: None,
         map: LiveMap::new(cfg),
         record_error: None,
+        stats: FollowStats::default(),
     };
+    super::warn_if_avoidance_off(&live.velocity.mobility);
     // Digit's streams are known by name; a Foxglove server's clouds by their first frames.
     if let Frames::Digit { streams, .. } = frames
         && live.prior.is_none()
@@ -1112,6 +1119,7 @@ pub async fn walk_live(
         },
     };
     let mut ticks = 0usize;
+    let mut stats = FollowStats::default();
     let mut interventions = Vec::new();
     // When each command was sent (s since the walk began) and its map version.
     let mut sent: Vec<(f64, u64)> = Vec::new();
@@ -1161,6 +1169,13 @@ pub async fn walk_live(
                     )));
                 }
             }
+            // Digit's own avoidance keeps its threshold from what the map knows occupied.
+            super::avoidance_preflight(
+                &v.filter.grid,
+                live.goal,
+                cfg.grid.robot_radius_m,
+                &live.velocity.mobility,
+            )?;
             let start = State {
                 x: pose.x,
                 y: pose.y,
@@ -1207,6 +1222,7 @@ pub async fn walk_live(
                 &filter,
                 &live.velocity,
                 Some(&side),
+                &mut stats,
                 &mut |t: &Tick| {
                     ticks += 1;
                     let c = t.command;
@@ -1312,6 +1328,7 @@ pub async fn walk_live(
     walked.updates = sh.updates;
     walked.interventions = interventions;
     walked.ticks = ticks;
+    walked.stats = stats;
     walked.walk_s = started.elapsed().as_secs_f64();
     walked.end = end;
     if let Ok(Ok(done)) = done {

@@ -6,8 +6,8 @@
 //!   `follow_margin_m` further out in velocity mode), refusals of a start the robot cannot be
 //!   moved from, and the path in the world frame ([`DeployPlan`]).
 //! * [`walk`]: the follower (velocity under the [`CbfFilter`], or one goto per leg), the
-//!   recovery policy (wait out a blockage, replan from the robot's pose on the same map, at
-//!   most twice), the walk bound (3 x the path at the walking speed plus 40 s), the shutdown
+//!   robot-stop policy (Digit's own avoidance stops a motion: stand, probe, end at the third
+//!   stop), the walk bound (3 x the path at the walking speed plus 40 s), the shutdown
 //!   future (a signal): each stands the robot; a lost link or a silent pose stream is met by
 //!   standing it over a new connection ([`Connector`]). The typed [`Walked`] says what
 //!   happened and makes the report.
@@ -22,8 +22,8 @@ use std::pin::Pin;
 use std::time::{Duration, Instant};
 
 use digit_bridge::client::{Client, ClientError, ConnectOptions};
-use digit_bridge::follow::{self, FollowConfig, FollowError, Progress};
-use digit_bridge::protocol::Pose2;
+use digit_bridge::follow::{self, FollowConfig, FollowError, FollowStats, Progress};
+use digit_bridge::protocol::{Mobility, Pose2};
 use digit_bridge::velocity::{self, Step, Tick, VelocityConfig};
 use pipeline::plan::{State, Which};
 use pipeline::run::{Endpoint, Run, RunError, RunOutcome, Source};
@@ -58,7 +58,7 @@ pub struct DeployConfig {
 
 impl DeployConfig {
     /// The values, checked once before anything is planned or sent.
-    pub fn check(&self, limits: &pipeline::config::RobotLimits) -> Result<(), DeployError> {
+    pub fn check(&self, limits: &pipeline::config::RobotConfig) -> Result<(), DeployError> {
         let v = &self.velocity;
         if !(v.speed_mps > 0.0 && v.speed_mps.is_finite()) {
             return Err(DeployError::Option {
@@ -101,6 +101,66 @@ impl DeployConfig {
     }
 }
 
+/// Digit's own obstacle avoidance as the config's `[robot]` sets it: what every motion sends.
+pub fn mobility(cfg: &pipeline::Config) -> Mobility {
+    Mobility {
+        avoid_obstacles: cfg.robot.avoid_obstacles,
+        obstacle_threshold_m: cfg.obstacle_threshold_m(),
+    }
+}
+
+/// Digit's own avoidance would stop short of the goal: nothing is sent.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "refusing to walk: the goal ({x:.3}, {y:.3}) is {clearance_m:.3} m from an obstacle, closer than the robot's radius {radius_m} m plus Digit's obstacle threshold {threshold_m} m (`robot.obstacle_threshold_m`): the robot's own avoidance would stop short of it; move the goal, or lower the threshold; nothing sent"
+)]
+pub struct AvoidanceWouldStop {
+    pub x: f64,
+    pub y: f64,
+    pub clearance_m: f64,
+    pub radius_m: f64,
+    pub threshold_m: f64,
+}
+
+/// Says on the console that Digit's own avoidance is off (the config's `robot.avoid_obstacles
+/// = false`), with the manual's warning; every walk with it off does.
+pub fn warn_if_avoidance_off(m: &Mobility) {
+    if !m.avoid_obstacles {
+        tracing::warn!(
+            "Digit's own obstacle avoidance is OFF (robot.avoid_obstacles = false): only our CBF filter stands between the robot and what our map does not hold. Agility's manual: \"Disabling avoid-obstacles is not advised and can lead to unsafe behavior.\""
+        );
+    }
+}
+
+/// The robot's own avoidance keeps `radius + threshold` from obstacles: a goal closer than
+/// that to a known obstacle of `grid` (occupied cells only: unknown space is not an obstacle
+/// Digit sees) is one it would stop short of. The path's other points keep the planner's
+/// inflation (the config checks that `radius + threshold <= inflation_m`), and an escape edge
+/// towards the goal gets no closer than the goal itself, so the goal is the one point to
+/// check. `Ok` with avoidance off.
+pub fn avoidance_preflight(
+    grid: &pipeline::grid::OccupancyGrid,
+    goal: [f64; 2],
+    radius_m: f64,
+    m: &Mobility,
+) -> Result<(), AvoidanceWouldStop> {
+    if !m.avoid_obstacles {
+        return Ok(());
+    }
+    let reach = radius_m + m.obstacle_threshold_m;
+    let clearance_m = grid.obstacle_clearance_at(goal, reach);
+    if clearance_m < reach {
+        return Err(AvoidanceWouldStop {
+            x: goal[0],
+            y: goal[1],
+            clearance_m,
+            radius_m,
+            threshold_m: m.obstacle_threshold_m,
+        });
+    }
+    Ok(())
+}
+
 fn seen(s: &bool) -> &'static str {
     if *s {
         " (seen running)"
@@ -139,6 +199,9 @@ pub enum DeployError {
     StartTooClose(RunError),
     #[error("{0}; nothing sent")]
     Run(RunError),
+    /// Digit's own avoidance would not let the robot reach the goal: nothing sent.
+    #[error(transparent)]
+    Avoidance(#[from] AvoidanceWouldStop),
     #[error(transparent)]
     Client(#[from] ClientError),
     #[error(transparent)]
@@ -254,6 +317,12 @@ pub fn plan_from<R: Read>(
         }
         Err(e) => return Err(DeployError::Run(e)),
     };
+    avoidance_preflight(
+        &run.grid,
+        [d.goal.x, d.goal.y],
+        cfg.grid.robot_radius_m,
+        &d.velocity.mobility,
+    )?;
     let Some(planned) = run.plan() else {
         return Ok(match &run.outcome {
             RunOutcome::NoPath { reason, .. } => Planned::NoPath {
@@ -271,53 +340,6 @@ pub fn plan_from<R: Read>(
         .map(in_world)
         .collect();
     Ok(Planned::Path(Box::new(DeployPlan { run, path, legs })))
-}
-
-/// Why replanning from the robot's pose gave no path (the robot stands).
-#[derive(Debug, thiserror::Error)]
-pub enum ReplanError {
-    #[error(transparent)]
-    Plan(#[from] pipeline::plan::PlanError),
-    #[error("replanning found no path: {0}; the robot stands")]
-    NoPath(String),
-    #[error("replanning: the {which}: {why}; the robot stands")]
-    BadEndpoint { which: Which, why: String },
-}
-
-/// A new path (world frame) from the robot's pose to the goal on the run's map and barriers,
-/// with the `n`th replan's seed; or why there is none.
-pub fn replan(
-    run: &Run,
-    cfg: &pipeline::Config,
-    d: &DeployConfig,
-    pose_in_world: Pose2,
-    n: u32,
-) -> Result<Vec<Pose2>, ReplanError> {
-    let p = d.world_from_map.to_map(pose_in_world);
-    let seed = d.seed + u64::from(n);
-    let goal = [d.goal.x, d.goal.y];
-    let out = pipeline::run::plan_between(
-        &run.world(),
-        [p.x, p.y],
-        Some(p.yaw),
-        goal,
-        d.goal.theta,
-        &cfg.plan,
-        seed,
-    )?;
-    match out {
-        pipeline::plan::Outcome::Solved(plan) => Ok(plan
-            .waypoints
-            .iter()
-            .map(|s| d.world_from_map * pose_in_map(s))
-            .collect()),
-        pipeline::plan::Outcome::NoPath { why, stats, .. } => {
-            Err(ReplanError::NoPath(why.explain(&stats)))
-        }
-        pipeline::plan::Outcome::BadEndpoint { which, why } => {
-            Err(ReplanError::BadEndpoint { which, why })
-        }
-    }
 }
 
 /// Opens a new connection to the robot, to stand it after the old one was lost.
@@ -362,8 +384,12 @@ pub struct Walked {
     pub follow: Follow,
     /// The robot's final pose (a fresh one, world frame) at the goal, or why it is not there.
     pub end: Result<Pose2, DeployError>,
-    /// The recovery policy's steps (velocity following).
+    /// The walk's steps (velocity following).
     pub steps: Vec<Step>,
+    /// The robot's stops and the bounds that fired.
+    pub stats: FollowStats,
+    /// Digit's own avoidance as every motion carried it.
+    pub mobility: Mobility,
     pub ticks: usize,
     pub walk_s: f64,
     pub path_length_m: Option<f64>,
@@ -375,11 +401,26 @@ pub struct DeployReport<'a> {
     pub mode: Follow,
     /// `arrived`, or the fault in words.
     pub outcome: String,
+    /// How it ended, in one word: `arrived`, `robot_stopped`, `stale_pose`, ... (the
+    /// follower's [`FollowError::kind`]), or `error` for the rest.
+    pub end: &'static str,
     pub final_pose: Option<[f64; 3]>,
     pub path_length_m: Option<f64>,
     pub walk_s: f64,
     pub ticks: usize,
+    /// Motions Digit stopped (its own avoidance, no clear way).
+    pub robot_stops: u32,
+    /// Streamed motions whose robot-side bound fired (late ticks).
+    pub bound_stops: u32,
+    /// Digit's own obstacle avoidance: `on` or `OFF` (the config's `robot.avoid_obstacles`).
+    pub robot_avoidance: &'static str,
+    pub obstacle_threshold_m: f64,
     pub steps: &'a [Step],
+}
+
+/// The report's word for Digit's own avoidance.
+pub fn avoidance_word(m: &Mobility) -> &'static str {
+    if m.avoid_obstacles { "on" } else { "OFF" }
 }
 
 impl Walked {
@@ -390,17 +431,32 @@ impl Walked {
                 Ok(_) => "arrived".into(),
                 Err(e) => e.to_string(),
             },
+            end: match &self.end {
+                Ok(_) => "arrived",
+                Err(
+                    DeployError::Follow(f)
+                    | DeployError::Recovered { fault: f, .. }
+                    | DeployError::NotRecovered { fault: f, .. },
+                ) => f.kind(),
+                Err(DeployError::Bound { .. }) => "bound",
+                Err(DeployError::Shutdown { .. }) => "signal",
+                Err(_) => "error",
+            },
             final_pose: self.end.as_ref().ok().map(|p| [p.x, p.y, p.yaw]),
             path_length_m: self.path_length_m,
             walk_s: self.walk_s,
             ticks: self.ticks,
+            robot_stops: self.stats.robot_stops,
+            bound_stops: self.stats.bound_stops,
+            robot_avoidance: avoidance_word(&self.mobility),
+            obstacle_threshold_m: self.mobility.obstacle_threshold_m,
             steps: &self.steps,
         }
     }
 }
 
-/// The walk's bound: three times the path at the walking speed, plus 40 s for the recovery
-/// policy's waits (up to 10 s per blockage, two replans) and the settling goto.
+/// The walk's bound: three times the path at the walking speed, plus 40 s for the waits of
+/// the robot-stop policy (1 + 2 s before its probes) and the settling goto.
 fn bound(path: &[Pose2], speed_mps: f64) -> (Duration, f64) {
     let length: f64 = path
         .windows(2)
@@ -430,6 +486,9 @@ pub async fn walk(
     let from_here = plan.to_walk(d.follow, pose);
     let started = Instant::now();
     let mut steps = Vec::new();
+    let mut stats = FollowStats::default();
+    let mobility = d.velocity.mobility;
+    warn_if_avoidance_off(&mobility);
     let mut ticks = 0usize;
     let (bound, length_m) = bound(&from_here, d.velocity.speed_mps);
     observer.state(&format!("walking ({:?} following)", d.follow), false);
@@ -445,6 +504,8 @@ pub async fn walk(
                 follow: d.follow,
                 end: Err(DeployError::Run(e)),
                 steps,
+                stats,
+                mobility,
                 ticks,
                 walk_s: 0.0,
                 path_length_m: plan.run.plan().map(|p| p.stats.path_length_m),
@@ -465,18 +526,13 @@ pub async fn walk(
     let follow_walk = async {
         match d.follow {
             Follow::Velocity => {
-                let replanner = |pose: Pose2, n: u32| {
-                    let path = replan(&plan.run, cfg, d, pose, n)?;
-                    observer.borrow_mut().replanned(&path);
-                    Ok(path)
-                };
                 velocity::follow_with_recovery(
                     &client,
                     &from_here,
                     &cbf,
                     &d.velocity,
-                    replanner,
                     &mut steps,
+                    &mut stats,
                     |t| {
                         ticks += 1;
                         observer.borrow_mut().tick(t);
@@ -488,9 +544,11 @@ pub async fn walk(
                 let fcfg = FollowConfig {
                     speed_mps: d.velocity.speed_mps,
                     priority: d.velocity.priority,
+                    mobility: d.velocity.mobility,
+                    stops: d.velocity.stops,
                     ..Default::default()
                 };
-                follow::follow(&client, &from_here, &fcfg, |p| {
+                follow::follow(&client, &from_here, &fcfg, &mut stats, |p| {
                     observer.borrow_mut().waypoint(&p)
                 })
                 .await
@@ -560,6 +618,8 @@ pub async fn walk(
         follow: d.follow,
         end,
         steps,
+        stats,
+        mobility,
         ticks,
         walk_s: started.elapsed().as_secs_f64(),
         path_length_m: plan.run.plan().map(|p| p.stats.path_length_m),

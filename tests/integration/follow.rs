@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use digit_bridge::client::{Client, ConnectOptions};
-use digit_bridge::follow::FollowError;
+use digit_bridge::follow::{FollowError, FollowStats};
 use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::{self, Tick, VelocityConfig};
@@ -72,10 +72,28 @@ struct Setup {
 }
 
 async fn setup(start: Pose2, faults: &str) -> Setup {
+    setup_seeing(start, faults, None).await
+}
+
+/// lab_room's scene as the mock's sensors and Digit's own obstacle map (its avoidance), with
+/// `extra` TOML appended (say, a `[[dynamic]]` obstacle).
+fn lab_room_scene(extra: &str) -> Arc<digit_planner::sim_sensors::SceneSensors> {
+    let text = std::fs::read_to_string(root().join("recordings/scenes/lab_room.toml")).unwrap();
+    let scene = pipeline::sim::Scene::from_toml(&format!("{text}\n{extra}")).unwrap();
+    Arc::new(digit_planner::sim_sensors::SceneSensors::new(scene).unwrap())
+}
+
+/// [`setup`] with the mock seeing `scene` (its own avoidance acts on it).
+async fn setup_seeing(
+    start: Pose2,
+    faults: &str,
+    scene: Option<Arc<digit_planner::sim_sensors::SceneSensors>>,
+) -> Setup {
     let mock = Arc::new(Mock::start(MockConfig {
         pose: start,
         faults: Faults::parse(faults).unwrap(),
         realism: Some(Realism::default()),
+        sensors: scene.map(|s| s as Arc<dyn digit_bridge::mock::Sensors>),
         ..Default::default()
     }));
     let (a, b) = tokio::io::duplex(1 << 20);
@@ -99,9 +117,18 @@ async fn setup(start: Pose2, faults: &str) -> Setup {
     }
 }
 
+/// How a follow of lab_room's path ended: the outcome, the setup (mock, client, true poses),
+/// the path and the robot's stops.
+type Followed = (Result<Pose2, FollowError>, Setup, Vec<Pose2>, FollowStats);
+
 /// lab_room's path followed by velocity (default settings) against the realistic mock with
-/// `faults`: the outcome, the setup (mock, client, true poses) and the path.
-async fn follow_with_faults(faults: &str) -> (Result<Pose2, FollowError>, Setup, Vec<Pose2>) {
+/// `faults`, the mock seeing lab_room's scene (its own avoidance on, as by default).
+async fn follow_with_faults(faults: &str) -> Followed {
+    follow_in(faults, "").await
+}
+
+/// [`follow_with_faults`] in lab_room's scene with `extra` TOML appended.
+async fn follow_in(faults: &str, extra: &str) -> Followed {
     let run = lab_room();
     let fw = filter_world(&run);
     let world = fw.world(&run);
@@ -110,16 +137,18 @@ async fn follow_with_faults(faults: &str) -> (Result<Pose2, FollowError>, Setup,
         filter: Cbf::new(&world, FilterConfig::default()),
         world_from_map: Default::default(),
     };
-    let s = setup(path[0], faults).await;
+    let s = setup_seeing(path[0], faults, Some(lab_room_scene(extra))).await;
+    let mut stats = FollowStats::default();
     let out = velocity::follow_velocity(
         &s.client,
         &path,
         &filter,
         &VelocityConfig::default(),
+        &mut stats,
         &mut |_| {},
     )
     .await;
-    (out, s, path)
+    (out, s, path, stats)
 }
 
 #[tokio::test(start_paused = true)]
@@ -136,13 +165,23 @@ async fn follows_the_certified_path_within_the_bars() {
         filter: Cbf::new(&world, FilterConfig::default()),
         world_from_map: Default::default(),
     };
-    let s = setup(path[0], "").await;
+    // The mock sees the scene, and its own avoidance (on, as by default) acts on it: it must
+    // not stop the walk the planner planned.
+    let s = setup_seeing(path[0], "", Some(lab_room_scene(""))).await;
     let cfg = VelocityConfig::default();
     let mut ticks: Vec<Tick> = Vec::new();
+    let mut stats = FollowStats::default();
     let t0 = tokio::time::Instant::now();
-    let end = velocity::follow_velocity(&s.client, &path, &filter, &cfg, &mut |t| ticks.push(*t))
-        .await
-        .unwrap();
+    let end = velocity::follow_velocity(&s.client, &path, &filter, &cfg, &mut stats, &mut |t| {
+        ticks.push(*t)
+    })
+    .await
+    .unwrap();
+    assert!(cfg.mobility.avoid_obstacles, "Digit's own avoidance on");
+    assert_eq!(
+        stats.robot_stops, 0,
+        "the robot's avoidance stopped the planned walk"
+    );
     let took = t0.elapsed().as_secs_f64();
     let goal = path[path.len() - 1];
     assert!(
@@ -246,7 +285,8 @@ async fn goto_mode_on_the_same_path_for_comparison() {
         speed_mps: 0.3,
         ..Default::default()
     };
-    digit_bridge::follow::follow(&s.client, &legs, &cfg, |_| {})
+    let mut stats = FollowStats::default();
+    let end = digit_bridge::follow::follow(&s.client, &legs, &cfg, &mut stats, |_| {})
         .await
         .unwrap();
     let took = t0.elapsed().as_secs_f64();
@@ -254,6 +294,11 @@ async fn goto_mode_on_the_same_path_for_comparison() {
         "goto mode: {length:.2} m in {took:.1} s ({:.2} x length / 0.3 m/s)",
         took / (length / 0.3)
     );
+    // It arrives, unstopped, and slower than velocity following (it stops at every leg).
+    let goal = legs[legs.len() - 1];
+    assert!((end.x - goal.x).hypot(end.y - goal.y) < 0.25, "{end:?}");
+    assert_eq!(stats.robot_stops, 0);
+    assert!(took > length / 0.3, "took {took:.1} s");
 }
 
 /// The time from `t` (mock seconds) until the true speed is zero (below 1 cm/s and 0.02 rad/s).
@@ -270,7 +315,7 @@ fn stopped_after(truth: &Truth, t: f64) -> Option<f64> {
 async fn a_half_open_link_is_detected_and_the_robot_stops_by_itself() {
     let cfg = VelocityConfig::default();
     let t0 = tokio::time::Instant::now();
-    let (e, s, _) = follow_with_faults("half-open=3").await;
+    let (e, s, _, _) = follow_with_faults("half-open=3").await;
     let e = e.unwrap_err();
     let detected = t0.elapsed().as_secs_f64();
     assert!(
@@ -298,7 +343,7 @@ async fn a_half_open_link_is_detected_and_the_robot_stops_by_itself() {
 /// A stalled pose stream stops the robot within 0.5 s of the stall being detected.
 #[tokio::test(start_paused = true)]
 async fn a_stalled_pose_stream_stops_the_robot() {
-    let (e, s, _) = follow_with_faults("stall=3").await;
+    let (e, s, _, _) = follow_with_faults("stall=3").await;
     let e = e.unwrap_err();
     assert!(matches!(e, FollowError::StalePose { .. }), "{e}");
     let detected_at = s.mock.time().unwrap();
@@ -312,75 +357,85 @@ async fn a_stalled_pose_stream_stops_the_robot() {
     assert_eq!(s.mock.action(), Some("stand"), "the stand is left in place");
 }
 
-/// A blockage of 3 s clears by itself: the follower stands, waits, and then arrives.
+/// A robot stop is the robot's verdict: the first `failure` stands the robot at once and is
+/// never re-sent over; the walk probes later (1 s, then 2 s); a blockage that clears before a
+/// probe is walked on to the goal, one that does not ends the walk standing at the third stop.
 #[tokio::test(start_paused = true)]
-async fn a_blockage_that_clears_is_waited_out() {
-    let (end, _, path) = follow_with_faults("block=3:3").await;
+async fn a_robot_stop_is_stood_and_probed_and_the_third_ends_the_walk() {
+    let (end, _, path, stats) = follow_with_faults("block=3:1.5").await;
     let end = end.unwrap();
     let goal = path[path.len() - 1];
     assert!((end.x - goal.x).hypot(end.y - goal.y) < 0.12);
-    // And one that does not clear within the wait ends in a stop.
-    let (e, s, _) = follow_with_faults("block=3:30").await;
+    assert!((1..=2).contains(&stats.robot_stops), "{stats:?}");
+    let t0 = tokio::time::Instant::now();
+    let (e, s, _, stats) = follow_with_faults("block=3:30").await;
+    let took = t0.elapsed().as_secs_f64();
     let e = e.unwrap_err();
-    assert!(matches!(e, FollowError::Blocked { .. }), "{e}");
+    assert!(
+        matches!(e, FollowError::RobotStopped { stops: 3, .. }),
+        "{e}"
+    );
+    assert_eq!(stats.robot_stops, 3);
     assert_eq!(s.mock.action(), Some("stand"));
+    // Stops at 3 s, 4 s and 6 s (probes after 1 s, then 2 s), then the end.
+    assert!(
+        took > 3.0 + 3.0 && took < 3.0 + 3.0 + 1.0,
+        "took {took:.1} s"
+    );
+    // No motion re-sent over a stop: after the blockage began, only the motion in flight and
+    // the two probes (each stopped by its own failure before the next tick).
+    let grant = s.truth.lock().unwrap().first().map_or(0.0, |t| t.0);
+    let moves = s
+        .mock
+        .commanded()
+        .iter()
+        .filter(|(t, kind)| *t >= grant + 3.0 && kind != "action-stand")
+        .count();
+    assert!(moves <= 4, "{moves} motions sent while blocked");
+}
+
+/// Digit's own layer sees a person our map does not hold (an `unseen` obstacle of the scene,
+/// standing on the path): the walk stands short of them, reports the robot's stops and ends
+/// at the third, never walking into them and never looping.
+#[tokio::test(start_paused = true)]
+async fn a_person_only_the_robots_own_avoidance_sees_stands_the_walk() {
+    let run = lab_room();
+    let path = path_of(&run);
+    // Halfway along the path.
+    let mid = path[path.len() / 2];
+    let person = format!(
+        "[[dynamic]]\ncenter = [{:.3}, {:.3}]\nsize = [0.5, 0.5]\nz = [0.0, 1.7]\nappear_at_s = 0.0\nunseen = true\n",
+        mid.x, mid.y
+    );
+    let (e, s, _, stats) = follow_in("", &person).await;
+    let e = e.unwrap_err();
+    assert!(
+        matches!(e, FollowError::RobotStopped { stops: 3, .. }),
+        "{e}"
+    );
+    assert_eq!(stats.robot_stops, 3);
+    assert_eq!(s.mock.action(), Some("stand"));
+    // Never in contact: the body (0.25 m) stays clear of the person's box.
+    let truth = s.truth.lock().unwrap().clone();
+    let closest = truth
+        .iter()
+        .map(|(_, p, _)| {
+            let box_ = pipeline::geom::rect([mid.x, mid.y], [0.5, 0.5], 0.0);
+            pipeline::geom::distance_to_polygon(&box_, [p.x, p.y]) - 0.25
+        })
+        .fold(f64::INFINITY, f64::min);
+    println!("closest to the unseen person: {closest:.3} m from the body");
+    assert!(closest > 0.0, "contact: {closest:.3} m");
 }
 
 /// A robot in another operation mode is never sent a motion.
 #[tokio::test(start_paused = true)]
 async fn another_operation_mode_is_refused_before_any_motion() {
-    let (e, s, _) = follow_with_faults("mode=low-level-api").await;
+    let (e, s, _, _) = follow_with_faults("mode=low-level-api").await;
     let e = e.unwrap_err();
     assert!(
         matches!(e, FollowError::Mode(ref m) if m == "low-level-api"),
         "{e}"
     );
     assert_eq!(s.mock.action(), None);
-}
-
-/// The recovery policy: a blockage that outlasts the wait is met by replanning from the
-/// robot's pose, twice; then the robot stands and the error is returned, every step recorded.
-#[tokio::test(start_paused = true)]
-async fn a_lasting_blockage_is_replanned_twice_then_stopped() {
-    let run = lab_room();
-    let fw = filter_world(&run);
-    let world = fw.world(&run);
-    let path = path_of(&run);
-    let filter = CbfFilter {
-        filter: Cbf::new(&world, FilterConfig::default()),
-        world_from_map: Default::default(),
-    };
-    let s = setup(path[0], "block=3:600").await;
-    let mut steps = Vec::new();
-    let mut asked = vec![];
-    let t0 = tokio::time::Instant::now();
-    let e = velocity::follow_with_recovery(
-        &s.client,
-        &path,
-        &filter,
-        &VelocityConfig::default(),
-        |pose, n| {
-            asked.push((pose, n));
-            Ok(path.clone())
-        },
-        &mut steps,
-        |_| {},
-    )
-    .await
-    .unwrap_err();
-    assert!(matches!(e, FollowError::Blocked { .. }), "{e}");
-    assert_eq!(asked.iter().map(|a| a.1).collect::<Vec<_>>(), [1, 2]);
-    let replans = steps
-        .iter()
-        .filter(|s| s.what.contains("replanning from its pose"))
-        .count();
-    assert_eq!(replans, 2, "{steps:?}");
-    assert!(steps.last().unwrap().what.contains("stands"), "{steps:?}");
-    // Three rounds of the grace, the 10 s wait and a restart, after 3 s of walking.
-    let took = t0.elapsed().as_secs_f64();
-    assert!(
-        took > 3.0 + 3.0 * 10.0 && took < 3.0 + 3.0 * 15.0,
-        "took {took:.1} s"
-    );
-    assert_eq!(s.mock.action(), Some("stand"));
 }

@@ -1073,7 +1073,8 @@ fn deploy_live_from_the_command_line_refuses_and_exits_as_documented() {
     let t = super::text(&o);
     assert!(
         t.contains("the goal (3.50, 0.40) became occupied")
-            || (t.contains("the goal: it is not in traversable space")
+            || ((t.contains("the goal: it is not in traversable space")
+                || t.contains("the robot's own avoidance would stop short of it"))
                 && t.contains("nothing sent")),
         "{t}"
     );

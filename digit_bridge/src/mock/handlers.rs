@@ -4,6 +4,7 @@
 
 use serde_json::{Value, json};
 
+use super::actions::Node;
 use super::robot::{Current, Holder, Motion, Query, Robot};
 use super::sensors::PendingStart;
 use crate::protocol::{
@@ -135,10 +136,14 @@ pub(super) enum Refusal {
         "reference-frame {0} is not supported by the mock (only {{\"special-frame\": \"world\"}})"
     )]
     ReferenceFrame(Value),
-    #[error("mobility-parameters avoid-obstacles: the mock does not avoid obstacles (false only)")]
-    AvoidObstacles,
-    #[error("mobility-parameters `{0}` is not supported by the mock")]
+    #[error("mobility-parameters `{0}`: {1} is not a value it takes")]
+    MobilityValue(String, Value),
+    #[error(
+        "mobility-parameters `{0}` is not modelled by the mock (avoid-obstacles and obstacle-threshold are)"
+    )]
     MobilityKey(String),
+    #[error("remove-action: no action with reference-number {0} in the action command")]
+    NoSuchAction(u64),
     #[error("mobility-parameters must be an object, got {0}")]
     MobilityShape(Value),
     #[error("object {0} is not supported by the mock (only {{\"robot-frame\": \"base\"}})")]
@@ -191,7 +196,9 @@ fn request_privilege(c: &mut Ctx<'_>, privilege: &str, priority: i64) -> Answer 
         Some(h) => priority >= h.priority,
     };
     if granted {
-        if c.r.holder.is_some_and(|h| h.conn != c.conn) {
+        // The manual: when a client loses or obtains the privilege, the action command is
+        // reset to action-idle.
+        if c.r.holder.is_none_or(|h| h.conn != c.conn) {
             c.r.cancel("privilege taken by another client");
         }
         c.r.holder = Some(Holder {
@@ -206,6 +213,7 @@ fn request_privilege(c: &mut Ctx<'_>, privilege: &str, priority: i64) -> Answer 
 fn drop_privilege(c: &mut Ctx<'_>) -> Answer {
     if c.holds() {
         c.r.holder = None;
+        c.r.cancel("privilege dropped");
     }
     Ok(c.privileges(false))
 }
@@ -249,19 +257,21 @@ fn cancel_query(c: &mut Ctx<'_>, reference: u64) -> Answer {
     Ok(None)
 }
 
-/// Removes the current action, named by its refnum only.
-fn remove_action(c: &mut Ctx<'_>, reference: u64) -> Answer {
+/// Removes the action named by its refnum (the top-level one: the mock keeps no refnums of
+/// nested actions) or, with none, the top-level action: either way the robot idles. A refnum
+/// not in the action command is an `error`, as the manual says.
+fn remove_action(c: &mut Ctx<'_>, reference: Option<u64>) -> Answer {
     if !c.holds() {
         return Err(Refusal::NoPrivilege("remove-action"));
     }
-    if c.r
-        .action
-        .as_ref()
-        .is_some_and(|a| a.refnum == Some(reference))
-    {
-        c.r.cancel("removed");
+    let top = c.r.action.as_ref().and_then(|a| a.refnum);
+    match reference {
+        Some(r) if top != Some(r) => Err(Refusal::NoSuchAction(r)),
+        _ => {
+            c.r.cancel("removed");
+            Ok(None)
+        }
     }
-    Ok(None)
 }
 
 /// A new action replaces the current one (which turns `inactive`); it needs the privilege
@@ -275,32 +285,31 @@ fn start_action(c: &mut Ctx<'_>, action: &Action) -> Answer {
         let mode = c.r.operation_mode().to_string();
         return Err(Refusal::Mode { kind, mode });
     }
-    let (queue, bound) = motion_of(action)?;
+    let node = node_of(action)?;
+    if c.r.commanded.len() >= super::robot::COMMANDED_KEPT {
+        c.r.commanded.pop_front();
+    }
+    let t = c.r.t;
+    c.r.commanded.push_back((t, kind));
     if c.r.action.is_some() {
         c.r.cancel("replaced");
     }
-    let t = c.r.t;
     c.r.action = Some(Current {
         conn: c.conn,
         refnum: c.refnum,
-        queue: queue.into(),
-        started: t,
-        deadline: bound.map(|b| t + b),
+        node,
         status: Status::Inactive,
     });
-    if matches!(
-        c.r.action.as_ref().and_then(|a| a.queue.front()),
-        Some(Motion::Stand | Motion::Move { .. })
-    ) {
-        c.r.status(Status::Running, "");
-    }
+    // The first status goes out at once (the manual: "when the action is first commanded").
+    let t = c.r.t;
+    c.r.execute(t);
     Ok(None)
 }
 
-/// The motions an action queues, and the bound a wrapper puts on them; refused fields are
-/// errors (the mock honours or refuses, never ignores).
-pub(super) fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), Refusal> {
-    match a {
+/// The execution tree of an action; refused fields are errors (the mock honours or refuses,
+/// never ignores).
+pub(super) fn node_of(a: &Action) -> Result<Node, Refusal> {
+    Ok(match a {
         Action::Goto {
             target,
             reference_frame,
@@ -313,62 +322,79 @@ pub(super) fn motion_of(a: &Action) -> Result<(Vec<Motion>, Option<f64>), Refusa
             {
                 return Err(Refusal::ReferenceFrame(fr.clone()));
             }
-            check_mobility(mobility.as_ref())?;
-            Ok((
-                vec![Motion::Goto {
-                    target: *target,
-                    pos_tol: position_tolerance.unwrap_or(0.1),
-                    ori_tol: orientation_tolerance.unwrap_or(0.2),
-                }],
-                None,
-            ))
+            Node::leaf(Motion::Goto {
+                target: *target,
+                // The manual's defaults.
+                pos_tol: position_tolerance.unwrap_or(0.2),
+                ori_tol: orientation_tolerance.unwrap_or(0.2),
+                avoid: avoidance(mobility.as_ref())?,
+            })
         }
-        Action::Move { axy, mobility } => {
-            check_mobility(mobility.as_ref())?;
-            Ok((
-                vec![Motion::Move {
-                    wz: axy[0],
-                    vx: axy[1],
-                    vy: axy[2],
-                }],
-                None,
-            ))
-        }
-        Action::Stand => Ok((vec![Motion::Stand], None)),
-        Action::Sequential(list) => {
-            let mut out = Vec::new();
-            for a in list {
-                out.extend(motion_of(a)?.0);
-            }
-            Ok((out, None))
-        }
-        Action::Timeout { action, seconds } | Action::Duration { action, seconds } => {
-            Ok((motion_of(action)?.0, Some(*seconds)))
-        }
-    }
+        Action::Move { axy, mobility } => Node::leaf(Motion::Move {
+            wz: axy[0],
+            vx: axy[1],
+            vy: axy[2],
+            avoid: avoidance(mobility.as_ref())?,
+        }),
+        Action::Stand => Node::leaf(Motion::Stand),
+        Action::Idle => Node::leaf(Motion::Idle),
+        Action::Sequential(list) => Node::Sequential {
+            children: list.iter().map(node_of).collect::<Result<_, _>>()?,
+            index: 0,
+        },
+        Action::Timeout { action, seconds } => Node::Timeout {
+            child: Box::new(node_of(action)?),
+            seconds: *seconds,
+            started: None,
+        },
+        Action::Duration {
+            action,
+            seconds,
+            after_success,
+        } => Node::Duration {
+            child: Box::new(node_of(action)?),
+            seconds: *seconds,
+            after_success: *after_success,
+            started: None,
+            child_success: None,
+        },
+    })
 }
 
-/// `mobility-parameters`: honoured or refused, never ignored. The mock walks without obstacle
-/// avoidance, so `avoid-obstacles` may only be false; other keys are refused.
-fn check_mobility(m: Option<&Value>) -> Result<(), Refusal> {
+/// The obstacle threshold the robot's own avoidance keeps when no `obstacle-threshold` is
+/// given (the robot's default is not documented; the mock's).
+pub(super) const DEFAULT_OBSTACLE_THRESHOLD_M: f64 = 0.1;
+
+/// `mobility-parameters`: honoured or refused, never ignored. `avoid-obstacles` (default on)
+/// and `obstacle-threshold` (>= 0) are what the mock models; the manual's other keys
+/// (`velocity-max`, `leg-length`, ...) are refused as not modelled. Returns the threshold
+/// kept when avoidance is on, `None` when it is off.
+fn avoidance(m: Option<&Value>) -> Result<Option<f64>, Refusal> {
+    let (mut on, mut threshold) = (true, DEFAULT_OBSTACLE_THRESHOLD_M);
     match m {
-        None | Some(Value::Null) => Ok(()),
+        None | Some(Value::Null) => {}
         Some(Value::Object(m)) => {
             for (k, v) in m {
                 match (k.as_str(), v) {
-                    ("avoid-obstacles", Value::Bool(false)) => {}
-                    ("avoid-obstacles", _) => {
-                        return Err(Refusal::AvoidObstacles);
+                    ("avoid-obstacles", Value::Bool(b)) => on = *b,
+                    ("obstacle-threshold", v) => {
+                        threshold = v
+                            .as_f64()
+                            .filter(|t| *t >= 0.0 && t.is_finite())
+                            .ok_or_else(|| Refusal::MobilityValue(k.clone(), v.clone()))?;
+                    }
+                    ("avoid-obstacles", v) => {
+                        return Err(Refusal::MobilityValue(k.clone(), v.clone()));
                     }
                     (other, _) => {
                         return Err(Refusal::MobilityKey(other.to_string()));
                     }
                 }
             }
-            Ok(())
         }
-        Some(other) => Err(Refusal::MobilityShape(other.clone())),
+        Some(other) => return Err(Refusal::MobilityShape(other.clone())),
     }
+    Ok(on.then_some(threshold))
 }
 
 /// A kinematics request the mock can answer: the base, relative to the world.
@@ -460,11 +486,12 @@ mod tests {
             1,
             r#"["action-move",{"velocity":{"axy":[0,0.3,0]}},3]"#,
         );
+        // A perfect robot tracks the velocity at once: `success` (not "done").
         assert_eq!(
             events(&mut a),
             [(
                 Event::ActionStatus {
-                    status: Status::Running,
+                    status: Status::Success,
                     info: String::new()
                 },
                 Some(3)
@@ -495,16 +522,32 @@ mod tests {
     }
 
     #[test]
-    fn remove_action_takes_only_its_refnum_and_query_group_needs_one() {
+    fn remove_action_as_the_manual_says_and_query_group_needs_one() {
         let (mut r, [mut a, _]) = robot(MockConfig::default());
         handle(&mut r, 1, PRIV);
         handle(&mut r, 1, r#"["action-stand",{},5]"#);
         received(&mut a);
+        // A refnum not in the action command: an error, and the action stays.
         handle(&mut r, 1, r#"["remove-action",{"reference-number":6},7]"#);
+        assert!(error(&mut a).contains("no action with reference-number 6"));
         assert!(r.action.is_some(), "another refnum: kept");
         handle(&mut r, 1, r#"["remove-action",{"reference-number":5},8]"#);
-        assert!(r.action.is_none());
+        assert!(r.action.is_none(), "removed: the robot idles");
         received(&mut a);
+        // Without a refnum, the top-level action is replaced with idle.
+        handle(&mut r, 1, r#"["action-stand",{},11]"#);
+        handle(&mut r, 1, r#"["remove-action",{},12]"#);
+        assert!(r.action.is_none(), "no refnum: the robot idles");
+        assert!(matches!(
+            events(&mut a).last(),
+            Some((
+                Event::ActionStatus {
+                    status: Status::Inactive,
+                    ..
+                },
+                Some(11)
+            ))
+        ));
         handle(
             &mut r,
             1,
@@ -571,12 +614,33 @@ mod tests {
                 (Event::Warning { .. }, Some(1))
             ]
         ));
+        // Digit's own avoidance is honoured (on, with its threshold), never ignored: what
+        // the mock cannot take is refused by name.
+        for (mobility, named) in [
+            (r#"{"avoid-obstacles":"yes"}"#, "avoid-obstacles"),
+            (r#"{"obstacle-threshold":-1}"#, "obstacle-threshold"),
+            (r#"{"velocity-max":[1,1,1]}"#, "velocity-max"),
+            ("3", "must be an object"),
+        ] {
+            handle(
+                &mut r,
+                1,
+                &format!(
+                    r#"["action-goto",{{"target":{{"xy":[1,1]}},"mobility-parameters":{mobility}}},2]"#
+                ),
+            );
+            let e = error(&mut a);
+            assert!(e.contains(named), "{mobility}: {e}");
+        }
         handle(
             &mut r,
             1,
-            r#"["action-goto",{"target":{"xy":[1,1]},"mobility-parameters":{"avoid-obstacles":true}},2]"#,
+            r#"["action-goto",{"target":{"xy":[1,1]},"mobility-parameters":{"avoid-obstacles":true,"obstacle-threshold":0.1}},2]"#,
         );
-        assert!(error(&mut a).contains("avoid-obstacles"));
+        assert!(matches!(
+            events(&mut a).as_slice(),
+            [(Event::ActionStatus { .. }, Some(2)), ..]
+        ));
         handle(
             &mut r,
             1,

@@ -32,6 +32,7 @@ use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::Message;
 
+mod actions;
 mod faults;
 mod handlers;
 mod robot;
@@ -43,7 +44,7 @@ use crate::protocol::Pose2;
 pub use crate::protocol::SUBPROTOCOL;
 pub use faults::{FaultError, Faults, StreamFaults};
 pub use robot::Realism;
-use robot::{Conn, Motion, Robot, tick};
+use robot::{Conn, Robot, tick};
 pub use sensors::{PELVIS_HEIGHT_M, Sensors, StreamSpec, frame_bytes};
 pub use server::run;
 
@@ -56,6 +57,8 @@ pub struct MockConfig {
     pub time_scale: f64,
     pub max_speed_mps: f64,
     pub max_turn_rps: f64,
+    /// The body's radius for the robot's own obstacle avoidance (m).
+    pub body_radius_m: f64,
     /// `None`: a perfect robot (exact poses, instant speed changes).
     pub realism: Option<Realism>,
     /// What the robot sees (its perception streams); `None`: no sensors.
@@ -78,6 +81,7 @@ impl Default for MockConfig {
             time_scale: 1.0,
             max_speed_mps: 0.5,
             max_turn_rps: 0.8,
+            body_radius_m: 0.25,
             realism: None,
             sensors: None,
             stream_layout: Layout::RowVector,
@@ -175,19 +179,32 @@ impl Mock {
         })
     }
 
+    /// The last action commands received (at most 10,000): the mock's time and each one's
+    /// type (`action-sequential`, `action-stand`, ...), oldest first.
+    pub fn commanded(&self) -> Vec<(f64, String)> {
+        self.robot.lock().map_or_else(
+            |_| vec![],
+            |r| {
+                r.commanded
+                    .iter()
+                    .map(|(t, k)| (*t, k.to_string()))
+                    .collect()
+            },
+        )
+    }
+
     /// Simulated seconds since the start.
     pub fn time(&self) -> Option<f64> {
         self.robot.lock().ok().map(|r| r.t)
     }
 
-    /// The current action's kind (`stand`, `move`, `goto`) or `None`.
+    /// The kind of the action executing (`stand`, `move`, `goto`, `idle`: a sequence that
+    /// reached its end idles), or `None` with no action command since start-up, a
+    /// disconnection or a change of the privilege.
     pub fn action(&self) -> Option<&'static str> {
-        let r = self.robot.lock().ok()?;
-        let a = r.action.as_ref()?;
-        Some(match a.queue.front() {
-            Some(Motion::Goto { .. }) => "goto",
-            Some(Motion::Move { .. }) => "move",
-            Some(Motion::Stand) | None => "stand",
-        })
+        let mut r = self.robot.lock().ok()?;
+        let t = r.t;
+        let a = r.action.as_mut()?;
+        Some(a.node.executing(t).map_or("idle", |l| l.motion.kind()))
     }
 }

@@ -11,6 +11,7 @@ use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::Message;
 
 use super::MockConfig;
+use super::actions::Node;
 use super::handlers::Refusal;
 use crate::protocol::{
     Event, KinematicsQuery, Pose2, Representation, Status, Velocity2, wrap_angle,
@@ -57,23 +58,37 @@ pub(super) enum Motion {
         target: Pose2,
         pos_tol: f64,
         ori_tol: f64,
+        /// Digit's own avoidance: `Some(threshold)` when on.
+        avoid: Option<f64>,
     },
     Move {
         vx: f64,
         vy: f64,
         wz: f64,
+        avoid: Option<f64>,
     },
     Stand,
+    Idle,
 }
 
-/// The current action on the robot.
+impl Motion {
+    pub(super) fn kind(&self) -> &'static str {
+        match self {
+            Motion::Goto { .. } => "goto",
+            Motion::Move { .. } => "move",
+            Motion::Stand => "stand",
+            Motion::Idle => "idle",
+        }
+    }
+}
+
+/// The current action command on the robot (none: `action-idle`, as at start-up).
 #[derive(Debug, Clone)]
 pub(super) struct Current {
     pub(super) conn: u64,
     pub(super) refnum: Option<u64>,
-    pub(super) queue: VecDeque<Motion>,
-    pub(super) started: f64,
-    pub(super) deadline: Option<f64>,
+    pub(super) node: Node,
+    /// The top-level status last sent.
     pub(super) status: Status,
 }
 
@@ -126,7 +141,12 @@ pub(super) struct Robot {
     pub(super) streams: std::collections::BTreeSet<String>,
     /// The streams whose first connection was cut (`stream-cut`).
     pub(super) cut_streams: std::collections::BTreeSet<String>,
+    /// The last action commands received: when (the mock's clock) and their kind.
+    pub(super) commanded: VecDeque<(f64, &'static str)>,
 }
+
+/// How many action commands the mock remembers.
+pub(super) const COMMANDED_KEPT: usize = 10_000;
 
 impl Robot {
     /// Sends `e` to connection `conn` (if it is still there) as a reply to `refnum`.
@@ -219,18 +239,11 @@ impl Robot {
         if let Some(s) = self.cfg.faults.steal_after_s
             && self.since_grant().is_some_and(|g| g >= s)
         {
+            // Losing the privilege resets the action command to idle.
             self.holder = None;
             self.cancel("privilege taken by another client");
         }
-        if self
-            .action
-            .as_ref()
-            .is_some_and(|a| a.deadline.is_some_and(|d| t >= d))
-        {
-            // The robot bounds the action itself: it stops, and the action ends.
-            self.cancel("timeout");
-        }
-        let (v_d, w_d, lateral) = self.desired(t);
+        let (v_d, w_d, lateral) = self.execute(t);
         match self.cfg.realism.clone() {
             None => self.vel = (v_d, w_d),
             Some(re) => {
@@ -270,36 +283,89 @@ impl Robot {
         };
     }
 
-    /// The speed, turn rate and sideways speed the current action asks for now, and its status.
-    fn desired(&mut self, t: f64) -> (f64, f64, f64) {
-        let Some(a) = self.action.as_ref() else {
+    /// One tick of the action command: the executing leaf's velocity and status, the
+    /// top-level status (sent when it changes). Returns the speed, turn rate and sideways
+    /// speed asked for.
+    pub(super) fn execute(&mut self, t: f64) -> (f64, f64, f64) {
+        let Some(leaf) = self.action.as_mut().and_then(|a| a.node.executing(t)) else {
+            // No action command, or a sequence that has finished: idle.
+            if let Some(a) = self.action.as_mut() {
+                let s = a.node.evaluate(t);
+                self.status(s, "");
+            }
             return (0.0, 0.0, 0.0);
         };
-        let (max_v, max_w) = (self.cfg.max_speed_mps, self.cfg.max_turn_rps);
-        let started = a.started;
-        let motion = a.queue.front().cloned();
-        if self.blocked() && !matches!(motion, None | Some(Motion::Stand)) {
-            self.status(Status::Failure, "the way is blocked (injected)");
-            return (0.0, 0.0, 0.0);
+        let (motion, started) = (leaf.motion.clone(), leaf.started.unwrap_or(t));
+        let (vel, status, info) = self.perform(&motion, started, t);
+        if let Some(leaf) = self.action.as_mut().and_then(|a| a.node.executing(t)) {
+            leaf.status = status;
         }
-        match motion {
-            None | Some(Motion::Stand) => (0.0, 0.0, 0.0),
-            Some(Motion::Move { vx, vy, wz }) => {
-                self.status(Status::Running, "");
-                (
+        if let Some(a) = self.action.as_mut() {
+            let s = a.node.evaluate(t);
+            self.status(s, &info);
+        }
+        vel
+    }
+
+    /// What `motion` (executing since `started`) asks of the legs now, its status and why.
+    fn perform(
+        &mut self,
+        motion: &Motion,
+        started: f64,
+        t: f64,
+    ) -> ((f64, f64, f64), Status, String) {
+        const STAND: (f64, f64, f64) = (0.0, 0.0, 0.0);
+        let (max_v, max_w) = (self.cfg.max_speed_mps, self.cfg.max_turn_rps);
+        let moving = matches!(motion, Motion::Move { .. } | Motion::Goto { .. });
+        if moving && self.blocked() {
+            return (
+                STAND,
+                Status::Failure,
+                "the way is blocked (injected)".into(),
+            );
+        }
+        match *motion {
+            Motion::Idle => (STAND, Status::Success, String::new()),
+            Motion::Stand => {
+                // The manual's stand adjusts its pose over its duration (1 s), then succeeds.
+                let s = if t - started >= 1.0 {
+                    Status::Success
+                } else {
+                    Status::Running
+                };
+                (STAND, s, String::new())
+            }
+            Motion::Move { vx, vy, wz, avoid } => {
+                let want = (
                     vx.clamp(-max_v, max_v),
                     wz.clamp(-max_w, max_w),
                     vy.clamp(-max_v, max_v),
-                )
+                );
+                if let Some(why) = avoid.and_then(|th| self.imminent(want, th)) {
+                    return (STAND, Status::Failure, why);
+                }
+                // Running while accelerating, success once tracking the velocity.
+                let tracking =
+                    (self.vel.0 - want.0).abs() < 0.02 && (self.vel.1 - want.1).abs() < 0.05;
+                let s = if tracking || self.cfg.realism.is_none() {
+                    Status::Success
+                } else {
+                    Status::Running
+                };
+                (want, s, String::new())
             }
-            Some(Motion::Goto {
+            Motion::Goto {
                 target,
                 pos_tol,
                 ori_tol,
-            }) => {
+                avoid,
+            } => {
                 if self.cfg.faults.fail_goto_s.is_some_and(|f| t - started < f) {
-                    self.status(Status::Failure, "cannot reach the target (injected)");
-                    return (0.0, 0.0, 0.0);
+                    return (
+                        STAND,
+                        Status::Failure,
+                        "cannot reach the target (injected)".into(),
+                    );
                 }
                 let (dx, dy) = (target.x - self.pose.x, target.y - self.pose.y);
                 let d = dx.hypot(dy);
@@ -309,46 +375,131 @@ impl Robot {
                     Some(re) => self.still_since.is_some_and(|s| t - s >= re.settle_s),
                 };
                 if d <= pos_tol && dyaw.abs() <= ori_tol && settled {
-                    let more = self.action.as_mut().map(|a| {
-                        a.queue.pop_front();
-                        !a.queue.is_empty()
-                    });
-                    if more != Some(true) {
-                        self.status(Status::Success, "");
-                    }
-                    return (0.0, 0.0, 0.0);
+                    return (STAND, Status::Success, String::new());
                 }
-                self.status(Status::Running, "");
-                if self.cfg.realism.is_none() {
-                    // A perfect robot: straight at the target at full speed, turning meanwhile.
-                    let step = self.cfg.time_scale * 0.01;
-                    let v = if d > 1e-9 { (max_v).min(d / step) } else { 0.0 };
-                    let heading = if d > 1e-9 {
-                        dy.atan2(dx)
-                    } else {
-                        self.pose.yaw
-                    };
-                    // Walk along the heading to the target, whatever the yaw (the old mock).
-                    let (sn, c) = self.pose.yaw.sin_cos();
-                    let (fx, fy) = (heading.cos() * v, heading.sin() * v);
-                    let (fwd, lat) = (c * fx + sn * fy, -sn * fx + c * fy);
-                    let w = (dyaw / step).clamp(-max_w, max_w);
-                    return (fwd, w, lat);
+                if let Some(why) = avoid.and_then(|th| self.blocked_way(target, th)) {
+                    return (
+                        STAND,
+                        Status::Failure,
+                        format!("no clear way to the target: {why}"),
+                    );
                 }
-                if d > pos_tol {
-                    let e = wrap_angle(dy.atan2(dx) - self.pose.yaw);
-                    let w = (2.0 * e).clamp(-max_w, max_w);
-                    let v = if e.abs() > 0.5 {
-                        0.0
-                    } else {
-                        max_v.min(0.8 * d) * e.cos()
-                    };
-                    (v, w, 0.0)
-                } else {
-                    (0.0, (2.0 * dyaw).clamp(-max_w, max_w), 0.0)
-                }
+                let want = self.goto_velocity(dx, dy, d, dyaw, pos_tol);
+                (want, Status::Running, String::new())
             }
         }
+    }
+
+    /// A goto's speed, turn rate and sideways speed towards a target `d` away (`dx`, `dy`),
+    /// `dyaw` off in heading.
+    fn goto_velocity(&self, dx: f64, dy: f64, d: f64, dyaw: f64, pos_tol: f64) -> (f64, f64, f64) {
+        let (max_v, max_w) = (self.cfg.max_speed_mps, self.cfg.max_turn_rps);
+        if self.cfg.realism.is_none() {
+            // A perfect robot: straight at the target at full speed, turning meanwhile.
+            let step = self.cfg.time_scale * 0.01;
+            let v = if d > 1e-9 { (max_v).min(d / step) } else { 0.0 };
+            let heading = if d > 1e-9 {
+                dy.atan2(dx)
+            } else {
+                self.pose.yaw
+            };
+            // Walk along the heading to the target, whatever the yaw (the old mock).
+            let (sn, c) = self.pose.yaw.sin_cos();
+            let (fx, fy) = (heading.cos() * v, heading.sin() * v);
+            let (fwd, lat) = (c * fx + sn * fy, -sn * fx + c * fy);
+            let w = (dyaw / step).clamp(-max_w, max_w);
+            return (fwd, w, lat);
+        }
+        if d > pos_tol {
+            let e = wrap_angle(dy.atan2(dx) - self.pose.yaw);
+            let w = (2.0 * e).clamp(-max_w, max_w);
+            let v = if e.abs() > 0.5 {
+                0.0
+            } else {
+                max_v.min(0.8 * d) * e.cos()
+            };
+            (v, w, 0.0)
+        } else {
+            (0.0, (2.0 * dyaw).clamp(-max_w, max_w), 0.0)
+        }
+    }
+
+    /// Digit's own avoidance of a goto, as the mock models it (the manual: it stands and
+    /// fails when it finds no path that keeps the threshold): the straight way from the true
+    /// pose to `target`, looked at every 2 cm, comes within `threshold` of an obstacle where
+    /// the body is not already that close. Then why.
+    fn blocked_way(&self, target: Pose2, threshold: f64) -> Option<String> {
+        let sensors = self.cfg.sensors.as_ref()?;
+        let radius = self.cfg.body_radius_m;
+        let gap = |x: f64, y: f64| sensors.clearance_m(self.t, [x, y]) - radius;
+        let (x0, y0) = (self.pose.x, self.pose.y);
+        let now = gap(x0, y0);
+        let d = (target.x - x0).hypot(target.y - y0);
+        let steps = (d / 0.02).ceil().max(1.0) as usize;
+        (1..=steps).find_map(|k| {
+            let s = k as f64 / steps as f64;
+            let g = gap(x0 + s * (target.x - x0), y0 + s * (target.y - y0));
+            (g < threshold && g < now - 1e-3).then(|| {
+                format!(
+                    "an obstacle {g:.2} m from the body {:.2} m along the way (obstacle-threshold {threshold} m)",
+                    s * d
+                )
+            })
+        })
+    }
+
+    /// Digit's own avoidance of a streamed velocity, as the mock models it: moving at `want`
+    /// (speed, turn rate, sideways) from the true pose for the look-ahead (`AVOID_LOOK_S` plus
+    /// the time to brake from the present speed), would the body come within `threshold` of
+    /// an obstacle of the scene while closing on it? Then why (the obstacle's distance). A
+    /// motion that keeps or opens the distance is never stopped, so a robot already inside
+    /// the threshold may leave.
+    fn imminent(&self, want: (f64, f64, f64), threshold: f64) -> Option<String> {
+        let sensors = self.cfg.sensors.as_ref()?;
+        let radius = self.cfg.body_radius_m;
+        let gap = |p: Pose2| sensors.clearance_m(self.t, [p.x, p.y]) - radius;
+        let now = gap(self.pose);
+        let a_max = self.cfg.realism.as_ref().map_or(1.0, |r| r.max_accel);
+        let horizon = AVOID_LOOK_S + self.vel.0.abs() / a_max;
+        let (v, w, lat) = want;
+        let steps = 10;
+        (1..=steps).find_map(|k| {
+            let tau = horizon * k as f64 / steps as f64;
+            let p = arc(self.pose, v, w, lat, tau);
+            let g = gap(p);
+            (g < threshold && g < now - 1e-3).then(|| {
+                format!(
+                    "imminent collision: an obstacle {g:.2} m from the body {tau:.1} s ahead (obstacle-threshold {threshold} m)"
+                )
+            })
+        })
+    }
+}
+
+/// How far ahead the mock's avoidance of a streamed velocity looks beyond the braking time
+/// (s).
+const AVOID_LOOK_S: f64 = 0.2;
+
+/// Where a body at `p` is after `tau` s at forward speed `v`, turn rate `w` and sideways
+/// speed `lat` (the exact arc for `lat` = 0).
+fn arc(p: Pose2, v: f64, w: f64, lat: f64, tau: f64) -> Pose2 {
+    let yaw = p.yaw + w * tau;
+    let (dx, dy) = if w.abs() < 1e-9 {
+        let (s, c) = p.yaw.sin_cos();
+        ((c * v - s * lat) * tau, (s * v + c * lat) * tau)
+    } else {
+        let (s0, c0) = p.yaw.sin_cos();
+        let (s1, c1) = yaw.sin_cos();
+        // Forward along the arc, sideways rotated with it.
+        (
+            v / w * (s1 - s0) + lat / w * (c1 - c0),
+            v / w * (c0 - c1) + lat / w * (s1 - s0),
+        )
+    };
+    Pose2 {
+        x: p.x + dx,
+        y: p.y + dy,
+        yaw: wrap_angle(yaw),
     }
 }
 
@@ -371,6 +522,7 @@ impl Robot {
             stream_starts: Vec::new(),
             streams: Default::default(),
             cut_streams: Default::default(),
+            commanded: VecDeque::new(),
         }
     }
 }
@@ -441,12 +593,33 @@ mod tests {
         r.action = Some(Current {
             conn: 1,
             refnum: None,
-            queue: vec![motion].into(),
-            started: 0.0,
-            deadline: None,
+            node: Node::leaf(motion),
             status: Status::Running,
         });
         r
+    }
+
+    /// A wall across the world at x = `x`: what Digit's obstacle map would hold.
+    #[derive(Debug)]
+    struct Wall {
+        x: f64,
+    }
+
+    impl super::super::Sensors for Wall {
+        fn streams(&self) -> Vec<super::super::StreamSpec> {
+            vec![]
+        }
+        fn render(
+            &self,
+            _: &super::super::StreamSpec,
+            _: f64,
+            _: &dyn Fn(f64) -> nalgebra::Isometry3<f64>,
+        ) -> Vec<f32> {
+            vec![]
+        }
+        fn clearance_m(&self, _t_s: f64, xy: [f64; 2]) -> f64 {
+            (self.x - xy[0]).max(0.0)
+        }
     }
 
     fn run_for(r: &mut Robot, s: f64) {
@@ -463,6 +636,7 @@ mod tests {
                 vx: 2.0,
                 vy: 0.0,
                 wz: 0.0,
+                avoid: None,
             },
         );
         run_for(&mut r, 1.0);
@@ -493,6 +667,7 @@ mod tests {
                 vx: 0.5,
                 vy: 0.0,
                 wz: 0.0,
+                avoid: None,
             },
         );
         run_for(&mut r, 0.2);
@@ -514,6 +689,7 @@ mod tests {
             target,
             pos_tol: 0.05,
             ori_tol: 0.1,
+            avoid: None,
         };
         let mut r = moving(MockConfig::default(), goto.clone());
         run_for(&mut r, 5.0);
@@ -570,20 +746,86 @@ mod tests {
     }
 
     #[test]
-    fn the_action_bound_ends_the_action() {
-        let mut r = moving(
-            MockConfig::default(),
-            Motion::Move {
-                vx: 0.3,
+    fn a_bounded_move_stands_the_robot_once_its_duration_has_passed() {
+        let cfg = MockConfig {
+            realism: Some(Realism::default()),
+            ..Default::default()
+        };
+        let mut r = Robot::new(cfg);
+        let mv = |vx| Node::Duration {
+            child: Box::new(Node::leaf(Motion::Move {
+                vx,
                 vy: 0.0,
                 wz: 0.0,
+                avoid: None,
+            })),
+            seconds: 0.3,
+            after_success: false,
+            started: None,
+            child_success: None,
+        };
+        // A status wrapper alone: the move goes on after its duration.
+        r.action = Some(Current {
+            conn: 1,
+            refnum: None,
+            node: mv(0.3),
+            status: Status::Inactive,
+        });
+        run_for(&mut r, 1.5);
+        assert!((r.vel.0 - 0.3).abs() < 1e-9, "{:?}", r.vel);
+        // Sequenced with an idle: the robot stands from the duration on, braking at its limit.
+        let mut r = Robot::new(r.cfg.clone());
+        r.vel = (0.3, 0.0);
+        r.action = Some(Current {
+            conn: 1,
+            refnum: None,
+            node: Node::Sequential {
+                children: vec![mv(0.3), Node::leaf(Motion::Idle)],
+                index: 0,
             },
+            status: Status::Inactive,
+        });
+        run_for(&mut r, 0.3 + 0.3 / Realism::default().max_accel + 0.02);
+        assert!(r.vel.0.abs() < 1e-9, "{:?}", r.vel);
+        assert_eq!(r.action.as_ref().map(|a| a.status), Some(Status::Success));
+    }
+
+    #[test]
+    fn its_own_avoidance_stands_the_robot_short_of_an_obstacle_and_lets_it_leave() {
+        let cfg = MockConfig {
+            realism: Some(Realism {
+                pose_noise_m: 0.0,
+                yaw_noise_rad: 0.0,
+                sway_m: 0.0,
+                ..Default::default()
+            }),
+            sensors: Some(std::sync::Arc::new(Wall { x: 2.0 })),
+            ..Default::default()
+        };
+        let forward = |vx: f64, avoid| Motion::Move {
+            vx,
+            vy: 0.0,
+            wz: 0.0,
+            avoid,
+        };
+        let mut r = moving(cfg.clone(), forward(0.4, Some(0.1)));
+        run_for(&mut r, 10.0);
+        let gap = 2.0 - r.pose.x - cfg.body_radius_m;
+        assert_eq!(r.action.as_ref().map(|a| a.status), Some(Status::Failure));
+        assert!(r.vel.0.abs() < 1e-9, "stands: {:?}", r.vel);
+        assert!(
+            gap > 0.0 && gap < 0.1 + 0.4 * AVOID_LOOK_S + 0.1,
+            "stopped {gap:.3} m short"
         );
+        // Backing away is not stopped; with avoidance off it walks into the wall.
+        let x = r.pose.x;
         if let Some(a) = r.action.as_mut() {
-            a.deadline = Some(0.3);
+            a.node = Node::leaf(forward(-0.2, Some(0.1)));
         }
         run_for(&mut r, 1.0);
-        assert!(r.action.is_none());
-        assert!((r.pose.x - 0.09).abs() < 0.011, "{:?}", r.pose);
+        assert!(r.pose.x < x - 0.05, "{x} -> {}", r.pose.x);
+        let mut r = moving(cfg.clone(), forward(0.4, None));
+        run_for(&mut r, 10.0);
+        assert!(r.pose.x > 2.0, "avoidance off: {:?}", r.pose);
     }
 }

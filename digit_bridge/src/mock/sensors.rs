@@ -45,6 +45,12 @@ pub trait Sensors: Send + Sync + std::fmt::Debug {
         t_s: f64,
         pose_at: &dyn Fn(f64) -> Isometry3<f64>,
     ) -> Vec<f32>;
+    /// Digit's own obstacle map, for its avoidance: the distance (m) from `xy` (world frame)
+    /// to the nearest obstacle at `t_s` (the mock's clock), whether its sensors render it or
+    /// not (a scene's `unseen` obstacles), 0 inside one. The default: nothing to avoid.
+    fn clearance_m(&self, _t_s: f64, _xy: [f64; 2]) -> f64 {
+        f64::INFINITY
+    }
 }
 
 /// A stream start the handler took: served by the server, which answers with the port.

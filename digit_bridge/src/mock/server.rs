@@ -152,12 +152,13 @@ where
         r.queries.retain(|q| q.conn != id);
         if r.holder.is_some_and(|h| h.conn == id) {
             r.holder = None;
-            if !r.cfg.faults.keep_walking_on_disconnect
-                && r.action.as_ref().is_some_and(|a| a.conn == id)
-            {
-                // The commanding client is gone: stand.
-                r.action = None;
-            }
+        }
+        // A transient session's actions are discarded when its websocket closes and the
+        // robot idles (the manual); `disconnect=keep` models a robot that walks on.
+        if !r.cfg.faults.keep_walking_on_disconnect
+            && r.action.as_ref().is_some_and(|a| a.conn == id)
+        {
+            r.action = None;
         }
     }
     drop(tx);

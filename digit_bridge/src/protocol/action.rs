@@ -52,15 +52,52 @@ pub enum Action {
         mobility: Option<Value>,
     },
     Stand,
+    /// Stand in place; `success` at once (the manual's idle behaviour in locomotion).
+    Idle,
     Sequential(Vec<Action>),
+    /// A status wrapper: the child's status until it has run `seconds`, then `failure`. The
+    /// manual does not say the child stops then.
     Timeout {
         action: Box<Action>,
         seconds: f64,
     },
+    /// A status wrapper: `running` until `seconds` have passed (from the start, or from the
+    /// child's first `success` with `after_success`), then `success`; `failure` if the child
+    /// fails. The child keeps running unless a sequence moves on past it.
     Duration {
         action: Box<Action>,
         seconds: f64,
+        after_success: bool,
     },
+}
+
+/// Digit's own obstacle avoidance, as `mobility-parameters` carry it: on by default (the
+/// manual: "Disabling avoid-obstacles is not advised and can lead to unsafe behavior"), keeping
+/// `obstacle_threshold_m` from obstacles while an action runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mobility {
+    pub avoid_obstacles: bool,
+    /// The distance the robot keeps from obstacles while avoiding them (m, >= 0).
+    pub obstacle_threshold_m: f64,
+}
+
+impl Default for Mobility {
+    fn default() -> Self {
+        Mobility {
+            avoid_obstacles: true,
+            obstacle_threshold_m: 0.1,
+        }
+    }
+}
+
+impl Mobility {
+    /// The `mobility-parameters` object: both keys, always.
+    pub fn to_json(&self) -> Value {
+        json!({
+            "avoid-obstacles": self.avoid_obstacles,
+            "obstacle-threshold": self.obstacle_threshold_m,
+        })
+    }
 }
 
 impl Action {
@@ -69,6 +106,7 @@ impl Action {
             Action::Goto { .. } => "action-goto",
             Action::Move { .. } => "action-move",
             Action::Stand => "action-stand",
+            Action::Idle => "action-idle",
             Action::Sequential(_) => "action-sequential",
             Action::Timeout { .. } => "action-timeout",
             Action::Duration { .. } => "action-duration",
@@ -115,15 +153,19 @@ impl Action {
                 put(&mut m, "mobility-parameters", mobility);
                 Value::Object(m)
             }
-            Action::Stand => json!({}),
+            Action::Stand | Action::Idle => json!({}),
             Action::Sequential(list) => {
                 json!({"actions": list.iter().map(|a| json!([a.kind(), a.fields()])).collect::<Vec<_>>()})
             }
             Action::Timeout { action, seconds } => {
                 json!({"action": [action.kind(), action.fields()], "timeout": seconds})
             }
-            Action::Duration { action, seconds } => {
-                json!({"action": [action.kind(), action.fields()], "duration": seconds})
+            Action::Duration {
+                action,
+                seconds,
+                after_success,
+            } => {
+                json!({"action": [action.kind(), action.fields()], "duration": seconds, "after-success": after_success})
             }
         }
     }
@@ -175,6 +217,7 @@ impl Action {
                 })
             }
             "action-stand" => Ok(Action::Stand),
+            "action-idle" => Ok(Action::Idle),
             "action-sequential" => {
                 let list = f
                     .get("actions")
@@ -191,6 +234,11 @@ impl Action {
             }),
             "action-duration" => Ok(Action::Duration {
                 seconds: positive("duration")?,
+                after_success: match f.get("after-success") {
+                    None | Some(Value::Null) => false,
+                    Some(Value::Bool(b)) => *b,
+                    Some(_) => return Err(field_err("after-success", "needs true or false")),
+                },
                 action: Box::new(nested(f.get("action"), "action")?),
             }),
             other => Err(ProtocolError::Shape(format!("unknown action `{other}`"))),
@@ -199,12 +247,36 @@ impl Action {
 }
 
 /// `action-goto` to a pose in the world frame.
-pub fn goto(target: Pose2, position_tolerance: f64, orientation_tolerance: f64) -> Action {
+pub fn goto(
+    target: Pose2,
+    position_tolerance: f64,
+    orientation_tolerance: f64,
+    mobility: Mobility,
+) -> Action {
     Action::Goto {
         target,
         reference_frame: Some(json!({"special-frame": "world"})),
         position_tolerance: Some(position_tolerance),
         orientation_tolerance: Some(orientation_tolerance),
-        mobility: Some(json!({"avoid-obstacles": false})),
+        mobility: Some(mobility.to_json()),
     }
+}
+
+/// A streamed motion the robot bounds itself, from what the manual guarantees:
+/// `action-sequential [action-duration {action-move, seconds}, action-idle]`. The duration
+/// keeps the sequence on the move for `seconds` from its start, then succeeds, and the
+/// sequence moves on to `action-idle`: the robot stands when commands stop coming. The
+/// sequence's `success` therefore means the bound fired, never arrival.
+pub fn bounded_move(axy: [f64; 3], mobility: Mobility, seconds: f64) -> Action {
+    Action::Sequential(vec![
+        Action::Duration {
+            action: Box::new(Action::Move {
+                axy,
+                mobility: Some(mobility.to_json()),
+            }),
+            seconds,
+            after_success: false,
+        },
+        Action::Idle,
+    ])
 }

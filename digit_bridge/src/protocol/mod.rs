@@ -19,7 +19,7 @@ mod frame;
 mod pose;
 mod request;
 
-pub use action::{Action, Status, goto};
+pub use action::{Action, Mobility, Status, bounded_move, goto};
 pub use event::{Event, has_privilege};
 pub use frame::Frame;
 pub use pose::{Pose2, Representation, Velocity2, read_pose, read_velocity, wrap_angle};

@@ -43,8 +43,10 @@ pub enum Request {
     CancelQuery {
         reference: u64,
     },
+    /// Removes the action with this refnum; `None`: the top-level action, replaced with
+    /// `action-idle`.
     RemoveAction {
-        reference: u64,
+        reference: Option<u64>,
     },
     Action(Action),
     /// The perception streams the robot offers.
@@ -131,9 +133,11 @@ impl Request {
                 "queries": queries.iter().map(|q| json!(["get-object-kinematics", kin(q)])).collect::<Vec<_>>(),
                 "period": period_s,
             }),
-            Request::CancelQuery { reference } | Request::RemoveAction { reference } => {
-                json!({"reference-number": reference})
-            }
+            Request::CancelQuery { reference } => json!({"reference-number": reference}),
+            Request::RemoveAction { reference } => match reference {
+                Some(r) => json!({"reference-number": r}),
+                None => json!({}),
+            },
             Request::Action(a) => a.fields(),
             Request::GetPerceptionStreams => json!({}),
             Request::PerceptionStreamStart {
@@ -213,7 +217,12 @@ impl Request {
                 reference: reference("cancel-query")?,
             }),
             "remove-action" => Ok(Request::RemoveAction {
-                reference: reference("remove-action")?,
+                reference: match fl.get("reference-number") {
+                    None | Some(Value::Null) => None,
+                    Some(v) => Some(v.as_u64().ok_or_else(|| {
+                        field_err("reference-number", "needs a whole number >= 0 (or none)")
+                    })?),
+                },
             }),
             k if k.starts_with("action-") => Ok(Request::Action(Action::parse(k, fl)?)),
             "get-perception-streams" => Ok(Request::GetPerceptionStreams),
@@ -259,6 +268,7 @@ mod tests {
             },
             0.05,
             0.2,
+            crate::protocol::Mobility::default(),
         );
         for r in [
             Request::privilege(3),
@@ -269,7 +279,8 @@ mod tests {
                 period_s: 0.05,
             },
             Request::CancelQuery { reference: 4 },
-            Request::RemoveAction { reference: 5 },
+            Request::RemoveAction { reference: Some(5) },
+            Request::RemoveAction { reference: None },
             Request::Action(Action::Stand),
             Request::Action(Action::Timeout {
                 action: Box::new(g.clone()),
@@ -281,7 +292,14 @@ mod tests {
                     mobility: Some(json!({"avoid-obstacles": false})),
                 }),
                 seconds: 0.3,
+                after_success: true,
             }),
+            Request::Action(crate::protocol::bounded_move(
+                [0.1, 0.3, 0.0],
+                crate::protocol::Mobility::default(),
+                0.3,
+            )),
+            Request::Action(Action::Idle),
             Request::Action(Action::Sequential(vec![g, Action::Stand])),
             Request::GetPerceptionStreams,
             Request::PerceptionStreamStart {
@@ -295,10 +313,10 @@ mod tests {
             let f = Frame::parse(&r.frame(Some(9)).to_text()).unwrap();
             assert_eq!(Request::parse(&f).unwrap(), r, "{}", f.to_text());
         }
-        let f = Frame::parse(r#"["remove-action",{},3]"#).unwrap();
+        let f = Frame::parse(r#"["remove-action",{"reference-number":-1},3]"#).unwrap();
         assert!(
             Request::parse(&f).is_err(),
-            "remove-action without its refnum"
+            "remove-action with a refnum that is not one"
         );
     }
 }

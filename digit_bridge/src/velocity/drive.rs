@@ -1,7 +1,8 @@
 //! The drive loop: at a fixed rate, the latest pose (refused when stale), the replies to the
-//! command in force, the blockage rule (stand, wait, probe), then one filtered command; near
-//! the goal, one settling `action-goto`.
+//! recent commands, the robot-stop rule (stand, probe later, end at the last stop), then one
+//! filtered command bounded on the robot's side; near the goal, one settling `action-goto`.
 
+use std::collections::VecDeque;
 use std::time::Duration;
 
 use serde_json::json;
@@ -12,9 +13,10 @@ use tokio::time::Instant;
 use super::pursuit::{Tracker, predict, reference};
 use super::{Live, LiveSays, SafetyFilter, Tick, VelocityConfig};
 use crate::client::{Client, ClientError};
-use crate::follow::{self, FollowError};
+use crate::follow::{self, FollowError, FollowStats};
 use crate::protocol::{
-    self, Action, Event, Frame, KinematicsQuery, Pose2, Request, Status, Velocity2, wrap_angle,
+    self, Event, Frame, KinematicsQuery, Pose2, Request, Status, Velocity2, bounded_move,
+    wrap_angle,
 };
 
 /// The latest pose, the velocity the robot reports (forward speed, turn rate) and when it
@@ -44,16 +46,18 @@ fn stamped_pose_watch(
 }
 
 /// Follows `path` (world frame; the first point is where the robot stands) at `cfg.rate_hz`,
-/// every command through `filter`; `on_tick` sees every tick. Returns the robot's final pose
-/// (a fresh one, within tolerance of the goal). On any fault the robot is stopped.
+/// every command through `filter`; `on_tick` sees every tick, `stats` counts the robot's stops
+/// and the bounds that fired. Returns the robot's final pose (a fresh one, within tolerance of
+/// the goal). On any fault the robot is stopped.
 pub async fn follow_velocity(
     client: &Client,
     path: &[Pose2],
     filter: &dyn SafetyFilter,
     cfg: &VelocityConfig,
+    stats: &mut FollowStats,
     on_tick: &mut impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
-    follow_velocity_live(client, path, filter, cfg, None, on_tick).await
+    follow_velocity_live(client, path, filter, cfg, None, stats, on_tick).await
 }
 
 /// [`follow_velocity`] on a live map: at every tick `live` may hand over a new path (taken
@@ -64,6 +68,7 @@ pub async fn follow_velocity_live(
     filter: &dyn SafetyFilter,
     cfg: &VelocityConfig,
     live: Option<&dyn Live>,
+    stats: &mut FollowStats,
     on_tick: &mut impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
     cfg.check()?;
@@ -73,7 +78,7 @@ pub async fn follow_velocity_live(
     follow::take_control(client, cfg.priority).await?;
     let period = 1.0 / cfg.rate_hz;
     let (query, pose_rx, watcher) = stamped_pose_watch(client, period / 2.0)?;
-    let out = drive(client, path, filter, cfg, live, pose_rx, on_tick).await;
+    let out = drive(client, path, filter, cfg, live, pose_rx, stats, on_tick).await;
     watcher.abort();
     let _ = client.notify(&Request::CancelQuery { reference: query });
     client.forget(query);
@@ -83,12 +88,18 @@ pub async fn follow_velocity_live(
     out
 }
 
-/// A blocked way: since when, and when the motion was last tried.
-#[derive(Debug, Clone, Copy)]
-struct Blocked {
-    since: Instant,
-    probed: Instant,
+/// A motion sent, whose replies are read for as long as it is recent.
+struct Sent {
+    refnum: u64,
+    at: Instant,
+    replies: UnboundedReceiver<Frame>,
+    /// Its bound fired (counted once).
+    bound_fired: bool,
 }
+
+/// A motion's failure counts for this many periods after it was sent (a replaced motion's
+/// failure still comes in after the next was sent).
+const RECENT_PERIODS: u32 = 3;
 
 /// The drive loop's state between ticks.
 struct Drive<'a> {
@@ -97,23 +108,25 @@ struct Drive<'a> {
     filter: &'a dyn SafetyFilter,
     tracker: Tracker<'a>,
     goal: Pose2,
+    period: Duration,
     /// A pose older than this stops the robot; so does a command unanswered this long.
     stale: Duration,
-    /// Each command's `action-duration` (s).
+    /// Each command's bound (s): the `action-duration` of its sequence.
     duration_s: f64,
     started: Instant,
     /// The last command sent (forward speed, turn rate).
     last_cmd: (f64, f64),
-    /// The command in force: its refnum and its replies.
-    latest: Option<(u64, UnboundedReceiver<Frame>)>,
-    latest_sent: Instant,
+    /// The motions sent in the last `RECENT_PERIODS` periods, oldest first; the last is the
+    /// one in force.
+    recent: VecDeque<Sent>,
     /// When the oldest command with no answer yet was sent (any frame for the newest command
     /// answers all before it: the robot handles them in order).
     unanswered_since: Option<Instant>,
-    failing_since: Option<Instant>,
-    blocked: Option<Blocked>,
+    /// Standing after a robot stop, until this probe time.
+    probe_at: Option<Instant>,
     /// Held standing by the live map, since when.
     held: Option<Instant>,
+    stats: &'a mut FollowStats,
 }
 
 /// The latest pose as this tick sees it.
@@ -123,14 +136,6 @@ struct Seen {
     /// The robot's reported (forward speed, turn rate), when it reports one.
     measured_vel: Option<Velocity2>,
     age: Duration,
-}
-
-/// What the blockage rule says for this tick.
-enum Blockage {
-    /// Send the motion (the way is clear, or this is a probe).
-    Drive,
-    /// Stand this tick.
-    Wait,
 }
 
 impl<'a> Drive<'a> {
@@ -163,104 +168,79 @@ impl<'a> Drive<'a> {
         }
     }
 
-    /// The replies to the command in force: the last status seen decides (a command that
-    /// fails is first reported running, and each tick sends a new one); an `error`, or an end
-    /// that is neither its own expiry nor expected while blocked, ends the walk.
-    fn read_statuses(&mut self) -> Result<(), FollowError> {
-        let Some((_, rx)) = self.latest.as_mut() else {
-            return Ok(());
-        };
-        let mut last = None;
-        while let Ok(f) = rx.try_recv() {
-            self.unanswered_since = None;
-            let (status, info) = match Event::read(&f) {
-                Event::Error { info } => {
-                    return Err(FollowError::Failed {
-                        index: self.tracker.seg + 1,
-                        info,
-                    });
+    /// The replies to the recent motions. The first `failure` of any of them is returned (a
+    /// robot stop: a replaced motion's counts, and a newer one's `running` does not clear
+    /// it); a sequence's `success` is its bound firing (counted); a replaced motion's
+    /// `inactive` is expected, the one in force's is a cancellation (someone else replaced
+    /// or removed it, or took the privilege); an `error` ends the walk.
+    fn read_statuses(&mut self) -> Result<Option<String>, FollowError> {
+        let newest = self.recent.back().map(|s| s.refnum);
+        let mut failure = None;
+        for sent in self.recent.iter_mut() {
+            while let Ok(f) = sent.replies.try_recv() {
+                if Some(sent.refnum) == newest {
+                    self.unanswered_since = None;
                 }
-                Event::ActionStatus { status, info } => (Some(status), info),
-                _ => (None, String::new()),
-            };
-            match status {
-                Some(Status::Inactive) => {
-                    // The command in force ended: its action-duration ran out (expected while
-                    // waiting out a blockage, or after a late tick), or someone else ended it
-                    // (a stolen privilege, a removal): cancelled.
-                    let expired =
-                        self.latest_sent.elapsed().as_secs_f64() >= self.duration_s - 1e-3;
-                    if !(expired || self.blocked.is_some()) {
-                        return Err(FollowError::MotionCancelled {
+                match Event::read(&f) {
+                    Event::Error { info } => {
+                        return Err(FollowError::Failed {
                             index: self.tracker.seg + 1,
                             info,
                         });
                     }
+                    Event::ActionStatus { status, info } => match status {
+                        Status::Failure => {
+                            failure.get_or_insert(info);
+                        }
+                        Status::Success if !sent.bound_fired => {
+                            sent.bound_fired = true;
+                            self.stats.bound_stops += 1;
+                            self.client.note(&json!({"event": "a motion's bound fired (no newer command in time): the robot idled", "bound_stops": self.stats.bound_stops}));
+                        }
+                        Status::Inactive if Some(sent.refnum) == newest => {
+                            return Err(FollowError::MotionCancelled {
+                                index: self.tracker.seg + 1,
+                                info,
+                            });
+                        }
+                        _ => {}
+                    },
+                    _ => {}
                 }
-                Some(st) => last = Some(st),
-                None => {}
             }
         }
-        match last {
-            Some(Status::Failure) => {
-                self.failing_since.get_or_insert_with(Instant::now);
+        // Older motions are read for RECENT_PERIODS periods, then forgotten.
+        let keep = self.period * RECENT_PERIODS;
+        while self.recent.len() > 1 && self.recent.front().is_some_and(|s| s.at.elapsed() > keep) {
+            if let Some(old) = self.recent.pop_front() {
+                self.client.forget(old.refnum);
             }
-            Some(Status::Running) => self.failing_since = None,
-            _ => {}
         }
+        Ok(failure)
+    }
+
+    /// The robot stopped a motion: stand at once and stand until the probe (or end the walk
+    /// at the last stop); the live side may still hand over a new path meanwhile.
+    async fn robot_stopped(&mut self, info: &str) -> Result<(), FollowError> {
+        self.forget_recent();
+        self.last_cmd = (0.0, 0.0);
+        let wait = follow::robot_stop(self.client, self.stats, &self.cfg.stops, info).await?;
+        self.probe_at = Some(Instant::now() + wait);
         Ok(())
     }
 
-    /// Motions failing beyond the grace: the way is blocked, so stand and wait for it to
-    /// clear, probing with the motion every `probe_every`; past `clear_wait`, give up.
-    async fn blockage(&mut self) -> Result<Blockage, FollowError> {
-        let cfg = self.cfg;
-        if let Some(since) = self.failing_since
-            && since.elapsed() > cfg.failure_grace
-            && self.blocked.is_none()
-        {
-            tracing::warn!(
-                "the way is blocked: standing, waiting up to {:.0} s for it to clear",
-                cfg.clear_wait.as_secs_f64()
-            );
-            self.client
-                .note(&json!({"event": "blocked", "after_s": since.elapsed().as_secs_f64()}));
-            follow::stop(self.client).await;
-            self.forget_latest();
-            let now = Instant::now();
-            self.blocked = Some(Blocked {
-                since: now,
-                probed: now,
-            });
-            self.last_cmd = (0.0, 0.0);
-            return Ok(Blockage::Wait);
-        }
-        let Some(Blocked { since, probed }) = self.blocked else {
-            return Ok(Blockage::Drive);
-        };
-        if self.failing_since.is_none() && self.latest.is_some() {
-            // The probe runs: the way is clear again.
-            let after = since.elapsed().as_secs_f64();
-            tracing::info!("the way is clear after {after:.1} s: following again");
-            self.client.note(
-                &json!({"event": format!("the way cleared after {after:.1} s: following again")}),
-            );
-            self.blocked = None;
-            Ok(Blockage::Drive)
-        } else if since.elapsed() > cfg.clear_wait {
-            Err(FollowError::Blocked {
-                secs: since.elapsed().as_secs_f64(),
-            })
-        } else if probed.elapsed() < cfg.probe_every {
-            Ok(Blockage::Wait)
-        } else {
-            // Probe: send the motion once more, and see what the robot says.
-            self.blocked = Some(Blocked {
-                since,
-                probed: Instant::now(),
-            });
-            self.failing_since = None;
-            Ok(Blockage::Drive)
+    /// Whether the robot stands after a robot stop this tick (no motion until the probe);
+    /// past the probe time it follows again, and the probe's first motion tells.
+    fn standing_for_probe(&mut self) -> bool {
+        match self.probe_at {
+            Some(at) if Instant::now() < at => true,
+            Some(_) => {
+                self.probe_at = None;
+                self.client
+                    .note(&json!({"event": "probing after a robot stop: following again"}));
+                false
+            }
+            None => false,
         }
     }
 
@@ -298,26 +278,28 @@ impl<'a> Drive<'a> {
         })
     }
 
-    /// Sends the tick's command as `action-move` inside `action-duration`; it becomes the
-    /// command in force.
+    /// Sends the tick's command as a motion the robot bounds itself ([`bounded_move`]); it
+    /// becomes the command in force.
     fn send(&mut self, tick: &Tick) -> Result<(), FollowError> {
         let cmd = tick.command;
-        let mv = Action::Move {
-            axy: [cmd.omega, cmd.v, 0.0],
-            mobility: Some(json!({"avoid-obstacles": false})),
-        };
-        let (refnum, rx) = self.client.send(&Request::Action(Action::Duration {
-            action: Box::new(mv),
-            seconds: self.duration_s,
-        }))?;
-        self.latest_sent = Instant::now();
-        self.unanswered_since.get_or_insert(self.latest_sent);
-        if let Some((old, _)) = self.latest.replace((refnum, rx)) {
-            self.client.forget(old);
-        }
+        let motion = bounded_move([cmd.omega, cmd.v, 0.0], self.cfg.mobility, self.duration_s);
+        let (refnum, replies) = self.client.send(&Request::Action(motion))?;
+        let at = Instant::now();
+        self.unanswered_since.get_or_insert(at);
+        self.recent.push_back(Sent {
+            refnum,
+            at,
+            replies,
+            bound_fired: false,
+        });
         self.last_cmd = (cmd.v, cmd.omega);
         self.client.note(&json!({"tick": tick}));
         Ok(())
+    }
+
+    /// When the command in force was sent.
+    fn latest_sent(&self) -> Option<Instant> {
+        self.recent.back().map(|s| s.at)
     }
 
     /// What the live map says this tick: a new path is taken at once; a hold stands the
@@ -364,11 +346,23 @@ impl<'a> Drive<'a> {
             self.client
                 .note(&json!({"event": format!("{why}: standing")}));
             follow::stop(self.client).await;
-            self.forget_latest();
+            self.forget_recent();
             self.last_cmd = (0.0, 0.0);
             self.held = Some(Instant::now());
         }
         Ok(LiveTick::Skip)
+    }
+
+    /// While standing for a probe, the live side is still heard: a new path is taken (the
+    /// probe follows it), an end ends the walk; nothing moves.
+    fn live_while_stopped(&mut self, live: &dyn Live, seen: &Seen) -> Result<(), FollowError> {
+        match live.poll(seen.pose) {
+            LiveSays::Path(p) if p.len() >= 2 => self.tracker.replace(p),
+            LiveSays::Path(p) => return Err(FollowError::ShortPath(p.len())),
+            LiveSays::End(why) => return Err(FollowError::Live(why)),
+            LiveSays::Go | LiveSays::Hold(_) | LiveSays::Look { .. } => {}
+        }
+        Ok(())
     }
 
     /// Following again after a hold, if there was one.
@@ -381,10 +375,11 @@ impl<'a> Drive<'a> {
         LiveTick::Follow
     }
 
-    fn forget_latest(&mut self) {
-        if let Some((old, _)) = self.latest.take() {
-            self.client.forget(old);
+    fn forget_recent(&mut self) {
+        for old in self.recent.drain(..) {
+            self.client.forget(old.refnum);
         }
+        self.unanswered_since = None;
     }
 }
 
@@ -401,6 +396,7 @@ enum LiveTick {
 /// A look is done once the robot faces its heading this closely.
 const LOOK_TOLERANCE_RAD: f64 = 0.1;
 
+#[allow(clippy::too_many_arguments)]
 async fn drive(
     client: &Client,
     path: &[Pose2],
@@ -408,6 +404,7 @@ async fn drive(
     cfg: &VelocityConfig,
     live: Option<&dyn Live>,
     mut pose_rx: PoseWatch,
+    stats: &mut FollowStats,
     on_tick: &mut impl FnMut(&Tick),
 ) -> Result<Pose2, FollowError> {
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
@@ -426,16 +423,16 @@ async fn drive(
         filter,
         tracker: Tracker::new(path),
         goal,
+        period,
         stale,
         duration_s: cfg.duration_periods / cfg.rate_hz,
         started: Instant::now(),
         last_cmd: (0.0, 0.0),
-        latest: None,
-        latest_sent: Instant::now(),
+        recent: VecDeque::new(),
         unanswered_since: None,
-        failing_since: None,
-        blocked: None,
+        probe_at: None,
         held: None,
+        stats,
     };
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -444,7 +441,7 @@ async fn drive(
             Some(l) => {
                 // News ticks at once, but not within half a period of the last command: a
                 // command must be answered before the next replaces it.
-                let earliest = d.latest_sent + period / 2;
+                let earliest = d.latest_sent().unwrap_or(d.started) + period / 2;
                 tokio::select! {
                     _ = ticker.tick() => {}
                     () = async {
@@ -459,7 +456,16 @@ async fn drive(
         }
         let seen = d.fresh_pose(&pose_rx)?;
         d.check_keeping_up()?;
-        d.read_statuses()?;
+        if let Some(info) = d.read_statuses()? {
+            d.robot_stopped(&info).await?;
+            continue;
+        }
+        if d.standing_for_probe() {
+            if let Some(live) = live {
+                d.live_while_stopped(live, &seen)?;
+            }
+            continue;
+        }
         if let Some(live) = live {
             match d.live(live, &seen).await? {
                 LiveTick::Follow => {}
@@ -471,71 +477,78 @@ async fn drive(
                 }
             }
         }
-        if let Blockage::Wait = d.blockage().await? {
-            continue;
-        }
         let Some(tick) = d.tick(seen) else {
             break;
         };
         d.send(&tick)?;
         on_tick(&tick);
     }
-    d.forget_latest();
-    settle(client, goal, cfg, &mut pose_rx, stale).await
+    d.forget_recent();
+    settle(client, goal, cfg, &mut pose_rx, stale, d.stats).await
 }
-/// One `action-goto` at tight tolerances; success claimed from a fresh pose within them.
+
+/// One `action-goto` at tight tolerances; success claimed from a fresh pose within them. A
+/// failure where the robot already stands within the arrival tolerance is arrival; any other
+/// is a robot stop (stand, probe with the goto again, end at the last stop).
 async fn settle(
     client: &Client,
     goal: Pose2,
     cfg: &VelocityConfig,
     pose_rx: &mut PoseWatch,
     stale: Duration,
+    stats: &mut FollowStats,
 ) -> Result<Pose2, FollowError> {
-    let goto = protocol::goto(
-        goal,
-        cfg.position_tolerance_m,
-        cfg.orientation_tolerance_rad,
-    );
-    let (refnum, mut statuses) = client.send(&Request::Action(Action::Timeout {
-        action: Box::new(goto),
-        seconds: cfg.settle_timeout_s,
-    }))?;
-    let deadline = Instant::now() + Duration::from_secs_f64(cfg.settle_timeout_s + 2.0);
     // The reported pose carries noise and sway: arrival allows them on top of the goto's
     // tolerance.
     let arrival_m = 2.0 * cfg.position_tolerance_m + 0.05;
-    let mut failing_since: Option<Instant> = None;
-    let result = loop {
-        let grace = failing_since.map(|t| cfg.failure_grace.saturating_sub(t.elapsed()));
-        tokio::select! {
-            f = statuses.recv() => {
-                let Some(f) = f else { break Err(FollowError::Client(ClientError::Lost)) };
-                match Event::read(&f) {
-                    Event::Error { info } => break Err(FollowError::Failed { index: 0, info }),
-                    Event::ActionStatus { status: Status::Success, .. } => break Ok(()),
-                    Event::ActionStatus { status: Status::Running, .. } => failing_since = None,
-                    Event::ActionStatus { status: Status::Failure, .. } => { failing_since.get_or_insert_with(Instant::now); }
-                    Event::ActionStatus { status: Status::Inactive, info } => break Err(FollowError::Cancelled { index: 0, info }),
-                    _ => {}
+    loop {
+        let goto = protocol::goto(
+            goal,
+            cfg.position_tolerance_m,
+            cfg.orientation_tolerance_rad,
+            cfg.mobility,
+        );
+        // The goto ends at the goal (8 cm away at most); our deadline stands it otherwise.
+        let (refnum, mut statuses) = client.send(&Request::Action(goto))?;
+        let deadline = Instant::now() + Duration::from_secs_f64(cfg.settle_timeout_s);
+        let result = loop {
+            tokio::select! {
+                f = statuses.recv() => {
+                    let Some(f) = f else { break Err(FollowError::Client(ClientError::Lost)) };
+                    match Event::read(&f) {
+                        Event::Error { info } => break Err(FollowError::Failed { index: 0, info }),
+                        Event::ActionStatus { status: Status::Success, .. } => break Ok(None),
+                        Event::ActionStatus { status: Status::Failure, info } => break Ok(Some(info)),
+                        Event::ActionStatus { status: Status::Inactive, info } => break Err(FollowError::Cancelled { index: 0, info }),
+                        _ => {}
+                    }
                 }
+                _ = tokio::time::sleep_until(deadline) => break Err(FollowError::Timeout { index: 0, secs: cfg.settle_timeout_s }),
             }
-            _ = async { match grace { Some(g) => tokio::time::sleep(g).await, None => std::future::pending().await } } => {
-                // A goto that fails where the robot already stands within the arrival
-                // tolerance has nothing left to do: not a blockage.
-                let near = pose_rx.borrow().is_some_and(|(p, _, at)| {
-                    at.elapsed() <= stale && (p.x - goal.x).hypot(p.y - goal.y) <= arrival_m
-                });
-                if near {
-                    tracing::info!("the settling goto reports failure, but the robot is within {arrival_m:.2} m of the goal");
-                    break Ok(());
-                }
-                break Err(FollowError::Blocked { secs: cfg.failure_grace.as_secs_f64() });
-            }
-            _ = tokio::time::sleep_until(deadline) => break Err(FollowError::Timeout { index: 0, secs: cfg.settle_timeout_s }),
+        };
+        client.forget(refnum);
+        let Some(info) = result? else { break };
+        // A goto that fails where the robot already stands within the arrival tolerance
+        // has nothing left to do: not a stop.
+        let near = pose_rx.borrow().is_some_and(|(p, _, at)| {
+            at.elapsed() <= stale && (p.x - goal.x).hypot(p.y - goal.y) <= arrival_m
+        });
+        if near {
+            tracing::info!(
+                "the settling goto reports failure ({info}), but the robot is within {arrival_m:.2} m of the goal"
+            );
+            follow::stop(client).await;
+            break;
         }
-    };
-    client.forget(refnum);
-    result?;
+        let wait = follow::robot_stop(
+            client,
+            stats,
+            &cfg.stops,
+            &format!("the settling goto: {info}"),
+        )
+        .await?;
+        tokio::time::sleep(wait).await;
+    }
     // Arrival from a fresh pose only (one that arrived after the success).
     let after = Instant::now();
     let fresh = tokio::time::timeout(

@@ -1,31 +1,35 @@
 //! Velocity following: at a fixed rate, from the latest pose, a pure-pursuit reference on the
 //! verified path, passed through a safety filter (the CBF filter of the planner, behind the
 //! [`SafetyFilter`] trait so that this crate does not depend on it), sent as `action-move` in
-//! the body frame, each command wrapped in `action-duration` of a few periods so that the
-//! robot stops by itself when commands stop coming. Near the goal one `action-goto` settles at
-//! tight tolerances.
+//! the body frame with Digit's own avoidance as configured. Each command is bounded on the
+//! robot's side by what the manual guarantees: `action-sequential [action-duration {move, a
+//! few periods}, action-idle]` ([`protocol::bounded_move`](crate::protocol::bounded_move)), so
+//! the robot stands when commands stop coming (a killed or frozen client). Near the goal one
+//! `action-goto` settles at tight tolerances.
 //!
 //! No motion is sent before a fresh pose has arrived; a pose older than `stale_periods`
-//! periods stops the robot; arrival is claimed only from a fresh pose within tolerance.
+//! periods stops the robot; arrival is claimed only from a fresh pose within tolerance. The
+//! first `failure` of any motion sent in the last three periods is a robot stop
+//! ([`StopPolicy`](crate::follow::StopPolicy)): stand, probe later, end at the last stop. A
+//! sequence's `success` means its bound fired (counted in [`FollowStats`]), never arrival.
 //!
 //! # Layout
 //! * `pursuit`: pure pursuit on the polyline, the unicycle prediction and the reference
 //!   (pure functions).
 //! * `drive`: [`follow_velocity`], the drive loop's named steps and the settling goto.
-//! * `recovery`: [`follow_with_recovery`], the recovery policy around it.
+//! * `recovery`: [`follow_with_recovery`], the steps of a walk recorded around it.
 
-use std::time::Duration;
-
-use crate::follow::SettingError;
-use crate::protocol::{Pose2, Velocity2};
+use crate::follow::{SettingError, StopPolicy};
+use crate::protocol::{Mobility, Pose2, Velocity2};
 
 mod drive;
 mod pursuit;
 mod recovery;
 
+pub use crate::follow::FollowStats;
 pub use drive::{follow_velocity, follow_velocity_live};
 pub use pursuit::{predict, segment_distance};
-pub use recovery::{ReplanError, Step, follow_with_recovery};
+pub use recovery::{Step, follow_with_recovery};
 
 /// The command a safety filter lets through.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -105,13 +109,10 @@ pub struct VelocityConfig {
     pub orientation_tolerance_rad: f64,
     /// A pose older than this many periods stops the robot.
     pub stale_periods: f64,
-    pub failure_grace: Duration,
-    /// A blocked way (motions failing beyond the grace): stand and wait this long for it to
-    /// clear, probing with the motion every `probe_every`, before giving up.
-    pub clear_wait: Duration,
-    pub probe_every: Duration,
-    /// Replans after a blockage that did not clear (`follow_with_recovery`).
-    pub max_replans: u32,
+    /// Robot stops: stand, probe, end at the last.
+    pub stops: StopPolicy,
+    /// Digit's own obstacle avoidance, sent with every motion.
+    pub mobility: Mobility,
     pub priority: i64,
     /// Budget of the settling goto (s).
     pub settle_timeout_s: f64,
@@ -132,10 +133,8 @@ impl Default for VelocityConfig {
             position_tolerance_m: 0.05,
             orientation_tolerance_rad: 0.2,
             stale_periods: 3.0,
-            failure_grace: Duration::from_secs(1),
-            clear_wait: Duration::from_secs(10),
-            probe_every: Duration::from_secs(1),
-            max_replans: 2,
+            stops: StopPolicy::default(),
+            mobility: Mobility::default(),
             priority: 0,
             settle_timeout_s: 30.0,
         }
@@ -168,6 +167,21 @@ impl VelocityConfig {
                     want: "positive and finite",
                 });
             }
+        }
+        let th = self.mobility.obstacle_threshold_m;
+        if !(th >= 0.0 && th.is_finite()) {
+            return Err(SettingError {
+                setting: "obstacle threshold (m)",
+                value: th,
+                want: ">= 0 and finite",
+            });
+        }
+        if self.stops.max_stops == 0 {
+            return Err(SettingError {
+                setting: "robot stops per walk",
+                value: 0.0,
+                want: "at least 1",
+            });
         }
         if !(self.pose_latency_s >= 0.0 && self.pose_latency_s.is_finite()) {
             return Err(SettingError {

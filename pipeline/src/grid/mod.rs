@@ -123,6 +123,18 @@ impl OccupancyGrid {
     /// (occupied, unknown, or off the map), looked for within `reach_m` of `p`; `reach_m`
     /// when there is none that close. 0 inside such a cell.
     pub fn clearance_at(&self, p: [f64; 2], reach_m: f64) -> f64 {
+        self.distance_to(p, reach_m, |c| c != Some(Cell::Free))
+    }
+
+    /// [`clearance_at`](Self::clearance_at) to occupied cells only (what a robot's own
+    /// obstacle map holds: unknown and off-map cells are no obstacle to it).
+    pub fn obstacle_clearance_at(&self, p: [f64; 2], reach_m: f64) -> f64 {
+        self.distance_to(p, reach_m, |c| c == Some(Cell::Occupied))
+    }
+
+    /// The exact distance from `p` to the nearest cell that `counts` (given the cell, `None`
+    /// off the map), within `reach_m`; `reach_m` when none is that close.
+    fn distance_to(&self, p: [f64; 2], reach_m: f64, counts: impl Fn(Option<Cell>) -> bool) -> f64 {
         let res = self.resolution_m;
         if !(p[0].is_finite() && p[1].is_finite() && reach_m > 0.0 && res > 0.0) {
             return 0.0;
@@ -141,7 +153,8 @@ impl OccupancyGrid {
             for c in c0..=c1 {
                 let on_map =
                     c >= 0 && r >= 0 && (c as usize) < self.width && (r as usize) < self.height;
-                if on_map && self.get(c as usize, r as usize) == Cell::Free {
+                let here = on_map.then(|| self.get(c as usize, r as usize));
+                if !counts(here) {
                     continue;
                 }
                 let lo = [
@@ -190,6 +203,24 @@ mod tests {
         best
     }
 
+    /// Distance from `p` to every occupied cell of the grid (off the map is free), by brute
+    /// force.
+    fn brute_on_map(g: &OccupancyGrid, p: [f64; 2], reach: f64) -> f64 {
+        let mut best = reach;
+        for r in 0..g.height {
+            for c in 0..g.width {
+                if g.get(c, r) != Cell::Occupied {
+                    continue;
+                }
+                let (lo, hi) = g.cell_box(c, r);
+                let dx = (lo[0] - p[0]).max(p[0] - hi[0]).max(0.0);
+                let dy = (lo[1] - p[1]).max(p[1] - hi[1]).max(0.0);
+                best = best.min(dx.hypot(dy));
+            }
+        }
+        best
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
         /// The local search finds what a search over every cell finds.
@@ -206,6 +237,16 @@ mod tests {
             let p = [-0.4 + fx * w as f64 * 0.05, 0.3 + fy * h as f64 * 0.05];
             let got = g.clearance_at(p, reach);
             prop_assert!((got - brute(&g, p, reach)).abs() < 1e-12, "{} vs {}", got, brute(&g, p, reach));
+            // Occupied cells only: the same search on a grid whose other cells are free.
+            let mut occ = g.clone();
+            for c in occ.cells.iter_mut() {
+                if *c != Cell::Occupied {
+                    *c = Cell::Free;
+                }
+            }
+            let got = g.obstacle_clearance_at(p, reach);
+            let want = brute_on_map(&occ, p, reach);
+            prop_assert!((got - want).abs() < 1e-12, "{} vs {}", got, want);
         }
     }
 

@@ -139,6 +139,12 @@ pub struct Dynamic {
     /// Its velocity from when it appears (m/s).
     #[serde(default)]
     pub velocity: P2,
+    /// Seen only by Digit's own obstacle avoidance (the mock's), never rendered by its
+    /// sensors: a test's way of putting something in front of the robot that only the
+    /// robot's own layer sees (a person our map missed). With `appear_at_s = 0` and no
+    /// velocity it stands still all along.
+    #[serde(default)]
+    pub unseen: bool,
 }
 
 fn default_dynamic_z() -> P2 {
