@@ -324,3 +324,177 @@ fn a_half_open_link_is_met_by_reconnecting_and_standing() {
         "still moving: {a:?} -> {b:?}"
     );
 }
+
+/// The bound the robot keeps: a `deploy` killed (SIGKILL) or frozen (SIGSTOP) mid-walk at
+/// 0.3 m/s, against a mock that keeps walking when its client goes away (`disconnect=keep`):
+/// the last streamed motion's sequence reaches its `action-idle`, so the mock's true speed is
+/// 0 within the motion's duration (3 periods) plus v / a_max of braking. The mock runs in
+/// process, on real time, so its true state is read directly.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_or_frozen_client_leaves_a_robot_that_stands_by_itself() {
+    use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
+    use digit_bridge::protocol::Pose2;
+    let rec = root().join("recordings/lab_room.mcap");
+    for signal in ["KILL", "STOP"] {
+        let mock = std::sync::Arc::new(Mock::start(MockConfig {
+            pose: Pose2 {
+                x: 6.5,
+                y: 4.0,
+                yaw: 3.0,
+            },
+            faults: Faults::parse("disconnect=keep").unwrap(),
+            realism: Some(Realism::default()),
+            ..Default::default()
+        }));
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("ws://{}", listener.local_addr().unwrap());
+        let m = mock.clone();
+        let server = tokio::spawn(async move {
+            digit_bridge::mock::serve_on(&m, listener, std::future::pending()).await;
+        });
+        let tmp = tempfile::tempdir().unwrap();
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_digit-planner"))
+            .args([
+                "deploy",
+                "--robot",
+                &url,
+                "--recording",
+                rec.to_str().unwrap(),
+                "--goal",
+                "3.6,3.0",
+                "--speed-mps",
+                "0.3",
+            ])
+            .current_dir(tmp.path())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        // Walking at full speed.
+        let t0 = std::time::Instant::now();
+        while mock.velocity().is_none_or(|v| v.vx < 0.28) {
+            assert!(
+                t0.elapsed().as_secs() < 30,
+                "{signal}: never walked at 0.3 m/s"
+            );
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+        }
+        let pid = child.id().to_string();
+        let at = mock.time().unwrap();
+        let killed = std::process::Command::new("kill")
+            .args([&format!("-{signal}"), &pid])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let stopped = loop {
+            let v = mock.velocity().unwrap();
+            let t = mock.time().unwrap();
+            if v.vx.abs() < 0.01 && v.wz.abs() < 0.02 {
+                break t - at;
+            }
+            assert!(
+                t - at < 5.0,
+                "{signal}: still walking {:.1} s after",
+                t - at
+            );
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        };
+        let cfg = digit_bridge::velocity::VelocityConfig::default();
+        let bar = cfg.duration_periods / cfg.rate_hz + 0.3 / Realism::default().max_accel + 0.05;
+        println!("SIG{signal}: the mock stood {stopped:.2} s after (bar {bar:.2} s)");
+        assert!(
+            stopped <= bar,
+            "SIG{signal}: stood {stopped:.2} s after, bar {bar:.2} s"
+        );
+        // And it stays standing.
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+        assert!(mock.velocity().unwrap().vx.abs() < 0.01);
+        assert_eq!(mock.action(), Some("idle"), "{signal}");
+        let _ = child.kill();
+        let _ = child.wait();
+        server.abort();
+    }
+}
+
+/// Digit's own avoidance keeps `robot radius + obstacle_threshold_m` (0.25 + 0.1 m) from
+/// obstacles: a goal 0.3 m from the desk's mapped edge (y = 0.85), which replay plans to by an escape
+/// edge, is refused before anything is sent, naming the clearance and the key; with the
+/// threshold lowered it plans. With the robot's avoidance switched off (an expert's choice),
+/// the walk says so on the console and in the report, and every motion carries it.
+#[test]
+fn the_robots_own_avoidance_is_named_at_preflight_and_when_off() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = root().join("recordings/lab_room.mcap");
+    let dry = |extra: &[&str]| {
+        let mut args = vec![
+            "deploy",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--goal",
+            "3.6,1.15",
+            "--dry-run",
+            "--pose",
+            "6.5,4.0,3.0",
+        ];
+        args.extend_from_slice(extra);
+        run(tmp.path(), &args)
+    };
+    let o = dry(&[]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("the goal (3.600, 1.150) is 0.300 m from an obstacle")
+            && t.contains("robot.obstacle_threshold_m")
+            && t.contains("nothing sent"),
+        "{t}"
+    );
+    std::fs::write(
+        tmp.path().join("low.toml"),
+        "[robot]\nobstacle_threshold_m = 0.02\n",
+    )
+    .unwrap();
+    let o = dry(&["--config", "low.toml"]);
+    assert!(o.status.success(), "{}", text(&o));
+    // Off: said, reported, sent.
+    std::fs::write(
+        tmp.path().join("off.toml"),
+        "[robot]\navoid_obstacles = false\n",
+    )
+    .unwrap();
+    let robot = mock("6.5,4.0,3.0");
+    let log = tmp.path().join("frames.jsonl");
+    let o = deploy(
+        tmp.path(),
+        &robot.url,
+        "3.6,3.0",
+        &[
+            "--config",
+            "off.toml",
+            "--report",
+            "r.json",
+            "--log",
+            log.to_str().unwrap(),
+        ],
+    );
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("obstacle avoidance is OFF"), "{t}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("r.json")).unwrap()).unwrap();
+    assert_eq!(report["robot_avoidance"], "OFF", "{report}");
+    assert_eq!(report["end"], "arrived", "{report}");
+    assert_eq!(report["robot_stops"], 0, "{report}");
+    let frames = std::fs::read_to_string(&log).unwrap();
+    let moves: Vec<&str> = frames
+        .lines()
+        .filter(|l| l.contains("\"sent\"") && l.contains("action-move"))
+        .collect();
+    assert!(!moves.is_empty());
+    assert!(
+        moves
+            .iter()
+            .all(|l| l.contains("\"avoid-obstacles\":false")),
+        "{}",
+        moves[0]
+    );
+}

@@ -46,7 +46,7 @@ pub use faults::{FaultError, Faults, StreamFaults};
 pub use robot::Realism;
 use robot::{Conn, Robot, tick};
 pub use sensors::{PELVIS_HEIGHT_M, Sensors, StreamSpec, frame_bytes};
-pub use server::run;
+pub use server::{run, serve_on};
 
 /// The mock's settings.
 #[derive(Debug, Clone)]

@@ -26,7 +26,12 @@ pub async fn run(listener: TcpListener, cfg: MockConfig, shutdown: impl Future<O
     if let Ok(a) = listener.local_addr() {
         cfg.stream_host = a.ip();
     }
-    let mock = Mock::start(cfg);
+    serve_on(&Mock::start(cfg), listener, shutdown).await;
+}
+
+/// Serves every connection to `listener` with `mock` (a mock the caller keeps, to read its
+/// true state) until `shutdown` completes. Its streams bind on the mock's `stream_host`.
+pub async fn serve_on(mock: &Mock, listener: TcpListener, shutdown: impl Future<Output = ()>) {
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
