@@ -402,8 +402,9 @@ pub struct MapArgs {
     /// into the same map.
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// Pin the streams' matrix layout (default: told per stream from `T-base-to-stream`, whose
-    /// translation is never zero); a frame whose matrices are not rigid in it is refused.
+    /// The streams' matrix layout (default `row`: the manual's, each inner JSON array a column,
+    /// as Agility's example reads it); a frame whose `T-base-to-stream` reads as the other
+    /// layout, or whose matrices are not rigid in it, is refused and counted.
     #[arg(long, value_enum, conflicts_with = "foxglove")]
     pub stream_layout: Option<LayoutArg>,
     #[command(flatten)]

@@ -53,7 +53,11 @@ fn stream_name(s: &Sensor) -> String {
     match s {
         Sensor::Vlp16 { .. } => "upper-velodyne-vlp16/depth/points".into(),
         Sensor::Depth { frame_id, .. } => {
-            let place = frame_id.trim_end_matches("_depth").replace('_', "-");
+            // Agility names the rear camera `backward`.
+            let place = frame_id
+                .trim_end_matches("_depth")
+                .replace('_', "-")
+                .replace("rear-", "backward-");
             format!("{place}-realsense-d430/depth/points")
         }
     }

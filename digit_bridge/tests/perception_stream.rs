@@ -298,11 +298,27 @@ async fn run_for(
     (stats, queue, h)
 }
 
-/// Every point, mapped through the frame's transforms, lands on the wall: in both layouts,
-/// the layout told from the first frame, paced at the rate asked for.
+/// Every point, mapped through the frame's transforms, lands on the wall: in the manual's
+/// layout (the default) and in the other, pinned, paced at the rate asked for; the other
+/// layout met with the default is refused frame by frame, counted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn frames_arrive_paced_and_placed_in_either_layout() {
-    for layout in [Layout::RowVector, Layout::ColumnVector] {
+    {
+        let r = robot(Peer {
+            layout: Some(Layout::ColumnVector),
+            ..Default::default()
+        })
+        .await;
+        let c = client(&r.url).await;
+        let mut cfg = StreamConfig::new(LIDAR);
+        cfg.rate_hz = Some(20.0);
+        let (stats, queue, _) = run_for(&c, &cfg, 0.5).await;
+        let stats = stats.unwrap();
+        assert!(queue.is_empty(), "{} frames taken", queue.len());
+        assert!(stats.layout_mismatch >= 3, "{stats:?}");
+        assert_eq!(stats.layout_mismatch, stats.not_rigid);
+    }
+    for layout in [Layout::DOCUMENTED, Layout::ColumnVector] {
         let r = robot(Peer {
             layout: Some(layout),
             ..Default::default()
@@ -311,6 +327,7 @@ async fn frames_arrive_paced_and_placed_in_either_layout() {
         let c = client(&r.url).await;
         let mut cfg = StreamConfig::new(LIDAR);
         cfg.rate_hz = Some(20.0);
+        cfg.layout = layout;
         let (stats, queue, _) = run_for(&c, &cfg, 1.0).await;
         let stats = stats.unwrap();
         assert_eq!(stats.layout, Some(layout));

@@ -222,8 +222,10 @@ async fn from_robot(
     let host = mapping::stream_host(robot);
     let client = Client::connect(robot, ConnectOptions::default()).await?;
     let mut streams = mapping::streams_to_map(&client, &a.streams, cfg).await?;
-    for s in &mut streams {
-        s.layout = a.stream_layout.map(crate::cli::LayoutArg::layout);
+    if let Some(l) = a.stream_layout {
+        for s in &mut streams {
+            s.layout = l.layout();
+        }
     }
     if streams.is_empty() {
         anyhow::bail!("{robot} offers no point streams to map");

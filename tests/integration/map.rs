@@ -187,6 +187,8 @@ fn map_from_the_mocks_streams_matches_the_scene() {
     for layout in ["row", "column"] {
         let mock = lab_room_mock(&["--stream-layout", layout]);
         let tmp = tempfile::tempdir().unwrap();
+        // The manual's layout (row vectors, each inner array a column) by default; the other
+        // pinned.
         let o = run(
             tmp.path(),
             &[
@@ -199,6 +201,8 @@ fn map_from_the_mocks_streams_matches_the_scene() {
                 "o",
                 "--record",
                 "s.mcap",
+                "--stream-layout",
+                layout,
             ],
         );
         assert!(o.status.success(), "{layout}: {}", text(&o));
@@ -229,6 +233,14 @@ fn map_from_the_mocks_streams_matches_the_scene() {
         };
         assert_eq!(lidar["stats"]["layout"], want, "{report}");
         assert_eq!(lidar["stats"]["not_rigid"], 0);
+        // The headers' clock: float seconds that keep pace with ours, no frame the robot's
+        // counter skipped, the UTC offset reported.
+        assert_eq!(lidar["stats"]["stamps"]["unit"], "seconds", "{report}");
+        assert_eq!(lidar["stats"]["dropped_by_robot"], 0, "{report}");
+        assert!(
+            lidar["stats"]["utc_offset_s"].as_f64().unwrap().abs() < 1.0,
+            "{report}"
+        );
         // The downward camera sees Digit's legs: the self-filter drops those points.
         let down = report["live"]["streams"]
             .as_array()
@@ -350,8 +362,9 @@ fn each_source_takes_its_own_options() {
     );
 }
 
-/// A layout pinned wrong (the robot writes row vectors, `map` is told column vectors): every
-/// frame is refused as not rigid, counted and named; nothing is mapped, and `map` says so.
+/// A layout pinned wrong (the robot writes row vectors, `map` is told column vectors), or a
+/// robot that writes column vectors met with the manual's default: every frame is refused,
+/// counted and named; nothing is mapped, and `map` says so.
 #[test]
 fn a_wrong_pinned_layout_refuses_every_frame() {
     let mock = lab_room_mock(&["--stream-layout", "row"]);
@@ -373,6 +386,28 @@ fn a_wrong_pinned_layout_refuses_every_frame() {
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("no frame was mapped"), "{}", text(&o));
     assert!(text(&o).contains("not a rigid transform"), "{}", text(&o));
+    // A robot that writes the other layout than the manual's, met with the default: every
+    // frame refused by the layout check, named with the way out.
+    let mock = lab_room_mock(&["--stream-layout", "column"]);
+    let o = run(
+        tmp.path(),
+        &[
+            "map",
+            "--robot",
+            &mock.url,
+            "--streams",
+            "upper-velodyne-vlp16/depth/points",
+            "--seconds",
+            "1.5",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    assert!(t.contains("no frame was mapped"), "{t}");
+    assert!(
+        t.contains("where the column-vector layout puts it") && t.contains("--stream-layout"),
+        "{t}"
+    );
 }
 
 /// Streams that misbehave as a real robot's might (torn frames, a non-rigid matrix, garbage

@@ -6,7 +6,7 @@ use serde_json::{Value, json};
 
 use super::actions::Node;
 use super::robot::{Current, Holder, Motion, Query, Robot};
-use super::sensors::PendingStart;
+use super::sensors::{AGILITY_IMAGE_STREAMS, PendingStart};
 use crate::protocol::{
     Action, CHANGE_ACTION, Event, FlowControl, Frame, KinematicsQuery, Request, Status,
 };
@@ -59,16 +59,21 @@ pub(super) fn handle(r: &mut Robot, conn: u64, text: &str) {
     }
 }
 
-/// The streams the robot's sensors offer, and those running.
+/// The streams the robot's sensors offer (the scene's point streams and Agility's image
+/// streams, listed but not served), and those running.
 fn perception_streams(ctx: &Ctx<'_>) -> Event {
+    let mut available: Vec<String> = ctx
+        .r
+        .cfg
+        .sensors
+        .as_ref()
+        .map(|s| s.streams().into_iter().map(|s| s.name).collect())
+        .unwrap_or_default();
+    if !available.is_empty() {
+        available.extend(AGILITY_IMAGE_STREAMS.iter().map(|s| s.to_string()));
+    }
     Event::PerceptionStreams {
-        available: ctx
-            .r
-            .cfg
-            .sensors
-            .as_ref()
-            .map(|s| s.streams().into_iter().map(|s| s.name).collect())
-            .unwrap_or_default(),
+        available,
         active: ctx.r.streams.iter().cloned().collect(),
     }
 }
@@ -82,6 +87,9 @@ fn perception_stream_start(ctx: &mut Ctx<'_>, name: &str, flow: FlowControl) -> 
         .as_ref()
         .map(|s| s.streams())
         .unwrap_or_default();
+    if !streams.is_empty() && AGILITY_IMAGE_STREAMS.contains(&name) {
+        return Err(Refusal::ImageStream(name.to_string()));
+    }
     let Some(spec) = streams.iter().find(|s| s.name == name) else {
         let names: Vec<&str> = streams.iter().map(|s| s.name.as_str()).collect();
         let list = if names.is_empty() {
@@ -128,6 +136,10 @@ pub(super) enum Refusal {
     NoRefnum,
     #[error("no perception stream `{0}` (streams: {1})")]
     NoStream(String, String),
+    #[error(
+        "`{0}` is an image stream: the mock lists Agility's image streams but serves point streams only"
+    )]
+    ImageStream(String),
     #[error("Duplicate stream `{0}`: it is running (stop it first)")]
     DuplicateStream(String),
     #[error("representation `{0}` is not supported by the mock (rpyxyz, rpyxy, axy, xy)")]

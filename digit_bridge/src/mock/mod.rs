@@ -45,7 +45,7 @@ pub use crate::protocol::SUBPROTOCOL;
 pub use faults::{FaultError, Faults, StreamFaults};
 pub use robot::Realism;
 use robot::{Conn, Robot, tick};
-pub use sensors::{PELVIS_HEIGHT_M, Sensors, StreamSpec, frame_bytes};
+pub use sensors::{AGILITY_IMAGE_STREAMS, PELVIS_HEIGHT_M, Sensors, StreamSpec, frame_bytes};
 pub use server::{run, serve_on};
 
 /// The mock's settings.

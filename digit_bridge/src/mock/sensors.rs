@@ -62,6 +62,26 @@ pub(super) struct PendingStart {
     pub flow: FlowControl,
 }
 
+/// Agility's image streams (of the 19 its example lists; the other five are point streams):
+/// the mock lists them beside its scene's point streams, and refuses to start them (it
+/// renders points only).
+pub const AGILITY_IMAGE_STREAMS: [&str; 14] = [
+    "forward-pelvis-realsense-d430/depth/image-rect",
+    "forward-pelvis-realsense-d430/left-infrared/image-rect",
+    "forward-pelvis-realsense-d430/right-infrared/image-rect",
+    "downward-pelvis-realsense-d430/depth/image-rect",
+    "downward-pelvis-realsense-d430/left-infrared/image-rect",
+    "downward-pelvis-realsense-d430/right-infrared/image-rect",
+    "backward-pelvis-realsense-d430/depth/image-rect",
+    "backward-pelvis-realsense-d430/left-infrared/image-rect",
+    "backward-pelvis-realsense-d430/right-infrared/image-rect",
+    "forward-chest-realsense-d435/depth/image-rect",
+    "forward-chest-realsense-d435/color/image-rect",
+    "forward-chest-realsense-d435/left-infrared/image-rect",
+    "forward-chest-realsense-d435/right-infrared/image-rect",
+    "forward-tis-dfm27up/color/image-raw",
+];
+
 /// How high the mock's base (the pelvis) stands above the floor.
 pub const PELVIS_HEIGHT_M: f64 = 0.95;
 
@@ -104,10 +124,11 @@ pub fn frame_bytes(
     values: &[f32],
     t_mono: f64,
 ) -> Vec<u8> {
-    frame_bytes_scaled(spec, layout, world_from_base, values, t_mono, 1.0)
+    frame_bytes_scaled(spec, layout, world_from_base, values, t_mono, 1.0, 0)
 }
 
-/// [`frame_bytes`] with `T-base-to-stream`'s rotation scaled by `scale` (1: rigid).
+/// [`frame_bytes`] with `T-base-to-stream`'s rotation scaled by `scale` (1: rigid) and the
+/// frame counter `count`.
 fn frame_bytes_scaled(
     spec: &StreamSpec,
     layout: Layout,
@@ -115,7 +136,11 @@ fn frame_bytes_scaled(
     values: &[f32],
     t_mono: f64,
     scale: f64,
+    count: u64,
 ) -> Vec<u8> {
+    let utc = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
     let n = values.len() / spec.format.channels();
     let mut base_to_stream = layout.write(&spec.base_from_sensor);
     base_to_stream.fixed_view_mut::<3, 3>(0, 0).scale_mut(scale);
@@ -125,6 +150,8 @@ fn frame_bytes_scaled(
         "T-base-to-stream": matrix_json(&base_to_stream),
         "T-world-to-base": matrix_json(&layout.write(world_from_base)),
         "timestamp-mono": t_mono,
+        "timestamp-utc": utc,
+        "count": count,
     }]);
     let mut out = header.to_string().into_bytes();
     out.reserve(n * spec.format.channels() * 4);
@@ -231,7 +258,15 @@ pub(super) async fn serve_stream(
             return;
         };
         let scale = if nth(faults.skew_every) { 1.01 } else { 1.0 };
-        let mut bytes = frame_bytes_scaled(&spec, layout, &world_from_base, &values, t_mono, scale);
+        let mut bytes = frame_bytes_scaled(
+            &spec,
+            layout,
+            &world_from_base,
+            &values,
+            t_mono,
+            scale,
+            sent,
+        );
         if nth(faults.torn_every) {
             // Half the data, then the next frame.
             let n = values.len() / spec.format.channels();

@@ -93,9 +93,12 @@ pub struct FrameHeader {
     pub base_from_sensor: Matrix4<f64>,
     /// `T-world-to-base`: the base in Digit's `world` frame, at this frame's time.
     pub world_from_base: Matrix4<f64>,
-    /// `timestamp-mono` (seconds, as far as is known).
+    /// `timestamp-mono` (float seconds on the robot's run-time clock, as the manual's clock
+    /// conventions and a lab client have it; the stream reader checks the unit).
     pub timestamp_mono: Option<f64>,
     pub timestamp_utc: Option<f64>,
+    /// `count`: the robot's frame counter (a gap is frames dropped before they were sent).
+    pub count: Option<u64>,
     /// Every field, as sent.
     pub fields: Map<String, Value>,
 }
@@ -158,10 +161,18 @@ impl FrameHeader {
             size: count("size")?,
             width: count("width")?,
             height: count("height")?,
-            base_from_sensor: matrix(&fields, "T-base-to-stream")?,
+            // Firmware of 2022 (SDK 1.1.1) names the sensor transform `T-device-to-stream`.
+            base_from_sensor: if fields.contains_key("T-base-to-stream")
+                || !fields.contains_key("T-device-to-stream")
+            {
+                matrix(&fields, "T-base-to-stream")?
+            } else {
+                matrix(&fields, "T-device-to-stream")?
+            },
             world_from_base: matrix(&fields, "T-world-to-base")?,
             timestamp_mono: time("timestamp-mono")?,
             timestamp_utc: time("timestamp-utc")?,
+            count: count("count")?.map(|n| n as u64),
             fields,
         };
         h.data_len()?;
@@ -216,9 +227,11 @@ fn matrix(fields: &Map<String, Value>, key: &'static str) -> Result<Matrix4<f64>
     Ok(m)
 }
 
-/// How a stream writes its matrices: with the translation in the last column (column vectors,
-/// `p' = T p`) or in the last row (row vectors, `p' = p T`, as Agility's example client
-/// applies them).
+/// How a stream writes its matrices, read as JSON rows: with the translation in the last
+/// column (column vectors, `p' = T p`), or in the last row (row vectors, `p' = p T`, as
+/// Agility's example client applies them). The manual writes its matrices column by column
+/// (each inner array is a column): read as rows that is [`Layout::RowVector`], the
+/// [`Layout::DOCUMENTED`] default.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Layout {
@@ -250,6 +263,10 @@ pub const RIGID_TOLERANCE: f64 = 1e-4;
 const MIN_OFFSET_M: f64 = 1e-3;
 
 impl Layout {
+    /// The manual's: each inner JSON array is a column of the transform (so the fourth holds
+    /// the translation); Agility's example and two lab clients agree.
+    pub const DOCUMENTED: Layout = Layout::RowVector;
+
     /// The layout `base_from_sensor` is written in: the side that holds the sensor's offset
     /// from the pelvis (never zero on Digit) while the other is `[0, 0, 0, 1]`. `None` when it
     /// cannot tell (both or neither look so).
@@ -389,6 +406,14 @@ mod tests {
         .unwrap();
         assert_eq!(ok.data_len().unwrap(), 10 * 6 * 4);
         assert_eq!(ok.timestamp_mono, Some(12.5));
+        assert_eq!(ok.count, None);
+        // 2022 firmware's name for the sensor transform, and a frame counter.
+        let m = matrix_json(&sensor().to_homogeneous());
+        let old = h(serde_json::json!({"format": "XYZ", "size": 1, "count": 41,
+            "T-device-to-stream": m, "T-world-to-base": id}))
+        .unwrap();
+        assert_eq!(old.base_from_sensor, sensor().to_homogeneous());
+        assert_eq!(old.count, Some(41));
         let img = h(
             serde_json::json!({"format": "Depth16", "width": 4, "height": 3,
             "T-base-to-stream": id, "T-world-to-base": id}),

@@ -5,6 +5,7 @@
 //!
 //! * [`header`]: a frame's header, its formats and the two matrix layouts.
 //! * [`decoder`]: the sans-IO frame decoder for the TCP byte stream.
+//! * [`stamps`]: the headers' clock and losses: the stamps' unit, the UTC offset, `count` gaps.
 //! * [`points`]: a cloud's points, checked (invalid, far and own-body points dropped and
 //!   counted) and de-skewed.
 //! * [`stream`]: one stream live: start, pace, read, watch, restart, stop; a queue to the map
@@ -13,9 +14,11 @@
 pub mod decoder;
 pub mod header;
 pub mod points;
+pub mod stamps;
 pub mod stream;
 
 pub use decoder::{Counts, DecodeError, FrameDecoder, Limits, RawFrame};
 pub use header::{Format, FrameHeader, HeaderError, Layout, NotRigid};
 pub use points::{Body, Cloud, Motion, PointCounts, PointFilter};
+pub use stamps::{HeaderClock, StampUnit};
 pub use stream::{FrameQueue, Health, StreamConfig, StreamError, StreamFrame, StreamStats};

@@ -4,9 +4,13 @@
 //! * Pacing: `request` flow control when a rate is configured (one frame asked for per
 //!   period, at most two outstanding), else `framerate` (the frames received reported once a
 //!   second).
-//! * The matrix layout is decided per stream from the first frame's `T-base-to-stream` (or
-//!   pinned by the config) and applied to both matrices; a frame whose matrices are not rigid
-//!   in that layout is refused and counted, never the stream.
+//! * The matrix layout is the manual's ([`Layout::DOCUMENTED`]: each inner array a column)
+//!   unless the config pins the other, applied to both matrices. Every frame is checked: one
+//!   whose `T-base-to-stream` reads as the other layout (its offset from the pelvis, never
+//!   zero, in the wrong place), or whose matrices are not rigid, is refused and counted, never
+//!   the stream.
+//! * The headers' clock and losses ([`HeaderClock`]): the stamps' unit checked against the
+//!   local clock, `timestamp-utc`'s offset, the robot's `count` gaps.
 //! * A stream silent for 3 of its periods (at least 0.5 s) is stale and says so; a cut stream
 //!   (its TCP connection closed or failed) is started again, on a new port, with backoff.
 //! * On the way out the stream is stopped (`perception-stream-stop`); the websocket that
@@ -25,6 +29,7 @@ use tokio::time::Instant;
 use super::decoder::{Counts, DecodeError, FrameDecoder, Limits};
 use super::header::{Format, Layout, NotRigid};
 use super::points::{Cloud, Motion, PointCounts, PointFilter, cloud};
+use super::stamps::{HeaderClock, StampUnit};
 use crate::client::{Client, ClientError};
 use crate::protocol::{Event, FlowControl, Request};
 
@@ -37,8 +42,8 @@ pub struct StreamConfig {
     pub rate_hz: Option<f64>,
     /// The period the stream is expected at when no rate is asked for (for staleness).
     pub expected_period_s: f64,
-    /// The matrix layout, pinned; `None`: decided from the first frame.
-    pub layout: Option<Layout>,
+    /// The matrix layout ([`Layout::DOCUMENTED`] unless pinned otherwise).
+    pub layout: Layout,
     pub filter: PointFilter,
     pub limits: Limits,
     /// The first wait before a restart; doubled each time, up to `max_backoff`.
@@ -54,7 +59,7 @@ impl StreamConfig {
             name: name.to_string(),
             rate_hz: None,
             expected_period_s: 0.1,
-            layout: None,
+            layout: Layout::DOCUMENTED,
             filter: PointFilter::default(),
             limits: Limits::default(),
             backoff: Duration::from_millis(200),
@@ -129,6 +134,14 @@ pub struct StreamStats {
     /// Times the stream went stale.
     pub stale: u64,
     pub layout: Option<Layout>,
+    /// Frames whose `T-base-to-stream` read as the other layout (refused).
+    pub layout_mismatch: u64,
+    /// Frames the robot's `count` skipped (dropped before they were sent).
+    pub dropped_by_robot: u64,
+    /// The stamps' unit, once 20 frames have told it.
+    pub stamps: Option<StampUnit>,
+    /// `timestamp-utc` minus the local wall clock, on average (s).
+    pub utc_offset_s: Option<f64>,
 }
 
 /// What a stream is doing, for whoever must stop the robot when it is blind.
@@ -234,11 +247,14 @@ impl FrameQueue {
 #[derive(Debug)]
 pub struct FrameReader {
     stream: Arc<str>,
-    layout: Option<Layout>,
+    layout: Layout,
     filter: PointFilter,
     /// The last frame's base pose and stamp (for de-skew).
     last: Option<(Isometry3<f64>, f64)>,
     seq: u64,
+    clock: HeaderClock,
+    /// When the reader began (the local clock's origin for the stamps' check).
+    origin: Instant,
     pub stats: StreamStats,
 }
 
@@ -250,8 +266,10 @@ impl FrameReader {
             filter: cfg.filter,
             last: None,
             seq: 0,
+            clock: HeaderClock::default(),
+            origin: Instant::now(),
             stats: StreamStats {
-                layout: cfg.layout,
+                layout: Some(cfg.layout),
                 ..Default::default()
             },
         }
@@ -260,30 +278,28 @@ impl FrameReader {
     /// A decoded frame as a map frame; `None` (counted) when it cannot be used.
     pub fn read(&mut self, raw: &super::RawFrame, received: Instant) -> Option<StreamFrame> {
         let h = &raw.header;
+        self.watch_clock(h, received);
         if !h.format.is_cloud() {
             self.stats.images += 1;
             return None;
         }
-        let layout = match self.layout {
-            Some(l) => l,
-            None => {
-                let Some(l) = Layout::detect(&h.base_from_sensor) else {
-                    // Counted with the non-rigid ones: the stream's matrices cannot be read.
-                    return self.not_rigid(
-                        "T-base-to-stream",
-                        NotRigid {
-                            layout: Layout::ColumnVector,
-                            why: "its layout cannot be told (neither its last row nor its last \
-                                  column is [0, 0, 0, 1] beside a non-zero offset)"
-                                .into(),
-                        },
-                    );
-                };
-                self.layout = Some(l);
-                self.stats.layout = Some(l);
-                l
-            }
-        };
+        let layout = self.layout;
+        if let Some(seen) = Layout::detect(&h.base_from_sensor)
+            && seen != layout
+        {
+            self.stats.layout_mismatch += 1;
+            return self.not_rigid(
+                "T-base-to-stream",
+                NotRigid {
+                    layout,
+                    why: format!(
+                        "its offset from the pelvis stands where the {seen} layout puts it (the \
+                         manual's is {}; pin --stream-layout if this robot writes {seen})",
+                        Layout::DOCUMENTED
+                    ),
+                },
+            );
+        }
         let rigid = |m| layout.rigid(m);
         let (base_from_sensor, world_from_base) =
             match (rigid(&h.base_from_sensor), rigid(&h.world_from_base)) {
@@ -314,10 +330,44 @@ impl FrameReader {
         })
     }
 
+    /// The header's stamps and counter against the local clock: the unit named once, the
+    /// robot's drops and the UTC offset counted.
+    fn watch_clock(&mut self, h: &super::FrameHeader, received: Instant) {
+        let local_s = received
+            .saturating_duration_since(self.origin)
+            .as_secs_f64();
+        let utc_now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        if let Some(unit) =
+            self.clock
+                .frame(h.timestamp_mono, h.timestamp_utc, h.count, local_s, utc_now)
+        {
+            match unit {
+                StampUnit::Seconds { .. } => {
+                    tracing::debug!("{}: timestamp-mono is {unit}", self.stream)
+                }
+                _ => tracing::warn!(
+                    "{}: {unit}; its frames are timed by it as if it were seconds",
+                    self.stream
+                ),
+            }
+            self.stats.stamps = Some(unit);
+        }
+        self.stats.dropped_by_robot = self.clock.dropped_by_robot;
+        self.stats.utc_offset_s = self.clock.utc_offset_s();
+    }
+
     fn not_rigid(&mut self, which: &str, e: NotRigid) -> Option<StreamFrame> {
         self.stats.not_rigid += 1;
         let what = format!("{which}: {e}");
-        tracing::warn!("{}: frame refused, {what}", self.stream);
+        if self.stats.not_rigid == 1 || self.stats.not_rigid.is_power_of_two() {
+            tracing::warn!(
+                "{}: frame refused ({} so far), {what}",
+                self.stream,
+                self.stats.not_rigid
+            );
+        }
         self.stats.last_not_rigid = Some(what);
         None
     }
@@ -626,31 +676,72 @@ mod tests {
         assert_eq!(q.len(), 1);
     }
 
-    /// A frame whose matrix layout cannot be told (a sensor at the pelvis itself) is refused
-    /// and counted, and the stream's layout stays undecided.
-    #[test]
-    fn a_frame_of_no_layout_is_refused_and_counted() {
+    /// A frame whose sensor transform is written in `layout`.
+    fn frame_in(layout: Layout, base_from_sensor: &Isometry3<f64>) -> super::super::RawFrame {
+        let m = crate::perception::header::matrix_json(&layout.write(base_from_sensor));
         let id = crate::perception::header::matrix_json(&nalgebra::Matrix4::identity());
         let text = serde_json::to_vec(&serde_json::json!(["perception-stream-frame", {
-            "format": "XYZ", "size": 1, "T-base-to-stream": id, "T-world-to-base": id}]))
+            "format": "XYZ", "size": 1, "T-base-to-stream": m, "T-world-to-base": id}]))
         .unwrap();
-        let raw = super::super::RawFrame {
+        super::super::RawFrame {
             header: super::super::FrameHeader::parse(&text).unwrap(),
             data: [1.0f32, 0.0, 0.0]
                 .iter()
                 .flat_map(|v| v.to_le_bytes())
                 .collect(),
-        };
+        }
+    }
+
+    /// The manual's layout is the default; a frame whose offset from the pelvis stands where
+    /// the other layout puts it is refused and counted (the stream goes on), and a frame that
+    /// cannot tell (a sensor at the pelvis itself) is read in the stream's layout.
+    #[test]
+    fn the_documented_layout_is_read_and_a_frame_in_the_other_is_refused() {
+        let lidar = Isometry3::translation(0.05, 0.0, 0.45);
         let mut reader = FrameReader::new(&StreamConfig::new("s"));
-        assert!(reader.read(&raw, Instant::now()).is_none());
-        assert_eq!(reader.stats.not_rigid, 1);
-        assert_eq!(reader.stats.layout, None);
+        assert_eq!(reader.stats.layout, Some(Layout::DOCUMENTED));
+        let ok = reader
+            .read(&frame_in(Layout::DOCUMENTED, &lidar), Instant::now())
+            .unwrap();
+        assert!((ok.base_from_sensor.translation.vector - lidar.translation.vector).norm() < 1e-12);
+        assert!(
+            reader
+                .read(&frame_in(Layout::ColumnVector, &lidar), Instant::now())
+                .is_none()
+        );
+        assert_eq!(
+            (reader.stats.layout_mismatch, reader.stats.not_rigid),
+            (1, 1)
+        );
         assert!(
             reader
                 .stats
                 .last_not_rigid
+                .as_ref()
                 .unwrap()
-                .contains("layout cannot be told")
+                .contains("where the column-vector layout puts it")
+        );
+        assert!(
+            reader
+                .read(
+                    &frame_in(Layout::ColumnVector, &Isometry3::identity()),
+                    Instant::now()
+                )
+                .is_some()
+        );
+        // Pinned to the other layout, it is the documented one that is refused.
+        let mut cfg = StreamConfig::new("s");
+        cfg.layout = Layout::ColumnVector;
+        let mut reader = FrameReader::new(&cfg);
+        assert!(
+            reader
+                .read(&frame_in(Layout::ColumnVector, &lidar), Instant::now())
+                .is_some()
+        );
+        assert!(
+            reader
+                .read(&frame_in(Layout::DOCUMENTED, &lidar), Instant::now())
+                .is_none()
         );
     }
 
