@@ -42,33 +42,11 @@ pub enum Command {
     Plan(PlanArgs),
     /// Run the mock Digit JSON API server (prints `listening on ADDR` once bound).
     #[command(allow_negative_numbers = true)]
-    MockRobot {
-        /// Address to bind (port 0 picks a free one).
-        #[arg(long, default_value = "127.0.0.1:8080")]
-        listen: String,
-        /// The robot's initial pose X,Y,THETA in its world frame.
-        #[arg(long, allow_hyphen_values = true, value_parser = parse_pose, default_value = "0,0,0")]
-        pose: Pose,
-        /// Faults: refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand,
-        /// half-open=S, stall=S, block=S:D, mode=NAME.
-        #[arg(long, default_value = "")]
-        faults: String,
-        /// Simulated seconds per real second.
-        #[arg(long, default_value_t = 1.0)]
-        time_scale: f64,
-        /// As hard as a robot: pose noise (1 cm, 0.3 deg), 50 ms pose latency, +-2 cm gait
-        /// sway, speed and acceleration limits, goto success only after standing still.
-        #[arg(long)]
-        realism: bool,
-        /// A simulator scene (as `simulate` takes) the robot stands in: its sensors are served
-        /// as Digit's perception streams, rendered from the robot's true pose.
-        #[arg(long)]
-        scene: Option<PathBuf>,
-        /// How the streams write their 4x4 matrices: `row` vectors (as Agility's example
-        /// applies them) or `column` vectors.
-        #[arg(long, value_enum, default_value = "row")]
-        stream_layout: LayoutArg,
-    },
+    MockRobot(MockRobotArgs),
+    /// First contact with a robot, changing nothing: its status, the pose's rate and round
+    /// trip, every stream offered measured (rate, size, layout, stamps), what `map` and
+    /// `deploy --live` would use and what would stop them. Exit 0 when a walk could start.
+    Probe(ProbeArgs),
     /// Map live from the robot's perception streams (it never takes the privilege nor moves
     /// the robot); at --seconds or Ctrl-C, write replay's outputs of the map (frame `world`).
     #[command(allow_negative_numbers = true)]
@@ -89,6 +67,63 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
+pub struct MockRobotArgs {
+    /// Address to bind (port 0 picks a free one).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub listen: String,
+    /// The robot's initial pose X,Y,THETA in its world frame.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_pose, default_value = "0,0,0")]
+    pub pose: Pose,
+    /// Faults: refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand,
+    /// half-open=S, stall=S, block=S:D, mode=NAME; the streams': stream-stall=S:D,
+    /// stream-cut=S, stream-torn=N, stream-skew=N, stream-garbage=N.
+    #[arg(long, default_value = "")]
+    pub faults: String,
+    /// Simulated seconds per real second.
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// As hard as a robot: pose noise (1 cm, 0.3 deg), 50 ms pose latency, +-2 cm gait
+    /// sway, speed and acceleration limits, goto success only after standing still.
+    #[arg(long)]
+    pub realism: bool,
+    /// A simulator scene (as `simulate` takes) the robot stands in: its sensors are served
+    /// as Digit's perception streams, rendered from the robot's true pose, and its obstacles
+    /// (`unseen` ones too) are what the robot's own avoidance keeps clear of.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// How the streams write their 4x4 matrices: `row` vectors (as Agility's example
+    /// applies them) or `column` vectors.
+    #[arg(long, value_enum, default_value = "row")]
+    pub stream_layout: LayoutArg,
+    /// The firmware the streams' headers look like: `current`, or `2022` (SDK 1.1.1, which
+    /// names the sensor transform `T-device-to-stream`).
+    #[arg(long, value_enum, default_value = "current")]
+    pub firmware: Firmware,
+}
+
+/// The firmware a mock's stream headers look like.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Firmware {
+    Current,
+    #[value(name = "2022")]
+    V2022,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ProbeArgs {
+    /// The robot: ws://HOST:PORT (Digit: ws://10.10.1.1:8080).
+    #[arg(long)]
+    pub robot: String,
+    /// How long each stream and the pose are measured (s).
+    #[arg(long, default_value_t = 3.0, value_parser = parse_seconds)]
+    pub seconds: f64,
+    /// Write the findings as JSON too.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]

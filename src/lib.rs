@@ -8,6 +8,7 @@
 //!   ([`deploy::WorldFromMap`]), the planner's CBF filter behind the follower's trait
 //!   ([`deploy::CbfFilter`]), the walk under the recovery policy with its bound and a
 //!   shutdown future, and the typed outcome and report.
+//! * [`probe`]: a first contact with a robot that changes nothing: what it offers, measured.
 //! * [`mapping`]: live mapping from the robot's perception streams into one live map.
 //! * [`ros_live`]: live mapping from ROS 2 topics through a Foxglove WebSocket server.
 //! * [`sim_sensors`]: a simulator scene's sensors as the mock robot's perception streams.
@@ -16,5 +17,6 @@
 
 pub mod deploy;
 pub mod mapping;
+pub mod probe;
 pub mod ros_live;
 pub mod sim_sensors;

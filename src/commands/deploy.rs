@@ -1,4 +1,4 @@
-//! `mock-robot` and `deploy`: the robot side.
+//! `deploy`: plan from the robot's pose and walk it to the goal.
 
 use std::cell::{Cell, RefCell};
 use std::process::ExitCode;
@@ -16,66 +16,10 @@ use pipeline::render::Scene;
 use pipeline::run::{Run, Source};
 
 use super::view::View;
-use crate::cli::{DeployArgs, FollowMode, Pose};
-
-pub fn mock_robot(
-    listen: &str,
-    pose: Pose,
-    faults: &str,
-    time_scale: f64,
-    realism: bool,
-    scene: Option<&std::path::Path>,
-    stream_layout: digit_bridge::perception::Layout,
-) -> anyhow::Result<ExitCode> {
-    let faults =
-        digit_bridge::mock::Faults::parse(faults).map_err(|e| anyhow::anyhow!("--faults: {e}"))?;
-    if !(time_scale > 0.0 && time_scale.is_finite()) {
-        bail!("--time-scale must be positive");
-    }
-    let cfg = digit_bridge::mock::MockConfig {
-        pose: Pose2 {
-            x: pose.x,
-            y: pose.y,
-            yaw: pose.theta.unwrap_or(0.0),
-        },
-        faults,
-        time_scale,
-        realism: realism.then(digit_bridge::mock::Realism::default),
-        sensors: match scene {
-            Some(p) => Some(std::sync::Arc::new(scene_sensors(p)?)),
-            None => None,
-        },
-        stream_layout,
-        ..Default::default()
-    };
-    super::runtime()?.block_on(async {
-        let listener = tokio::net::TcpListener::bind(listen)
-            .await
-            .with_context(|| format!("binding {listen}"))?;
-        println!("listening on {}", listener.local_addr()?);
-        use std::io::Write;
-        std::io::stdout().flush()?;
-        digit_bridge::mock::run(listener, cfg, async {
-            let _ = tokio::signal::ctrl_c().await;
-        })
-        .await;
-        Ok(ExitCode::SUCCESS)
-    })
-}
-
-/// The scene at `path`, as the mock robot's sensors.
-fn scene_sensors(
-    path: &std::path::Path,
-) -> anyhow::Result<digit_planner::sim_sensors::SceneSensors> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading scene {}", path.display()))?;
-    let scene = pipeline::sim::Scene::from_toml(&text)
-        .map_err(|e| anyhow::anyhow!("scene {}: {e}", path.display()))?;
-    Ok(digit_planner::sim_sensors::SceneSensors::new(scene)?)
-}
+use crate::cli::{DeployArgs, FollowMode};
 
 /// Resolves with the signal's name on SIGINT, SIGTERM or SIGHUP (a closed SSH session).
-async fn stop_signal() -> &'static str {
+pub(super) async fn stop_signal() -> &'static str {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{SignalKind, signal};

@@ -3,8 +3,10 @@
 mod deploy;
 mod info;
 mod map;
+mod mock_robot;
 mod outputs;
 mod plan;
+mod probe;
 mod replay;
 mod simulate;
 mod view;
@@ -27,23 +29,8 @@ pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Simulate { scene, out }) => simulate::simulate(&scene, &out),
         Some(Command::Replay(a)) => replay::run(&a),
         Some(Command::Plan(a)) => plan::run(&a),
-        Some(Command::MockRobot {
-            listen,
-            pose,
-            faults,
-            time_scale,
-            realism,
-            scene,
-            stream_layout,
-        }) => deploy::mock_robot(
-            &listen,
-            pose,
-            &faults,
-            time_scale,
-            realism,
-            scene.as_deref(),
-            stream_layout.layout(),
-        ),
+        Some(Command::MockRobot(a)) => mock_robot::run(&a),
+        Some(Command::Probe(a)) => probe::run(&a),
         Some(Command::Map(a)) => map::run(&a),
         Some(Command::Deploy(a)) => deploy::run(&a),
         Some(Command::Info { recording, json }) => info::run(&recording, json),
@@ -127,4 +114,27 @@ pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 pub fn open(path: &Path) -> anyhow::Result<std::io::BufReader<std::fs::File>> {
     let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     Ok(std::io::BufReader::with_capacity(1 << 20, f))
+}
+
+/// An output file that can be written once the work is done: its folder exists and it is not
+/// a folder itself. Checked before any work starts (and before anything is sent to a robot).
+pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !parent.is_dir() {
+        anyhow::bail!(
+            "{}: the folder {} does not exist (nothing was done)",
+            path.display(),
+            parent.display()
+        );
+    }
+    if path.is_dir() {
+        anyhow::bail!(
+            "{}: is a folder, not a file (nothing was done)",
+            path.display()
+        );
+    }
+    Ok(())
 }

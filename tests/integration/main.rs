@@ -10,6 +10,7 @@ mod foxglove_source;
 mod live_deploy;
 mod map;
 mod outputs;
+mod probe;
 mod readme;
 mod replay;
 mod ros_bridge;

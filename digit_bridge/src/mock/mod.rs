@@ -65,6 +65,9 @@ pub struct MockConfig {
     pub sensors: Option<Arc<dyn Sensors>>,
     /// How the streams write their matrices.
     pub stream_layout: Layout,
+    /// The name the frames give the sensor transform: `T-base-to-stream`, or
+    /// `T-device-to-stream` as firmware of 2022 (SDK 1.1.1) names it.
+    pub sensor_transform_key: &'static str,
     /// The address stream ports are bound on (`run` sets it to the server's).
     pub stream_host: std::net::IpAddr,
 }
@@ -84,7 +87,8 @@ impl Default for MockConfig {
             body_radius_m: 0.25,
             realism: None,
             sensors: None,
-            stream_layout: Layout::RowVector,
+            stream_layout: Layout::DOCUMENTED,
+            sensor_transform_key: "T-base-to-stream",
             stream_host: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
         }
     }

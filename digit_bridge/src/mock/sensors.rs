@@ -124,14 +124,26 @@ pub fn frame_bytes(
     values: &[f32],
     t_mono: f64,
 ) -> Vec<u8> {
-    frame_bytes_scaled(spec, layout, world_from_base, values, t_mono, 1.0, 0)
+    let style = FrameStyle {
+        layout,
+        sensor_key: "T-base-to-stream",
+    };
+    frame_bytes_scaled(spec, style, world_from_base, values, t_mono, 1.0, 0)
+}
+
+/// How the mock writes a frame's header: the matrices' layout and the sensor transform's
+/// name.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct FrameStyle {
+    pub layout: Layout,
+    pub sensor_key: &'static str,
 }
 
 /// [`frame_bytes`] with `T-base-to-stream`'s rotation scaled by `scale` (1: rigid) and the
 /// frame counter `count`.
 fn frame_bytes_scaled(
     spec: &StreamSpec,
-    layout: Layout,
+    style: FrameStyle,
     world_from_base: &Isometry3<f64>,
     values: &[f32],
     t_mono: f64,
@@ -142,17 +154,19 @@ fn frame_bytes_scaled(
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     let n = values.len() / spec.format.channels();
+    let layout = style.layout;
     let mut base_to_stream = layout.write(&spec.base_from_sensor);
     base_to_stream.fixed_view_mut::<3, 3>(0, 0).scale_mut(scale);
-    let header = serde_json::json!(["perception-stream-frame", {
+    let mut header = serde_json::json!({
         "format": spec.format.name(),
         "size": n,
-        "T-base-to-stream": matrix_json(&base_to_stream),
         "T-world-to-base": matrix_json(&layout.write(world_from_base)),
         "timestamp-mono": t_mono,
         "timestamp-utc": utc,
         "count": count,
-    }]);
+    });
+    header[style.sensor_key] = matrix_json(&base_to_stream);
+    let header = serde_json::json!(["perception-stream-frame", header]);
     let mut out = header.to_string().into_bytes();
     out.reserve(n * spec.format.channels() * 4);
     for v in &values[..n * spec.format.channels()] {
@@ -167,7 +181,7 @@ pub(super) async fn serve_stream(
     robot: Arc<Mutex<Robot>>,
     sensors: Arc<dyn Sensors>,
     start: PendingStart,
-    layout: Layout,
+    style: FrameStyle,
 ) {
     // A client that never connects lets the port go after a while.
     let Ok(Ok((mut tcp, _))) =
@@ -258,15 +272,8 @@ pub(super) async fn serve_stream(
             return;
         };
         let scale = if nth(faults.skew_every) { 1.01 } else { 1.0 };
-        let mut bytes = frame_bytes_scaled(
-            &spec,
-            layout,
-            &world_from_base,
-            &values,
-            t_mono,
-            scale,
-            sent,
-        );
+        let mut bytes =
+            frame_bytes_scaled(&spec, style, &world_from_base, &values, t_mono, scale, sent);
         if nth(faults.torn_every) {
             // Half the data, then the next frame.
             let n = values.len() / spec.format.channels();

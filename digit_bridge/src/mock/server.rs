@@ -172,11 +172,14 @@ where
 
 /// Binds a port for a started stream, serves it, and answers the start with the port.
 async fn start_stream(robot: &Arc<Mutex<Robot>>, s: super::sensors::PendingStart) {
-    let (host, sensors, layout) = match robot.lock() {
+    let (host, sensors, style) = match robot.lock() {
         Ok(r) => (
             r.cfg.stream_host,
             r.cfg.sensors.clone(),
-            r.cfg.stream_layout,
+            super::sensors::FrameStyle {
+                layout: r.cfg.stream_layout,
+                sensor_key: r.cfg.sensor_transform_key,
+            },
         ),
         Err(_) => return,
     };
@@ -190,7 +193,7 @@ async fn start_stream(robot: &Arc<Mutex<Robot>>, s: super::sensors::PendingStart
                 robot.clone(),
                 sensors,
                 s,
-                layout,
+                style,
             ));
             (
                 conn,

@@ -142,7 +142,34 @@ pub struct StreamStats {
     pub stamps: Option<StampUnit>,
     /// `timestamp-utc` minus the local wall clock, on average (s).
     pub utc_offset_s: Option<f64>,
+    /// Frames read (every decoded frame, images and refused ones included), their data bytes
+    /// and the points their headers announced.
+    pub frames_read: u64,
+    pub data_bytes: u64,
+    pub points_announced: u64,
+    /// The format of the last frame read.
+    pub format: Option<Format>,
+    /// Header fields beyond those the manual, Agility's example and lab clients name (at
+    /// most 32 kept).
+    pub unexpected_fields: std::collections::BTreeSet<String>,
 }
+
+/// The header fields a frame is known to carry.
+const KNOWN_FIELDS: [&str; 13] = [
+    "format",
+    "size",
+    "width",
+    "height",
+    "T-base-to-stream",
+    "T-device-to-stream",
+    "T-world-to-base",
+    "timestamp-mono",
+    "timestamp-utc",
+    "count",
+    "camera-matrix",
+    "distortion-coefficients",
+    "pixel-to-depth-scale",
+];
 
 /// What a stream is doing, for whoever must stop the robot when it is blind.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -279,6 +306,15 @@ impl FrameReader {
     pub fn read(&mut self, raw: &super::RawFrame, received: Instant) -> Option<StreamFrame> {
         let h = &raw.header;
         self.watch_clock(h, received);
+        self.stats.frames_read += 1;
+        self.stats.data_bytes += raw.data.len() as u64;
+        self.stats.points_announced += h.size.unwrap_or(0) as u64;
+        self.stats.format = Some(h.format);
+        for k in h.fields.keys() {
+            if !KNOWN_FIELDS.contains(&k.as_str()) && self.stats.unexpected_fields.len() < 32 {
+                self.stats.unexpected_fields.insert(k.clone());
+            }
+        }
         if !h.format.is_cloud() {
             self.stats.images += 1;
             return None;
