@@ -498,3 +498,29 @@ fn the_robots_own_avoidance_is_named_at_preflight_and_when_off() {
         moves[0]
     );
 }
+
+/// A robot that refuses the mobility parameters (as a firmware that knows none would) refuses
+/// the first motion with an `error` naming the key: the walk ends there, the robot stands,
+/// exit 1, the key in the message; in both following modes.
+#[test]
+fn a_robot_that_refuses_the_mobility_parameters_is_named_at_the_first_motion() {
+    for follow in ["velocity", "goto"] {
+        let robot = mock_with(
+            "6.5,4.0,3.0",
+            &["--time-scale", "20", "--faults", "refuse-mobility"],
+        );
+        let tmp = tempfile::tempdir().unwrap();
+        let o = deploy(tmp.path(), &robot.url, "3.6,3.0", &["--follow", follow]);
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{follow}: {t}");
+        assert!(
+            t.contains("mobility-parameters: unknown key `avoid-obstacles`"),
+            "{follow}: {t}"
+        );
+        assert_eq!(
+            robot_pose(&robot.url),
+            (6.5, 4.0),
+            "{follow}: it never moved"
+        );
+    }
+}

@@ -11,7 +11,8 @@
 /// periodic pose results stop S seconds after the grant), `block=S:D` (from S seconds after the
 /// grant, for D seconds, the way is blocked: motions report `failure` and the robot stands,
 /// then they resume by themselves), `mode=NAME` (an operation mode other than `locomotion`, in
-/// which motions are refused).
+/// which motions are refused), `refuse-mobility` (every `mobility-parameters` key is refused
+/// with an `error` naming it, as a firmware that knows none would).
 ///
 /// Perception streams, each timed from its connection: `stream-stall=S:D` (from S seconds, for
 /// D seconds, no frame is sent; the port stays open), `stream-cut=S` (the first connection of
@@ -32,6 +33,7 @@ pub struct Faults {
     pub stall_after_s: Option<f64>,
     pub block: Option<(f64, f64)>,
     pub mode: Option<String>,
+    pub refuse_mobility: bool,
     pub stream: StreamFaults,
 }
 
@@ -72,6 +74,7 @@ impl Faults {
             };
             match k {
                 "refuse" => f.refuse = true,
+                "refuse-mobility" => f.refuse_mobility = true,
                 "stream-stall" => f.stream.stall = Some(span(v, "stream-stall=START:DURATION")?),
                 "stream-cut" => f.stream.cut_after_s = Some(num(v)?),
                 "stream-torn" => f.stream.torn_every = Some(every(v)?),
@@ -93,7 +96,7 @@ impl Faults {
                 },
                 _ => {
                     return Err(bad(format!(
-                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME, stream-stall=S:D, stream-cut=S, stream-torn=N, stream-skew=N, stream-garbage=N)"
+                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME, refuse-mobility, stream-stall=S:D, stream-cut=S, stream-torn=N, stream-skew=N, stream-garbage=N)"
                     )));
                 }
             }
@@ -117,7 +120,7 @@ mod tests {
     #[test]
     fn every_fault_parses() {
         let f = Faults::parse(
-            "refuse, drop=5,fail-goto=2,steal=3,warn,delay=40,disconnect=keep,half-open=1.5,stall=2,block=3:4,mode=sitting,stream-stall=1:2,stream-cut=3,stream-torn=4,stream-skew=5,stream-garbage=6",
+            "refuse, drop=5,fail-goto=2,steal=3,warn,delay=40,disconnect=keep,half-open=1.5,stall=2,block=3:4,mode=sitting,refuse-mobility,stream-stall=1:2,stream-cut=3,stream-torn=4,stream-skew=5,stream-garbage=6",
         )
         .unwrap();
         assert_eq!(
@@ -134,6 +137,7 @@ mod tests {
                 stall_after_s: Some(2.0),
                 block: Some((3.0, 4.0)),
                 mode: Some("sitting".into()),
+                refuse_mobility: true,
                 stream: StreamFaults {
                     stall: Some((1.0, 2.0)),
                     cut_after_s: Some(3.0),

@@ -154,6 +154,8 @@ pub(super) enum Refusal {
         "mobility-parameters `{0}` is not modelled by the mock (avoid-obstacles and obstacle-threshold are)"
     )]
     MobilityKey(String),
+    #[error("mobility-parameters: unknown key `{0}`")]
+    UnknownMobilityKey(String),
     #[error("remove-action: no action with reference-number {0} in the action command")]
     NoSuchAction(u64),
     #[error("mobility-parameters must be an object, got {0}")]
@@ -297,7 +299,7 @@ fn start_action(c: &mut Ctx<'_>, action: &Action) -> Answer {
         let mode = c.r.operation_mode().to_string();
         return Err(Refusal::Mode { kind, mode });
     }
-    let node = node_of(action)?;
+    let node = node_of(action, c.r.cfg.faults.refuse_mobility)?;
     if c.r.commanded.len() >= super::robot::COMMANDED_KEPT {
         c.r.commanded.pop_front();
     }
@@ -320,7 +322,8 @@ fn start_action(c: &mut Ctx<'_>, action: &Action) -> Answer {
 
 /// The execution tree of an action; refused fields are errors (the mock honours or refuses,
 /// never ignores).
-pub(super) fn node_of(a: &Action) -> Result<Node, Refusal> {
+pub(super) fn node_of(a: &Action, refuse_mobility: bool) -> Result<Node, Refusal> {
+    let avoidance = |m: Option<&Value>| avoidance(m, refuse_mobility);
     Ok(match a {
         Action::Goto {
             target,
@@ -351,11 +354,14 @@ pub(super) fn node_of(a: &Action) -> Result<Node, Refusal> {
         Action::Stand => Node::leaf(Motion::Stand),
         Action::Idle => Node::leaf(Motion::Idle),
         Action::Sequential(list) => Node::Sequential {
-            children: list.iter().map(node_of).collect::<Result<_, _>>()?,
+            children: list
+                .iter()
+                .map(|a| node_of(a, refuse_mobility))
+                .collect::<Result<_, _>>()?,
             index: 0,
         },
         Action::Timeout { action, seconds } => Node::Timeout {
-            child: Box::new(node_of(action)?),
+            child: Box::new(node_of(action, refuse_mobility)?),
             seconds: *seconds,
             started: None,
         },
@@ -364,7 +370,7 @@ pub(super) fn node_of(a: &Action) -> Result<Node, Refusal> {
             seconds,
             after_success,
         } => Node::Duration {
-            child: Box::new(node_of(action)?),
+            child: Box::new(node_of(action, refuse_mobility)?),
             seconds: *seconds,
             after_success: *after_success,
             started: None,
@@ -380,13 +386,17 @@ pub(super) const DEFAULT_OBSTACLE_THRESHOLD_M: f64 = 0.1;
 /// `mobility-parameters`: honoured or refused, never ignored. `avoid-obstacles` (default on)
 /// and `obstacle-threshold` (>= 0) are what the mock models; the manual's other keys
 /// (`velocity-max`, `leg-length`, ...) are refused as not modelled. Returns the threshold
-/// kept when avoidance is on, `None` when it is off.
-fn avoidance(m: Option<&Value>) -> Result<Option<f64>, Refusal> {
+/// kept when avoidance is on, `None` when it is off. With `refuse_all` (the
+/// `refuse-mobility` fault) every key is refused.
+fn avoidance(m: Option<&Value>, refuse_all: bool) -> Result<Option<f64>, Refusal> {
     let (mut on, mut threshold) = (true, DEFAULT_OBSTACLE_THRESHOLD_M);
     match m {
         None | Some(Value::Null) => {}
         Some(Value::Object(m)) => {
             for (k, v) in m {
+                if refuse_all {
+                    return Err(Refusal::UnknownMobilityKey(k.clone()));
+                }
                 match (k.as_str(), v) {
                     ("avoid-obstacles", Value::Bool(b)) => on = *b,
                     ("obstacle-threshold", v) => {
