@@ -114,7 +114,23 @@ fn say_pose(d: &DeployConfig, pose: Pose2) {
 pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
     let cfg = super::config(&a.planning, |cfg| a.reading.apply(cfg))?;
     let d = deploy_config(a, &cfg)?;
+    // Every output path before anything is planned or sent: a report that cannot be written
+    // is found now, not after the walk.
+    for (option, path) in [
+        ("--report", &a.report),
+        ("--log", &a.log),
+        ("--record", &a.record),
+    ] {
+        if let Some(p) = path {
+            super::check_output_file(p).context(option)?;
+        }
+    }
     if a.live {
+        if a.view.view.is_some() {
+            bail!(
+                "--view is not served with --live yet (the live view while walking is to come); nothing was sent"
+            );
+        }
         return run_live(a, &cfg, &d);
     }
     let rt = super::runtime()?;
@@ -463,7 +479,14 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
     };
     let rt = super::runtime()?;
     rt.block_on(async {
-        let client = digit_bridge::client::Client::connect(&url, ConnectOptions::default()).await?;
+        let opts = ConnectOptions {
+            log: match &a.log {
+                Some(p) => FrameLog::create(p)?,
+                None => FrameLog::default(),
+            },
+            ..Default::default()
+        };
+        let client = digit_bridge::client::Client::connect(&url, opts).await?;
         let streams = match &foxglove {
             Some(_) => vec![],
             None => digit_planner::mapping::streams_to_map(&client, &a.streams, cfg).await?,
@@ -497,7 +520,7 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             None => None,
         };
         println!(
-            "walking live to ({:.2}, {:.2}) in {}, mapping {}",
+            "live deploy to ({:.2}, {:.2}) in {}: mapping {}; the walk starts once the first map holds a path",
             a.goal.x,
             a.goal.y,
             if prior_or_ros {
@@ -547,7 +570,8 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                     Err(LiveError::Follow(f)) => f.kind(),
                     Err(_) => "error",
                 },
-                "final_pose": walked.end.as_ref().ok().map(|p| [p.x, p.y, p.yaw]),
+                "final_pose": walked.final_pose().map(|(p, _)| [p.x, p.y, p.yaw]),
+                "final_pose_age_s": walked.final_pose().map(|(_, age)| age),
                 "walk_s": walked.walk_s,
                 "ticks": walked.ticks,
                 "robot_stops": walked.stats.robot_stops,

@@ -216,6 +216,19 @@ pub struct LiveWalked {
     pub record_error: Option<String>,
     /// The robot's stops and the bounds that fired.
     pub stats: FollowStats,
+    /// The last pose the follower saw and how old it was when the walk ended (s).
+    pub last_seen: Option<(Pose2, f64)>,
+}
+
+impl LiveWalked {
+    /// Where the robot ended and how old that pose is (s): the fresh pose at the goal, or the
+    /// last one the follower saw.
+    pub fn final_pose(&self) -> Option<(Pose2, f64)> {
+        match &self.end {
+            Ok(p) => Some((*p, 0.0)),
+            Err(_) => self.last_seen,
+        }
+    }
 }
 
 /// Why a live walk ended without the robot at the goal.
@@ -238,6 +251,17 @@ pub enum LiveError {
     Avoidance(#[from] super::AvoidanceWouldStop),
     #[error("the map's barriers: {0}")]
     Barriers(#[from] pipeline::barrier::BarrierError),
+    /// The goal lies beyond the live map's extent: nothing sent.
+    #[error(
+        "the goal ({x:.2}, {y:.2}) is {dist_m:.1} m from the robot: the live map around it and the goal would span {side_m:.1} m, more than `grid.live_extent_m` = {extent_m} m; nothing sent"
+    )]
+    BeyondExtent {
+        x: f64,
+        y: f64,
+        dist_m: f64,
+        side_m: f64,
+        extent_m: f64,
+    },
     #[error(transparent)]
     Follow(#[from] FollowError),
     #[error("{signal}: the robot was told to stand and left standing")]
@@ -297,6 +321,44 @@ fn deadline(path: &[Pose2], speed_mps: f64, cap: Option<Instant>) -> Instant {
         .sum();
     let t = Instant::now() + Duration::from_secs_f64(3.0 * len / speed_mps.max(0.05) + 40.0);
     cap.map_or(t, |c| t.min(c))
+}
+
+/// The robot's start and the goal on the first live map: neither may be inside a cell known
+/// occupied or closer than the robot's radius to one (the robot cannot stand there), refused
+/// with their coordinates and clearance as `replay` refuses them. Unknown space is no
+/// obstacle here (the live rules for it hold).
+fn endpoints_clear(
+    grid: &pipeline::grid::OccupancyGrid,
+    start: [f64; 2],
+    goal: [f64; 2],
+    radius_m: f64,
+) -> Result<(), LiveError> {
+    let (lo, hi) = (grid.origin, grid.max_corner());
+    let map = format!(
+        "the live map spans x {:.2}..{:.2} m, y {:.2}..{:.2} m",
+        lo[0], hi[0], lo[1], hi[1]
+    );
+    for (which, p) in [
+        (pipeline::plan::Which::Start, start),
+        (pipeline::plan::Which::Goal, goal),
+    ] {
+        let clearance_m = grid.obstacle_clearance_at(p, radius_m);
+        if clearance_m < radius_m {
+            let e = pipeline::run::RunError::TooClose {
+                which,
+                x: p[0],
+                y: p[1],
+                clearance_m,
+                radius_m,
+                map: map.clone(),
+            };
+            return Err(LiveError::Endpoint(match which {
+                pipeline::plan::Which::Start => format!("refusing to move the robot: {e}"),
+                pipeline::plan::Which::Goal => e.to_string(),
+            }));
+        }
+    }
+    Ok(())
 }
 
 fn to_pose(s: &State) -> Pose2 {
@@ -969,6 +1031,7 @@ pub async fn walk_live(
         map: LiveMap::new(cfg),
         record_error: None,
         stats: FollowStats::default(),
+        last_seen: None,
     };
     super::warn_if_avoidance_off(&live.velocity.mobility);
     // Digit's streams are known by name; a Foxglove server's clouds by their first frames.
@@ -990,8 +1053,24 @@ pub async fn walk_live(
             return walked;
         }
     };
-    // The map's area: the box around the start and the goal, grown.
+    // The map's area: the box around the start and the goal, grown; within the live map's
+    // extent, or refused before anything is sent.
     let m = live.area_margin_m;
+    let side_m = (pose.x - live.goal[0])
+        .abs()
+        .max((pose.y - live.goal[1]).abs())
+        + 2.0 * m;
+    if side_m > cfg.grid.live_extent_m {
+        walked.end = Err(LiveError::BeyondExtent {
+            x: live.goal[0],
+            y: live.goal[1],
+            dist_m: (pose.x - live.goal[0]).hypot(pose.y - live.goal[1]),
+            side_m,
+            extent_m: cfg.grid.live_extent_m,
+        });
+        client.close().await;
+        return walked;
+    }
     let mut cfg = cfg.clone();
     let res = cfg.grid.resolution_m;
     let snap = |v: f64| (v / res).floor() * res;
@@ -1119,6 +1198,7 @@ pub async fn walk_live(
         },
     };
     let mut ticks = 0usize;
+    let mut last_seen: Option<(Pose2, Instant)> = None;
     let mut stats = FollowStats::default();
     let mut interventions = Vec::new();
     // When each command was sent (s since the walk began) and its map version.
@@ -1169,6 +1249,14 @@ pub async fn walk_live(
                     )));
                 }
             }
+            // The start and the goal against what the first map knows occupied, as replay
+            // words it (a goal in unknown space stays allowed: the last 1.5 m wait for it).
+            endpoints_clear(
+                &v.filter.grid,
+                [pose.x, pose.y],
+                live.goal,
+                cfg.grid.robot_radius_m,
+            )?;
             // Digit's own avoidance keeps its threshold from what the map knows occupied.
             super::avoidance_preflight(
                 &v.filter.grid,
@@ -1225,6 +1313,7 @@ pub async fn walk_live(
                 &mut stats,
                 &mut |t: &Tick| {
                     ticks += 1;
+                    last_seen = Some((t.pose, Instant::now()));
                     let c = t.command;
                     sent.push((started.elapsed().as_secs_f64(), c.map_version));
                     if recording {
@@ -1329,6 +1418,7 @@ pub async fn walk_live(
     walked.interventions = interventions;
     walked.ticks = ticks;
     walked.stats = stats;
+    walked.last_seen = last_seen.map(|(p, at)| (p, at.elapsed().as_secs_f64()));
     walked.walk_s = started.elapsed().as_secs_f64();
     walked.end = end;
     if let Ok(Ok(done)) = done {

@@ -390,6 +390,11 @@ pub struct Walked {
     pub stats: FollowStats,
     /// Digit's own avoidance as every motion carried it.
     pub mobility: Mobility,
+    /// The last pose the follower saw and when (the final pose when the robot is not at the
+    /// goal: a lost link, a signal, the bound).
+    pub last_seen: Option<(Pose2, Instant)>,
+    /// When the walk ended.
+    pub ended_at: Instant,
     pub ticks: usize,
     pub walk_s: f64,
     pub path_length_m: Option<f64>,
@@ -401,6 +406,9 @@ pub struct DeployReport<'a> {
     pub mode: Follow,
     /// `arrived`, or the fault in words.
     pub outcome: String,
+    /// How old `final_pose` was when the walk ended (s): 0 at arrival (a fresh pose), else the
+    /// age of the last pose seen; `null` with no pose seen.
+    pub final_pose_age_s: Option<f64>,
     /// How it ended, in one word: `arrived`, `robot_stopped`, `stale_pose`, ... (the
     /// follower's [`FollowError::kind`]), or `error` for the rest.
     pub end: &'static str,
@@ -424,6 +432,17 @@ pub fn avoidance_word(m: &Mobility) -> &'static str {
 }
 
 impl Walked {
+    /// Where the robot ended and how old that pose is (s): the fresh pose at the goal, or the
+    /// last one the follower saw.
+    pub fn final_pose(&self) -> Option<(Pose2, f64)> {
+        match &self.end {
+            Ok(p) => Some((*p, 0.0)),
+            Err(_) => self
+                .last_seen
+                .map(|(p, at)| (p, self.ended_at.saturating_duration_since(at).as_secs_f64())),
+        }
+    }
+
     pub fn report(&self) -> DeployReport<'_> {
         DeployReport {
             mode: self.follow,
@@ -442,7 +461,8 @@ impl Walked {
                 Err(DeployError::Shutdown { .. }) => "signal",
                 Err(_) => "error",
             },
-            final_pose: self.end.as_ref().ok().map(|p| [p.x, p.y, p.yaw]),
+            final_pose: self.final_pose().map(|(p, _)| [p.x, p.y, p.yaw]),
+            final_pose_age_s: self.final_pose().map(|(_, age)| age),
             path_length_m: self.path_length_m,
             walk_s: self.walk_s,
             ticks: self.ticks,
@@ -489,6 +509,7 @@ pub async fn walk(
     let mut stats = FollowStats::default();
     let mobility = d.velocity.mobility;
     warn_if_avoidance_off(&mobility);
+    let last_seen = std::cell::Cell::new(None::<(Pose2, Instant)>);
     let mut ticks = 0usize;
     let (bound, length_m) = bound(&from_here, d.velocity.speed_mps);
     observer.state(&format!("walking ({:?} following)", d.follow), false);
@@ -506,6 +527,8 @@ pub async fn walk(
                 steps,
                 stats,
                 mobility,
+                last_seen: None,
+                ended_at: Instant::now(),
                 ticks,
                 walk_s: 0.0,
                 path_length_m: plan.run.plan().map(|p| p.stats.path_length_m),
@@ -535,6 +558,7 @@ pub async fn walk(
                     &mut stats,
                     |t| {
                         ticks += 1;
+                        last_seen.set(Some((t.pose, Instant::now())));
                         observer.borrow_mut().tick(t);
                     },
                 )
@@ -549,6 +573,7 @@ pub async fn walk(
                     ..Default::default()
                 };
                 follow::follow(&client, &from_here, &fcfg, &mut stats, |p| {
+                    last_seen.set(Some((p.pose, Instant::now())));
                     observer.borrow_mut().waypoint(&p)
                 })
                 .await
@@ -620,6 +645,8 @@ pub async fn walk(
         steps,
         stats,
         mobility,
+        last_seen: last_seen.get(),
+        ended_at: Instant::now(),
         ticks,
         walk_s: started.elapsed().as_secs_f64(),
         path_length_m: plan.run.plan().map(|p| p.stats.path_length_m),

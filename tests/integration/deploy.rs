@@ -44,7 +44,7 @@ pub fn mock_with(pose: &str, extra: &[&str]) -> MockRobot {
 }
 
 /// The mock's pose, read over the API with the library client.
-fn robot_pose(url: &str) -> (f64, f64) {
+pub fn robot_pose(url: &str) -> (f64, f64) {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -523,4 +523,31 @@ fn a_robot_that_refuses_the_mobility_parameters_is_named_at_the_first_motion() {
             "{follow}: it never moved"
         );
     }
+}
+
+/// The report's final pose on a way out that is not arrival: a dropped link (the robot stood
+/// over a new connection) reports the last pose the follower saw, with its age.
+#[test]
+fn the_report_gives_the_last_pose_seen_when_the_link_is_lost() {
+    let robot = mock_with("6.5,4.0,3.0", &["--time-scale", "20", "--faults", "drop=6"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let o = deploy(
+        tmp.path(),
+        &robot.url,
+        "3.6,3.0",
+        &["--follow", "goto", "--report", "r.json"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("r.json")).unwrap()).unwrap();
+    assert_eq!(r["end"], "link", "{r}");
+    let p = r["final_pose"].as_array().expect("a final pose");
+    assert_eq!(p.len(), 3);
+    assert!(r["final_pose_age_s"].as_f64().unwrap() >= 0.0, "{r}");
+    let (x, y) = robot_pose(&robot.url);
+    let seen = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+    assert!(
+        (x - seen.0).hypot(y - seen.1) < 0.5,
+        "{seen:?} vs ({x}, {y})"
+    );
 }

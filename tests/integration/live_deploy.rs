@@ -1134,3 +1134,74 @@ async fn deploy_live_foxglove_from_the_command_line_refuses_a_lidar_only_source(
     );
     server.abort();
 }
+
+/// `deploy --live` keeps `deploy`'s promises at the door, each refused before anything is sent
+/// and named: a goal 0.15 m from a wall (0.10 m from its nearest cell in the prior), a goal
+/// 10 km away (beyond `grid.live_extent_m`), a report into a folder that does not exist
+/// (offline too), `--view` (not served live yet). `--log` is written.
+#[test]
+fn deploy_live_refuses_at_the_door_as_deploy_does() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = super::root().join("recordings/lab_room.mcap");
+    let mock = super::map::lab_room_mock(&["--realism"]);
+    let run = |args: &[&str]| {
+        let mut all = vec!["deploy", "--robot", mock.url.as_str(), "--live"];
+        all.extend_from_slice(args);
+        let t = std::time::Instant::now();
+        let o = super::run(tmp.path(), &all);
+        (o.status.code(), super::text(&o), t.elapsed().as_secs_f64())
+    };
+    let (code, t, _) = run(&["--recording", rec.to_str().unwrap(), "--goal", "7.85,3.0"]);
+    assert_eq!(code, Some(1), "{t}");
+    assert!(
+        t.contains("the goal (7.850, 3.000) is 0.")
+            && t.contains("m from an obstacle")
+            && t.contains("less than the robot's radius 0.25 m")
+            && t.contains("nothing sent"),
+        "{t}"
+    );
+    let (code, t, secs) = run(&["--goal", "10000,0", "--log", "frames.jsonl"]);
+    assert_eq!(code, Some(1), "{t}");
+    assert!(
+        t.contains("grid.live_extent_m") && t.contains("nothing sent"),
+        "{t}"
+    );
+    assert!(secs < 5.0, "{secs:.1} s");
+    let (code, t, secs) = run(&["--goal", "3.6,3.0", "--report", "no/such/folder/r.json"]);
+    assert_eq!(code, Some(1), "{t}");
+    assert!(
+        t.contains("no/such/folder") && t.contains("does not exist"),
+        "{t}"
+    );
+    assert!(secs < 2.0, "{secs:.1} s: refused at once");
+    let (code, t, _) = run(&["--goal", "3.6,3.0", "--view", "127.0.0.1:0"]);
+    assert_eq!(code, Some(1), "{t}");
+    assert!(t.contains("--view is not served with --live"), "{t}");
+    // Offline too, the report's folder is checked before the robot is even asked its pose.
+    let o = super::run(
+        tmp.path(),
+        &[
+            "deploy",
+            "--robot",
+            mock.url.as_str(),
+            "--recording",
+            rec.to_str().unwrap(),
+            "--goal",
+            "3.6,3.0",
+            "--report",
+            "no/such/folder/r.json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", super::text(&o));
+    assert!(super::text(&o).contains("does not exist"));
+    // The robot never moved.
+    let pose = super::map::robot_pose(&mock.url);
+    assert!(
+        (pose.0 - 6.5).abs() < 0.05 && (pose.1 - 4.0).abs() < 0.05,
+        "{pose:?}"
+    );
+    // --log is honoured live: the frames exchanged, and no motion among them.
+    let log = std::fs::read_to_string(tmp.path().join("frames.jsonl")).unwrap();
+    assert!(log.contains("get-perception-streams"), "{log}");
+    assert!(!log.contains("action-move"), "a motion was sent");
+}

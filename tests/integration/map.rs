@@ -7,11 +7,18 @@ use super::{root, run, text};
 
 /// The mock serving lab_room's sensors, standing at the scene's start (6.5, 4.0, 3.0).
 pub fn lab_room_mock(extra: &[&str]) -> super::deploy::MockRobot {
+    lab_room_mock_at("6.5,4.0,3.0", extra)
+}
+
+/// [`lab_room_mock`] with the robot at `pose`.
+pub fn lab_room_mock_at(pose: &str, extra: &[&str]) -> super::deploy::MockRobot {
     let scene = root().join("recordings/scenes/lab_room.toml");
     let mut args = vec!["--scene", scene.to_str().unwrap()];
     args.extend_from_slice(extra);
-    super::deploy::mock_with("6.5,4.0,3.0", &args)
+    super::deploy::mock_with(pose, &args)
 }
+
+pub use super::deploy::robot_pose;
 
 fn occupied_near(g: &OccupancyGrid, p: [f64; 2]) -> bool {
     let res = g.resolution_m;
