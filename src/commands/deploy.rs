@@ -531,7 +531,11 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             frames.describe()
         );
         let pb = crate::cli::progress_bar();
-        let walked = walk_live(client, frames, cfg, &live, record, stop_signal(), |t| {
+        let reconnect = UrlConnector {
+            url: url.clone(),
+            opts: ConnectOptions::default(),
+        };
+        let walked = walk_live(client, &reconnect, frames, cfg, &live, record, stop_signal(), |t| {
             if let Some(pb) = &pb {
                 pb.set_message(format!(
                     "{:.2} m left, {:.2} m/s, map version {}",
@@ -568,6 +572,8 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                 "end": match &walked.end {
                     Ok(_) => "arrived",
                     Err(LiveError::Follow(f)) => f.kind(),
+                    Err(LiveError::Link(d)) => d.kind(),
+                    Err(LiveError::Shutdown { .. }) => "signal",
                     Err(_) => "error",
                 },
                 "final_pose": walked.final_pose().map(|(p, _)| [p.x, p.y, p.yaw]),

@@ -266,6 +266,10 @@ pub enum LiveError {
     Follow(#[from] FollowError),
     #[error("{signal}: the robot was told to stand and left standing")]
     Shutdown { signal: &'static str },
+    /// A lost link or a silent pose stream after motion was sent: the robot was stood over a
+    /// new connection (or could not be), as offline.
+    #[error(transparent)]
+    Link(Box<super::DeployError>),
 }
 
 /// What the world thread and the drive loop share.
@@ -931,13 +935,24 @@ impl Live for LiveSide {
                 "the goal ({:.2}, {:.2}) is not seen free yet",
                 self.goal[0], self.goal[1]
             );
-            if since.elapsed() >= self.wait {
+            // The first look phase turns the robot (under the filter) to face the goal, out
+            // of its cameras' view beside it, say; the wait counts from then on, looking to
+            // either side in turn.
+            let looked = since.elapsed().as_secs_f64() - LOOK_PHASE_S;
+            if looked >= self.wait.as_secs_f64() {
                 return LiveSays::End(format!(
-                    "{why}: not within {:.0} s of coming {GOAL_SEEN_WITHIN_M} m from it",
+                    "{why}: not within {:.0} s of facing it {GOAL_SEEN_WITHIN_M} m away",
                     self.wait.as_secs_f64()
                 ));
             }
-            return LiveSays::Hold(why);
+            let towards = (self.goal[1] - pose.y).atan2(self.goal[0] - pose.x);
+            let phase = (looked.max(0.0) / LOOK_PHASE_S) as usize;
+            let heading = if looked < 0.0 {
+                towards
+            } else {
+                towards + LOOK_OFFSETS_RAD[phase % LOOK_OFFSETS_RAD.len()]
+            };
+            return LiveSays::Look { heading, why };
         }
         sh.goal_unseen = None;
         if let Some(mut p) = sh.new_path.take() {
@@ -1005,8 +1020,10 @@ impl SafetyFilter for LiveFilter {
 
 /// Walks the robot from where it stands to `live.goal` on the map its `frames` make, until it
 /// arrives, the walk ends, or `shutdown` completes; the robot stands on every way out.
+#[allow(clippy::too_many_arguments)]
 pub async fn walk_live(
     client: Client,
+    reconnect: &dyn super::Connector,
     frames: Frames<'_>,
     cfg: &pipeline::Config,
     live: &LiveConfig,
@@ -1373,16 +1390,29 @@ pub async fn walk_live(
     walked.moved = ticks > 0;
     stop_world.store(true, Ordering::Relaxed);
     let done = tokio::task::spawn_blocking(move || world.join()).await;
-    match &end {
-        Ok(_) => follow::shutdown(client).await,
+    let end = match end {
+        Ok(p) => {
+            follow::shutdown(client).await;
+            Ok(p)
+        }
+        // The link may be dead: stand the robot over a new one, as offline.
+        Err(LiveError::Follow(fault)) if ticks > 0 && super::link_fault(&fault) => {
+            drop(client);
+            let stood = super::stand_over_new_link(reconnect, live.velocity.priority, fault).await;
+            Err(LiveError::Link(Box::new(stood)))
+        }
         // Motion was sent: stand (again; the follower stood it on its way out).
-        Err(_) if ticks > 0 => {
+        Err(e) if ticks > 0 => {
             follow::stop(&client).await;
             client.close().await;
+            Err(e)
         }
         // Nothing was sent (no map, no path, a refused goal): nothing to stand.
-        Err(_) => client.close().await,
-    }
+        Err(e) => {
+            client.close().await;
+            Err(e)
+        }
+    };
     let sh = std::mem::take(
         &mut *shared
             .lock()

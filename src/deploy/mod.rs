@@ -236,6 +236,22 @@ pub enum DeployError {
     },
 }
 
+impl DeployError {
+    /// How a walk ended, in one word for reports: the follower's fault's kind
+    /// ([`FollowError::kind`]: `robot_stopped`, `stale_pose`, `link`, ...), `bound`, `signal`,
+    /// or `error` for the rest.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            DeployError::Follow(f)
+            | DeployError::Recovered { fault: f, .. }
+            | DeployError::NotRecovered { fault: f, .. } => f.kind(),
+            DeployError::Bound { .. } => "bound",
+            DeployError::Shutdown { .. } => "signal",
+            _ => "error",
+        }
+    }
+}
+
 /// A plan to walk: the run, and its path in the world frame, whole and as legs.
 #[derive(Debug)]
 pub struct DeployPlan {
@@ -450,17 +466,10 @@ impl Walked {
                 Ok(_) => "arrived".into(),
                 Err(e) => e.to_string(),
             },
-            end: match &self.end {
-                Ok(_) => "arrived",
-                Err(
-                    DeployError::Follow(f)
-                    | DeployError::Recovered { fault: f, .. }
-                    | DeployError::NotRecovered { fault: f, .. },
-                ) => f.kind(),
-                Err(DeployError::Bound { .. }) => "bound",
-                Err(DeployError::Shutdown { .. }) => "signal",
-                Err(_) => "error",
-            },
+            end: self
+                .end
+                .as_ref()
+                .map_or_else(DeployError::kind, |_| "arrived"),
             final_pose: self.final_pose().map(|(p, _)| [p.x, p.y, p.yaw]),
             final_pose_age_s: self.final_pose().map(|(_, age)| age),
             path_length_m: self.path_length_m,
@@ -604,31 +613,9 @@ pub async fn walk(
         // A lost link, or a pose stream gone quiet (a half-open link looks like this first):
         // the stand sent on this connection may never have arrived, so stand the robot again
         // over a new one.
-        Err(DeployError::Follow(
-            fault @ (FollowError::Client(ClientError::Lost)
-            | FollowError::StalePose { .. }
-            | FollowError::SlowReplies { .. }),
-        )) => {
-            tracing::warn!(
-                "{fault}: the link may be dead (each command's own bound stops the robot); reconnecting to stand it"
-            );
+        Err(DeployError::Follow(fault)) if link_fault(&fault) => {
             drop(client);
-            let stood = match reconnect.connect().await {
-                Ok(c) => {
-                    let r = follow::stand_over(&c, d.velocity.priority).await;
-                    c.close().await;
-                    r
-                }
-                Err(e) => Err(e.into()),
-            };
-            Err(match stood {
-                Ok(p) => DeployError::Recovered {
-                    fault,
-                    x: p.x,
-                    y: p.y,
-                },
-                Err(why) => DeployError::NotRecovered { fault, why },
-            })
+            Err(stand_over_new_link(reconnect, d.velocity.priority, fault).await)
         }
         Err(e) => {
             client.close().await;
@@ -650,6 +637,46 @@ pub async fn walk(
         ticks,
         walk_s: started.elapsed().as_secs_f64(),
         path_length_m: plan.run.plan().map(|p| p.stats.path_length_m),
+    }
+}
+
+/// Whether a fault may mean the link is dead (lost, or silent: a half-open link looks like a
+/// stale pose first, a robot that queues our commands like slow replies): a stand sent over
+/// it may never arrive.
+pub fn link_fault(fault: &FollowError) -> bool {
+    matches!(
+        fault,
+        FollowError::Client(ClientError::Lost)
+            | FollowError::StalePose { .. }
+            | FollowError::SlowReplies { .. }
+    )
+}
+
+/// After a [`link_fault`]: a new connection from `reconnect`, the privilege at `priority`, a
+/// stand; what happened, as the walk's error.
+pub async fn stand_over_new_link(
+    reconnect: &dyn Connector,
+    priority: i64,
+    fault: FollowError,
+) -> DeployError {
+    tracing::warn!(
+        "{fault}: the link may be dead (the robot's own bound stands it); reconnecting to stand it"
+    );
+    let stood = match reconnect.connect().await {
+        Ok(c) => {
+            let r = follow::stand_over(&c, priority).await;
+            c.close().await;
+            r
+        }
+        Err(e) => Err(e.into()),
+    };
+    match stood {
+        Ok(p) => DeployError::Recovered {
+            fault,
+            x: p.x,
+            y: p.y,
+        },
+        Err(why) => DeployError::NotRecovered { fault, why },
     }
 }
 

@@ -189,6 +189,10 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     live.prior = prior;
     let walked = walk_live(
         client,
+        &digit_planner::deploy::UrlConnector {
+            url: url.clone(),
+            opts: Default::default(),
+        },
         frames,
         &cfg,
         &live,
@@ -1074,6 +1078,8 @@ fn deploy_live_from_the_command_line_refuses_and_exits_as_documented() {
     assert!(
         t.contains("the goal (3.50, 0.40) became occupied")
             || ((t.contains("the goal: it is not in traversable space")
+                || t.contains("the goal (3.500, 0.400) is")
+                    && t.contains("less than the robot's radius")
                 || t.contains("the robot's own avoidance would stop short of it"))
                 && t.contains("nothing sent")),
         "{t}"
@@ -1204,4 +1210,68 @@ fn deploy_live_refuses_at_the_door_as_deploy_does() {
     let log = std::fs::read_to_string(tmp.path().join("frames.jsonl")).unwrap();
     assert!(log.contains("get-perception-streams"), "{log}");
     assert!(!log.contains("action-move"), "a motion was sent");
+}
+
+/// A lost link mid-walk live (the mock drops the commanding connection 2 s after the grant) is
+/// met as offline: a new connection, the privilege, a stand; exit 1 saying so, the report's
+/// final pose the last one seen.
+#[test]
+fn deploy_live_reconnects_and_stands_after_a_lost_link() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mock = super::map::lab_room_mock(&["--realism", "--faults", "drop=2"]);
+    let o = super::run(
+        tmp.path(),
+        &[
+            "deploy",
+            "--robot",
+            mock.url.as_str(),
+            "--live",
+            "--goal",
+            "3.6,3.0",
+            "--report",
+            "r.json",
+        ],
+    );
+    let t = super::text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(t.contains("reconnected and stood the robot"), "{t}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("r.json")).unwrap()).unwrap();
+    assert_eq!(r["end"], "link", "{r}");
+    assert!(r["final_pose"].is_array(), "{r}");
+    // Standing: two looks 0.5 s apart agree within the mock's pose noise (1 cm a reading;
+    // walking, it would have gone 0.15 m).
+    std::thread::sleep(std::time::Duration::from_millis(400));
+    let a = super::map::robot_pose(&mock.url);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let b = super::map::robot_pose(&mock.url);
+    assert!((a.0 - b.0).hypot(a.1 - b.1) < 0.06, "{a:?} -> {b:?}");
+}
+
+/// A goal 1 m beside the robot, out of every camera's view (they look forward, back and down;
+/// the LiDAR sees the floor only from about 4 m out): the robot turns, under the filter, to
+/// look at it, sees it free and walks there, instead of standing out the wait.
+#[test]
+fn deploy_live_turns_to_look_at_a_goal_beside_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mock = super::map::lab_room_mock(&["--realism"]);
+    // The robot stands at (6.5, 4.0) facing 3.0 rad: its left is (-sin 3, cos 3).
+    let goal = (6.5 - 3.0f64.sin(), 4.0 + 3.0f64.cos());
+    let t = std::time::Instant::now();
+    let o = super::run(
+        tmp.path(),
+        &[
+            "deploy",
+            "--robot",
+            mock.url.as_str(),
+            "--live",
+            "--goal",
+            &format!("{:.3},{:.3}", goal.0, goal.1),
+        ],
+    );
+    let text = super::text(&o);
+    println!("arrived beside in {:.1} s", t.elapsed().as_secs_f64());
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    let (x, y) = super::map::robot_pose(&mock.url);
+    assert!((x - goal.0).hypot(y - goal.1) < 0.2, "at ({x}, {y})");
 }
