@@ -22,6 +22,13 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     if a.robot.is_some() {
         cfg = mapping::for_digit_streams(&cfg);
     }
+    // The output folder before any work: a file in its place would fail only after mapping.
+    if a.out.exists() && !a.out.is_dir() {
+        anyhow::bail!(
+            "--out {}: is a file, not a folder (nothing was mapped)",
+            a.out.display()
+        );
+    }
     let rt = super::runtime()?;
     // Bound before any work: a port in use fails at once.
     let mut view = match &a.view.view {

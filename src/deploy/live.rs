@@ -53,6 +53,7 @@ impl Frames<'_> {
     /// What the source is, for messages.
     pub fn describe(&self) -> String {
         match self {
+            Frames::Digit { streams: [], .. } => "no point stream".into(),
             Frames::Digit { streams, .. } => streams
                 .iter()
                 .map(|s| s.name.as_str())
@@ -235,7 +236,7 @@ impl LiveWalked {
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
     #[error(
-        "--live needs a near-field depth stream (the LiDAR sees the floor only from about 4 m out) or a prior map (--recording, --map); the robot offers {0}; nothing sent"
+        "--live needs a near-field depth stream (the LiDAR sees the floor only from about 4 m out) or a prior map (--recording, --map); it would map {0}; nothing sent"
     )]
     NoNearField(String),
     #[error("no frame was mapped within {secs:.0} s from {streams}; nothing sent")]
@@ -1573,16 +1574,25 @@ mod tests {
     }
 
     /// Planned through unknown space, the last 1.5 m to the goal waits until the goal is seen
-    /// free; past the wait the walk ends, naming why; a goal seen free is walked to.
+    /// free, the robot first turning to face it, then looking to either side; past the wait
+    /// (counted from the first look's end) the walk ends, naming why; a goal seen free is
+    /// walked to.
     #[test]
     fn the_last_stretch_waits_for_the_goal_to_be_seen_free() {
         let side = side_on(Cell::Unknown, Duration::from_millis(50));
         assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        // The goal (5, 2) lies straight ahead of (3.8, 2).
         match side.poll(at(3.8)) {
-            LiveSays::Hold(why) => assert!(why.contains("not seen free"), "{why}"),
+            LiveSays::Look { heading, why } => {
+                assert!(why.contains("not seen free"), "{why}");
+                assert!(heading.abs() < 1e-9, "{heading}");
+            }
             other => panic!("{other:?}"),
         }
-        std::thread::sleep(Duration::from_millis(60));
+        // Looked at for the first phase and 60 ms of the wait more.
+        let started = std::time::Instant::now()
+            .checked_sub(Duration::from_secs_f64(LOOK_PHASE_S) + Duration::from_millis(60));
+        side.shared.lock().unwrap().goal_unseen = started;
         match side.poll(at(3.8)) {
             LiveSays::End(why) => assert!(why.contains("(5.00, 2.00) is not seen free"), "{why}"),
             other => panic!("{other:?}"),

@@ -323,6 +323,28 @@ fn map_without_streams_is_a_clear_error() {
         "{}",
         text(&o)
     );
+    // An output folder that is a file is refused before anything is mapped.
+    std::fs::write(tmp.path().join("taken"), "").unwrap();
+    let t = std::time::Instant::now();
+    let o = run(
+        tmp.path(),
+        &[
+            "map",
+            "--robot",
+            &robot.url,
+            "--seconds",
+            "3",
+            "--out",
+            "taken",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("--out taken: is a file"), "{}", text(&o));
+    assert!(
+        t.elapsed().as_secs_f64() < 2.0,
+        "refused after {:?}",
+        t.elapsed()
+    );
 }
 
 /// The sources' options are their own: a robot's with --foxglove, a Foxglove server's with
