@@ -1157,32 +1157,40 @@ fn deploy_live_refuses_at_the_door_as_deploy_does() {
         let o = super::run(tmp.path(), &all);
         (o.status.code(), super::text(&o), t.elapsed().as_secs_f64())
     };
-    let (code, t, _) = run(&["--recording", rec.to_str().unwrap(), "--goal", "7.85,3.0"]);
-    assert_eq!(code, Some(1), "{t}");
-    assert!(
-        t.contains("the goal (7.850, 3.000) is 0.")
-            && t.contains("m from an obstacle")
-            && t.contains("less than the robot's radius 0.25 m")
-            && t.contains("nothing sent"),
-        "{t}"
+    // Refused, exit 1, within `secs`, the message holding every one of `wants`.
+    let refused = |args: &[&str], wants: &[&str], secs: f64| {
+        let (code, t, took) = run(args);
+        assert_eq!(code, Some(1), "{t}");
+        for w in wants {
+            assert!(t.contains(w), "want `{w}`: {t}");
+        }
+        assert!(took < secs, "{took:.1} s: {t}");
+    };
+    refused(
+        &["--recording", rec.to_str().unwrap(), "--goal", "7.85,3.0"],
+        &[
+            "the goal (7.850, 3.000) is 0.",
+            "m from an obstacle",
+            "less than the robot's radius 0.25 m",
+            "nothing sent",
+        ],
+        10.0,
     );
-    let (code, t, secs) = run(&["--goal", "10000,0", "--log", "frames.jsonl"]);
-    assert_eq!(code, Some(1), "{t}");
-    assert!(
-        t.contains("grid.live_extent_m") && t.contains("nothing sent"),
-        "{t}"
+    refused(
+        &["--goal", "10000,0", "--log", "frames.jsonl"],
+        &["grid.live_extent_m", "nothing sent"],
+        5.0,
     );
-    assert!(secs < 5.0, "{secs:.1} s");
-    let (code, t, secs) = run(&["--goal", "3.6,3.0", "--report", "no/such/folder/r.json"]);
-    assert_eq!(code, Some(1), "{t}");
-    assert!(
-        t.contains("no/such/folder") && t.contains("does not exist"),
-        "{t}"
+    refused(
+        &["--goal", "3.6,3.0", "--report", "no/such/folder/r.json"],
+        &["no/such/folder", "does not exist"],
+        2.0,
     );
-    assert!(secs < 2.0, "{secs:.1} s: refused at once");
-    let (code, t, _) = run(&["--goal", "3.6,3.0", "--view", "127.0.0.1:0"]);
-    assert_eq!(code, Some(1), "{t}");
-    assert!(t.contains("--view is not served with --live"), "{t}");
+    refused(
+        &["--goal", "3.6,3.0", "--view", "127.0.0.1:0"],
+        &["--view is not served with --live"],
+        2.0,
+    );
     // Offline too, the report's folder is checked before the robot is even asked its pose.
     let o = super::run(
         tmp.path(),

@@ -396,43 +396,32 @@ fn each_source_takes_its_own_options() {
 /// counted and named; nothing is mapped, and `map` says so.
 #[test]
 fn a_wrong_pinned_layout_refuses_every_frame() {
-    let mock = lab_room_mock(&["--stream-layout", "row"]);
     let tmp = tempfile::tempdir().unwrap();
-    let o = run(
-        tmp.path(),
-        &[
+    // `map` of the LiDAR for 1.5 s from a mock writing `written`, told `told` (or nothing).
+    let map = |written: &str, told: Option<&str>| {
+        let mock = lab_room_mock(&["--stream-layout", written]);
+        let mut args = vec![
             "map",
             "--robot",
             &mock.url,
             "--streams",
             "upper-velodyne-vlp16/depth/points",
-            "--stream-layout",
-            "column",
             "--seconds",
             "1.5",
-        ],
-    );
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(text(&o).contains("no frame was mapped"), "{}", text(&o));
-    assert!(text(&o).contains("not a rigid transform"), "{}", text(&o));
+        ];
+        if let Some(t) = told {
+            args.extend(["--stream-layout", t]);
+        }
+        let o = run(tmp.path(), &args);
+        assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+        let t = text(&o);
+        assert!(t.contains("no frame was mapped"), "{t}");
+        t
+    };
+    assert!(map("row", Some("column")).contains("not a rigid transform"));
     // A robot that writes the other layout than the manual's, met with the default: every
     // frame refused by the layout check, named with the way out.
-    let mock = lab_room_mock(&["--stream-layout", "column"]);
-    let o = run(
-        tmp.path(),
-        &[
-            "map",
-            "--robot",
-            &mock.url,
-            "--streams",
-            "upper-velodyne-vlp16/depth/points",
-            "--seconds",
-            "1.5",
-        ],
-    );
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    let t = text(&o);
-    assert!(t.contains("no frame was mapped"), "{t}");
+    let t = map("column", None);
     assert!(
         t.contains("where the column-vector layout puts it") && t.contains("--stream-layout"),
         "{t}"
