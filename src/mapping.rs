@@ -246,8 +246,8 @@ pub async fn map_live<W: std::io::Write + std::io::Seek>(
     }
 }
 
-/// Maps one frame, decimated once here so that the map and the recording take the same
-/// points, and records it; the recording's error, if writing failed. Every live source (Digit's
+/// Maps one frame, rounded and decimated once here so that the map and the recording take the
+/// same points, and records it; the recording's error, if writing failed. Every live source (Digit's
 /// streams, a Foxglove server) goes through here.
 pub fn take<W: std::io::Write + std::io::Seek>(
     map: &mut LiveMap,
@@ -255,8 +255,9 @@ pub fn take<W: std::io::Write + std::io::Seek>(
     f: &LiveFrame<'_>,
     record: Option<&mut SessionRecorder<W>>,
 ) -> Result<(), String> {
+    let rounded = pipeline::ingest::rounded(f.points, pipeline::live::point_step_m(cfg));
     let points =
-        pipeline::ingest::for_the_grid(pipeline::live::depth_voxel_m(cfg), f.kind, f.points);
+        pipeline::ingest::for_the_grid(pipeline::live::depth_voxel_m(cfg), f.kind, &rounded);
     let frame = LiveFrame {
         points: &points,
         ..*f

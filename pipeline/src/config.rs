@@ -159,6 +159,12 @@ fn rules(c: &Config) -> Vec<Rule> {
         "metres, >= 0 and finite (0: no decimation)",
         i.depth_voxel_m.is_none_or(|v| v == 0.0 || pos(v)),
     );
+    r(
+        "ingest.live_point_step_m",
+        "metres, >= 0 and at most 0.01 (0: not rounded)",
+        i.live_point_step_m
+            .is_none_or(|v| v == 0.0 || (pos(v) && v <= 0.01)),
+    );
     for (k, s) in i.sensors.iter().enumerate() {
         r(
             &format!("ingest.sensors[{k}].topic"),
@@ -578,6 +584,7 @@ impl Config {
         }
         out.push_str(
             "\n# Optional keys, unset by default: ingest.planning_frame, ingest.base_frame, ingest.depth_voxel_m,\n\
+             # ingest.live_point_step_m,\n\
              # ingest.lidar_sigma_m, ingest.depth_sigma_per_m2,\n\
              # ground.prior_floor_z_m, ground.base_height_m,\n\
              # grid.extents = [[x0, y0], [x1, y1]], plan.time_budget_ms; per-topic sensor rules:\n\
@@ -889,6 +896,10 @@ mod tests {
             ("ingest.depth_voxel_m", "[ingest]\ndepth_voxel_m = -0.05"),
             ("grid.live_extent_m", "[grid]\nlive_extent_m = 0"),
             ("ingest.depth_voxel_m", "[ingest]\ndepth_voxel_m = nan"),
+            (
+                "ingest.live_point_step_m",
+                "[ingest]\nlive_point_step_m = 0.05",
+            ),
             ("grid.band_m", "[grid]\nband_m = [0.05, nan]"),
             ("grid.clearing_height_m", "[grid]\nclearing_height_m = 0.0"),
             ("grid.min_hits", "[grid]\nmin_hits = 0"),

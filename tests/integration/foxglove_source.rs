@@ -301,7 +301,7 @@ fn map_from_a_foxglove_server_is_replays_map() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(
         tmp.path().join("live.toml"),
-        "[grid]\nforget = true\n[ingest]\ndepth_voxel_m = 0.025\nlidar_sigma_m = 0.02\ndepth_sigma_per_m2 = 0.004\n",
+        "[grid]\nforget = true\n[ingest]\ndepth_voxel_m = 0.025\nlidar_sigma_m = 0.02\ndepth_sigma_per_m2 = 0.004\nlive_point_step_m = 0.0078125\n",
     )
     .unwrap();
     let rt = tokio::runtime::Runtime::new().unwrap();

@@ -293,6 +293,24 @@ fn map_from_the_mocks_streams_matches_the_scene() {
             differ, 0,
             "{layout}: replay of the session differs in {differ} cells"
         );
+        // What was recorded is what was mapped: every coordinate a multiple of the live step.
+        let bytes = std::fs::read(tmp.path().join("s.mcap")).unwrap();
+        let mut coords = 0;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            if !m.channel.topic.ends_with("/points") {
+                continue;
+            }
+            let pc = pipeline::msg::PointCloud2::from_cdr(&m.data).unwrap();
+            for p in pc.data.chunks_exact(pc.point_step as usize) {
+                for k in 0..3 {
+                    let v = f32::from_le_bytes(p[4 * k..4 * k + 4].try_into().unwrap());
+                    assert_eq!((v * 128.0).fract(), 0.0, "{v} off the 2^-7 m step");
+                    coords += 1;
+                }
+            }
+        }
+        assert!(coords > 100_000, "{coords}");
     }
 }
 

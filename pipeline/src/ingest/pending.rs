@@ -150,6 +150,11 @@ impl State<'_> {
             self.warn(format!("{} message {}: {e}", p.topic, p.index));
             return None;
         }
+        if let Some(step) = self.cfg.live_point_step_m.filter(|&s| s > 0.0) {
+            for q in &mut local {
+                *q = q.map(|v| f64::from(super::round_to(v, step)));
+            }
+        }
         let sensor = self.sensor(&p.topic, c, &local);
         // Too near: the robot's own body. Too far is left to the grid, which marks and clears
         // only within the range but keeps far floor returns for the ground fit.

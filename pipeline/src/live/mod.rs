@@ -28,6 +28,11 @@ pub fn depth_voxel_m(cfg: &Config) -> f64 {
         .unwrap_or(cfg.grid.resolution_m / 2.0)
 }
 
+/// The step live maps round points to: `ingest.live_point_step_m`, else 2^-7 m.
+pub fn point_step_m(cfg: &Config) -> f64 {
+    cfg.ingest.live_point_step_m.unwrap_or(1.0 / 128.0)
+}
+
 /// One frame of one sensor.
 #[derive(Debug, Clone, Copy)]
 pub struct LiveFrame<'a> {

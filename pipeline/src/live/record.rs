@@ -5,7 +5,10 @@
 //! sensor's frame, `x y z` float32, LiDAR clouds with a per-point `t` of zero, for they are
 //! de-skewed already), and `/tf` with `world -> base_link` and `base_link -> sensor` per frame,
 //! the transforms as the map used them. Stamps are the frames' own. Written in 1 MiB zstd
-//! chunks as it goes, so a killed process leaves a file `replay` reads up to its last chunk.
+//! chunks as it goes, so a killed process leaves a file `replay` reads up to its last chunk
+//! (zstd, not lz4: lz4's file is 1.7 times the size for 0.6 times the CPU, measured on a
+//! session; the points come rounded by the live map, `ingest.live_point_step_m`, which is
+//! what makes them compress at all).
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
