@@ -1208,6 +1208,30 @@ fn deploy_live_refuses_at_the_door_as_deploy_does() {
     );
     assert_eq!(o.status.code(), Some(1), "{}", super::text(&o));
     assert!(super::text(&o).contains("does not exist"));
+    // Options that do not apply are refused by name (usage errors: exit 1), live or not.
+    let usage = |args: &[&str], want: &str| {
+        let mut all = vec!["deploy", "--robot", mock.url.as_str(), "--goal", "3.6,3.0"];
+        all.extend_from_slice(args);
+        let o = super::run(tmp.path(), &all);
+        assert_eq!(o.status.code(), Some(1), "{}", super::text(&o));
+        assert!(
+            super::text(&o).contains(want),
+            "want `{want}`: {}",
+            super::text(&o)
+        );
+    };
+    let offline = ["--recording", rec.to_str().unwrap()];
+    for live_only in [
+        &["--record", "s.mcap"][..],
+        &["--known-only"],
+        &["--streams", "a"],
+    ] {
+        usage(&[&offline[..], live_only].concat(), "--live");
+    }
+    usage(
+        &["--live", "--follow", "goto"],
+        "'--live' cannot be used with '--follow",
+    );
     // The robot never moved.
     let pose = super::map::robot_pose(&mock.url);
     assert!(
