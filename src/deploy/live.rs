@@ -314,6 +314,24 @@ struct Shared {
     last_replan: Option<Instant>,
     /// Since when the robot has stood near a goal it has not seen free.
     goal_unseen: Option<std::time::Instant>,
+    /// Since when the map has seen the robot closer to an obstacle than its radius.
+    pinned: Option<std::time::Instant>,
+    /// Since when the filter has held the robot still while its path asked it to walk.
+    held: Option<FilterHeld>,
+    /// Where and since when the robot stands (the walk's last net), and the last reason the
+    /// console was given for standing.
+    progress: Option<Progress>,
+    last_why: Option<String>,
+}
+
+/// The filter holding the robot still against its path: since when, till when, and whether
+/// the console has been told.
+#[derive(Debug, Clone, Copy)]
+struct FilterHeld {
+    since: std::time::Instant,
+    /// The last command it held (a hold that stopped being asked is over).
+    last: std::time::Instant,
+    said: bool,
 }
 
 /// The walk bound for `path` from now: three times it at the walking speed plus 40 s; never
@@ -398,6 +416,14 @@ fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f64; 2]> {
 
 /// A live map not updated for this long stands the robot.
 const MAP_STALE: Duration = Duration::from_millis(500);
+
+/// The filter holds the robot still when the path asks for more than this and the filter lets
+/// through less than a fifth of it.
+const HELD_ASKED_MPS: f64 = 0.05;
+
+/// A filter that has held the robot still against its path this long is said on the console
+/// (the walk ends once it has for the wait more).
+const HELD_SAID: Duration = Duration::from_secs(2);
 
 /// The last stretch to the goal, this close, is walked only once the goal is seen free (or
 /// free in the prior): from here the cameras see it.
@@ -854,6 +880,8 @@ struct LiveSide {
     stale_since: Mutex<Option<std::time::Instant>>,
     wait: Duration,
     goal: [f64; 2],
+    /// The robot's radius (`grid.robot_radius_m`).
+    radius_m: f64,
 }
 
 impl LiveSide {
@@ -862,7 +890,48 @@ impl LiveSide {
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
+
+    /// The last net under every rule that stands the robot: a walk whose robot has not moved
+    /// `PROGRESS_M` for the wait plus `PROGRESS_GRACE` (longer than any rule's own wait: a
+    /// closed way's, a goal's unseen, a stream's) ends, naming where it stands and the last
+    /// reason the console was given; no walk stands silent until its bound.
+    fn no_progress(&self, pose: Pose2) -> Option<String> {
+        let mut sh = self.lock();
+        let now = std::time::Instant::now();
+        let p = [pose.x, pose.y];
+        let at = match sh.progress {
+            Some(pr) if (p[0] - pr.from[0]).hypot(p[1] - pr.from[1]) < PROGRESS_M => pr.at,
+            _ => {
+                sh.progress = Some(Progress { at: now, from: p });
+                return None;
+            }
+        };
+        let still = now - at;
+        (still >= self.wait + PROGRESS_GRACE).then(|| {
+            format!(
+                "the robot has not moved {PROGRESS_M} m in {:.0} s at ({:.2}, {:.2}){}",
+                still.as_secs_f64(),
+                pose.x,
+                pose.y,
+                sh.last_why
+                    .as_ref()
+                    .map_or(String::new(), |w| format!(" (last: {w})"))
+            )
+        })
+    }
 }
+
+/// Where the robot last moved from, and when.
+#[derive(Debug, Clone, Copy)]
+struct Progress {
+    at: std::time::Instant,
+    from: [f64; 2],
+}
+
+/// A walk whose robot moves less than this ...
+const PROGRESS_M: f64 = 0.15;
+/// ... for the wait plus this long ends.
+const PROGRESS_GRACE: Duration = Duration::from_secs(10);
 
 impl Live for LiveSide {
     fn news(&self) -> std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send + '_>> {
@@ -871,6 +940,20 @@ impl Live for LiveSide {
     }
 
     fn poll(&self, pose: Pose2) -> LiveSays {
+        if let Some(why) = self.no_progress(pose) {
+            return LiveSays::End(why);
+        }
+        let says = self.says(pose);
+        if let LiveSays::Hold(why) | LiveSays::Look { why, .. } = &says {
+            self.lock().last_why = Some(why.clone());
+        }
+        says
+    }
+}
+
+impl LiveSide {
+    /// What the live side says at this tick, the last net aside.
+    fn says(&self, pose: Pose2) -> LiveSays {
         let stale = self.health.iter().find_map(|(name, h)| match *h.borrow() {
             Health::Stale { silent_s } => Some(format!("{name} silent for {silent_s:.1} s")),
             Health::Restarting { attempt } => Some(format!("{name} cut (restart {attempt})")),
@@ -916,6 +999,70 @@ impl Live for LiveSide {
                     "the live map has not been updated for {:.1} s",
                     age.as_secs_f64()
                 ));
+            }
+        }
+        // The map may see, later than the first map did, that the robot stands closer to an
+        // obstacle than its radius (a bin beside it, below the LiDAR, out of the cameras'
+        // view): the filter cannot move it from there. It stands, saying so at once; if the
+        // obstacle does not go (a person who stepped close does) within the wait, the walk
+        // ends, naming where.
+        // One cell of hysteresis: a clearance that flickers about the radius keeps the count.
+        let (clearance, cell) = sh.version.as_ref().map_or((f64::INFINITY, 0.0), |v| {
+            let g = &v.filter.grid;
+            let reach = self.radius_m + g.resolution_m;
+            (
+                g.obstacle_clearance_at([pose.x, pose.y], reach),
+                g.resolution_m,
+            )
+        });
+        if clearance < self.radius_m {
+            let since = *sh.pinned.get_or_insert_with(std::time::Instant::now);
+            let why = format!(
+                "the robot at ({:.2}, {:.2}) is {clearance:.3} m from an obstacle the live map sees, less than its radius {:.3} m: the filter cannot move it",
+                pose.x, pose.y, self.radius_m
+            );
+            if since.elapsed() >= self.wait {
+                return LiveSays::End(format!(
+                    "{why}, and the obstacle did not go within {:.0} s (move the robot clear by hand)",
+                    self.wait.as_secs_f64()
+                ));
+            }
+            return LiveSays::Hold(why);
+        }
+        if clearance >= self.radius_m + cell {
+            sh.pinned = None;
+        }
+        // The filter may hold the robot still for ever where its disc touches cells not seen
+        // free (beside or behind it, below the LiDAR, where no sensor looks) while the path
+        // asks it to walk: said after HELD_SAID, the walk ended after the wait more, naming
+        // where and how close.
+        if sh.held.is_some_and(|h| h.last.elapsed() > MAP_STALE) {
+            sh.held = None; // the robot stood or turned since: not asked to walk
+        }
+        if let Some(held) = sh.held.filter(|h| h.since.elapsed() >= HELD_SAID) {
+            let p = [pose.x, pose.y];
+            let (unseen, occupied) = sh.version.as_ref().map_or((0.0, 0.0), |v| {
+                let g = &v.filter.grid;
+                (g.clearance_at(p, 2.0), g.obstacle_clearance_at(p, 2.0))
+            });
+            let why = format!(
+                "the filter has held the robot at ({:.2}, {:.2}) still for {:.0} s: it is {unseen:.2} m from cells not seen free, {occupied:.2} m from an occupied one",
+                pose.x,
+                pose.y,
+                held.since.elapsed().as_secs_f64()
+            );
+            if held.since.elapsed() >= HELD_SAID + self.wait {
+                return LiveSays::End(format!(
+                    "{why} (move the robot clear by hand, or give a goal it can turn to)"
+                ));
+            }
+            sh.last_why = Some(why.clone());
+            if !held.said {
+                tracing::warn!(
+                    "{why}; the walk ends if it still is in {:.0} s",
+                    self.wait.as_secs_f64()
+                );
+                sh.held = Some(FilterHeld { said: true, ..held });
             }
         }
         if sh.deadline.is_some_and(|d| Instant::now() > d) {
@@ -1012,10 +1159,27 @@ impl SafetyFilter for LiveFilter {
             filter: pipeline::plan::filter::SafetyFilter::new(&world, self.cfg.clone()),
             world_from_map: super::WorldFromMap::default(),
         };
-        Command {
+        let command = Command {
             map_version: version.number,
             ..cbf.filter(pose, current, v, omega)
+        };
+        let mut sh = self
+            .shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if v > HELD_ASKED_MPS && command.v.abs() < HELD_ASKED_MPS / 5.0 {
+            let now = std::time::Instant::now();
+            sh.held
+                .get_or_insert(FilterHeld {
+                    since: now,
+                    last: now,
+                    said: false,
+                })
+                .last = now;
+        } else {
+            sh.held = None;
         }
+        command
     }
 }
 
@@ -1207,6 +1371,7 @@ pub async fn walk_live(
         stale_since: Mutex::new(None),
         wait: live.wait,
         goal: live.goal,
+        radius_m: cfg.grid.robot_radius_m,
     };
     let filter = LiveFilter {
         shared: shared.clone(),
@@ -1513,6 +1678,7 @@ mod tests {
             stale_since: Mutex::new(None),
             wait,
             goal,
+            radius_m: 0.25,
         }
     }
 
@@ -1571,6 +1737,115 @@ mod tests {
             LiveSays::End(why) => assert!(why.contains("has not been updated for 2.1 s"), "{why}"),
             other => panic!("{other:?}"),
         }
+    }
+
+    /// A robot the map sees closer to an obstacle than its radius stands at once, saying
+    /// where and how close; past the wait the walk ends; an obstacle that goes in time lets
+    /// it walk on.
+    #[test]
+    fn a_robot_the_map_sees_too_close_to_an_obstacle_stands_then_ends_the_walk() {
+        let side = side_on(Cell::Free, Duration::from_millis(50));
+        let set = |cell: Cell| {
+            let mut sh = side.shared.lock().unwrap();
+            let v = sh.version.as_ref().unwrap();
+            let mut g = v.filter.grid.clone();
+            g.set(44, 40, cell); // (2.2..2.25, 2.0..2.05): 0.2 m ahead of (2, 2)
+            let wc = WorldConfig {
+                inflation_m: 0.4,
+                follow_margin_m: 0.1,
+                optimistic_unknown: true,
+                goal: side.goal,
+            };
+            sh.version = Some(Arc::new(
+                Version::next(None, g, &wc, &pipeline::Config::default()).unwrap(),
+            ));
+        };
+        set(Cell::Occupied);
+        match side.poll(at(2.0)) {
+            LiveSays::Hold(why) => assert!(
+                why.contains("(2.00, 2.00) is 0.200 m from an obstacle")
+                    && why.contains("less than its radius 0.250 m"),
+                "{why}"
+            ),
+            other => panic!("{other:?}"),
+        }
+        std::thread::sleep(Duration::from_millis(60));
+        match side.poll(at(2.0)) {
+            LiveSays::End(why) => assert!(why.contains("did not go within"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+        // Gone in time: the robot walks on, and the count starts afresh.
+        side.shared.lock().unwrap().pinned = None;
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Hold(_)));
+        set(Cell::Free);
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        assert!(side.shared.lock().unwrap().pinned.is_none());
+    }
+
+    /// A filter that holds the robot still against its path is said after 2 s and ends the
+    /// walk after the wait more, naming where and how close the unseen cells are.
+    #[test]
+    fn a_filter_that_holds_the_robot_still_ends_the_walk_naming_why() {
+        let side = side_on(Cell::Unknown, Duration::from_millis(50));
+        let held = |ago: Duration| {
+            side.shared.lock().unwrap().held = Some(FilterHeld {
+                since: std::time::Instant::now().checked_sub(ago).unwrap(),
+                last: std::time::Instant::now(),
+                said: false,
+            });
+        };
+        held(Duration::from_millis(500));
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        held(HELD_SAID + Duration::from_millis(10));
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        assert!(side.shared.lock().unwrap().held.unwrap().said);
+        held(HELD_SAID + Duration::from_millis(60));
+        match side.poll(at(2.0)) {
+            // The unknown square begins 2.5 m from (2, 2), beyond the 2 m looked at.
+            LiveSays::End(why) => assert!(
+                why.contains("held the robot at (2.00, 2.00) still for 2 s")
+                    && why.contains("2.00 m from cells not seen free"),
+                "{why}"
+            ),
+            other => panic!("{other:?}"),
+        }
+        // A hold no longer asked (the robot stood or turned since) is over.
+        side.shared.lock().unwrap().held = Some(FilterHeld {
+            since: std::time::Instant::now() - HELD_SAID - Duration::from_secs(1),
+            last: std::time::Instant::now() - Duration::from_secs(1),
+            said: true,
+        });
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        assert!(side.shared.lock().unwrap().held.is_none());
+    }
+
+    /// The last net: a robot that has not moved for the wait plus the grace ends the walk,
+    /// naming where and the last reason given; moving on starts the count afresh.
+    #[test]
+    fn a_robot_that_stands_too_long_ends_the_walk_with_the_last_reason() {
+        let side = side_on(Cell::Free, Duration::from_millis(50));
+        assert!(matches!(side.poll(at(2.0)), LiveSays::Go));
+        let stood = |ago: Duration| {
+            let mut sh = side.shared.lock().unwrap();
+            sh.progress = Some(Progress {
+                at: std::time::Instant::now().checked_sub(ago).unwrap(),
+                from: [2.0, 2.0],
+            });
+            sh.last_why = Some("the way is closed (no path)".into());
+        };
+        stood(PROGRESS_GRACE);
+        assert!(matches!(side.poll(at(2.1)), LiveSays::Go));
+        stood(PROGRESS_GRACE + Duration::from_millis(60));
+        match side.poll(at(2.1)) {
+            LiveSays::End(why) => assert!(
+                why.contains("has not moved 0.15 m in 10 s at (2.10, 2.00)")
+                    && why.contains("(last: the way is closed (no path))"),
+                "{why}"
+            ),
+            other => panic!("{other:?}"),
+        }
+        // 0.2 m on: walking again.
+        assert!(matches!(side.poll(at(2.2)), LiveSays::Go));
     }
 
     /// Planned through unknown space, the last 1.5 m to the goal waits until the goal is seen
