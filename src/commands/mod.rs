@@ -16,15 +16,17 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use crate::cli::{Cli, Command, DEFAULT_RECORDING};
+use crate::cli::{Cli, Command};
 
 pub fn run(args: Cli) -> anyhow::Result<ExitCode> {
     match args.command {
         None => {
+            let recording = replay::default_recording()?;
             println!(
-                "no subcommand: replaying the default recording {DEFAULT_RECORDING} into out/"
+                "no subcommand: replaying the default recording {} into out/",
+                recording.display()
             );
-            replay::run(&replay::Args::default_run())
+            replay::run(&replay::Args::default_run(recording))
         }
         Some(Command::Simulate { scene, out }) => simulate::simulate(&scene, &out),
         Some(Command::Replay(a)) => replay::run(&a),

@@ -1,6 +1,8 @@
 //! `replay`: the stages offline on a recording.
 
 use std::path::PathBuf;
+
+use anyhow::Context;
 use std::process::ExitCode;
 
 use pipeline::run::Source;
@@ -9,10 +11,30 @@ use super::outputs;
 use crate::cli::DEFAULT_RECORDING;
 pub use crate::cli::ReplayArgs as Args;
 
+/// The bundled recording, found from any folder: `recordings/lab_room.mcap` in the current
+/// folder or the nearest folder above it that has one (a subfolder of the checkout), else in
+/// the checkout the binary was built from; an error naming every place looked otherwise.
+pub fn default_recording() -> anyhow::Result<PathBuf> {
+    let cwd = std::env::current_dir().context("the current folder")?;
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_RECORDING);
+    let mut looked: Vec<PathBuf> = cwd.ancestors().map(|d| d.join(DEFAULT_RECORDING)).collect();
+    looked.push(built);
+    match looked.iter().find(|p| p.is_file()) {
+        Some(p) => Ok(p.clone()),
+        None => anyhow::bail!(
+            "no default recording: {DEFAULT_RECORDING} is not in {} nor any folder above it, nor in the checkout the binary was built from ({}); give one: digit-planner replay REC.mcap",
+            cwd.display(),
+            looked
+                .last()
+                .map_or(String::new(), |p| p.display().to_string())
+        ),
+    }
+}
+
 impl Args {
-    pub fn default_run() -> Self {
+    pub fn default_run(recording: PathBuf) -> Self {
         Args {
-            recording: PathBuf::from(DEFAULT_RECORDING),
+            recording,
             start: None,
             goal: None,
             topics: vec![],

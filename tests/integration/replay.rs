@@ -1,17 +1,38 @@
 use super::{root, run, text};
 
+/// From any folder: a subfolder of a tree with the recording finds it above; a folder with
+/// none near it replays the checkout's the binary was built from, naming it.
 #[test]
 fn no_arguments_replays_the_default_recording_into_out() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::create_dir_all(tmp.path().join("recordings")).unwrap();
+    std::fs::create_dir_all(tmp.path().join("a/b")).unwrap();
     std::fs::copy(
         root().join("recordings/lab_room.mcap"),
         tmp.path().join("recordings/lab_room.mcap"),
     )
     .unwrap();
-    let o = run(tmp.path(), &[]);
+    let o = run(&tmp.path().join("a/b"), &[]);
     assert!(o.status.success(), "{}", text(&o));
-    assert!(text(&o).contains("out"), "says where: {}", text(&o));
+    let above = tmp.path().join("recordings/lab_room.mcap");
+    assert!(
+        text(&o).contains(&format!(
+            "the default recording {} into out/",
+            above.display()
+        )),
+        "says which and where: {}",
+        text(&o)
+    );
+    let elsewhere = tempfile::tempdir().unwrap();
+    let built = root().join("recordings/lab_room.mcap");
+    let o = run(elsewhere.path(), &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains(&built.display().to_string()),
+        "{}",
+        text(&o)
+    );
+    std::fs::rename(tmp.path().join("a/b/out"), tmp.path().join("out")).unwrap();
     for f in [
         "map.yaml",
         "map.pgm",
