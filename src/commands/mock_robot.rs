@@ -52,9 +52,7 @@ pub fn run(a: &MockRobotArgs) -> anyhow::Result<ExitCode> {
 fn scene_sensors(
     path: &std::path::Path,
 ) -> anyhow::Result<digit_planner::sim_sensors::SceneSensors> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading scene {}", path.display()))?;
-    let scene = pipeline::sim::Scene::from_toml(&text)
-        .map_err(|e| anyhow::anyhow!("scene {}: {e}", path.display()))?;
+    let scene =
+        pipeline::sim::Scene::read(path).with_context(|| format!("scene {}", path.display()))?;
     Ok(digit_planner::sim_sensors::SceneSensors::new(scene)?)
 }

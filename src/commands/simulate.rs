@@ -6,9 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 pub fn simulate(scene_path: &Path, out: &Path) -> anyhow::Result<ExitCode> {
-    let text = std::fs::read_to_string(scene_path)
-        .with_context(|| format!("reading {}", scene_path.display()))?;
-    let scene = pipeline::sim::Scene::from_toml(&text)
+    let scene = pipeline::sim::Scene::read(scene_path)
         .with_context(|| format!("scene {}", scene_path.display()))?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -14,6 +14,12 @@ use crate::geom::{self, P2};
 pub enum SceneError {
     #[error("{0}")]
     Toml(String),
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("scene key `{key}`: {msg}")]
     Invalid { key: String, msg: String },
 }
@@ -378,7 +384,50 @@ pub struct Solid {
     pub z: P2,
 }
 
+/// A scene that adds to another: `extends = "OTHER.toml"` (relative to this file) and more
+/// `[[obstacles]]` and `[[dynamic]]`, nothing else.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Extension {
+    extends: std::path::PathBuf,
+    #[serde(default)]
+    obstacles: Vec<Obstacle>,
+    #[serde(default)]
+    dynamic: Vec<Dynamic>,
+}
+
 impl Scene {
+    /// Reads, parses and validates the scene at `path`. A file with an `extends` key is the
+    /// scene it names (relative to the file; one that extends none) with the file's
+    /// `[[obstacles]]` and `[[dynamic]]` added, so that a scene with people in it is the
+    /// room's file and the people, not a copy of the room.
+    pub fn read(path: &std::path::Path) -> Result<Self, SceneError> {
+        let text = |p: &std::path::Path| {
+            std::fs::read_to_string(p).map_err(|source| SceneError::Io {
+                path: p.to_path_buf(),
+                source,
+            })
+        };
+        let this = text(path)?;
+        let is_extension = toml::from_str::<toml::Table>(&this)
+            .map_err(|e| SceneError::Toml(e.to_string()))?
+            .contains_key("extends");
+        if !is_extension {
+            return Self::from_toml(&this);
+        }
+        let ext: Extension = toml::from_str(&this).map_err(|e| SceneError::Toml(e.to_string()))?;
+        let base_path = path
+            .parent()
+            .unwrap_or(std::path::Path::new(""))
+            .join(&ext.extends);
+        let mut scene: Scene = toml::from_str(&text(&base_path)?)
+            .map_err(|e| SceneError::Toml(format!("{} (extended): {e}", base_path.display())))?;
+        scene.obstacles.extend(ext.obstacles);
+        scene.dynamic.extend(ext.dynamic);
+        scene.validate()?;
+        Ok(scene)
+    }
+
     /// Parses and validates a scene.
     pub fn from_toml(text: &str) -> Result<Self, SceneError> {
         let scene: Scene = toml::from_str(text).map_err(|e| SceneError::Toml(e.to_string()))?;
@@ -734,4 +783,44 @@ fn legs(center: P2, size: P2, yaw: f64, w: f64, top: f64) -> Vec<Solid> {
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bundled scene with a person is lab_room and the person; an extension holds only
+    /// `extends` and more obstacles (anything else refused by name), and a base that is not
+    /// there is named.
+    #[test]
+    fn a_scene_extends_another_with_obstacles_only() {
+        let scenes = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../recordings/scenes");
+        let base = Scene::read(&scenes.join("lab_room.toml")).unwrap();
+        let people = Scene::read(&scenes.join("lab_room_people.toml")).unwrap();
+        assert_eq!(people.name, base.name);
+        assert_eq!(people.obstacles.len(), base.obstacles.len());
+        assert_eq!(people.dynamic.len(), base.dynamic.len() + 1);
+        assert_eq!(people.planning.goal, base.planning.goal);
+        let tmp = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: &str| {
+            let p = tmp.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let base_path = scenes.join("lab_room.toml");
+        let e = Scene::read(&write(
+            "room.toml",
+            &format!(
+                "extends = {:?}\n[room]\nmin = [0.0, 0.0]\nmax = [1.0, 1.0]\n",
+                base_path
+            ),
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("unknown field `room`"), "{e}");
+        let e = Scene::read(&write("gone.toml", "extends = \"nowhere.toml\"\n")).unwrap_err();
+        assert!(
+            matches!(&e, SceneError::Io { path, .. } if path.ends_with("nowhere.toml")),
+            "{e}"
+        );
+    }
 }
