@@ -1,0 +1,479 @@
+//! The world thread: every frame into the live map; after each batch a new version of the
+//! worlds; the remaining path checked exactly on it and replanned from the robot's pose when an
+//! obstacle touches it, or the way marked closed. Invariant: a path handed to the drive loop
+//! was verified on the version it names.
+
+use super::*;
+
+pub(super) fn to_pose(s: &State) -> Pose2 {
+    Pose2 {
+        x: s.x,
+        y: s.y,
+        yaw: s.theta,
+    }
+}
+
+/// The robot's place on `path` (the nearest of the next few segments, never going back) and
+/// the path left from there.
+pub(super) fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f64; 2]> {
+    if path.len() < 2 {
+        return vec![];
+    }
+    let n = path.len();
+    let mut best = (f64::INFINITY, *seg, 0.0);
+    for k in *seg..(*seg + 6).min(n - 1) {
+        let (d, s) = digit_bridge::velocity::segment_distance(p, path[k], path[k + 1]);
+        if d < best.0 {
+            best = (d, k, s);
+        }
+    }
+    *seg = best.1;
+    let (a, b) = (path[best.1], path[best.1 + 1]);
+    let on = [a.x + best.2 * (b.x - a.x), a.y + best.2 * (b.y - a.y)];
+    let mut out = vec![on];
+    out.extend(path[best.1 + 1..].iter().map(|q| [q.x, q.y]));
+    out
+}
+
+/// The world thread's settings.
+pub(super) struct WorldJob {
+    pub(super) queue: Arc<FrameQueue>,
+    pub(super) shared: Arc<Mutex<Shared>>,
+    pub(super) cfg: pipeline::Config,
+    pub(super) wc: WorldConfig,
+    pub(super) live: LiveConfig,
+    pub(super) record: Option<Recorder>,
+    pub(super) stop: Arc<AtomicBool>,
+    pub(super) started: Instant,
+}
+
+/// What the world thread leaves.
+pub(super) struct WorldDone {
+    pub(super) map: LiveMap,
+    pub(super) record: Option<Recorder>,
+    pub(super) record_error: Option<String>,
+    /// Frames mapped per stream, and their latencies from receipt to the map (ms).
+    pub(super) mapped: std::collections::BTreeMap<String, Vec<f64>>,
+}
+
+impl WorldJob {
+    /// Until `stop`: frames into the map, a version per batch, the path checked on it.
+    pub(super) fn run(mut self, rt: tokio::runtime::Handle) -> WorldDone {
+        let mut map = LiveMap::new(&self.cfg);
+        let mut record_error = None;
+        // The prior at the live grid's cells, once its shape is known.
+        let mut prior: Option<Vec<pipeline::grid::Cell>> = None;
+        // The robot's clock at a moment of ours (the last frame's receipt and stamp), to stamp
+        // the walk's events in the recording.
+        let mut clock: Option<(std::time::Instant, u64)> = None;
+        let mut mapped: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+        while !self.stop.load(Ordering::Relaxed) {
+            self.lock().heartbeat = Some(std::time::Instant::now());
+            self.write_events(clock, &mut record_error);
+            let first = rt.block_on(async {
+                tokio::time::timeout(Duration::from_millis(100), self.queue.pop()).await
+            });
+            let Ok(first) = first else {
+                self.retry_closed();
+                continue;
+            };
+            let received = first.received;
+            let mut frames = vec![first];
+            while frames.len() < 16
+                && let Some(f) = self.queue.try_pop()
+            {
+                frames.push(f);
+            }
+            // The kinds a source told (a Foxglove server's, from its first clouds).
+            let kinds = self.lock().kinds.clone();
+            for f in &frames {
+                let kind = kinds
+                    .get(&*f.stream)
+                    .copied()
+                    .unwrap_or_else(|| mapping::kind_of(&f.stream));
+                if let Err(e) =
+                    mapping::take_frame(&mut map, &self.cfg, f, kind, self.record.as_mut())
+                {
+                    record_error.get_or_insert(e);
+                }
+                if let Some(t) = f.timestamp_mono {
+                    clock = Some((f.received.into_std(), (t.max(0.0) * 1e9) as u64));
+                }
+                mapped
+                    .entry(f.stream.to_string())
+                    .or_default()
+                    .push(f.received.elapsed().as_secs_f64() * 1e3);
+            }
+            let mut grid = match map.grid() {
+                Ok(g) => g,
+                Err(e) => {
+                    tracing::debug!("the live map: {e}");
+                    continue;
+                }
+            };
+            if let Some(p) = &self.live.prior {
+                let cells = prior.get_or_insert_with(|| p.resample(&grid));
+                if cells.len() == grid.cells.len() {
+                    for (c, &q) in grid.cells.iter_mut().zip(cells.iter()) {
+                        if *c == pipeline::grid::Cell::Unknown {
+                            *c = q;
+                        }
+                    }
+                }
+            }
+            let prev = {
+                let mut sh = self.lock();
+                for f in &frames {
+                    if !sh.seen.contains(&*f.stream) {
+                        sh.seen.insert(f.stream.to_string());
+                    }
+                }
+                sh.version.clone()
+            };
+            if prev
+                .as_ref()
+                .is_some_and(|p| p.filter.grid.cells == grid.cells)
+            {
+                // The frames changed no cell: the version in force stands (and the path was
+                // checked on it).
+                self.retry_closed();
+                continue;
+            }
+            let v = match Version::next(prev.as_deref(), grid, &self.wc, &self.cfg) {
+                Ok(v) => Arc::new(v),
+                Err(e) => {
+                    self.lock().end = Some(format!("the live map's barriers: {e}"));
+                    continue;
+                }
+            };
+            {
+                let mut sh = self.lock();
+                sh.updates.push(MapUpdate {
+                    t_s: self.started.elapsed().as_secs_f64(),
+                    version: v.number,
+                    frames: frames.len(),
+                    latency_ms: received.elapsed().as_secs_f64() * 1e3,
+                    refit_plan_ms: v.timings.refit_plan_ms,
+                    refit_filter_ms: v.timings.refit_filter_ms,
+                    changed_cells: v.plan.refit.changed_cells,
+                    windows_fitted: v.plan.refit.fitted + v.filter.refit.fitted,
+                });
+                sh.version = Some(v.clone());
+            }
+            self.check_path(&v);
+        }
+        self.write_events(clock, &mut record_error);
+        WorldDone {
+            map,
+            record: self.record,
+            record_error,
+            mapped,
+        }
+    }
+
+    pub(super) fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
+        self.shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Writes the walk's events into the recording (they are taken every round, so they never
+    /// pile up), stamped on the robot's clock by `clock` (a moment of ours and the robot's
+    /// stamp then); without a recording or a clock yet they are dropped.
+    pub(super) fn write_events(
+        &mut self,
+        clock: Option<(std::time::Instant, u64)>,
+        record_error: &mut Option<String>,
+    ) {
+        let events = std::mem::take(&mut self.lock().events);
+        let (Some(r), Some((at, mono))) = (self.record.as_mut(), clock) else {
+            return;
+        };
+        for Event {
+            at: t,
+            topic,
+            value,
+        } in events
+        {
+            let dt = t.saturating_duration_since(at).as_nanos() as u64;
+            let early = at.saturating_duration_since(t).as_nanos() as u64;
+            let stamp = (mono + dt).saturating_sub(early);
+            if let Err(e) = r.add_event(topic, stamp, &value) {
+                record_error.get_or_insert(e.to_string());
+            }
+        }
+    }
+
+    /// The path left, checked exactly on `v`; a replan when an obstacle touches it; the goal
+    /// occupied ends the walk.
+    pub(super) fn check_path(&self, v: &Version) {
+        let (path, mut seg, pose, closed) = {
+            let sh = self.lock();
+            (sh.path.clone(), sh.seg, sh.pose, sh.closed.is_some())
+        };
+        let Some(pose) = pose else { return };
+        if path.len() < 2 {
+            return;
+        }
+        let g = &v.filter.grid;
+        if g.cell_of(self.live.goal)
+            .is_some_and(|(c, r)| g.get(c, r) == pipeline::grid::Cell::Occupied)
+        {
+            self.lock().end = Some(format!(
+                "the goal ({:.2}, {:.2}) became occupied (map version {})",
+                self.live.goal[0], self.live.goal[1], v.number
+            ));
+            return;
+        }
+        let left = remaining(&path, &mut seg, [pose.x, pose.y]);
+        let on = {
+            let mut sh = self.lock();
+            sh.seg = seg;
+            sh.planned_on
+        };
+        if closed {
+            self.retry_closed_on(v, pose);
+            return;
+        }
+        if let Some(k) = v.blocked_segment(&left, on) {
+            let ahead_m: f64 = left
+                .windows(2)
+                .take(k)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum();
+            // A path blocked where the robot already is (it walks inside the planner's margin,
+            // which the filter allows) is replanned at most once per `REPLAN_EVERY`: the
+            // filter keeps every command safe meanwhile, and a new path would start there too.
+            let mut sh = self.lock();
+            if ahead_m < 0.3 && sh.last_replan.is_some_and(|t| t.elapsed() < REPLAN_EVERY) {
+                return;
+            }
+            sh.last_replan = Some(Instant::now());
+            drop(sh);
+            let reason = format!("an obstacle on the path, {ahead_m:.2} m ahead");
+            self.replan(v, pose, reason, false);
+        }
+    }
+
+    /// While the way is closed: replan at every version; past the wait, the failed replan
+    /// counts again and a second ends the walk.
+    pub(super) fn retry_closed(&self) {
+        let (v, pose) = {
+            let sh = self.lock();
+            (sh.version.clone(), sh.pose)
+        };
+        if let (Some(v), Some(pose)) = (v, pose) {
+            self.retry_closed_on(&v, pose);
+        }
+    }
+
+    pub(super) fn retry_closed_on(&self, v: &Version, pose: Pose2) {
+        let Some(Closed { since, why, .. }) = self.lock().closed.clone() else {
+            return;
+        };
+        if self.lock().end.is_some() {
+            return;
+        }
+        {
+            let mut sh = self.lock();
+            if sh.last_replan.is_some_and(|t| t.elapsed() < REPLAN_EVERY) {
+                return;
+            }
+            sh.last_replan = Some(Instant::now());
+        }
+        let counted = since.elapsed() >= self.live.wait;
+        let reason = if counted {
+            format!(
+                "the way stayed closed for {:.0} s ({why})",
+                self.live.wait.as_secs_f64()
+            )
+        } else {
+            "retry while the way is closed".to_string()
+        };
+        self.replan(v, pose, reason, counted);
+    }
+
+    /// Replans from `pose` on `v`; `counted`: a failure is the second in a row.
+    pub(super) fn replan(&self, v: &Version, pose: Pose2, reason: String, counted: bool) {
+        let n = {
+            let mut sh = self.lock();
+            sh.n_replans += 1;
+            sh.n_replans
+        };
+        let t = std::time::Instant::now();
+        let start = State {
+            x: pose.x,
+            y: pose.y,
+            theta: pose.yaw,
+        };
+        let plan_on = |v: &Version| {
+            v.replan(
+                start,
+                self.live.goal,
+                self.live.goal_theta,
+                &self.cfg.plan,
+                self.live.seed + n,
+            )
+        };
+        let mut out = plan_on(v);
+        // (Each plan tries the filter's barriers when the planner's close the way:
+        // `Version::replan`.)
+        // Refitted barriers hold the certificate of a fresh fit but not always its windows,
+        // which can leave a narrow passage barrier-safe only in a fresh fit (a 1.18 m gap can
+        // be closed for the refitted sets and open to a fresh fit of the same map).
+        // Before the way is called closed, the same map is fitted afresh and planned on once
+        // more; when that finds a path, its version is the one in force (the filter's too).
+        // Not when the grid itself does not connect them: a fresh fit has the same grid.
+        let mut fresh_v = None;
+        let barriers_in_the_way = matches!(
+            out,
+            Ok((
+                Outcome::NoPath {
+                    why: pipeline::plan::NoPath::Barriers | pipeline::plan::NoPath::Budget,
+                    ..
+                },
+                _
+            ))
+        );
+        if barriers_in_the_way && !(v.plan.refit.full && v.filter.refit.full) {
+            match Version::next(None, v.filter.grid.clone(), &self.wc, &self.cfg) {
+                Ok(mut f) => {
+                    f.number = v.number + 1;
+                    let again = plan_on(&f);
+                    if matches!(again, Ok((Outcome::Solved(_), _))) {
+                        tracing::info!(
+                            "no path on the refitted barriers; one on a fresh fit of the same map (version {})",
+                            f.number
+                        );
+                        out = again;
+                        fresh_v = Some(Arc::new(f));
+                    }
+                }
+                Err(e) => tracing::warn!("a fresh fit of the live map: {e}"),
+            }
+        }
+        let v = match &fresh_v {
+            Some(f) => {
+                let mut sh = self.lock();
+                // Of the frames `v` was made of: its latency runs from their receipt, so that
+                // the obstacle-to-command figure of a path on it counts from there too.
+                let now_s = self.started.elapsed().as_secs_f64();
+                let received_s = sh
+                    .updates
+                    .iter()
+                    .rfind(|u| u.version == v.number)
+                    .map_or(now_s, |u| u.t_s - u.latency_ms / 1e3);
+                sh.updates.push(MapUpdate {
+                    t_s: now_s,
+                    version: f.number,
+                    frames: 0,
+                    latency_ms: (now_s - received_s) * 1e3,
+                    refit_plan_ms: f.timings.refit_plan_ms,
+                    refit_filter_ms: f.timings.refit_filter_ms,
+                    changed_cells: 0,
+                    windows_fitted: f.plan.refit.fitted + f.filter.refit.fitted,
+                });
+                sh.version = Some(f.clone());
+                &**f
+            }
+            None => v,
+        };
+        let planning_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut planned_on = None;
+        let failed = match out {
+            Ok((Outcome::Solved(plan), on)) => {
+                let path: Vec<Pose2> = plan.waypoints.iter().map(to_pose).collect();
+                let mut sh = self.lock();
+                if sh.closed.take().is_some() {
+                    tracing::info!("the way is open again: following the new path");
+                }
+                if on == PlannedOn::FilterBarriers {
+                    tracing::info!(
+                        "a path checked against the filter's barriers: the planner's close a narrow passage"
+                    );
+                }
+                planned_on = Some(on);
+                sh.planned_on = on;
+                sh.deadline = Some(deadline(&path, self.live.velocity.speed_mps, sh.cap));
+                sh.path = path.clone();
+                sh.seg = 0;
+                sh.new_path = Some(path);
+                sh.news.notify_one();
+                None
+            }
+            Ok((Outcome::NoPath { why, stats, .. }, _)) => Some(why.explain(&stats)),
+            Ok((
+                Outcome::BadEndpoint {
+                    which: pipeline::plan::Which::Goal,
+                    why,
+                },
+                _,
+            )) => {
+                // The goal is no longer a place the robot can stand: the walk ends.
+                let mut sh = self.lock();
+                sh.end = Some(format!(
+                    "the goal ({:.2}, {:.2}) became occupied (map version {}): {why}",
+                    self.live.goal[0], self.live.goal[1], v.number
+                ));
+                sh.news.notify_one();
+                Some(format!("the goal: {why}"))
+            }
+            Ok((Outcome::BadEndpoint { which, why }, _)) => Some(format!("the {which}: {why}")),
+            Err(e) => Some(e.to_string()),
+        };
+        let quiet = reason.starts_with("retry") && failed.is_some();
+        let mut sh = self.lock();
+        if let Some(why) = &failed {
+            match &mut sh.closed {
+                None => {
+                    tracing::warn!(
+                        "{reason}: no path ({why}); standing, waiting up to {:.0} s",
+                        self.live.wait.as_secs_f64()
+                    );
+                    sh.closed = Some(Closed {
+                        since: Instant::now(),
+                        why: why.clone(),
+                        counted: 1,
+                    });
+                    sh.news.notify_one();
+                }
+                Some(c) if counted => {
+                    c.counted += 1;
+                    sh.end = Some(format!(
+                        "the way is closed: two replans in a row found no path ({why})"
+                    ));
+                }
+                Some(_) => {}
+            }
+        }
+        if quiet {
+            sh.quiet_retries += 1;
+        } else {
+            let r = Replan {
+                t_s: self.started.elapsed().as_secs_f64(),
+                reason,
+                planning_ms,
+                map_version: v.number,
+                failed,
+                planned_on,
+            };
+            if self.record.is_some() {
+                let mut e = serde_json::to_value(&r).unwrap_or_default();
+                if r.failed.is_none() {
+                    e["path"] = serde_json::json!(
+                        sh.path
+                            .iter()
+                            .map(|q| [q.x, q.y, q.yaw])
+                            .collect::<Vec<_>>()
+                    );
+                }
+                sh.events.push(Event {
+                    at: std::time::Instant::now(),
+                    topic: "/deploy/replan",
+                    value: e,
+                });
+            }
+            sh.replans.push(r);
+        }
+    }
+}
