@@ -106,6 +106,18 @@ fn rules(c: &Config) -> Vec<Rule> {
             ok,
         })
     };
+    ingest_rules(c, &mut r);
+    ground_rules(c, &mut r);
+    grid_rules(c, &mut r);
+    barrier_rules(c, &mut r);
+    robot_rules(c, &mut r);
+    plan_rules(c, &mut r);
+    top_rules(c, &mut r);
+    v
+}
+
+/// `[ingest]`'s rules.
+fn ingest_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
     let i = &c.ingest;
     r(
         "ingest.planning_frame",
@@ -183,6 +195,10 @@ fn rules(c: &Config) -> Vec<Rule> {
                 .is_none_or(|m| nonneg(m) && m < s.max_range_m.unwrap_or(f64::INFINITY)),
         );
     }
+}
+
+/// `[ground]`'s rules.
+fn ground_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
     let g = &c.ground;
     r(
         "ground.max_tilt_deg",
@@ -241,6 +257,10 @@ fn rules(c: &Config) -> Vec<Rule> {
         "RANSAC's seed, a whole number (perception's own; --seed is the planner's)",
         true,
     );
+}
+
+/// `[grid]`'s rules.
+fn grid_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
     let gr = &c.grid;
     r(
         "grid.resolution_m",
@@ -281,6 +301,10 @@ fn rules(c: &Config) -> Vec<Rule> {
         "metres, > 0 and at most the band's height",
         pos(gr.forget_voxel_m) && gr.forget_voxel_m <= gr.band_m[1] - gr.band_m[0],
     );
+}
+
+/// `[barrier]`'s rules.
+fn barrier_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
     let b = &c.barrier;
     r(
         "barrier.degree",
@@ -338,7 +362,10 @@ fn rules(c: &Config) -> Vec<Rule> {
         "at least 1",
         b.refit_iterations >= 1,
     );
-    let p = &c.plan;
+}
+
+/// `[robot]`'s rules.
+fn robot_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
     let lim = &c.robot;
     r(
         "robot.max_speed_mps",
@@ -360,6 +387,12 @@ fn rules(c: &Config) -> Vec<Rule> {
                     || c.grid.robot_radius_m + t <= c.inflation_m + 1e-9)
         }),
     );
+}
+
+/// `[plan]`'s rules.
+fn plan_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
+    let p = &c.plan;
+    let lim = &c.robot;
     r(
         "plan.v_mps",
         "m/s, > 0 and at most robot.max_speed_mps",
@@ -416,12 +449,15 @@ fn rules(c: &Config) -> Vec<Rule> {
         "extra cost per metre through unknown space, >= 0 and finite",
         nonneg(p.unknown_cost),
     );
+}
+
+/// The top level's rules.
+fn top_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
     r(
         "inflation_m",
         "metres, >= 0 and finite",
         nonneg(c.inflation_m),
     );
-    v
 }
 
 /// The value at a dotted key (`ingest.sensors[0].topic`), as TOML, for messages.

@@ -436,6 +436,18 @@ impl Scene {
     }
 
     fn validate(&self) -> Result<(), SceneError> {
+        self.validate_room()?;
+        self.validate_dynamic()?;
+        self.validate_obstacles()?;
+        self.validate_trajectory()?;
+        self.validate_sensors()?;
+        self.validate_planning()?;
+        self.validate_recording()?;
+        Ok(())
+    }
+
+    /// Validates the room.
+    fn validate_room(&self) -> Result<(), SceneError> {
         let r = &self.room;
         if !(r.max[0] > r.min[0] && r.max[1] > r.min[1]) {
             return Err(invalid("room.max", "must exceed room.min on both axes"));
@@ -446,6 +458,11 @@ impl Scene {
                 "wall height and thickness must be positive",
             ));
         }
+        Ok(())
+    }
+
+    /// Validates the `[[dynamic]]` obstacles.
+    fn validate_dynamic(&self) -> Result<(), SceneError> {
         for (i, d) in self.dynamic.iter().enumerate() {
             let key = format!("dynamic[{i}]");
             let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
@@ -471,6 +488,11 @@ impl Scene {
                 return Err(invalid(key, "give appear_at_s or appear_within_m"));
             }
         }
+        Ok(())
+    }
+
+    /// Validates the `[[obstacles]]`.
+    fn validate_obstacles(&self) -> Result<(), SceneError> {
         for (i, o) in self.obstacles.iter().enumerate() {
             let key = format!("obstacles[{i}]");
             let z = match o {
@@ -542,6 +564,11 @@ impl Scene {
                 return Err(invalid(format!("{key}.z"), "needs 0 <= bottom < top"));
             }
         }
+        Ok(())
+    }
+
+    /// Validates the trajectory.
+    fn validate_trajectory(&self) -> Result<(), SceneError> {
         let t = &self.trajectory;
         if t.poses.is_empty() {
             return Err(invalid("trajectory.poses", "needs at least one pose"));
@@ -561,6 +588,11 @@ impl Scene {
         if t.poses[0][0] < 0.0 {
             return Err(invalid("trajectory.poses[0]", "time must be >= 0"));
         }
+        Ok(())
+    }
+
+    /// Validates the sensors.
+    fn validate_sensors(&self) -> Result<(), SceneError> {
         if self.sensors.is_empty() {
             return Err(invalid("sensors", "needs at least one sensor"));
         }
@@ -629,6 +661,11 @@ impl Scene {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// Validates the start and goal.
+    fn validate_planning(&self) -> Result<(), SceneError> {
         for (key, p) in [
             ("planning.start", &self.planning.start),
             ("planning.goal", &self.planning.goal),
@@ -637,6 +674,11 @@ impl Scene {
                 return Err(invalid(key, "must be [x, y] or [x, y, theta], finite"));
             }
         }
+        Ok(())
+    }
+
+    /// Validates the recording's settings.
+    fn validate_recording(&self) -> Result<(), SceneError> {
         let rec = &self.recording;
         if rec.lidar_sweeps > 1000 || rec.depth_frames > 1000 {
             return Err(invalid(
