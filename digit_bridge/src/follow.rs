@@ -22,8 +22,8 @@ use std::time::Duration;
 use tokio::sync::watch;
 
 use crate::client::{Client, ClientError};
+use crate::protocol::segment_distance;
 use crate::protocol::{self, Action, Event, KinematicsQuery, Mobility, Pose2, Request, Status};
-use crate::velocity::segment_distance;
 
 #[derive(Debug, Clone)]
 pub struct FollowConfig {

@@ -15,8 +15,8 @@ use std::time::Instant;
 
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::inflate;
+use pipeline::plan::plan_between;
 use pipeline::plan::{PlanConfig, World, safe_chain};
-use pipeline::run::plan_between;
 use pipeline::sim::maps::{self, GeneratedMap};
 
 /// The shortest 8-connected path (no corner cutting) over traversable cells, string-pulled

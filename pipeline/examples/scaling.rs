@@ -51,7 +51,7 @@ fn map_point(size: (f64, f64), obstacles: usize) -> anyhow::Result<Value> {
     for seed in 1..=3 {
         let t = Instant::now();
         let out =
-            pipeline::run::plan_between(&world, m.start, None, m.goal, None, &cfg.plan, seed)?;
+            pipeline::plan::plan_between(&world, m.start, None, m.goal, None, &cfg.plan, seed)?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         let pipeline::plan::Outcome::Solved(p) = out else {
             bail!("{size:?} with {obstacles} obstacles: no path");

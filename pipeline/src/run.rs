@@ -5,9 +5,6 @@
 use std::io::Read;
 use std::time::{Duration, Instant};
 
-use rand::SeedableRng;
-use rand::rngs::ChaCha8Rng;
-
 use crate::barrier::{BarrierError, BarrierSet, BarrierStats};
 use crate::grid::{Cell, Inflated, OccupancyGrid, Place};
 use crate::perception::{Perception, PerceptionError};
@@ -259,33 +256,6 @@ fn scene_endpoint(p: &Perception, key: &'static str) -> Result<Option<Endpoint>,
     }
 }
 
-/// Plans from `start` to `goal` on `world` with a fresh RNG seeded `seed`; the start's
-/// heading is its own, else the one towards the goal.
-pub fn plan_between(
-    world: &World<'_>,
-    start: [f64; 2],
-    start_theta: Option<f64>,
-    goal: [f64; 2],
-    goal_theta: Option<f64>,
-    cfg: &crate::plan::PlanConfig,
-    seed: u64,
-) -> Result<Outcome, PlanError> {
-    let theta = start_theta.unwrap_or_else(|| (goal[1] - start[1]).atan2(goal[0] - start[0]));
-    let state = State {
-        x: start[0],
-        y: start[1],
-        theta,
-    };
-    crate::plan::plan(
-        world,
-        state,
-        goal,
-        goal_theta,
-        cfg,
-        &mut ChaCha8Rng::seed_from_u64(seed),
-    )
-}
-
 /// Perceives (or takes the map), checks the endpoints, builds the barriers and plans.
 /// `start`/`goal` override the recording's scene. `cfg` must have passed `Config::validate`.
 pub fn run<R: Read>(
@@ -348,7 +318,15 @@ pub fn run<R: Read>(
     let outcome = match (start, goal) {
         (Some(s), Some(g)) => {
             let world = World::new(&grid, &inflated, &barriers);
-            match plan_between(&world, s.p(), s.theta, g.p(), g.theta, &cfg.plan, seed)? {
+            match crate::plan::plan_between(
+                &world,
+                s.p(),
+                s.theta,
+                g.p(),
+                g.theta,
+                &cfg.plan,
+                seed,
+            )? {
                 Outcome::Solved(p) => RunOutcome::Solved(p),
                 Outcome::NoPath { why, stats, edges } => RunOutcome::NoPath {
                     reason: why.explain(&stats),

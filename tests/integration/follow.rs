@@ -57,7 +57,7 @@ fn path_of(run: &Run) -> Vec<Pose2> {
 
 fn dist_to_path(p: [f64; 2], path: &[Pose2]) -> f64 {
     path.windows(2)
-        .map(|w| velocity::segment_distance(p, w[0], w[1]).0)
+        .map(|w| digit_bridge::protocol::segment_distance(p, w[0], w[1]).0)
         .fold(f64::INFINITY, f64::min)
 }
 

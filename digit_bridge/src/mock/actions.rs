@@ -22,8 +22,37 @@
 //! robot is the one a sequence is at, so `[duration {move}, idle]` stands the robot once the
 //! duration has passed, whatever the client does after.
 
-use super::robot::Motion;
-use crate::protocol::Status;
+use crate::protocol::{Pose2, Status};
+
+#[derive(Debug, Clone)]
+pub(super) enum Motion {
+    Goto {
+        target: Pose2,
+        pos_tol: f64,
+        ori_tol: f64,
+        /// Digit's own avoidance: `Some(threshold)` when on.
+        avoid: Option<f64>,
+    },
+    Move {
+        vx: f64,
+        vy: f64,
+        wz: f64,
+        avoid: Option<f64>,
+    },
+    Stand,
+    Idle,
+}
+
+impl Motion {
+    pub(super) fn kind(&self) -> &'static str {
+        match self {
+            Motion::Goto { .. } => "goto",
+            Motion::Move { .. } => "move",
+            Motion::Stand => "stand",
+            Motion::Idle => "idle",
+        }
+    }
+}
 
 /// One node of the execution state.
 #[derive(Debug, Clone)]

@@ -35,9 +35,11 @@ use tokio_tungstenite::tungstenite::Message;
 mod actions;
 mod faults;
 mod handlers;
+mod refusal;
 mod robot;
 mod sensors;
 mod server;
+mod streams;
 
 use crate::perception::Layout;
 use crate::protocol::Pose2;
@@ -45,8 +47,9 @@ pub use crate::protocol::SUBPROTOCOL;
 pub use faults::{FaultError, Faults, StreamFaults};
 pub use robot::Realism;
 use robot::{Conn, Robot, tick};
-pub use sensors::{AGILITY_IMAGE_STREAMS, PELVIS_HEIGHT_M, Sensors, StreamSpec, frame_bytes};
+pub use sensors::{AGILITY_IMAGE_STREAMS, PELVIS_HEIGHT_M, Sensors, StreamSpec};
 pub use server::{run, serve_on};
+pub use streams::frame_bytes;
 
 /// The mock's settings.
 #[derive(Debug, Clone)]

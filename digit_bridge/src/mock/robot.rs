@@ -11,8 +11,8 @@ use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::Message;
 
 use super::MockConfig;
-use super::actions::Node;
-use super::handlers::Refusal;
+use super::actions::{Motion, Node};
+use super::refusal::Refusal;
 use crate::protocol::{
     Event, KinematicsQuery, Pose2, Representation, Status, Velocity2, wrap_angle,
 };
@@ -48,36 +48,6 @@ impl Default for Realism {
             max_turn_accel: 2.0,
             settle_s: 0.3,
             seed: 7,
-        }
-    }
-}
-
-#[derive(Debug, Clone)]
-pub(super) enum Motion {
-    Goto {
-        target: Pose2,
-        pos_tol: f64,
-        ori_tol: f64,
-        /// Digit's own avoidance: `Some(threshold)` when on.
-        avoid: Option<f64>,
-    },
-    Move {
-        vx: f64,
-        vy: f64,
-        wz: f64,
-        avoid: Option<f64>,
-    },
-    Stand,
-    Idle,
-}
-
-impl Motion {
-    pub(super) fn kind(&self) -> &'static str {
-        match self {
-            Motion::Goto { .. } => "goto",
-            Motion::Move { .. } => "move",
-            Motion::Stand => "stand",
-            Motion::Idle => "idle",
         }
     }
 }

@@ -176,7 +176,7 @@ async fn start_stream(robot: &Arc<Mutex<Robot>>, s: super::sensors::PendingStart
         Ok(r) => (
             r.cfg.stream_host,
             r.cfg.sensors.clone(),
-            super::sensors::FrameStyle {
+            super::streams::FrameStyle {
                 layout: r.cfg.stream_layout,
                 sensor_key: r.cfg.sensor_transform_key,
             },
@@ -188,7 +188,7 @@ async fn start_stream(robot: &Arc<Mutex<Robot>>, s: super::sensors::PendingStart
         Ok(l) => {
             let port = l.local_addr().map_or(0, |a| a.port());
             let (conn, refnum) = (s.conn, s.refnum);
-            tokio::spawn(super::sensors::serve_stream(
+            tokio::spawn(super::streams::serve_stream(
                 l,
                 robot.clone(),
                 sensors,

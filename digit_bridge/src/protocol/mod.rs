@@ -22,7 +22,9 @@ mod request;
 pub use action::{Action, Mobility, Status, bounded_move, goto};
 pub use event::{Event, has_privilege};
 pub use frame::Frame;
-pub use pose::{Pose2, Representation, Velocity2, read_pose, read_velocity, wrap_angle};
+pub use pose::{
+    Pose2, Representation, Velocity2, read_pose, read_velocity, segment_distance, wrap_angle,
+};
 pub use request::{FlowControl, KinematicsQuery, Request, request_privilege};
 
 /// The WebSocket subprotocol Digit's JSON API requires.

@@ -181,6 +181,19 @@ pub fn wrap_angle(a: f64) -> f64 {
     }
 }
 
+/// The distance from `p` to the segment `a`-`b`, and where along it (0 at `a`, 1 at `b`) the
+/// nearest point lies.
+pub fn segment_distance(p: [f64; 2], a: Pose2, b: Pose2) -> (f64, f64) {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let l2 = dx * dx + dy * dy;
+    let s = if l2 > 0.0 {
+        (((p[0] - a.x) * dx + (p[1] - a.y) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    ((p[0] - a.x - s * dx).hypot(p[1] - a.y - s * dy), s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

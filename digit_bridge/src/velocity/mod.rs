@@ -28,7 +28,7 @@ mod recovery;
 
 pub use crate::follow::FollowStats;
 pub use drive::{follow_velocity, follow_velocity_live};
-pub use pursuit::{predict, segment_distance};
+pub use pursuit::predict;
 pub use recovery::{Step, follow_with_recovery};
 
 /// The command a safety filter lets through.

@@ -2,20 +2,7 @@
 //! pose and the config, no I/O and no clock (unit-tested here; the drive loop calls them).
 
 use super::VelocityConfig;
-use crate::protocol::{Pose2, wrap_angle};
-
-/// The distance from `p` to the segment `a`-`b`, and where along it (0 at `a`, 1 at `b`) the
-/// nearest point lies.
-pub fn segment_distance(p: [f64; 2], a: Pose2, b: Pose2) -> (f64, f64) {
-    let (dx, dy) = (b.x - a.x, b.y - a.y);
-    let l2 = dx * dx + dy * dy;
-    let s = if l2 > 0.0 {
-        (((p[0] - a.x) * dx + (p[1] - a.y) * dy) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    ((p[0] - a.x - s * dx).hypot(p[1] - a.y - s * dy), s)
-}
+use crate::protocol::{Pose2, segment_distance, wrap_angle};
 
 /// Pure pursuit on a polyline: the segment the robot is on (never going back), the distance to
 /// the path, the look-ahead point and the length left.

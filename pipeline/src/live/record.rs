@@ -70,7 +70,7 @@ impl<W: Write + Seek> std::fmt::Debug for SessionRecorder<W> {
 impl<W: Write + Seek> SessionRecorder<W> {
     /// A recording with `metadata` (the config, the seed, each stream's kind...).
     pub fn new(out: W, metadata: BTreeMap<String, String>) -> Result<Self, mcap::McapError> {
-        let (mut w, tf_schema, pc_schema) = crate::sim::record::ros2_writer(out)?;
+        let (mut w, tf_schema, pc_schema) = crate::msg::ros2_writer(out)?;
         let tf = w.add_channel(tf_schema, "/tf", "cdr", &BTreeMap::new())?;
         w.write_metadata(&mcap::records::Metadata {
             name: SESSION_METADATA.to_string(),

@@ -269,7 +269,7 @@ impl Version {
             });
         }
         let on = |world: &World<'_>| {
-            crate::run::plan_between(
+            crate::plan::plan_between(
                 world,
                 start.p(),
                 Some(start.theta),

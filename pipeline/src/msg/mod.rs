@@ -85,3 +85,29 @@ pub enum MsgError {
     #[error("point field `{0}` missing")]
     MissingField(String),
 }
+
+/// A ROS 2 MCAP writer (1 MiB zstd chunks, single-threaded so that the bytes are the same on
+/// every machine) with the `TFMessage` and `PointCloud2` schemas: the writer and the two
+/// schema ids.
+pub fn ros2_writer<W: std::io::Write + std::io::Seek>(
+    out: W,
+) -> Result<(mcap::Writer<W>, u16, u16), mcap::McapError> {
+    let opts = mcap::WriteOptions::new()
+        .profile("ros2")
+        .library(concat!("digit-planner ", env!("CARGO_PKG_VERSION")))
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .chunk_size(Some(1 << 20));
+    let mut w = mcap::Writer::with_options(out, opts)?;
+    let tf_schema = w.add_schema(
+        "tf2_msgs/msg/TFMessage",
+        "ros2msg",
+        TFMESSAGE_SCHEMA.as_bytes(),
+    )?;
+    let pc_schema = w.add_schema(
+        "sensor_msgs/msg/PointCloud2",
+        "ros2msg",
+        POINTCLOUD2_SCHEMA.as_bytes(),
+    )?;
+    Ok((w, tf_schema, pc_schema))
+}

@@ -28,4 +28,5 @@ pub use index::NodeIndex;
 pub use qp::{Clarabel, ClosedForm, QpSolver, ZERO_COEFF};
 pub use rrt_star::{
     NoPath, Outcome, Plan, PlanConfig, PlanError, PlanStats, QpKind, Which, cbf_step, plan,
+    plan_between,
 };

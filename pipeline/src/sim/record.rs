@@ -9,10 +9,7 @@ use super::scene::{Scene, Sensor, TfRoot};
 use super::sensors::{self, body_from_optical};
 use super::world::World;
 use crate::geom::wrap_angle;
-use crate::msg::{
-    Header, POINTCLOUD2_SCHEMA, PointCloud2, TFMESSAGE_SCHEMA, TfMessage, Time, Transform,
-    TransformStamped,
-};
+use crate::msg::{Header, PointCloud2, TfMessage, Time, Transform, TransformStamped};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
@@ -246,35 +243,9 @@ fn qos(transient_local: bool, best_effort: bool) -> String {
     )
 }
 
-/// A ROS 2 MCAP writer (1 MiB zstd chunks, single-threaded so that the bytes are the same on
-/// every machine) with the `TFMessage` and `PointCloud2` schemas: the writer and the two
-/// schema ids.
-pub fn ros2_writer<W: Write + Seek>(
-    out: W,
-) -> Result<(mcap::Writer<W>, u16, u16), mcap::McapError> {
-    let opts = mcap::WriteOptions::new()
-        .profile("ros2")
-        .library(concat!("digit-planner ", env!("CARGO_PKG_VERSION")))
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_threads(0)
-        .chunk_size(Some(1 << 20));
-    let mut w = mcap::Writer::with_options(out, opts)?;
-    let tf_schema = w.add_schema(
-        "tf2_msgs/msg/TFMessage",
-        "ros2msg",
-        TFMESSAGE_SCHEMA.as_bytes(),
-    )?;
-    let pc_schema = w.add_schema(
-        "sensor_msgs/msg/PointCloud2",
-        "ros2msg",
-        POINTCLOUD2_SCHEMA.as_bytes(),
-    )?;
-    Ok((w, tf_schema, pc_schema))
-}
-
 /// Writes a recording as a ROS 2 MCAP.
 pub fn write_mcap<W: Write + Seek>(rec: &Recording, out: W) -> Result<W, SimError> {
-    let (mut w, tf_schema, pc_schema) = ros2_writer(out)?;
+    let (mut w, tf_schema, pc_schema) = crate::msg::ros2_writer(out)?;
     let meta =
         |tl: bool, be: bool| BTreeMap::from([("offered_qos_profiles".to_string(), qos(tl, be))]);
     let tf_static_ch = w.add_channel(tf_schema, "/tf_static", "cdr", &meta(true, false))?;

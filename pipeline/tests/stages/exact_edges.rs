@@ -7,8 +7,8 @@
 
 use pipeline::barrier::{Barrier, BarrierConfig, BarrierSet, Window, build_barriers};
 use pipeline::grid::{Cell, OccupancyGrid, inflate};
+use pipeline::plan::plan_between;
 use pipeline::plan::{PlanConfig, World};
-use pipeline::run::plan_between;
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 

@@ -6,8 +6,8 @@
 
 use pipeline::barrier::{BarrierConfig, build_barriers};
 use pipeline::grid::{Cell, OccupancyGrid, inflate};
+use pipeline::plan::plan_between;
 use pipeline::plan::{PlanConfig, World};
-use pipeline::run::plan_between;
 use pipeline::sim::maps::{self, RES_M as RES};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};

@@ -419,7 +419,7 @@ fn a_passage_the_planners_barriers_close_is_planned_against_the_filters() {
     .unwrap();
     // The planner's world alone has no way (it was the end of the walk, before).
     let alone =
-        pipeline::run::plan_between(&v.plan.world(), start, Some(0.0), goal, None, &cfg.plan, 7)
+        pipeline::plan::plan_between(&v.plan.world(), start, Some(0.0), goal, None, &cfg.plan, 7)
             .unwrap();
     assert!(
         matches!(

@@ -22,7 +22,7 @@ pub(super) fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f6
     let n = path.len();
     let mut best = (f64::INFINITY, *seg, 0.0);
     for k in *seg..(*seg + 6).min(n - 1) {
-        let (d, s) = digit_bridge::velocity::segment_distance(p, path[k], path[k + 1]);
+        let (d, s) = digit_bridge::protocol::segment_distance(p, path[k], path[k + 1]);
         if d < best.0 {
             best = (d, k, s);
         }

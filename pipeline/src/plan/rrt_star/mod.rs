@@ -91,3 +91,30 @@ pub fn plan(
     planner.grow(rng, qp)?;
     planner.final_path(goal_theta)
 }
+
+/// Plans from `start` to `goal` on `world` with a fresh RNG seeded `seed`; the start's
+/// heading is its own, else the one towards the goal.
+pub fn plan_between(
+    world: &World<'_>,
+    start: [f64; 2],
+    start_theta: Option<f64>,
+    goal: [f64; 2],
+    goal_theta: Option<f64>,
+    cfg: &PlanConfig,
+    seed: u64,
+) -> Result<Outcome, PlanError> {
+    let theta = start_theta.unwrap_or_else(|| (goal[1] - start[1]).atan2(goal[0] - start[0]));
+    let state = State {
+        x: start[0],
+        y: start[1],
+        theta,
+    };
+    plan(
+        world,
+        state,
+        goal,
+        goal_theta,
+        cfg,
+        &mut <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed),
+    )
+}
