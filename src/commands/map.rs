@@ -57,109 +57,162 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         ))
     };
     let mut record = None;
-    let (source, map, live, frame) = match (&a.robot, &a.foxglove) {
-        (Some(robot), None) => {
-            let session = rt.block_on(from_robot(
-                a,
-                robot,
-                &cfg,
-                &mut view,
-                &mut record,
-                &recorder,
-            ))?;
-            for s in &session.streams {
-                println!(
-                    "  {}: {} frames mapped{}{}",
-                    s.stream,
-                    s.mapped,
-                    s.latency_ms_median.map_or(String::new(), |m| format!(
-                        ", {m:.1} ms from receipt to map (median)"
-                    )),
-                    s.error
-                        .as_ref()
-                        .map_or(String::new(), |e| format!("; ended: {e}"))
-                );
-            }
-            if let Some(e) = &session.record_error {
-                eprintln!("warning: the recording stopped: {e}");
-            }
-            if session.map.stats.frames == 0 {
-                let tried: Vec<String> = session
-                    .streams
-                    .iter()
-                    .map(|s| {
-                        format!(
-                            "{} ({})",
-                            s.stream,
-                            s.error.clone().unwrap_or_else(|| "no frame came".into())
-                        )
-                    })
-                    .collect();
-                finish_record(record, a)?;
-                anyhow::bail!("no frame was mapped: tried {}", tried.join(", "));
-            }
-            let live = serde_json::json!({
-                "robot": robot,
-                "frame": "world",
-                "map": session.map.stats,
-                "streams": session.streams,
-            });
-            (robot.clone(), session.map, live, "world".to_string())
-        }
-        (None, Some(url)) => {
-            record = recorder(vec![], url)?;
-            if let Some(v) = view.as_mut() {
-                rt.block_on(v.open(Scene::declare_live))?;
-            }
-            let shown = view.as_ref().map(super::view::View::scene);
-            println!(
-                "mapping from {url} (Foxglove WebSocket){}",
-                a.seconds
-                    .map_or("; Ctrl-C to stop".to_string(), |s| format!(" for {s} s"))
-            );
-            let session = rt.block_on(digit_planner::ros_live::map_foxglove(
-                url,
-                &a.topics,
-                &cfg,
-                mapping::for_seconds_or_ctrl_c(a.seconds),
-                record.as_mut(),
-                |map| {
-                    if let Some(scene) = shown {
-                        show_live(scene, map, "world");
-                    }
-                },
-            ));
-            let f = &session.figures;
-            for (topic, (n, kind)) in &f.topics {
-                println!("  {topic}: {n} clouds mapped ({kind:?})");
-            }
-            if let Some(e) = &f.record_error {
-                eprintln!("warning: the recording stopped: {e}");
-            }
-            if session.map.stats.frames == 0 {
-                finish_record(record, a)?;
-                anyhow::bail!(
-                    "no cloud was mapped from {url}: {}",
-                    f.error.clone().unwrap_or_else(|| format!(
-                        "{} message(s), {} cloud(s) without a transform to the planning frame, {} undecodable",
-                        f.protocol.messages, f.no_tf, f.undecodable
-                    ))
-                );
-            }
-            if let Some(e) = &f.error {
-                eprintln!("warning: {e}");
-            }
-            let frame = f.frame.clone().map_or("world".to_string(), |(f, _)| f);
-            let live = serde_json::json!({
-                "foxglove": f,
-                "frame": frame,
-                "map": session.map.stats,
-            });
-            (url.clone(), session.map, live, frame)
-        }
-        _ => anyhow::bail!("map: give --robot ws://HOST:PORT or --foxglove ws://HOST:PORT"),
+    let mapped = match (&a.robot, &a.foxglove) {
+        (Some(robot), None) => robot_mapped(a, robot, &cfg, &rt, &mut view, &mut record, &recorder),
+        (None, Some(url)) => foxglove_mapped(a, url, &cfg, &rt, &mut view, &mut record, &recorder),
+        _ => Err(anyhow::anyhow!(
+            "map: give --robot ws://HOST:PORT or --foxglove ws://HOST:PORT"
+        )),
     };
+    // The recording is closed on every way out, a session that mapped nothing included.
     finish_record(record, a)?;
+    write_outputs(a, &cfg, &rt, view, mapped?)
+}
+
+/// What a session mapped: its source, the map, the report's `live` and the map's frame.
+struct Mapped {
+    source: String,
+    map: pipeline::live::LiveMap,
+    live: serde_json::Value,
+    frame: String,
+}
+
+/// Maps from the robot's streams, saying what each stream mapped; an error naming each when
+/// no frame was mapped.
+fn robot_mapped(
+    a: &Args,
+    robot: &str,
+    cfg: &pipeline::Config,
+    rt: &tokio::runtime::Runtime,
+    view: &mut Option<super::view::View>,
+    record: &mut Option<Recorder>,
+    recorder: &impl Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>>,
+) -> anyhow::Result<Mapped> {
+    let session = rt.block_on(from_robot(a, robot, cfg, view, record, recorder))?;
+    for s in &session.streams {
+        println!(
+            "  {}: {} frames mapped{}{}",
+            s.stream,
+            s.mapped,
+            s.latency_ms_median.map_or(String::new(), |m| format!(
+                ", {m:.1} ms from receipt to map (median)"
+            )),
+            s.error
+                .as_ref()
+                .map_or(String::new(), |e| format!("; ended: {e}"))
+        );
+    }
+    if let Some(e) = &session.record_error {
+        eprintln!("warning: the recording stopped: {e}");
+    }
+    if session.map.stats.frames == 0 {
+        let tried: Vec<String> = session
+            .streams
+            .iter()
+            .map(|s| {
+                format!(
+                    "{} ({})",
+                    s.stream,
+                    s.error.clone().unwrap_or_else(|| "no frame came".into())
+                )
+            })
+            .collect();
+        anyhow::bail!("no frame was mapped: tried {}", tried.join(", "));
+    }
+    let live = serde_json::json!({
+        "robot": robot,
+        "frame": "world",
+        "map": session.map.stats,
+        "streams": session.streams,
+    });
+    Ok(Mapped {
+        source: robot.to_string(),
+        map: session.map,
+        live,
+        frame: "world".to_string(),
+    })
+}
+
+/// Maps from a Foxglove server's clouds; an error naming why when no cloud was mapped.
+fn foxglove_mapped(
+    a: &Args,
+    url: &str,
+    cfg: &pipeline::Config,
+    rt: &tokio::runtime::Runtime,
+    view: &mut Option<super::view::View>,
+    record: &mut Option<Recorder>,
+    recorder: &impl Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>>,
+) -> anyhow::Result<Mapped> {
+    *record = recorder(vec![], url)?;
+    if let Some(v) = view.as_mut() {
+        rt.block_on(v.open(Scene::declare_live))?;
+    }
+    let shown = view.as_ref().map(super::view::View::scene);
+    println!(
+        "mapping from {url} (Foxglove WebSocket){}",
+        a.seconds
+            .map_or("; Ctrl-C to stop".to_string(), |s| format!(" for {s} s"))
+    );
+    let session = rt.block_on(digit_planner::ros_live::map_foxglove(
+        url,
+        &a.topics,
+        cfg,
+        mapping::for_seconds_or_ctrl_c(a.seconds),
+        record.as_mut(),
+        |map| {
+            if let Some(scene) = shown {
+                show_live(scene, map, "world");
+            }
+        },
+    ));
+    let f = &session.figures;
+    for (topic, (n, kind)) in &f.topics {
+        println!("  {topic}: {n} clouds mapped ({kind:?})");
+    }
+    if let Some(e) = &f.record_error {
+        eprintln!("warning: the recording stopped: {e}");
+    }
+    if session.map.stats.frames == 0 {
+        anyhow::bail!(
+            "no cloud was mapped from {url}: {}",
+            f.error.clone().unwrap_or_else(|| format!(
+                "{} message(s), {} cloud(s) without a transform to the planning frame, {} undecodable",
+                f.protocol.messages, f.no_tf, f.undecodable
+            ))
+        );
+    }
+    if let Some(e) = &f.error {
+        eprintln!("warning: {e}");
+    }
+    let frame = f.frame.clone().map_or("world".to_string(), |(f, _)| f);
+    let live = serde_json::json!({
+        "foxglove": f,
+        "frame": frame,
+        "map": session.map.stats,
+    });
+    Ok(Mapped {
+        source: url.to_string(),
+        map: session.map,
+        live,
+        frame,
+    })
+}
+
+/// Replay's outputs of the map into `--out` (the report's `live` beside them); the view, if
+/// any, stays up with them until Ctrl-C.
+fn write_outputs(
+    a: &Args,
+    cfg: &pipeline::Config,
+    rt: &tokio::runtime::Runtime,
+    view: Option<super::view::View>,
+    m: Mapped,
+) -> anyhow::Result<ExitCode> {
+    let Mapped {
+        source,
+        map,
+        live,
+        frame,
+    } = m;
     let grid = map.grid().context("the live map")?;
     let name = format!("{source} (live)");
     let mut h = sha2::Sha256::new();
@@ -177,7 +230,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     let run = pipeline::run::run(
         &name,
         Source::<std::io::Empty>::Map { grid, frame },
-        &cfg,
+        cfg,
         None,
         None,
         a.planning.seed,
@@ -187,7 +240,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         .map_or(0, |d| d.as_nanos() as u64);
     let code = outputs::finish(
         &run,
-        &cfg,
+        cfg,
         input,
         a.planning.seed,
         stamp_ns,
