@@ -134,7 +134,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         return run_live(a, &cfg, &d);
     }
     let rt = super::runtime()?;
-    let mut view = match &a.view.view {
+    let view = match &a.view.view {
         Some(addr) => Some(rt.block_on(View::bind(addr, "digit-planner deploy"))?),
         None => None,
     };
@@ -161,102 +161,112 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         .robot
         .clone()
         .ok_or_else(|| anyhow::anyhow!("give --robot ws://HOST:PORT"))?;
-    rt.block_on(async {
-        let log = match &a.log {
-            Some(p) => FrameLog::create(p)?,
-            None => FrameLog::default(),
-        };
-        let connector = UrlConnector {
-            url,
-            opts: ConnectOptions {
-                log,
-                ..Default::default()
-            },
-        };
-        let client = deploy::Connector::connect(&connector).await?;
-        let pose = digit_bridge::follow::base_pose(&client).await?;
-        let plan = match plan(a, &cfg, &d, pose)? {
-            Ok(p) => p,
-            Err(code) => return Ok(code),
-        };
-        print_legs(&d, &plan);
-        let shown = Shown::new(&plan.run, d.world_from_map);
-        if a.dry_run {
-            client.close().await;
-            println!("dry run: nothing sent");
-            if let Some(view) = view {
-                view.serve_until_ctrl_c(|s, new| shown.show(s, new)).await?;
-            }
-            return Ok(ExitCode::SUCCESS);
+    rt.block_on(walk_offline(a, &cfg, &d, view, url))
+}
+
+/// Connects, plans from the robot's pose and walks it (or, with `--dry-run`, prints what would
+/// be sent); the report, the arrival line and the view after the walk.
+async fn walk_offline(
+    a: &DeployArgs,
+    cfg: &pipeline::Config,
+    d: &DeployConfig,
+    mut view: Option<View>,
+    url: String,
+) -> anyhow::Result<ExitCode> {
+    let log = match &a.log {
+        Some(p) => FrameLog::create(p)?,
+        None => FrameLog::default(),
+    };
+    let connector = UrlConnector {
+        url,
+        opts: ConnectOptions {
+            log,
+            ..Default::default()
+        },
+    };
+    let client = deploy::Connector::connect(&connector).await?;
+    let pose = digit_bridge::follow::base_pose(&client).await?;
+    let plan = match plan(a, cfg, d, pose)? {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    print_legs(d, &plan);
+    let shown = Shown::new(&plan.run, d.world_from_map);
+    if a.dry_run {
+        client.close().await;
+        println!("dry run: nothing sent");
+        if let Some(view) = view {
+            view.serve_until_ctrl_c(|s, new| shown.show(s, new)).await?;
         }
-        if let Some(v) = view.as_mut() {
-            v.open(|s| {
-                shown.show(s, false);
-                shown.pose(s, pose);
-                s.declare_deploy(d.follow == Follow::Velocity);
-            })
-            .await?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    if let Some(v) = view.as_mut() {
+        v.open(|s| {
+            shown.show(s, false);
+            shown.pose(s, pose);
+            s.declare_deploy(d.follow == Follow::Velocity);
+        })
+        .await?;
+    }
+    let mut watch = Watch {
+        view: view.as_ref().map(|v| (v.scene(), &shown)),
+        progress: crate::cli::progress_bar(),
+        waypoint: None,
+    };
+    let walk = deploy::walk(
+        client,
+        &connector,
+        &plan,
+        pose,
+        cfg,
+        d,
+        stop_signal(),
+        &mut watch,
+    );
+    let walked = match &view {
+        Some(v) => v.showing(|s, new| shown.show(s, new), walk, false).await,
+        None => walk.await,
+    };
+    if let Some(pb) = &watch.progress {
+        pb.finish_and_clear();
+    }
+    if let Some(path) = &a.report {
+        std::fs::write(path, serde_json::to_string_pretty(&walked.report())? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let signalled = matches!(walked.end, Err(DeployError::Shutdown { .. }));
+    let code = match walked.end {
+        Ok(end) => {
+            let gw = d.world_from_map
+                * Pose2 {
+                    x: a.goal.x,
+                    y: a.goal.y,
+                    yaw: 0.0,
+                };
+            let off = (end.x - gw.x).hypot(end.y - gw.y);
+            println!(
+                "at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it",
+                end.x, end.y, off
+            );
+            Ok(ExitCode::SUCCESS)
         }
-        let mut watch = Watch {
-            view: view.as_ref().map(|v| (v.scene(), &shown)),
-            progress: crate::cli::progress_bar(),
-            waypoint: None,
-        };
-        let walk = deploy::walk(
-            client,
-            &connector,
-            &plan,
-            pose,
-            &cfg,
-            &d,
-            stop_signal(),
-            &mut watch,
-        );
-        let walked = match &view {
-            Some(v) => v.showing(|s, new| shown.show(s, new), walk, false).await,
-            None => walk.await,
-        };
-        if let Some(pb) = &watch.progress {
-            pb.finish_and_clear();
+        Err(e) => Err(e),
+    };
+    // The view stays up after the walk (its last pose and state) until a signal, unless a
+    // signal already ended the walk. (The walk's signal handlers replaced the default
+    // action of SIGTERM and SIGHUP for good, so they end the view too.)
+    match view {
+        Some(v) if !signalled => {
+            let code = code.unwrap_or_else(|e| {
+                eprintln!("error: {e}");
+                ExitCode::from(1)
+            });
+            v.serve_until(|s, new| shown.show(s, new), stop_signal())
+                .await?;
+            Ok(code)
         }
-        if let Some(path) = &a.report {
-            std::fs::write(path, serde_json::to_string_pretty(&walked.report())? + "\n")
-                .with_context(|| format!("writing {}", path.display()))?;
-        }
-        let signalled = matches!(walked.end, Err(DeployError::Shutdown { .. }));
-        let code = match walked.end {
-            Ok(end) => {
-                let gw = d.world_from_map
-                    * Pose2 {
-                        x: a.goal.x,
-                        y: a.goal.y,
-                        yaw: 0.0,
-                    };
-                let off = (end.x - gw.x).hypot(end.y - gw.y);
-                println!(
-                    "at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it",
-                    end.x, end.y, off
-                );
-                Ok(ExitCode::SUCCESS)
-            }
-            Err(e) => Err(e),
-        };
-        // The view stays up after the walk (its last pose and state) until a signal, unless a
-        // signal already ended the walk. (The walk's signal handlers replaced the default
-        // action of SIGTERM and SIGHUP for good, so they end the view too.)
-        match view {
-            Some(v) if !signalled => {
-                let code = code.unwrap_or_else(|e| {
-                    eprintln!("error: {e}");
-                    ExitCode::from(1)
-                });
-                v.serve_until(|s, new| shown.show(s, new), stop_signal())
-                    .await?;
-                Ok(code)
-            }
-            _ => Ok(code?),
-        }
-    })
+        _ => Ok(code?),
+    }
 }
 
 /// Prints what will be walked, in the world frame.
