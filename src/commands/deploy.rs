@@ -428,7 +428,7 @@ fn now_ns() -> u64 {
 /// `deploy --live`: the walk on the live map, its report and exit code (0 at the goal; 1 when
 /// the walk ended with the robot elsewhere; 2 when no path existed and nothing was sent).
 fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow::Result<ExitCode> {
-    use digit_planner::deploy::live::{Frames, LiveConfig, LiveError, walk_live};
+    use digit_planner::deploy::live::{Frames, walk_live};
     let url = a
         .robot
         .clone()
@@ -439,41 +439,7 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
         }
     };
-    // With a prior, the goal is in its frame.
-    let prior = match (&a.recording, &a.map) {
-        (None, None) => None,
-        _ => {
-            let (name, source) = source(a)?;
-            let grid = match source {
-                Source::Recording(r) => pipeline::perception::perceive(r, &name, cfg)?.grid,
-                Source::Map { grid, .. } => grid,
-            };
-            Some(digit_planner::deploy::live::Prior {
-                grid,
-                world_from_map: d.world_from_map,
-            })
-        }
-    };
-    // With a prior or a Foxglove source, the goal is in their frame (--map-to-world places it).
-    let goal = Pose2 {
-        x: a.goal.x,
-        y: a.goal.y,
-        yaw: a.goal.theta.unwrap_or(0.0),
-    };
-    let goal = match (&prior, &a.foxglove) {
-        (None, None) => goal,
-        _ => d.world_from_map * goal,
-    };
-    let prior_or_ros = prior.is_some() || a.foxglove.is_some();
-    let mut live = LiveConfig::new(
-        d.velocity.clone(),
-        [goal.x, goal.y],
-        a.goal.theta.map(|_| goal.yaw),
-    );
-    live.prior = prior;
-    live.follow_margin_m = d.follow_margin_m;
-    live.optimistic_unknown = !a.known_only;
-    live.seed = d.seed;
+    let (live, prior_or_ros) = live_config(a, cfg, d)?;
     let host = digit_planner::mapping::stream_host(&url);
     let foxglove = a
         .foxglove
@@ -508,27 +474,7 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
                 streams: &streams,
             },
         };
-        let record = match record_file {
-            Some(f) => {
-                let prior = a
-                    .recording
-                    .as_ref()
-                    .or(a.map.as_ref())
-                    .map_or("none".to_string(), |p| p.display().to_string());
-                let meta = digit_planner::mapping::session_metadata(
-                    a.foxglove.as_ref().unwrap_or(&url),
-                    d.seed,
-                    cfg,
-                    &digit_planner::mapping::stream_kinds(&streams),
-                    &prior,
-                );
-                Some(pipeline::live::SessionRecorder::new(
-                    std::io::BufWriter::new(f),
-                    meta,
-                )?)
-            }
-            None => None,
-        };
+        let record = live_recorder(a, d, cfg, &url, &streams, record_file)?;
         println!(
             "live deploy to ({:.2}, {:.2}) in {}: mapping {}; the walk starts once the first map holds a path",
             a.goal.x,
@@ -557,76 +503,117 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
         if let Some(pb) = &pb {
             pb.finish_and_clear();
         }
-        for r in &walked.replans {
+        print_replans(&walked);
+        if let Some(path) = &a.report {
+            std::fs::write(
+                path,
+                serde_json::to_string_pretty(&walked.report(&live))? + "\n",
+            )
+            .with_context(|| format!("writing {}", path.display()))?;
+        }
+        if let Ok(p) = &walked.end {
             println!(
-                "  replan at {:.1} s on map version {}: {} ({:.1} ms){}",
-                r.t_s,
-                r.map_version,
-                r.reason,
-                r.planning_ms,
-                r.failed
-                    .as_ref()
-                    .map_or(String::new(), |f| format!("; no path: {f}"))
+                "at the goal: the robot reports ({:.2}, {:.2}) in world",
+                p.x, p.y
             );
         }
-        if let Some(e) = &walked.record_error {
-            eprintln!("warning: the recording stopped: {e}");
+        let (code, said) = walked.exit();
+        if let Some(said) = said {
+            eprintln!("{said}");
         }
-        if let Some(path) = &a.report {
-            let report = serde_json::json!({
-                "mode": "live",
-                "outcome": match &walked.end {
-                    Ok(_) => "arrived".to_string(),
-                    Err(e) => e.to_string(),
-                },
-                "end": match &walked.end {
-                    Ok(_) => "arrived",
-                    Err(LiveError::Follow(f)) => f.kind(),
-                    Err(LiveError::Link(d)) => d.kind(),
-                    Err(LiveError::Shutdown { .. }) => "signal",
-                    Err(_) => "error",
-                },
-                "final_pose": walked.final_pose().map(|(p, _)| [p.x, p.y, p.yaw]),
-                "final_pose_age_s": walked.final_pose().map(|(_, age)| age),
-                "walk_s": walked.walk_s,
-                "ticks": walked.ticks,
-                "robot_stops": walked.stats.robot_stops,
-                "bound_stops": walked.stats.bound_stops,
-                "robot_avoidance": deploy::avoidance_word(&live.velocity.mobility),
-                "obstacle_threshold_m": live.velocity.mobility.obstacle_threshold_m,
-                "replans": walked.replans,
-                "retries_while_closed": walked.quiet_retries,
-                "interventions": walked.interventions,
-                "obstacle_to_command_ms": walked.obstacle_to_command_ms,
-                "late_ticks": walked.late_ticks,
-                "map_updates": walked.updates,
-                "streams": walked.streams,
-                "foxglove": walked.foxglove,
-                "map": walked.map.stats,
-            });
-            std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
-                .with_context(|| format!("writing {}", path.display()))?;
-        }
-        Ok(match walked.end {
-            Ok(p) => {
-                println!(
-                    "at the goal: the robot reports ({:.2}, {:.2}) in world",
-                    p.x, p.y
-                );
-                ExitCode::SUCCESS
-            }
-            Err(e @ LiveError::NoPath(_)) if !walked.moved => {
-                eprintln!("{e}");
-                ExitCode::from(2)
-            }
-            Err(e) if walked.moved => {
-                eprintln!("error: {e}; the robot stands");
-                ExitCode::from(1)
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(1)
-            }
-        })
+        Ok(ExitCode::from(code))
     })
+}
+
+/// The live walk's config: the prior (a recording perceived, or a map), the goal in Digit's
+/// `world` (with a prior or a Foxglove source it was given in their frame), and whether it was.
+fn live_config(
+    a: &DeployArgs,
+    cfg: &pipeline::Config,
+    d: &DeployConfig,
+) -> anyhow::Result<(digit_planner::deploy::live::LiveConfig, bool)> {
+    // With a prior, the goal is in its frame.
+    let prior = match (&a.recording, &a.map) {
+        (None, None) => None,
+        _ => {
+            let (name, source) = source(a)?;
+            let grid = match source {
+                Source::Recording(r) => pipeline::perception::perceive(r, &name, cfg)?.grid,
+                Source::Map { grid, .. } => grid,
+            };
+            Some(digit_planner::deploy::live::Prior {
+                grid,
+                world_from_map: d.world_from_map,
+            })
+        }
+    };
+    // With a prior or a Foxglove source, the goal is in their frame (--map-to-world places it).
+    let goal = Pose2 {
+        x: a.goal.x,
+        y: a.goal.y,
+        yaw: a.goal.theta.unwrap_or(0.0),
+    };
+    let goal = match (&prior, &a.foxglove) {
+        (None, None) => goal,
+        _ => d.world_from_map * goal,
+    };
+    let prior_or_ros = prior.is_some() || a.foxglove.is_some();
+    let mut live = digit_planner::deploy::live::LiveConfig::new(
+        d.velocity.clone(),
+        [goal.x, goal.y],
+        a.goal.theta.map(|_| goal.yaw),
+    );
+    live.prior = prior;
+    live.follow_margin_m = d.follow_margin_m;
+    live.optimistic_unknown = !a.known_only;
+    live.seed = d.seed;
+    Ok((live, prior_or_ros))
+}
+
+/// The session recording `--record` asked for, its metadata naming the source, the seed, the
+/// config, the streams' kinds and the prior.
+fn live_recorder(
+    a: &DeployArgs,
+    d: &DeployConfig,
+    cfg: &pipeline::Config,
+    url: &str,
+    streams: &[digit_bridge::perception::StreamConfig],
+    file: Option<std::fs::File>,
+) -> anyhow::Result<Option<digit_planner::deploy::live::Recorder>> {
+    let Some(f) = file else { return Ok(None) };
+    let prior = a
+        .recording
+        .as_ref()
+        .or(a.map.as_ref())
+        .map_or("none".to_string(), |p| p.display().to_string());
+    let meta = digit_planner::mapping::session_metadata(
+        a.foxglove.as_deref().unwrap_or(url),
+        d.seed,
+        cfg,
+        &digit_planner::mapping::stream_kinds(streams),
+        &prior,
+    );
+    Ok(Some(pipeline::live::SessionRecorder::new(
+        std::io::BufWriter::new(f),
+        meta,
+    )?))
+}
+
+/// Each replan of a live walk on the console, and a recording that stopped.
+fn print_replans(walked: &digit_planner::deploy::live::LiveWalked) {
+    for r in &walked.replans {
+        println!(
+            "  replan at {:.1} s on map version {}: {} ({:.1} ms){}",
+            r.t_s,
+            r.map_version,
+            r.reason,
+            r.planning_ms,
+            r.failed
+                .as_ref()
+                .map_or(String::new(), |f| format!("; no path: {f}"))
+        );
+    }
+    if let Some(e) = &walked.record_error {
+        eprintln!("warning: the recording stopped: {e}");
+    }
 }

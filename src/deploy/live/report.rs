@@ -83,4 +83,59 @@ impl LiveWalked {
             Err(_) => self.last_seen,
         }
     }
+
+    /// The walk's end in one word: `arrived`, the follower's or the link's kind, `signal`, or
+    /// `error` (a refusal, no path, the way closed).
+    pub fn end_word(&self) -> &'static str {
+        match &self.end {
+            Ok(_) => "arrived",
+            Err(LiveError::Follow(f)) => f.kind(),
+            Err(LiveError::Link(d)) => d.kind(),
+            Err(LiveError::Shutdown { .. }) => "signal",
+            Err(_) => "error",
+        }
+    }
+
+    /// The report `deploy --live --report` writes: the outcome and its word, the final pose
+    /// with its age, the walk's figures, and `live`'s settings (`robot_avoidance`, the
+    /// threshold).
+    pub fn report(&self, live: &LiveConfig) -> serde_json::Value {
+        let m = &live.velocity.mobility;
+        serde_json::json!({
+            "mode": "live",
+            "outcome": match &self.end {
+                Ok(_) => "arrived".to_string(),
+                Err(e) => e.to_string(),
+            },
+            "end": self.end_word(),
+            "final_pose": self.final_pose().map(|(p, _)| [p.x, p.y, p.yaw]),
+            "final_pose_age_s": self.final_pose().map(|(_, age)| age),
+            "walk_s": self.walk_s,
+            "ticks": self.ticks,
+            "robot_stops": self.stats.robot_stops,
+            "bound_stops": self.stats.bound_stops,
+            "robot_avoidance": super::super::avoidance_word(m),
+            "obstacle_threshold_m": m.obstacle_threshold_m,
+            "replans": self.replans,
+            "retries_while_closed": self.quiet_retries,
+            "interventions": self.interventions,
+            "obstacle_to_command_ms": self.obstacle_to_command_ms,
+            "late_ticks": self.late_ticks,
+            "map_updates": self.updates,
+            "streams": self.streams,
+            "foxglove": self.foxglove,
+            "map": self.map.stats,
+        })
+    }
+
+    /// The exit code, and what to say on stderr: 0 at the goal; 2 when the first map holds no
+    /// path and nothing moved; 1 otherwise (saying the robot stands once it moved).
+    pub fn exit(&self) -> (u8, Option<String>) {
+        match &self.end {
+            Ok(_) => (0, None),
+            Err(e @ LiveError::NoPath(_)) if !self.moved => (2, Some(e.to_string())),
+            Err(e) if self.moved => (1, Some(format!("error: {e}; the robot stands"))),
+            Err(e) => (1, Some(format!("error: {e}"))),
+        }
+    }
 }
