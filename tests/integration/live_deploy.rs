@@ -1151,10 +1151,8 @@ fn deploy_live_refuses_at_the_door_as_deploy_does() {
     let rec = super::root().join("recordings/lab_room.mcap");
     let mock = super::map::lab_room_mock(&["--realism"]);
     let run = |args: &[&str]| {
-        let mut all = vec!["deploy", "--robot", mock.url.as_str(), "--live"];
-        all.extend_from_slice(args);
         let t = std::time::Instant::now();
-        let o = super::run(tmp.path(), &all);
+        let o = deploy_live(tmp.path(), &mock.url, args);
         (o.status.code(), super::text(&o), t.elapsed().as_secs_f64())
     };
     // Refused, exit 1, within `secs`, the message holding every one of `wants`.
@@ -1244,6 +1242,13 @@ fn deploy_live_refuses_at_the_door_as_deploy_does() {
     assert!(!log.contains("action-move"), "a motion was sent");
 }
 
+/// `deploy --robot URL --live` and `args`, run in `dir`.
+fn deploy_live(dir: &std::path::Path, url: &str, args: &[&str]) -> std::process::Output {
+    let mut all = vec!["deploy", "--robot", url, "--live"];
+    all.extend_from_slice(args);
+    super::run(dir, &all)
+}
+
 /// A lost link mid-walk live (the mock drops the commanding connection 2 s after the grant) is
 /// met as offline: a new connection, the privilege, a stand; exit 1 saying so, the report's
 /// final pose the last one seen.
@@ -1251,18 +1256,10 @@ fn deploy_live_refuses_at_the_door_as_deploy_does() {
 fn deploy_live_reconnects_and_stands_after_a_lost_link() {
     let tmp = tempfile::tempdir().unwrap();
     let mock = super::map::lab_room_mock(&["--realism", "--faults", "drop=2"]);
-    let o = super::run(
+    let o = deploy_live(
         tmp.path(),
-        &[
-            "deploy",
-            "--robot",
-            mock.url.as_str(),
-            "--live",
-            "--goal",
-            "3.6,3.0",
-            "--report",
-            "r.json",
-        ],
+        &mock.url,
+        &["--goal", "3.6,3.0", "--report", "r.json"],
     );
     let t = super::text(&o);
     assert_eq!(o.status.code(), Some(1), "{t}");
@@ -1290,16 +1287,10 @@ fn deploy_live_turns_to_look_at_a_goal_beside_it() {
     // The robot stands at (6.5, 4.0) facing 3.0 rad: its left is (-sin 3, cos 3).
     let goal = (6.5 - 3.0f64.sin(), 4.0 + 3.0f64.cos());
     let t = std::time::Instant::now();
-    let o = super::run(
+    let o = deploy_live(
         tmp.path(),
-        &[
-            "deploy",
-            "--robot",
-            mock.url.as_str(),
-            "--live",
-            "--goal",
-            &format!("{:.3},{:.3}", goal.0, goal.1),
-        ],
+        &mock.url,
+        &["--goal", &format!("{:.3},{:.3}", goal.0, goal.1)],
     );
     let text = super::text(&o);
     println!("arrived beside in {:.1} s", t.elapsed().as_secs_f64());
