@@ -157,10 +157,7 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    let url = a
-        .robot
-        .clone()
-        .ok_or_else(|| anyhow::anyhow!("give --robot ws://HOST:PORT"))?;
+    let url = robot_url(a)?;
     rt.block_on(walk_offline(a, &cfg, &d, view, url))
 }
 
@@ -429,16 +426,8 @@ fn now_ns() -> u64 {
 /// the walk ended with the robot elsewhere; 2 when no path existed and nothing was sent).
 fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow::Result<ExitCode> {
     use digit_planner::deploy::live::{Frames, walk_live};
-    let url = a
-        .robot
-        .clone()
-        .ok_or_else(|| anyhow::anyhow!("give --robot ws://HOST:PORT"))?;
-    let record_file = match &a.record {
-        None => None,
-        Some(p) => {
-            Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
-        }
-    };
+    let url = robot_url(a)?;
+    let record_file = super::create_file(a.record.as_deref())?;
     let (live, prior_or_ros) = live_config(a, cfg, d)?;
     let host = digit_planner::mapping::stream_host(&url);
     let foxglove = a
@@ -503,26 +492,35 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
         if let Some(pb) = &pb {
             pb.finish_and_clear();
         }
-        print_replans(&walked);
-        if let Some(path) = &a.report {
-            std::fs::write(
-                path,
-                serde_json::to_string_pretty(&walked.report(&live))? + "\n",
-            )
-            .with_context(|| format!("writing {}", path.display()))?;
-        }
-        if let Ok(p) = &walked.end {
-            println!(
-                "at the goal: the robot reports ({:.2}, {:.2}) in world",
-                p.x, p.y
-            );
-        }
-        let (code, said) = walked.exit();
-        if let Some(said) = said {
-            eprintln!("{said}");
-        }
-        Ok(ExitCode::from(code))
+        conclude_live(a, &live, &walked)
     })
+}
+
+/// After a live walk: its replans, the report, the arrival line, what ended it; the exit code.
+fn conclude_live(
+    a: &DeployArgs,
+    live: &digit_planner::deploy::live::LiveConfig,
+    walked: &digit_planner::deploy::live::LiveWalked,
+) -> anyhow::Result<ExitCode> {
+    print_replans(walked);
+    if let Some(path) = &a.report {
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&walked.report(live))? + "\n",
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Ok(p) = &walked.end {
+        println!(
+            "at the goal: the robot reports ({:.2}, {:.2}) in world",
+            p.x, p.y
+        );
+    }
+    let (code, said) = walked.exit();
+    if let Some(said) = said {
+        eprintln!("{said}");
+    }
+    Ok(ExitCode::from(code))
 }
 
 /// The live walk's config: the prior (a recording perceived, or a map), the goal in Digit's
@@ -616,4 +614,11 @@ fn print_replans(walked: &digit_planner::deploy::live::LiveWalked) {
     if let Some(e) = &walked.record_error {
         eprintln!("warning: the recording stopped: {e}");
     }
+}
+
+/// `--robot`, which every deploy but a dry run from a given pose needs.
+fn robot_url(a: &DeployArgs) -> anyhow::Result<String> {
+    a.robot
+        .clone()
+        .ok_or_else(|| anyhow::anyhow!("give --robot ws://HOST:PORT"))
 }

@@ -37,12 +37,7 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     };
     // The file is made now (a bad path fails before any work); the recording starts once the
     // sources, whose kinds its metadata names, are known.
-    let record_file = match &a.record {
-        None => None,
-        Some(p) => {
-            Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
-        }
-    };
+    let record_file = super::create_file(a.record.as_deref())?;
     let recorder = |kinds: Vec<String>, source: &str| -> anyhow::Result<_> {
         let (Some(f), Some(p)) = (record_file.as_ref(), &a.record) else {
             return Ok(None);

@@ -118,6 +118,12 @@ pub fn open(path: &Path) -> anyhow::Result<std::io::BufReader<std::fs::File>> {
     Ok(std::io::BufReader::with_capacity(1 << 20, f))
 }
 
+/// The file at `path`, if one is asked for, made now so that a bad path fails before any work.
+pub fn create_file(path: Option<&Path>) -> anyhow::Result<Option<std::fs::File>> {
+    path.map(|p| std::fs::File::create(p).with_context(|| format!("creating {}", p.display())))
+        .transpose()
+}
+
 /// An output file that can be written once the work is done: its folder exists and it is not
 /// a folder itself. Checked before any work starts (and before anything is sent to a robot).
 pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
