@@ -52,9 +52,17 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
         ))
     };
     let mut record = None;
+    let sink = Sink {
+        a,
+        cfg: &cfg,
+        rt: &rt,
+        view: &mut view,
+        record: &mut record,
+        recorder: &recorder,
+    };
     let mapped = match (&a.robot, &a.foxglove) {
-        (Some(robot), None) => robot_mapped(a, robot, &cfg, &rt, &mut view, &mut record, &recorder),
-        (None, Some(url)) => foxglove_mapped(a, url, &cfg, &rt, &mut view, &mut record, &recorder),
+        (Some(robot), None) => robot_mapped(sink, robot),
+        (None, Some(url)) => foxglove_mapped(sink, url),
         _ => Err(anyhow::anyhow!(
             "map: give --robot ws://HOST:PORT or --foxglove ws://HOST:PORT"
         )),
@@ -63,6 +71,20 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
     finish_record(record, a)?;
     write_outputs(a, &cfg, &rt, view, mapped?)
 }
+
+/// A session's settings, and where its map goes while it maps: the view, the recording and
+/// how the recording starts once the sources' kinds are known.
+struct Sink<'s> {
+    a: &'s Args,
+    cfg: &'s pipeline::Config,
+    rt: &'s tokio::runtime::Runtime,
+    view: &'s mut Option<super::view::View>,
+    record: &'s mut Option<Recorder>,
+    recorder: &'s StartRecording<'s>,
+}
+
+/// Starts the session recording (if asked for) given the sources' kinds and the source.
+type StartRecording<'s> = dyn Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>> + 's;
 
 /// What a session mapped: its source, the map, the report's `live` and the map's frame.
 struct Mapped {
@@ -74,16 +96,9 @@ struct Mapped {
 
 /// Maps from the robot's streams, saying what each stream mapped; an error naming each when
 /// no frame was mapped.
-fn robot_mapped(
-    a: &Args,
-    robot: &str,
-    cfg: &pipeline::Config,
-    rt: &tokio::runtime::Runtime,
-    view: &mut Option<super::view::View>,
-    record: &mut Option<Recorder>,
-    recorder: &impl Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>>,
-) -> anyhow::Result<Mapped> {
-    let session = rt.block_on(from_robot(a, robot, cfg, view, record, recorder))?;
+fn robot_mapped(s: Sink<'_>, robot: &str) -> anyhow::Result<Mapped> {
+    let rt = s.rt;
+    let session = rt.block_on(from_robot(s, robot))?;
     for s in &session.streams {
         println!(
             "  {}: {} frames mapped{}{}",
@@ -129,15 +144,15 @@ fn robot_mapped(
 }
 
 /// Maps from a Foxglove server's clouds; an error naming why when no cloud was mapped.
-fn foxglove_mapped(
-    a: &Args,
-    url: &str,
-    cfg: &pipeline::Config,
-    rt: &tokio::runtime::Runtime,
-    view: &mut Option<super::view::View>,
-    record: &mut Option<Recorder>,
-    recorder: &impl Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>>,
-) -> anyhow::Result<Mapped> {
+fn foxglove_mapped(s: Sink<'_>, url: &str) -> anyhow::Result<Mapped> {
+    let Sink {
+        a,
+        cfg,
+        rt,
+        view,
+        record,
+        recorder,
+    } = s;
     *record = recorder(vec![], url)?;
     if let Some(v) = view.as_mut() {
         rt.block_on(v.open(Scene::declare_live))?;
@@ -154,11 +169,7 @@ fn foxglove_mapped(
         cfg,
         mapping::for_seconds_or_ctrl_c(a.seconds),
         record.as_mut(),
-        |map| {
-            if let Some(scene) = shown {
-                show_live(scene, map, "world");
-            }
-        },
+        each_second(shown),
     ));
     let f = &session.figures;
     for (topic, (n, kind)) in &f.topics {
@@ -266,14 +277,15 @@ fn finish_record(record: Option<Recorder>, a: &Args) -> anyhow::Result<()> {
 }
 
 /// A session from the robot's perception streams.
-async fn from_robot(
-    a: &Args,
-    robot: &str,
-    cfg: &pipeline::Config,
-    view: &mut Option<super::view::View>,
-    record: &mut Option<Recorder>,
-    recorder: &impl Fn(Vec<String>, &str) -> anyhow::Result<Option<Recorder>>,
-) -> anyhow::Result<mapping::Session> {
+async fn from_robot(s: Sink<'_>, robot: &str) -> anyhow::Result<mapping::Session> {
+    let Sink {
+        a,
+        cfg,
+        view,
+        record,
+        recorder,
+        ..
+    } = s;
     let host = mapping::stream_host(robot);
     let client = Client::connect(robot, ConnectOptions::default()).await?;
     let mut streams = mapping::streams_to_map(&client, &a.streams, cfg).await?;
@@ -304,15 +316,20 @@ async fn from_robot(
         cfg,
         mapping::for_seconds_or_ctrl_c(a.seconds),
         record.as_mut(),
-        |map| {
-            if let Some(scene) = shown {
-                show_live(scene, map, "world");
-            }
-        },
+        each_second(shown),
     )
     .await;
     client.close().await;
     Ok(session)
+}
+
+/// What a session does with its map once a second: shows it on the view, if there is one.
+fn each_second(shown: Option<&Scene>) -> impl FnMut(&pipeline::live::LiveMap) + '_ {
+    move |map| {
+        if let Some(scene) = shown {
+            show_live(scene, map, "world");
+        }
+    }
 }
 
 /// The live map as it is now, on the view: the grid, the obstacle points and the robot.
