@@ -1277,6 +1277,40 @@ fn deploy_live_reconnects_and_stands_after_a_lost_link() {
     assert!((a.0 - b.0).hypot(a.1 - b.1) < 0.06, "{a:?} -> {b:?}");
 }
 
+/// A robot that starts 0.17 m from lab_room's bin (beside and behind it, below the LiDAR, out
+/// of the cameras' view: the first map does not see it) either walks to the goal or ends the
+/// walk naming why within the wait and its grace, never standing silent until the walk's
+/// bound (it stood 90 s, silent, before).
+#[test]
+fn a_robot_pinned_beside_an_obstacle_ends_named_or_walks_never_silent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mock = super::map::lab_room_mock_at("2.2,2.55,1.57", &["--realism"]);
+    let t = std::time::Instant::now();
+    let o = deploy_live(
+        tmp.path(),
+        &mock.url,
+        &["--goal", "6.5,4.0", "--report", "r.json"],
+    );
+    let took = t.elapsed().as_secs_f64();
+    let text = super::text(&o);
+    println!(
+        "pinned beside the bin: {took:.1} s, exit {:?}",
+        o.status.code()
+    );
+    assert!(took < 45.0, "{took:.1} s: {text}");
+    match o.status.code() {
+        Some(0) => assert!(text.contains("at the goal"), "{text}"),
+        Some(1) => assert!(
+            text.contains("from an obstacle the live map sees")
+                || text.contains("the filter has held the robot")
+                || text.contains("has not moved"),
+            "{text}"
+        ),
+        other => panic!("exit {other:?}: {text}"),
+    }
+    assert!(!text.contains("longer than its bound"), "{text}");
+}
+
 /// A goal 1 m beside the robot, out of every camera's view (they look forward, back and down;
 /// the LiDAR sees the floor only from about 4 m out): the robot turns, under the filter, to
 /// look at it, sees it free and walks there, instead of standing out the wait.
