@@ -67,9 +67,12 @@ pub fn run(a: &Args) -> anyhow::Result<ExitCode> {
             "map: give --robot ws://HOST:PORT or --foxglove ws://HOST:PORT"
         )),
     };
-    // The recording is closed on every way out, a session that mapped nothing included.
-    finish_record(record, a)?;
-    write_outputs(a, &cfg, &rt, view, mapped?)
+    // The recording is closed on every way out, a session that mapped nothing included; what
+    // ended the session is said before a recording that failed to close.
+    let closed = finish_record(record, a);
+    let mapped = mapped?;
+    closed?;
+    write_outputs(a, &cfg, &rt, view, mapped)
 }
 
 /// A session's settings, and where its map goes while it maps: the view, the recording and

@@ -7,6 +7,10 @@
 
 use super::*;
 
+/// A hold the filter has not been asked about for this long is over (the robot stood or turned
+/// since: the drive loop filters a command every period, 0.1 s at 10 Hz).
+const HELD_LAPSE: Duration = Duration::from_millis(500);
+
 /// A filter that has held the robot still against its path this long is said on the console
 /// (the walk ends once it has for the wait more).
 pub(super) const HELD_SAID: Duration = Duration::from_secs(2);
@@ -185,7 +189,7 @@ impl LiveSide {
         // free (beside or behind it, below the LiDAR, where no sensor looks) while the path
         // asks it to walk: said after HELD_SAID, the walk ended after the wait more, naming
         // where and how close.
-        if sh.held.is_some_and(|h| h.last.elapsed() > MAP_STALE) {
+        if sh.held.is_some_and(|h| h.last.elapsed() > HELD_LAPSE) {
             sh.held = None; // the robot stood or turned since: not asked to walk
         }
         if let Some(held) = sh.held.filter(|h| h.since.elapsed() >= HELD_SAID) {
