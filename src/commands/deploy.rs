@@ -8,9 +8,9 @@ use digit_bridge::client::{ConnectOptions, FrameLog};
 use digit_bridge::follow::Progress;
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::{Tick, VelocityConfig};
+use digit_planner::deploy::live::{Frames, walk_live};
 use digit_planner::deploy::{
-    self, DeployConfig, DeployError, DeployPlan, Follow, Observer, Planned, UrlConnector,
-    WorldFromMap,
+    self, DeployConfig, DeployPlan, Follow, Observer, Planned, UrlConnector, WorldFromMap,
 };
 use pipeline::render::Scene;
 use pipeline::run::{Run, Source};
@@ -227,33 +227,15 @@ async fn walk_offline(
     if let Some(pb) = &watch.progress {
         pb.finish_and_clear();
     }
-    if let Some(path) = &a.report {
-        std::fs::write(path, serde_json::to_string_pretty(&walked.report())? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
+    if let deploy::Walk::Velocity { walked, .. } = &walked {
+        print_replans(walked);
     }
-    let signalled = matches!(walked.end, Err(DeployError::Shutdown { .. }));
-    let code = match walked.end {
-        Ok(end) => {
-            let gw = d.world_from_map
-                * Pose2 {
-                    x: a.goal.x,
-                    y: a.goal.y,
-                    yaw: 0.0,
-                };
-            let off = (end.x - gw.x).hypot(end.y - gw.y);
-            println!(
-                "at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it",
-                end.x, end.y, off
-            );
-            Ok(ExitCode::SUCCESS)
-        }
-        Err(e) => Err(e),
-    };
+    let code = conclude(a, &walked, d.world_from_map * goal_in(a));
     // The view stays up after the walk (its last pose and state) until a signal, unless a
     // signal already ended the walk. (The walk's signal handlers replaced the default
     // action of SIGTERM and SIGHUP for good, so they end the view too.)
     match view {
-        Some(v) if !signalled => {
+        Some(v) if !walked.signalled() => {
             let code = code.unwrap_or_else(|e| {
                 eprintln!("error: {e}");
                 ExitCode::from(1)
@@ -262,8 +244,38 @@ async fn walk_offline(
                 .await?;
             Ok(code)
         }
-        _ => Ok(code?),
+        _ => code,
     }
+}
+
+/// The goal as given (its frame's), heading 0 when none was.
+fn goal_in(a: &DeployArgs) -> Pose2 {
+    Pose2 {
+        x: a.goal.x,
+        y: a.goal.y,
+        yaw: a.goal.theta.unwrap_or(0.0),
+    }
+}
+
+/// After a walk (either source): the report, the arrival line, what ended it; the exit code.
+fn conclude(a: &DeployArgs, walked: &deploy::Walk, goal: Pose2) -> anyhow::Result<ExitCode> {
+    if let Some(path) = &a.report {
+        std::fs::write(path, serde_json::to_string_pretty(&walked.report())? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(p) = walked.arrived() {
+        println!(
+            "at the goal: the robot reports ({:.2}, {:.2}) in world, {:.2} m from it",
+            p.x,
+            p.y,
+            (p.x - goal.x).hypot(p.y - goal.y)
+        );
+    }
+    let (code, said) = walked.exit();
+    if let Some(said) = said {
+        eprintln!("{said}");
+    }
+    Ok(ExitCode::from(code))
 }
 
 /// Prints what will be walked, in the world frame.
@@ -343,12 +355,6 @@ impl Observer for Watch<'_> {
             None => {}
         }
     }
-
-    fn replanned(&mut self, path_in_world: &[Pose2]) {
-        if let Some((scene, shown)) = self.view {
-            shown.replanned(scene, path_in_world);
-        }
-    }
 }
 
 /// What `deploy --view` shows: the plan's scene with the path as last (re)planned, and the
@@ -356,8 +362,6 @@ impl Observer for Watch<'_> {
 struct Shown<'a> {
     run: &'a Run,
     world_from_map: WorldFromMap,
-    /// The path in the planning frame, once a replan replaced the run's.
-    path: RefCell<Option<Vec<[f64; 2]>>>,
     /// The robot's last pose in the planning frame.
     pose: Cell<Option<[f64; 3]>>,
     /// The last state change, and whether it was a fault.
@@ -369,7 +373,6 @@ impl<'a> Shown<'a> {
         Shown {
             run,
             world_from_map,
-            path: RefCell::default(),
             pose: Cell::default(),
             state: RefCell::default(),
         }
@@ -390,23 +393,11 @@ impl<'a> Shown<'a> {
         scene.log_state(now_ns(), text, warning);
     }
 
-    fn replanned(&self, scene: &Scene, path_in_world: &[Pose2]) {
-        let path = path_in_world
-            .iter()
-            .map(|&p| {
-                let m = self.world_from_map.to_map(p);
-                [m.x, m.y]
-            })
-            .collect();
-        *self.path.borrow_mut() = Some(path);
-        super::outputs::log_scene(scene, self.run, now_ns(), self.path.borrow().as_deref());
-    }
-
     /// The scene and the robot's last pose; the last state too for a client that just
     /// subscribed (`subscribed`; the state is a log, not repeated every second).
     fn show(&self, scene: &Scene, subscribed: bool) {
         let ns = now_ns();
-        super::outputs::log_scene(scene, self.run, ns, self.path.borrow().as_deref());
+        super::outputs::log_scene(scene, self.run, ns, None);
         if let Some(p) = self.pose.get() {
             scene.log_pose(&self.run.frame, ns, p);
         }
@@ -425,7 +416,6 @@ fn now_ns() -> u64 {
 /// `deploy --live`: the walk on the live map, its report and exit code (0 at the goal; 1 when
 /// the walk ended with the robot elsewhere; 2 when no path existed and nothing was sent).
 fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow::Result<ExitCode> {
-    use digit_planner::deploy::live::{Frames, walk_live};
     let url = robot_url(a)?;
     let record_file = super::create_file(a.record.as_deref())?;
     let (live, prior_or_ros) = live_config(a, cfg, d)?;
@@ -492,35 +482,18 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
         if let Some(pb) = &pb {
             pb.finish_and_clear();
         }
-        conclude_live(a, &live, &walked)
+        print_replans(&walked);
+        let goal = Pose2 {
+            x: live.goal[0],
+            y: live.goal[1],
+            yaw: 0.0,
+        };
+        let walked = deploy::Walk::Velocity {
+            walked: Box::new(walked),
+            live: Box::new(live),
+        };
+        conclude(a, &walked, goal)
     })
-}
-
-/// After a live walk: its replans, the report, the arrival line, what ended it; the exit code.
-fn conclude_live(
-    a: &DeployArgs,
-    live: &digit_planner::deploy::live::LiveConfig,
-    walked: &digit_planner::deploy::live::LiveWalked,
-) -> anyhow::Result<ExitCode> {
-    print_replans(walked);
-    if let Some(path) = &a.report {
-        std::fs::write(
-            path,
-            serde_json::to_string_pretty(&walked.report(live))? + "\n",
-        )
-        .with_context(|| format!("writing {}", path.display()))?;
-    }
-    if let Ok(p) = &walked.end {
-        println!(
-            "at the goal: the robot reports ({:.2}, {:.2}) in world",
-            p.x, p.y
-        );
-    }
-    let (code, said) = walked.exit();
-    if let Some(said) = said {
-        eprintln!("{said}");
-    }
-    Ok(ExitCode::from(code))
 }
 
 /// The live walk's config: the prior (a recording perceived, or a map), the goal in Digit's

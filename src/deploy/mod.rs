@@ -5,12 +5,13 @@
 //! * [`plan_from`]: the robot's pose (world frame) into the planning frame, the run (planned
 //!   `follow_margin_m` further out in velocity mode), refusals of a start the robot cannot be
 //!   moved from, and the path in the world frame ([`DeployPlan`]).
-//! * [`walk`]: the follower (velocity under the [`CbfFilter`], or one goto per leg), the
-//!   robot-stop policy (Digit's own avoidance stops a motion: stand, probe, end at the third
-//!   stop), the walk bound (3 x the path at the walking speed plus 40 s), the shutdown
-//!   future (a signal): each stands the robot; a lost link or a silent pose stream is met by
-//!   standing it over a new connection ([`Connector`]). The typed [`Walked`] says what
-//!   happened and makes the report.
+//! * [`walk`]: one entry for both modes. Velocity following walks in the one walk loop,
+//!   [`live::walk_live`], on the plan's map held fixed ([`live::Frames::Fixed`], the plan's
+//!   path walked first): the same preflight, CBF filter ([`CbfFilter`] on the version's
+//!   filter world), recovery policy, walk bound, report and exit codes as `deploy --live`.
+//!   Goto following ([`walk_goto`]) sends one `action-goto` per leg under the robot-stop
+//!   policy and the bound. Each stands the robot on every way out; a lost link or a silent
+//!   pose stream is met by standing it over a new connection ([`Connector`]).
 
 mod filter;
 mod frames;
@@ -24,7 +25,7 @@ use std::time::{Duration, Instant};
 use digit_bridge::client::{Client, ClientError, ConnectOptions};
 use digit_bridge::follow::{self, FollowConfig, FollowError, FollowStats, Progress};
 use digit_bridge::protocol::{Mobility, Pose2};
-use digit_bridge::velocity::{self, Step, Tick, VelocityConfig};
+use digit_bridge::velocity::{Step, Tick, VelocityConfig};
 use pipeline::plan::{State, Which};
 use pipeline::run::{Endpoint, Run, RunError, RunOutcome, Source};
 
@@ -384,8 +385,6 @@ pub trait Observer {
     fn tick(&mut self, _tick: &Tick) {}
     /// Progress of goto following.
     fn waypoint(&mut self, _progress: &Progress) {}
-    /// A replan replaced the path (world frame) from the robot's pose to the goal.
-    fn replanned(&mut self, _path_in_world: &[Pose2]) {}
 }
 
 /// Watches nothing.
@@ -497,98 +496,40 @@ fn bound(path: &[Pose2], speed_mps: f64) -> (Duration, f64) {
     )
 }
 
-/// Walks the robot along `plan` from `pose` (world frame, where it stands now) and ends with
-/// it standing, whatever happens: at the goal (a clean shutdown of the connection), on a
-/// fault (the follower stood it), at the bound or when `shutdown` completes (stood here), or
-/// after a lost link (stood over a new connection from `reconnect`).
+/// Walks the robot along `plan`'s legs by goto from `pose` (world frame, where it stands now)
+/// and ends with it standing, whatever happens: at the goal (a clean shutdown of the
+/// connection), on a fault (the follower stood it), at the bound or when `shutdown` completes
+/// (stood here), or after a lost link (stood over a new connection from `reconnect`).
+/// Velocity following walks in [`live::walk_live`], the one walk loop, on a fixed map.
 #[allow(clippy::too_many_arguments)]
-pub async fn walk(
+pub async fn walk_goto(
     client: Client,
     reconnect: &dyn Connector,
     plan: &DeployPlan,
     pose: Pose2,
-    cfg: &pipeline::Config,
     d: &DeployConfig,
     shutdown: impl Future<Output = &'static str>,
     observer: &mut dyn Observer,
 ) -> Walked {
-    let from_here = plan.to_walk(d.follow, pose);
+    let from_here = plan.to_walk(Follow::Goto, pose);
     let started = Instant::now();
-    let mut steps = Vec::new();
     let mut stats = FollowStats::default();
     let mobility = d.velocity.mobility;
     warn_if_avoidance_off(&mobility);
     let last_seen = std::cell::Cell::new(None::<(Pose2, Instant)>);
-    let mut ticks = 0usize;
     let (bound, length_m) = bound(&from_here, d.velocity.speed_mps);
-    observer.state(&format!("walking ({:?} following)", d.follow), false);
-    // Ticks, waypoints and replans are reported from the follower's callbacks, one at a time.
-    let observer = std::cell::RefCell::new(observer);
-    // The filter's world: the map at the inflation itself (the path kept the margin).
-    let fw = match pipeline::run::FilterWorld::new(&plan.run, cfg.inflation_m, cfg) {
-        Ok(fw) => fw,
-        Err(e) => {
-            // Nothing was sent yet.
-            client.close().await;
-            return Walked {
-                follow: d.follow,
-                end: Err(DeployError::Run(e)),
-                steps,
-                stats,
-                mobility,
-                last_seen: None,
-                ended_at: Instant::now(),
-                ticks,
-                walk_s: 0.0,
-                path_length_m: plan.run.plan().map(|p| p.stats.path_length_m),
-            };
-        }
+    observer.state("walking (Goto following)", false);
+    let fcfg = FollowConfig {
+        speed_mps: d.velocity.speed_mps,
+        priority: d.velocity.priority,
+        mobility: d.velocity.mobility,
+        stops: d.velocity.stops,
+        ..Default::default()
     };
-    let world = fw.world(&plan.run);
-    let cbf = CbfFilter {
-        filter: pipeline::plan::filter::SafetyFilter::new(
-            &world,
-            pipeline::plan::filter::FilterConfig {
-                v_max: d.velocity.speed_mps.max(0.05),
-                ..Default::default()
-            },
-        ),
-        world_from_map: d.world_from_map,
-    };
-    let follow_walk = async {
-        match d.follow {
-            Follow::Velocity => {
-                velocity::follow_with_recovery(
-                    &client,
-                    &from_here,
-                    &cbf,
-                    &d.velocity,
-                    &mut steps,
-                    &mut stats,
-                    |t| {
-                        ticks += 1;
-                        last_seen.set(Some((t.pose, Instant::now())));
-                        observer.borrow_mut().tick(t);
-                    },
-                )
-                .await
-            }
-            Follow::Goto => {
-                let fcfg = FollowConfig {
-                    speed_mps: d.velocity.speed_mps,
-                    priority: d.velocity.priority,
-                    mobility: d.velocity.mobility,
-                    stops: d.velocity.stops,
-                    ..Default::default()
-                };
-                follow::follow(&client, &from_here, &fcfg, &mut stats, |p| {
-                    last_seen.set(Some((p.pose, Instant::now())));
-                    observer.borrow_mut().waypoint(&p)
-                })
-                .await
-            }
-        }
-    };
+    let follow_walk = follow::follow(&client, &from_here, &fcfg, &mut stats, |p| {
+        last_seen.set(Some((p.pose, Instant::now())));
+        observer.waypoint(&p)
+    });
     let end = tokio::select! {
         r = follow_walk => r.map_err(DeployError::Follow),
         () = tokio::time::sleep(bound) => {
@@ -623,20 +564,165 @@ pub async fn walk(
         }
     };
     match &end {
-        Ok(_) => observer.borrow_mut().state("at the goal", false),
-        Err(e) => observer.borrow_mut().state(&format!("fault: {e}"), true),
+        Ok(_) => observer.state("at the goal", false),
+        Err(e) => observer.state(&format!("fault: {e}"), true),
     }
     Walked {
-        follow: d.follow,
+        follow: Follow::Goto,
         end,
-        steps,
+        steps: vec![],
         stats,
         mobility,
         last_seen: last_seen.get(),
         ended_at: Instant::now(),
-        ticks,
+        ticks: 0,
         walk_s: started.elapsed().as_secs_f64(),
         path_length_m: plan.run.plan().map(|p| p.stats.path_length_m),
+    }
+}
+
+/// How a deploy's walk ended: by velocity on the plan's map (the one walk loop,
+/// [`live::walk_live`] on a [`live::Frames::Fixed`] map), or by goto.
+#[derive(Debug)]
+pub enum Walk {
+    Velocity {
+        walked: Box<live::LiveWalked>,
+        live: Box<live::LiveConfig>,
+    },
+    Goto(Box<Walked>),
+}
+
+impl Walk {
+    /// The robot's fresh pose at the goal, if it arrived.
+    pub fn arrived(&self) -> Option<Pose2> {
+        match self {
+            Walk::Velocity { walked, .. } => walked.end.as_ref().ok().copied(),
+            Walk::Goto(w) => w.end.as_ref().ok().copied(),
+        }
+    }
+
+    /// `arrived`, or why not, in words.
+    pub fn outcome(&self) -> String {
+        match self {
+            Walk::Velocity { walked, .. } => walked
+                .end
+                .as_ref()
+                .map_or_else(ToString::to_string, |_| "arrived".into()),
+            Walk::Goto(w) => w
+                .end
+                .as_ref()
+                .map_or_else(ToString::to_string, |_| "arrived".into()),
+        }
+    }
+
+    /// The walk's end in one word (`arrived`, `robot_stopped`, `link`, `signal`, ...).
+    pub fn end_word(&self) -> &'static str {
+        match self {
+            Walk::Velocity { walked, .. } => walked.end_word(),
+            Walk::Goto(w) => w.end.as_ref().map_or_else(DeployError::kind, |_| "arrived"),
+        }
+    }
+
+    /// Whether a signal ended it.
+    pub fn signalled(&self) -> bool {
+        self.end_word() == "signal"
+    }
+
+    pub fn ticks(&self) -> usize {
+        match self {
+            Walk::Velocity { walked, .. } => walked.ticks,
+            Walk::Goto(w) => w.ticks,
+        }
+    }
+
+    /// `deploy --report`: one shape in both modes (the velocity walk's adds its replans, map
+    /// and filter figures).
+    pub fn report(&self) -> serde_json::Value {
+        match self {
+            Walk::Velocity { walked, live } => walked.report(live),
+            Walk::Goto(w) => serde_json::to_value(w.report()).unwrap_or_default(),
+        }
+    }
+
+    /// The exit code, and what to say on stderr (as `deploy --live`'s).
+    pub fn exit(&self) -> (u8, Option<String>) {
+        match self {
+            Walk::Velocity { walked, .. } => walked.exit(),
+            Walk::Goto(w) => match &w.end {
+                Ok(_) => (0, None),
+                Err(e) => (1, Some(format!("error: {e}"))),
+            },
+        }
+    }
+}
+
+/// The velocity walk's settings on the plan's map: the one walk loop's (`deploy --live`'s),
+/// its map the plan's grid (fixed), the plan's path walked first.
+pub fn fixed_config(d: &DeployConfig, plan: &DeployPlan) -> live::LiveConfig {
+    let goal = d.world_from_map
+        * Pose2 {
+            x: d.goal.x,
+            y: d.goal.y,
+            yaw: d.goal.theta.unwrap_or(0.0),
+        };
+    let mut live = live::LiveConfig::new(
+        d.velocity.clone(),
+        [goal.x, goal.y],
+        d.goal.theta.map(|_| goal.yaw),
+    );
+    live.follow_margin_m = d.follow_margin_m;
+    live.seed = d.seed;
+    // A fixed map's unknown space stays unknown: planned around, never through.
+    live.optimistic_unknown = false;
+    live.prior = Some(live::Prior {
+        grid: plan.run.grid.clone(),
+        world_from_map: d.world_from_map,
+    });
+    live.path = Some(plan.path.clone());
+    live
+}
+
+/// Walks the robot along `plan` from `pose` (world frame, where it stands now) in `d`'s
+/// mode, and ends with it standing on every way out: by velocity in the one walk loop on the
+/// plan's map ([`live::walk_live`]), by goto leg by leg ([`walk_goto`]).
+#[allow(clippy::too_many_arguments)]
+pub async fn walk(
+    client: Client,
+    reconnect: &dyn Connector,
+    plan: &DeployPlan,
+    pose: Pose2,
+    cfg: &pipeline::Config,
+    d: &DeployConfig,
+    shutdown: impl Future<Output = &'static str>,
+    observer: &mut dyn Observer,
+) -> Walk {
+    match d.follow {
+        Follow::Velocity => {
+            let live = fixed_config(d, plan);
+            observer.state("walking (velocity following)", false);
+            let walked = live::walk_live(
+                client,
+                reconnect,
+                live::Frames::Fixed,
+                cfg,
+                &live,
+                None,
+                shutdown,
+                |t| observer.tick(t),
+            )
+            .await;
+            match &walked.end {
+                Ok(_) => observer.state("at the goal", false),
+                Err(e) => observer.state(&format!("fault: {e}"), true),
+            }
+            Walk::Velocity {
+                walked: Box::new(walked),
+                live: Box::new(live),
+            }
+        }
+        Follow::Goto => Walk::Goto(Box::new(
+            walk_goto(client, reconnect, plan, pose, d, shutdown, observer).await,
+        )),
     }
 }
 

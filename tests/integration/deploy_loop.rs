@@ -12,6 +12,7 @@ use digit_bridge::follow::FollowError;
 use digit_bridge::mock::{Faults, Mock, MockConfig, Realism};
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::VelocityConfig;
+use digit_planner::deploy::live::LiveError;
 use digit_planner::deploy::{
     self, Connector, DeployConfig, DeployError, Follow, Planned, Unobserved, WorldFromMap,
 };
@@ -100,7 +101,9 @@ async fn both_modes_walk_to_the_goal_through_a_non_identity_frame() {
     for follow in [Follow::Velocity, Follow::Goto] {
         let d = config(follow, [3.6, 3.0]);
         let (walked, m) = walk_lab_room(&d, "", std::future::pending()).await;
-        let end = walked.end.as_ref().unwrap();
+        let end = walked
+            .arrived()
+            .unwrap_or_else(|| panic!("{}", walked.outcome()));
         let goal = d.world_from_map
             * Pose2 {
                 x: 3.6,
@@ -113,11 +116,12 @@ async fn both_modes_walk_to_the_goal_through_a_non_identity_frame() {
             "{follow:?}: the robot is at {truth:?}, the goal at {goal:?}"
         );
         assert!((end.x - truth.x).hypot(end.y - truth.y) < 0.1);
-        let report = serde_json::to_value(walked.report()).unwrap();
+        let report = walked.report();
         assert_eq!(report["outcome"], "arrived");
         assert_eq!(report["mode"], format!("{follow:?}").to_lowercase());
         if follow == Follow::Velocity {
-            assert!(walked.ticks > 50, "{} ticks", walked.ticks);
+            assert_eq!(report["map_source"], "fixed");
+            assert!(walked.ticks() > 50, "{} ticks", walked.ticks());
         }
         assert_still(&m).await;
     }
@@ -132,25 +136,18 @@ async fn shutdown_stands_the_robot() {
         "SIGTERM"
     };
     let (walked, m) = walk_lab_room(&d, "", shutdown).await;
-    match &walked.end {
-        Err(
-            e @ DeployError::Shutdown {
-                signal: "SIGTERM",
-                seen_running: true,
-            },
-        ) => assert!(e.to_string().contains("told to stand"), "{e}"),
-        other => panic!("{other:?}"),
-    }
+    let said = walked.outcome();
+    assert!(
+        walked.signalled() && said.contains("SIGTERM") && said.contains("told to stand"),
+        "{said}"
+    );
     let start = start_in_world(&d);
     let now = m.pose().unwrap();
     assert!(
         (now.x - start.x).hypot(now.y - start.y) > 0.3,
         "it had walked"
     );
-    assert_ne!(
-        serde_json::to_value(walked.report()).unwrap()["outcome"],
-        "arrived"
-    );
+    assert_ne!(walked.report()["outcome"], "arrived");
     assert_still(&m).await;
 }
 
@@ -159,14 +156,20 @@ async fn shutdown_stands_the_robot() {
 async fn a_lost_link_is_met_by_standing_the_robot_over_a_new_one() {
     let d = config(Follow::Velocity, [3.6, 3.0]);
     let (walked, m) = walk_lab_room(&d, "drop=3,disconnect=keep", std::future::pending()).await;
-    match &walked.end {
-        Err(DeployError::Recovered { fault, .. }) => assert!(
-            matches!(
-                fault,
-                FollowError::Client(ClientError::Lost) | FollowError::StalePose { .. }
-            ),
-            "{fault}"
-        ),
+    match walked {
+        deploy::Walk::Velocity { walked, .. } => match &walked.end {
+            Err(LiveError::Link(e)) => match &**e {
+                DeployError::Recovered { fault, .. } => assert!(
+                    matches!(
+                        fault,
+                        FollowError::Client(ClientError::Lost) | FollowError::StalePose { .. }
+                    ),
+                    "{fault}"
+                ),
+                other => panic!("{other:?}"),
+            },
+            other => panic!("{other:?}"),
+        },
         other => panic!("{other:?}"),
     }
     assert_still(&m).await;
@@ -300,16 +303,16 @@ async fn fault_case(seed: u64) -> String {
     let a = m.pose().unwrap();
     tokio::time::sleep(Duration::from_secs(1)).await;
     let b = m.pose().unwrap();
-    let outcome = format!("{:?}", walked.end);
+    let outcome = walked.outcome();
     assert!(
         (a.x - b.x).hypot(a.y - b.y) < 0.04,
         "{}",
         said(&format!("still moving: {a:?} -> {b:?} after {outcome}"))
     );
-    let report = serde_json::to_value(walked.report()).unwrap();
+    let report = walked.report();
     eprintln!("{}", said(&outcome));
-    match &walked.end {
-        Ok(_) => {
+    match walked.arrived() {
+        Some(_) => {
             assert_eq!(report["outcome"], "arrived");
             assert!(
                 (b.x - goal[0]).hypot(b.y - goal[1]) < 0.3,
@@ -318,9 +321,9 @@ async fn fault_case(seed: u64) -> String {
             );
             "arrived".into()
         }
-        Err(e) => {
+        None => {
             assert_ne!(report["outcome"], "arrived");
-            e.to_string().chars().take(50).collect()
+            outcome.chars().take(50).collect()
         }
     }
 }
@@ -352,7 +355,7 @@ async fn walk_lab_room(
     d: &DeployConfig,
     faults: &str,
     shutdown: impl Future<Output = &'static str>,
-) -> (deploy::Walked, Arc<Mock>) {
+) -> (deploy::Walk, Arc<Mock>) {
     let cfg = pipeline::Config::default();
     let m = mock(start_in_world(d), faults);
     let link = Duplex(m.clone());
@@ -382,7 +385,7 @@ async fn walk_lab_room(
 async fn a_settling_goto_that_fails_at_the_goal_is_not_a_blockage() {
     let d = config(Follow::Velocity, [3.6, 3.0]);
     let (walked, m) = walk_lab_room(&d, "fail-goto=5", std::future::pending()).await;
-    assert!(walked.end.is_ok(), "{:?}", walked.end);
+    assert!(walked.arrived().is_some(), "{}", walked.outcome());
     let goal = d.world_from_map
         * Pose2 {
             x: 3.6,
@@ -401,7 +404,11 @@ async fn the_goal_heading_is_where_the_robot_ends_facing() {
         let mut d = config(follow, [3.6, 3.0]);
         d.goal.theta = Some(1.57);
         let (walked, m) = walk_lab_room(&d, "", std::future::pending()).await;
-        assert!(walked.end.is_ok(), "{follow:?}: {:?}", walked.end);
+        assert!(
+            walked.arrived().is_some(),
+            "{follow:?}: {}",
+            walked.outcome()
+        );
         let want = digit_bridge::protocol::wrap_angle(1.57 + d.world_from_map.theta);
         let yaw = m.pose().unwrap().yaw;
         assert!(

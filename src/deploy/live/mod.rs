@@ -1,4 +1,7 @@
-//! `deploy --live`: plan and walk on the map the robot's own sensors make while it walks.
+//! The one walk loop: plan and walk on a map source, the map the robot's own sensors make
+//! while it walks (`deploy --live`), or a fixed map (`deploy` on a recording or a map file,
+//! [`Frames::Fixed`]: one version, no world thread, the plan's path walked first if the
+//! version lets it through).
 //!
 //! Three parts run at once:
 //! * the perception streams, each read and paced on its own, into one bounded queue;
@@ -129,6 +132,52 @@ fn endpoints_clear(
     Ok(())
 }
 
+/// The first path on the first version `v` from `pose`: the path planned before
+/// (`live.path`) if `v` lets it through, else one planned on `v`; and the world it was
+/// planned on.
+fn first_path(
+    v: &Version,
+    pose: Pose2,
+    live: &LiveConfig,
+    cfg: &pipeline::Config,
+) -> Result<(Vec<Pose2>, PlannedOn), LiveError> {
+    if let Some(given) = &live.path {
+        let left: Vec<[f64; 2]> = std::iter::once([pose.x, pose.y])
+            .chain(given.iter().skip(1).map(|q| [q.x, q.y]))
+            .collect();
+        match v.blocked_segment(&left, PlannedOn::Planner) {
+            None => {
+                let mut path = given.clone();
+                path[0] = pose;
+                return Ok((path, PlannedOn::Planner));
+            }
+            Some(k) => tracing::warn!(
+                "the walk's map does not let the path planned before through (segment {k}): planning on it"
+            ),
+        }
+    }
+    let start = State {
+        x: pose.x,
+        y: pose.y,
+        theta: pose.yaw,
+    };
+    let (out, planned_on) = v
+        .replan(start, live.goal, live.goal_theta, &cfg.plan, live.seed)
+        .map_err(|e| LiveError::Endpoint(e.to_string()))?;
+    match out {
+        Outcome::Solved(p) => Ok((p.waypoints.iter().map(to_pose).collect(), planned_on)),
+        Outcome::NoPath { why, stats, .. } => Err(LiveError::NoPath(why.explain(&stats))),
+        Outcome::BadEndpoint { which, why } => {
+            let hint = if live.optimistic_unknown || !matches!(which, pipeline::plan::Which::Goal) {
+                ""
+            } else {
+                " (planning through cells seen free only: the goal must be seen first, or free in a prior)"
+            };
+            Err(LiveError::Endpoint(format!("the {which}: {why}{hint}")))
+        }
+    }
+}
+
 /// Walks the robot from where it stands to `live.goal` on the map its `frames` make, until it
 /// arrives, the walk ends, or `shutdown` completes; the robot stands on every way out.
 #[allow(clippy::too_many_arguments)]
@@ -144,6 +193,12 @@ pub async fn walk_live(
 ) -> LiveWalked {
     let started = Instant::now();
     let mut walked = LiveWalked {
+        source: if matches!(frames, Frames::Fixed) {
+            "fixed"
+        } else {
+            "live"
+        },
+        path_length_m: None,
         end: Err(LiveError::NoPath(String::new())),
         moved: false,
         ticks: 0,
@@ -173,6 +228,15 @@ pub async fn walk_live(
         client.close().await;
         return walked;
     }
+    let fixed = matches!(frames, Frames::Fixed);
+    if fixed && live.prior.is_none() {
+        walked.end = Err(LiveError::NoMap {
+            secs: 0.0,
+            streams: "no stream and no prior map".into(),
+        });
+        client.close().await;
+        return walked;
+    }
     let pose = match follow::base_pose(&client).await {
         Ok(p) => p,
         Err(e) => {
@@ -183,12 +247,13 @@ pub async fn walk_live(
     };
     // The map's area: the box around the start and the goal, grown; within the live map's
     // extent, or refused before anything is sent.
+    // A fixed map is its own area.
     let m = live.area_margin_m;
     let side_m = (pose.x - live.goal[0])
         .abs()
         .max((pose.y - live.goal[1]).abs())
         + 2.0 * m;
-    if side_m > cfg.grid.live_extent_m {
+    if !fixed && side_m > cfg.grid.live_extent_m {
         walked.end = Err(LiveError::BeyondExtent {
             x: live.goal[0],
             y: live.goal[1],
@@ -232,10 +297,20 @@ pub async fn walk_live(
         stop: stop_world.clone(),
         started,
     };
-    let rt = tokio::runtime::Handle::current();
-    let world = std::thread::Builder::new()
-        .name("live-world".into())
-        .spawn(move || job.run(rt));
+    // A fixed map: its one version made here, no world thread (nothing changes it, so
+    // nothing replans; the drive loop's policies stand).
+    let world = if fixed {
+        if let Some(p) = &live.prior {
+            job.update(p.in_world(), 0, Instant::now());
+        }
+        Ok(None)
+    } else {
+        let rt = tokio::runtime::Handle::current();
+        std::thread::Builder::new()
+            .name("live-world".into())
+            .spawn(move || job.run(rt))
+            .map(Some)
+    };
     let world = match world {
         Ok(w) => w,
         Err(e) => {
@@ -279,6 +354,13 @@ pub async fn walk_live(
                     })
                     .collect();
                 Box::pin(async move { Ended::Digit(join_all(runs).await) })
+            }
+            Frames::Fixed => {
+                let mut stop = stop_rx.clone();
+                Box::pin(async move {
+                    let _ = stop.wait_for(|v| *v).await;
+                    Ended::Fixed
+                })
             }
             Frames::Foxglove(src) => {
                 shared
@@ -327,6 +409,7 @@ pub async fn walk_live(
         },
     };
     let mut ticks = 0usize;
+    let first_length = std::cell::Cell::new(None);
     let mut last_seen: Option<(Pose2, Instant)> = None;
     let mut stats = FollowStats::default();
     let mut interventions = Vec::new();
@@ -355,7 +438,7 @@ pub async fn walk_live(
             };
             let all_seen = || {
                 shared.lock().ok().is_none_or(|s| {
-                    s.expected.iter().all(|e| s.seen.contains(e)) && !s.seen.is_empty()
+                    s.expected.iter().all(|e| s.seen.contains(e)) && (fixed || !s.seen.is_empty())
                 })
             };
             while !all_seen() && started.elapsed() < Duration::from_secs(3) {
@@ -393,30 +476,8 @@ pub async fn walk_live(
                 cfg.grid.robot_radius_m,
                 &live.velocity.mobility,
             )?;
-            let start = State {
-                x: pose.x,
-                y: pose.y,
-                theta: pose.yaw,
-            };
-            let (out, planned_on) = v
-                .replan(start, live.goal, live.goal_theta, &cfg.plan, live.seed)
-                .map_err(|e| LiveError::Endpoint(e.to_string()))?;
-            let path: Vec<Pose2> = match out {
-                Outcome::Solved(p) => p.waypoints.iter().map(to_pose).collect(),
-                Outcome::NoPath { why, stats, .. } => {
-                    return Err(LiveError::NoPath(why.explain(&stats)));
-                }
-                Outcome::BadEndpoint { which, why } => {
-                    let hint = if live.optimistic_unknown
-                        || !matches!(which, pipeline::plan::Which::Goal)
-                    {
-                        ""
-                    } else {
-                        " (planning through cells seen free only: the goal must be seen first, or free in a prior)"
-                    };
-                    return Err(LiveError::Endpoint(format!("the {which}: {why}{hint}")));
-                }
-            };
+            let (path, planned_on) = first_path(&v, pose, live, &cfg)?;
+            first_length.set(Some(length_m(&path)));
             {
                 let mut sh = shared
                     .lock()
@@ -501,7 +562,13 @@ pub async fn walk_live(
     };
     walked.moved = ticks > 0;
     stop_world.store(true, Ordering::Relaxed);
-    let done = tokio::task::spawn_blocking(move || world.join()).await;
+    let done = match world {
+        Some(world) => tokio::task::spawn_blocking(move || world.join().ok())
+            .await
+            .ok()
+            .flatten(),
+        None => None,
+    };
     let end = match end {
         Ok(p) => {
             follow::shutdown(client).await;
@@ -559,11 +626,12 @@ pub async fn walk_live(
     walked.updates = sh.updates;
     walked.interventions = interventions;
     walked.ticks = ticks;
+    walked.path_length_m = first_length.get();
     walked.stats = stats;
     walked.last_seen = last_seen.map(|(p, at)| (p, at.elapsed().as_secs_f64()));
     walked.walk_s = started.elapsed().as_secs_f64();
     walked.end = end;
-    if let Ok(Ok(done)) = done {
+    if let Some(done) = done {
         walked.record_error = done.record_error;
         if let Some(r) = done.record
             && let Err(e) = r.finish()
@@ -576,6 +644,7 @@ pub async fn walk_live(
                 .into_iter()
                 .map(|(name, r)| StreamReport::of_stream(latencies(&name), name, r))
                 .collect(),
+            Ended::Fixed => vec![],
             Ended::Foxglove(figures) => {
                 let reports = figures
                     .topics

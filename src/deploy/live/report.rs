@@ -43,6 +43,9 @@ pub struct Intervention {
 /// How a live walk ended, with its figures.
 #[derive(Debug)]
 pub struct LiveWalked {
+    /// Where its map came from: `live` (the robot's streams, a Foxglove server) or `fixed` (a
+    /// recording or a map file).
+    pub source: &'static str,
     /// The robot's final pose at the goal, or why it is not there.
     pub end: Result<Pose2, LiveError>,
     /// Whether any motion was sent.
@@ -72,6 +75,8 @@ pub struct LiveWalked {
     pub stats: FollowStats,
     /// The last pose the follower saw and how old it was when the walk ended (s).
     pub last_seen: Option<(Pose2, f64)>,
+    /// The first path's length (m), once there was one.
+    pub path_length_m: Option<f64>,
 }
 
 impl LiveWalked {
@@ -102,7 +107,9 @@ impl LiveWalked {
     pub fn report(&self, live: &LiveConfig) -> serde_json::Value {
         let m = &live.velocity.mobility;
         serde_json::json!({
-            "mode": "live",
+            "mode": "velocity",
+            "map_source": self.source,
+            "path_length_m": self.path_length_m,
             "outcome": match &self.end {
                 Ok(_) => "arrived".to_string(),
                 Err(e) => e.to_string(),

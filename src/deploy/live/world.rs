@@ -121,46 +121,15 @@ impl WorldJob {
                     }
                 }
             }
-            let prev = {
+            {
                 let mut sh = self.lock();
                 for f in &frames {
                     if !sh.seen.contains(&*f.stream) {
                         sh.seen.insert(f.stream.to_string());
                     }
                 }
-                sh.version.clone()
-            };
-            if prev
-                .as_ref()
-                .is_some_and(|p| p.filter.grid.cells == grid.cells)
-            {
-                // The frames changed no cell: the version in force stands (and the path was
-                // checked on it).
-                self.retry_closed();
-                continue;
             }
-            let v = match Version::next(prev.as_deref(), grid, &self.wc, &self.cfg) {
-                Ok(v) => Arc::new(v),
-                Err(e) => {
-                    self.lock().end = Some(format!("the live map's barriers: {e}"));
-                    continue;
-                }
-            };
-            {
-                let mut sh = self.lock();
-                sh.updates.push(MapUpdate {
-                    t_s: self.started.elapsed().as_secs_f64(),
-                    version: v.number,
-                    frames: frames.len(),
-                    latency_ms: received.elapsed().as_secs_f64() * 1e3,
-                    refit_plan_ms: v.timings.refit_plan_ms,
-                    refit_filter_ms: v.timings.refit_filter_ms,
-                    changed_cells: v.plan.refit.changed_cells,
-                    windows_fitted: v.plan.refit.fitted + v.filter.refit.fitted,
-                });
-                sh.version = Some(v.clone());
-            }
-            self.check_path(&v);
+            self.update(grid, frames.len(), received);
         }
         self.write_events(clock, &mut record_error);
         WorldDone {
@@ -175,6 +144,48 @@ impl WorldJob {
         self.shared
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// A new version for `grid` (made of `frames` frames, the first received at `received`)
+    /// when it changed any cell, published with its figures, and the path checked on it; an
+    /// unchanged grid leaves the version in force (the path was checked on it) and retries a
+    /// closed way.
+    pub(super) fn update(
+        &self,
+        grid: pipeline::grid::OccupancyGrid,
+        frames: usize,
+        received: Instant,
+    ) {
+        let prev = self.lock().version.clone();
+        if prev
+            .as_ref()
+            .is_some_and(|p| p.filter.grid.cells == grid.cells)
+        {
+            self.retry_closed();
+            return;
+        }
+        let v = match Version::next(prev.as_deref(), grid, &self.wc, &self.cfg) {
+            Ok(v) => Arc::new(v),
+            Err(e) => {
+                self.lock().end = Some(format!("the map's barriers: {e}"));
+                return;
+            }
+        };
+        {
+            let mut sh = self.lock();
+            sh.updates.push(MapUpdate {
+                t_s: self.started.elapsed().as_secs_f64(),
+                version: v.number,
+                frames,
+                latency_ms: received.elapsed().as_secs_f64() * 1e3,
+                refit_plan_ms: v.timings.refit_plan_ms,
+                refit_filter_ms: v.timings.refit_filter_ms,
+                changed_cells: v.plan.refit.changed_cells,
+                windows_fitted: v.plan.refit.fitted + v.filter.refit.fitted,
+            });
+            sh.version = Some(v.clone());
+        }
+        self.check_path(&v);
     }
 
     /// Writes the walk's events into the recording (they are taken every round, so they never
