@@ -77,6 +77,7 @@ pub fn perceive<R: Read>(r: R, path: &str, cfg: &Config) -> Result<Perception, P
                 }] += 1;
                 last_cloud_ns = last_cloud_ns.max(cloud.stamp_ns);
                 let t1 = Instant::now();
+                builder.advance(cloud.stamp_ns);
                 builder.add(&seg);
                 t_grid += t1.elapsed();
             }

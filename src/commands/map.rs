@@ -219,10 +219,11 @@ fn write_outputs(
     let Mapped {
         source,
         map,
-        live,
+        mut live,
         frame,
     } = m;
-    let grid = map.grid().context("the live map")?;
+    let (grid, aged) = map.grid_aged().context("the live map")?;
+    live["cells_aged"] = serde_json::json!(aged);
     let name = format!("{source} (live)");
     let mut h = sha2::Sha256::new();
     for r in 0..grid.height {

@@ -299,9 +299,12 @@ fn map_from_a_foxglove_server_is_replays_map() {
     ];
     let sent = messages(&rec, &topics);
     let tmp = tempfile::tempdir().unwrap();
+    // Ageing off in effect (its defaults would age the start's floor by the recording's end,
+    // and replay plans from there); the live walks' session replays check ageing
+    // (`live_deploy::check_session`).
     std::fs::write(
         tmp.path().join("live.toml"),
-        "[grid]\nforget = true\n[ingest]\ndepth_voxel_m = 0.025\nlidar_sigma_m = 0.02\ndepth_sigma_per_m2 = 0.004\nlive_point_step_m = 0.0078125\n",
+        "[grid]\nforget = true\nage_obstacles_s = 1e6\nage_movers_s = 1e6\nage_free_s = 1e6\n[ingest]\ndepth_voxel_m = 0.025\nlidar_sigma_m = 0.02\ndepth_sigma_per_m2 = 0.004\nlive_point_step_m = 0.0078125\n",
     )
     .unwrap();
     let rt = tokio::runtime::Runtime::new().unwrap();

@@ -569,3 +569,56 @@ fn map_while_the_robot_walks_through_the_room() {
         assert_eq!(cell_at(&live, xy), Some(Cell::Free), "{xy:?}");
     }
 }
+
+/// Ageing runs on the frames' own stamps: a session mapped with evidence that ages within a
+/// second (so that cells do age in a 3 s session) replays, told nothing, to the live map cell
+/// for cell, and the report counts the cells aged.
+#[test]
+fn a_session_whose_evidence_aged_replays_cell_for_cell() {
+    let mock = lab_room_mock(&[]);
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(
+        tmp.path().join("age.toml"),
+        "[grid]\nage_obstacles_s = 0.4\nage_movers_s = 0.2\nage_free_s = 0.3\n",
+    )
+    .unwrap();
+    let o = run(
+        tmp.path(),
+        &[
+            "map",
+            "--robot",
+            &mock.url,
+            "--seconds",
+            "3",
+            "--config",
+            "age.toml",
+            "--out",
+            "o",
+            "--record",
+            "s.mcap",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    let aged = &report["live"]["cells_aged"];
+    let n: u64 = ["obstacles", "movers", "free"]
+        .iter()
+        .map(|k| aged[k].as_u64().unwrap())
+        .sum();
+    println!("cells aged: {aged}");
+    assert!(n > 0, "{aged}");
+    let o = run(tmp.path(), &["replay", "s.mcap", "--out", "r"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let live = read_map(&tmp.path().join("o/map.yaml")).unwrap();
+    let again = read_map(&tmp.path().join("r/map.yaml")).unwrap();
+    assert_eq!(
+        (again.width, again.height, again.origin),
+        (live.width, live.height, live.origin)
+    );
+    let differ = (0..live.height)
+        .flat_map(|r| (0..live.width).map(move |c| (c, r)))
+        .filter(|&(c, r)| live.get(c, r) != again.get(c, r))
+        .count();
+    assert_eq!(differ, 0, "replay of the session differs in {differ} cells");
+}

@@ -614,6 +614,9 @@ mod tests {
             ("plan.max_escape_m", "[plan]\nmax_escape_m = nan"),
             ("plan.guide_bias", "[plan]\nguide_bias = 0.99"),
             ("plan.unknown_cost", "[plan]\nunknown_cost = -1.0"),
+            ("grid.age_obstacles_s", "[grid]\nage_obstacles_s = 0.0"),
+            ("grid.age_movers_s", "[grid]\nage_movers_s = -3.0"),
+            ("grid.age_free_s", "[grid]\nage_free_s = inf"),
             ("inflation_m", "inflation_m = -0.1"),
             ("inflation_m", "inflation_m = nan"),
             // Not a value rule: a wrong type and an unknown key are named too.

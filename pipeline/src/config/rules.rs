@@ -223,6 +223,17 @@ fn grid_rules(c: &Config, r: &mut impl FnMut(&str, &'static str, bool)) {
         "metres, > 0 and finite",
         pos(gr.live_extent_m),
     );
+    for (key, v) in [
+        ("grid.age_obstacles_s", gr.age_obstacles_s),
+        ("grid.age_movers_s", gr.age_movers_s),
+        ("grid.age_free_s", gr.age_free_s),
+    ] {
+        r(
+            key,
+            "seconds, > 0 and finite (unset: never ages)",
+            v.is_none_or(pos),
+        );
+    }
     r(
         "grid.forget_voxel_m",
         "metres, > 0 and at most the band's height",

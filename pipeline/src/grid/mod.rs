@@ -9,7 +9,7 @@ mod inflate;
 mod map_io;
 mod trace;
 
-pub use build::{GridBuilder, GridConfig, GridError};
+pub use build::{Aged, GridBuilder, GridConfig, GridError};
 pub use inflate::{
     Inflated, Place, clearance_m, inflate, inflate_capped, inflate_update, squared_distance,
     within_m,

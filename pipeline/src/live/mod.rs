@@ -33,6 +33,17 @@ pub fn point_step_m(cfg: &Config) -> f64 {
     cfg.ingest.live_point_step_m.unwrap_or(1.0 / 128.0)
 }
 
+/// How long a live map's evidence lives unconfirmed (`[grid] age_*`, on the clouds' stamps):
+/// an obstacle no hit has confirmed for 30 s is unknown (a desk top the robot walked past and
+/// turns back to after a minute is unknown until a sensor sees it again, never free, so the
+/// filter stops short of it); a mover's cells (hit where the floor was seen free) after 3 s
+/// (a person who walked away, below the LiDAR and out of the cameras' view); free floor no
+/// sensor has confirmed for 10 s (beside and behind the robot, where a person may have stepped
+/// since), but for the robot's own footprint.
+pub const LIVE_AGE_OBSTACLES_S: f64 = 30.0;
+pub const LIVE_AGE_MOVERS_S: f64 = 3.0;
+pub const LIVE_AGE_FREE_S: f64 = 10.0;
+
 /// One frame of one sensor.
 #[derive(Debug, Clone, Copy)]
 pub struct LiveFrame<'a> {
@@ -84,6 +95,10 @@ impl LiveMap {
     pub fn config(cfg: &Config) -> Config {
         let mut cfg = cfg.clone();
         cfg.grid.forget = true;
+        let g = &mut cfg.grid;
+        g.age_obstacles_s.get_or_insert(LIVE_AGE_OBSTACLES_S);
+        g.age_movers_s.get_or_insert(LIVE_AGE_MOVERS_S);
+        g.age_free_s.get_or_insert(LIVE_AGE_FREE_S);
         let i = &mut cfg.ingest;
         i.lidar_sigma_m
             .get_or_insert(crate::ingest::LIVE_LIDAR_SIGMA_M);
@@ -111,6 +126,7 @@ impl LiveMap {
     pub fn add(&mut self, f: &LiveFrame<'_>) -> Result<(), GroundError> {
         // Composed as `replay` composes a recording's transforms, so that a session recorded
         // and replayed gives this map.
+        self.builder.advance(f.stamp_ns);
         let world_from_sensor = f.world_from_base * f.base_from_sensor;
         let mut points = std::mem::take(&mut self.points);
         points.clear();
@@ -179,6 +195,11 @@ impl LiveMap {
     /// The map as it is now: the configured extent, or the cells seen so far.
     pub fn grid(&self) -> Result<OccupancyGrid, GridError> {
         self.builder.finish()
+    }
+
+    /// [`LiveMap::grid`], and the cells ageing read unknown in it.
+    pub fn grid_aged(&self) -> Result<(OccupancyGrid, crate::grid::Aged), GridError> {
+        self.builder.finish_aged()
     }
 
     /// The obstacle points the map holds now (`GridBuilder::obstacle_sample`).

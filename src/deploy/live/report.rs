@@ -29,6 +29,9 @@ pub struct MapUpdate {
     pub refit_filter_ms: f64,
     pub changed_cells: usize,
     pub windows_fitted: usize,
+    /// The cells ageing read unknown in this version (obstacles, movers, free) and the cells
+    /// held occupied that were taken for movers.
+    pub aged: pipeline::grid::Aged,
 }
 
 /// A tick whose command the filter changed.
@@ -129,6 +132,7 @@ impl LiveWalked {
             "obstacle_to_command_ms": self.obstacle_to_command_ms,
             "late_ticks": self.late_ticks,
             "map_updates": self.updates,
+            "cells_aged": self.updates.last().map(|u| u.aged),
             "streams": self.streams,
             "foxglove": self.foxglove,
             "map": self.map.stats,

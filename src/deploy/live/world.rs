@@ -104,7 +104,7 @@ impl WorldJob {
                     .or_default()
                     .push(f.received.elapsed().as_secs_f64() * 1e3);
             }
-            let mut grid = match map.grid() {
+            let (mut grid, aged) = match map.grid_aged() {
                 Ok(g) => g,
                 Err(e) => {
                     tracing::debug!("the live map: {e}");
@@ -129,7 +129,7 @@ impl WorldJob {
                     }
                 }
             }
-            self.update(grid, frames.len(), received);
+            self.update(grid, aged, frames.len(), received);
         }
         self.write_events(clock, &mut record_error);
         WorldDone {
@@ -153,6 +153,7 @@ impl WorldJob {
     pub(super) fn update(
         &self,
         grid: pipeline::grid::OccupancyGrid,
+        aged: pipeline::grid::Aged,
         frames: usize,
         received: Instant,
     ) {
@@ -182,6 +183,7 @@ impl WorldJob {
                 refit_filter_ms: v.timings.refit_filter_ms,
                 changed_cells: v.plan.refit.changed_cells,
                 windows_fitted: v.plan.refit.fitted + v.filter.refit.fitted,
+                aged,
             });
             sh.version = Some(v.clone());
         }
@@ -383,6 +385,7 @@ impl WorldJob {
                     refit_filter_ms: f.timings.refit_filter_ms,
                     changed_cells: 0,
                     windows_fitted: f.plan.refit.fitted + f.filter.refit.fitted,
+                    aged: Default::default(),
                 });
                 sh.version = Some(f.clone());
                 &**f

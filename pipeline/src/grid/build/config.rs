@@ -31,9 +31,19 @@ pub struct GridConfig {
     pub forget_voxel_m: f64,
     /// A live map keeps evidence only within a square of this side centred where the robot
     /// first stood (unless `extents` fixes the map), so its memory is bounded by an area (at
-    /// most (side / resolution)^2 cells, 16 bytes each and 10 more in tiles hits landed in),
+    /// most (side / resolution)^2 cells, 28 bytes each and 10 more in tiles hits landed in),
     /// not by how long it runs.
     pub live_extent_m: f64,
+    /// Evidence ages to unknown, never to free (`age`; off unless set, on for live maps:
+    /// `LiveMap::config`), on the clouds' stamps: an occupied cell no hit has confirmed for
+    /// `age_obstacles_s` (a mover's, hit where the map saw free floor, for `age_movers_s`),
+    /// and a free cell no floor return, beam or footprint has confirmed for `age_free_s`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub age_obstacles_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub age_movers_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub age_free_s: Option<f64>,
 }
 
 impl Default for GridConfig {
@@ -49,6 +59,9 @@ impl Default for GridConfig {
             forget: false,
             forget_voxel_m: 0.1,
             live_extent_m: 100.0,
+            age_obstacles_s: None,
+            age_movers_s: None,
+            age_free_s: None,
         }
     }
 }

@@ -16,6 +16,15 @@ pub(super) struct Stats {
     pub(super) ground: u32,
     pub(super) passes: u32,
     pub(super) footprint: bool,
+    /// With ageing (`age`): when a hit last landed, and free evidence (a floor return, a
+    /// pass), in `Clock` ticks (0: never).
+    pub(super) hit_at: u32,
+    pub(super) free_at: u32,
+    /// The first free evidence after the last hit (`age::free_now`).
+    pub(super) free_since: u32,
+    /// A hit landed while the cell's free evidence was current and newer than its last hit:
+    /// something moved in (`age_movers_s`).
+    pub(super) mover: bool,
 }
 
 /// How far a beam from `o` to `p` surely reached, with range noise `noise`: 3 sigma short of

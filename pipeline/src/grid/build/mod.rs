@@ -26,6 +26,7 @@ use super::{Cell, OccupancyGrid};
 use crate::ground::{Labelled, Segmented};
 use crate::ingest::RangeNoise;
 
+mod age;
 mod aim;
 mod config;
 mod evidence;
@@ -33,6 +34,8 @@ mod fan;
 mod forget;
 mod tiles;
 
+pub use age::Aged;
+use age::*;
 use aim::*;
 pub use config::{GridConfig, GridError};
 use evidence::*;
@@ -59,6 +62,10 @@ pub struct GridBuilder {
     aimed: [Aimed; 2],
     fan_ends: Vec<Labelled>,
     fan: Fan,
+    /// The clouds' time, for ageing (`age`).
+    clock: Clock,
+    /// Whether evidence ages (any `age_*` key set).
+    ageing: bool,
 }
 
 /// The decimation voxel of `sample` (metres), and one over it (multiplied, not
@@ -69,7 +76,6 @@ const PER_SAMPLE_VOXEL: f64 = 1.0 / SAMPLE_VOXEL_M;
 impl GridBuilder {
     pub fn new(cfg: GridConfig) -> Self {
         GridBuilder {
-            cfg,
             tiles: Tiles::default(),
             ground_points: 0,
             obstacle_points: 0,
@@ -80,7 +86,16 @@ impl GridBuilder {
             fan_ends: Vec::new(),
             fan: Fan::default(),
             bound: None,
+            clock: Clock::default(),
+            ageing: cfg_ages(&cfg),
+            cfg,
         }
+    }
+
+    /// The time of the evidence added next: the cloud's stamp (ns). Ageing reads the latest
+    /// stamp given as now; without ageing, nothing reads it.
+    pub fn advance(&mut self, stamp_ns: u64) {
+        self.clock.advance(stamp_ns);
     }
 
     /// The height voxel of `h` (above the band's floor), with `forget`.
@@ -258,8 +273,10 @@ impl GridBuilder {
         self.ground_points += 1;
         if q.h < self.cfg.clearing_height_m {
             let (c, r) = aim.index(q.xy);
+            let now = self.clock.now;
             let cell = self.cell(c, r);
             cell.ground = cell.ground.saturating_add(1);
+            free_now(cell, now);
         }
     }
 
@@ -278,9 +295,13 @@ impl GridBuilder {
     fn mark(&mut self, (c, r): (i64, i64), v: f64, n: usize) {
         self.obstacle_points += 1;
         let forget = self.cfg.forget;
+        let (ageing, clock) = (self.ageing, self.clock);
         let tile = self.tiles.tile(c, r);
         let cell = &mut tile.cells[in_tile(c, r)];
         cell.hits = cell.hits.saturating_add(1);
+        if ageing {
+            hit_now(cell, &clock, &self.cfg);
+        }
         if !forget {
             return;
         }
@@ -452,11 +473,13 @@ impl GridBuilder {
         let end = aim.index(p.xy);
         let (a, b) = (at(s0), at(s1));
         let res = self.cfg.resolution_m;
+        let now = self.clock.now;
         for_each_cell(a, b, [0.0, 0.0], res, |c, r| {
             if (c, r) != end {
                 let cell = self.cell(c, r);
                 // (A cell beside a robot that maps for days is crossed billions of times.)
                 cell.passes = cell.passes.saturating_add(1);
+                free_now(cell, now);
             }
         });
     }
@@ -484,6 +507,11 @@ impl GridBuilder {
 
     /// The grid: extents from the config, or the cells that saw evidence.
     pub fn finish(&self) -> Result<OccupancyGrid, GridError> {
+        self.finish_aged().map(|(g, _)| g)
+    }
+
+    /// [`GridBuilder::finish`], and the cells ageing read unknown (`age`).
+    pub fn finish_aged(&self) -> Result<(OccupancyGrid, Aged), GridError> {
         let res = self.cfg.resolution_m;
         let (c0, r0, c1, r1) = match self.cfg.extents {
             Some([lo, hi]) => {
@@ -522,6 +550,7 @@ impl GridBuilder {
         let mut g =
             OccupancyGrid::new([c0 as f64 * res, r0 as f64 * res], res, w, h, Cell::Unknown);
         let n = self.voxel_count();
+        let mut aged = Aged::default();
         for tile in &self.tiles.all {
             let (tc, tr) = tile.key;
             for (i, s) in tile.cells.iter().enumerate() {
@@ -537,17 +566,17 @@ impl GridBuilder {
                     Some(scores) if scores.iter().any(|v| v.score >= FORGET_HIT) => s.hits,
                     Some(_) => 0,
                 };
-                let cell = if hits >= self.cfg.min_hits {
-                    Cell::Occupied
-                } else if s.ground > 0 || s.passes > 0 || s.footprint {
-                    Cell::Free
-                } else {
-                    Cell::Unknown
-                };
+                let cell = read(
+                    s,
+                    hits >= self.cfg.min_hits,
+                    &self.clock,
+                    &self.cfg,
+                    &mut aged,
+                );
                 g.set(c as usize, r as usize, cell);
             }
         }
-        Ok(g)
+        Ok((g, aged))
     }
 }
 
