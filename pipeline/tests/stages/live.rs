@@ -67,9 +67,11 @@ fn frames_of_a_recording_make_replays_map() {
         }
         assert!(occupied > 100, "{name}");
         // Points given as f32 relative to their sensor may land in the neighbouring cell of a
-        // boundary: a handful of cells, never more.
+        // boundary: a handful of cells, never more. (Ageing spreads such a cell's difference
+        // to when its neighbours were hit or seen free: 44 of 33,456 cells for paper_single,
+        // 1 in 1,000 before it aged.)
         assert!(
-            differ * 1000 <= a.width * a.height,
+            differ * 500 <= a.width * a.height,
             "{name}: {differ} of {} cells differ",
             a.width * a.height
         );
