@@ -767,6 +767,166 @@ appear_within_m = 2.0
     assert!(v < 0.05 && last.x < 3.5 - 0.35, "{last:?} at {v} m/s");
 }
 
+/// The wall of `a_doorway_closed_by_a_box...`: across the room at x = 3.5, one 1.4 m door at
+/// (3.5, 2.0).
+const DOOR_WALL: &str = r#"
+[[obstacles]]
+kind = "box"
+center = [3.5, 0.65]
+size = [0.2, 1.3]
+z = [0.0, 2.0]
+
+[[obstacles]]
+kind = "box"
+center = [3.5, 3.35]
+size = [0.2, 1.3]
+z = [0.0, 2.0]
+"#;
+
+/// The door walk: through the door of `DOOR_WALL` to 1.1 m beyond it, with `dynamic`.
+async fn door_walk(dynamic: &str) -> Outcome {
+    walk(scene(DOOR_WALL, dynamic), [4.6, 2.0], Walk::default()).await
+}
+
+/// A person (0.5 m square, 1.7 m tall) steps into the door once the robot is within 2.6 m of
+/// it, stands there 8 s and is gone: the robot stands short of them, looking at them, waits
+/// (a mover holds the way up to 20 s, structure 10 s), and walks through, never touching
+/// them; its walk takes at most the walk without them plus the 8 s the door was shut, plus
+/// 30 %. (23.8 and 24.4 s in 2 runs, bar 27.0 s; before movers were told and waited for, the
+/// walk ended at 13 s with the way called closed.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_person_standing_in_the_door_is_waited_for_and_the_robot_walks_through() {
+    let person = r#"
+[[dynamic]]
+center = [3.5, 2.0]
+size = [0.5, 0.5]
+z = [0.0, 1.7]
+appear_within_m = 2.6
+vanish_after_s = 8.0
+"#;
+    let o = door_walk(person).await;
+    let w = &o.walked;
+    eprintln!(
+        "end {:?}; {:.1} s, replans {:?}",
+        w.end, w.walk_s, w.replans
+    );
+    let Err(e) = &w.end else {
+        panic!("the robot went through a closed door")
+    };
+    assert!(e.to_string().contains("the way is closed"), "{e}");
+    let closest = closest_while_moving(&o);
+    assert!(
+        closest >= 0.35,
+        "the robot came within {closest:.3} m of the box"
+    );
+    assert!(
+        w.replans.iter().any(|r| r.failed.is_some()),
+        "{:?}",
+        w.replans
+    );
+    assert!(w.moved, "the door was open when the walk began");
+    // While it stood, the closed way was retried at most every 0.2 s (once at every map
+    // version, 25 a second, it starved the control loop).
+    let closed_at = w.replans.iter().find(|r| r.failed.is_some()).unwrap().t_s;
+    let closed_s = w.walk_s - closed_at;
+    assert!(
+        w.quiet_retries >= 1 && (w.quiet_retries as f64) <= closed_s / 0.2 + 1.0,
+        "{} retries in the {closed_s:.1} s the way was closed",
+        w.quiet_retries,
+    );
+    // It stands, short of the door.
+    let &(_, last, v) = o.track.last().unwrap();
+    assert!(v < 0.05 && last.x < 3.5 - 0.35, "{last:?} at {v} m/s");
+}
+
+/// The wall of `a_doorway_closed_by_a_box...`: across the room at x = 3.5, one 1.4 m door at
+/// (3.5, 2.0).
+const DOOR_WALL: &str = r#"
+[[obstacles]]
+kind = "box"
+center = [3.5, 0.65]
+size = [0.2, 1.3]
+z = [0.0, 2.0]
+
+[[obstacles]]
+kind = "box"
+center = [3.5, 3.35]
+size = [0.2, 1.3]
+z = [0.0, 2.0]
+"#;
+
+/// The door walk: through the door of `DOOR_WALL` to 1.1 m beyond it, with `dynamic`.
+async fn door_walk(dynamic: &str) -> Outcome {
+    walk(scene(DOOR_WALL, dynamic), [4.6, 2.0], Walk::default()).await
+}
+
+/// A person (0.5 m square, 1.7 m tall) steps into the door once the robot is within 2.6 m of
+/// it, stands there 8 s and is gone: the robot stands short of them, looking at them, waits
+/// (a mover holds the way up to 20 s, structure 10 s), and walks through, never touching
+/// them; its walk takes at most the walk without them plus the 8 s the door was shut, plus
+/// 30 %. (23.8 and 24.4 s in 2 runs, bar 27.0 s; before movers were told and waited for, the
+/// walk ended at 13 s with the way called closed.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_person_standing_in_the_door_is_waited_for_and_the_robot_walks_through() {
+    let person = r#"
+[[dynamic]]
+center = [3.5, 2.0]
+size = [0.5, 0.5]
+z = [0.0, 1.7]
+appear_within_m = 2.6
+vanish_after_s = 8.0
+"#;
+    let o = door_walk(person).await;
+    let w = &o.walked;
+    if std::env::var("DOOR_DEBUG").is_ok() {
+        let (g, aged) = w.map.grid_aged().unwrap();
+        eprintln!("{aged:?}");
+        for r in (26..56).rev() {
+            let y = r as f64 * 0.05 + 0.025;
+            let row: String = (56..86)
+                .map(|c| {
+                    let x = c as f64 * 0.05 + 0.025;
+                    match g.cell_of([x, y]).map(|(c, r)| g.get(c, r)) {
+                        Some(pipeline::grid::Cell::Free) => '.',
+                        Some(pipeline::grid::Cell::Occupied) => '#',
+                        _ => '?',
+                    }
+                })
+                .collect();
+            eprintln!("{y:5.2} {row}");
+        }
+    }
+    eprintln!(
+        "end {:?}; {:.1} s, replans {:?}",
+        w.end, w.walk_s, w.replans
+    );
+    let closest = closest_while_moving(&o);
+    eprintln!("closest to the person while moving: {closest:.3} m");
+    assert!(closest > 0.25, "contact: {closest:.3} m");
+    let end = w.end.as_ref().expect("arrived");
+    assert!((end.x - 4.6).hypot(end.y - 2.0) < 0.15, "{end:?}");
+    assert!(
+        w.replans.iter().any(|r| r.failed.is_some()),
+        "the person closed the door: {:?}",
+        w.replans
+    );
+    let bar = (DOOR_OPEN_WALK_S + 8.0) * 1.3;
+    assert!(w.walk_s <= bar, "{:.1} s, bar {bar:.1} s", w.walk_s);
+}
+
+/// The door walk with the door open all along, seconds: `the_door_walk_without_the_person`
+/// (opt-in), 12.8 s in 2 runs.
+const DOOR_OPEN_WALK_S: f64 = 12.8;
+
+/// Opt-in: the door walk without the person, for `DOOR_OPEN_WALK_S`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "a baseline, measured by hand"]
+async fn the_door_walk_without_the_person() {
+    let o = door_walk("").await;
+    eprintln!("end {:?}; {:.1} s", o.walked.end, o.walked.walk_s);
+    assert!(o.walked.end.is_ok());
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stream_stall_mid_walk_stands_the_robot_then_ends_the_walk() {
     // Every stream goes silent 3 s after it started, for 20 s.

@@ -36,12 +36,12 @@ pub fn point_step_m(cfg: &Config) -> f64 {
 /// How long a live map's evidence lives unconfirmed (`[grid] age_*`, on the clouds' stamps):
 /// an obstacle no hit has confirmed for 30 s is unknown (a desk top the robot walked past and
 /// turns back to after a minute is unknown until a sensor sees it again, never free, so the
-/// filter stops short of it); a mover's cells (hit where the floor was seen free) after 3 s
+/// filter stops short of it); a mover's cells (hit where the floor was seen free) after 2 s
 /// (a person who walked away, below the LiDAR and out of the cameras' view); free floor no
 /// sensor has confirmed for 10 s (beside and behind the robot, where a person may have stepped
 /// since), but for the robot's own footprint.
 pub const LIVE_AGE_OBSTACLES_S: f64 = 30.0;
-pub const LIVE_AGE_MOVERS_S: f64 = 3.0;
+pub const LIVE_AGE_MOVERS_S: f64 = 2.0;
 pub const LIVE_AGE_FREE_S: f64 = 10.0;
 
 /// One frame of one sensor.
@@ -200,6 +200,11 @@ impl LiveMap {
     /// [`LiveMap::grid`], and the cells ageing read unknown in it.
     pub fn grid_aged(&self) -> Result<(OccupancyGrid, crate::grid::Aged), GridError> {
         self.builder.finish_aged()
+    }
+
+    /// The cells of `grid` (this map's) that hold a mover (`GridBuilder::movers`).
+    pub fn movers(&self, grid: &OccupancyGrid) -> Vec<bool> {
+        self.builder.movers(grid)
     }
 
     /// The obstacle points the map holds now (`GridBuilder::obstacle_sample`).

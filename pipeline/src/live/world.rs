@@ -147,6 +147,9 @@ pub struct Version {
     /// margin) that the robot has seen free (`Version::world_on`, `PlannedOn::FilterBarriers`).
     pub narrow_traversable: Vec<bool>,
     pub timings: VersionTimings,
+    /// The filter grid's cells that hold a mover (`GridBuilder::movers`), when the caller
+    /// knows them (empty: none known).
+    pub movers: Vec<bool>,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -215,6 +218,7 @@ impl Version {
                 refit_filter_ms,
                 total_ms: ms(t0),
             },
+            movers: vec![],
         })
     }
 

@@ -158,6 +158,9 @@ pub struct LiveConfig {
     pub optimistic_unknown: bool,
     /// How long a closed way or a stale stream holds the robot before the walk ends.
     pub wait: Duration,
+    /// How long a way closed by a mover (a person in a doorway) holds the robot, looking at
+    /// it, before the way counts as closed (a way closed by structure waits `wait`).
+    pub wait_movers: Duration,
     /// The map's area is the box around the start and the goal grown by this (m).
     pub area_margin_m: f64,
     /// A map made earlier, if any.
@@ -177,6 +180,7 @@ impl LiveConfig {
             seed: 1,
             optimistic_unknown: true,
             wait: Duration::from_secs(10),
+            wait_movers: Duration::from_secs(20),
             area_margin_m: 4.0,
             prior: None,
             path: None,

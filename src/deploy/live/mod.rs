@@ -301,7 +301,7 @@ pub async fn walk_live(
     // nothing replans; the drive loop's policies stand).
     let world = if fixed {
         if let Some(p) = &live.prior {
-            job.update(p.in_world(), Default::default(), 0, Instant::now());
+            job.update(p.in_world(), vec![], Default::default(), 0, Instant::now());
         }
         Ok(None)
     } else {

@@ -100,7 +100,14 @@ pub(super) struct Closed {
     pub(super) since: Instant,
     pub(super) why: String,
     pub(super) counted: u32,
+    /// The nearest mover on the path left (a person in a doorway), when one closes it: the
+    /// robot looks at it and waits `LiveConfig::wait_movers` for it to go.
+    pub(super) mover: Option<[f64; 2]>,
 }
+
+/// How near the path left a mover closes the way (m): a person standing in it, or beside it
+/// closer than the robot's inflation.
+pub(super) const MOVER_ON_PATH_M: f64 = 1.0;
 
 /// An event of the walk for the session recording: when, its topic, what.
 #[derive(Debug, Clone)]

@@ -260,6 +260,22 @@ impl LiveSide {
             p[0] = pose;
             return LiveSays::Path(p);
         }
+        if let Some(Closed {
+            mover: Some(m),
+            why,
+            ..
+        }) = &sh.closed
+        {
+            // A mover closes the way (a person in a doorway): it looks at them while it waits
+            // for them to go.
+            return LiveSays::Look {
+                heading: (m[1] - pose.y).atan2(m[0] - pose.x),
+                why: format!(
+                    "the way is closed by a mover at ({:.2}, {:.2}): waiting for it to go ({why})",
+                    m[0], m[1]
+                ),
+            };
+        }
         if let Some(Closed { since, why, .. }) = &sh.closed {
             // What closed the way lies towards the goal, often out of the cameras' view (the
             // robot braked facing along its last detour): while it stands, it looks towards
@@ -325,6 +341,7 @@ mod tests {
         let side = side_on(Cell::Free, Duration::from_secs(10));
         let look = |ago_s: f64| {
             side.shared.lock().unwrap().closed = Some(Closed {
+                mover: None,
                 since: Instant::now() - Duration::from_secs_f64(ago_s),
                 why: "no path".into(),
                 counted: 1,

@@ -129,7 +129,8 @@ impl WorldJob {
                     }
                 }
             }
-            self.update(grid, aged, frames.len(), received);
+            let movers = map.movers(&grid);
+            self.update(grid, movers, aged, frames.len(), received);
         }
         self.write_events(clock, &mut record_error);
         WorldDone {
@@ -153,6 +154,7 @@ impl WorldJob {
     pub(super) fn update(
         &self,
         grid: pipeline::grid::OccupancyGrid,
+        movers: Vec<bool>,
         aged: pipeline::grid::Aged,
         frames: usize,
         received: Instant,
@@ -166,7 +168,10 @@ impl WorldJob {
             return;
         }
         let v = match Version::next(prev.as_deref(), grid, &self.wc, &self.cfg) {
-            Ok(v) => Arc::new(v),
+            Ok(mut v) => {
+                v.movers = movers;
+                Arc::new(v)
+            }
             Err(e) => {
                 self.lock().end = Some(format!("the map's barriers: {e}"));
                 return;
@@ -294,16 +299,60 @@ impl WorldJob {
             }
             sh.last_replan = Some(Instant::now());
         }
-        let counted = since.elapsed() >= self.live.wait;
+        // A mover on the path left holds the robot longer (it waits for them to go); the
+        // mover is looked for again at every retry.
+        let mover = self.mover_on_path(v, pose);
+        let wait = match mover {
+            Some(_) => self.live.wait_movers,
+            None => self.live.wait,
+        };
+        if let Some(c) = &mut self.lock().closed {
+            c.mover = mover;
+        }
+        let counted = since.elapsed() >= wait;
         let reason = if counted {
             format!(
                 "the way stayed closed for {:.0} s ({why})",
-                self.live.wait.as_secs_f64()
+                wait.as_secs_f64()
             )
         } else {
             "retry while the way is closed".to_string()
         };
         self.replan(v, pose, reason, counted);
+    }
+
+    /// The nearest mover (`Version::movers`) within `MOVER_ON_PATH_M` of the path left from
+    /// `pose`, if any.
+    pub(super) fn mover_on_path(&self, v: &Version, pose: Pose2) -> Option<[f64; 2]> {
+        if !v.movers.iter().any(|m| *m) {
+            return None;
+        }
+        let (path, mut seg) = {
+            let sh = self.lock();
+            (sh.path.clone(), sh.seg)
+        };
+        let left = remaining(&path, &mut seg, [pose.x, pose.y]);
+        let g = &v.filter.grid;
+        let mut best: Option<([f64; 2], f64)> = None;
+        for (k, _) in v.movers.iter().enumerate().filter(|(_, m)| **m) {
+            let p = g.cell_center(k % g.width, k / g.width);
+            let d = left
+                .windows(2)
+                .map(|s| {
+                    let at = |q: [f64; 2]| Pose2 {
+                        x: q[0],
+                        y: q[1],
+                        yaw: 0.0,
+                    };
+                    digit_bridge::protocol::segment_distance(p, at(s[0]), at(s[1])).0
+                })
+                .fold(f64::INFINITY, f64::min);
+            let from_robot = (p[0] - pose.x).hypot(p[1] - pose.y);
+            if d <= MOVER_ON_PATH_M && best.is_none_or(|(_, b)| from_robot < b) {
+                best = Some((p, from_robot));
+            }
+        }
+        best.map(|(p, _)| p)
     }
 
     /// Replans from `pose` on `v`; `counted`: a failure is the second in a row.
@@ -440,14 +489,26 @@ impl WorldJob {
         if let Some(why) = &failed {
             match &mut sh.closed {
                 None => {
-                    tracing::warn!(
-                        "{reason}: no path ({why}); standing, waiting up to {:.0} s",
-                        self.live.wait.as_secs_f64()
-                    );
+                    drop(sh);
+                    let mover = self.mover_on_path(v, pose);
+                    match mover {
+                        Some(m) => tracing::warn!(
+                            "{reason}: no path ({why}); a mover at ({:.2}, {:.2}) closes the way: standing, looking at it, waiting up to {:.0} s for it to go",
+                            m[0],
+                            m[1],
+                            self.live.wait_movers.as_secs_f64()
+                        ),
+                        None => tracing::warn!(
+                            "{reason}: no path ({why}); standing, waiting up to {:.0} s",
+                            self.live.wait.as_secs_f64()
+                        ),
+                    }
+                    sh = self.lock();
                     sh.closed = Some(Closed {
                         since: Instant::now(),
                         why: why.clone(),
                         counted: 1,
+                        mover,
                     });
                     sh.news.notify_one();
                 }

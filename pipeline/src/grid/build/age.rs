@@ -11,7 +11,8 @@
 //!   and the clouds come does not change the map, so replay gives the live map);
 //! * nothing else changes: a cell is free only by evidence of free space, and an aged obstacle
 //!   stays unknown, whatever free evidence it has, until its hits stop counting (a beam
-//!   through where they were: `forget`) or a new hit makes it occupied again.
+//!   through where they were: `forget`; for a mover that stood on the floor, beams through
+//!   where its feet were: `grounded_mover_gone`) or a new hit makes it occupied again.
 //!
 //! Invariant: ageing turns occupied and free cells into unknown only, so the filter (which
 //! walks only cells seen free) never walks where an obstacle was before a sensor has seen the
@@ -125,6 +126,22 @@ pub(super) fn read(
     Cell::Unknown
 }
 
+/// A mover that stood on the floor (hits in the height voxels below the clearing height, its
+/// `lows`) whose floor-level voxels no longer score has gone: its cell's hits stop counting,
+/// though no beam passed where its other hits were. A person's hips lie between what the
+/// depth cameras see (up to about 0.6 m at 1.5 m) and the LiDAR's lowest ring (1 m there), so
+/// no beam from where the robot waits passes where they were, and the door they stood in
+/// stayed shut after they left. A desk top is no mover that stood on the floor; a wall, a box
+/// and a standing person are hit at floor level at every look.
+pub(super) fn grounded_mover_gone(s: &Stats, column: &[Voxel], lows: usize) -> bool {
+    s.mover
+        && s.low_hit
+        && lows > 0
+        && column[..lows.min(column.len())]
+            .iter()
+            .all(|v| v.score < FORGET_HIT)
+}
+
 /// Whether `cfg` ages any evidence.
 pub(super) fn cfg_ages(cfg: &GridConfig) -> bool {
     cfg.age_obstacles_s.is_some() || cfg.age_movers_s.is_some() || cfg.age_free_s.is_some()
@@ -219,8 +236,15 @@ mod tests {
         add(&mut b, 1.0, [0.0, 0.0], vec![], h);
         assert_eq!(at(&b, 2.02, 0.02), Cell::Occupied);
         b.advance(3 * S);
-        let (_, aged) = b.finish_aged().unwrap();
+        let (g, aged) = b.finish_aged().unwrap();
         assert_eq!(aged.movers_occupied, 1, "{aged:?}");
+        let movers = b.movers(&g);
+        let mover_at = |x, y| {
+            g.cell_of([x, y])
+                .is_some_and(|(c, r)| movers[r * g.width + c])
+        };
+        assert!(mover_at(2.02, 0.02) && !mover_at(0.02, 4.02));
+        assert_eq!(movers.iter().filter(|m| **m).count(), 1);
         b.advance(4 * S + S / 10);
         assert_eq!(
             at(&b, 2.02, 0.02),
@@ -252,6 +276,44 @@ mod tests {
         assert_eq!(at(&b, 3.02, 0.02), Cell::Occupied);
         let (_, aged) = b.finish_aged().unwrap();
         assert_eq!(aged.movers_occupied, 0, "{aged:?}");
+    }
+
+    /// A person who stood on floor the map saw free is gone once beams pass where their feet
+    /// were, though none passes their hips; a desk top taken for a mover (the floor under it
+    /// seen first) keeps its cell under the same beams.
+    #[test]
+    fn a_mover_whose_feet_are_seen_gone_is_gone_a_desk_top_is_kept() {
+        let mut b = ageing(true);
+        add(
+            &mut b,
+            0.0,
+            [0.0, 0.0],
+            vec![l(2.02, 0.02, 0.0), l(2.02, -0.98, 0.0)],
+            vec![],
+        );
+        let mut h = vec![
+            l(2.02, 0.02, 0.1),
+            l(2.02, 0.02, 0.14),
+            l(2.02, 0.02, 0.7),
+            l(2.02, 0.02, 0.71),
+        ];
+        h.extend([l(2.02, -0.98, 0.75), l(2.02, -0.98, 0.76)]);
+        add(&mut b, 1.0, [0.0, 0.0], vec![], h);
+        assert_eq!(at(&b, 2.02, 0.02), Cell::Occupied, "the person");
+        assert_eq!(at(&b, 2.02, -0.98), Cell::Occupied, "the desk top");
+        // Beams to the floor just beyond each, 0.11 to 0.13 m up through their cells.
+        for k in 0..6 {
+            let t = 1.1 + f64::from(k) * 0.1;
+            add(
+                &mut b,
+                t,
+                [0.0, 0.0],
+                vec![l(2.3, 0.02, 0.0), l(2.3, -1.116, 0.0)],
+                vec![],
+            );
+        }
+        assert_eq!(at(&b, 2.02, 0.02), Cell::Free, "the person left");
+        assert_eq!(at(&b, 2.02, -0.98), Cell::Occupied, "the desk top stays");
     }
 
     /// Free floor no sensor confirms is unknown after 10 s, where a person may have stepped

@@ -25,6 +25,8 @@ pub(super) struct Stats {
     /// A hit landed while the cell's free evidence was current and newer than its last hit:
     /// something moved in (`age_movers_s`).
     pub(super) mover: bool,
+    /// A hit landed below the clearing height (`age::grounded_mover_gone`).
+    pub(super) low_hit: bool,
 }
 
 /// How far a beam from `o` to `p` surely reached, with range noise `noise`: 3 sigma short of

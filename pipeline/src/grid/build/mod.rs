@@ -103,6 +103,15 @@ impl GridBuilder {
         floor_i((h - self.cfg.band_m[0]) / self.cfg.forget_voxel_m).max(0) as usize
     }
 
+    /// The height voxels wholly below the clearing height (`age::grounded_mover_gone`).
+    fn low_voxels(&self) -> usize {
+        let g = &self.cfg;
+        (((g.clearing_height_m - g.band_m[0]) / g.forget_voxel_m)
+            .floor()
+            .max(0.0) as usize)
+            .min(self.voxel_count())
+    }
+
     fn voxel_count(&self) -> usize {
         self.voxel(self.cfg.band_m[1]) + 1
     }
@@ -294,6 +303,7 @@ impl GridBuilder {
     /// its column of `n` voxels.
     fn mark(&mut self, (c, r): (i64, i64), v: f64, n: usize) {
         self.obstacle_points += 1;
+        let lows = self.low_voxels();
         let forget = self.cfg.forget;
         let (ageing, clock) = (self.ageing, self.clock);
         let tile = self.tiles.tile(c, r);
@@ -317,6 +327,9 @@ impl GridBuilder {
         }
         let base = (usize::from(block.column[i]) - 1) * n;
         let j = hit(&mut columns[base..base + n], v);
+        if j < lows {
+            tile.cells[in_tile(c, r)].low_hit = true;
+        }
         block.scoring[i] |= height_bit(j);
         block.bits |= bit;
     }
@@ -510,6 +523,35 @@ impl GridBuilder {
         self.finish_aged().map(|(g, _)| g)
     }
 
+    /// Which cells of `grid` (read off this builder) hold a mover (`age`): occupied cells hit
+    /// where the sensors had seen free floor, as a mask of `grid`'s cells.
+    pub fn movers(&self, grid: &OccupancyGrid) -> Vec<bool> {
+        let mut out = vec![false; grid.cells.len()];
+        let res = self.cfg.resolution_m;
+        let (c0, r0) = (
+            (grid.origin[0] / res).round() as i64,
+            (grid.origin[1] / res).round() as i64,
+        );
+        for tile in &self.tiles.all {
+            let (tc, tr) = tile.key;
+            for (i, s) in tile.cells.iter().enumerate() {
+                if !s.mover {
+                    continue;
+                }
+                let (c, r) = (
+                    tc * TILE + i as i64 % TILE - c0,
+                    tr * TILE + i as i64 / TILE - r0,
+                );
+                if c < 0 || r < 0 || c >= grid.width as i64 || r >= grid.height as i64 {
+                    continue;
+                }
+                let k = r as usize * grid.width + c as usize;
+                out[k] = grid.cells[k] == Cell::Occupied;
+            }
+        }
+        out
+    }
+
     /// [`GridBuilder::finish`], and the cells ageing read unknown (`age`).
     pub fn finish_aged(&self) -> Result<(OccupancyGrid, Aged), GridError> {
         let res = self.cfg.resolution_m;
@@ -550,6 +592,7 @@ impl GridBuilder {
         let mut g =
             OccupancyGrid::new([c0 as f64 * res, r0 as f64 * res], res, w, h, Cell::Unknown);
         let n = self.voxel_count();
+        let lows = self.low_voxels();
         let mut aged = Aged::default();
         for tile in &self.tiles.all {
             let (tc, tr) = tile.key;
@@ -563,6 +606,7 @@ impl GridBuilder {
                 }
                 let hits = match tile.column(c + c0, r + r0, n) {
                     None => s.hits,
+                    Some(scores) if grounded_mover_gone(s, scores, lows) => 0,
                     Some(scores) if scores.iter().any(|v| v.score >= FORGET_HIT) => s.hits,
                     Some(_) => 0,
                 };
