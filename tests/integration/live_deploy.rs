@@ -704,19 +704,7 @@ fn speed_at(track: &[(f64, Pose2, f64)], t: f64) -> f64 {
 async fn a_doorway_closed_by_a_box_stops_the_robot_short_and_ends_the_walk() {
     // A wall across the room at x = 3.5 with one 1.4 m door (room for the robot and its
     // margins); a box closes the door once the robot is within 2.0 m of it.
-    let wall = r#"
-[[obstacles]]
-kind = "box"
-center = [3.5, 0.65]
-size = [0.2, 1.3]
-z = [0.0, 2.0]
-
-[[obstacles]]
-kind = "box"
-center = [3.5, 3.35]
-size = [0.2, 1.3]
-z = [0.0, 2.0]
-"#;
+    let wall = DOOR_WALL;
     let dynamic = r#"
 [[dynamic]]
 center = [3.5, 2.0]
@@ -767,8 +755,7 @@ appear_within_m = 2.0
     assert!(v < 0.05 && last.x < 3.5 - 0.35, "{last:?} at {v} m/s");
 }
 
-/// The wall of `a_doorway_closed_by_a_box...`: across the room at x = 3.5, one 1.4 m door at
-/// (3.5, 2.0).
+/// A wall across the room at x = 3.5 with one 1.4 m door at (3.5, 2.0).
 const DOOR_WALL: &str = r#"
 [[obstacles]]
 kind = "box"

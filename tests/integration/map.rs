@@ -30,6 +30,14 @@ fn occupied_near(g: &OccupancyGrid, p: [f64; 2]) -> bool {
     })
 }
 
+/// The cells in which two grids of one shape differ.
+fn cells_differ(a: &OccupancyGrid, b: &OccupancyGrid) -> usize {
+    (0..a.height)
+        .flat_map(|r| (0..a.width).map(move |c| (c, r)))
+        .filter(|&(c, r)| a.get(c, r) != b.get(c, r))
+        .count()
+}
+
 fn cell_at(g: &OccupancyGrid, p: [f64; 2]) -> Option<Cell> {
     g.cell_of(p).map(|(c, r)| g.get(c, r))
 }
@@ -285,10 +293,7 @@ fn map_from_the_mocks_streams_matches_the_scene() {
             (live.width, live.height, live.origin),
             "{layout}"
         );
-        let differ = (0..live.height)
-            .flat_map(|r| (0..live.width).map(move |c| (c, r)))
-            .filter(|&(c, r)| live.get(c, r) != again.get(c, r))
-            .count();
+        let differ = cells_differ(&live, &again);
         assert_eq!(
             differ, 0,
             "{layout}: replay of the session differs in {differ} cells"
@@ -616,9 +621,6 @@ fn a_session_whose_evidence_aged_replays_cell_for_cell() {
         (again.width, again.height, again.origin),
         (live.width, live.height, live.origin)
     );
-    let differ = (0..live.height)
-        .flat_map(|r| (0..live.width).map(move |c| (c, r)))
-        .filter(|&(c, r)| live.get(c, r) != again.get(c, r))
-        .count();
+    let differ = cells_differ(&live, &again);
     assert_eq!(differ, 0, "replay of the session differs in {differ} cells");
 }

@@ -149,8 +149,8 @@ pub(super) fn cfg_ages(cfg: &GridConfig) -> bool {
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::{l, seg};
     use super::*;
-    use crate::ground::{Plane, PlaneSource};
 
     const S: u64 = 1_000_000_000;
 
@@ -164,27 +164,10 @@ mod tests {
         })
     }
 
-    fn l(x: f64, y: f64, h: f64) -> Labelled {
-        Labelled { xy: [x, y], h }
-    }
-
     /// A cloud from a sensor 1 m up at `o`, taken at `t_s`.
     fn add(b: &mut GridBuilder, t_s: f64, o: [f64; 2], ground: Vec<Labelled>, rest: Vec<Labelled>) {
         b.advance((t_s * S as f64) as u64);
-        b.add(&Segmented {
-            topic: "/t".into(),
-            max_range_m: 12.0,
-            noise: Default::default(),
-            origin: l(o[0], o[1], 1.0),
-            ground,
-            rest,
-            plane: Plane {
-                normal: [0.0, 0.0, 1.0],
-                offset: 0.0,
-            },
-            source: PlaneSource::Fitted,
-            inliers: 0,
-        });
+        b.add(&seg(l(o[0], o[1], 1.0), ground, rest));
     }
 
     fn at(b: &GridBuilder, x: f64, y: f64) -> Cell {

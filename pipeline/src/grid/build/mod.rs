@@ -629,7 +629,8 @@ mod tests {
     use super::*;
     use crate::ground::{Plane, PlaneSource};
 
-    fn seg(origin: Labelled, ground: Vec<Labelled>, rest: Vec<Labelled>) -> Segmented {
+    /// A cloud from `origin` with its `ground` and other points (the ageing tests' too).
+    pub(super) fn seg(origin: Labelled, ground: Vec<Labelled>, rest: Vec<Labelled>) -> Segmented {
         Segmented {
             topic: "/t".into(),
             max_range_m: 12.0,
@@ -646,7 +647,7 @@ mod tests {
         }
     }
 
-    fn l(x: f64, y: f64, h: f64) -> Labelled {
+    pub(super) fn l(x: f64, y: f64, h: f64) -> Labelled {
         Labelled { xy: [x, y], h }
     }
 
