@@ -398,6 +398,7 @@ pub async fn walk_live(
         health,
         stale_since: Mutex::new(None),
         wait: live.wait,
+        longest_wait: live.wait.max(live.wait_movers),
         goal: live.goal,
         radius_m: cfg.grid.robot_radius_m,
     };

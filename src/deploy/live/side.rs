@@ -32,6 +32,8 @@ pub(super) struct LiveSide {
     /// Since when some stream has been silent.
     pub(super) stale_since: Mutex<Option<std::time::Instant>>,
     pub(super) wait: Duration,
+    /// The longest of the waits (`wait`, a mover's), for the last net.
+    pub(super) longest_wait: Duration,
     pub(super) goal: [f64; 2],
     /// The robot's radius (`grid.robot_radius_m`).
     pub(super) radius_m: f64,
@@ -45,8 +47,8 @@ impl LiveSide {
     }
 
     /// The last net under every rule that stands the robot: a walk whose robot has not moved
-    /// `PROGRESS_M` for the wait plus `PROGRESS_GRACE` (longer than any rule's own wait: a
-    /// closed way's, a goal's unseen, a stream's) ends, naming where it stands and the last
+    /// `PROGRESS_M` for the longest wait plus `PROGRESS_GRACE` (longer than any rule's own
+    /// wait: a closed way's, a mover's, a goal's unseen, a stream's) ends, naming where it stands and the last
     /// reason the console was given; no walk stands silent until its bound.
     pub(super) fn no_progress(&self, pose: Pose2) -> Option<String> {
         let mut sh = self.lock();
@@ -60,7 +62,7 @@ impl LiveSide {
             }
         };
         let still = now - at;
-        (still >= self.wait + PROGRESS_GRACE).then(|| {
+        (still >= self.longest_wait + PROGRESS_GRACE).then(|| {
             format!(
                 "the robot has not moved {PROGRESS_M} m in {:.0} s at ({:.2}, {:.2}){}",
                 still.as_secs_f64(),
@@ -321,6 +323,7 @@ mod tests {
             health: vec![],
             stale_since: Mutex::new(None),
             wait,
+            longest_wait: wait,
             goal,
             radius_m: 0.25,
         }
