@@ -25,6 +25,11 @@ use super::*;
 /// A clock tick (ns): cells keep times in these, from the first stamp (a `u32` lasts 497 days).
 const TICK_NS: u64 = 10_000_000;
 
+/// Ageing reads the time in steps of this many ticks (0.5 s), so that cells age in batches:
+/// read at every frame, ageing alone changed cells in nearly every version of a live walk,
+/// and every version was refitted (the map updates' latency rose from 19 to 27 ms median).
+const READ_STEP_TICKS: u32 = 50;
+
 /// The map's time: the latest stamp seen, in ticks from the first (ticks count from 1, so 0
 /// reads "never").
 #[derive(Debug, Clone, Copy, Default)]
@@ -44,7 +49,8 @@ impl Clock {
     /// Whether evidence from tick `at` is older than `age_s` now (never for `at` 0: no
     /// evidence is not old evidence).
     pub(super) fn older(&self, at: u32, age_s: f64) -> bool {
-        at > 0 && f64::from(self.now.saturating_sub(at)) * (TICK_NS as f64 * 1e-9) > age_s
+        let now = self.now - self.now % READ_STEP_TICKS;
+        at > 0 && f64::from(now.saturating_sub(at)) * (TICK_NS as f64 * 1e-9) > age_s
     }
 }
 
@@ -228,11 +234,11 @@ mod tests {
         };
         assert!(mover_at(2.02, 0.02) && !mover_at(0.02, 4.02));
         assert_eq!(movers.iter().filter(|m| **m).count(), 1);
-        b.advance(4 * S + S / 10);
+        b.advance(4 * S + 6 * S / 10);
         assert_eq!(
             at(&b, 2.02, 0.02),
             Cell::Unknown,
-            "the mover's cell, 3.1 s on"
+            "the mover's cell, 3.6 s on"
         );
         assert_eq!(at(&b, 0.02, 4.02), Cell::Occupied, "the wall's");
         let (_, aged) = b.finish_aged().unwrap();
@@ -299,7 +305,7 @@ mod tests {
         assert_eq!(at(&b, 2.02, -0.98), Cell::Occupied, "the desk top stays");
     }
 
-    /// Free floor no sensor confirms is unknown after 10 s, where a person may have stepped
+    /// Free floor no sensor confirms is unknown after 10 s (read in 0.5 s steps), where a person may have stepped
     /// out of view since; the robot's own footprint stays free.
     #[test]
     fn free_floor_unconfirmed_ages_to_unknown_but_the_footprint_stays_free() {
@@ -308,7 +314,7 @@ mod tests {
         b.add_footprint([0.02, 0.02]);
         b.advance(9 * S);
         assert_eq!(at(&b, 2.02, 0.02), Cell::Free);
-        b.advance(10 * S + S / 5);
+        b.advance(10 * S + 6 * S / 10);
         assert_eq!(at(&b, 2.02, 0.02), Cell::Unknown);
         assert_eq!(at(&b, 0.02, 0.02), Cell::Free, "the footprint");
         let (_, aged) = b.finish_aged().unwrap();
@@ -347,6 +353,9 @@ mod tests {
         assert_eq!(c.now, 501);
         c.advance(0);
         assert_eq!(c.now, 501);
-        assert!(c.older(1, 4.99) && !c.older(1, 5.0) && !c.older(0, 0.0));
+        // (Read in steps of 0.5 s.)
+        assert!(c.older(1, 4.9) && !c.older(1, 5.0) && !c.older(0, 0.0));
+        c.advance(106 * S);
+        assert!(c.older(1, 5.5));
     }
 }
