@@ -35,6 +35,26 @@ pub(super) fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f6
     out
 }
 
+/// Stamps may go back by this much (s) across streams (a LiDAR sweep's stamp and a camera
+/// frame's) before the robot is taken to have restarted.
+pub(super) const STAMPS_BACK_S: f64 = 1.0;
+
+/// Whether `stamp` (s, of `stream`) lies more than `STAMPS_BACK_S` before the latest stamp
+/// mapped (a restarted robot: its `world` reset too, so the map is no longer its own), said;
+/// else `latest` keeps the newest.
+pub(super) fn stamps_back(latest: &mut Option<f64>, stream: &str, stamp: f64) -> Option<String> {
+    match *latest {
+        Some(l) if stamp < l - STAMPS_BACK_S => Some(format!(
+            "{stream}'s stamps went back {:.1} s (to {stamp:.3} s from {l:.3} s): the robot restarted? Its `world` is no longer the map's: nothing more is mapped",
+            l - stamp
+        )),
+        _ => {
+            *latest = Some(latest.map_or(stamp, |l| l.max(stamp)));
+            None
+        }
+    }
+}
+
 /// The world thread's settings.
 pub(super) struct WorldJob {
     pub(super) queue: Arc<FrameQueue>,
@@ -67,6 +87,8 @@ impl WorldJob {
         // the walk's events in the recording.
         let mut clock: Option<(std::time::Instant, u64)> = None;
         let mut mapped: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+        // The latest stamp mapped (s, the robot's clock), and whether the stamps went back.
+        let mut latest: Option<f64> = None;
         while !self.stop.load(Ordering::Relaxed) {
             self.lock().heartbeat = Some(std::time::Instant::now());
             self.write_events(clock, &mut record_error);
@@ -87,6 +109,18 @@ impl WorldJob {
             // The kinds a source told (a Foxglove server's, from its first clouds).
             let kinds = self.lock().kinds.clone();
             for f in &frames {
+                // A robot that restarted stamps from its new start, in a `world` that reset:
+                // nothing more goes into this map, the robot stands and the walk ends, named.
+                if let Some(why) = f
+                    .timestamp_mono
+                    .and_then(|t| stamps_back(&mut latest, &f.stream, t))
+                {
+                    tracing::warn!("{why}");
+                    let mut sh = self.lock();
+                    sh.end.get_or_insert(why);
+                    sh.news.notify_one();
+                    continue;
+                }
                 let kind = kinds
                     .get(&*f.stream)
                     .copied()
@@ -550,5 +584,27 @@ impl WorldJob {
             }
             sh.replans.push(r);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Stamps that jitter across streams pass; a jump back of more than a second (a restarted
+    /// robot) is named, and leaves the latest as it was.
+    #[test]
+    fn stamps_that_go_back_more_than_a_second_are_named() {
+        let mut latest = None;
+        for t in [100.0, 100.1, 99.95, 100.2, 99.3] {
+            assert_eq!(stamps_back(&mut latest, "lidar", t), None, "{t}");
+        }
+        assert_eq!(latest, Some(100.2));
+        let why = stamps_back(&mut latest, "forward-tis-dfm27up/depth/points", 3.0).unwrap();
+        assert!(
+            why.contains("went back 97.2 s") && why.contains("restarted"),
+            "{why}"
+        );
+        assert_eq!(latest, Some(100.2));
     }
 }
