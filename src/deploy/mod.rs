@@ -483,13 +483,17 @@ impl Walked {
     }
 }
 
+/// A path's length (m), both walks' bound is made of it.
+pub fn path_length_m(path: &[Pose2]) -> f64 {
+    path.windows(2)
+        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+        .sum()
+}
+
 /// The walk's bound: three times the path at the walking speed, plus 40 s for the waits of
 /// the robot-stop policy (1 + 2 s before its probes) and the settling goto.
 fn bound(path: &[Pose2], speed_mps: f64) -> (Duration, f64) {
-    let length: f64 = path
-        .windows(2)
-        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
-        .sum();
+    let length = path_length_m(path);
     (
         Duration::from_secs_f64(3.0 * length / speed_mps.max(0.05) + 40.0),
         length,

@@ -30,6 +30,12 @@ fn occupied_near(g: &OccupancyGrid, p: [f64; 2]) -> bool {
     })
 }
 
+/// The report of a `map ... --out o` run in `dir` that must have succeeded.
+fn mapped_report(dir: &std::path::Path, o: &std::process::Output) -> serde_json::Value {
+    assert!(o.status.success(), "{}", text(o));
+    serde_json::from_slice(&std::fs::read(dir.join("o/report.json")).unwrap()).unwrap()
+}
+
 /// The cells in which two grids of one shape differ.
 fn cells_differ(a: &OccupancyGrid, b: &OccupancyGrid) -> usize {
     (0..a.height)
@@ -476,9 +482,7 @@ fn stream_faults_are_counted_and_named_and_the_map_survives() {
             "o",
         ],
     );
-    assert!(o.status.success(), "{}", text(&o));
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    let report = mapped_report(tmp.path(), &o);
     let s = &report["live"]["streams"][0];
     println!("{}", serde_json::to_string_pretty(s).unwrap());
     let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
@@ -603,9 +607,7 @@ fn a_session_whose_evidence_aged_replays_cell_for_cell() {
             "s.mcap",
         ],
     );
-    assert!(o.status.success(), "{}", text(&o));
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(tmp.path().join("o/report.json")).unwrap()).unwrap();
+    let report = mapped_report(tmp.path(), &o);
     let aged = &report["live"]["cells_aged"];
     let n: u64 = ["obstacles", "movers", "free"]
         .iter()

@@ -478,7 +478,7 @@ pub async fn walk_live(
                 &live.velocity.mobility,
             )?;
             let (path, planned_on) = first_path(&v, pose, live, &cfg)?;
-            first_length.set(Some(length_m(&path)));
+            first_length.set(Some(super::path_length_m(&path)));
             {
                 let mut sh = shared
                     .lock()

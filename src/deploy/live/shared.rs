@@ -69,16 +69,9 @@ pub(super) struct FilterHeld {
 /// past `cap` (twice the first path's bound from the walk's start, so that replans cannot put
 /// it off for ever).
 pub(super) fn deadline(path: &[Pose2], speed_mps: f64, cap: Option<Instant>) -> Instant {
-    let len = length_m(path);
+    let len = super::super::path_length_m(path);
     let t = Instant::now() + Duration::from_secs_f64(3.0 * len / speed_mps.max(0.05) + 40.0);
     cap.map_or(t, |c| t.min(c))
-}
-
-/// A path's length (m).
-pub(super) fn length_m(path: &[Pose2]) -> f64 {
-    path.windows(2)
-        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
-        .sum()
 }
 
 /// A live map not updated for this long stands the robot.
