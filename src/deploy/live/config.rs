@@ -63,8 +63,9 @@ pub struct Prior {
 impl Prior {
     /// The prior's cells at each cell of `shape` (its frame placed in `world`), each the worst
     /// (occupied, then unknown, then free) of the prior's cells under the cell's corners and
-    /// centre: an obstacle is never thinned by the resampling (with the same resolution and a
-    /// translation, every prior cell a live cell overlaps holds one of its corners).
+    /// centre: with the same resolution and a translation no obstacle is thinned (every prior
+    /// cell a live cell overlaps holds one of its corners); under a rotation the five points
+    /// are a sample (a property test checks rotations up to 0.05 rad).
     pub(super) fn resample(
         &self,
         shape: &pipeline::grid::OccupancyGrid,
