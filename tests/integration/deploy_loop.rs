@@ -396,6 +396,24 @@ async fn a_settling_goto_that_fails_at_the_goal_is_not_a_blockage() {
     assert!((p.x - goal.x).hypot(p.y - goal.y) < 0.15, "{p:?}");
 }
 
+/// A settling goto that runs past its budget (here: every goto runs, the robot standing, for
+/// its first 60 s; the budget is 30 s) where the robot already stands within the arrival
+/// tolerance is arrival too, the robot stood; farther off, the timeout ends the walk.
+#[tokio::test(start_paused = true)]
+async fn a_settling_goto_that_hunts_at_the_goal_past_its_budget_is_arrival() {
+    let d = config(Follow::Velocity, [3.6, 3.0]);
+    let (walked, m) = walk_lab_room(&d, "hunt-goto=60", std::future::pending()).await;
+    assert!(walked.arrived().is_some(), "{}", walked.outcome());
+    let goal = d.world_from_map
+        * Pose2 {
+            x: 3.6,
+            y: 3.0,
+            yaw: 0.0,
+        };
+    let p = m.pose().unwrap();
+    assert!((p.x - goal.x).hypot(p.y - goal.y) < 0.15, "{p:?}");
+}
+
 /// The goal's THETA: the robot ends facing it (the settling goto turns it); without one it
 /// keeps its arrival heading.
 #[tokio::test(start_paused = true)]

@@ -3,7 +3,9 @@
 /// Faults to inject. Parsed from `--faults` as comma-separated items: `refuse`, `drop=S`
 /// (close the commanding connection S seconds of simulated time after it was granted the
 /// privilege; observers stay connected), `fail-goto=S` (every
-/// goto reports `failure` for its first S seconds, then runs), `steal=S` (another client takes
+/// goto reports `failure` for its first S seconds, then runs), `hunt-goto=S` (every goto
+/// runs for its first S seconds without ending, the robot standing, as a goto hunting about a
+/// target within its tolerance's width does), `steal=S` (another client takes
 /// the privilege S seconds after it was granted), `warn` (a warning beside every reply),
 /// `delay=MS` (replies wait MS real milliseconds), `disconnect=keep|stand` (what the robot does
 /// when the commanding client goes away; default stand), `half-open=S` (S seconds after the
@@ -25,6 +27,7 @@ pub struct Faults {
     pub refuse: bool,
     pub drop_after_s: Option<f64>,
     pub fail_goto_s: Option<f64>,
+    pub hunt_goto_s: Option<f64>,
     pub steal_after_s: Option<f64>,
     pub warn: bool,
     pub delay_ms: u64,
@@ -82,6 +85,7 @@ impl Faults {
                 "stream-garbage" => f.stream.garbage_every = Some(every(v)?),
                 "drop" => f.drop_after_s = Some(num(v)?),
                 "fail-goto" => f.fail_goto_s = Some(num(v)?),
+                "hunt-goto" => f.hunt_goto_s = Some(num(v)?),
                 "steal" => f.steal_after_s = Some(num(v)?),
                 "warn" => f.warn = true,
                 "delay" => f.delay_ms = num(v)? as u64,
@@ -96,7 +100,7 @@ impl Faults {
                 },
                 _ => {
                     return Err(bad(format!(
-                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME, refuse-mobility, stream-stall=S:D, stream-cut=S, stream-torn=N, stream-skew=N, stream-garbage=N)"
+                        "unknown fault `{k}` (refuse, drop=S, fail-goto=S, hunt-goto=S, steal=S, warn, delay=MS, disconnect=keep|stand, half-open=S, stall=S, block=S:D, mode=NAME, refuse-mobility, stream-stall=S:D, stream-cut=S, stream-torn=N, stream-skew=N, stream-garbage=N)"
                     )));
                 }
             }
@@ -120,7 +124,7 @@ mod tests {
     #[test]
     fn every_fault_parses() {
         let f = Faults::parse(
-            "refuse, drop=5,fail-goto=2,steal=3,warn,delay=40,disconnect=keep,half-open=1.5,stall=2,block=3:4,mode=sitting,refuse-mobility,stream-stall=1:2,stream-cut=3,stream-torn=4,stream-skew=5,stream-garbage=6",
+            "refuse, drop=5,fail-goto=2,hunt-goto=7,steal=3,warn,delay=40,disconnect=keep,half-open=1.5,stall=2,block=3:4,mode=sitting,refuse-mobility,stream-stall=1:2,stream-cut=3,stream-torn=4,stream-skew=5,stream-garbage=6",
         )
         .unwrap();
         assert_eq!(
@@ -129,6 +133,7 @@ mod tests {
                 refuse: true,
                 drop_after_s: Some(5.0),
                 fail_goto_s: Some(2.0),
+                hunt_goto_s: Some(7.0),
                 steal_after_s: Some(3.0),
                 warn: true,
                 delay_ms: 40,

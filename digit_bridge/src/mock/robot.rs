@@ -337,6 +337,9 @@ impl Robot {
                         "cannot reach the target (injected)".into(),
                     );
                 }
+                if self.cfg.faults.hunt_goto_s.is_some_and(|f| t - started < f) {
+                    return (STAND, Status::Running, String::new());
+                }
                 let (dx, dy) = (target.x - self.pose.x, target.y - self.pose.y);
                 let d = dx.hypot(dy);
                 let dyaw = wrap_angle(target.yaw - self.pose.yaw);

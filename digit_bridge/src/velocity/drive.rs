@@ -484,6 +484,10 @@ async fn drive(
         on_tick(&tick);
     }
     d.forget_recent();
+    let goal = match *pose_rx.borrow() {
+        Some((p, _, _)) if cfg.keep_arrival_heading => Pose2 { yaw: p.yaw, ..goal },
+        _ => goal,
+    };
     settle(client, goal, cfg, &mut pose_rx, stale, d.stats).await
 }
 
@@ -527,15 +531,25 @@ async fn settle(
             }
         };
         client.forget(refnum);
-        let Some(info) = result? else { break };
-        // A goto that fails where the robot already stands within the arrival tolerance
-        // has nothing left to do: not a stop.
-        let near = pose_rx.borrow().is_some_and(|(p, _, at)| {
-            at.elapsed() <= stale && (p.x - goal.x).hypot(p.y - goal.y) <= arrival_m
-        });
-        if near {
+        // A goto that fails, or does not end in its budget, where the robot already stands
+        // within the arrival tolerance has nothing left to do: not a stop (the robot is
+        // stood). A goto to a target a few centimetres away can hunt about it for ever:
+        // the pelvis sways 2 cm while the legs move, and the goto's tolerance is 5 cm.
+        let near = || {
+            pose_rx.borrow().is_some_and(|(p, _, at)| {
+                at.elapsed() <= stale && (p.x - goal.x).hypot(p.y - goal.y) <= arrival_m
+            })
+        };
+        let info = match result {
+            Ok(None) => break,
+            Ok(Some(info)) => info,
+            Err(e @ FollowError::Timeout { .. }) if !near() => return Err(e),
+            Err(FollowError::Timeout { secs, .. }) => format!("no success within {secs:.0} s"),
+            Err(e) => return Err(e),
+        };
+        if near() {
             tracing::info!(
-                "the settling goto reports failure ({info}), but the robot is within {arrival_m:.2} m of the goal"
+                "the settling goto: {info}, but the robot is within {arrival_m:.2} m of the goal"
             );
             follow::stop(client).await;
             break;

@@ -107,6 +107,9 @@ pub struct VelocityConfig {
     pub settle_radius_m: f64,
     pub position_tolerance_m: f64,
     pub orientation_tolerance_rad: f64,
+    /// The settling goto keeps the heading the robot arrived with (no heading was asked for
+    /// at the goal) instead of turning to the path's last one.
+    pub keep_arrival_heading: bool,
     /// A pose older than this many periods stops the robot.
     pub stale_periods: f64,
     /// Robot stops: stand, probe, end at the last.
@@ -132,6 +135,7 @@ impl Default for VelocityConfig {
             settle_radius_m: 0.08,
             position_tolerance_m: 0.05,
             orientation_tolerance_rad: 0.2,
+            keep_arrival_heading: false,
             stale_periods: 3.0,
             stops: StopPolicy::default(),
             mobility: Mobility::default(),

@@ -172,9 +172,13 @@ pub struct LiveConfig {
 }
 
 impl LiveConfig {
+    /// Without a `goal_theta` the walk ends facing as it arrived.
     pub fn new(velocity: VelocityConfig, goal: [f64; 2], goal_theta: Option<f64>) -> Self {
         LiveConfig {
-            velocity,
+            velocity: VelocityConfig {
+                keep_arrival_heading: goal_theta.is_none(),
+                ..velocity
+            },
             follow_margin_m: 0.1,
             goal,
             goal_theta,

@@ -35,6 +35,41 @@ pub(super) fn remaining(path: &[Pose2], seg: &mut usize, p: [f64; 2]) -> Vec<[f6
     out
 }
 
+/// Of the `movers` (cell centres) within `MOVER_ON_PATH_M` of the path `left` (from the robot
+/// on), the first along it: what the robot waits for and looks at. A mover whose nearest point
+/// on the path is where the path begins lies beside or behind the robot (a wall's cell taken
+/// for a mover, a person passing behind): it closes nothing ahead, and looking at it would
+/// turn the robot's cameras away from the way.
+pub(super) fn first_mover_ahead(
+    left: &[[f64; 2]],
+    movers: impl Iterator<Item = [f64; 2]>,
+) -> Option<[f64; 2]> {
+    let at = |q: [f64; 2]| Pose2 {
+        x: q[0],
+        y: q[1],
+        yaw: 0.0,
+    };
+    let mut best: Option<([f64; 2], f64)> = None;
+    for p in movers {
+        // The nearest point on the path: its distance, how far along the path it lies.
+        let mut near = (f64::INFINITY, 0.0);
+        let mut along = 0.0;
+        for s in left.windows(2) {
+            let (d, t) = digit_bridge::protocol::segment_distance(p, at(s[0]), at(s[1]));
+            let len = (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]);
+            if d < near.0 {
+                near = (d, along + t * len);
+            }
+            along += len;
+        }
+        let (d, station) = near;
+        if d <= MOVER_ON_PATH_M && station > 0.0 && best.is_none_or(|(_, b)| station < b) {
+            best = Some((p, station));
+        }
+    }
+    best.map(|(p, _)| p)
+}
+
 /// Stamps may go back by this much (s) across streams (a LiDAR sweep's stamp and a camera
 /// frame's) before the robot is taken to have restarted.
 pub(super) const STAMPS_BACK_S: f64 = 1.0;
@@ -355,8 +390,7 @@ impl WorldJob {
         self.replan(v, pose, reason, counted);
     }
 
-    /// The nearest mover (`Version::movers`) within `MOVER_ON_PATH_M` of the path left from
-    /// `pose`, if any.
+    /// The first mover ahead on the path left from `pose` (`first_mover_ahead`), if any.
     pub(super) fn mover_on_path(&self, v: &Version, pose: Pose2) -> Option<[f64; 2]> {
         if !v.movers.iter().any(|m| *m) {
             return None;
@@ -367,26 +401,11 @@ impl WorldJob {
         };
         let left = remaining(&path, &mut seg, [pose.x, pose.y]);
         let g = &v.filter.grid;
-        let mut best: Option<([f64; 2], f64)> = None;
-        for (k, _) in v.movers.iter().enumerate().filter(|(_, m)| **m) {
-            let p = g.cell_center(k % g.width, k / g.width);
-            let d = left
-                .windows(2)
-                .map(|s| {
-                    let at = |q: [f64; 2]| Pose2 {
-                        x: q[0],
-                        y: q[1],
-                        yaw: 0.0,
-                    };
-                    digit_bridge::protocol::segment_distance(p, at(s[0]), at(s[1])).0
-                })
-                .fold(f64::INFINITY, f64::min);
-            let from_robot = (p[0] - pose.x).hypot(p[1] - pose.y);
-            if d <= MOVER_ON_PATH_M && best.is_none_or(|(_, b)| from_robot < b) {
-                best = Some((p, from_robot));
-            }
-        }
-        best.map(|(p, _)| p)
+        let cells = v.movers.iter().enumerate().filter(|(_, m)| **m);
+        first_mover_ahead(
+            &left,
+            cells.map(|(k, _)| g.cell_center(k % g.width, k / g.width)),
+        )
     }
 
     /// Replans from `pose` on `v`; `counted`: a failure is the second in a row.
@@ -606,5 +625,25 @@ mod tests {
             "{why}"
         );
         assert_eq!(latest, Some(100.2));
+    }
+
+    /// The mover waited for is the first ahead on the path: not a nearer one behind or beside
+    /// where the robot stands (it turned the robot round, its cameras away from the door), not
+    /// one farther than `MOVER_ON_PATH_M` from the path.
+    #[test]
+    fn the_mover_waited_for_is_the_first_ahead_on_the_path() {
+        // From (1, 2) east to (3, 2), then north to (3, 4).
+        let left = [[1.0, 2.0], [3.0, 2.0], [3.0, 4.0]];
+        let first = |m: &[[f64; 2]]| first_mover_ahead(&left, m.iter().copied());
+        let behind = [0.1, 2.0];
+        let beside = [1.0, 2.6];
+        let door = [2.5, 2.1];
+        let later = [3.4, 3.5];
+        let far = [1.8, 3.6];
+        assert_eq!(first(&[behind, beside]), None);
+        assert_eq!(first(&[behind, later, door, beside]), Some(door));
+        assert_eq!(first(&[far, later]), Some(later));
+        assert_eq!(first(&[far]), None);
+        assert_eq!(first(&[]), None);
     }
 }
