@@ -17,8 +17,69 @@ use rand::rngs::ChaCha8Rng;
 /// Depth frames per second.
 pub const DEPTH_RATE_HZ: f64 = 15.0;
 
-/// The world as the dynamic obstacles at these centres make it.
+/// The world as the dynamic obstacles and people at these centres make it.
 type MovedWorld = (Vec<[f64; 2]>, std::sync::Arc<World>);
+
+/// The robot's radius (m) people stop for (the planner's default `robot_radius_m`).
+const ROBOT_RADIUS_M: f64 = 0.25;
+
+/// A dynamic obstacle or a person where it is now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Present {
+    pub center: [f64; 2],
+    pub shape: Shape,
+    /// Bottom and top heights above the floor.
+    pub z: [f64; 2],
+    /// Seen by the robot's own avoidance only (`Dynamic::unseen`).
+    pub unseen: bool,
+}
+
+/// A footprint: an axis-aligned box's size, or a person's radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    Box([f64; 2]),
+    Disc(f64),
+}
+
+impl Present {
+    /// The distance from `xy` to its footprint (0 inside).
+    pub fn distance(&self, xy: [f64; 2]) -> f64 {
+        let (dx, dy) = (xy[0] - self.center[0], xy[1] - self.center[1]);
+        match self.shape {
+            Shape::Box(size) => {
+                let ex = (dx.abs() - size[0] / 2.0).max(0.0);
+                let ey = (dy.abs() - size[1] / 2.0).max(0.0);
+                ex.hypot(ey)
+            }
+            Shape::Disc(r) => (dx.hypot(dy) - r).max(0.0),
+        }
+    }
+
+    /// As a scene obstacle (a person an upright cylinder).
+    fn obstacle(&self) -> pipeline::sim::Obstacle {
+        let (center, z) = (self.center, self.z);
+        match self.shape {
+            Shape::Box(size) => pipeline::sim::Obstacle::Box {
+                center,
+                size,
+                yaw: 0.0,
+                z,
+            },
+            Shape::Disc(radius) => pipeline::sim::Obstacle::Cylinder { center, radius, z },
+        }
+    }
+}
+
+/// What moves in the scene: when each dynamic obstacle appeared (the mock's clock), each
+/// person's walk, where the robot was last seen, and the world with those present now
+/// (rebuilt when they change).
+#[derive(Default)]
+struct Moving {
+    appeared: Vec<Option<f64>>,
+    walkers: Vec<pipeline::sim::Walker>,
+    robot: Option<[f64; 2]>,
+    world: Option<MovedWorld>,
+}
 
 /// A scene whose solids make no mesh to cast rays at.
 #[derive(Debug, Clone, thiserror::Error)]
@@ -31,9 +92,7 @@ pub struct SceneSensors {
     world: World,
     streams: Vec<(StreamSpec, Sensor)>,
     rng: Mutex<ChaCha8Rng>,
-    /// When each of the scene's dynamic obstacles appeared (the mock's clock), and the world
-    /// with those present now (rebuilt when they change).
-    dynamic: Mutex<(Vec<Option<f64>>, Option<MovedWorld>)>,
+    moving: Mutex<Moving>,
     /// The footprints of the scene's solids in the body's height band (what Digit's own
     /// obstacle map holds of the fixed scene).
     footprints: Vec<Vec<[f64; 2]>>,
@@ -103,7 +162,11 @@ impl SceneSensors {
             })
             .collect();
         let rng = Mutex::new(ChaCha8Rng::seed_from_u64(scene.seed));
-        let dynamic = Mutex::new((vec![None; scene.dynamic.len()], None));
+        let moving = Mutex::new(Moving {
+            appeared: vec![None; scene.dynamic.len()],
+            walkers: vec![Default::default(); scene.people.len()],
+            ..Moving::default()
+        });
         let footprints = scene
             .solids()
             .into_iter()
@@ -115,35 +178,38 @@ impl SceneSensors {
             world,
             streams,
             rng,
-            dynamic,
+            moving,
             footprints,
         })
     }
 
-    /// The dynamic obstacles present at `t_s` (the mock's clock) with the robot's base at
-    /// `base_xy`: each one's centre, size and heights. An obstacle appears at its time, or the first
-    /// time this is asked with the robot within its distance.
-    pub fn dynamic_at(&self, t_s: f64, base_xy: [f64; 2]) -> Vec<([f64; 2], [f64; 2], [f64; 2])> {
-        self.present(t_s, Some(base_xy))
-            .into_iter()
-            .map(|(o, c)| (c, o.size, o.z))
-            .collect()
+    /// The scene seen.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
     }
 
-    /// The dynamic obstacles present at `t_s`, each with its centre now; with the base at
-    /// `base_xy`, those it comes near appear.
-    fn present(
-        &self,
-        t_s: f64,
-        base_xy: Option<[f64; 2]>,
-    ) -> Vec<(&pipeline::sim::Dynamic, [f64; 2])> {
-        let Ok(mut d) = self.dynamic.lock() else {
+    /// The dynamic obstacles and people present at `t_s` (the mock's clock) with the robot's
+    /// base at `base_xy`. An obstacle appears at its time, or the first time this is asked
+    /// with the robot within its distance; people walk on, stopping for the robot.
+    pub fn dynamic_at(&self, t_s: f64, base_xy: [f64; 2]) -> Vec<Present> {
+        self.present(t_s, Some(base_xy))
+    }
+
+    /// What moves, present at `t_s`, where it is now; with the base at `base_xy` (else where
+    /// it was last seen), those it comes near appear, and people step on.
+    fn present(&self, t_s: f64, base_xy: Option<[f64; 2]>) -> Vec<Present> {
+        let Ok(mut guard) = self.moving.lock() else {
             return vec![];
         };
-        self.scene
+        let m = &mut *guard;
+        if base_xy.is_some() {
+            m.robot = base_xy;
+        }
+        let mut out: Vec<Present> = self
+            .scene
             .dynamic
             .iter()
-            .zip(d.0.iter_mut())
+            .zip(m.appeared.iter_mut())
             .filter_map(|(o, appeared)| {
                 let near = o
                     .appear_within_m
@@ -152,27 +218,43 @@ impl SceneSensors {
                 if appeared.is_none() && (o.appear_at_s.is_some_and(|a| t_s >= a) || near) {
                     *appeared = Some(t_s);
                 }
-                let c = o.center_after(t_s - (*appeared)?)?;
-                Some((o, c))
+                Some(Present {
+                    center: o.center_after(t_s - (*appeared)?)?,
+                    shape: Shape::Box(o.size),
+                    z: o.z,
+                    unseen: o.unseen,
+                })
             })
-            .collect()
+            .collect();
+        // Before the robot is seen, people appear by their time only.
+        let robot = m.robot.unwrap_or([f64::INFINITY; 2]);
+        for (p, w) in self.scene.people.iter().zip(m.walkers.iter_mut()) {
+            if let Some(at) = w.step(p, t_s, robot, ROBOT_RADIUS_M) {
+                out.push(Present {
+                    center: at.center,
+                    shape: Shape::Disc(p.radius),
+                    z: [0.0, p.height],
+                    unseen: false,
+                });
+            }
+        }
+        out
     }
 
-    /// What the sensors see at `t_s`: the scene, with its dynamic obstacles where they are
-    /// (the `unseen` ones left out).
+    /// What the sensors see at `t_s`: the scene, with its dynamic obstacles and people where
+    /// they are (the `unseen` ones left out).
     fn world_at(&self, t_s: f64, base_xy: [f64; 2]) -> Option<std::sync::Arc<World>> {
-        if self.scene.dynamic.iter().all(|o| o.unseen) {
+        if self.scene.people.is_empty() && self.scene.dynamic.iter().all(|o| o.unseen) {
             return None;
         }
-        let present: Vec<([f64; 2], [f64; 2], [f64; 2])> = self
+        let present: Vec<Present> = self
             .present(t_s, Some(base_xy))
             .into_iter()
-            .filter(|(o, _)| !o.unseen)
-            .map(|(o, c)| (c, o.size, o.z))
+            .filter(|o| !o.unseen)
             .collect();
-        let centers: Vec<[f64; 2]> = present.iter().map(|p| p.0).collect();
-        let mut d = self.dynamic.lock().ok()?;
-        if let Some((c, w)) = &d.1
+        let centers: Vec<[f64; 2]> = present.iter().map(|p| p.center).collect();
+        let mut m = self.moving.lock().ok()?;
+        if let Some((c, w)) = &m.world
             && *c == centers
         {
             return Some(w.clone());
@@ -180,18 +262,9 @@ impl SceneSensors {
         let mut scene = self.scene.clone();
         scene
             .obstacles
-            .extend(
-                present
-                    .iter()
-                    .map(|&(center, size, z)| pipeline::sim::Obstacle::Box {
-                        center,
-                        size,
-                        yaw: 0.0,
-                        z,
-                    }),
-            );
+            .extend(present.iter().map(Present::obstacle));
         let w = std::sync::Arc::new(World::new(&scene).ok()?);
-        d.1 = Some((centers, w.clone()));
+        m.world = Some((centers, w.clone()));
         Some(w)
     }
 }
@@ -210,7 +283,7 @@ impl Sensors for SceneSensors {
     }
 
     /// Every solid of the scene in the body's height band (walls, furniture), the dynamic
-    /// obstacles present (the `unseen` ones too): the nearest's distance from `xy`.
+    /// obstacles and people present (the `unseen` ones too): the nearest's distance from `xy`.
     fn clearance_m(&self, t_s: f64, xy: [f64; 2]) -> f64 {
         let fixed = self
             .footprints
@@ -220,10 +293,8 @@ impl Sensors for SceneSensors {
         // A point looked at ahead makes nothing appear: only the base does, as it renders.
         self.present(t_s, None)
             .into_iter()
-            .filter(|(o, _)| in_body_band(o.z))
-            .map(|(o, c)| {
-                pipeline::geom::distance_to_polygon(&pipeline::geom::rect(c, o.size, 0.0), xy)
-            })
+            .filter(|o| in_body_band(o.z))
+            .map(|o| o.distance(xy))
             .fold(fixed, f64::min)
     }
 

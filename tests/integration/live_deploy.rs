@@ -13,7 +13,7 @@ use digit_bridge::velocity::VelocityConfig;
 use digit_planner::deploy::WorldFromMap;
 use digit_planner::deploy::live::{Frames, LiveConfig, LiveWalked, Prior, walk_live};
 use digit_planner::ros_live::FoxgloveLive;
-use digit_planner::sim_sensors::SceneSensors;
+use digit_planner::sim_sensors::{Present, SceneSensors};
 
 /// The sensors of lab_room's scene (a VLP-16 and three depth cameras on the pelvis).
 fn sensors_of_lab_room() -> String {
@@ -46,13 +46,15 @@ goal = [5.0, 2.0]
     pipeline::sim::Scene::from_toml(&text).unwrap()
 }
 
-/// The robot's true poses (with the mock's clock) while it walks, every 20 ms.
-type Track = Arc<std::sync::Mutex<Vec<(f64, Pose2, f64)>>>;
+/// The robot's true poses (with the mock's clock) while it walks, every 20 ms, and what
+/// moved around it then (people are where they walked, so they are read while it walks).
+type Track = Arc<std::sync::Mutex<(Vec<(f64, Pose2, f64)>, Vec<Vec<Present>>)>>;
 
 struct Outcome {
     walked: LiveWalked,
     track: Vec<(f64, Pose2, f64)>,
-    sensors: Arc<SceneSensors>,
+    /// At each sample of `track`, the dynamic obstacles and people present.
+    moving: Vec<Vec<Present>>,
 }
 
 /// How a test walk is set up.
@@ -71,6 +73,8 @@ struct Walk<'a> {
     ros: Option<WorldFromMap>,
     /// The Foxglove server fails this long after it started, this way.
     ros_stop_after: Option<(Duration, super::ros_bridge::Fault)>,
+    /// Digit's own obstacle avoidance (the mock's), sent with every motion.
+    avoidance: bool,
 }
 
 impl Default for Walk<'_> {
@@ -83,21 +87,20 @@ impl Default for Walk<'_> {
             record: None,
             ros: None,
             ros_stop_after: None,
+            avoidance: true,
         }
     }
 }
 
-/// The realistic mock at (0.6, 2.0) seeing `sensors`, served on 127.0.0.1:0 in process.
+/// The realistic mock where its scene's walk begins, seeing `sensors`, served on
+/// 127.0.0.1:0 in process.
 async fn serve_mock(
     sensors: &Arc<SceneSensors>,
     faults: &str,
 ) -> (Arc<Mock>, std::net::SocketAddr, tokio::task::JoinHandle<()>) {
+    let [_, x, y, yaw] = sensors.scene().trajectory.poses[0];
     let mock = Arc::new(Mock::start(MockConfig {
-        pose: Pose2 {
-            x: 0.6,
-            y: 2.0,
-            yaw: 0.0,
-        },
+        pose: Pose2 { x, y, yaw },
         faults: Faults::parse(faults).unwrap(),
         realism: Some(Realism::default()),
         sensors: Some(sensors.clone()),
@@ -124,17 +127,21 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
         record,
         ros,
         ros_stop_after,
+        avoidance,
     } = how;
     let sensors = Arc::new(SceneSensors::new(scene).unwrap());
     let (mock, addr, server) = serve_mock(&sensors, faults).await;
     let track: Track = Arc::default();
-    let (t2, m2) = (track.clone(), mock.clone());
+    let (t2, m2, s2) = (track.clone(), mock.clone(), sensors.clone());
     let sampler = tokio::spawn(async move {
         let mut iv = tokio::time::interval(Duration::from_millis(20));
         loop {
             iv.tick().await;
             if let (Some(p), Some(t), Some(v)) = (m2.pose(), m2.time(), m2.velocity()) {
-                t2.lock().unwrap().push((t, p, v.vx.abs()));
+                let around = s2.dynamic_at(t, [p.x, p.y]);
+                let mut tr = t2.lock().unwrap();
+                tr.0.push((t, p, v.vx.abs()));
+                tr.1.push(around);
             }
         }
     });
@@ -180,6 +187,10 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     let mut live = LiveConfig::new(
         VelocityConfig {
             speed_mps: 0.4,
+            mobility: digit_bridge::protocol::Mobility {
+                avoid_obstacles: avoidance,
+                ..Default::default()
+            },
             ..Default::default()
         },
         goal,
@@ -206,31 +217,24 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     .await;
     sampler.abort();
     server.abort();
-    let track = track.lock().unwrap().clone();
+    let (track, moving) = track.lock().unwrap().clone();
     Outcome {
         walked,
         track,
-        sensors,
+        moving,
     }
-}
-
-/// The distance from the robot's centre at `p` to a box of `size` centred at `c`.
-fn box_clearance(p: Pose2, c: [f64; 2], size: [f64; 2]) -> f64 {
-    let dx = ((p.x - c[0]).abs() - size[0] / 2.0).max(0.0);
-    let dy = ((p.y - c[1]).abs() - size[1] / 2.0).max(0.0);
-    dx.hypot(dy)
 }
 
 /// The smallest distance from the robot's true centre to a dynamic obstacle while it moved
 /// faster than 0.05 m/s.
 fn closest_while_moving(o: &Outcome) -> f64 {
     let mut best = f64::INFINITY;
-    for &(t, p, v) in &o.track {
+    for (&(_, p, v), around) in o.track.iter().zip(&o.moving) {
         if v <= 0.05 {
             continue;
         }
-        for (c, size, _) in o.sensors.dynamic_at(t, [p.x, p.y]) {
-            best = best.min(box_clearance(p, c, size));
+        for d in around {
+            best = best.min(d.distance([p.x, p.y]));
         }
     }
     best
@@ -240,16 +244,14 @@ fn closest_while_moving(o: &Outcome) -> f64 {
 /// clearance to a dynamic obstacle there) and the replans.
 fn print_walk(o: &Outcome) {
     let mut next = f64::NEG_INFINITY;
-    for &(t, p, v) in &o.track {
+    for (&(t, p, v), around) in o.track.iter().zip(&o.moving) {
         if t < next {
             continue;
         }
         next = t + 0.5;
-        let c = o
-            .sensors
-            .dynamic_at(t, [p.x, p.y])
+        let c = around
             .iter()
-            .map(|&(c, size, _)| box_clearance(p, c, size))
+            .map(|d| d.distance([p.x, p.y]))
             .fold(f64::INFINITY, f64::min);
         eprintln!(
             "  t {t:6.2} at ({:.2}, {:.2}, {:+.2}) {v:.2} m/s, clearance {c:.3}",
@@ -585,11 +587,8 @@ appear_within_m = 0.5
     let clear: Vec<(f64, f64, f64)> = o
         .track
         .iter()
-        .filter_map(|&(t, p, v)| {
-            let d = o.sensors.dynamic_at(t, [p.x, p.y]);
-            let &(c, size, _) = d.first()?;
-            Some((t, box_clearance(p, c, size), v))
-        })
+        .zip(&o.moving)
+        .filter_map(|(&(t, p, v), around)| Some((t, around.first()?.distance([p.x, p.y]), v)))
         .collect();
     assert!(
         !clear.is_empty(),
@@ -775,23 +774,25 @@ async fn door_walk(dynamic: &str) -> Outcome {
     walk(scene(DOOR_WALL, dynamic), [4.6, 2.0], Walk::default()).await
 }
 
-/// A person (0.5 m square, 1.7 m tall) steps into the door once the robot is within 2.6 m of
+/// A person (0.25 m radius, 1.7 m tall) steps into the door once the robot is within 2.6 m of
 /// it, stands there 8 s and is gone: the robot stands short of them, looking at them, waits
 /// (a mover holds the way up to 20 s, structure 10 s), and walks through, never touching
 /// them; its walk takes at most the walk without them plus the 8 s the door was shut, plus
-/// 30 %. (23.8 and 24.4 s in 2 runs, bar 27.0 s; before movers were told and waited for, the
-/// walk ended at 13 s with the way called closed.)
+/// 30 %. (19.5-20.8 s in 3 runs, bar 27.0 s. Before movers were told and waited for, the
+/// walk ended at 13 s with the way called closed; before the mover waited for had to lie ahead
+/// on the path, the robot turned round to look at a wall's cell behind it and took 23-27 s.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_person_standing_in_the_door_is_waited_for_and_the_robot_walks_through() {
     let person = r#"
-[[dynamic]]
-center = [3.5, 2.0]
-size = [0.5, 0.5]
-z = [0.0, 1.7]
+[[people]]
+path = [[3.5, 2.0]]
+stand_s = [8.0]
 appear_within_m = 2.6
-vanish_after_s = 8.0
 "#;
     let o = door_walk(person).await;
+    if std::env::var_os("LIVE_PRINT").is_some() {
+        print_walk(&o);
+    }
     let w = &o.walked;
     eprintln!(
         "end {:?}; {:.1} s, replans {:?}",
@@ -811,8 +812,175 @@ vanish_after_s = 8.0
     assert!(w.walk_s <= bar, "{:.1} s, bar {bar:.1} s", w.walk_s);
 }
 
+/// A hall (12 x 6 m) with the lab's sensors and `people` in it, the robot standing at
+/// `start` (x, y, yaw).
+fn hall(start: [f64; 3], people: &str) -> pipeline::sim::Scene {
+    let [x, y, yaw] = start;
+    let text = format!(
+        r#"name = "hall"
+seed = 5
+[room]
+min = [0.0, 0.0]
+max = [12.0, 6.0]
+{people}
+[trajectory]
+poses = [[0.0, {x}, {y}, {yaw}], [1.0, {x}, {y}, {yaw}]]
+{sensors}
+[planning]
+start = [{x}, {y}]
+goal = [9.0, 3.0]
+"#,
+        sensors = sensors_of_lab_room()
+    );
+    pipeline::sim::Scene::from_toml(&text).unwrap()
+}
+
+/// The hall walk: from (1, 3) facing the goal (9, 3).
+const HALL_START: [f64; 3] = [1.0, 3.0, 0.0];
+const HALL_GOAL: [f64; 2] = [9.0, 3.0];
+
+/// The hall walk without people, seconds (`the_hall_walks_without_people`, opt-in: 22.1 and
+/// 22.8 s).
+const HALL_WALK_S: f64 = 22.5;
+/// The walk back: from (5, 3) facing away from the goal (1, 3); without people 15.1 and
+/// 15.3 s.
+const BACK_START: [f64; 3] = [5.0, 3.0, 0.0];
+const BACK_GOAL: [f64; 2] = [1.0, 3.0];
+const BACK_WALK_S: f64 = 15.2;
+
+/// A walk among people, judged as issue "People come and go" asks: no contact (the robot's
+/// disc never overlaps a person's while it moves: stricter than "while its velocity closes
+/// the gap"), arrival within 0.15 m, and a walk time within the same walk without people
+/// (`alone_s`) plus the time the ground truth had no way at 0.5 m (`shut_s`), plus 30 %. The
+/// mock's own avoidance is off (the bars are our map's and filter's alone) unless
+/// `PEOPLE_AVOIDANCE` is set; its stops are printed.
+async fn among_people(
+    scene: pipeline::sim::Scene,
+    goal: [f64; 2],
+    alone_s: f64,
+    shut_s: f64,
+) -> Outcome {
+    let avoidance = std::env::var_os("PEOPLE_AVOIDANCE").is_some();
+    let o = walk(
+        scene,
+        goal,
+        Walk {
+            avoidance,
+            ..Walk::default()
+        },
+    )
+    .await;
+    if std::env::var_os("LIVE_PRINT").is_some() {
+        print_walk(&o);
+    }
+    let w = &o.walked;
+    let closest = closest_while_moving(&o);
+    eprintln!(
+        "end {:?}; {:.1} s (alone {alone_s:.1} s, shut {shut_s:.1} s), closest to a person while moving {closest:.3} m, {} replans, robot stops {} (avoidance {})",
+        w.end,
+        w.walk_s,
+        w.replans.len(),
+        w.stats.robot_stops,
+        if avoidance { "on" } else { "off" }
+    );
+    assert!(closest > 0.25, "contact: {closest:.3} m");
+    let end = w.end.as_ref().expect("arrived");
+    assert!((end.x - goal[0]).hypot(end.y - goal[1]) < 0.15, "{end:?}");
+    let bar = (alone_s + shut_s) * 1.3;
+    assert!(w.walk_s <= bar, "{:.1} s, bar {bar:.1} s", w.walk_s);
+    o
+}
+
+/// Opt-in: the two hall walks without people, for `HALL_WALK_S` and `BACK_WALK_S`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "baselines, measured by hand"]
+async fn the_hall_walks_without_people() {
+    for (start, goal) in [(HALL_START, HALL_GOAL), (BACK_START, BACK_GOAL)] {
+        let o = walk(hall(start, ""), goal, Walk::default()).await;
+        eprintln!(
+            "{start:?} -> {goal:?}: end {:?}; {:.1} s",
+            o.walked.end, o.walked.walk_s
+        );
+        assert!(o.walked.end.is_ok());
+    }
+}
+
+/// Opt-in: a person crosses the whole hall at 0.5 m/s, 5 m ahead of the robot when they
+/// set off, across its path, and leaves. (23.6 s, bar 29.2 s; closest 2.25 m.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "about 30 s of real time"]
+async fn a_person_crossing_the_hall_ahead() {
+    let person = r#"
+[[people]]
+path = [[6.0, 0.4], [6.0, 5.6]]
+speed = 0.5
+appear_at_s = 0.0
+"#;
+    among_people(hall(HALL_START, person), HALL_GOAL, HALL_WALK_S, 0.0).await;
+}
+
+/// Opt-in: a person walks beside the robot, 0.8 m to its left, for 5 m, then turns away and
+/// leaves. (24.1 s, bar 29.2 s; closest 0.58 m.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "about 30 s of real time"]
+async fn a_person_walking_beside_the_robot_then_leaving() {
+    let person = r#"
+[[people]]
+path = [[1.2, 3.8], [6.2, 3.8], [6.2, 5.6]]
+speed = 0.4
+appear_at_s = 0.0
+"#;
+    among_people(hall(HALL_START, person), HALL_GOAL, HALL_WALK_S, 0.0).await;
+}
+
+/// Opt-in: three people cross the hall at different times and speeds, the second the
+/// other way. Fails its time bar today (33.1 and 33.8 s, bar 29.2 s; no contact, closest
+/// 0.54 m, arrival): the first person's track across the hall is a wall in the map until it
+/// ages, and the robot, going round its end, turned a full circle in place over 7 s while 22
+/// replans followed the person north.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "about 30 s of real time"]
+async fn three_people_crossing_at_different_times() {
+    let people = r#"
+[[people]]
+path = [[4.0, 0.4], [4.0, 5.6]]
+speed = 0.6
+appear_at_s = 2.0
+
+[[people]]
+path = [[6.5, 5.6], [6.5, 0.4]]
+speed = 0.8
+appear_at_s = 6.0
+
+[[people]]
+path = [[8.0, 0.4], [8.0, 5.6]]
+speed = 0.5
+appear_at_s = 10.0
+"#;
+    among_people(hall(HALL_START, people), HALL_GOAL, HALL_WALK_S, 0.0).await;
+}
+
+/// Opt-in: the goal lies behind the robot; a person walks up behind it, stops 0.7 m behind
+/// (centre to centre) on the way to the goal, below the LiDAR's near field and out of the
+/// forward camera's view, and stays. The robot turns, sees them, and walks round them.
+/// Fails its time bar today (25.6 and 25.7 s, bar 19.8 s; no contact, closest 0.52 m,
+/// arrival): it turned left towards the person first, stood 6.5 s while 12 replans met them,
+/// and went round them to the right.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "about 20 s of real time"]
+async fn a_person_who_stops_behind_the_robot_and_stays() {
+    let person = r#"
+[[people]]
+path = [[5.0, 5.6], [4.3, 3.0]]
+speed = 0.8
+appear_at_s = 0.0
+stays = true
+"#;
+    among_people(hall(BACK_START, person), BACK_GOAL, BACK_WALK_S, 0.0).await;
+}
+
 /// The door walk with the door open all along, seconds: `the_door_walk_without_the_person`
-/// (opt-in), 12.8 s in 2 runs.
+/// (opt-in), 11.3-13.0 s in 4 runs.
 const DOOR_OPEN_WALK_S: f64 = 12.8;
 
 /// Opt-in: the door walk without the person, for `DOOR_OPEN_WALK_S`.

@@ -23,7 +23,10 @@ pub use record::{
     Recording, SCENE_METADATA, SimError, Written, gt_path, optical_frame, pose_at, simulate,
     write_files, write_mcap,
 };
-pub use scene::{Dynamic, Obstacle, Scene, SceneError, Sensor, Solid, TfRoot};
+pub use scene::{
+    Dynamic, Obstacle, Person, Place, STOP_AHEAD_M, Scene, SceneError, Sensor, Solid, Speed,
+    TfRoot, Walker,
+};
 pub use sensors::{
     Patrol, VLP16_RATE_HZ, body_from_optical, patrol, render_moving, vlp16_elevations_deg,
 };

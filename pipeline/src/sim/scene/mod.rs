@@ -9,7 +9,10 @@ use serde::Deserialize;
 
 use crate::geom::{self, P2};
 
+mod people;
 mod validate;
+
+pub use people::{Person, Place, STOP_AHEAD_M, Speed, Walker};
 
 /// Why a scene file was refused; names the TOML key (and line, for syntax errors).
 #[derive(Debug, thiserror::Error)]
@@ -46,6 +49,10 @@ pub struct Scene {
     /// them; recordings of the scene do not).
     #[serde(default)]
     pub dynamic: Vec<Dynamic>,
+    /// People who come, walk their paths and go (the mock's sensors and its avoidance see
+    /// them; recordings of the scene do not).
+    #[serde(default)]
+    pub people: Vec<Person>,
     pub trajectory: Trajectory,
     pub sensors: Vec<Sensor>,
     #[serde(default)]
@@ -387,7 +394,7 @@ pub struct Solid {
 }
 
 /// A scene that adds to another: `extends = "OTHER.toml"` (relative to this file) and more
-/// `[[obstacles]]` and `[[dynamic]]`, nothing else.
+/// `[[obstacles]]`, `[[dynamic]]` and `[[people]]`, nothing else.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Extension {
@@ -396,12 +403,14 @@ struct Extension {
     obstacles: Vec<Obstacle>,
     #[serde(default)]
     dynamic: Vec<Dynamic>,
+    #[serde(default)]
+    people: Vec<Person>,
 }
 
 impl Scene {
     /// Reads, parses and validates the scene at `path`. A file with an `extends` key is the
     /// scene it names (relative to the file; one that extends none) with the file's
-    /// `[[obstacles]]` and `[[dynamic]]` added, so that a scene with people in it is the
+    /// `[[obstacles]]`, `[[dynamic]]` and `[[people]]` added, so that a scene with people in it is the
     /// room's file and the people, not a copy of the room.
     pub fn read(path: &std::path::Path) -> Result<Self, SceneError> {
         let text = |p: &std::path::Path| {
@@ -426,6 +435,7 @@ impl Scene {
             .map_err(|e| SceneError::Toml(format!("{} (extended): {e}", base_path.display())))?;
         scene.obstacles.extend(ext.obstacles);
         scene.dynamic.extend(ext.dynamic);
+        scene.people.extend(ext.people);
         scene.validate()?;
         Ok(scene)
     }

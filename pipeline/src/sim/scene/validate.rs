@@ -7,6 +7,7 @@ impl Scene {
     pub(super) fn validate(&self) -> Result<(), SceneError> {
         self.validate_room()?;
         self.validate_dynamic()?;
+        self.validate_people()?;
         self.validate_obstacles()?;
         self.validate_trajectory()?;
         self.validate_sensors()?;
@@ -26,6 +27,63 @@ impl Scene {
                 "room",
                 "wall height and thickness must be positive",
             ));
+        }
+        Ok(())
+    }
+
+    /// Validates the `[[people]]`.
+    fn validate_people(&self) -> Result<(), SceneError> {
+        for (i, p) in self.people.iter().enumerate() {
+            let key = format!("people[{i}]");
+            let n = p.path.len();
+            if n == 0 || !p.path.iter().flatten().all(|x| x.is_finite()) {
+                return Err(invalid(
+                    format!("{key}.path"),
+                    "give at least one waypoint, every coordinate finite",
+                ));
+            }
+            for (k, v) in [("radius", p.radius), ("height", p.height)] {
+                if !(v > 0.0 && v.is_finite()) {
+                    return Err(invalid(format!("{key}.{k}"), "must be positive and finite"));
+                }
+            }
+            let legs = n - 1;
+            let speeds = match &p.speed {
+                Speed::All(v) => vec![*v],
+                Speed::Legs(v) if v.len() == legs => v.clone(),
+                Speed::Legs(v) => {
+                    return Err(invalid(
+                        format!("{key}.speed"),
+                        format!("one speed, or one per leg ({legs}), not {}", v.len()),
+                    ));
+                }
+            };
+            if !speeds.iter().all(|v| *v > 0.0 && v.is_finite()) {
+                return Err(invalid(
+                    format!("{key}.speed"),
+                    "must be positive and finite (m/s)",
+                ));
+            }
+            if !(p.stand_s.is_empty() || p.stand_s.len() == n) {
+                return Err(invalid(
+                    format!("{key}.stand_s"),
+                    format!("one per waypoint ({n}), or none, not {}", p.stand_s.len()),
+                ));
+            }
+            if !p.stand_s.iter().all(|v| *v >= 0.0 && v.is_finite()) {
+                return Err(invalid(format!("{key}.stand_s"), "must be >= 0 and finite"));
+            }
+            for (k, v) in [
+                ("appear_at_s", p.appear_at_s),
+                ("appear_within_m", p.appear_within_m),
+            ] {
+                if v.is_some_and(|v| !(v >= 0.0 && v.is_finite())) {
+                    return Err(invalid(format!("{key}.{k}"), "must be >= 0 and finite"));
+                }
+            }
+            if p.appear_at_s.is_none() && p.appear_within_m.is_none() {
+                return Err(invalid(key, "give appear_at_s or appear_within_m"));
+            }
         }
         Ok(())
     }
