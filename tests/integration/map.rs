@@ -626,3 +626,188 @@ fn a_session_whose_evidence_aged_replays_cell_for_cell() {
     let differ = cells_differ(&live, &again);
     assert_eq!(differ, 0, "replay of the session differs in {differ} cells");
 }
+
+/// The rule for what a robot walked past (issue "People come and go", item 2): out of every
+/// sensor's view (beside the robot, below the LiDAR's lowest ring there, between the forward
+/// and rear cameras' fields) a desk cell once seen occupied is never read free; its evidence
+/// ages to unknown. The robot sees the desk on its way in, stands beside it for a minute, then
+/// turns to it and walks at it at 0.4 m/s: the desk's near edge is occupied again before the
+/// robot's disc is within its stopping distance (0.08 m at 1 m/s^2) of it (29 of 30 cells;
+/// 26 before beams stopped forgetting in their last 0.25 m). Known gap, counted and printed:
+/// in view, a beam through where a cell's hits were frees it, and 2 of the desk's 165 cells
+/// (8 before) read free while the robot turns to it. Also seen: the desk's cells are taken for
+/// a mover's (the floor under the top was seen before the top) and age in seconds, not 30 s.
+/// Rendered by the mock's sensors from scripted poses, on their stamps; the minute standing is
+/// looked at once a second.
+#[test]
+fn a_desk_left_out_of_view_for_a_minute_is_never_free_and_is_seen_again_before_the_robot_reaches_it()
+ {
+    use digit_bridge::mock::Sensors;
+    use nalgebra::{Isometry3, Vector3};
+    let sensors_text = {
+        let text = std::fs::read_to_string(root().join("recordings/scenes/lab_room.toml")).unwrap();
+        let (at, end) = (
+            text.find("[[sensors]]").unwrap(),
+            text.find("[planning]").unwrap(),
+        );
+        text[at..end].to_string()
+    };
+    // The desk: 0.8 m x 0.6 m, its top 0.75 m up, its near edge 0.6 m to the left of where
+    // the robot stands (3.0, 3.2) facing +x.
+    let (desk_x, desk_y) = ([2.6, 3.4], [3.8, 4.4]);
+    let scene = pipeline::sim::Scene::from_toml(&format!(
+        r#"name = "desk"
+seed = 3
+[room]
+min = [0.0, 0.0]
+max = [8.0, 6.0]
+[[obstacles]]
+kind = "table"
+center = [3.0, 4.1]
+size = [0.8, 0.6]
+height = 0.75
+[trajectory]
+poses = [[0.0, 0.5, 3.2, 0.0], [1.0, 0.5, 3.2, 0.0]]
+{sensors_text}
+[planning]
+start = [0.5, 3.2]
+goal = [3.0, 3.2]
+"#
+    ))
+    .unwrap();
+    let sensors = digit_planner::sim_sensors::SceneSensors::new(scene).unwrap();
+    // The scripted walk: in to (3.0, 3.2) at 0.4 m/s, a minute standing, a turn to the desk
+    // at 0.8 rad/s, then at it at 0.4 m/s.
+    let (walked_in, stood, turned) = (6.25, 66.25, 66.25 + std::f64::consts::FRAC_PI_2 / 0.8);
+    let pose = |t: f64| -> [f64; 3] {
+        if t < walked_in {
+            [0.5 + 0.4 * t, 3.2, 0.0]
+        } else if t < stood {
+            [3.0, 3.2, 0.0]
+        } else if t < turned {
+            [3.0, 3.2, 0.8 * (t - stood)]
+        } else {
+            [3.0, 3.2 + 0.4 * (t - turned), std::f64::consts::FRAC_PI_2]
+        }
+    };
+    let cfg = digit_planner::mapping::for_digit_streams(&pipeline::Config::default());
+    let mut live = pipeline::live::LiveMap::new(&cfg);
+    // The desk's footprint, one cell in from its edges (or its near edge's row of cells):
+    // each cell and how it reads.
+    let desk_cells = |g: &OccupancyGrid, near_only: bool| -> Vec<((i64, i64), Cell)> {
+        let res = g.resolution_m;
+        let mut out = vec![];
+        let mut y = desk_y[0] + res;
+        while y < desk_y[1] - res && (!near_only || y < desk_y[0] + 2.0 * res) {
+            let mut x = desk_x[0] + res;
+            while x < desk_x[1] - res {
+                // Cells by where they are: the live map's grid grows as it sees more.
+                if let Some((c, r)) = g.cell_of([x, y]) {
+                    let key = ((x / res).floor() as i64, (y / res).floor() as i64);
+                    out.push((key, g.get(c, r)));
+                }
+                x += res;
+            }
+            y += res;
+        }
+        out
+    };
+    let count =
+        |cells: &[((i64, i64), Cell)], k: Cell| cells.iter().filter(|(_, c)| *c == k).count();
+    let mut ever_occupied = std::collections::HashSet::new();
+    let mut freed_in_view = std::collections::HashSet::new();
+    // Frames: LiDAR at 10 Hz, each camera at 5 Hz while walking or turning, once a second
+    // while standing.
+    let streams = sensors.streams();
+    let (mut t, end) = (0.0f64, turned + 1.0);
+    let (mut seen_in, mut aged, mut at_stopping) = (None, None, None);
+    let mut step = 0u64;
+    while t < end {
+        let standing = (walked_in + 0.5..stood).contains(&t);
+        let [x, y, yaw] = pose(t);
+        let base = Isometry3::new(
+            Vector3::new(x, y, digit_bridge::mock::PELVIS_HEIGHT_M),
+            Vector3::new(0.0, 0.0, yaw),
+        );
+        for s in &streams {
+            let kind = digit_planner::mapping::kind_of(&s.name);
+            let every = match (standing, kind) {
+                (true, _) => 10,
+                (false, pipeline::ingest::SensorKind::Lidar) => 1,
+                (false, _) => 2,
+            };
+            if !step.is_multiple_of(every) {
+                continue;
+            }
+            let flat = sensors.render(s, t, &|_| base);
+            let points: Vec<[f32; 3]> = flat
+                .chunks_exact(s.format.channels())
+                .map(|p| [p[0], p[1], p[2]])
+                .filter(|p| p.iter().any(|v| *v != 0.0))
+                .collect();
+            let frame = pipeline::live::LiveFrame {
+                stream: &s.name,
+                kind,
+                stamp_ns: (t * 1e9) as u64,
+                points: &points,
+                world_from_base: base,
+                base_from_sensor: s.base_from_sensor,
+            };
+            digit_planner::mapping::take::<std::io::Cursor<Vec<u8>>>(&mut live, &cfg, &frame, None)
+                .unwrap();
+        }
+        let g = live.grid().unwrap();
+        let cells = desk_cells(&g, false);
+        for &(at, c) in &cells {
+            if c == Cell::Free && ever_occupied.contains(&at) {
+                // Out of view it must not happen; in view, a beam through where the hits
+                // were frees a cell (the known gap, counted).
+                assert!(
+                    t >= stood,
+                    "desk cell {at:?}, seen occupied, read free at {t:.1} s, out of view, the robot at ({x:.2}, {y:.2}, {yaw:.2})"
+                );
+                freed_in_view.insert(at);
+            }
+            if c == Cell::Occupied {
+                ever_occupied.insert(at);
+            }
+        }
+        if t < walked_in + 0.5 {
+            seen_in = Some((count(&cells, Cell::Occupied), ever_occupied.len()));
+        }
+        if (walked_in + 45.0..walked_in + 46.0).contains(&t) {
+            aged = Some((count(&cells, Cell::Unknown), cells.len()));
+        }
+        // The robot's disc within its stopping distance of the desk's near edge.
+        if at_stopping.is_none() && y + 0.25 + 0.08 >= desk_y[0] {
+            let near = desk_cells(&g, true);
+            at_stopping = Some((t, count(&near, Cell::Occupied), near.len()));
+        }
+        step += 1;
+        t = step as f64 * 0.1;
+    }
+    let (seen_in, aged, at_stopping) = (seen_in.unwrap(), aged.unwrap(), at_stopping.unwrap());
+    println!(
+        "desk cells occupied walking in {} (ever {}); unknown after 45 s beside it {} of {}; near edge occupied at the stopping distance ({:.1} s) {} of {}; seen occupied, then read free while turned to it: {}",
+        seen_in.0,
+        seen_in.1,
+        aged.0,
+        aged.1,
+        at_stopping.0,
+        at_stopping.1,
+        at_stopping.2,
+        freed_in_view.len()
+    );
+    assert!(
+        seen_in.1 * 10 >= aged.1 * 9,
+        "the desk was seen on the way in: {seen_in:?}"
+    );
+    assert!(
+        aged.0 * 10 >= aged.1 * 9,
+        "out of view, its evidence aged: {aged:?}"
+    );
+    assert!(
+        at_stopping.1 * 10 >= at_stopping.2 * 8,
+        "seen again before the robot was within its stopping distance: {at_stopping:?}"
+    );
+}
