@@ -62,29 +62,6 @@ pub(super) const FORGET_CAP: u8 = 12;
 /// at 2 cm (and a precision of 0.92, 0.94, 0.94).
 pub(super) const FORGET_NEAR_M: f64 = 0.01;
 
-/// `forget`: a beam forgets nothing in the last this much (m, in the plane) before its end.
-/// A beam that passes just over a surface's hits lands on that surface a little farther on (a
-/// desk top grazed at 4 degrees: 15 cm past a hit it passed 1 cm over), and so erased desk tops
-/// near the end of their own beams: a desk seen from 2 m read free in one frame of three, and
-/// its cells, hit again, were taken for a mover's and aged in seconds. A beam through where a
-/// person stood ends on what is behind them, farther away.
-pub(super) const FORGET_SHORT_M: f64 = 0.25;
-
-/// The part of the beam from `o` to `p` that forgets: to `FORGET_SHORT_M` short of `p` in the
-/// plane, at the beam's heights there; `None` for a beam no longer than that.
-pub(super) fn forgetting_part(o: Labelled, p: Labelled) -> Option<Labelled> {
-    let (dx, dy) = (p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]);
-    let length = dx.hypot(dy);
-    if !(length > FORGET_SHORT_M) {
-        return None;
-    }
-    let s = 1.0 - FORGET_SHORT_M / length;
-    Some(Labelled {
-        xy: [o.xy[0] + s * dx, o.xy[1] + s * dy],
-        h: o.h + s * (p.h - o.h),
-    })
-}
-
 /// One height voxel of a cell (`forget`): its score, and the heights its hits spanned while it
 /// scored, in 1/255ths of the voxel from its bottom.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

@@ -138,14 +138,10 @@ pub(super) struct FanFrame {
 }
 
 impl Fan {
-    /// The bin of the beam from `f.o` to `p` and the beam, as binned: the part of it that
-    /// forgets (`forgetting_part`; `UNBINNED` when there is none, or when it passes outside
-    /// the columns' heights: `pass` lowers nothing outside them).
+    /// The bin of the beam from `f.o` to `p` and the beam, as binned (`UNBINNED` when the
+    /// beam passes outside the columns' heights: `pass` lowers nothing outside them).
     pub(super) fn entry(f: &FanFrame, p: &Labelled) -> (u32, FanBeam) {
         let (o, h_band, res, inv) = (f.o, f.h_band, f.res, f.per_cell);
-        let Some(p) = &forgetting_part(o, *p) else {
-            return (UNBINNED, FanBeam::default());
-        };
         let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
         let length = (d[0] * d[0] + d[1] * d[1]).sqrt();
         // The part of the beam within the heights.

@@ -659,9 +659,6 @@ mod tests {
     /// `forget` as it was first written, for one beam: every cell of the beam, looked up one by
     /// one.
     fn forget_beam_cell_by_cell(b: &mut GridBuilder, o: Labelled, p: Labelled) {
-        let Some(p) = forgetting_part(o, p) else {
-            return;
-        };
         let res = b.cfg.resolution_m;
         let end = b.index(p.xy);
         let (d, dh) = ([p.xy[0] - o.xy[0], p.xy[1] - o.xy[1]], p.h - o.h);
