@@ -632,11 +632,13 @@ fn a_session_whose_evidence_aged_replays_cell_for_cell() {
 /// and rear cameras' fields) a desk cell once seen occupied is never read free; its evidence
 /// ages to unknown. The robot sees the desk on its way in, stands beside it for a minute, then
 /// turns to it and walks at it at 0.4 m/s: the desk's near edge is occupied again before the
-/// robot's disc is within its stopping distance (0.08 m at 1 m/s^2) of it (29 of 30 cells;
-/// 26 before beams stopped forgetting in their last 0.25 m). Known gap, counted and printed:
-/// in view, a beam through where a cell's hits were frees it, and 2 of the desk's 165 cells
-/// (8 before) read free while the robot turns to it. Also seen: the desk's cells are taken for
-/// a mover's (the floor under the top was seen before the top) and age in seconds, not 30 s.
+/// robot's disc is within its stopping distance (0.08 m at 1 m/s^2) of it (26 of 30 cells).
+/// Known gap, counted and printed: in view, a beam through where a cell's hits were frees it
+/// (rays under the top to the floor below it pass within 1 cm of its hits), and 8 of the
+/// desk's 165 cells read free while the robot turns to it. (Beams that forget nothing in
+/// their last 0.25 m made that 2, and 29 of 30, but kept people's trails.) Also seen: the
+/// desk's cells are taken for a mover's (the floor under the top was seen before the top)
+/// and age in seconds, not 30 s.
 /// Rendered by the mock's sensors from scripted poses, on their stamps; the minute standing is
 /// looked at once a second.
 #[test]
