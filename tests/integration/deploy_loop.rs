@@ -383,9 +383,14 @@ async fn walk_lab_room(
 /// fails for its first 5 s) is arrival, not a blockage.
 #[tokio::test(start_paused = true)]
 async fn a_settling_goto_that_fails_at_the_goal_is_not_a_blockage() {
+    arrives_at_the_goal_despite("fail-goto=5").await;
+}
+
+/// A velocity walk to (3.6, 3.0) on the mock with `faults`: it arrives, within 0.15 m.
+async fn arrives_at_the_goal_despite(faults: &str) {
     let d = config(Follow::Velocity, [3.6, 3.0]);
-    let (walked, m) = walk_lab_room(&d, "fail-goto=5", std::future::pending()).await;
-    assert!(walked.arrived().is_some(), "{}", walked.outcome());
+    let (walked, m) = walk_lab_room(&d, faults, std::future::pending()).await;
+    assert!(walked.arrived().is_some(), "{faults}: {}", walked.outcome());
     let goal = d.world_from_map
         * Pose2 {
             x: 3.6,
@@ -393,7 +398,7 @@ async fn a_settling_goto_that_fails_at_the_goal_is_not_a_blockage() {
             yaw: 0.0,
         };
     let p = m.pose().unwrap();
-    assert!((p.x - goal.x).hypot(p.y - goal.y) < 0.15, "{p:?}");
+    assert!((p.x - goal.x).hypot(p.y - goal.y) < 0.15, "{faults}: {p:?}");
 }
 
 /// A settling goto that runs past its budget (here: every goto runs, the robot standing, for
@@ -401,17 +406,7 @@ async fn a_settling_goto_that_fails_at_the_goal_is_not_a_blockage() {
 /// tolerance is arrival too, the robot stood; farther off, the timeout ends the walk.
 #[tokio::test(start_paused = true)]
 async fn a_settling_goto_that_hunts_at_the_goal_past_its_budget_is_arrival() {
-    let d = config(Follow::Velocity, [3.6, 3.0]);
-    let (walked, m) = walk_lab_room(&d, "hunt-goto=60", std::future::pending()).await;
-    assert!(walked.arrived().is_some(), "{}", walked.outcome());
-    let goal = d.world_from_map
-        * Pose2 {
-            x: 3.6,
-            y: 3.0,
-            yaw: 0.0,
-        };
-    let p = m.pose().unwrap();
-    assert!((p.x - goal.x).hypot(p.y - goal.y) < 0.15, "{p:?}");
+    arrives_at_the_goal_despite("hunt-goto=60").await;
 }
 
 /// The goal's THETA: the robot ends facing it (the settling goto turns it); without one it

@@ -16,7 +16,7 @@ use digit_planner::ros_live::FoxgloveLive;
 use digit_planner::sim_sensors::{Present, SceneSensors};
 
 /// The sensors of lab_room's scene (a VLP-16 and three depth cameras on the pelvis).
-fn sensors_of_lab_room() -> String {
+pub fn sensors_of_lab_room() -> String {
     let text =
         std::fs::read_to_string(super::root().join("recordings/scenes/lab_room.toml")).unwrap();
     let at = text.find("[[sensors]]").unwrap();

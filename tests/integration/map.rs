@@ -646,14 +646,7 @@ fn a_desk_left_out_of_view_for_a_minute_is_never_free_and_is_seen_again_before_t
  {
     use digit_bridge::mock::Sensors;
     use nalgebra::{Isometry3, Vector3};
-    let sensors_text = {
-        let text = std::fs::read_to_string(root().join("recordings/scenes/lab_room.toml")).unwrap();
-        let (at, end) = (
-            text.find("[[sensors]]").unwrap(),
-            text.find("[planning]").unwrap(),
-        );
-        text[at..end].to_string()
-    };
+    let sensors_text = super::live_deploy::sensors_of_lab_room();
     // The desk: 0.8 m x 0.6 m, its top 0.75 m up, its near edge 0.6 m to the left of where
     // the robot stands (3.0, 3.2) facing +x.
     let (desk_x, desk_y) = ([2.6, 3.4], [3.8, 4.4]);

@@ -73,17 +73,7 @@ impl Scene {
             if !p.stand_s.iter().all(|v| *v >= 0.0 && v.is_finite()) {
                 return Err(invalid(format!("{key}.stand_s"), "must be >= 0 and finite"));
             }
-            for (k, v) in [
-                ("appear_at_s", p.appear_at_s),
-                ("appear_within_m", p.appear_within_m),
-            ] {
-                if v.is_some_and(|v| !(v >= 0.0 && v.is_finite())) {
-                    return Err(invalid(format!("{key}.{k}"), "must be >= 0 and finite"));
-                }
-            }
-            if p.appear_at_s.is_none() && p.appear_within_m.is_none() {
-                return Err(invalid(key, "give appear_at_s or appear_within_m"));
-            }
+            appearing(&key, p.appear_at_s, p.appear_within_m, None)?;
         }
         Ok(())
     }
@@ -102,18 +92,7 @@ impl Scene {
                     "center, velocity and z must be finite, z rising",
                 ));
             }
-            for (k, v) in [
-                ("appear_at_s", d.appear_at_s),
-                ("appear_within_m", d.appear_within_m),
-                ("vanish_after_s", d.vanish_after_s),
-            ] {
-                if v.is_some_and(|v| !(v >= 0.0 && v.is_finite())) {
-                    return Err(invalid(format!("{key}.{k}"), "must be >= 0 and finite"));
-                }
-            }
-            if d.appear_at_s.is_none() && d.appear_within_m.is_none() {
-                return Err(invalid(key, "give appear_at_s or appear_within_m"));
-            }
+            appearing(&key, d.appear_at_s, d.appear_within_m, d.vanish_after_s)?;
         }
         Ok(())
     }
@@ -330,4 +309,27 @@ impl Scene {
         }
         Ok(())
     }
+}
+
+/// When something that moves (`key`) appears and vanishes: each time given >= 0 and finite,
+/// and a way to appear.
+fn appearing(
+    key: &str,
+    at_s: Option<f64>,
+    within_m: Option<f64>,
+    vanish_after_s: Option<f64>,
+) -> Result<(), SceneError> {
+    for (k, v) in [
+        ("appear_at_s", at_s),
+        ("appear_within_m", within_m),
+        ("vanish_after_s", vanish_after_s),
+    ] {
+        if v.is_some_and(|v| !(v >= 0.0 && v.is_finite())) {
+            return Err(invalid(format!("{key}.{k}"), "must be >= 0 and finite"));
+        }
+    }
+    if at_s.is_none() && within_m.is_none() {
+        return Err(invalid(key, "give appear_at_s or appear_within_m"));
+    }
+    Ok(())
 }
