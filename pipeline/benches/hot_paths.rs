@@ -110,8 +110,17 @@ fn hot(c: &mut Criterion) {
         world_from_base,
         base_from_sensor: nalgebra::Isometry3::identity(),
     };
+    // Each add 0.1 s after the last, so that ageing's clock runs as on a robot.
+    let mut k = 0u64;
     c.bench_function("live/one_sweep_to_map", |b| {
-        b.iter(|| live.add(black_box(&frame)).unwrap())
+        b.iter(|| {
+            k += 1;
+            let f = pipeline::live::LiveFrame {
+                stamp_ns: k * 100_000_000,
+                ..frame
+            };
+            live.add(black_box(&f)).unwrap()
+        })
     });
 
     // A 848 x 480 depth frame (407,040 points): a camera 1.2 m up, pitched 35 degrees down,
@@ -125,15 +134,17 @@ fn hot(c: &mut Criterion) {
         depth.len(),
         pipeline::ingest::decimate(&depth, voxel).len()
     );
+    let mut k = 0u64;
     c.bench_function("live/one_depth_frame_to_map", |b| {
         b.iter(|| {
+            k += 1;
             let kind = pipeline::ingest::SensorKind::Depth;
             let points = pipeline::ingest::for_the_grid(voxel, kind, black_box(&depth));
             live_depth
                 .add(&pipeline::live::LiveFrame {
                     stream: "forward-chest-realsense-d435/depth/points",
                     kind,
-                    stamp_ns: 0,
+                    stamp_ns: k * 66_666_667,
                     points: &points,
                     world_from_base: nalgebra::Isometry3::identity(),
                     base_from_sensor: nalgebra::Isometry3::translation(0.0, 0.0, 1.2),
