@@ -205,6 +205,7 @@ pub async fn walk_live(
         walk_s: 0.0,
         replans: vec![],
         quiet_retries: 0,
+        stamped_ahead: 0,
         updates: vec![],
         interventions: vec![],
         obstacle_to_command_ms: vec![],
@@ -624,6 +625,7 @@ pub async fn walk_live(
         .collect();
     walked.replans = sh.replans;
     walked.quiet_retries = sh.quiet_retries;
+    walked.stamped_ahead = sh.stamped_ahead;
     walked.updates = sh.updates;
     walked.interventions = interventions;
     walked.ticks = ticks;

@@ -59,6 +59,8 @@ pub struct LiveWalked {
     /// Failed retries while the way was closed, at most one per `REPLAN_EVERY` (not listed
     /// in `replans`).
     pub quiet_retries: u64,
+    /// Frames refused because their stamps ran more than 1 s ahead of this computer's clock.
+    pub stamped_ahead: u64,
     pub updates: Vec<MapUpdate>,
     pub interventions: Vec<Intervention>,
     /// Per replan that found a path: from the receipt of the first frame of the map update
@@ -128,6 +130,7 @@ impl LiveWalked {
             "obstacle_threshold_m": m.obstacle_threshold_m,
             "replans": self.replans,
             "retries_while_closed": self.quiet_retries,
+            "frames_stamped_ahead": self.stamped_ahead,
             "interventions": self.interventions,
             "obstacle_to_command_ms": self.obstacle_to_command_ms,
             "late_ticks": self.late_ticks,

@@ -35,6 +35,8 @@ pub(super) struct Shared {
     pub(super) replans: Vec<Replan>,
     /// Failed retries while the way was closed (not listed in `replans`).
     pub(super) quiet_retries: u64,
+    /// Frames refused for stamps ahead of our clock (`world::STAMPS_AHEAD_S`).
+    pub(super) stamped_ahead: u64,
     pub(super) updates: Vec<MapUpdate>,
     /// Replans made, for their seeds.
     pub(super) n_replans: u64,

@@ -90,6 +90,56 @@ pub(super) fn stamps_back(latest: &mut Option<f64>, stream: &str, stamp: f64) ->
     }
 }
 
+/// A stamp may run ahead of our clock's advance since the first frame by this much (s)
+/// before its frame is refused: a robot clock that jumps forward would otherwise age every
+/// cell at once, and what it stamps is not when it was seen.
+pub(super) const STAMPS_AHEAD_S: f64 = 1.0;
+
+/// The robot's stamps against our clock: the latest mapped (`stamps_back`), the first with
+/// when it came (the anchor for `STAMPS_AHEAD_S`), and the frames refused as ahead.
+#[derive(Debug, Default)]
+pub(super) struct Stamps {
+    latest: Option<f64>,
+    anchor: Option<(f64, std::time::Instant)>,
+    pub(super) ahead: u64,
+}
+
+/// What `Stamps::check` says of a frame.
+#[derive(Debug, PartialEq)]
+pub(super) enum StampSays {
+    Map,
+    /// Stamped more than `STAMPS_AHEAD_S` ahead of our clock: not mapped, counted (said the
+    /// first time).
+    Ahead(String),
+    /// Stamped more than `STAMPS_BACK_S` back: the robot restarted.
+    Back(String),
+}
+
+impl Stamps {
+    /// A frame of `stream` stamped `stamp` (s, the robot's clock), received at `received`.
+    /// Neither a frame ahead nor one back moves the latest stamp, so neither advances ageing.
+    pub(super) fn check(
+        &mut self,
+        stream: &str,
+        stamp: f64,
+        received: std::time::Instant,
+    ) -> StampSays {
+        let (s0, t0) = *self.anchor.get_or_insert((stamp, received));
+        let ours = received.saturating_duration_since(t0).as_secs_f64();
+        let ahead = (stamp - s0) - ours;
+        if ahead > STAMPS_AHEAD_S {
+            self.ahead += 1;
+            return StampSays::Ahead(format!(
+                "{stream}'s stamp {stamp:.3} s runs {ahead:.1} s ahead of this computer's clock since the first frame: the frame is refused (not mapped, and ageing does not advance)"
+            ));
+        }
+        match stamps_back(&mut self.latest, stream, stamp) {
+            Some(why) => StampSays::Back(why),
+            None => StampSays::Map,
+        }
+    }
+}
+
 /// The world thread's settings.
 pub(super) struct WorldJob {
     pub(super) queue: Arc<FrameQueue>,
@@ -122,8 +172,8 @@ impl WorldJob {
         // the walk's events in the recording.
         let mut clock: Option<(std::time::Instant, u64)> = None;
         let mut mapped: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
-        // The latest stamp mapped (s, the robot's clock), and whether the stamps went back.
-        let mut latest: Option<f64> = None;
+        // The robot's stamps: the latest mapped, and how they run against our clock.
+        let mut stamps = Stamps::default();
         while !self.stop.load(Ordering::Relaxed) {
             self.lock().heartbeat = Some(std::time::Instant::now());
             self.write_events(clock, &mut record_error);
@@ -146,15 +196,28 @@ impl WorldJob {
             for f in &frames {
                 // A robot that restarted stamps from its new start, in a `world` that reset:
                 // nothing more goes into this map, the robot stands and the walk ends, named.
-                if let Some(why) = f
-                    .timestamp_mono
-                    .and_then(|t| stamps_back(&mut latest, &f.stream, t))
-                {
-                    tracing::warn!("{why}");
-                    let mut sh = self.lock();
-                    sh.end.get_or_insert(why);
-                    sh.news.notify_one();
-                    continue;
+                // A frame stamped ahead of our clock is refused and counted.
+                let says = f.timestamp_mono.map_or(StampSays::Map, |t| {
+                    stamps.check(&f.stream, t, f.received.into_std())
+                });
+                match says {
+                    StampSays::Map => {}
+                    StampSays::Ahead(why) => {
+                        if stamps.ahead == 1 {
+                            tracing::warn!("{why}; such frames are counted in the report");
+                        } else {
+                            tracing::debug!("{why}");
+                        }
+                        self.lock().stamped_ahead = stamps.ahead;
+                        continue;
+                    }
+                    StampSays::Back(why) => {
+                        tracing::warn!("{why}");
+                        let mut sh = self.lock();
+                        sh.end.get_or_insert(why);
+                        sh.news.notify_one();
+                        continue;
+                    }
                 }
                 let kind = kinds
                     .get(&*f.stream)
@@ -625,6 +688,39 @@ mod tests {
             "{why}"
         );
         assert_eq!(latest, Some(100.2));
+    }
+
+    /// A frame stamped more than 1 s ahead of our clock's advance since the first is refused
+    /// and counted, and moves nothing: the next frame on time is mapped, and a jump back is
+    /// still measured from the latest frame mapped.
+    #[test]
+    fn a_frame_stamped_ahead_of_our_clock_is_refused_and_counted() {
+        let t0 = std::time::Instant::now();
+        let at = |s: f64| t0 + Duration::from_secs_f64(s);
+        let mut st = Stamps::default();
+        assert_eq!(st.check("lidar", 100.0, at(0.0)), StampSays::Map);
+        assert_eq!(
+            st.check("lidar", 100.9, at(0.1)),
+            StampSays::Map,
+            "0.8 s ahead"
+        );
+        let StampSays::Ahead(why) = st.check("lidar", 105.0, at(0.2)) else {
+            panic!("a stamp 4.8 s ahead was mapped")
+        };
+        assert!(
+            why.contains("4.8 s ahead") && why.contains("refused"),
+            "{why}"
+        );
+        assert_eq!(st.ahead, 1);
+        // The refused frame moved nothing: 100.3 s is not 4.7 s back; a jump back counts from
+        // 100.9 s, the latest mapped.
+        assert_eq!(st.check("lidar", 100.3, at(0.3)), StampSays::Map);
+        assert_eq!(st.check("lidar", 99.95, at(0.4)), StampSays::Map);
+        assert!(matches!(
+            st.check("lidar", 99.8, at(0.5)),
+            StampSays::Back(_)
+        ));
+        assert_eq!(st.ahead, 1);
     }
 
     /// The mover waited for is the first ahead on the path: not a nearer one behind or beside
