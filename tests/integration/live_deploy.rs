@@ -16,7 +16,7 @@ use digit_planner::ros_live::FoxgloveLive;
 use digit_planner::sim_sensors::{Present, SceneSensors};
 
 /// The sensors of lab_room's scene (a VLP-16 and three depth cameras on the pelvis).
-pub fn sensors_of_lab_room() -> String {
+fn sensors_of_lab_room() -> String {
     let text =
         std::fs::read_to_string(super::root().join("recordings/scenes/lab_room.toml")).unwrap();
     let at = text.find("[[sensors]]").unwrap();
@@ -24,26 +24,44 @@ pub fn sensors_of_lab_room() -> String {
     text[at..end].to_string()
 }
 
-/// A 7 m x 4 m room, a few `obstacles` and `dynamic` ones (TOML), lab_room's sensors.
-fn scene(obstacles: &str, dynamic: &str) -> pipeline::sim::Scene {
+/// A room from (0, 0) to `max` with lab_room's sensors, `contents` (TOML: obstacles, dynamic
+/// ones, people) in it, the robot standing at `start` (x, y, yaw), planning to `goal`.
+pub fn room_scene(
+    (name, seed): (&str, u64),
+    max: [f64; 2],
+    start: [f64; 3],
+    goal: [f64; 2],
+    contents: &str,
+) -> pipeline::sim::Scene {
+    let ([mx, my], [x, y, yaw], [gx, gy]) = (max, start, goal);
     let text = format!(
-        r#"name = "live"
-seed = 5
+        r#"name = "{name}"
+seed = {seed}
 [room]
 min = [0.0, 0.0]
-max = [7.0, 4.0]
-{obstacles}
-{dynamic}
+max = [{mx:?}, {my:?}]
+{contents}
 [trajectory]
-poses = [[0.0, 0.6, 2.0, 0.0], [1.0, 0.6, 2.0, 0.0]]
+poses = [[0.0, {x:?}, {y:?}, {yaw:?}], [1.0, {x:?}, {y:?}, {yaw:?}]]
 {sensors}
 [planning]
-start = [0.6, 2.0]
-goal = [5.0, 2.0]
+start = [{x:?}, {y:?}]
+goal = [{gx:?}, {gy:?}]
 "#,
         sensors = sensors_of_lab_room()
     );
     pipeline::sim::Scene::from_toml(&text).unwrap()
+}
+
+/// A 7 m x 4 m room, a few `obstacles` and `dynamic` ones (TOML), lab_room's sensors.
+fn scene(obstacles: &str, dynamic: &str) -> pipeline::sim::Scene {
+    room_scene(
+        ("live", 5),
+        [7.0, 4.0],
+        [0.6, 2.0, 0.0],
+        [5.0, 2.0],
+        &format!("{obstacles}\n{dynamic}"),
+    )
 }
 
 /// The robot's true poses (with the mock's clock) while it walks, every 20 ms, and what
@@ -815,24 +833,7 @@ appear_within_m = 2.6
 /// A hall (12 x 6 m) with the lab's sensors and `people` in it, the robot standing at
 /// `start` (x, y, yaw).
 fn hall(start: [f64; 3], people: &str) -> pipeline::sim::Scene {
-    let [x, y, yaw] = start;
-    let text = format!(
-        r#"name = "hall"
-seed = 5
-[room]
-min = [0.0, 0.0]
-max = [12.0, 6.0]
-{people}
-[trajectory]
-poses = [[0.0, {x}, {y}, {yaw}], [1.0, {x}, {y}, {yaw}]]
-{sensors}
-[planning]
-start = [{x}, {y}]
-goal = [9.0, 3.0]
-"#,
-        sensors = sensors_of_lab_room()
-    );
-    pipeline::sim::Scene::from_toml(&text).unwrap()
+    room_scene(("hall", 5), [12.0, 6.0], start, [9.0, 3.0], people)
 }
 
 /// The hall walk: from (1, 3) facing the goal (9, 3).

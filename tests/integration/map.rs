@@ -646,30 +646,16 @@ fn a_desk_left_out_of_view_for_a_minute_is_never_free_and_is_seen_again_before_t
  {
     use digit_bridge::mock::Sensors;
     use nalgebra::{Isometry3, Vector3};
-    let sensors_text = super::live_deploy::sensors_of_lab_room();
     // The desk: 0.8 m x 0.6 m, its top 0.75 m up, its near edge 0.6 m to the left of where
     // the robot stands (3.0, 3.2) facing +x.
     let (desk_x, desk_y) = ([2.6, 3.4], [3.8, 4.4]);
-    let scene = pipeline::sim::Scene::from_toml(&format!(
-        r#"name = "desk"
-seed = 3
-[room]
-min = [0.0, 0.0]
-max = [8.0, 6.0]
-[[obstacles]]
-kind = "table"
-center = [3.0, 4.1]
-size = [0.8, 0.6]
-height = 0.75
-[trajectory]
-poses = [[0.0, 0.5, 3.2, 0.0], [1.0, 0.5, 3.2, 0.0]]
-{sensors_text}
-[planning]
-start = [0.5, 3.2]
-goal = [3.0, 3.2]
-"#
-    ))
-    .unwrap();
+    let scene = super::live_deploy::room_scene(
+        ("desk", 3),
+        [8.0, 6.0],
+        [0.5, 3.2, 0.0],
+        [3.0, 3.2],
+        "[[obstacles]]\nkind = \"table\"\ncenter = [3.0, 4.1]\nsize = [0.8, 0.6]\nheight = 0.75",
+    );
     let sensors = digit_planner::sim_sensors::SceneSensors::new(scene).unwrap();
     // The scripted walk: in to (3.0, 3.2) at 0.4 m/s, a minute standing, a turn to the desk
     // at 0.8 rad/s, then at it at 0.4 m/s.
