@@ -8,39 +8,50 @@ use digit_bridge::client::{ConnectOptions, FrameLog};
 use digit_bridge::follow::Progress;
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::{Tick, VelocityConfig};
-use digit_planner::deploy::live::{Frames, walk_live};
+use digit_planner::deploy::live::{Frames, Sinks, walk_live};
 use digit_planner::deploy::{
     self, DeployConfig, DeployPlan, Follow, Observer, Planned, UrlConnector, WorldFromMap,
 };
 use pipeline::render::Scene;
 use pipeline::run::{Run, Source};
 
-use super::view::View;
+use super::view::{View, now_ns};
 use crate::cli::{DeployArgs, FollowMode};
 
-/// Resolves with the signal's name on SIGINT, SIGTERM or SIGHUP (a closed SSH session).
-pub(super) async fn stop_signal() -> &'static str {
+/// A process's stop: resolves with the signal's name on SIGINT, SIGTERM or SIGHUP (a closed
+/// SSH session), for every clone; a signal that comes while nothing polls it (between a walk
+/// and its view) is kept, not lost.
+pub(super) type Stop =
+    futures_util::future::Shared<futures_util::future::BoxFuture<'static, &'static str>>;
+
+/// The process's [`Stop`], listening from this call on (within a runtime).
+pub(super) fn stop_signal() -> Stop {
+    use futures_util::FutureExt;
     #[cfg(unix)]
     {
         use tokio::signal::unix::{SignalKind, signal};
-        let (Ok(mut term), Ok(mut hup)) = (
+        if let (Ok(mut int), Ok(mut term), Ok(mut hup)) = (
+            signal(SignalKind::interrupt()),
             signal(SignalKind::terminate()),
             signal(SignalKind::hangup()),
-        ) else {
-            let _ = tokio::signal::ctrl_c().await;
-            return "SIGINT";
-        };
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => "SIGINT",
-            _ = term.recv() => "SIGTERM",
-            _ = hup.recv() => "SIGHUP",
+        ) {
+            return async move {
+                tokio::select! {
+                    _ = int.recv() => "SIGINT",
+                    _ = term.recv() => "SIGTERM",
+                    _ = hup.recv() => "SIGHUP",
+                }
+            }
+            .boxed()
+            .shared();
         }
     }
-    #[cfg(not(unix))]
-    {
+    async {
         let _ = tokio::signal::ctrl_c().await;
         "SIGINT"
     }
+    .boxed()
+    .shared()
 }
 
 /// The deploy's settings from the command line, checked.
@@ -126,11 +137,6 @@ pub fn run(a: &DeployArgs) -> anyhow::Result<ExitCode> {
         }
     }
     if a.live {
-        if a.view.view.is_some() {
-            bail!(
-                "--view is not served with --live yet (the live view while walking is to come); nothing was sent"
-            );
-        }
         return run_live(a, &cfg, &d);
     }
     let rt = super::runtime()?;
@@ -181,6 +187,7 @@ async fn walk_offline(
             ..Default::default()
         },
     };
+    let stop = stop_signal();
     let client = deploy::Connector::connect(&connector).await?;
     let pose = digit_bridge::follow::base_pose(&client).await?;
     let plan = match plan(a, cfg, d, pose)? {
@@ -217,7 +224,7 @@ async fn walk_offline(
         pose,
         cfg,
         d,
-        stop_signal(),
+        stop.clone(),
         &mut watch,
     );
     let walked = match &view {
@@ -231,21 +238,7 @@ async fn walk_offline(
         print_replans(walked);
     }
     let code = conclude(a, &walked, d.world_from_map * goal_in(a));
-    // The view stays up after the walk (its last pose and state) until a signal, unless a
-    // signal already ended the walk. (The walk's signal handlers replaced the default
-    // action of SIGTERM and SIGHUP for good, so they end the view too.)
-    match view {
-        Some(v) if !walked.signalled() => {
-            let code = code.unwrap_or_else(|e| {
-                eprintln!("error: {e}");
-                ExitCode::from(1)
-            });
-            v.serve_until(|s, new| shown.show(s, new), stop_signal())
-                .await?;
-            Ok(code)
-        }
-        _ => code,
-    }
+    stay_up(view, &walked, code, stop, |s, new| shown.show(s, new)).await
 }
 
 /// The goal as given (its frame's), heading 0 when none was.
@@ -407,12 +400,6 @@ impl<'a> Shown<'a> {
     }
 }
 
-fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
-
 /// `deploy --live`: the walk on the live map, its report and exit code (0 at the goal; 1 when
 /// the walk ended with the robot elsewhere; 2 when no path existed and nothing was sent).
 fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow::Result<ExitCode> {
@@ -434,6 +421,10 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
     };
     let rt = super::runtime()?;
     rt.block_on(async {
+        let mut view = match &a.view.view {
+            Some(addr) => Some(View::bind(addr, "digit-planner deploy --live").await?),
+            None => None,
+        };
         let opts = ConnectOptions {
             log: match &a.log {
                 Some(p) => FrameLog::create(p)?,
@@ -470,19 +461,52 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             url: url.clone(),
             opts: ConnectOptions::default(),
         };
-        let walked = walk_live(client, &reconnect, frames, cfg, &live, record, stop_signal(), |t| {
+        // The view: the world thread's snapshots drawn on a thread of their own; the robot's
+        // pose and each command as the drive loop sends it.
+        let shown = super::view::LiveShown::default();
+        let mut sinks = Sinks {
+            record,
+            view: None,
+        };
+        let mut drawing = None;
+        if let Some(v) = view.as_mut() {
+            v.open(Scene::declare_live_walk).await?;
+            let (tx, rx) = tokio::sync::watch::channel(None);
+            sinks.view = Some(tx);
+            drawing = Some(shown.draw(v.shared_scene(), rx, tokio::runtime::Handle::current()));
+        }
+        let scene = view.as_ref().map(View::scene);
+        let stop = stop_signal();
+        let walk = walk_live(client, &reconnect, frames, cfg, &live, sinks, stop.clone(), |t| {
+            if let Some(scene) = scene {
+                let ns = now_ns();
+                scene.log_pose("world", ns, [t.pose.x, t.pose.y, t.pose.yaw]);
+                scene.log_command(ns, t.reference, [t.command.v, t.command.omega], t.command.min_h);
+            }
             if let Some(pb) = &pb {
                 pb.set_message(format!(
                     "{:.2} m left, {:.2} m/s, map version {}",
                     t.remaining_m, t.command.v, t.command.map_version
                 ));
             }
-        })
-        .await;
+        });
+        let walked = match &view {
+            Some(v) => v.showing(|s, new| if new { shown.show(s) }, walk, false).await,
+            None => walk.await,
+        };
+        if let Some(d) = drawing {
+            let _ = tokio::task::spawn_blocking(move || d.join()).await;
+        }
         if let Some(pb) = &pb {
             pb.finish_and_clear();
         }
         print_replans(&walked);
+        if let Some(v) = &view {
+            match &walked.end {
+                Ok(_) => shown.end(v.scene(), "at the goal".into(), false),
+                Err(e) => shown.end(v.scene(), format!("ended: {e}"), true),
+            }
+        }
         let goal = Pose2 {
             x: live.goal[0],
             y: live.goal[1],
@@ -492,8 +516,37 @@ fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow:
             walked: Box::new(walked),
             live: Box::new(live),
         };
-        conclude(a, &walked, goal)
+        let code = conclude(a, &walked, goal);
+        stay_up(view, &walked, code, stop, |s, new| {
+            if new {
+                shown.show(s)
+            }
+        })
+        .await
     })
+}
+
+/// After a walk, the view (if any) stays up with what it last showed until a signal, unless a
+/// signal already ended the walk. (The walk's signal handlers replaced the default action of
+/// SIGTERM and SIGHUP for good, so they end the view too.) The walk's exit code.
+async fn stay_up(
+    view: Option<View>,
+    walked: &deploy::Walk,
+    code: anyhow::Result<ExitCode>,
+    stop: Stop,
+    show: impl Fn(&Scene, bool),
+) -> anyhow::Result<ExitCode> {
+    match view {
+        Some(v) if !walked.signalled() => {
+            let code = code.unwrap_or_else(|e| {
+                eprintln!("error: {e}");
+                ExitCode::from(1)
+            });
+            v.serve_until(show, stop).await?;
+            Ok(code)
+        }
+        _ => code,
+    }
 }
 
 /// The live walk's config: the prior (a recording perceived, or a map), the goal in Digit's

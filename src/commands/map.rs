@@ -245,9 +245,7 @@ fn write_outputs(
         None,
         a.planning.seed,
     )?;
-    let stamp_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
+    let stamp_ns = super::view::now_ns();
     let code = outputs::finish(
         &run,
         cfg,
@@ -339,9 +337,7 @@ fn each_second(shown: Option<&Scene>) -> impl FnMut(&pipeline::live::LiveMap) + 
 /// The live map as it is now, on the view: the grid, the obstacle points and the robot.
 fn show_live(scene: &Scene, map: &pipeline::live::LiveMap, frame: &str) {
     let Ok(grid) = map.grid() else { return };
-    let stamp_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
+    let stamp_ns = super::view::now_ns();
     let overlay = pipeline::render::Overlay {
         inflated: None,
         barriers: None,

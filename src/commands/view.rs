@@ -9,6 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
+use digit_planner::deploy::live::Snapshot;
 use pipeline::render::Scene;
 use tokio::sync::Notify;
 
@@ -23,7 +24,7 @@ const SETTLE: Duration = Duration::from_millis(50);
 /// scene exists (see [`View::open`]), and the scene it serves.
 #[derive(Debug)]
 pub struct View {
-    scene: Scene,
+    scene: Arc<Scene>,
     ctx: Arc<foxglove::Context>,
     name: String,
     addr: String,
@@ -64,7 +65,7 @@ impl View {
         std::io::stdout().flush()?;
         let ctx = foxglove::Context::new();
         Ok(View {
-            scene: Scene::new(&ctx),
+            scene: Arc::new(Scene::new(&ctx)),
             ctx,
             name: name.to_string(),
             addr: addr.to_string(),
@@ -98,6 +99,11 @@ impl View {
 
     pub fn scene(&self) -> &Scene {
         &self.scene
+    }
+
+    /// The scene, for a thread that draws on it.
+    pub fn shared_scene(&self) -> Arc<Scene> {
+        self.scene.clone()
     }
 
     /// Runs `until` while logging `show` now and again whenever a client subscribes (`show`'s
@@ -149,6 +155,106 @@ impl View {
         }
         Ok(())
     }
+}
+
+/// A live walk's view: what the world thread's snapshots show, drawn on a thread of its own
+/// (the drive loop never waits for a viewer), and the last one kept for a client that
+/// subscribes later.
+#[derive(Debug, Default, Clone)]
+pub struct LiveShown {
+    last: Arc<std::sync::Mutex<Option<Arc<Snapshot>>>>,
+    /// How the walk ended, once it has (in place of the last snapshot's state).
+    ended: Arc<std::sync::Mutex<Option<(String, bool)>>>,
+}
+
+impl LiveShown {
+    /// Draws every snapshot `rx` gives on `scene` until its sender is gone (the walk's world
+    /// thread ended); a slow draw skips to the latest.
+    pub fn draw(
+        &self,
+        scene: Arc<Scene>,
+        mut rx: tokio::sync::watch::Receiver<Option<Arc<Snapshot>>>,
+        rt: tokio::runtime::Handle,
+    ) -> std::thread::JoinHandle<()> {
+        let last = self.last.clone();
+        std::thread::spawn(move || {
+            let mut state: Option<String> = None;
+            while rt.block_on(rx.changed()).is_ok() {
+                let Some(s) = rx.borrow_and_update().clone() else {
+                    continue;
+                };
+                let new_state = state.as_deref() != Some(s.state.as_str());
+                show_snapshot(&scene, &s, new_state);
+                state = Some(s.state.clone());
+                *last
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(s);
+            }
+        })
+    }
+
+    /// The last snapshot again, and the state (a client just subscribed).
+    pub fn show(&self, scene: &Scene) {
+        let last = self
+            .last
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone();
+        let ended = self
+            .ended
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone();
+        if let Some(s) = last {
+            show_snapshot(scene, &s, ended.is_none());
+        }
+        if let Some((text, warning)) = ended {
+            scene.log_state(now_ns(), &text, warning);
+        }
+    }
+
+    /// The walk's end, shown now and to every client that subscribes later.
+    pub fn end(&self, scene: &Scene, text: String, warning: bool) {
+        scene.log_state(now_ns(), &text, warning);
+        *self
+            .ended
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some((text, warning));
+    }
+}
+
+/// The live map in force (the filter's grid and barriers: what guards the robot), the path,
+/// the goal, the obstacle points and the robot's frame, in `world`; the state with `state`.
+fn show_snapshot(scene: &Scene, s: &Snapshot, state: bool) {
+    let stamp_ns = now_ns();
+    let side = &s.version.filter;
+    let path: Vec<[f64; 2]> = s.path.iter().map(|p| [p.x, p.y]).collect();
+    let overlay = pipeline::render::Overlay {
+        inflated: Some(&side.inflated),
+        barriers: Some(&side.barriers.set),
+        start: None,
+        goal: Some(s.goal),
+        trail: &[],
+        tree: &[],
+        path: &path,
+    };
+    let info = pipeline::render::SceneInfo {
+        frame_id: "world",
+        stamp_ns,
+        points: &s.points,
+        placed: s.base.map(|p| ("base_link", p)),
+    };
+    scene.log_plan(&side.grid, &overlay, &info);
+    if state {
+        scene.log_state(stamp_ns, &s.state, s.warning);
+    }
+}
+
+/// Now, in nanoseconds since the Unix epoch (the views' stamps).
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// `--view ADDR` bound on a runtime of its own (for the commands that have none): the runtime

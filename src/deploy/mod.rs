@@ -710,7 +710,7 @@ pub async fn walk(
                 live::Frames::Fixed,
                 cfg,
                 &live,
-                None,
+                live::Sinks::default(),
                 shutdown,
                 |t| observer.tick(t),
             )

@@ -666,6 +666,151 @@ fn deploy_view_serves_the_scene_to_a_late_client_until_ctrl_c() {
     assert_eq!(status.code(), Some(0), "arrived: exit 0 after Ctrl-C");
 }
 
+/// `deploy --live --view`: while the robot walks, a client gets the live map as it changes
+/// (more than one), with the filter's barriers, the path, the obstacle points, the robot's
+/// frame, pose and the filter's commands, in `world`, and the walk's state; after the walk,
+/// "at the goal", also to a client that connects then; the view stays up until Ctrl-C, exit 0.
+#[test]
+fn deploy_live_view_shows_the_walk_while_it_walks() {
+    let robot = super::map::lab_room_mock(&["--realism"]);
+    let tmp = tempfile::tempdir().unwrap();
+    let (mut guard, pid, mut lines, url) = spawn_viewing(
+        &[
+            "deploy",
+            "--robot",
+            &robot.url,
+            "--live",
+            "--goal",
+            "5.0,4.6",
+            "--view",
+            "127.0.0.1:0",
+        ],
+        tmp.path(),
+    );
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let walking = [
+        "/map",
+        "/barriers",
+        "/path",
+        "/points",
+        "/tf",
+        "/robot/pose",
+        "/deploy/command",
+        "/deploy/state",
+    ];
+    rt.block_on(async {
+        let mut c = LiveClient::connect(&url).await;
+        let path = |c: &LiveClient| {
+            c.got.get("/path").map_or(0, |p| {
+                p["entities"][0]["lines"][0]["points"]
+                    .as_array()
+                    .map_or(0, Vec::len)
+            })
+        };
+        c.until(std::time::Duration::from_secs(20), |c| {
+            walking.iter().all(|t| c.got.contains_key(*t)) && path(c) >= 2
+        })
+        .await;
+        assert_eq!(c.got["/robot/pose"]["frame_id"], "world");
+        assert!(c.got["/map"]["column_count"].as_u64().unwrap() > 10);
+        let cmd = &c.got["/deploy/command"];
+        assert!(cmd["filtered"]["v_mps"].as_f64().unwrap() >= 0.0, "{cmd}");
+        c.until(std::time::Duration::from_secs(40), |c| {
+            c.got
+                .get("/deploy/state")
+                .is_some_and(|m| m["message"] == "at the goal")
+        })
+        .await;
+        let maps = c.seen.iter().filter(|t| *t == "/map").count();
+        assert!(maps >= 2, "the map is shown as it changes: {maps} maps");
+        // A client that connects after the walk gets the last map and how the walk ended.
+        let mut late = LiveClient::connect(&url).await;
+        late.until(std::time::Duration::from_secs(10), |c| {
+            c.got.contains_key("/map")
+                && c.got
+                    .get("/deploy/state")
+                    .is_some_and(|m| m["message"] == "at the goal")
+        })
+        .await;
+    });
+    for line in lines.by_ref() {
+        if line.unwrap().starts_with("live view: still serving") {
+            break;
+        }
+    }
+    assert!(guard.0.try_wait().unwrap().is_none(), "the view stays up");
+    let status = guard.ctrl_c(pid);
+    assert_eq!(status.code(), Some(0), "arrived: exit 0 after Ctrl-C");
+}
+
+/// The live view's cost to the control loop: `deploy --live` on the lab room (6.5, 4.0) ->
+/// (3.6, 3.0), 3 alternating pairs of walks, one with a client that subscribes to every
+/// channel and reads all (as the app does), one without a view. The bar: late ticks with the
+/// client <= the rate without + 5 percentage points (medians).
+#[test]
+#[ignore = "six walks, about 90 s of real time"]
+fn a_view_client_costs_the_live_walk_at_most_5_points_of_late_ticks() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let walk = |viewed: bool| -> f64 {
+        let robot = super::map::lab_room_mock(&["--realism"]);
+        let tmp = tempfile::tempdir().unwrap();
+        let mut args = vec![
+            "deploy", "--robot", &robot.url, "--live", "--goal", "3.6,3.0", "--report", "r.json",
+        ];
+        if viewed {
+            args.extend(["--view", "127.0.0.1:0"]);
+            let (mut guard, pid, mut lines, url) = spawn_viewing(&args, tmp.path());
+            rt.block_on(async {
+                let mut c = LiveClient::connect(&url).await;
+                c.until(std::time::Duration::from_secs(90), |c| {
+                    c.got
+                        .get("/deploy/state")
+                        .is_some_and(|m| m["message"] == "at the goal")
+                })
+                .await;
+                eprintln!("the client read {} messages", c.seen.len());
+            });
+            for line in lines.by_ref() {
+                if line.unwrap().starts_with("live view: still serving") {
+                    break;
+                }
+            }
+            guard.ctrl_c(pid);
+        } else {
+            let o = super::run(tmp.path(), &args);
+            assert!(o.status.success(), "{}", super::text(&o));
+        }
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(tmp.path().join("r.json")).unwrap()).unwrap();
+        let rate = r["late_ticks"].as_f64().unwrap() / r["ticks"].as_f64().unwrap().max(1.0);
+        eprintln!(
+            "{}: {} late of {} ticks ({:.1} %), walk {:.1} s",
+            if viewed { "viewed" } else { "alone" },
+            r["late_ticks"],
+            r["ticks"],
+            rate * 100.0,
+            r["walk_s"].as_f64().unwrap()
+        );
+        rate
+    };
+    let (mut alone, mut viewed) = (vec![], vec![]);
+    for _ in 0..3 {
+        alone.push(walk(false));
+        viewed.push(walk(true));
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (a, v) = (median(&mut alone), median(&mut viewed));
+    eprintln!(
+        "late ticks, medians: alone {:.1} %, viewed {:.1} %",
+        a * 100.0,
+        v * 100.0
+    );
+    assert!(v <= a + 0.05, "viewed {v:.3} vs alone {a:.3}");
+}
+
 /// `map --view`: while the session runs (before any output is written) a client gets the live
 /// map, the obstacle points and the robot's pose in `world`; after it, the final map with its
 /// barriers, until Ctrl-C; exit 0.

@@ -225,10 +225,13 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
         frames,
         &cfg,
         &live,
-        record.map(|p| {
-            let f = std::io::BufWriter::new(std::fs::File::create(p).unwrap());
-            pipeline::live::SessionRecorder::new(f, Default::default()).unwrap()
-        }),
+        digit_planner::deploy::live::Sinks {
+            record: record.map(|p| {
+                let f = std::io::BufWriter::new(std::fs::File::create(p).unwrap());
+                pipeline::live::SessionRecorder::new(f, Default::default()).unwrap()
+            }),
+            view: None,
+        },
         std::future::pending(),
         |_| {},
     )
@@ -1370,7 +1373,7 @@ async fn deploy_live_foxglove_from_the_command_line_refuses_a_lidar_only_source(
 /// `deploy --live` keeps `deploy`'s promises at the door, each refused before anything is sent
 /// and named: a goal 0.15 m from a wall (0.10 m from its nearest cell in the prior), a goal
 /// 10 km away (beyond `grid.live_extent_m`), a report into a folder that does not exist
-/// (offline too), `--view` (not served live yet). `--log` is written.
+/// (offline too). `--log` is written.
 #[test]
 fn deploy_live_refuses_at_the_door_as_deploy_does() {
     let tmp = tempfile::tempdir().unwrap();
@@ -1408,11 +1411,6 @@ fn deploy_live_refuses_at_the_door_as_deploy_does() {
     refused(
         &["--goal", "3.6,3.0", "--report", "no/such/folder/r.json"],
         &["no/such/folder", "does not exist"],
-        2.0,
-    );
-    refused(
-        &["--goal", "3.6,3.0", "--view", "127.0.0.1:0"],
-        &["--view is not served with --live"],
         2.0,
     );
     // Offline too, the report's folder is checked before the robot is even asked its pose.

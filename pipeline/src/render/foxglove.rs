@@ -414,6 +414,14 @@ impl Scene {
         channel(&self.pose, &self.ctx, "/robot/pose");
     }
 
+    /// Makes the channels of a live walk's view: the live map's, the deploy's with its
+    /// commands, and the path, for the same reason as [`Scene::declare_deploy`].
+    pub fn declare_live_walk(&self) {
+        self.declare_live();
+        self.declare_deploy(true);
+        channel(&self.path, &self.ctx, "/path");
+    }
+
     fn command_channel(&self) -> Option<&Arc<RawChannel>> {
         self.command
             .get_or_init(|| {

@@ -44,6 +44,7 @@ mod filter;
 mod report;
 mod shared;
 mod side;
+mod view;
 mod world;
 
 pub use config::*;
@@ -51,6 +52,7 @@ use filter::*;
 pub use report::*;
 use shared::*;
 use side::*;
+pub use view::{Snapshot, VIEW_EVERY, ViewSender};
 use world::*;
 
 /// Why a live walk ended without the robot at the goal.
@@ -178,6 +180,22 @@ fn first_path(
     }
 }
 
+/// Where a live walk's map goes besides the walk: the session recording and a viewer.
+#[derive(Default)]
+pub struct Sinks {
+    pub record: Option<Recorder>,
+    pub view: Option<ViewSender>,
+}
+
+impl std::fmt::Debug for Sinks {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sinks")
+            .field("record", &self.record.is_some())
+            .field("view", &self.view.is_some())
+            .finish()
+    }
+}
+
 /// Walks the robot from where it stands to `live.goal` on the map its `frames` make, until it
 /// arrives, the walk ends, or `shutdown` completes; the robot stands on every way out.
 #[allow(clippy::too_many_arguments)]
@@ -187,7 +205,7 @@ pub async fn walk_live(
     frames: Frames<'_>,
     cfg: &pipeline::Config,
     live: &LiveConfig,
-    record: Option<Recorder>,
+    sinks: Sinks,
     shutdown: impl std::future::Future<Output = &'static str>,
     mut on_tick: impl FnMut(&Tick),
 ) -> LiveWalked {
@@ -287,14 +305,16 @@ pub async fn walk_live(
     let shared = Arc::new(Mutex::new(Shared::default()));
     let queue = FrameQueue::new(mapping::QUEUE_BYTES);
     let stop_world = Arc::new(AtomicBool::new(false));
-    let recording = record.is_some();
+    let recording = sinks.record.is_some();
     let job = WorldJob {
         queue: queue.clone(),
         shared: shared.clone(),
         cfg: cfg.clone(),
         wc,
         live: live.clone(),
-        record,
+        record: sinks.record,
+        view: sinks.view,
+        shown: Default::default(),
         stop: stop_world.clone(),
         started,
     };

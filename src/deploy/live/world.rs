@@ -148,6 +148,9 @@ pub(super) struct WorldJob {
     pub(super) wc: WorldConfig,
     pub(super) live: LiveConfig,
     pub(super) record: Option<Recorder>,
+    /// Where snapshots for a viewer go, and what was last sent there.
+    pub(super) view: Option<ViewSender>,
+    pub(super) shown: view::Shown,
     pub(super) stop: Arc<AtomicBool>,
     pub(super) started: Instant,
 }
@@ -177,6 +180,9 @@ impl WorldJob {
         while !self.stop.load(Ordering::Relaxed) {
             self.lock().heartbeat = Some(std::time::Instant::now());
             self.write_events(clock, &mut record_error);
+            if let Some(tx) = &self.view {
+                self.shown.snapshot(tx, &self.shared, &map, self.live.goal);
+            }
             let first = rt.block_on(async {
                 tokio::time::timeout(Duration::from_millis(100), self.queue.pop()).await
             });
