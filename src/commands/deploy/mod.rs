@@ -8,15 +8,19 @@ use digit_bridge::client::{ConnectOptions, FrameLog};
 use digit_bridge::follow::Progress;
 use digit_bridge::protocol::Pose2;
 use digit_bridge::velocity::{Tick, VelocityConfig};
-use digit_planner::deploy::live::{Frames, Sinks, walk_live};
+use digit_planner::deploy::live::{Frames, Recorder, Sinks, walk_live};
 use digit_planner::deploy::{
     self, DeployConfig, DeployPlan, Follow, Observer, Planned, UrlConnector, WorldFromMap,
 };
+use digit_planner::ros_live::FoxgloveLive;
 use pipeline::render::Scene;
 use pipeline::run::{Run, Source};
 
 use super::view::{View, now_ns};
 use crate::cli::{DeployArgs, FollowMode};
+
+mod live;
+use live::run_live;
 
 /// A process's stop: resolves with the signal's name on SIGINT, SIGTERM or SIGHUP (a closed
 /// SSH session), for every clone; a signal that comes while nothing polls it (between a walk
@@ -400,132 +404,6 @@ impl<'a> Shown<'a> {
     }
 }
 
-/// `deploy --live`: the walk on the live map, its report and exit code (0 at the goal; 1 when
-/// the walk ended with the robot elsewhere; 2 when no path existed and nothing was sent).
-fn run_live(a: &DeployArgs, cfg: &pipeline::Config, d: &DeployConfig) -> anyhow::Result<ExitCode> {
-    let url = robot_url(a)?;
-    let record_file = super::create_file(a.record.as_deref())?;
-    let (live, prior_or_ros) = live_config(a, cfg, d)?;
-    let host = digit_planner::mapping::stream_host(&url);
-    let foxglove = a
-        .foxglove
-        .as_ref()
-        .map(|f| digit_planner::ros_live::FoxgloveLive {
-            url: f.clone(),
-            topics: a.topics.clone(),
-            world_from_frame: d.world_from_map.isometry(),
-        });
-    let cfg = &match &foxglove {
-        Some(_) => cfg.clone(),
-        None => digit_planner::mapping::for_digit_streams(cfg),
-    };
-    let rt = super::runtime()?;
-    rt.block_on(async {
-        let mut view = match &a.view.view {
-            Some(addr) => Some(View::bind(addr, "digit-planner deploy --live").await?),
-            None => None,
-        };
-        let opts = ConnectOptions {
-            log: match &a.log {
-                Some(p) => FrameLog::create(p)?,
-                None => FrameLog::default(),
-            },
-            ..Default::default()
-        };
-        let client = digit_bridge::client::Client::connect(&url, opts).await?;
-        let streams = match &foxglove {
-            Some(_) => vec![],
-            None => digit_planner::mapping::streams_to_map(&client, &a.streams, cfg).await?,
-        };
-        let frames = match &foxglove {
-            Some(f) => Frames::Foxglove(f),
-            None => Frames::Digit {
-                host: &host,
-                streams: &streams,
-            },
-        };
-        let record = live_recorder(a, d, cfg, &url, &streams, record_file)?;
-        println!(
-            "live deploy to ({:.2}, {:.2}) in {}: mapping {}; the walk starts once the first map holds a path",
-            a.goal.x,
-            a.goal.y,
-            if prior_or_ros {
-                "the map's frame"
-            } else {
-                "world"
-            },
-            frames.describe()
-        );
-        let pb = crate::cli::progress_bar();
-        let reconnect = UrlConnector {
-            url: url.clone(),
-            opts: ConnectOptions::default(),
-        };
-        // The view: the world thread's snapshots drawn on a thread of their own; the robot's
-        // pose and each command as the drive loop sends it.
-        let shown = super::view::LiveShown::default();
-        let mut sinks = Sinks {
-            record,
-            view: None,
-        };
-        let mut drawing = None;
-        if let Some(v) = view.as_mut() {
-            v.open(Scene::declare_live_walk).await?;
-            let (tx, rx) = tokio::sync::watch::channel(None);
-            sinks.view = Some(tx);
-            drawing = Some(shown.draw(v.shared_scene(), rx, tokio::runtime::Handle::current()));
-        }
-        let scene = view.as_ref().map(View::scene);
-        let stop = stop_signal();
-        let walk = walk_live(client, &reconnect, frames, cfg, &live, sinks, stop.clone(), |t| {
-            if let Some(scene) = scene {
-                let ns = now_ns();
-                scene.log_pose("world", ns, [t.pose.x, t.pose.y, t.pose.yaw]);
-                scene.log_command(ns, t.reference, [t.command.v, t.command.omega], t.command.min_h);
-            }
-            if let Some(pb) = &pb {
-                pb.set_message(format!(
-                    "{:.2} m left, {:.2} m/s, map version {}",
-                    t.remaining_m, t.command.v, t.command.map_version
-                ));
-            }
-        });
-        let walked = match &view {
-            Some(v) => v.showing(|s, new| if new { shown.show(s) }, walk, false).await,
-            None => walk.await,
-        };
-        if let Some(d) = drawing {
-            let _ = tokio::task::spawn_blocking(move || d.join()).await;
-        }
-        if let Some(pb) = &pb {
-            pb.finish_and_clear();
-        }
-        print_replans(&walked);
-        if let Some(v) = &view {
-            match &walked.end {
-                Ok(_) => shown.end(v.scene(), "at the goal".into(), false),
-                Err(e) => shown.end(v.scene(), format!("ended: {e}"), true),
-            }
-        }
-        let goal = Pose2 {
-            x: live.goal[0],
-            y: live.goal[1],
-            yaw: 0.0,
-        };
-        let walked = deploy::Walk::Velocity {
-            walked: Box::new(walked),
-            live: Box::new(live),
-        };
-        let code = conclude(a, &walked, goal);
-        stay_up(view, &walked, code, stop, |s, new| {
-            if new {
-                shown.show(s)
-            }
-        })
-        .await
-    })
-}
-
 /// After a walk, the view (if any) stays up with what it last showed until a signal, unless a
 /// signal already ended the walk. (The walk's signal handlers replaced the default action of
 /// SIGTERM and SIGHUP for good, so they end the view too.) The walk's exit code.
@@ -547,80 +425,6 @@ async fn stay_up(
         }
         _ => code,
     }
-}
-
-/// The live walk's config: the prior (a recording perceived, or a map), the goal in Digit's
-/// `world` (with a prior or a Foxglove source it was given in their frame), and whether it was.
-fn live_config(
-    a: &DeployArgs,
-    cfg: &pipeline::Config,
-    d: &DeployConfig,
-) -> anyhow::Result<(digit_planner::deploy::live::LiveConfig, bool)> {
-    // With a prior, the goal is in its frame.
-    let prior = match (&a.recording, &a.map) {
-        (None, None) => None,
-        _ => {
-            let (name, source) = source(a)?;
-            let grid = match source {
-                Source::Recording(r) => pipeline::perception::perceive(r, &name, cfg)?.grid,
-                Source::Map { grid, .. } => grid,
-            };
-            Some(digit_planner::deploy::live::Prior {
-                grid,
-                world_from_map: d.world_from_map,
-            })
-        }
-    };
-    // With a prior or a Foxglove source, the goal is in their frame (--map-to-world places it).
-    let goal = Pose2 {
-        x: a.goal.x,
-        y: a.goal.y,
-        yaw: a.goal.theta.unwrap_or(0.0),
-    };
-    let goal = match (&prior, &a.foxglove) {
-        (None, None) => goal,
-        _ => d.world_from_map * goal,
-    };
-    let prior_or_ros = prior.is_some() || a.foxglove.is_some();
-    let mut live = digit_planner::deploy::live::LiveConfig::new(
-        d.velocity.clone(),
-        [goal.x, goal.y],
-        a.goal.theta.map(|_| goal.yaw),
-    );
-    live.prior = prior;
-    live.follow_margin_m = d.follow_margin_m;
-    live.optimistic_unknown = !a.known_only;
-    live.seed = d.seed;
-    Ok((live, prior_or_ros))
-}
-
-/// The session recording `--record` asked for, its metadata naming the source, the seed, the
-/// config, the streams' kinds and the prior.
-fn live_recorder(
-    a: &DeployArgs,
-    d: &DeployConfig,
-    cfg: &pipeline::Config,
-    url: &str,
-    streams: &[digit_bridge::perception::StreamConfig],
-    file: Option<std::fs::File>,
-) -> anyhow::Result<Option<digit_planner::deploy::live::Recorder>> {
-    let Some(f) = file else { return Ok(None) };
-    let prior = a
-        .recording
-        .as_ref()
-        .or(a.map.as_ref())
-        .map_or("none".to_string(), |p| p.display().to_string());
-    let meta = digit_planner::mapping::session_metadata(
-        a.foxglove.as_deref().unwrap_or(url),
-        d.seed,
-        cfg,
-        &digit_planner::mapping::stream_kinds(streams),
-        &prior,
-    );
-    Ok(Some(pipeline::live::SessionRecorder::new(
-        std::io::BufWriter::new(f),
-        meta,
-    )?))
 }
 
 /// Each replan of a live walk on the console, and a recording that stopped.

@@ -9,6 +9,19 @@ pub(super) struct LiveFilter {
     pub(super) cfg: pipeline::plan::filter::FilterConfig,
 }
 
+impl LiveFilter {
+    /// The filter at the walk's speed.
+    pub(super) fn new(shared: Arc<Mutex<Shared>>, speed_mps: f64) -> Self {
+        LiveFilter {
+            shared,
+            cfg: pipeline::plan::filter::FilterConfig {
+                v_max: speed_mps.max(0.05),
+                ..Default::default()
+            },
+        }
+    }
+}
+
 impl SafetyFilter for LiveFilter {
     fn filter(
         &self,

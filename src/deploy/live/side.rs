@@ -40,6 +40,24 @@ pub(super) struct LiveSide {
 }
 
 impl LiveSide {
+    /// The drive loop's side for `live`, watching `health`.
+    pub(super) fn new(
+        shared: Arc<Mutex<Shared>>,
+        health: Vec<(String, watch::Receiver<Health>)>,
+        live: &LiveConfig,
+        radius_m: f64,
+    ) -> Self {
+        LiveSide {
+            shared,
+            health,
+            stale_since: Mutex::new(None),
+            wait: live.wait,
+            longest_wait: live.wait.max(live.wait_movers),
+            goal: live.goal,
+            radius_m,
+        }
+    }
+
     pub(super) fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
         self.shared
             .lock()

@@ -164,6 +164,17 @@ pub(super) struct WorldDone {
     pub(super) mapped: std::collections::BTreeMap<String, Vec<f64>>,
 }
 
+/// The world config of a live walk: the planner's inflation and margin, unknown space as the
+/// walk reads it, the goal.
+pub(super) fn world_config(cfg: &pipeline::Config, live: &LiveConfig) -> WorldConfig {
+    WorldConfig {
+        inflation_m: cfg.inflation_m,
+        follow_margin_m: live.follow_margin_m,
+        optimistic_unknown: live.optimistic_unknown,
+        goal: live.goal,
+    }
+}
+
 impl WorldJob {
     /// Until `stop`: frames into the map, a version per batch, the path checked on it.
     pub(super) fn run(mut self, rt: tokio::runtime::Handle) -> WorldDone {
