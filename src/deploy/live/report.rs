@@ -61,6 +61,8 @@ pub struct LiveWalked {
     pub quiet_retries: u64,
     /// Frames refused because their stamps ran more than 1 s ahead of this computer's clock.
     pub stamped_ahead: u64,
+    /// Frames stamped no later than their stream's last frame (mapped, counted).
+    pub stamped_still: u64,
     pub updates: Vec<MapUpdate>,
     pub interventions: Vec<Intervention>,
     /// Per replan that found a path: from the receipt of the first frame of the map update
@@ -131,6 +133,7 @@ impl LiveWalked {
             "replans": self.replans,
             "retries_while_closed": self.quiet_retries,
             "frames_stamped_ahead": self.stamped_ahead,
+            "frames_stamped_still": self.stamped_still,
             "interventions": self.interventions,
             "obstacle_to_command_ms": self.obstacle_to_command_ms,
             "late_ticks": self.late_ticks,

@@ -37,6 +37,8 @@ pub(super) struct Shared {
     pub(super) quiet_retries: u64,
     /// Frames refused for stamps ahead of our clock (`world::STAMPS_AHEAD_S`).
     pub(super) stamped_ahead: u64,
+    /// Frames stamped no later than their stream's last (`world::StampSays::Still`).
+    pub(super) stamped_still: u64,
     pub(super) updates: Vec<MapUpdate>,
     /// Replans made, for their seeds.
     pub(super) n_replans: u64,

@@ -153,6 +153,7 @@ impl LiveWalked {
             replans: vec![],
             quiet_retries: 0,
             stamped_ahead: 0,
+            stamped_still: 0,
             updates: vec![],
             interventions: vec![],
             obstacle_to_command_ms: vec![],
@@ -573,6 +574,7 @@ fn report(
     walked.replans = sh.replans;
     walked.quiet_retries = sh.quiet_retries;
     walked.stamped_ahead = sh.stamped_ahead;
+    walked.stamped_still = sh.stamped_still;
     walked.updates = sh.updates;
     walked.interventions = ticks.interventions;
     walked.ticks = ticks.n;

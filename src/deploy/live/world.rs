@@ -96,18 +96,26 @@ pub(super) fn stamps_back(latest: &mut Option<f64>, stream: &str, stamp: f64) ->
 pub(super) const STAMPS_AHEAD_S: f64 = 1.0;
 
 /// The robot's stamps against our clock: the latest mapped (`stamps_back`), the first with
-/// when it came (the anchor for `STAMPS_AHEAD_S`), and the frames refused as ahead.
+/// when it came (the anchor for `STAMPS_AHEAD_S`), and the frames refused as ahead; each
+/// stream's latest, and the frames stamped no later than their stream's last (`still`).
 #[derive(Debug, Default)]
 pub(super) struct Stamps {
     latest: Option<f64>,
     anchor: Option<(f64, std::time::Instant)>,
     pub(super) ahead: u64,
+    streams: std::collections::BTreeMap<String, f64>,
+    pub(super) still: u64,
+    /// The streams whose stamps were said to stand still.
+    still_said: std::collections::BTreeSet<String>,
 }
 
 /// What `Stamps::check` says of a frame.
 #[derive(Debug, PartialEq)]
 pub(super) enum StampSays {
     Map,
+    /// Stamped no later than its stream's last frame: mapped (its points are new) and counted,
+    /// but its stamp advances no ageing; said the first time for its stream.
+    Still(Option<String>),
     /// Stamped more than `STAMPS_AHEAD_S` ahead of our clock: not mapped, counted (said the
     /// first time).
     Ahead(String),
@@ -133,9 +141,25 @@ impl Stamps {
                 "{stream}'s stamp {stamp:.3} s runs {ahead:.1} s ahead of this computer's clock since the first frame: the frame is refused (not mapped, and ageing does not advance)"
             ));
         }
-        match stamps_back(&mut self.latest, stream, stamp) {
-            Some(why) => StampSays::Back(why),
-            None => StampSays::Map,
+        if let Some(why) = stamps_back(&mut self.latest, stream, stamp) {
+            return StampSays::Back(why);
+        }
+        match self.streams.get_mut(stream) {
+            Some(last) if stamp <= *last => {
+                self.still += 1;
+                let first = self.still_said.insert(stream.to_string());
+                StampSays::Still(first.then(|| format!(
+                    "{stream}'s stamps stand still (frame stamped {stamp:.3} s, not after its last, {last:.3} s): its frames are mapped but age nothing; such frames are counted in the report"
+                )))
+            }
+            Some(last) => {
+                *last = stamp;
+                StampSays::Map
+            }
+            None => {
+                self.streams.insert(stream.to_string(), stamp);
+                StampSays::Map
+            }
         }
     }
 }
@@ -219,6 +243,12 @@ impl WorldJob {
                 });
                 match says {
                     StampSays::Map => {}
+                    StampSays::Still(why) => {
+                        if let Some(why) = why {
+                            tracing::warn!("{why}");
+                        }
+                        self.lock().stamped_still = stamps.still;
+                    }
                     StampSays::Ahead(why) => {
                         if stamps.ahead == 1 {
                             tracing::warn!("{why}; such frames are counted in the report");
@@ -731,13 +761,34 @@ mod tests {
         assert_eq!(st.ahead, 1);
         // The refused frame moved nothing: 100.3 s is not 4.7 s back; a jump back counts from
         // 100.9 s, the latest mapped.
-        assert_eq!(st.check("lidar", 100.3, at(0.3)), StampSays::Map);
-        assert_eq!(st.check("lidar", 99.95, at(0.4)), StampSays::Map);
+        assert_eq!(st.check("depth", 100.3, at(0.3)), StampSays::Map);
+        assert_eq!(st.check("back-depth", 99.95, at(0.4)), StampSays::Map);
         assert!(matches!(
             st.check("lidar", 99.8, at(0.5)),
             StampSays::Back(_)
         ));
         assert_eq!(st.ahead, 1);
+    }
+
+    /// A stream whose stamps stand still is named once and its frames counted (they are
+    /// mapped: their points are new); another stream's stamps run on; a stream that moves on
+    /// again is mapped as before.
+    #[test]
+    fn a_stream_whose_stamps_stand_still_is_named_once_and_counted() {
+        let t0 = std::time::Instant::now();
+        let at = |s: f64| t0 + Duration::from_secs_f64(s);
+        let mut st = Stamps::default();
+        assert_eq!(st.check("depth", 10.0, at(0.0)), StampSays::Map);
+        let StampSays::Still(Some(why)) = st.check("depth", 10.0, at(0.1)) else {
+            panic!("a repeated stamp was not named")
+        };
+        assert!(why.contains("depth's stamps stand still"), "{why}");
+        assert_eq!(st.check("lidar", 10.1, at(0.1)), StampSays::Map);
+        assert_eq!(st.check("depth", 9.99, at(0.2)), StampSays::Still(None));
+        assert_eq!(st.check("lidar", 10.2, at(0.2)), StampSays::Map);
+        assert_eq!(st.still, 2);
+        assert_eq!(st.check("depth", 10.3, at(0.3)), StampSays::Map);
+        assert_eq!(st.still, 2);
     }
 
     /// The mover waited for is the first ahead on the path: not a nearer one behind or beside
