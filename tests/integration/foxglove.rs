@@ -506,6 +506,23 @@ pub fn view_url(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> St
     panic!("the binary printed no live view address");
 }
 
+/// Reads `lines` (a child's stdout) up to the view's "still serving" after the work.
+pub fn still_serving(lines: &mut impl Iterator<Item = std::io::Result<String>>) {
+    for line in lines {
+        if line.unwrap().starts_with("live view: still serving") {
+            return;
+        }
+    }
+    panic!("the view never said it was still serving");
+}
+
+/// Whether the client's last `/deploy/state` says the robot is at the goal.
+fn at_the_goal(c: &LiveClient) -> bool {
+    c.got
+        .get("/deploy/state")
+        .is_some_and(|m| m["message"] == "at the goal")
+}
+
 /// A child process, killed on drop.
 pub struct Kill(pub std::process::Child);
 
@@ -715,29 +732,18 @@ fn deploy_live_view_shows_the_walk_while_it_walks() {
         assert!(c.got["/map"]["column_count"].as_u64().unwrap() > 10);
         let cmd = &c.got["/deploy/command"];
         assert!(cmd["filtered"]["v_mps"].as_f64().unwrap() >= 0.0, "{cmd}");
-        c.until(std::time::Duration::from_secs(40), |c| {
-            c.got
-                .get("/deploy/state")
-                .is_some_and(|m| m["message"] == "at the goal")
-        })
-        .await;
+        c.until(std::time::Duration::from_secs(40), at_the_goal)
+            .await;
         let maps = c.seen.iter().filter(|t| *t == "/map").count();
         assert!(maps >= 2, "the map is shown as it changes: {maps} maps");
         // A client that connects after the walk gets the last map and how the walk ended.
         let mut late = LiveClient::connect(&url).await;
         late.until(std::time::Duration::from_secs(10), |c| {
-            c.got.contains_key("/map")
-                && c.got
-                    .get("/deploy/state")
-                    .is_some_and(|m| m["message"] == "at the goal")
+            c.got.contains_key("/map") && at_the_goal(c)
         })
         .await;
     });
-    for line in lines.by_ref() {
-        if line.unwrap().starts_with("live view: still serving") {
-            break;
-        }
-    }
+    still_serving(&mut lines);
     assert!(guard.0.try_wait().unwrap().is_none(), "the view stays up");
     let status = guard.ctrl_c(pid);
     assert_eq!(status.code(), Some(0), "arrived: exit 0 after Ctrl-C");
@@ -762,19 +768,11 @@ fn a_view_client_costs_the_live_walk_at_most_5_points_of_late_ticks() {
             let (mut guard, pid, mut lines, url) = spawn_viewing(&args, tmp.path());
             rt.block_on(async {
                 let mut c = LiveClient::connect(&url).await;
-                c.until(std::time::Duration::from_secs(90), |c| {
-                    c.got
-                        .get("/deploy/state")
-                        .is_some_and(|m| m["message"] == "at the goal")
-                })
-                .await;
+                c.until(std::time::Duration::from_secs(90), at_the_goal)
+                    .await;
                 eprintln!("the client read {} messages", c.seen.len());
             });
-            for line in lines.by_ref() {
-                if line.unwrap().starts_with("live view: still serving") {
-                    break;
-                }
-            }
+            still_serving(&mut lines);
             guard.ctrl_c(pid);
         } else {
             let o = super::run(tmp.path(), &args);
@@ -857,11 +855,7 @@ fn map_view_shows_the_map_as_it_grows() {
         })
         .await;
     });
-    for line in lines.by_ref() {
-        if line.unwrap().starts_with("live view: still serving") {
-            break;
-        }
-    }
+    still_serving(&mut lines);
     assert!(tmp.path().join("o/report.json").exists());
     assert!(guard.0.try_wait().unwrap().is_none(), "the view stays up");
     let status = guard.ctrl_c(pid);
