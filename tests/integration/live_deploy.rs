@@ -93,6 +93,9 @@ struct Walk<'a> {
     ros_stop_after: Option<(Duration, super::ros_bridge::Fault)>,
     /// Digit's own obstacle avoidance (the mock's), sent with every motion.
     avoidance: bool,
+    /// The live map's ageing (evidence no sensor could check turns unknown); off, evidence
+    /// lives until a beam or a hit changes it (the rule before people were forgotten).
+    ageing: bool,
 }
 
 impl Default for Walk<'_> {
@@ -106,6 +109,7 @@ impl Default for Walk<'_> {
             ros: None,
             ros_stop_after: None,
             avoidance: true,
+            ageing: true,
         }
     }
 }
@@ -146,6 +150,7 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
         ros,
         ros_stop_after,
         avoidance,
+        ageing,
     } = how;
     let sensors = Arc::new(SceneSensors::new(scene).unwrap());
     let (mock, addr, server) = serve_mock(&sensors, faults).await;
@@ -167,10 +172,14 @@ async fn walk(scene: pipeline::sim::Scene, goal: [f64; 2], how: Walk<'_>) -> Out
     let client = Client::connect(&url, ConnectOptions::default())
         .await
         .unwrap();
-    let cfg = match ros {
+    let mut cfg = match ros {
         Some(_) => pipeline::Config::default(),
         None => digit_planner::mapping::for_digit_streams(&pipeline::Config::default()),
     };
+    if !ageing {
+        let g = &mut cfg.grid;
+        (g.age_obstacles_s, g.age_movers_s, g.age_free_s) = (Some(1e9), Some(1e9), Some(1e9));
+    }
     let streams = digit_planner::mapping::streams_to_map(&client, only, &cfg)
         .await
         .unwrap();
@@ -1178,7 +1187,14 @@ fn random_scene(seed: u64) -> (pipeline::sim::Scene, Expect) {
             z: d.z,
         });
     }
-    let gt = pipeline::sim::ground_truth(&all);
+    let expect = expect_at_the_end(&all);
+    (s, expect)
+}
+
+/// What a walk from (0.6, 2.0) to (5.0, 2.0) in the final world `all` should end in: a search
+/// at the planner's inflation (0.5 m), give or take a cell (see [`random_scene`]).
+fn expect_at_the_end(all: &pipeline::sim::Scene) -> Expect {
+    let gt = pipeline::sim::ground_truth(all);
     let reach = |inflation_m: f64| {
         let inflated = pipeline::grid::inflate(&gt, inflation_m);
         match (gt.cell_of([0.6, 2.0]), gt.cell_of([5.0, 2.0])) {
@@ -1187,12 +1203,102 @@ fn random_scene(seed: u64) -> (pipeline::sim::Scene, Expect) {
         }
     };
     let cell = gt.resolution_m;
-    let expect = match (reach(0.5 + cell), reach(0.5 - cell)) {
+    match (reach(0.5 + cell), reach(0.5 - cell)) {
         (true, _) => Expect::Arrive,
         (false, false) => Expect::Close,
         (false, true) => Expect::Either,
-    };
-    (s, expect)
+    }
+}
+
+/// A random scene with people (seeded): one box or none placed as in [`random_scene`], and 0
+/// to 4 people, each crossing the room from one wall to the other through the robot's way
+/// (by a waypoint near its line, where three in ten stand 1-6 s), at 0.4-1.2 m/s, appearing
+/// at a time or once the robot is near, one in four staying at the far wall; the rest leave.
+/// Expected: from the final world (the box, and each person who stays as a 0.5 m box).
+fn random_people_scene(seed: u64) -> (pipeline::sim::Scene, Expect) {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
+    let mut contents = String::new();
+    if rng.random_bool(0.5) {
+        let (x, y) = (rng.random_range(2.0..4.0), rng.random_range(0.5..3.5));
+        let size = [rng.random_range(0.3..0.8), rng.random_range(0.3..0.8)];
+        let gap = |p: [f64; 2]| {
+            ((p[0] - x).abs() - size[0] / 2.0)
+                .max(0.0)
+                .hypot(((p[1] - y).abs() - size[1] / 2.0).max(0.0))
+        };
+        if gap([0.6, 2.0]) >= 1.0 && gap([5.0, 2.0]) >= 1.0 {
+            contents += &format!(
+                "[[obstacles]]\nkind = \"box\"\ncenter = [{x:.2}, {y:.2}]\nsize = [{:.2}, {:.2}]\nz = [0.0, 1.0]\n",
+                size[0], size[1]
+            );
+        }
+    }
+    let mut stay = vec![];
+    for _ in 0..rng.random_range(0..=4) {
+        let x = rng.random_range(1.6..4.4);
+        let dx = rng.random_range(-1.0..1.0);
+        let (y0, y1) = if rng.random_bool(0.5) {
+            (0.35, 3.65)
+        } else {
+            (3.65, 0.35)
+        };
+        let mid = [x + dx / 2.0, 2.0 + rng.random_range(-0.5..0.5)];
+        let stand = if rng.random_bool(0.3) {
+            rng.random_range(1.0..6.0)
+        } else {
+            0.0
+        };
+        let stays = rng.random_bool(0.25);
+        let appear = if rng.random_bool(0.5) {
+            format!("appear_within_m = {:.2}", rng.random_range(2.0..4.5))
+        } else {
+            format!("appear_at_s = {:.2}", rng.random_range(0.0..10.0))
+        };
+        contents += &format!(
+            "[[people]]\npath = [[{x:.2}, {y0}], [{:.2}, {:.2}], [{:.2}, {y1}]]\nspeed = {:.2}\nstand_s = [0.0, {stand:.1}, 0.0]\n{appear}\nstays = {stays}\n",
+            mid[0],
+            mid[1],
+            x + dx,
+            rng.random_range(0.4..1.2)
+        );
+        if stays {
+            stay.push([x + dx, y1]);
+        }
+    }
+    if std::env::var_os("LIVE_PRINT").is_some() {
+        eprintln!("{contents}");
+    }
+    let s = scene(&contents, "");
+    let mut all = s.clone();
+    all.people.clear();
+    for c in stay {
+        all.obstacles.push(pipeline::sim::Obstacle::Box {
+            center: c,
+            size: [0.5, 0.5],
+            yaw: 0.0,
+            z: [0.0, 1.7],
+        });
+    }
+    (s, expect_at_the_end(&all))
+}
+
+/// The samples where the robot's disc overlapped what moves while its velocity closed the gap
+/// (moving at more than 0.05 m/s towards it): contacts, the robot's doing.
+fn contacts(o: &Outcome) -> usize {
+    let radius_m = pipeline::grid::GridConfig::default().robot_radius_m;
+    o.track
+        .iter()
+        .zip(&o.moving)
+        .filter(|&(&(_, p, v), around)| {
+            v > 0.05
+                && around.iter().any(|d| {
+                    let towards =
+                        (d.center[0] - p.x) * p.yaw.cos() + (d.center[1] - p.y) * p.yaw.sin();
+                    d.distance([p.x, p.y]) < radius_m && towards > 0.0
+                })
+        })
+        .count()
 }
 
 /// What a random scene should end in (`random_scene`).
@@ -1202,6 +1308,76 @@ enum Expect {
     Close,
     /// The way has less than the map's tolerance (a cell) to spare either way.
     Either,
+}
+
+/// Opt-in: `cargo test --release --test integration random_people_scenes -- --ignored`
+/// (about 20 s a scene; `LIVE_SCENES=N` for N of them, 20 by default, from seed `LIVE_FROM`;
+/// `PEOPLE_RULE_OFF=1` walks the same scenes without ageing, for the share that arrives
+/// beside). Each: as the final world expects ([`random_people_scene`]), and no contact.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "about 20 s a scene, real time"]
+async fn random_people_scenes_end_as_the_ground_truth_expects() {
+    let var = |k: &str, d: u64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(d)
+    };
+    let (n, from) = (var("LIVE_SCENES", 20), var("LIVE_FROM", 0));
+    let ageing = std::env::var_os("PEOPLE_RULE_OFF").is_none();
+    let (mut bad, mut touched, mut arrived_n, mut open_n) = (vec![], vec![], 0, 0);
+    for seed in from..from + n {
+        let (s, expect) = random_people_scene(seed);
+        let people = s.people.len();
+        let o = walk(
+            s,
+            [5.0, 2.0],
+            Walk {
+                ageing,
+                ..Walk::default()
+            },
+        )
+        .await;
+        let (arrived, hits) = (o.walked.end.is_ok(), contacts(&o));
+        eprintln!(
+            "scene {seed}: {people} people, expected {expect:?}, end {:?}, {hits} contact samples, closest {:.3} m, {:.1} s, {} replans",
+            o.walked
+                .end
+                .as_ref()
+                .map(|_| "arrived")
+                .map_err(|e| e.to_string()),
+            closest_while_moving(&o),
+            o.walked.walk_s,
+            o.walked.replans.len()
+        );
+        if expect != Expect::Close {
+            open_n += 1;
+            arrived_n += usize::from(arrived);
+        }
+        if hits > 0 {
+            touched.push(seed);
+        }
+        let as_expected = match expect {
+            Expect::Arrive => arrived,
+            Expect::Close => !arrived,
+            Expect::Either => true,
+        };
+        if !as_expected {
+            bad.push(seed);
+        }
+    }
+    eprintln!(
+        "{n} scenes from seed {from}, ageing {}: {} not as expected {bad:?}, contacts in {touched:?}; arrived {arrived_n} of {open_n} whose way is open at the end",
+        if ageing { "on" } else { "OFF" },
+        bad.len()
+    );
+    assert!(touched.is_empty(), "contacts in scenes {touched:?}");
+    if ageing {
+        assert!(
+            bad.len() as f64 <= 0.02 * n as f64,
+            "scenes {bad:?} did not end as expected"
+        );
+    }
 }
 
 /// Opt-in: `cargo test --release --test integration random_dynamic_scenes -- --ignored`

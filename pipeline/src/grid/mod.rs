@@ -169,6 +169,37 @@ impl OccupancyGrid {
         best
     }
 
+    /// The heading (rad) from `p` towards the cells not seen free (unknown, occupied or off
+    /// the map) whose centres lie within `reach_m`: the mean of their unit directions; `None`
+    /// when there are none, or when they lie all round `p` evenly.
+    pub fn towards_unseen(&self, p: [f64; 2], reach_m: f64) -> Option<f64> {
+        let res = self.resolution_m;
+        if !(p[0].is_finite() && p[1].is_finite() && reach_m > 0.0 && res > 0.0) {
+            return None;
+        }
+        let n = (reach_m / res).ceil() as i64 + 1;
+        let c0 = ((p[0] - self.origin[0]) / res).floor() as i64;
+        let r0 = ((p[1] - self.origin[1]) / res).floor() as i64;
+        let (mut sx, mut sy, mut k) = (0.0, 0.0, 0);
+        for r in r0 - n..=r0 + n {
+            for c in c0 - n..=c0 + n {
+                let on_map =
+                    c >= 0 && r >= 0 && (c as usize) < self.width && (r as usize) < self.height;
+                if on_map && self.get(c as usize, r as usize) == Cell::Free {
+                    continue;
+                }
+                let dx = self.origin[0] + (c as f64 + 0.5) * res - p[0];
+                let dy = self.origin[1] + (r as f64 + 0.5) * res - p[1];
+                let d = dx.hypot(dy);
+                if d > reach_m || d < 1e-9 {
+                    continue;
+                }
+                (sx, sy, k) = (sx + dx / d, sy + dy / d, k + 1);
+            }
+        }
+        (k > 0 && sx.hypot(sy) > 0.05 * k as f64).then(|| sy.atan2(sx))
+    }
+
     pub fn count(&self, c: Cell) -> usize {
         self.cells.iter().filter(|&&x| x == c).count()
     }
@@ -178,6 +209,27 @@ impl OccupancyGrid {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// The heading towards cells not seen free is theirs: one unknown cell to the east, two
+    /// to the north-west and south-west (their mean west), none, or a ring all round.
+    #[test]
+    fn the_heading_towards_unseen_cells_is_their_mean_direction() {
+        let mut g = OccupancyGrid::new([0.0, 0.0], 0.1, 21, 21, Cell::Free);
+        let p = [1.05, 1.05];
+        assert_eq!(g.towards_unseen(p, 0.3), None);
+        g.set(12, 10, Cell::Unknown);
+        let east = g.towards_unseen(p, 0.3).unwrap();
+        assert!(east.abs() < 1e-9, "{east}");
+        g.set(12, 10, Cell::Free);
+        g.set(8, 12, Cell::Unknown);
+        g.set(8, 8, Cell::Occupied);
+        let west = g.towards_unseen(p, 0.3).unwrap();
+        assert!((west.abs() - std::f64::consts::PI).abs() < 1e-9, "{west}");
+        for (c, r) in [(12, 10), (8, 10), (10, 12), (10, 8), (12, 12), (12, 8)] {
+            g.set(c, r, Cell::Unknown);
+        }
+        assert_eq!(g.towards_unseen(p, 0.3), None, "all round");
+    }
 
     /// Distance from `p` to every blocked square of the grid and of a ring of off-map cells
     /// wide enough to hold `p` and `reach` around it (the outside is blocked), by brute force.

@@ -53,6 +53,9 @@ pub(super) struct Shared {
     pub(super) pinned: Option<std::time::Instant>,
     /// Since when the filter has held the robot still while its path asked it to walk.
     pub(super) held: Option<FilterHeld>,
+    /// Since when, and towards which heading, the robot looks at the cells not seen free that
+    /// held it (`LOOK_PHASE_S` a look).
+    pub(super) look_unseen: Option<(std::time::Instant, f64)>,
     /// Where and since when the robot stands (the walk's last net), and the last reason the
     /// console was given for standing.
     pub(super) progress: Option<Progress>,

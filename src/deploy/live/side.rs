@@ -206,9 +206,23 @@ impl LiveSide {
             sh.pinned = None;
         }
         // The filter may hold the robot still for ever where its disc touches cells not seen
-        // free (beside or behind it, below the LiDAR, where no sensor looks) while the path
-        // asks it to walk: said after HELD_SAID, the walk ended after the wait more, naming
-        // where and how close.
+        // free (beside or behind it, below the LiDAR, where no sensor looks: a person's trail
+        // aged to unknown, a person who stopped there) while the path asks it to walk: said
+        // after HELD_SAID, when it turns (under the filter: in place) to look at them for
+        // LOOK_PHASE_S, so that its cameras see them free or occupied, then walks on; the walk
+        // ends after the wait more, naming where and how close.
+        if let Some((since, heading)) = sh.look_unseen {
+            if since.elapsed().as_secs_f64() < LOOK_PHASE_S {
+                return LiveSays::Look {
+                    heading,
+                    why: format!(
+                        "the filter held the robot at ({:.2}, {:.2}) beside cells not seen free: looking at them",
+                        pose.x, pose.y
+                    ),
+                };
+            }
+            sh.look_unseen = None;
+        }
         if sh.held.is_some_and(|h| h.last.elapsed() > HELD_LAPSE) {
             sh.held = None; // the robot stood or turned since: not asked to walk
         }
@@ -236,6 +250,14 @@ impl LiveSide {
                     self.wait.as_secs_f64()
                 );
                 sh.held = Some(FilterHeld { said: true, ..held });
+            }
+            let look = sh.version.as_ref().and_then(|v| {
+                let g = &v.filter.grid;
+                g.towards_unseen(p, self.radius_m + 2.0 * g.resolution_m)
+            });
+            if let Some(heading) = look {
+                sh.look_unseen = Some((std::time::Instant::now(), heading));
+                return LiveSays::Look { heading, why };
             }
         }
         if sh.deadline.is_some_and(|d| Instant::now() > d) {
