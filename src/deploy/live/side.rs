@@ -507,6 +507,43 @@ mod tests {
         assert!(side.shared.lock().unwrap().held.is_none());
     }
 
+    /// A hold beside cells not seen free turns the robot towards them (the unknown square
+    /// begins 0.2 m east of the disc) for a look phase, held or not meanwhile; then the look
+    /// is over.
+    #[test]
+    fn a_filter_hold_beside_unseen_cells_looks_at_them_for_a_phase() {
+        let side = side_on(Cell::Unknown, Duration::from_secs(10));
+        side.shared.lock().unwrap().held = Some(FilterHeld {
+            since: std::time::Instant::now() - HELD_SAID - Duration::from_millis(10),
+            last: std::time::Instant::now(),
+            said: false,
+        });
+        let beside = |says: LiveSays| match says {
+            LiveSays::Look { heading, why } => Some((heading, why)),
+            _ => None,
+        };
+        let (heading, _) = beside(side.poll(at(4.3))).expect("a look");
+        assert!(heading.abs() < 0.05, "towards the square, east: {heading}");
+        let (_, why) = beside(side.poll(at(4.3))).expect("still looking");
+        assert!(
+            why.contains("beside cells not seen free: looking at them"),
+            "{why}"
+        );
+        side.shared.lock().unwrap().look_unseen = Some((
+            std::time::Instant::now() - Duration::from_secs_f64(LOOK_PHASE_S + 0.1),
+            heading,
+        ));
+        side.shared.lock().unwrap().held = None;
+        let after = beside(side.poll(at(4.3)));
+        assert!(
+            after
+                .as_ref()
+                .is_none_or(|(_, why)| !why.contains("beside cells not seen free")),
+            "{after:?}"
+        );
+        assert!(side.shared.lock().unwrap().look_unseen.is_none());
+    }
+
     /// The last net: a robot that has not moved for the wait plus the grace ends the walk,
     /// naming where and the last reason given; moving on starts the count afresh.
     #[test]
