@@ -1145,20 +1145,10 @@ fn random_scene(seed: u64) -> (pipeline::sim::Scene, Expect) {
     while placed < rng.random_range(1..=2) {
         let (x, y) = (rng.random_range(1.8..4.2), rng.random_range(0.5..3.5));
         let size = [rng.random_range(0.3..0.9), rng.random_range(0.3..0.9)];
-        // Start and goal keep a metre of clearance (where a deploy may start and end).
-        let gap = |p: [f64; 2]| {
-            ((p[0] - x).abs() - size[0] / 2.0)
-                .max(0.0)
-                .hypot(((p[1] - y).abs() - size[1] / 2.0).max(0.0))
-        };
-        if gap([0.6, 2.0]) < 1.0 || gap([5.0, 2.0]) < 1.0 {
-            continue;
+        if let Some(b) = box_clear_of_the_ends([x, y], size) {
+            placed += 1;
+            statics += &b;
         }
-        placed += 1;
-        statics += &format!(
-            "[[obstacles]]\nkind = \"box\"\ncenter = [{x:.2}, {y:.2}]\nsize = [{:.2}, {:.2}]\nz = [0.0, 1.0]\n",
-            size[0], size[1]
-        );
     }
     let (x, y) = (rng.random_range(2.2..4.0), rng.random_range(1.4..2.6));
     // One in four closes the room: a screen across it.
@@ -1189,6 +1179,22 @@ fn random_scene(seed: u64) -> (pipeline::sim::Scene, Expect) {
     }
     let expect = expect_at_the_end(&all);
     (s, expect)
+}
+
+/// A 1 m tall box at `center` of `size` as a scene's TOML, when it keeps a metre of clearance
+/// from the start (0.6, 2.0) and the goal (5.0, 2.0), where a deploy may start and end.
+fn box_clear_of_the_ends([x, y]: [f64; 2], size: [f64; 2]) -> Option<String> {
+    let gap = |p: [f64; 2]| {
+        ((p[0] - x).abs() - size[0] / 2.0)
+            .max(0.0)
+            .hypot(((p[1] - y).abs() - size[1] / 2.0).max(0.0))
+    };
+    (gap([0.6, 2.0]) >= 1.0 && gap([5.0, 2.0]) >= 1.0).then(|| {
+        format!(
+            "[[obstacles]]\nkind = \"box\"\ncenter = [{x:.2}, {y:.2}]\nsize = [{:.2}, {:.2}]\nz = [0.0, 1.0]\n",
+            size[0], size[1]
+        )
+    })
 }
 
 /// What a walk from (0.6, 2.0) to (5.0, 2.0) in the final world `all` should end in: a search
@@ -1222,17 +1228,7 @@ fn random_people_scene(seed: u64) -> (pipeline::sim::Scene, Expect) {
     if rng.random_bool(0.5) {
         let (x, y) = (rng.random_range(2.0..4.0), rng.random_range(0.5..3.5));
         let size = [rng.random_range(0.3..0.8), rng.random_range(0.3..0.8)];
-        let gap = |p: [f64; 2]| {
-            ((p[0] - x).abs() - size[0] / 2.0)
-                .max(0.0)
-                .hypot(((p[1] - y).abs() - size[1] / 2.0).max(0.0))
-        };
-        if gap([0.6, 2.0]) >= 1.0 && gap([5.0, 2.0]) >= 1.0 {
-            contents += &format!(
-                "[[obstacles]]\nkind = \"box\"\ncenter = [{x:.2}, {y:.2}]\nsize = [{:.2}, {:.2}]\nz = [0.0, 1.0]\n",
-                size[0], size[1]
-            );
-        }
+        contents += &box_clear_of_the_ends([x, y], size).unwrap_or_default();
     }
     let mut stay = vec![];
     for _ in 0..rng.random_range(0..=4) {
