@@ -70,99 +70,8 @@ pub(super) fn first_mover_ahead(
     best.map(|(p, _)| p)
 }
 
-/// Stamps may go back by this much (s) across streams (a LiDAR sweep's stamp and a camera
-/// frame's) before the robot is taken to have restarted.
-pub(super) const STAMPS_BACK_S: f64 = 1.0;
-
-/// Whether `stamp` (s, of `stream`) lies more than `STAMPS_BACK_S` before the latest stamp
-/// mapped (a restarted robot: its `world` reset too, so the map is no longer its own), said;
-/// else `latest` keeps the newest.
-pub(super) fn stamps_back(latest: &mut Option<f64>, stream: &str, stamp: f64) -> Option<String> {
-    match *latest {
-        Some(l) if stamp < l - STAMPS_BACK_S => Some(format!(
-            "{stream}'s stamps went back {:.1} s (to {stamp:.3} s from {l:.3} s): the robot restarted? Its `world` is no longer the map's: nothing more is mapped",
-            l - stamp
-        )),
-        _ => {
-            *latest = Some(latest.map_or(stamp, |l| l.max(stamp)));
-            None
-        }
-    }
-}
-
-/// A stamp may run ahead of our clock's advance since the first frame by this much (s)
-/// before its frame is refused: a robot clock that jumps forward would otherwise age every
-/// cell at once, and what it stamps is not when it was seen.
-pub(super) const STAMPS_AHEAD_S: f64 = 1.0;
-
-/// The robot's stamps against our clock: the latest mapped (`stamps_back`), the first with
-/// when it came (the anchor for `STAMPS_AHEAD_S`), and the frames refused as ahead; each
-/// stream's latest, and the frames stamped no later than their stream's last (`still`).
-#[derive(Debug, Default)]
-pub(super) struct Stamps {
-    latest: Option<f64>,
-    anchor: Option<(f64, std::time::Instant)>,
-    pub(super) ahead: u64,
-    streams: std::collections::BTreeMap<String, f64>,
-    pub(super) still: u64,
-    /// The streams whose stamps were said to stand still.
-    still_said: std::collections::BTreeSet<String>,
-}
-
-/// What `Stamps::check` says of a frame.
-#[derive(Debug, PartialEq)]
-pub(super) enum StampSays {
-    Map,
-    /// Stamped no later than its stream's last frame: mapped (its points are new) and counted,
-    /// but its stamp advances no ageing; said the first time for its stream.
-    Still(Option<String>),
-    /// Stamped more than `STAMPS_AHEAD_S` ahead of our clock: not mapped, counted (said the
-    /// first time).
-    Ahead(String),
-    /// Stamped more than `STAMPS_BACK_S` back: the robot restarted.
-    Back(String),
-}
-
-impl Stamps {
-    /// A frame of `stream` stamped `stamp` (s, the robot's clock), received at `received`.
-    /// Neither a frame ahead nor one back moves the latest stamp, so neither advances ageing.
-    pub(super) fn check(
-        &mut self,
-        stream: &str,
-        stamp: f64,
-        received: std::time::Instant,
-    ) -> StampSays {
-        let (s0, t0) = *self.anchor.get_or_insert((stamp, received));
-        let ours = received.saturating_duration_since(t0).as_secs_f64();
-        let ahead = (stamp - s0) - ours;
-        if ahead > STAMPS_AHEAD_S {
-            self.ahead += 1;
-            return StampSays::Ahead(format!(
-                "{stream}'s stamp {stamp:.3} s runs {ahead:.1} s ahead of this computer's clock since the first frame: the frame is refused (not mapped, and ageing does not advance)"
-            ));
-        }
-        if let Some(why) = stamps_back(&mut self.latest, stream, stamp) {
-            return StampSays::Back(why);
-        }
-        match self.streams.get_mut(stream) {
-            Some(last) if stamp <= *last => {
-                self.still += 1;
-                let first = self.still_said.insert(stream.to_string());
-                StampSays::Still(first.then(|| format!(
-                    "{stream}'s stamps stand still (frame stamped {stamp:.3} s, not after its last, {last:.3} s): its frames are mapped but age nothing; such frames are counted in the report"
-                )))
-            }
-            Some(last) => {
-                *last = stamp;
-                StampSays::Map
-            }
-            None => {
-                self.streams.insert(stream.to_string(), stamp);
-                StampSays::Map
-            }
-        }
-    }
-}
+/// A plan's outcome on a version (`Version::replan`).
+type PlanOutcome = Result<(Outcome, PlannedOn), pipeline::plan::PlanError>;
 
 /// The world thread's settings.
 pub(super) struct WorldJob {
@@ -541,15 +450,33 @@ impl WorldJob {
             )
         };
         let mut out = plan_on(v);
-        // (Each plan tries the filter's barriers when the planner's close the way:
-        // `Version::replan`.)
-        // Refitted barriers hold the certificate of a fresh fit but not always its windows,
-        // which can leave a narrow passage barrier-safe only in a fresh fit (a 1.18 m gap can
-        // be closed for the refitted sets and open to a fresh fit of the same map).
-        // Before the way is called closed, the same map is fitted afresh and planned on once
-        // more; when that finds a path, its version is the one in force (the filter's too).
-        // Not when the grid itself does not connect them: a fresh fit has the same grid.
-        let mut fresh_v = None;
+        let fresh = self
+            .fresh_fit_if_barriers_close(v, &out, &plan_on)
+            .map(|(f, again)| {
+                out = again;
+                self.publish_fresh(v, &f);
+                f
+            });
+        let v = fresh.as_deref().unwrap_or(v);
+        let planning_ms = t.elapsed().as_secs_f64() * 1e3;
+        let (failed, planned_on) = self.take_outcome(out, v);
+        self.note_closed(v, pose, &reason, failed.as_ref(), counted);
+        self.record_replan(reason, planning_ms, v.number, failed, planned_on);
+    }
+
+    /// Refitted barriers hold the certificate of a fresh fit but not always its windows,
+    /// which can leave a narrow passage barrier-safe only in a fresh fit (a 1.18 m gap can be
+    /// closed for the refitted sets and open to a fresh fit of the same map). So before the
+    /// way is called closed by barriers (`out`), the same map is fitted afresh and planned on
+    /// once more: the fresh version and its plan when that finds a path. Not when the grid
+    /// itself does not connect them: a fresh fit has the same grid. (Each plan tries the
+    /// filter's barriers when the planner's close the way: `Version::replan`.)
+    fn fresh_fit_if_barriers_close(
+        &self,
+        v: &Version,
+        out: &PlanOutcome,
+        plan_on: &dyn Fn(&Version) -> PlanOutcome,
+    ) -> Option<(Arc<Version>, PlanOutcome)> {
         let barriers_in_the_way = matches!(
             out,
             Ok((
@@ -560,51 +487,57 @@ impl WorldJob {
                 _
             ))
         );
-        if barriers_in_the_way && !(v.plan.refit.full && v.filter.refit.full) {
-            match Version::next(None, v.filter.grid.clone(), &self.wc, &self.cfg) {
-                Ok(mut f) => {
-                    f.number = v.number + 1;
-                    let again = plan_on(&f);
-                    if matches!(again, Ok((Outcome::Solved(_), _))) {
-                        tracing::info!(
-                            "no path on the refitted barriers; one on a fresh fit of the same map (version {})",
-                            f.number
-                        );
-                        out = again;
-                        fresh_v = Some(Arc::new(f));
-                    }
-                }
-                Err(e) => tracing::warn!("a fresh fit of the live map: {e}"),
+        if !barriers_in_the_way || (v.plan.refit.full && v.filter.refit.full) {
+            return None;
+        }
+        match Version::next(None, v.filter.grid.clone(), &self.wc, &self.cfg) {
+            Ok(mut f) => {
+                f.number = v.number + 1;
+                let again = plan_on(&f);
+                matches!(again, Ok((Outcome::Solved(_), _))).then(|| {
+                    tracing::info!(
+                        "no path on the refitted barriers; one on a fresh fit of the same map (version {})",
+                        f.number
+                    );
+                    (Arc::new(f), again)
+                })
+            }
+            Err(e) => {
+                tracing::warn!("a fresh fit of the live map: {e}");
+                None
             }
         }
-        let v = match &fresh_v {
-            Some(f) => {
-                let mut sh = self.lock();
-                // Of the frames `v` was made of: its latency runs from their receipt, so that
-                // the obstacle-to-command figure of a path on it counts from there too.
-                let now_s = self.started.elapsed().as_secs_f64();
-                let received_s = sh
-                    .updates
-                    .iter()
-                    .rfind(|u| u.version == v.number)
-                    .map_or(now_s, |u| u.t_s - u.latency_ms / 1e3);
-                sh.updates.push(MapUpdate {
-                    t_s: now_s,
-                    version: f.number,
-                    frames: 0,
-                    latency_ms: (now_s - received_s) * 1e3,
-                    refit_plan_ms: f.timings.refit_plan_ms,
-                    refit_filter_ms: f.timings.refit_filter_ms,
-                    changed_cells: 0,
-                    windows_fitted: f.plan.refit.fitted + f.filter.refit.fitted,
-                    aged: Default::default(),
-                });
-                sh.version = Some(f.clone());
-                &**f
-            }
-            None => v,
-        };
-        let planning_ms = t.elapsed().as_secs_f64() * 1e3;
+    }
+
+    /// A fresh fit `f` of `v`'s map made the version in force (the filter's too), with an
+    /// update whose latency runs from the receipt of the frames `v` was made of, so that the
+    /// obstacle-to-command figure of a path on it counts from there too.
+    fn publish_fresh(&self, v: &Version, f: &Arc<Version>) {
+        let mut sh = self.lock();
+        let now_s = self.started.elapsed().as_secs_f64();
+        let received_s = sh
+            .updates
+            .iter()
+            .rfind(|u| u.version == v.number)
+            .map_or(now_s, |u| u.t_s - u.latency_ms / 1e3);
+        sh.updates.push(MapUpdate {
+            t_s: now_s,
+            version: f.number,
+            frames: 0,
+            latency_ms: (now_s - received_s) * 1e3,
+            refit_plan_ms: f.timings.refit_plan_ms,
+            refit_filter_ms: f.timings.refit_filter_ms,
+            changed_cells: 0,
+            windows_fitted: f.plan.refit.fitted + f.filter.refit.fitted,
+            aged: Default::default(),
+        });
+        sh.version = Some(f.clone());
+    }
+
+    /// A replan's outcome on `v` into the shared state: a new path for the drive loop (the
+    /// way open again, the bound recomputed), the walk ended when the goal became occupied;
+    /// why there was no path, and the world a new path was planned on.
+    fn take_outcome(&self, out: PlanOutcome, v: &Version) -> (Option<String>, Option<PlannedOn>) {
         let mut planned_on = None;
         let failed = match out {
             Ok((Outcome::Solved(plan), on)) => {
@@ -647,9 +580,22 @@ impl WorldJob {
             Ok((Outcome::BadEndpoint { which, why }, _)) => Some(format!("the {which}: {why}")),
             Err(e) => Some(e.to_string()),
         };
-        let quiet = reason.starts_with("retry") && failed.is_some();
+        (failed, planned_on)
+    }
+
+    /// A replan that `failed` closes the way (standing the robot, waiting for a mover on the
+    /// path to go, or for the wait); a `counted` one while it is closed ends the walk (two in
+    /// a row).
+    fn note_closed(
+        &self,
+        v: &Version,
+        pose: Pose2,
+        reason: &str,
+        failed: Option<&String>,
+        counted: bool,
+    ) {
         let mut sh = self.lock();
-        if let Some(why) = &failed {
+        if let Some(why) = failed {
             match &mut sh.closed {
                 None => {
                     drop(sh);
@@ -684,6 +630,20 @@ impl WorldJob {
                 Some(_) => {}
             }
         }
+    }
+
+    /// The replan in the report (and the recording's events); a failed retry of a closed
+    /// way only counted.
+    fn record_replan(
+        &self,
+        reason: String,
+        planning_ms: f64,
+        map_version: u64,
+        failed: Option<String>,
+        planned_on: Option<PlannedOn>,
+    ) {
+        let quiet = reason.starts_with("retry") && failed.is_some();
+        let mut sh = self.lock();
         if quiet {
             sh.quiet_retries += 1;
         } else {
@@ -691,7 +651,7 @@ impl WorldJob {
                 t_s: self.started.elapsed().as_secs_f64(),
                 reason,
                 planning_ms,
-                map_version: v.number,
+                map_version,
                 failed,
                 planned_on,
             };
@@ -719,77 +679,6 @@ impl WorldJob {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Stamps that jitter across streams pass; a jump back of more than a second (a restarted
-    /// robot) is named, and leaves the latest as it was.
-    #[test]
-    fn stamps_that_go_back_more_than_a_second_are_named() {
-        let mut latest = None;
-        for t in [100.0, 100.1, 99.95, 100.2, 99.3] {
-            assert_eq!(stamps_back(&mut latest, "lidar", t), None, "{t}");
-        }
-        assert_eq!(latest, Some(100.2));
-        let why = stamps_back(&mut latest, "forward-tis-dfm27up/depth/points", 3.0).unwrap();
-        assert!(
-            why.contains("went back 97.2 s") && why.contains("restarted"),
-            "{why}"
-        );
-        assert_eq!(latest, Some(100.2));
-    }
-
-    /// A frame stamped more than 1 s ahead of our clock's advance since the first is refused
-    /// and counted, and moves nothing: the next frame on time is mapped, and a jump back is
-    /// still measured from the latest frame mapped.
-    #[test]
-    fn a_frame_stamped_ahead_of_our_clock_is_refused_and_counted() {
-        let t0 = std::time::Instant::now();
-        let at = |s: f64| t0 + Duration::from_secs_f64(s);
-        let mut st = Stamps::default();
-        assert_eq!(st.check("lidar", 100.0, at(0.0)), StampSays::Map);
-        assert_eq!(
-            st.check("lidar", 100.9, at(0.1)),
-            StampSays::Map,
-            "0.8 s ahead"
-        );
-        let StampSays::Ahead(why) = st.check("lidar", 105.0, at(0.2)) else {
-            panic!("a stamp 4.8 s ahead was mapped")
-        };
-        assert!(
-            why.contains("4.8 s ahead") && why.contains("refused"),
-            "{why}"
-        );
-        assert_eq!(st.ahead, 1);
-        // The refused frame moved nothing: 100.3 s is not 4.7 s back; a jump back counts from
-        // 100.9 s, the latest mapped.
-        assert_eq!(st.check("depth", 100.3, at(0.3)), StampSays::Map);
-        assert_eq!(st.check("back-depth", 99.95, at(0.4)), StampSays::Map);
-        assert!(matches!(
-            st.check("lidar", 99.8, at(0.5)),
-            StampSays::Back(_)
-        ));
-        assert_eq!(st.ahead, 1);
-    }
-
-    /// A stream whose stamps stand still is named once and its frames counted (they are
-    /// mapped: their points are new); another stream's stamps run on; a stream that moves on
-    /// again is mapped as before.
-    #[test]
-    fn a_stream_whose_stamps_stand_still_is_named_once_and_counted() {
-        let t0 = std::time::Instant::now();
-        let at = |s: f64| t0 + Duration::from_secs_f64(s);
-        let mut st = Stamps::default();
-        assert_eq!(st.check("depth", 10.0, at(0.0)), StampSays::Map);
-        let StampSays::Still(Some(why)) = st.check("depth", 10.0, at(0.1)) else {
-            panic!("a repeated stamp was not named")
-        };
-        assert!(why.contains("depth's stamps stand still"), "{why}");
-        assert_eq!(st.check("lidar", 10.1, at(0.1)), StampSays::Map);
-        assert_eq!(st.check("depth", 9.99, at(0.2)), StampSays::Still(None));
-        assert_eq!(st.check("lidar", 10.2, at(0.2)), StampSays::Map);
-        assert_eq!(st.still, 2);
-        assert_eq!(st.check("depth", 10.3, at(0.3)), StampSays::Map);
-        assert_eq!(st.still, 2);
-    }
 
     /// The mover waited for is the first ahead on the path: not a nearer one behind or beside
     /// where the robot stands (it turned the robot round, its cameras away from the door), not
