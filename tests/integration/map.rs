@@ -316,7 +316,8 @@ fn map_from_the_mocks_streams_matches_the_scene() {
             for p in pc.data.chunks_exact(pc.point_step as usize) {
                 for k in 0..3 {
                     let v = f32::from_le_bytes(p[4 * k..4 * k + 4].try_into().unwrap());
-                    assert_eq!((v * 128.0).fract(), 0.0, "{v} off the 2^-7 m step");
+                    let steps = f64::from(v) / pipeline::live::LIVE_POINT_STEP_M;
+                    assert_eq!(steps.fract(), 0.0, "{v} off the live step");
                     coords += 1;
                 }
             }
@@ -638,7 +639,10 @@ fn a_session_whose_evidence_aged_replays_cell_for_cell() {
 /// desk's 165 cells read free while the robot turns to it. (Beams that forget nothing in
 /// their last 0.25 m made that 2, and 29 of 30, but kept people's trails.) Also seen: the
 /// desk's cells are taken for a mover's (the floor under the top was seen before the top)
-/// and age in seconds, not 30 s.
+/// and age in seconds, not 30 s. Not yet a rule: walking in, before the minute, a far desk-top
+/// cell hit once per voxel reads free after one grazing pass when the points are rounded to
+/// another step than the live default of 2^-7 m (unrounded, 3, 7, 9, 12, 15.6 and 20 mm; it
+/// holds at 7.8 and 10 mm), so this test's pass is the noise's luck.
 /// Rendered by the mock's sensors from scripted poses, on their stamps; the minute standing is
 /// looked at once a second.
 #[test]

@@ -121,9 +121,8 @@ pub struct IngestConfig {
     /// Live maps round every point, in the sensor's frame, to a multiple of this step before
     /// mapping (and recording) it: the low bits of a float are the sensor's noise and do not
     /// compress, so a session recording of rounded points is half the size and replays to
-    /// the same map (rounding twice changes nothing). Unset: 2^-7 m (7.8 mm, an error of at
-    /// most 3.9 mm, RMS 2.3 mm, under a VLP-16's +-3 cm and a RealSense's 1 cm at 1 m by
-    /// far); 0: as they come. Points from recordings are rounded only when this is set.
+    /// the same map (rounding twice changes nothing). Unset: [`crate::live::LIVE_POINT_STEP_M`]
+    /// (2^-7 m); 0: as they come. Points from recordings are rounded only when this is set.
     pub live_point_step_m: Option<f64>,
     /// Per-topic kind and ranges (`[[ingest.sensors]]`).
     pub sensors: Vec<SensorConfig>,
@@ -625,7 +624,7 @@ mod tests {
         let pts: Vec<[f32; 3]> = (0..2000)
             .map(|_| [(); 3].map(|()| rand::RngExt::random_range(&mut rng, -90.0f32..90.0)))
             .collect();
-        for step in [1.0 / 128.0, 0.003] {
+        for step in [crate::live::LIVE_POINT_STEP_M, 0.003] {
             let once = rounded(&pts, step);
             for (p, q) in pts.iter().zip(once.iter()) {
                 for k in 0..3 {

@@ -28,9 +28,18 @@ pub fn depth_voxel_m(cfg: &Config) -> f64 {
         .unwrap_or(cfg.grid.resolution_m / 2.0)
 }
 
-/// The step live maps round points to: `ingest.live_point_step_m`, else 2^-7 m.
+/// The step live maps round points to when `ingest.live_point_step_m` is unset: 2^-7 m
+/// (7.8 mm; an error of at most 3.9 mm, RMS 2.3 mm, under a VLP-16's +-3 cm and a
+/// RealSense's 1 cm at 1 m by far). A session recording of the LiDAR and two depth cameras is
+/// 2.26 MB/s at this step; 2^-6 m would make it 1.77 MB/s, but the desk test in
+/// `tests/integration/map.rs` then sees a desk-top cell read free while the robot walks in
+/// (README, "Session recordings").
+pub const LIVE_POINT_STEP_M: f64 = 1.0 / 128.0;
+
+/// The step live maps round points to: `ingest.live_point_step_m`, else
+/// [`LIVE_POINT_STEP_M`].
 pub fn point_step_m(cfg: &Config) -> f64 {
-    cfg.ingest.live_point_step_m.unwrap_or(1.0 / 128.0)
+    cfg.ingest.live_point_step_m.unwrap_or(LIVE_POINT_STEP_M)
 }
 
 /// How long a live map's evidence lives unconfirmed (`[grid] age_*`, on the clouds' stamps):
