@@ -639,10 +639,12 @@ fn a_session_whose_evidence_aged_replays_cell_for_cell() {
 /// desk's 165 cells read free while the robot turns to it. (Beams that forget nothing in
 /// their last 0.25 m made that 2, and 29 of 30, but kept people's trails.) Also seen: the
 /// desk's cells are taken for a mover's (the floor under the top was seen before the top)
-/// and age in seconds, not 30 s. Not yet a rule: walking in, before the minute, a far desk-top
-/// cell hit once per voxel reads free after one grazing pass when the points are rounded to
-/// another step than the live default of 2^-7 m (unrounded, 3, 7, 9, 12, 15.6 and 20 mm; it
-/// holds at 7.8 and 10 mm), so this test's pass is the noise's luck.
+/// and age in seconds, not 30 s. Not yet a rule: with the points rounded to another step than
+/// the live default of 2^-7 m (unrounded, 3, 7, 9, 12, 15.6 and 20 mm; it holds at 7.8 and
+/// 10 mm) a desk cell reads free while the robot walks in. At 15.6 mm it is a leg's cell
+/// (one hit at 0.20 m and one at 0.43 m, the top above it never hit, the floor under it
+/// seen), freed by one beam each to the floor beside the leg within 1 cm of those heights: a
+/// leg thinner than a cell. So this test's pass is the noise's luck.
 /// Rendered by the mock's sensors from scripted poses, on their stamps; the minute standing is
 /// looked at once a second.
 #[test]
