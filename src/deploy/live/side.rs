@@ -125,61 +125,89 @@ impl Live for LiveSide {
 }
 
 impl LiveSide {
-    /// What the live side says at this tick, the last net aside.
+    /// What the live side says at this tick, the last net aside: the first rule that speaks,
+    /// in this order (each rule's doc says what it keeps).
     pub(super) fn says(&self, pose: Pose2) -> LiveSays {
-        let stale = self.health.iter().find_map(|(name, h)| match *h.borrow() {
-            Health::Stale { silent_s } => Some(format!("{name} silent for {silent_s:.1} s")),
-            Health::Restarting { attempt } => Some(format!("{name} cut (restart {attempt})")),
-            Health::Stopped => Some(format!("{name} stopped")),
-            _ => None,
-        });
-        {
-            let mut since = self
-                .stale_since
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner);
-            match (&stale, *since) {
-                (Some(why), Some(t)) if t.elapsed() >= self.wait => {
-                    return LiveSays::End(format!(
-                        "{why}: it did not resume within {:.0} s",
-                        self.wait.as_secs_f64()
-                    ));
-                }
-                (Some(why), s) => {
-                    since.get_or_insert(s.unwrap_or_else(std::time::Instant::now));
-                    return LiveSays::Hold(why.clone());
-                }
-                (None, _) => *since = None,
-            }
+        if let Some(says) = self.streams_say() {
+            return says;
         }
         let mut sh = self.lock();
         sh.pose = Some(pose);
         if let Some(why) = sh.end.take() {
             return LiveSays::End(why);
         }
-        // The map must keep up: a world thread that stopped (or fell far behind) stands the
-        // robot, and past the wait ends the walk.
-        if let Some(beat) = sh.heartbeat {
-            let age = beat.elapsed();
-            if age >= self.wait {
-                return LiveSays::End(format!(
-                    "the live map has not been updated for {:.1} s",
-                    age.as_secs_f64()
-                ));
+        self.map_stale(&sh)
+            .or_else(|| self.pinned(&mut sh, pose))
+            .or_else(|| self.looking_at_unseen(&mut sh, pose))
+            .or_else(|| self.held_still(&mut sh, pose))
+            .or_else(|| {
+                sh.deadline.is_some_and(|d| Instant::now() > d).then(|| {
+                    LiveSays::End(
+                        "the walk took longer than its bound (3 x the path left at the walking speed, plus 40 s, at the last replan)".into(),
+                    )
+                })
+            })
+            .or_else(|| self.goal_unseen(&mut sh, pose))
+            .or_else(|| {
+                let mut p = sh.new_path.take()?;
+                p[0] = pose;
+                Some(LiveSays::Path(p))
+            })
+            .or_else(|| self.closed(&sh, pose))
+            .unwrap_or(LiveSays::Go)
+    }
+
+    /// A stream stale, cut or stopped stands the robot; past the wait it ends the walk.
+    fn streams_say(&self) -> Option<LiveSays> {
+        let stale = self.health.iter().find_map(|(name, h)| match *h.borrow() {
+            Health::Stale { silent_s } => Some(format!("{name} silent for {silent_s:.1} s")),
+            Health::Restarting { attempt } => Some(format!("{name} cut (restart {attempt})")),
+            Health::Stopped => Some(format!("{name} stopped")),
+            _ => None,
+        });
+        let mut since = self
+            .stale_since
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        match (stale, *since) {
+            (Some(why), Some(t)) if t.elapsed() >= self.wait => Some(LiveSays::End(format!(
+                "{why}: it did not resume within {:.0} s",
+                self.wait.as_secs_f64()
+            ))),
+            (Some(why), s) => {
+                since.get_or_insert(s.unwrap_or_else(std::time::Instant::now));
+                Some(LiveSays::Hold(why))
             }
-            if age >= MAP_STALE {
-                return LiveSays::Hold(format!(
-                    "the live map has not been updated for {:.1} s",
-                    age.as_secs_f64()
-                ));
+            (None, _) => {
+                *since = None;
+                None
             }
         }
-        // The map may see, later than the first map did, that the robot stands closer to an
-        // obstacle than its radius (a bin beside it, below the LiDAR, out of the cameras'
-        // view): the filter cannot move it from there. It stands, saying so at once; if the
-        // obstacle does not go (a person who stepped close does) within the wait, the walk
-        // ends, naming where.
-        // One cell of hysteresis: a clearance that flickers about the radius keeps the count.
+    }
+
+    /// The map must keep up: a world thread that stopped (or fell far behind) stands the
+    /// robot, and past the wait ends the walk.
+    fn map_stale(&self, sh: &Shared) -> Option<LiveSays> {
+        let age = sh.heartbeat?.elapsed();
+        let why = || {
+            format!(
+                "the live map has not been updated for {:.1} s",
+                age.as_secs_f64()
+            )
+        };
+        if age >= self.wait {
+            return Some(LiveSays::End(why()));
+        }
+        (age >= MAP_STALE).then(|| LiveSays::Hold(why()))
+    }
+
+    /// The map may see, later than the first map did, that the robot stands closer to an
+    /// obstacle than its radius (a bin beside it, below the LiDAR, out of the cameras'
+    /// view): the filter cannot move it from there. It stands, saying so at once; if the
+    /// obstacle does not go (a person who stepped close does) within the wait, the walk
+    /// ends, naming where. One cell of hysteresis: a clearance that flickers about the radius
+    /// keeps the count.
+    fn pinned(&self, sh: &mut Shared, pose: Pose2) -> Option<LiveSays> {
         let (clearance, cell) = sh.version.as_ref().map_or((f64::INFINITY, 0.0), |v| {
             let g = &v.filter.grid;
             let reach = self.radius_m + g.resolution_m;
@@ -188,149 +216,145 @@ impl LiveSide {
                 g.resolution_m,
             )
         });
-        if clearance < self.radius_m {
-            let since = *sh.pinned.get_or_insert_with(std::time::Instant::now);
-            let why = format!(
-                "the robot at ({:.2}, {:.2}) is {clearance:.3} m from an obstacle the live map sees, less than its radius {:.3} m: the filter cannot move it",
-                pose.x, pose.y, self.radius_m
-            );
-            if since.elapsed() >= self.wait {
-                return LiveSays::End(format!(
-                    "{why}, and the obstacle did not go within {:.0} s (move the robot clear by hand)",
-                    self.wait.as_secs_f64()
-                ));
+        if clearance >= self.radius_m {
+            if clearance >= self.radius_m + cell {
+                sh.pinned = None;
             }
-            return LiveSays::Hold(why);
+            return None;
         }
-        if clearance >= self.radius_m + cell {
-            sh.pinned = None;
+        let since = *sh.pinned.get_or_insert_with(std::time::Instant::now);
+        let why = format!(
+            "the robot at ({:.2}, {:.2}) is {clearance:.3} m from an obstacle the live map sees, less than its radius {:.3} m: the filter cannot move it",
+            pose.x, pose.y, self.radius_m
+        );
+        if since.elapsed() >= self.wait {
+            return Some(LiveSays::End(format!(
+                "{why}, and the obstacle did not go within {:.0} s (move the robot clear by hand)",
+                self.wait.as_secs_f64()
+            )));
         }
-        // The filter may hold the robot still for ever where its disc touches cells not seen
-        // free (beside or behind it, below the LiDAR, where no sensor looks: a person's trail
-        // aged to unknown, a person who stopped there) while the path asks it to walk: said
-        // after HELD_SAID, when it turns (under the filter: in place) to look at them for
-        // LOOK_PHASE_S, so that its cameras see them free or occupied, then walks on; the walk
-        // ends after the wait more, naming where and how close.
-        if let Some((since, heading)) = sh.look_unseen {
-            if since.elapsed().as_secs_f64() < LOOK_PHASE_S {
-                return LiveSays::Look {
-                    heading,
-                    why: format!(
-                        "the filter held the robot at ({:.2}, {:.2}) beside cells not seen free: looking at them",
-                        pose.x, pose.y
-                    ),
-                };
-            }
+        Some(LiveSays::Hold(why))
+    }
+
+    /// The look phase `held_still` began, while it lasts (`LOOK_PHASE_S`).
+    fn looking_at_unseen(&self, sh: &mut Shared, pose: Pose2) -> Option<LiveSays> {
+        let (since, heading) = sh.look_unseen?;
+        if since.elapsed().as_secs_f64() >= LOOK_PHASE_S {
             sh.look_unseen = None;
+            return None;
         }
+        Some(LiveSays::Look {
+            heading,
+            why: format!(
+                "the filter held the robot at ({:.2}, {:.2}) beside cells not seen free: looking at them",
+                pose.x, pose.y
+            ),
+        })
+    }
+
+    /// The filter may hold the robot still for ever where its disc touches cells not seen
+    /// free (beside or behind it, below the LiDAR, where no sensor looks: a person's trail
+    /// aged to unknown, a person who stopped there) while the path asks it to walk: said
+    /// after HELD_SAID, when it turns (under the filter: in place) to look at them for
+    /// LOOK_PHASE_S, so that its cameras see them free or occupied, then walks on; the walk
+    /// ends after the wait more, naming where and how close.
+    fn held_still(&self, sh: &mut Shared, pose: Pose2) -> Option<LiveSays> {
         if sh.held.is_some_and(|h| h.last.elapsed() > HELD_LAPSE) {
             sh.held = None; // the robot stood or turned since: not asked to walk
         }
-        if let Some(held) = sh.held.filter(|h| h.since.elapsed() >= HELD_SAID) {
-            let p = [pose.x, pose.y];
-            let (unseen, occupied) = sh.version.as_ref().map_or((0.0, 0.0), |v| {
-                let g = &v.filter.grid;
-                (g.clearance_at(p, 2.0), g.obstacle_clearance_at(p, 2.0))
-            });
-            let why = format!(
-                "the filter has held the robot at ({:.2}, {:.2}) still for {:.0} s: it is {unseen:.2} m from cells not seen free, {occupied:.2} m from an occupied one",
-                pose.x,
-                pose.y,
-                held.since.elapsed().as_secs_f64()
-            );
-            if held.since.elapsed() >= HELD_SAID + self.wait {
-                return LiveSays::End(format!(
-                    "{why} (move the robot clear by hand, or give a goal it can turn to)"
-                ));
-            }
-            sh.last_why = Some(why.clone());
-            if !held.said {
-                tracing::warn!(
-                    "{why}; the walk ends if it still is in {:.0} s",
-                    self.wait.as_secs_f64()
-                );
-                sh.held = Some(FilterHeld { said: true, ..held });
-            }
-            let look = sh.version.as_ref().and_then(|v| {
-                let g = &v.filter.grid;
-                g.towards_unseen(p, self.radius_m + 2.0 * g.resolution_m)
-            });
-            if let Some(heading) = look {
-                sh.look_unseen = Some((std::time::Instant::now(), heading));
-                return LiveSays::Look { heading, why };
-            }
+        let held = sh.held.filter(|h| h.since.elapsed() >= HELD_SAID)?;
+        let p = [pose.x, pose.y];
+        let (unseen, occupied) = sh.version.as_ref().map_or((0.0, 0.0), |v| {
+            let g = &v.filter.grid;
+            (g.clearance_at(p, 2.0), g.obstacle_clearance_at(p, 2.0))
+        });
+        let why = format!(
+            "the filter has held the robot at ({:.2}, {:.2}) still for {:.0} s: it is {unseen:.2} m from cells not seen free, {occupied:.2} m from an occupied one",
+            pose.x,
+            pose.y,
+            held.since.elapsed().as_secs_f64()
+        );
+        if held.since.elapsed() >= HELD_SAID + self.wait {
+            return Some(LiveSays::End(format!(
+                "{why} (move the robot clear by hand, or give a goal it can turn to)"
+            )));
         }
-        if sh.deadline.is_some_and(|d| Instant::now() > d) {
-            return LiveSays::End(
-                "the walk took longer than its bound (3 x the path left at the walking speed, plus 40 s, at the last replan)".into(),
+        sh.last_why = Some(why.clone());
+        if !held.said {
+            tracing::warn!(
+                "{why}; the walk ends if it still is in {:.0} s",
+                self.wait.as_secs_f64()
             );
+            sh.held = Some(FilterHeld { said: true, ..held });
         }
-        // The last stretch is walked only once the goal is seen free: the planner may have
-        // planned to it through unknown space.
+        let heading = sh.version.as_ref().and_then(|v| {
+            let g = &v.filter.grid;
+            g.towards_unseen(p, self.radius_m + 2.0 * g.resolution_m)
+        })?;
+        sh.look_unseen = Some((std::time::Instant::now(), heading));
+        Some(LiveSays::Look { heading, why })
+    }
+
+    /// The last stretch is walked only once the goal is seen free: the planner may have
+    /// planned to it through unknown space. The first look phase turns the robot (under the
+    /// filter) to face the goal, out of its cameras' view beside it, say; the wait counts
+    /// from then on, looking to either side in turn.
+    fn goal_unseen(&self, sh: &mut Shared, pose: Pose2) -> Option<LiveSays> {
         let unseen = sh.version.as_ref().is_some_and(|v| {
             let g = &v.filter.grid;
             g.cell_of(self.goal)
                 .is_none_or(|(c, r)| g.get(c, r) == pipeline::grid::Cell::Unknown)
         });
-        if unseen && (pose.x - self.goal[0]).hypot(pose.y - self.goal[1]) < GOAL_SEEN_WITHIN_M {
-            let since = *sh.goal_unseen.get_or_insert_with(std::time::Instant::now);
-            let why = format!(
-                "the goal ({:.2}, {:.2}) is not seen free yet",
-                self.goal[0], self.goal[1]
-            );
-            // The first look phase turns the robot (under the filter) to face the goal, out
-            // of its cameras' view beside it, say; the wait counts from then on, looking to
-            // either side in turn.
-            let looked = since.elapsed().as_secs_f64() - LOOK_PHASE_S;
-            if looked >= self.wait.as_secs_f64() {
-                return LiveSays::End(format!(
-                    "{why}: not within {:.0} s of facing it {GOAL_SEEN_WITHIN_M} m away",
-                    self.wait.as_secs_f64()
-                ));
-            }
-            let towards = (self.goal[1] - pose.y).atan2(self.goal[0] - pose.x);
-            let phase = (looked.max(0.0) / LOOK_PHASE_S) as usize;
-            let heading = if looked < 0.0 {
-                towards
-            } else {
-                towards + LOOK_OFFSETS_RAD[phase % LOOK_OFFSETS_RAD.len()]
-            };
-            return LiveSays::Look { heading, why };
+        if !unseen || (pose.x - self.goal[0]).hypot(pose.y - self.goal[1]) >= GOAL_SEEN_WITHIN_M {
+            sh.goal_unseen = None;
+            return None;
         }
-        sh.goal_unseen = None;
-        if let Some(mut p) = sh.new_path.take() {
-            p[0] = pose;
-            return LiveSays::Path(p);
+        let since = *sh.goal_unseen.get_or_insert_with(std::time::Instant::now);
+        let why = format!(
+            "the goal ({:.2}, {:.2}) is not seen free yet",
+            self.goal[0], self.goal[1]
+        );
+        let looked = since.elapsed().as_secs_f64() - LOOK_PHASE_S;
+        if looked >= self.wait.as_secs_f64() {
+            return Some(LiveSays::End(format!(
+                "{why}: not within {:.0} s of facing it {GOAL_SEEN_WITHIN_M} m away",
+                self.wait.as_secs_f64()
+            )));
         }
-        if let Some(Closed {
-            mover: Some(m),
-            why,
-            ..
-        }) = &sh.closed
-        {
-            // A mover closes the way (a person in a doorway): it looks at them while it waits
-            // for them to go.
-            return LiveSays::Look {
+        let towards = (self.goal[1] - pose.y).atan2(self.goal[0] - pose.x);
+        let phase = (looked.max(0.0) / LOOK_PHASE_S) as usize;
+        let heading = if looked < 0.0 {
+            towards
+        } else {
+            towards + LOOK_OFFSETS_RAD[phase % LOOK_OFFSETS_RAD.len()]
+        };
+        Some(LiveSays::Look { heading, why })
+    }
+
+    /// A closed way: a mover closing it (a person in a doorway) is looked at while the robot
+    /// waits for it to go. Otherwise what closed the way lies towards the goal, often out of
+    /// the cameras' view (the robot braked facing along its last detour): while it stands, it
+    /// looks towards the goal, then to either side of it, so that the cameras see through
+    /// what they can (a person's trail is forgotten only where beams pass through it).
+    fn closed(&self, sh: &Shared, pose: Pose2) -> Option<LiveSays> {
+        let Closed {
+            since, why, mover, ..
+        } = sh.closed.as_ref()?;
+        if let Some(m) = mover {
+            return Some(LiveSays::Look {
                 heading: (m[1] - pose.y).atan2(m[0] - pose.x),
                 why: format!(
                     "the way is closed by a mover at ({:.2}, {:.2}): waiting for it to go ({why})",
                     m[0], m[1]
                 ),
-            };
+            });
         }
-        if let Some(Closed { since, why, .. }) = &sh.closed {
-            // What closed the way lies towards the goal, often out of the cameras' view (the
-            // robot braked facing along its last detour): while it stands, it looks towards
-            // the goal, then to either side of it, so that the cameras see through what they
-            // can (a person's trail is forgotten only where beams pass through it).
-            let towards = (self.goal[1] - pose.y).atan2(self.goal[0] - pose.x);
-            let phase = (since.elapsed().as_secs_f64() / LOOK_PHASE_S) as usize;
-            return LiveSays::Look {
-                heading: towards + LOOK_OFFSETS_RAD[phase % LOOK_OFFSETS_RAD.len()],
-                why: format!("the way is closed ({why})"),
-            };
-        }
-        LiveSays::Go
+        let towards = (self.goal[1] - pose.y).atan2(self.goal[0] - pose.x);
+        let phase = (since.elapsed().as_secs_f64() / LOOK_PHASE_S) as usize;
+        Some(LiveSays::Look {
+            heading: towards + LOOK_OFFSETS_RAD[phase % LOOK_OFFSETS_RAD.len()],
+            why: format!("the way is closed ({why})"),
+        })
     }
 }
 
