@@ -97,106 +97,20 @@ pub fn parse_map(
     yaml_path: &Path,
     load: impl FnOnce(&Path) -> std::io::Result<Vec<u8>>,
 ) -> Result<OccupancyGrid, MapError> {
-    let y = parse_flat_yaml(text, yaml_path)?;
-    let need = |key: &'static str| {
-        y.iter()
-            .find(|(k, _, _)| k == key)
-            .map(|(_, v, line)| (v.as_str(), *line))
-            .ok_or(MapError::MissingKey {
-                path: yaml_path.to_path_buf(),
-                key,
-            })
+    let keys = Keys {
+        y: parse_flat_yaml(text, yaml_path)?,
+        path: yaml_path,
     };
-    let bad = |line: usize, msg: String| MapError::Yaml {
-        path: yaml_path.to_path_buf(),
-        line,
-        msg,
-    };
-    let num = |key: &'static str, default: Option<f64>| -> Result<f64, MapError> {
-        match (need(key), default) {
-            (Ok((v, line)), _) => v
-                .parse::<f64>()
-                .map_err(|_| bad(line, format!("`{key}` is not a number: {v}"))),
-            (Err(_), Some(d)) => Ok(d),
-            (Err(e), None) => Err(e),
-        }
-    };
-    let resolution = num("resolution", None)?;
+    let resolution = keys.num("resolution", None)?;
     if !(resolution > 0.0 && resolution.is_finite()) {
-        return Err(bad(
-            need("resolution")?.1,
+        return Err(keys.bad(
+            keys.need("resolution")?.1,
             format!("resolution must be positive, got {resolution}"),
         ));
     }
-    let negate = num("negate", Some(0.0))?;
-    let occ_t = num("occupied_thresh", Some(0.65))?;
-    let free_t = num("free_thresh", Some(0.196))?;
-    let line_of = |key| need(key).map_or(0, |(_, l)| l);
-    if !(occ_t > 0.0 && occ_t <= 1.0) {
-        return Err(bad(
-            line_of("occupied_thresh"),
-            format!("occupied_thresh must be in (0, 1], got {occ_t}"),
-        ));
-    }
-    if !(free_t >= 0.0 && free_t < occ_t) {
-        return Err(bad(
-            line_of("free_thresh"),
-            format!("free_thresh must be >= 0 and below occupied_thresh ({occ_t}), got {free_t}"),
-        ));
-    }
-    if !(negate == 0.0 || negate == 1.0) {
-        return Err(bad(
-            line_of("negate"),
-            format!("negate must be 0 or 1, got {negate}"),
-        ));
-    }
-    let mode = need("mode")
-        .map(|(v, _)| v.to_string())
-        .unwrap_or_else(|_| "trinary".into());
-    if mode != "trinary" && mode != "scale" {
-        return Err(MapError::Unsupported {
-            path: yaml_path.to_path_buf(),
-            msg: format!("mode `{mode}` (trinary and scale are read)"),
-        });
-    }
-    let (origin_s, origin_line) = need("origin")?;
-    let origin: Vec<f64> = origin_s
-        .trim_start_matches('[')
-        .trim_end_matches(']')
-        .split(',')
-        .map(|s| s.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| {
-            bad(
-                origin_line,
-                format!("origin must be [x, y, yaw], got {origin_s}"),
-            )
-        })?;
-    if origin.len() != 3 || origin.iter().any(|v| !v.is_finite()) {
-        return Err(bad(
-            origin_line,
-            format!("origin must be [x, y, yaw], got {origin_s}"),
-        ));
-    }
-    // Beyond a thousand kilometres, metre coordinates lose the precision a 5 cm cell needs.
-    if origin[0].abs() > MAX_COORD_M || origin[1].abs() > MAX_COORD_M {
-        return Err(bad(
-            origin_line,
-            format!(
-                "origin {origin_s} is more than {MAX_COORD_M:e} m from 0 (coordinates that large lose the precision of a cell)"
-            ),
-        ));
-    }
-    if origin[2].abs() > 1e-9 {
-        return Err(MapError::Unsupported {
-            path: yaml_path.to_path_buf(),
-            msg: format!(
-                "rotated origin (yaw {}) is not supported: re-export the map axis-aligned",
-                origin[2]
-            ),
-        });
-    }
-    let (image, _) = need("image")?;
+    let reading = keys.reading()?;
+    let origin = keys.origin()?;
+    let (image, _) = keys.need("image")?;
     let image_path = yaml_path
         .parent()
         .unwrap_or(Path::new("."))
@@ -210,24 +124,159 @@ pub fn parse_map(
     for row in 0..h {
         for col in 0..w {
             let v = f64::from(pixels[(h - 1 - row) * w + col]) / f64::from(maxval);
-            // map_server: occupancy p = (255 - v) / 255 unless negated.
-            let p = if negate != 0.0 { v } else { 1.0 - v };
-            cells[row * w + col] = if p > occ_t {
-                Cell::Occupied
-            } else if p < free_t {
-                Cell::Free
-            } else {
-                Cell::Unknown
-            };
+            cells[row * w + col] = reading.cell(v);
         }
     }
     Ok(OccupancyGrid {
-        origin: [origin[0], origin[1]],
+        origin,
         resolution_m: resolution,
         width: w,
         height: h,
         cells,
     })
+}
+
+/// A map YAML's keys, each with its value and line, and the file they came from.
+struct Keys<'a> {
+    y: Vec<(String, String, usize)>,
+    path: &'a Path,
+}
+
+/// How a map's pixels read (map_server's `negate`, `occupied_thresh` and `free_thresh`).
+struct Reading {
+    negate: bool,
+    occupied: f64,
+    free: f64,
+}
+
+impl Reading {
+    /// A pixel of value `v` (0 to 1): map_server's occupancy p = 1 - v unless negated.
+    fn cell(&self, v: f64) -> Cell {
+        let p = if self.negate { v } else { 1.0 - v };
+        if p > self.occupied {
+            Cell::Occupied
+        } else if p < self.free {
+            Cell::Free
+        } else {
+            Cell::Unknown
+        }
+    }
+}
+
+impl Keys<'_> {
+    fn need(&self, key: &'static str) -> Result<(&str, usize), MapError> {
+        self.y
+            .iter()
+            .find(|(k, _, _)| k == key)
+            .map(|(_, v, line)| (v.as_str(), *line))
+            .ok_or(MapError::MissingKey {
+                path: self.path.to_path_buf(),
+                key,
+            })
+    }
+
+    fn bad(&self, line: usize, msg: String) -> MapError {
+        MapError::Yaml {
+            path: self.path.to_path_buf(),
+            line,
+            msg,
+        }
+    }
+
+    fn line_of(&self, key: &'static str) -> usize {
+        self.need(key).map_or(0, |(_, l)| l)
+    }
+
+    /// `key` as a number, else `default` when it is absent.
+    fn num(&self, key: &'static str, default: Option<f64>) -> Result<f64, MapError> {
+        match (self.need(key), default) {
+            (Ok((v, line)), _) => v
+                .parse::<f64>()
+                .map_err(|_| self.bad(line, format!("`{key}` is not a number: {v}"))),
+            (Err(_), Some(d)) => Ok(d),
+            (Err(e), None) => Err(e),
+        }
+    }
+
+    /// The thresholds, `negate` and `mode` (trinary or scale, read alike), checked.
+    fn reading(&self) -> Result<Reading, MapError> {
+        let negate = self.num("negate", Some(0.0))?;
+        let occ_t = self.num("occupied_thresh", Some(0.65))?;
+        let free_t = self.num("free_thresh", Some(0.196))?;
+        if !(occ_t > 0.0 && occ_t <= 1.0) {
+            return Err(self.bad(
+                self.line_of("occupied_thresh"),
+                format!("occupied_thresh must be in (0, 1], got {occ_t}"),
+            ));
+        }
+        if !(free_t >= 0.0 && free_t < occ_t) {
+            return Err(self.bad(
+                self.line_of("free_thresh"),
+                format!(
+                    "free_thresh must be >= 0 and below occupied_thresh ({occ_t}), got {free_t}"
+                ),
+            ));
+        }
+        if !(negate == 0.0 || negate == 1.0) {
+            return Err(self.bad(
+                self.line_of("negate"),
+                format!("negate must be 0 or 1, got {negate}"),
+            ));
+        }
+        let mode = self.need("mode").map_or("trinary", |(v, _)| v);
+        if mode != "trinary" && mode != "scale" {
+            return Err(MapError::Unsupported {
+                path: self.path.to_path_buf(),
+                msg: format!("mode `{mode}` (trinary and scale are read)"),
+            });
+        }
+        Ok(Reading {
+            negate: negate != 0.0,
+            occupied: occ_t,
+            free: free_t,
+        })
+    }
+
+    /// `origin` as `[x, y]`: three finite numbers, within `MAX_COORD_M` of 0 (beyond a
+    /// thousand kilometres, metre coordinates lose the precision a 5 cm cell needs), the yaw
+    /// zero.
+    fn origin(&self) -> Result<[f64; 2], MapError> {
+        let (origin_s, origin_line) = self.need("origin")?;
+        let malformed = || {
+            self.bad(
+                origin_line,
+                format!("origin must be [x, y, yaw], got {origin_s}"),
+            )
+        };
+        let origin: Vec<f64> = origin_s
+            .trim_start_matches('[')
+            .trim_end_matches(']')
+            .split(',')
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| malformed())?;
+        if origin.len() != 3 || origin.iter().any(|v| !v.is_finite()) {
+            return Err(malformed());
+        }
+        if origin[0].abs() > MAX_COORD_M || origin[1].abs() > MAX_COORD_M {
+            return Err(self.bad(
+                origin_line,
+                format!(
+                    "origin {origin_s} is more than {MAX_COORD_M:e} m from 0 (coordinates that large lose the precision of a cell)"
+                ),
+            ));
+        }
+        if origin[2].abs() > 1e-9 {
+            return Err(MapError::Unsupported {
+                path: self.path.to_path_buf(),
+                msg: format!(
+                    "rotated origin (yaw {}) is not supported: re-export the map axis-aligned",
+                    origin[2]
+                ),
+            });
+        }
+        Ok([origin[0], origin[1]])
+    }
 }
 
 /// `key: value` lines (map_server YAML is flat); comments and blank lines skipped.

@@ -356,73 +356,28 @@ pub fn ingest<R: Read>(
         frame: None,
         sensors: BTreeMap::new(),
     };
-    let mut pending: VecDeque<Pending> = VecDeque::new();
-    let mut per_topic: BTreeMap<String, usize> = BTreeMap::new();
-    let mut cloud_topics: BTreeMap<String, String> = BTreeMap::new();
-    let mut metadata = BTreeMap::new();
-    // Dynamic sample times of each candidate base frame.
-    let mut base_times: BTreeMap<String, Vec<u64>> = BTreeMap::new();
-    let base_candidates: Vec<String> = match &cfg.base_frame {
-        Some(b) => vec![b.clone()],
-        None => BASE_FRAMES.iter().map(|b| b.to_string()).collect(),
+    let mut rd = Reading {
+        base_candidates: match &cfg.base_frame {
+            Some(b) => vec![b.clone()],
+            None => BASE_FRAMES.iter().map(|b| b.to_string()).collect(),
+        },
+        ..Reading::default()
     };
     let out = read_all(r, path, cfg.strict, |item| match item {
         Item::Metadata { name, metadata: m } => {
-            metadata.insert(name, m);
+            rd.metadata.insert(name, m);
         }
         Item::Message { channel, data, .. } if channel.kind.is_tf() => {
-            s.stats.tf_messages += 1;
-            match decode::tf(channel.kind, data) {
-                Ok(m) => {
-                    let refused = add_tf(&mut s.tree, &m, is_static_topic(&channel.topic));
-                    if refused > 0 {
-                        s.warn(format!("{}: {refused} transform(s) refused (an empty frame name, a quaternion of norm far from 1, or a value non-finite or beyond 1e6 m)", channel.topic));
-                    }
-                    if !is_static_topic(&channel.topic) {
-                        for t in &m.transforms {
-                            let child = t.child_frame_id.trim_start_matches('/');
-                            if base_candidates.iter().any(|b| b == child) {
-                                base_times
-                                    .entry(child.to_string())
-                                    .or_default()
-                                    .push(t.header.stamp.as_nanos());
-                            }
-                        }
-                    }
-                }
-                Err(e) => s.warn(format!(
-                    "{} message {}: {e}",
-                    channel.topic,
-                    s.stats.tf_messages - 1
-                )),
-            }
-            s.flush(&mut pending, false, &mut on_cloud);
+            rd.tf(&mut s, channel, data);
+            s.flush(&mut rd.pending, false, &mut on_cloud);
         }
         Item::Message { channel, data, .. } if channel.kind.is_cloud() => {
-            cloud_topics.insert(channel.topic.clone(), channel.schema.clone());
-            if !cfg.topics.is_empty() && !cfg.topics.contains(&channel.topic) {
-                return;
-            }
-            let index = per_topic.entry(channel.topic.clone()).or_insert(0);
-            let i = *index;
-            *index += 1;
-            match decode::cloud(channel.kind, data) {
-                Ok(decoded) => pending.push_back(Pending {
-                    topic: channel.topic.clone(),
-                    index: i,
-                    decoded,
-                }),
-                Err(e) => {
-                    s.stats.skipped_undecodable += 1;
-                    s.warn(format!("{} message {i}: {e}", channel.topic));
-                }
-            }
-            s.stats.max_pending = s.stats.max_pending.max(pending.len());
-            s.flush(&mut pending, false, &mut on_cloud);
+            rd.cloud(&mut s, channel, data);
+            s.flush(&mut rd.pending, false, &mut on_cloud);
         }
         Item::Message { .. } => {}
     })?;
-    s.flush(&mut pending, true, &mut on_cloud);
+    s.flush(&mut rd.pending, true, &mut on_cloud);
     s.stats.messages = out.messages;
     if let Some(w) = damage_warning(path, &out) {
         s.warn(w);
@@ -435,63 +390,150 @@ pub fn ingest<R: Read>(
             frames_list(&s.tree)
         ));
     }
-    for t in &cfg.topics {
-        if !cloud_topics.contains_key(t) {
-            return Err(IngestError::Topic {
-                path: path.to_string(),
-                topic: t.clone(),
-                why: format!(
-                    "holds no point clouds (cloud topics: {})",
-                    cloud_topics.keys().cloned().collect::<Vec<_>>().join(", ")
-                ),
-            });
-        }
-    }
-    if cloud_topics.is_empty() {
-        return Err(IngestError::NoClouds {
-            path: path.to_string(),
-            which: " (PointCloud2 in cdr or ros1, or foxglove.PointCloud in json)".into(),
-        });
-    }
+    rd.check_topics(cfg, path)?;
     let mut frames = s.frame.take().unwrap_or_default();
     frames.in_recording = s.tree.frames();
-    let mut trajectory = Vec::new();
-    if !s.tree.is_empty() {
-        frames.base = base_candidates
-            .iter()
-            .find(|b| s.tree.has_frame(b))
-            .cloned();
-        match &frames.base {
-            Some(base) => {
-                let mut times = base_times.remove(base).unwrap_or_default();
-                times.sort_unstable();
-                times.dedup();
-                trajectory = times
-                    .into_iter()
-                    .filter_map(|t| {
-                        s.tree
-                            .lookup(&frames.planning, base, t)
-                            .ok()
-                            .map(|p| (t, p))
-                    })
-                    .collect();
-            }
-            None => s.warn(format!(
-                "no base frame ({}) in the TF tree: the robot's footprint is not cleared (name one with [ingest] base_frame)",
-                base_candidates.join(" or ")
-            )),
-        }
-    }
+    let trajectory = rd.trajectory(&mut s, &mut frames);
     Ok(IngestSummary {
         stats: s.stats,
         tf: s.tree,
         frames,
         sensors: s.sensors,
         damage: out.damage,
-        metadata,
+        metadata: rd.metadata,
         warnings: s.warnings,
         trajectory,
     })
+}
+
+/// What [`ingest`] gathers as it reads, beside the clouds' state.
+#[derive(Default)]
+struct Reading {
+    pending: VecDeque<Pending>,
+    /// Each cloud topic's messages so far.
+    per_topic: BTreeMap<String, usize>,
+    /// Every cloud topic seen, with its schema.
+    cloud_topics: BTreeMap<String, String>,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// The base frames to look for, and the dynamic sample times of each.
+    base_candidates: Vec<String>,
+    base_times: BTreeMap<String, Vec<u64>>,
+}
+
+impl Reading {
+    /// A TF message: its transforms into the tree (refusals warned), a base frame's stamps
+    /// noted.
+    fn tf(&mut self, s: &mut State<'_>, channel: &records::Channel, data: &[u8]) {
+        s.stats.tf_messages += 1;
+        let m = match decode::tf(channel.kind, data) {
+            Ok(m) => m,
+            Err(e) => {
+                let n = s.stats.tf_messages - 1;
+                return s.warn(format!("{} message {n}: {e}", channel.topic));
+            }
+        };
+        let refused = add_tf(&mut s.tree, &m, is_static_topic(&channel.topic));
+        if refused > 0 {
+            s.warn(format!("{}: {refused} transform(s) refused (an empty frame name, a quaternion of norm far from 1, or a value non-finite or beyond 1e6 m)", channel.topic));
+        }
+        if is_static_topic(&channel.topic) {
+            return;
+        }
+        for t in &m.transforms {
+            let child = t.child_frame_id.trim_start_matches('/');
+            if self.base_candidates.iter().any(|b| b == child) {
+                self.base_times
+                    .entry(child.to_string())
+                    .or_default()
+                    .push(t.header.stamp.as_nanos());
+            }
+        }
+    }
+
+    /// A cloud message of a topic taken: decoded into `pending` (an undecodable one counted
+    /// and warned).
+    fn cloud(&mut self, s: &mut State<'_>, channel: &records::Channel, data: &[u8]) {
+        let cfg = s.cfg;
+        self.cloud_topics
+            .insert(channel.topic.clone(), channel.schema.clone());
+        if !cfg.topics.is_empty() && !cfg.topics.contains(&channel.topic) {
+            return;
+        }
+        let index = self.per_topic.entry(channel.topic.clone()).or_insert(0);
+        let i = *index;
+        *index += 1;
+        match decode::cloud(channel.kind, data) {
+            Ok(decoded) => self.pending.push_back(Pending {
+                topic: channel.topic.clone(),
+                index: i,
+                decoded,
+            }),
+            Err(e) => {
+                s.stats.skipped_undecodable += 1;
+                s.warn(format!("{} message {i}: {e}", channel.topic));
+            }
+        }
+        s.stats.max_pending = s.stats.max_pending.max(self.pending.len());
+    }
+
+    /// Every topic asked for holds clouds, and the recording holds some.
+    fn check_topics(&self, cfg: &IngestConfig, path: &str) -> Result<(), IngestError> {
+        for t in &cfg.topics {
+            if !self.cloud_topics.contains_key(t) {
+                return Err(IngestError::Topic {
+                    path: path.to_string(),
+                    topic: t.clone(),
+                    why: format!(
+                        "holds no point clouds (cloud topics: {})",
+                        self.cloud_topics
+                            .keys()
+                            .cloned()
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                });
+            }
+        }
+        if self.cloud_topics.is_empty() {
+            return Err(IngestError::NoClouds {
+                path: path.to_string(),
+                which: " (PointCloud2 in cdr or ros1, or foxglove.PointCloud in json)".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The base frame into `frames` and its trajectory in the planning frame, at its dynamic
+    /// stamps (none without TF; warned when no base frame is in the tree).
+    fn trajectory(&mut self, s: &mut State<'_>, frames: &mut Frames) -> Vec<(u64, Isometry3<f64>)> {
+        if s.tree.is_empty() {
+            return Vec::new();
+        }
+        frames.base = self
+            .base_candidates
+            .iter()
+            .find(|b| s.tree.has_frame(b))
+            .cloned();
+        let Some(base) = &frames.base else {
+            s.warn(format!(
+                "no base frame ({}) in the TF tree: the robot's footprint is not cleared (name one with [ingest] base_frame)",
+                self.base_candidates.join(" or ")
+            ));
+            return Vec::new();
+        };
+        let mut times = self.base_times.remove(base).unwrap_or_default();
+        times.sort_unstable();
+        times.dedup();
+        times
+            .into_iter()
+            .filter_map(|t| {
+                s.tree
+                    .lookup(&frames.planning, base, t)
+                    .ok()
+                    .map(|p| (t, p))
+            })
+            .collect()
+    }
 }
 
 struct State<'c> {

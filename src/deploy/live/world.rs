@@ -127,53 +127,16 @@ impl WorldJob {
             if let Some(tx) = &self.view {
                 self.shown.snapshot(tx, &self.shared, &map, self.live.goal);
             }
-            let first = rt.block_on(async {
-                tokio::time::timeout(Duration::from_millis(100), self.queue.pop()).await
-            });
-            let Ok(first) = first else {
+            let Some(frames) = self.batch(&rt) else {
                 self.retry_closed();
                 continue;
             };
-            let received = first.received;
-            let mut frames = vec![first];
-            while frames.len() < 16
-                && let Some(f) = self.queue.try_pop()
-            {
-                frames.push(f);
-            }
+            let received = frames[0].received;
             // The kinds a source told (a Foxglove server's, from its first clouds).
             let kinds = self.lock().kinds.clone();
             for f in &frames {
-                // A robot that restarted stamps from its new start, in a `world` that reset:
-                // nothing more goes into this map, the robot stands and the walk ends, named.
-                // A frame stamped ahead of our clock is refused and counted.
-                let says = f.timestamp_mono.map_or(StampSays::Map, |t| {
-                    stamps.check(&f.stream, t, f.received.into_std())
-                });
-                match says {
-                    StampSays::Map => {}
-                    StampSays::Still(why) => {
-                        if let Some(why) = why {
-                            tracing::warn!("{why}");
-                        }
-                        self.lock().stamped_still = stamps.still;
-                    }
-                    StampSays::Ahead(why) => {
-                        if stamps.ahead == 1 {
-                            tracing::warn!("{why}; such frames are counted in the report");
-                        } else {
-                            tracing::debug!("{why}");
-                        }
-                        self.lock().stamped_ahead = stamps.ahead;
-                        continue;
-                    }
-                    StampSays::Back(why) => {
-                        tracing::warn!("{why}");
-                        let mut sh = self.lock();
-                        sh.end.get_or_insert(why);
-                        sh.news.notify_one();
-                        continue;
-                    }
+                if !self.admit(&mut stamps, f) {
+                    continue;
                 }
                 let kind = kinds
                     .get(&*f.stream)
@@ -199,16 +162,7 @@ impl WorldJob {
                     continue;
                 }
             };
-            if let Some(p) = &self.live.prior {
-                let cells = prior.get_or_insert_with(|| p.resample(&grid));
-                if cells.len() == grid.cells.len() {
-                    for (c, &q) in grid.cells.iter_mut().zip(cells.iter()) {
-                        if *c == pipeline::grid::Cell::Unknown {
-                            *c = q;
-                        }
-                    }
-                }
-            }
+            self.fill_from_prior(&mut grid, &mut prior);
             {
                 let mut sh = self.lock();
                 for f in &frames {
@@ -226,6 +180,79 @@ impl WorldJob {
             record: self.record,
             record_error,
             mapped,
+        }
+    }
+
+    /// The frames queued: the first within 0.1 s (none: `None`), then up to 16 in all.
+    fn batch(
+        &self,
+        rt: &tokio::runtime::Handle,
+    ) -> Option<Vec<digit_bridge::perception::StreamFrame>> {
+        let first = rt.block_on(async {
+            tokio::time::timeout(Duration::from_millis(100), self.queue.pop()).await
+        });
+        let mut frames = vec![first.ok()?];
+        while frames.len() < 16
+            && let Some(f) = self.queue.try_pop()
+        {
+            frames.push(f);
+        }
+        Some(frames)
+    }
+
+    /// Whether frame `f` goes into the map, by its stamp. A robot that restarted stamps from
+    /// its new start, in a `world` that reset: nothing more goes into this map, the robot
+    /// stands and the walk ends, named. A frame stamped ahead of our clock is refused and
+    /// counted; one whose stream's stamps stand still is mapped, named once and counted.
+    fn admit(&self, stamps: &mut Stamps, f: &digit_bridge::perception::StreamFrame) -> bool {
+        let says = f.timestamp_mono.map_or(StampSays::Map, |t| {
+            stamps.check(&f.stream, t, f.received.into_std())
+        });
+        match says {
+            StampSays::Map => true,
+            StampSays::Still(why) => {
+                if let Some(why) = why {
+                    tracing::warn!("{why}");
+                }
+                self.lock().stamped_still = stamps.still;
+                true
+            }
+            StampSays::Ahead(why) => {
+                if stamps.ahead == 1 {
+                    tracing::warn!("{why}; such frames are counted in the report");
+                } else {
+                    tracing::debug!("{why}");
+                }
+                self.lock().stamped_ahead = stamps.ahead;
+                false
+            }
+            StampSays::Back(why) => {
+                tracing::warn!("{why}");
+                let mut sh = self.lock();
+                sh.end.get_or_insert(why);
+                sh.news.notify_one();
+                false
+            }
+        }
+    }
+
+    /// The prior's cells where the live grid knows nothing (`prior`: the prior resampled at
+    /// the live grid's cells, once its shape is known).
+    fn fill_from_prior(
+        &self,
+        grid: &mut pipeline::grid::OccupancyGrid,
+        prior: &mut Option<Vec<pipeline::grid::Cell>>,
+    ) {
+        let Some(p) = &self.live.prior else {
+            return;
+        };
+        let cells = prior.get_or_insert_with(|| p.resample(grid));
+        if cells.len() == grid.cells.len() {
+            for (c, &q) in grid.cells.iter_mut().zip(cells.iter()) {
+                if *c == pipeline::grid::Cell::Unknown {
+                    *c = q;
+                }
+            }
         }
     }
 
