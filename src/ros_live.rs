@@ -66,6 +66,29 @@ pub struct Ready {
 }
 
 impl Ready {
+    /// The cloud as a frame of Digit's streams is queued: filtered as they are (in range,
+    /// not the robot's own body), its base in Digit's `world` (`world_from_frame`).
+    fn stream_frame(
+        &self,
+        cfg: &pipeline::Config,
+        world_from_frame: &Isometry3<f64>,
+        seq: u64,
+        received: tokio::time::Instant,
+    ) -> StreamFrame {
+        let cloud =
+            crate::mapping::point_filter(cfg, self.kind).keep(&self.points, &self.base_from_sensor);
+        StreamFrame {
+            stream: Arc::from(self.topic.as_str()),
+            seq,
+            received,
+            timestamp_mono: Some(self.stamp_ns as f64 / 1e9),
+            format: Format::Xyz,
+            base_from_sensor: self.base_from_sensor,
+            world_from_base: world_from_frame * self.world_from_base,
+            cloud,
+        }
+    }
+
     fn frame(&self) -> LiveFrame<'_> {
         LiveFrame {
             stream: &self.topic,
@@ -416,6 +439,52 @@ impl Pace {
     }
 }
 
+/// Waits before connecting again after `e`, the `attempt`th time (doubling from `BACKOFF[0]`
+/// up to `BACKOFF[1]`), saying so and telling `health`; false when `stop` came meanwhile.
+async fn back_off(
+    e: &impl std::fmt::Display,
+    attempt: u32,
+    health: &tokio::sync::watch::Sender<Health>,
+    stop: &mut tokio::sync::watch::Receiver<bool>,
+) -> bool {
+    let wait = (BACKOFF[0] * 2u32.saturating_pow(attempt - 1)).min(BACKOFF[1]);
+    tracing::warn!("{e}; connecting again in {:.2} s", wait.as_secs_f64());
+    let _ = health.send(Health::Restarting { attempt });
+    tokio::select! {
+        () = tokio::time::sleep(wait) => true,
+        _ = stop.wait_for(|v| *v) => false,
+    }
+}
+
+/// Every 50 ms, the clouds' pace into `health` (live, or stale naming the silence), for ever:
+/// told only when it changes, or while stale. Before the first cloud (or since the server
+/// came back) the state stands.
+async fn watch_pace(pace: &std::sync::Mutex<Pace>, health: &tokio::sync::watch::Sender<Health>) {
+    let mut iv = tokio::time::interval(Duration::from_millis(50));
+    loop {
+        iv.tick().await;
+        let state = {
+            let Ok(p) = pace.lock() else { continue };
+            if p.0.is_empty() {
+                continue;
+            }
+            match p.stale(Instant::now()) {
+                Some((topic, silent_s)) => {
+                    tracing::debug!("{topic} silent for {silent_s:.1} s");
+                    Health::Stale { silent_s }
+                }
+                None => Health::Live,
+            }
+        };
+        health.send_if_modified(|h| {
+            let changed = std::mem::discriminant(h) != std::mem::discriminant(&state)
+                || matches!(state, Health::Stale { .. });
+            *h = state;
+            changed
+        });
+    }
+}
+
 /// Reads clouds from the Foxglove server of `src` into `queue` as frames in Digit's `world`
 /// until `stop` turns true; `seen(topic, None)` is told of each cloud as it comes, and
 /// `seen(topic, Some(kind))` before it is queued. `health` says whether clouds flow: stale when a topic that delivered is silent for 3
@@ -455,19 +524,7 @@ pub async fn stream_foxglove(
                     // Each frame clears the footprint where its base stands.
                     let Out::Cloud(r) = o else { continue };
                     seen(&r.topic, Some(r.kind));
-                    // As Digit's streams are read: in range, and not the robot's own body.
-                    let cloud = crate::mapping::point_filter(cfg, r.kind)
-                        .keep(&r.points, &r.base_from_sensor);
-                    queue.push(StreamFrame {
-                        stream: Arc::from(r.topic.as_str()),
-                        seq,
-                        received,
-                        timestamp_mono: Some(r.stamp_ns as f64 / 1e9),
-                        format: Format::Xyz,
-                        base_from_sensor: r.base_from_sensor,
-                        world_from_base: src.world_from_frame * r.world_from_base,
-                        cloud,
-                    });
+                    queue.push(r.stream_frame(cfg, &src.world_from_frame, seq, received));
                     seq += 1;
                 }
             },
@@ -475,35 +532,9 @@ pub async fn stream_foxglove(
                 let _ = stopped.wait_for(|v| *v).await;
             },
         );
-        let watch = async {
-            let mut iv = tokio::time::interval(Duration::from_millis(50));
-            loop {
-                iv.tick().await;
-                let state = {
-                    let Ok(p) = pace.lock() else { continue };
-                    if p.0.is_empty() {
-                        // No cloud yet (or since the server came back): the state stands.
-                        continue;
-                    }
-                    match p.stale(Instant::now()) {
-                        Some((topic, silent_s)) => {
-                            tracing::debug!("{topic} silent for {silent_s:.1} s");
-                            Health::Stale { silent_s }
-                        }
-                        None => Health::Live,
-                    }
-                };
-                health.send_if_modified(|h| {
-                    let changed = std::mem::discriminant(h) != std::mem::discriminant(&state)
-                        || matches!(state, Health::Stale { .. });
-                    *h = state;
-                    changed
-                });
-            }
-        };
         let ended = tokio::select! {
             r = run => r,
-            () = watch => Ok(()),
+            () = watch_pace(&pace, health) => Ok(()),
         };
         counts.absorb(&session.counts);
         server = session.server_name.clone().or(server);
@@ -514,18 +545,14 @@ pub async fn stream_foxglove(
                     break;
                 }
                 attempt += 1;
-                let wait = (BACKOFF[0] * 2u32.saturating_pow(attempt - 1)).min(BACKOFF[1]);
-                tracing::warn!("{e}; connecting again in {:.2} s", wait.as_secs_f64());
                 clouds.figures.error = Some(e.to_string());
                 clouds.figures.reconnects = attempt;
                 // No clouds while it is away: what the pace knew starts again.
                 if let Ok(mut p) = pace.lock() {
                     p.0.clear();
                 }
-                let _ = health.send(Health::Restarting { attempt });
-                tokio::select! {
-                    () = tokio::time::sleep(wait) => {}
-                    _ = stop.wait_for(|v| *v) => break,
+                if !back_off(&e, attempt, health, &mut stop).await {
+                    break;
                 }
             }
         }

@@ -56,117 +56,130 @@ impl Squares<'_, '_> {
 /// ends; `None`: no chain exists.
 pub fn chain(world: &World<'_>, from: [f64; 2], to: [f64; 2]) -> Option<Vec<[f64; 2]>> {
     let g = world.grid;
-    let res = g.resolution_m;
-    let w = g.width;
     let mut sq = Squares {
         world,
         state: vec![0; g.width * g.height],
-        bounders: world.barriers.cell_bounders(res),
+        bounders: world.barriers.cell_bounders(g.resolution_m),
     };
-    let center = |i: usize| g.cell_center(i % w, i / w);
-    // Squares an endpoint joins by a verified straight edge: its own, or one next to it.
-    let joins = |sq: &mut Squares<'_, '_>, p: [f64; 2]| -> Vec<usize> {
-        let Some((c, r)) = g.cell_of(p) else {
+    let starts = sq.joins(from);
+    let goals = sq.joins(to);
+    if starts.is_empty() || goals.is_empty() {
+        return None;
+    }
+    let cells = sq.search(&starts, &goals)?;
+    let mut out = Vec::with_capacity(cells.len() + 2);
+    out.push(from);
+    out.extend(cells.into_iter().map(|i| sq.center(i)));
+    out.push(to);
+    out.dedup_by(|a, b| a == b);
+    Some(out)
+}
+
+impl Squares<'_, '_> {
+    fn center(&self, i: usize) -> [f64; 2] {
+        let g = self.world.grid;
+        g.cell_center(i % g.width, i / g.width)
+    }
+
+    /// The squares `p` joins by a verified straight edge: its own, or those next to it.
+    fn joins(&mut self, p: [f64; 2]) -> Vec<usize> {
+        let w = self.world.grid.width;
+        let Some((c, r)) = self.world.grid.cell_of(p) else {
             return vec![];
         };
         let (c, r) = (c as i64, r as i64);
-        if sq.safe(c, r) {
+        if self.safe(c, r) {
             return vec![r as usize * w + c as usize];
         }
         let mut v = vec![];
         for dr in -1..=1 {
             for dc in -1..=1 {
                 let (cc, rr) = (c + dc, r + dr);
-                if sq.safe(cc, rr) {
+                if self.safe(cc, rr) {
                     let i = rr as usize * w + cc as usize;
-                    if world.edge_ok(p, center(i)) {
+                    if self.world.edge_ok(p, self.center(i)) {
                         v.push(i);
                     }
                 }
             }
         }
         v
-    };
-    let starts = joins(&mut sq, from);
-    let goals = joins(&mut sq, to);
-    if starts.is_empty() || goals.is_empty() {
-        return None;
     }
-    let goal_c: Vec<[f64; 2]> = goals.iter().map(|&i| center(i)).collect();
-    let h = |p: [f64; 2]| {
-        goal_c
-            .iter()
-            .map(|q| {
-                let (dx, dy) = ((p[0] - q[0]).abs(), (p[1] - q[1]).abs());
-                dx.max(dy) + (std::f64::consts::SQRT_2 - 1.0) * dx.min(dy)
-            })
-            .fold(f64::INFINITY, f64::min)
-            * HEURISTIC_WEIGHT
-    };
-    let mut dist = vec![f64::INFINITY; g.width * g.height];
-    let mut prev = vec![u32::MAX; g.width * g.height];
-    let mut heap = BinaryHeap::new();
-    // Keys in micrometres, so the heap orders integers. Among equal `f`, the cell nearer the
-    // goal (smaller `h`) first: with the octile heuristic a whole open parallelogram between the
-    // ends has one `f`, and without this A* expands all of it.
-    let key = |f: f64| Reverse((f * 1e6) as u64);
-    for &s in &starts {
-        dist[s] = 0.0;
-        let hs = h(center(s));
-        heap.push((key(hs), key(hs), s));
-    }
-    let mut reached = None;
-    while let Some((Reverse(k), _, i)) = heap.pop() {
-        if goals.contains(&i) {
-            reached = Some(i);
-            break;
+
+    /// Weighted A* over safe squares (8-connected, unknown space at the world's extra cost)
+    /// from any of `starts` to any of `goals`: the squares of the chain found, in order.
+    fn search(&mut self, starts: &[usize], goals: &[usize]) -> Option<Vec<usize>> {
+        let (world, g) = (self.world, self.world.grid);
+        let (res, w) = (g.resolution_m, g.width);
+        let goal_c: Vec<[f64; 2]> = goals.iter().map(|&i| self.center(i)).collect();
+        let h = |p: [f64; 2]| {
+            goal_c
+                .iter()
+                .map(|q| {
+                    let (dx, dy) = ((p[0] - q[0]).abs(), (p[1] - q[1]).abs());
+                    dx.max(dy) + (std::f64::consts::SQRT_2 - 1.0) * dx.min(dy)
+                })
+                .fold(f64::INFINITY, f64::min)
+                * HEURISTIC_WEIGHT
+        };
+        let mut dist = vec![f64::INFINITY; g.width * g.height];
+        let mut prev = vec![u32::MAX; g.width * g.height];
+        let mut heap = BinaryHeap::new();
+        // Keys in micrometres, so the heap orders integers. Among equal `f`, the cell nearer
+        // the goal (smaller `h`) first: with the octile heuristic a whole open parallelogram
+        // between the ends has one `f`, and without this A* expands all of it.
+        let key = |f: f64| Reverse((f * 1e6) as u64);
+        for &s in starts {
+            dist[s] = 0.0;
+            let hs = h(self.center(s));
+            heap.push((key(hs), key(hs), s));
         }
-        let d = dist[i];
-        if (k as f64) * 1e-6 > d + h(center(i)) + 1e-6 {
-            continue;
-        }
-        let (c, r) = ((i % w) as i64, (i / w) as i64);
-        let mut next = Vec::with_capacity(8);
-        crate::grid::steps8(
-            c,
-            r,
-            |cc, rr| sq.safe(cc, rr),
-            |cc, rr, diagonal| {
-                next.push((cc, rr, diagonal));
-            },
-        );
-        for (cc, rr, diagonal) in next {
-            let j = rr as usize * w + cc as usize;
-            let step = if diagonal {
-                std::f64::consts::SQRT_2 * res
-            } else {
-                res
-            };
-            // A step into unknown space costs more where the world plans through it at a cost
-            // (the heuristic, the octile length, stays a lower bound).
-            let extra = world.costs_extra(cc as usize, rr as usize).unwrap_or(0.0);
-            let nd = d + step * (1.0 + extra);
-            if nd < dist[j] {
-                dist[j] = nd;
-                prev[j] = i as u32;
-                let hj = h(center(j));
-                heap.push((key(nd + hj), key(hj), j));
+        let mut reached = None;
+        while let Some((Reverse(k), _, i)) = heap.pop() {
+            if goals.contains(&i) {
+                reached = Some(i);
+                break;
+            }
+            let d = dist[i];
+            if (k as f64) * 1e-6 > d + h(self.center(i)) + 1e-6 {
+                continue;
+            }
+            let (c, r) = ((i % w) as i64, (i / w) as i64);
+            let mut next = Vec::with_capacity(8);
+            crate::grid::steps8(
+                c,
+                r,
+                |cc, rr| self.safe(cc, rr),
+                |cc, rr, diagonal| next.push((cc, rr, diagonal)),
+            );
+            for (cc, rr, diagonal) in next {
+                let j = rr as usize * w + cc as usize;
+                let step = if diagonal {
+                    std::f64::consts::SQRT_2 * res
+                } else {
+                    res
+                };
+                // A step into unknown space costs more where the world plans through it at a
+                // cost (the heuristic, the octile length, stays a lower bound).
+                let extra = world.costs_extra(cc as usize, rr as usize).unwrap_or(0.0);
+                let nd = d + step * (1.0 + extra);
+                if nd < dist[j] {
+                    dist[j] = nd;
+                    prev[j] = i as u32;
+                    let hj = h(self.center(j));
+                    heap.push((key(nd + hj), key(hj), j));
+                }
             }
         }
+        let mut i = reached?;
+        let mut cells = vec![i];
+        while prev[i] != u32::MAX {
+            i = prev[i] as usize;
+            cells.push(i);
+        }
+        cells.reverse();
+        Some(cells)
     }
-    let mut i = reached?;
-    let mut cells = vec![center(i)];
-    while prev[i] != u32::MAX {
-        i = prev[i] as usize;
-        cells.push(center(i));
-    }
-    cells.reverse();
-    let mut out = Vec::with_capacity(cells.len() + 2);
-    out.push(from);
-    out.extend(cells);
-    out.push(to);
-    out.dedup_by(|a, b| a == b);
-    Some(out)
 }
 
 /// String pulling: from each point, the farthest later point of `chain` that a verified

@@ -71,84 +71,141 @@ pub struct Overlay<'a> {
 pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
     let s = scale.max(1);
     let (w, h) = (grid.width as u32 * s, grid.height as u32 * s);
-    let mut img = RgbImage::new(w.max(1), h.max(1));
-    for row in 0..grid.height {
-        for col in 0..grid.width {
-            let i = row * grid.width + col;
-            let mut c = match grid.cells[i] {
-                Cell::Occupied => Rgb(palette::OCCUPIED),
-                Cell::Free => Rgb(palette::FREE),
-                Cell::Unknown => Rgb(palette::UNKNOWN),
-            };
-            if let Some(inf) = o.inflated
-                && grid.cells[i] == Cell::Free
-            {
-                if inf.occupied[i] {
-                    c = Rgb(palette::INFLATED);
-                } else if !inf.traversable[i] {
-                    c = Rgb(palette::NEAR_UNKNOWN);
-                }
+    let mut c = Canvas {
+        img: RgbImage::new(w.max(1), h.max(1)),
+        origin: grid.origin,
+        res: grid.resolution_m,
+        s: f64::from(s),
+        w: i64::from(w),
+        h: i64::from(h),
+    };
+    c.cells(grid, o.inflated, s);
+    if let Some(set) = o.barriers {
+        for b in &set.barriers {
+            c.window(b.window.min, b.window.max);
+        }
+        // The barriers' zero level, as Foxglove draws it (`barrier::zero_level_segments`).
+        let step = grid.resolution_m / f64::from(s);
+        for b in &set.barriers {
+            for [a, e] in crate::barrier::zero_level_segments(b, step) {
+                c.line(a, e, Rgb(palette::ZERO_LEVEL), 0);
             }
-            let y0 = (grid.height - 1 - row) as u32 * s;
-            for dy in 0..s {
-                for dx in 0..s {
-                    img.put_pixel(col as u32 * s + dx, y0 + dy, c);
+        }
+    }
+    for &(a, b) in o.tree {
+        c.line(a, b, Rgb(palette::TREE), 0);
+    }
+    for p in o.path.windows(2) {
+        c.line(p[0], p[1], Rgb(palette::PATH), 1);
+    }
+    for p in o.trail {
+        c.dot(*p, 1, Rgb(palette::TRAIL));
+    }
+    if let Some(p) = o.start {
+        c.dot(p, 3 * i64::from(s), Rgb(palette::START));
+    }
+    if let Some(p) = o.goal {
+        c.dot(p, 3 * i64::from(s), Rgb(palette::GOAL));
+    }
+    c.img
+}
+
+/// A figure being drawn: the image, and where the map's metres fall on it (north up).
+struct Canvas {
+    img: RgbImage,
+    origin: [f64; 2],
+    /// The map's cell (m), and pixels per cell.
+    res: f64,
+    s: f64,
+    w: i64,
+    h: i64,
+}
+
+impl Canvas {
+    /// Where `p` falls, in pixels from the top left (fractional).
+    fn at(&self, p: [f64; 2]) -> (f64, f64) {
+        (
+            (p[0] - self.origin[0]) / self.res * self.s,
+            self.h as f64 - 1.0 - (p[1] - self.origin[1]) / self.res * self.s,
+        )
+    }
+
+    fn put(&mut self, x: i64, y: i64, c: Rgb) {
+        if x >= 0 && y >= 0 && x < self.w && y < self.h {
+            self.img.put_pixel(x as u32, y as u32, c);
+        }
+    }
+
+    /// Each cell as `s` x `s` pixels in its colour (a free cell within the inflation, or
+    /// near unknown space, in theirs).
+    fn cells(&mut self, grid: &OccupancyGrid, inflated: Option<&Inflated>, s: u32) {
+        for row in 0..grid.height {
+            for col in 0..grid.width {
+                let i = row * grid.width + col;
+                let mut c = match grid.cells[i] {
+                    Cell::Occupied => Rgb(palette::OCCUPIED),
+                    Cell::Free => Rgb(palette::FREE),
+                    Cell::Unknown => Rgb(palette::UNKNOWN),
+                };
+                if let Some(inf) = inflated
+                    && grid.cells[i] == Cell::Free
+                {
+                    if inf.occupied[i] {
+                        c = Rgb(palette::INFLATED);
+                    } else if !inf.traversable[i] {
+                        c = Rgb(palette::NEAR_UNKNOWN);
+                    }
+                }
+                let y0 = (grid.height - 1 - row) as u32 * s;
+                for dy in 0..s {
+                    for dx in 0..s {
+                        self.img.put_pixel(col as u32 * s + dx, y0 + dy, c);
+                    }
                 }
             }
         }
     }
-    if let Some(set) = o.barriers {
-        let to_px = |p: [f64; 2]| {
+
+    /// A barrier's window as a rectangle's outline, clamped to the image.
+    fn window(&mut self, min: [f64; 2], max: [f64; 2]) {
+        let px = |p: [f64; 2]| {
             (
-                ((p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s)).round() as i64,
-                h as i64
-                    - 1
-                    - ((p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s)).round() as i64,
+                ((p[0] - self.origin[0]) / self.res * self.s).round() as i64,
+                self.h - 1 - ((p[1] - self.origin[1]) / self.res * self.s).round() as i64,
             )
         };
-        for b in &set.barriers {
-            let (x0, y1) = to_px(b.window.min);
-            let (x1, y0) = to_px(b.window.max);
-            let (x0, x1) = (
-                x0.clamp(0, w as i64 - 1) as u32,
-                x1.clamp(0, w as i64 - 1) as u32,
-            );
-            let (y0, y1) = (
-                y0.clamp(0, h as i64 - 1) as u32,
-                y1.clamp(0, h as i64 - 1) as u32,
-            );
-            for x in x0..=x1 {
-                for y in [y0, y1] {
-                    img.put_pixel(x, y, Rgb(palette::WINDOW));
-                }
+        let ((x0, y1), (x1, y0)) = (px(min), px(max));
+        let cx = |x: i64| x.clamp(0, self.w - 1);
+        let cy = |y: i64| y.clamp(0, self.h - 1);
+        let (x0, x1, y0, y1) = (cx(x0), cx(x1), cy(y0), cy(y1));
+        for x in x0..=x1 {
+            for y in [y0, y1] {
+                self.put(x, y, Rgb(palette::WINDOW));
             }
-            for y in y0..=y1 {
-                for x in [x0, x1] {
-                    img.put_pixel(x, y, Rgb(palette::WINDOW));
+        }
+        for y in y0..=y1 {
+            for x in [x0, x1] {
+                self.put(x, y, Rgb(palette::WINDOW));
+            }
+        }
+    }
+
+    /// A filled disc of radius `r` pixels at `p`.
+    fn dot(&mut self, p: [f64; 2], r: i64, c: Rgb) {
+        let px = ((p[0] - self.origin[0]) / self.res * self.s) as i64;
+        let py = self.h - 1 - ((p[1] - self.origin[1]) / self.res * self.s) as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                if dx * dx + dy * dy <= r * r {
+                    self.put(px + dx, py + dy, c);
                 }
             }
         }
     }
-    let dot = |img: &mut RgbImage, p: [f64; 2], r: i64, c: Rgb| {
-        let px = ((p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s)) as i64;
-        let py = h as i64 - 1 - ((p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s)) as i64;
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let (x, y) = (px + dx, py + dy);
-                if dx * dx + dy * dy <= r * r && x >= 0 && y >= 0 && x < w as i64 && y < h as i64 {
-                    img.put_pixel(x as u32, y as u32, c);
-                }
-            }
-        }
-    };
-    let to_px = |p: [f64; 2]| {
-        (
-            (p[0] - grid.origin[0]) / grid.resolution_m * f64::from(s),
-            h as f64 - 1.0 - (p[1] - grid.origin[1]) / grid.resolution_m * f64::from(s),
-        )
-    };
-    let line = |img: &mut RgbImage, a: [f64; 2], b: [f64; 2], c: Rgb, thick: i64| {
-        let (pa, pb) = (to_px(a), to_px(b));
+
+    /// A segment from `a` to `b`, `thick` pixels each side.
+    fn line(&mut self, a: [f64; 2], b: [f64; 2], c: Rgb, thick: i64) {
+        let (pa, pb) = (self.at(a), self.at(b));
         let n = ((pb.0 - pa.0).abs().max((pb.1 - pa.1).abs()).ceil() as usize).max(1);
         for k in 0..=n {
             let t = k as f64 / n as f64;
@@ -158,37 +215,9 @@ pub fn figure(grid: &OccupancyGrid, o: &Overlay<'_>, scale: u32) -> RgbImage {
             );
             for dy in -thick..=thick {
                 for dx in -thick..=thick {
-                    let (xx, yy) = (x + dx, y + dy);
-                    if xx >= 0 && yy >= 0 && xx < w as i64 && yy < h as i64 {
-                        img.put_pixel(xx as u32, yy as u32, c);
-                    }
+                    self.put(x + dx, y + dy, c);
                 }
             }
         }
-    };
-    // The barriers' zero level, as Foxglove draws it (`barrier::zero_level_segments`).
-    if let Some(set) = o.barriers {
-        let step = grid.resolution_m / f64::from(s);
-        for b in &set.barriers {
-            for [a, c] in crate::barrier::zero_level_segments(b, step) {
-                line(&mut img, a, c, Rgb(palette::ZERO_LEVEL), 0);
-            }
-        }
     }
-    for &(a, b) in o.tree {
-        line(&mut img, a, b, Rgb(palette::TREE), 0);
-    }
-    for p in o.path.windows(2) {
-        line(&mut img, p[0], p[1], Rgb(palette::PATH), 1);
-    }
-    for p in o.trail {
-        dot(&mut img, *p, 1, Rgb(palette::TRAIL));
-    }
-    if let Some(p) = o.start {
-        dot(&mut img, p, 3 * i64::from(s), Rgb(palette::START));
-    }
-    if let Some(p) = o.goal {
-        dot(&mut img, p, 3 * i64::from(s), Rgb(palette::GOAL));
-    }
-    img
 }
