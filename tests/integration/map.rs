@@ -650,7 +650,6 @@ fn a_session_whose_evidence_aged_replays_cell_for_cell() {
 #[test]
 fn a_desk_left_out_of_view_for_a_minute_is_never_free_and_is_seen_again_before_the_robot_reaches_it()
  {
-    use digit_bridge::mock::Sensors;
     use nalgebra::{Isometry3, Vector3};
     // The desk: 0.8 m x 0.6 m, its top 0.75 m up, its near edge 0.6 m to the left of where
     // the robot stands (3.0, 3.2) facing +x.
@@ -705,7 +704,6 @@ fn a_desk_left_out_of_view_for_a_minute_is_never_free_and_is_seen_again_before_t
     let mut freed_in_view = std::collections::HashSet::new();
     // Frames: LiDAR at 10 Hz, each camera at 5 Hz while walking or turning, once a second
     // while standing.
-    let streams = sensors.streams();
     let (mut t, end) = (0.0f64, turned + 1.0);
     let (mut seen_in, mut aged, mut at_stopping) = (None, None, None);
     let mut step = 0u64;
@@ -716,33 +714,12 @@ fn a_desk_left_out_of_view_for_a_minute_is_never_free_and_is_seen_again_before_t
             Vector3::new(x, y, digit_bridge::mock::PELVIS_HEIGHT_M),
             Vector3::new(0.0, 0.0, yaw),
         );
-        for s in &streams {
-            let kind = digit_planner::mapping::kind_of(&s.name);
-            let every = match (standing, kind) {
-                (true, _) => 10,
-                (false, pipeline::ingest::SensorKind::Lidar) => 1,
-                (false, _) => 2,
-            };
-            if !step.is_multiple_of(every) {
-                continue;
-            }
-            let flat = sensors.render(s, t, &|_| base);
-            let points: Vec<[f32; 3]> = flat
-                .chunks_exact(s.format.channels())
-                .map(|p| [p[0], p[1], p[2]])
-                .filter(|p| p.iter().any(|v| *v != 0.0))
-                .collect();
-            let frame = pipeline::live::LiveFrame {
-                stream: &s.name,
-                kind,
-                stamp_ns: (t * 1e9) as u64,
-                points: &points,
-                world_from_base: base,
-                base_from_sensor: s.base_from_sensor,
-            };
-            digit_planner::mapping::take::<std::io::Cursor<Vec<u8>>>(&mut live, &cfg, &frame, None)
-                .unwrap();
-        }
+        let every = |kind| match (standing, kind) {
+            (true, _) => 10,
+            (false, pipeline::ingest::SensorKind::Lidar) => 1,
+            (false, _) => 2,
+        };
+        map_scripted(&sensors, &mut [(&cfg, &mut live)], t, base, step, every);
         let g = live.grid().unwrap();
         let cells = desk_cells(&g, false);
         for &(at, c) in &cells {
@@ -796,5 +773,155 @@ fn a_desk_left_out_of_view_for_a_minute_is_never_free_and_is_seen_again_before_t
     assert!(
         at_stopping.1 * 10 >= at_stopping.2 * 8,
         "seen again before the robot was within its stopping distance: {at_stopping:?}"
+    );
+}
+
+/// Renders each of the mock's streams due at `step` (every `every(kind)` steps) at `t` from
+/// `base`, as the mock's sensors would, and maps it into each of `maps` (with its config) as
+/// the live path does (rounded, decimated).
+fn map_scripted(
+    sensors: &digit_planner::sim_sensors::SceneSensors,
+    maps: &mut [(&pipeline::Config, &mut pipeline::live::LiveMap)],
+    t: f64,
+    base: nalgebra::Isometry3<f64>,
+    step: u64,
+    every: impl Fn(pipeline::ingest::SensorKind) -> u64,
+) {
+    use digit_bridge::mock::Sensors;
+    for s in &sensors.streams() {
+        let kind = digit_planner::mapping::kind_of(&s.name);
+        if !step.is_multiple_of(every(kind)) {
+            continue;
+        }
+        let flat = sensors.render(s, t, &|_| base);
+        let points: Vec<[f32; 3]> = flat
+            .chunks_exact(s.format.channels())
+            .map(|p| [p[0], p[1], p[2]])
+            .filter(|p| p.iter().any(|v| *v != 0.0))
+            .collect();
+        for (cfg, map) in maps.iter_mut() {
+            // As Digit's streams are read: in range, not the robot's own body.
+            let kept = digit_planner::mapping::point_filter(cfg, kind)
+                .keep(&points, &s.base_from_sensor)
+                .points;
+            let frame = pipeline::live::LiveFrame {
+                stream: &s.name,
+                kind,
+                stamp_ns: (t * 1e9) as u64,
+                points: &kept,
+                world_from_base: base,
+                base_from_sensor: s.base_from_sensor,
+            };
+            digit_planner::mapping::take::<std::io::Cursor<Vec<u8>>>(map, cfg, &frame, None)
+                .unwrap();
+        }
+    }
+}
+
+/// How the live map forgets (issue "People come and go", item 7), the same walk mapped by the
+/// old rule (a hit is cleared only by a beam through where it was) and by the live rule
+/// (evidence no sensor can check ages to unknown; a mover's in 2 s): the robot walks a
+/// straight 8 m across a 12 x 6 m hall at 0.4 m/s while a person (0.25 m) crosses the whole
+/// hall 6.5 m ahead of its start at 0.5 m/s and leaves by the far wall. Both rules forget
+/// the track's middle, which beams cross again as the robot nears (before the beams that end
+/// beyond their marking range cleared, and forgetting allowed 1 cm, the old rule kept it
+/// all); where the person left, beside the robot's way and out of every camera's view when
+/// it passes, the old rule keeps them (53 cells) and the live rule none (aged to unknown, as
+/// is the floor beside the way no sensor saw again for 10 s); both keep the walls (2,334 and
+/// 2,312 cells). Rendered by the
+/// mock's sensors from scripted poses, on their stamps (so the figure is the same at every
+/// run): `FIGURES=1 cargo test --release --test integration map::the_live_map_lets_go_of_a_person`
+/// writes `pipeline/benches/figures/live_forgetting.png`.
+#[test]
+fn the_live_map_lets_go_of_a_person_the_old_rule_keeps() {
+    let person = "[[people]]\npath = [[7.5, 0.4], [7.5, 5.6]]\nspeed = 0.5\nappear_at_s = 0.0";
+    let scene = super::live_deploy::room_scene(
+        ("forgetting", 5),
+        [12.0, 6.0],
+        [1.0, 3.0, 0.0],
+        [9.0, 3.0],
+        person,
+    );
+    let sensors = digit_planner::sim_sensors::SceneSensors::new(scene).unwrap();
+    let live = digit_planner::mapping::for_digit_streams(&pipeline::Config::default());
+    // The old rule: no evidence ages (a live map's ageing keys unset take their defaults).
+    let mut old = live.clone();
+    let g = &mut old.grid;
+    (g.age_obstacles_s, g.age_movers_s, g.age_free_s) = (Some(1e6), Some(1e6), Some(1e6));
+    let (mut map_live, mut map_old) = (
+        pipeline::live::LiveMap::new(&live),
+        pipeline::live::LiveMap::new(&old),
+    );
+    let (walk_s, end_s) = (20.0, 22.0);
+    let mut trail = vec![];
+    let mut step = 0u64;
+    loop {
+        let t = step as f64 * 0.1;
+        if t > end_s {
+            break;
+        }
+        let x = 1.0 + 0.4 * t.min(walk_s);
+        let base = nalgebra::Isometry3::new(
+            nalgebra::Vector3::new(x, 3.0, digit_bridge::mock::PELVIS_HEIGHT_M),
+            nalgebra::Vector3::zeros(),
+        );
+        trail.push([x, 3.0]);
+        // The LiDAR at 10 Hz, each camera at 5 Hz.
+        let every = |k| match k {
+            pipeline::ingest::SensorKind::Lidar => 1,
+            _ => 2,
+        };
+        let maps = &mut [(&live, &mut map_live), (&old, &mut map_old)];
+        map_scripted(&sensors, maps, t, base, step, every);
+        step += 1;
+    }
+    let (g_live, g_old) = (map_live.grid().unwrap(), map_old.grid().unwrap());
+    // The person's track: 0.5 m either side of x = 7.5, across the hall; the walls: the
+    // cells within 0.15 m of the room's edge.
+    let count = |g: &OccupancyGrid, inside: &dyn Fn([f64; 2]) -> bool| {
+        let mut n = 0;
+        for r in 0..g.height {
+            for c in 0..g.width {
+                if g.get(c, r) == Cell::Occupied && inside(g.cell_center(c, r)) {
+                    n += 1;
+                }
+            }
+        }
+        n
+    };
+    let track = |p: [f64; 2]| (p[0] - 7.5).abs() < 0.5 && (0.3..5.7).contains(&p[1]);
+    let wall = |p: [f64; 2]| p[0] < 0.15 || p[0] > 11.85 || p[1] < 0.15 || p[1] > 5.85;
+    let (track_old, track_live) = (count(&g_old, &track), count(&g_live, &track));
+    let (wall_old, wall_live) = (count(&g_old, &wall), count(&g_live, &wall));
+    eprintln!(
+        "the person's track: {track_old} cells occupied by the old rule, {track_live} by the live rule; walls {wall_old} and {wall_live}"
+    );
+    if std::env::var_os("FIGURES").is_some() {
+        let o = |trail| pipeline::render::Overlay {
+            trail,
+            ..Default::default()
+        };
+        let (a, b) = (
+            pipeline::render::figure(&g_old, &o(&trail), 4),
+            pipeline::render::figure(&g_live, &o(&trail), 4),
+        );
+        let fig = pipeline::render::side_by_side(&[
+            ("a hit cleared only by a beam", &a),
+            ("evidence ages (live maps)", &b),
+        ]);
+        fig.save(&root().join("pipeline/benches/figures/live_forgetting.png"))
+            .unwrap();
+    }
+    assert!(
+        track_old >= 10,
+        "the old rule kept {track_old} cells of the track"
+    );
+    assert!(
+        track_live <= 2,
+        "the live rule kept {track_live} cells of the track"
+    );
+    assert!(
+        wall_live as f64 >= 0.9 * wall_old as f64,
+        "walls: {wall_live} against {wall_old}"
     );
 }

@@ -54,6 +54,32 @@ pub(super) fn rect(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rg
     }
 }
 
+/// Panels side by side on white, each with its caption above it (for figures that compare
+/// two maps of one walk).
+pub fn side_by_side(panels: &[(&str, &RgbImage)]) -> RgbImage {
+    let (gap, top) = (16i64, 28i64);
+    let w = panels
+        .iter()
+        .map(|(_, p)| i64::from(p.width()) + gap)
+        .sum::<i64>()
+        + gap;
+    let h = panels
+        .iter()
+        .map(|(_, p)| i64::from(p.height()))
+        .max()
+        .unwrap_or(0)
+        + top
+        + gap;
+    let mut img = RgbImage::from_pixel(w as u32, h as u32, PAPER);
+    let mut x = gap;
+    for (caption, p) in panels {
+        text(&mut img, x, 8, caption, 2, INK);
+        img.replace(p, x, top);
+        x += i64::from(p.width()) + gap;
+    }
+    img
+}
+
 /// A tick step in metres giving at most about ten ticks over `span_m`.
 fn tick_step(span_m: f64) -> f64 {
     [0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0]

@@ -5,7 +5,7 @@ mod annotate;
 pub mod chart;
 pub mod foxglove;
 mod raster;
-pub use self::annotate::{Title, annotated};
+pub use self::annotate::{Title, annotated, side_by_side};
 pub use self::foxglove::{GRID_COLOURS, Scene, SceneInfo, write_plan_mcap};
 pub use self::raster::{PngError, Rgb, RgbImage};
 
