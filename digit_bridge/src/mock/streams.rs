@@ -9,6 +9,7 @@
 //! are written in the mock's [`Layout`] (row vectors, as Agility's example applies them,
 //! unless configured otherwise).
 
+use super::faults::StreamFaults;
 use super::robot::Robot;
 use super::sensors::{PELVIS_HEIGHT_M, PendingStart, Sensors, StreamSpec};
 use crate::perception::Layout;
@@ -109,6 +110,88 @@ fn frame_bytes_scaled(
     out
 }
 
+/// The stream faults of the mock, and when stream `name`'s connection is cut (only its first
+/// connection is).
+fn faults_of(robot: &Mutex<Robot>, name: &str) -> (StreamFaults, Option<f64>) {
+    let faults = robot
+        .lock()
+        .map(|r| r.cfg.faults.stream.clone())
+        .unwrap_or_default();
+    let cut_at = faults.cut_after_s.filter(|_| {
+        robot
+            .lock()
+            .is_ok_and(|mut r| r.cut_streams.insert(name.to_string()))
+    });
+    (faults, cut_at)
+}
+
+/// The robot as a frame of stream `name` sees it: its pose, its clock, the path it took over
+/// the last `PATH_KEPT_S`, and whether the stream still runs.
+#[allow(clippy::type_complexity)]
+fn moment(robot: &Mutex<Robot>, name: &str) -> Option<(Pose2, f64, Vec<(f64, Pose2)>, bool)> {
+    robot.lock().ok().map(|r| {
+        let path: Vec<(f64, Pose2)> = r
+            .history
+            .iter()
+            .filter(|(t, _)| *t >= r.t - PATH_KEPT_S)
+            .copied()
+            .collect();
+        (r.pose, r.t, path, r.streams.contains(name))
+    })
+}
+
+/// A frame's bytes spoilt by the stream faults: `torn`, half of its `data` bytes cut off the
+/// end (then the next frame); `garbage`, 100 garbage bytes before it.
+fn spoil(bytes: &mut Vec<u8>, data: usize, torn: bool, garbage: bool) {
+    if torn {
+        bytes.truncate(bytes.len() - data / 2);
+    }
+    if garbage {
+        bytes.splice(0..0, (0..100u8).map(|k| k.wrapping_mul(37) ^ 0x5a));
+    }
+}
+
+/// A stream's pace: the frames its client asked for and not yet sent (flow control
+/// `request`), and when the next may go (never faster than the sensor).
+struct Pace {
+    asked: u64,
+    next: tokio::time::Instant,
+}
+
+impl Pace {
+    /// Waits until the next frame may go by `flow`: asked for and due (`request`: each byte
+    /// the client sends asks for that many), or due with the rate reports read and let go
+    /// (`framerate`, none). False when the client went away.
+    async fn wait(&mut self, flow: FlowControl, tcp: &mut tokio::net::TcpStream) -> bool {
+        let mut byte = [0u8; 256];
+        match flow {
+            FlowControl::Request => {
+                while self.asked == 0 {
+                    match tcp.read(&mut byte).await {
+                        Ok(0) | Err(_) => return false,
+                        Ok(n) => {
+                            self.asked += byte[..n].iter().map(|b| u64::from(*b)).sum::<u64>();
+                        }
+                    }
+                }
+                self.asked -= 1;
+                tokio::time::sleep_until(self.next).await;
+            }
+            FlowControl::Framerate | FlowControl::None => {
+                tokio::time::sleep_until(self.next).await;
+                while let Ok(Ok(n)) =
+                    tokio::time::timeout(Duration::ZERO, tcp.read(&mut byte)).await
+                {
+                    if n == 0 {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
+    }
+}
+
 /// Serves a started stream on `listener`: one client, paced by `flow`, until it goes away.
 pub(super) async fn serve_stream(
     listener: tokio::net::TcpListener,
@@ -124,56 +207,20 @@ pub(super) async fn serve_stream(
         return;
     };
     let spec = start.spec;
-    let faults = robot
-        .lock()
-        .map(|r| r.cfg.faults.stream.clone())
-        .unwrap_or_default();
+    let (faults, cut_at) = faults_of(&robot, &spec.name);
     let since = tokio::time::Instant::now();
-    let cut_at = faults.cut_after_s.filter(|_| {
-        robot
-            .lock()
-            .is_ok_and(|mut r| r.cut_streams.insert(spec.name.clone()))
-    });
     let mut sent = 0u64;
     let period = Duration::from_secs_f64(1.0 / spec.rate_hz);
-    let mut asked = 0u64;
-    let mut byte = [0u8; 256];
-    let mut next = tokio::time::Instant::now();
+    let mut pace = Pace {
+        asked: 0,
+        next: tokio::time::Instant::now(),
+    };
     loop {
-        match start.flow {
-            FlowControl::Request => {
-                while asked == 0 {
-                    match tcp.read(&mut byte).await {
-                        Ok(0) | Err(_) => return,
-                        Ok(n) => asked += byte[..n].iter().map(|b| u64::from(*b)).sum::<u64>(),
-                    }
-                }
-                asked -= 1;
-                // Never faster than the sensor.
-                tokio::time::sleep_until(next).await;
-            }
-            FlowControl::Framerate | FlowControl::None => {
-                tokio::time::sleep_until(next).await;
-                // The rate reports are read and let go.
-                while let Ok(Ok(n)) =
-                    tokio::time::timeout(Duration::ZERO, tcp.read(&mut byte)).await
-                {
-                    if n == 0 {
-                        return;
-                    }
-                }
-            }
+        if !pace.wait(start.flow, &mut tcp).await {
+            return;
         }
-        next = tokio::time::Instant::now() + period;
-        let Some((pose, t_mono, path, running)) = robot.lock().ok().map(|r| {
-            let path: Vec<(f64, Pose2)> = r
-                .history
-                .iter()
-                .filter(|(t, _)| *t >= r.t - PATH_KEPT_S)
-                .copied()
-                .collect();
-            (r.pose, r.t, path, r.streams.contains(&spec.name))
-        }) else {
+        pace.next = tokio::time::Instant::now() + period;
+        let Some((pose, t_mono, path, running)) = moment(&robot, &spec.name) else {
             return;
         };
         if !running {
@@ -208,17 +255,13 @@ pub(super) async fn serve_stream(
         let scale = if nth(faults.skew_every) { 1.01 } else { 1.0 };
         let mut bytes =
             frame_bytes_scaled(&spec, style, &world_from_base, &values, t_mono, scale, sent);
-        if nth(faults.torn_every) {
-            // Half the data, then the next frame.
-            let n = values.len() / spec.format.channels();
-            let data = n * spec.format.channels() * 4;
-            bytes.truncate(bytes.len() - data / 2);
-        }
-        if nth(faults.garbage_every) {
-            let mut g: Vec<u8> = (0..100u8).map(|k| k.wrapping_mul(37) ^ 0x5a).collect();
-            g.extend_from_slice(&bytes);
-            bytes = g;
-        }
+        let data = values.len() / spec.format.channels() * spec.format.channels() * 4;
+        spoil(
+            &mut bytes,
+            data,
+            nth(faults.torn_every),
+            nth(faults.garbage_every),
+        );
         if tcp.write_all(&bytes).await.is_err() {
             return;
         }

@@ -91,6 +91,52 @@ impl State<'_> {
         info
     }
 
+    /// Where cloud `p` in `frame` lies in the `planning` frame at `stamp`, and whether a
+    /// transform (or its own pose, `placed`) put it there: identity without TF (said once);
+    /// `None` (counted, the first five said) when the tree has no transform for it.
+    fn placing(
+        &mut self,
+        p: &Pending,
+        planning: &str,
+        frame: &str,
+        stamp: u64,
+        placed: bool,
+    ) -> Option<(Isometry3<f64>, bool)> {
+        if self.tree.is_empty() {
+            if self.stats.clouds == 0 && self.stats.skipped_undecodable == 0 {
+                if placed {
+                    self.warn(format!("no transforms in the recording: clouds are placed by their own poses in `{frame}`, taken as a world frame with z up"));
+                } else {
+                    self.warn(format!("no transforms in the recording: clouds stay in their own frames (`{frame}`), levelled by their fitted ground"));
+                }
+            }
+            return Some((Isometry3::identity(), placed));
+        }
+        match self.tree.lookup(planning, frame, stamp) {
+            Ok(t) => Some((t, true)),
+            Err(e) => {
+                self.stats.skipped_no_tf += 1;
+                if self.stats.skipped_no_tf <= 5 {
+                    self.warn(format!("{} message {}: skipped: {e}", p.topic, p.index));
+                }
+                None
+            }
+        }
+    }
+
+    /// The base frame's height in the `planning` frame at `stamp`, when a transform places
+    /// the cloud (`has_tf`) and the tree has the base.
+    fn base_z(&self, planning: &str, stamp: u64, has_tf: bool) -> Option<f64> {
+        match &self.cfg.base_frame {
+            _ if !has_tf || self.tree.is_empty() => None,
+            Some(b) => self.tree.lookup(planning, b, stamp).ok(),
+            None => super::BASE_FRAMES
+                .iter()
+                .find_map(|b| self.tree.lookup(planning, b, stamp).ok()),
+        }
+        .map(|t| t.translation.vector.z)
+    }
+
     fn process(&mut self, p: Pending, frame: &str) -> Option<SensorCloud> {
         let c = &p.decoded.cloud;
         let stamp = c.header.stamp.as_nanos();
@@ -106,50 +152,19 @@ impl State<'_> {
             .decoded
             .frame_from_cloud
             .is_some_and(|pose| pose != Isometry3::identity());
-        let (planning_from_frame, has_tf) = if self.tree.is_empty() {
-            if self.stats.clouds == 0 && self.stats.skipped_undecodable == 0 {
-                if placed {
-                    self.warn(format!("no transforms in the recording: clouds are placed by their own poses in `{frame}`, taken as a world frame with z up"));
-                } else {
-                    self.warn(format!("no transforms in the recording: clouds stay in their own frames (`{frame}`), levelled by their fitted ground"));
-                }
-            }
-            (Isometry3::identity(), placed)
-        } else {
-            match self.tree.lookup(&planning, frame, stamp) {
-                Ok(t) => (t, true),
-                Err(e) => {
-                    self.stats.skipped_no_tf += 1;
-                    if self.stats.skipped_no_tf <= 5 {
-                        self.warn(format!("{} message {}: skipped: {e}", p.topic, p.index));
-                    }
-                    return None;
-                }
-            }
-        };
+        let (planning_from_frame, has_tf) = self.placing(&p, &planning, frame, stamp, placed)?;
         let planning_from_cloud = match p.decoded.frame_from_cloud {
             Some(pose) => planning_from_frame * pose,
             None => planning_from_frame,
         };
-        // A point takes a byte of data at least: width x height cannot make this reserve more
-        // than the message holds (the mcap_replay fuzzer's cloud claimed 283 GB of points).
-        let mut local = Vec::with_capacity(c.len().min(c.data.len()));
-        let mut invalid = 0;
-        let res = c.for_each_point(["x", "y", "z"], |[x, y, z]| {
-            // No sensor returns from beyond 10 km: such a point is a corrupt value.
-            if !(x.abs() <= MAX_POINT_M && y.abs() <= MAX_POINT_M && z.abs() <= MAX_POINT_M)
-                || (x == 0.0 && y == 0.0 && z == 0.0)
-            {
-                invalid += 1;
-                return;
+        let (mut local, invalid) = match valid_points(c) {
+            Ok(v) => v,
+            Err(e) => {
+                self.stats.skipped_undecodable += 1;
+                self.warn(format!("{} message {}: {e}", p.topic, p.index));
+                return None;
             }
-            local.push([x, y, z]);
-        });
-        if let Err(e) = res {
-            self.stats.skipped_undecodable += 1;
-            self.warn(format!("{} message {}: {e}", p.topic, p.index));
-            return None;
-        }
+        };
         if let Some(step) = self.cfg.live_point_step_m.filter(|&s| s > 0.0) {
             for q in &mut local {
                 *q = q.map(|v| f64::from(super::round_to(v, step)));
@@ -181,14 +196,7 @@ impl State<'_> {
             s.points += points.len();
         }
         let o = planning_from_cloud.translation.vector;
-        let base_z = match &self.cfg.base_frame {
-            _ if !has_tf || self.tree.is_empty() => None,
-            Some(b) => self.tree.lookup(&planning, b, stamp).ok(),
-            None => super::BASE_FRAMES
-                .iter()
-                .find_map(|b| self.tree.lookup(&planning, b, stamp).ok()),
-        }
-        .map(|t| t.translation.vector.z);
+        let base_z = self.base_z(&planning, stamp, has_tf);
         Some(SensorCloud {
             topic: p.topic,
             index: p.index,
@@ -203,4 +211,25 @@ impl State<'_> {
             base_z,
         })
     }
+}
+
+/// The cloud's points but the invalid (beyond `MAX_POINT_M`, no sensor returns from beyond
+/// 10 km: a corrupt value; or (0, 0, 0), no return), and how many those were.
+fn valid_points(
+    c: &crate::msg::PointCloud2,
+) -> Result<(Vec<[f64; 3]>, usize), crate::msg::MsgError> {
+    // A point takes a byte of data at least: width x height cannot make this reserve more
+    // than the message holds (the mcap_replay fuzzer's cloud claimed 283 GB of points).
+    let mut local = Vec::with_capacity(c.len().min(c.data.len()));
+    let mut invalid = 0;
+    c.for_each_point(["x", "y", "z"], |[x, y, z]| {
+        if !(x.abs() <= MAX_POINT_M && y.abs() <= MAX_POINT_M && z.abs() <= MAX_POINT_M)
+            || (x == 0.0 && y == 0.0 && z == 0.0)
+        {
+            invalid += 1;
+            return;
+        }
+        local.push([x, y, z]);
+    })?;
+    Ok((local, invalid))
 }
