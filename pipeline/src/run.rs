@@ -256,6 +256,54 @@ fn scene_endpoint(p: &Perception, key: &'static str) -> Result<Option<Endpoint>,
     }
 }
 
+/// The endpoints given, classified on the map: those whose cells the barriers must certify,
+/// and those that lie in the inflation margin (walked out of, not certified).
+fn classify_ends(
+    start: &Option<Endpoint>,
+    goal: &Option<Endpoint>,
+    grid: &OccupancyGrid,
+    inflated: &crate::grid::Inflated,
+    cfg: &Config,
+    map: &str,
+) -> Result<(Vec<[f64; 2]>, Vec<Which>), RunError> {
+    let (mut certified, mut margin) = (Vec::new(), Vec::new());
+    for (which, e) in [(Which::Start, start), (Which::Goal, goal)] {
+        if let Some(e) = e {
+            if classify(which, e.p(), grid, inflated, cfg.grid.robot_radius_m, map)? {
+                certified.push(e.p());
+            } else {
+                margin.push(which);
+            }
+        }
+    }
+    Ok((certified, margin))
+}
+
+/// Plans from `s` to `g` on `world`: a path, or why there is none (a bad endpoint an error
+/// naming `map`).
+fn plan_run(
+    world: &World<'_>,
+    s: Endpoint,
+    g: Endpoint,
+    cfg: &Config,
+    seed: u64,
+    map: String,
+) -> Result<RunOutcome, RunError> {
+    let out = crate::plan::plan_between(world, s.p(), s.theta, g.p(), g.theta, &cfg.plan, seed)?;
+    Ok(match out {
+        Outcome::Solved(p) => RunOutcome::Solved(p),
+        Outcome::NoPath { why, stats, edges } => RunOutcome::NoPath {
+            reason: why.explain(&stats),
+            why,
+            stats,
+            edges,
+        },
+        Outcome::BadEndpoint { which, why } => {
+            return Err(RunError::BadEndpoint { which, why, map });
+        }
+    })
+}
+
 /// Perceives (or takes the map), checks the endpoints, builds the barriers and plans.
 /// `start`/`goal` override the recording's scene. `cfg` must have passed `Config::validate`.
 pub fn run<R: Read>(
@@ -291,25 +339,8 @@ pub fn run<R: Read>(
         Source::Map { grid, frame } => (grid, None, frame, start, goal),
     };
     let inflated = crate::grid::inflate(&grid, cfg.inflation_m);
-    let mut certified = Vec::new();
-    let mut margin = Vec::new();
     let map = format!("{name} (frame `{frame}`)");
-    for (which, e) in [(Which::Start, &start), (Which::Goal, &goal)] {
-        if let Some(e) = e {
-            if classify(
-                which,
-                e.p(),
-                &grid,
-                &inflated,
-                cfg.grid.robot_radius_m,
-                &map,
-            )? {
-                certified.push(e.p());
-            } else {
-                margin.push(which);
-            }
-        }
-    }
+    let (certified, margin) = classify_ends(&start, &goal, &grid, &inflated, cfg, &map)?;
     let tb = Instant::now();
     let (barriers, barrier_stats) =
         crate::barrier::build_barriers(&grid, &inflated, &certified, &cfg.barrier)?;
@@ -318,26 +349,7 @@ pub fn run<R: Read>(
     let outcome = match (start, goal) {
         (Some(s), Some(g)) => {
             let world = World::new(&grid, &inflated, &barriers);
-            match crate::plan::plan_between(
-                &world,
-                s.p(),
-                s.theta,
-                g.p(),
-                g.theta,
-                &cfg.plan,
-                seed,
-            )? {
-                Outcome::Solved(p) => RunOutcome::Solved(p),
-                Outcome::NoPath { why, stats, edges } => RunOutcome::NoPath {
-                    reason: why.explain(&stats),
-                    why,
-                    stats,
-                    edges,
-                },
-                Outcome::BadEndpoint { which, why } => {
-                    return Err(RunError::BadEndpoint { which, why, map });
-                }
-            }
+            plan_run(&world, s, g, cfg, seed, map)?
         }
         _ => RunOutcome::NotAsked,
     };

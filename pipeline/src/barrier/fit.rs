@@ -134,7 +134,63 @@ struct Problem<'a> {
     lambda: f64,
 }
 
+/// The BFGS update of the inverse Hessian `hinv` after a step from `beta` (gradient `g`) to
+/// `b` (gradient `g_new`); none where the curvature `s . y` is not positive.
+fn bfgs_update(
+    hinv: &mut DMatrix<f64>,
+    b: &[f64],
+    beta: &[f64],
+    g_new: &DVector<f64>,
+    g: &DVector<f64>,
+) {
+    let k = b.len();
+    let s = DVector::from_iterator(k, b.iter().zip(beta).map(|(a, c)| a - c));
+    let yv = g_new - g;
+    let sy = s.dot(&yv);
+    if sy > 1e-300 {
+        let rho = 1.0 / sy;
+        let i = DMatrix::<f64>::identity(k, k);
+        let left = &i - rho * &s * yv.transpose();
+        let right = &i - rho * &yv * s.transpose();
+        *hinv = &left * &*hinv * &right + rho * &s * s.transpose();
+    }
+}
+
 impl Problem<'_> {
+    /// Where a fit begins, with its derivatives there: an earlier fit's end (`Continue`, of
+    /// the same size and solver), given finite coefficients, else the constant that fits the
+    /// label balance.
+    fn start(&self, start: Start<'_>, newton: bool) -> Fit {
+        let k = self.mono.len();
+        let (beta, grad, hess) = match start {
+            Start::Continue(f) if f.beta.len() == k && f.hess.is_some() == newton => {
+                (f.beta, f.grad, f.hess)
+            }
+            Start::Coefficients(b) if b.len() == k && b.iter().all(|x| x.is_finite()) => {
+                let (g, h) = self.derivatives(b, newton);
+                (b.to_vec(), g, h)
+            }
+            _ => {
+                let (sw, swy) = self
+                    .rows
+                    .iter()
+                    .flat_map(|r| r.w.iter().zip(&r.y))
+                    .fold((0.0, 0.0), |(a, b), (w, y)| (a + w, b + w * y));
+                let pbar = (swy / sw).clamp(1e-6, 1.0 - 1e-6);
+                let mut b = vec![0.0; k];
+                b[0] = (pbar / (1.0 - pbar)).ln();
+                let (g, h) = self.derivatives(&b, newton);
+                (b, g, h)
+            }
+        };
+        Fit {
+            beta,
+            iterations: 0,
+            grad,
+            hess,
+        }
+    }
+
     /// Per-row coefficients of `t` as a polynomial in `u`: `q_i = sum_{k: i_k = i} beta_k v^j_k`.
     fn q(&self, beta: &[f64], v: f64) -> [f64; D] {
         let pv = super::poly::powers::<D>(v);
@@ -404,40 +460,26 @@ pub fn fit_logistic(
     };
     let k = mono.len();
     let newton = opts.solver == Solver::Newton;
-    let (mut beta, mut g, mut h) = match start {
-        Start::Continue(f) if f.beta.len() == k && f.hess.is_some() == newton => {
-            (f.beta, f.grad, f.hess)
-        }
-        Start::Coefficients(b) if b.len() == k && b.iter().all(|x| x.is_finite()) => {
-            let (g, h) = p.derivatives(b, newton);
-            (b.to_vec(), g, h)
-        }
-        _ => {
-            // The constant that fits the label balance.
-            let (sw, swy) = rows
-                .iter()
-                .flat_map(|r| r.w.iter().zip(&r.y))
-                .fold((0.0, 0.0), |(a, b), (w, y)| (a + w, b + w * y));
-            let pbar = (swy / sw).clamp(1e-6, 1.0 - 1e-6);
-            let mut b = vec![0.0; k];
-            b[0] = (pbar / (1.0 - pbar)).ln();
-            let (g, h) = p.derivatives(&b, newton);
-            (b, g, h)
-        }
-    };
+    let Fit {
+        mut beta,
+        grad: mut g,
+        hess: mut h,
+        ..
+    } = p.start(start, newton);
     let total_w: f64 = rows.iter().flat_map(|r| &r.w).sum::<f64>().max(1.0);
     let tol = 1e-9 * total_w;
     let tol_decrease = opts.tolerance * total_w;
     let mut hinv = DMatrix::<f64>::identity(k, k) * (1.0 / total_w);
     let max_iter = opts.max_iterations;
+    let fit = |beta, iterations, grad, hess| Fit {
+        beta,
+        iterations,
+        grad,
+        hess,
+    };
     for it in 1..=max_iter {
         if g.amax() < tol {
-            return Ok(Fit {
-                beta,
-                iterations: it - 1,
-                grad: g,
-                hess: h,
-            });
+            return Ok(fit(beta, it - 1, g, h));
         }
         let dir = if newton {
             match h.as_ref().and_then(|h| h.clone().cholesky()) {
@@ -448,43 +490,18 @@ pub fn fit_logistic(
             -(&hinv * &g)
         };
         let Some((alpha, b, g_new, h_new)) = p.step(&beta, &g, &dir, newton) else {
-            return Ok(Fit {
-                beta,
-                iterations: it,
-                grad: g,
-                hess: h,
-            });
+            return Ok(fit(beta, it, g, h));
         };
         if !newton {
-            // The BFGS update of the inverse Hessian.
-            let s = DVector::from_iterator(k, b.iter().zip(&beta).map(|(a, c)| a - c));
-            let yv = &g_new - &g;
-            let sy = s.dot(&yv);
-            if sy > 1e-300 {
-                let rho = 1.0 / sy;
-                let i = DMatrix::<f64>::identity(k, k);
-                let left = &i - rho * &s * yv.transpose();
-                let right = &i - rho * &yv * s.transpose();
-                hinv = &left * &hinv * &right + rho * &s * s.transpose();
-            }
+            bfgs_update(&mut hinv, &b, &beta, &g_new, &g);
         }
         let stop = -alpha * g.dot(&dir) <= tol_decrease;
         (beta, g, h) = (b, g_new, h_new);
         if stop {
-            return Ok(Fit {
-                beta,
-                iterations: it,
-                grad: g,
-                hess: h,
-            });
+            return Ok(fit(beta, it, g, h));
         }
     }
-    Ok(Fit {
-        beta,
-        iterations: max_iter,
-        grad: g,
-        hess: h,
-    })
+    Ok(fit(beta, max_iter, g, h))
 }
 
 #[cfg(test)]

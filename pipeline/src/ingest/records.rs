@@ -350,6 +350,46 @@ impl<F: FnMut(Item<'_>) -> ControlFlow<()>> Records<'_, F> {
     }
 }
 
+/// Reads the MCAP magic: a file too short for it, or with another, is not an MCAP.
+fn read_magic<R: Read>(r: &mut Counting<R>) -> Result<(), Fatal> {
+    let mut magic = [0u8; 8];
+    let n = r.fill(&mut magic).map_err(Fatal::Io)?;
+    if n < magic.len() || magic != *mcap::MAGIC {
+        return Err(Fatal::NotMcap(if n < magic.len() {
+            format!("only {n} bytes, shorter than the MCAP magic")
+        } else {
+            "bad magic (not an MCAP file)".into()
+        }));
+    }
+    Ok(())
+}
+
+/// A record's header (its bytes, opcode and length), or why the rest cannot be read: the
+/// file ends (without its footer, or inside the header), or the length is over
+/// `MAX_RECORD_BYTES`.
+#[allow(clippy::type_complexity)]
+fn read_head<R: Read>(r: &mut Counting<R>) -> Result<Result<([u8; 9], u8, u64), String>, Fatal> {
+    let mut head = [0u8; 9];
+    let n = r.fill(&mut head).map_err(Fatal::Io)?;
+    if n < head.len() {
+        return Ok(Err(if n == 0 {
+            "the file ends without its footer (cut short)".into()
+        } else {
+            "the file ends inside a record header (cut short)".into()
+        }));
+    }
+    let opcode = head[0];
+    let len = u64::from_le_bytes([
+        head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
+    ]);
+    if len > MAX_RECORD_BYTES {
+        return Ok(Err(format!(
+            "record (opcode 0x{opcode:02x}) claims {len} bytes, over the {MAX_RECORD_BYTES}-byte limit: the rest is unreadable"
+        )));
+    }
+    Ok(Ok((head, opcode, len)))
+}
+
 /// Streams the file's messages and metadata records through `f`, in file order, past any
 /// damage that leaves later records readable, until `f` breaks.
 pub(super) fn stream<R: Read>(
@@ -360,15 +400,7 @@ pub(super) fn stream<R: Read>(
         inner: r,
         offset: 0,
     };
-    let mut magic = [0u8; 8];
-    let n = r.fill(&mut magic).map_err(Fatal::Io)?;
-    if n < magic.len() || magic != *mcap::MAGIC {
-        return Err(Fatal::NotMcap(if n < magic.len() {
-            format!("only {n} bytes, shorter than the MCAP magic")
-        } else {
-            "bad magic (not an MCAP file)".into()
-        }));
-    }
+    read_magic(&mut r)?;
     let mut rec = Records {
         channels: BTreeMap::new(),
         schemas: BTreeMap::new(),
@@ -380,32 +412,13 @@ pub(super) fn stream<R: Read>(
     let mut data_ended = false;
     loop {
         let at = r.offset;
-        let mut head = [0u8; 9];
-        let n = r.fill(&mut head).map_err(Fatal::Io)?;
-        if n < head.len() {
-            damage.push(Damage {
-                offset: at,
-                why: if n == 0 {
-                    "the file ends without its footer (cut short)".into()
-                } else {
-                    "the file ends inside a record header (cut short)".into()
-                },
-            });
-            break;
-        }
-        let opcode = head[0];
-        let len = u64::from_le_bytes([
-            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
-        ]);
-        if len > MAX_RECORD_BYTES {
-            damage.push(Damage {
-                offset: at,
-                why: format!(
-                    "record (opcode 0x{opcode:02x}) claims {len} bytes, over the {MAX_RECORD_BYTES}-byte limit: the rest is unreadable"
-                ),
-            });
-            break;
-        }
+        let (head, opcode, len) = match read_head(&mut r)? {
+            Ok(h) => h,
+            Err(why) => {
+                damage.push(Damage { offset: at, why });
+                break;
+            }
+        };
         let body = r.body(len).map_err(Fatal::Io)?;
         let cut = (body.len() as u64) < len;
         let res = match opcode {
