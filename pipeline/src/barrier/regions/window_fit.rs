@@ -62,6 +62,25 @@ impl Ctx<'_> {
         Ok(self.decide(w, &s, refit, splittable))
     }
 
+    /// Cell `(c, r)` of window `w` as a box for the certificate: its label, whether it lies
+    /// in the border strip beyond the tolerance band, whether it is core (free, beyond it).
+    fn cell_box_in(&self, w: Rect, c: usize, r: usize) -> CellBox {
+        let label = self.label(c, r);
+        let (lo, hi) = self.grid.cell_box(c, r);
+        let border = c < w.c0 + self.strip
+            || r < w.r0 + self.strip
+            || c + self.strip >= w.c1
+            || r + self.strip >= w.r1;
+        let beyond_band = !self.near_occupied[r * self.grid.width + c];
+        CellBox {
+            lo,
+            hi,
+            label,
+            strip: border && beyond_band,
+            core: label == CellLabel::Free && beyond_band,
+        }
+    }
+
     /// The window's samples: every cell as a box for the certificate (the border strip and
     /// the core marked), one row of labelled samples per grid row with class weights that
     /// balance the labels (occupied cells weigh `occupied_weight` times more), and the start
@@ -89,21 +108,9 @@ impl Ctx<'_> {
                 ..Default::default()
             };
             for c in w.c0..w.c1 {
-                let label = self.label(c, r);
-                let (lo, hi) = g.cell_box(c, r);
-                let border = c < w.c0 + self.strip
-                    || r < w.r0 + self.strip
-                    || c + self.strip >= w.c1
-                    || r + self.strip >= w.r1;
-                let beyond_band = !self.near_occupied[r * g.width + c];
-                let strip = border && beyond_band;
-                cells.push(CellBox {
-                    lo,
-                    hi,
-                    label,
-                    strip,
-                    core: label == CellLabel::Free && beyond_band,
-                });
+                let cell = self.cell_box_in(w, c, r);
+                let label = cell.label;
+                cells.push(cell);
                 sample_of.push((rows.len(), row.u.len()));
                 let y = match label {
                     CellLabel::Occupied => 0.0,
@@ -122,16 +129,7 @@ impl Ctx<'_> {
         }
         // The core cells just outside the window touch its closed edges: `h > 0` there too.
         cells.extend(self.edge_ring(w, &window));
-        let n = (n_occ + n_free) as f64;
-        let w_occ = self.cfg.occupied_weight * n / (2.0 * n_occ.max(1) as f64);
-        let w_free = n / (2.0 * n_free.max(1) as f64);
-        for row in &mut rows {
-            row.w = row
-                .y
-                .iter()
-                .map(|&y| if y == 0.0 { w_occ } else { w_free })
-                .collect();
-        }
+        let (n, w_free) = balance(&mut rows, self.cfg.occupied_weight, n_occ, n_free);
         let points: Vec<[f64; 2]> = self
             .points
             .iter()
@@ -176,6 +174,38 @@ impl Ctx<'_> {
         })
     }
 
+    /// A round's candidate: the fit as it is when no occupied cell comes out safe, else lowered
+    /// by the worst such cell's value and the margin (forecast here, certified once the
+    /// window has chosen), with whether it is lowered; and whether the rounds are done: the
+    /// fit holds as it is, or lowering gives up nothing the fit has not given up already
+    /// (refits cannot beat it).
+    fn candidate(
+        &self,
+        barrier: &Barrier,
+        cert: &Certificate,
+    ) -> ((Barrier, Certificate, bool), bool) {
+        if cert.occupied_ok() {
+            return ((barrier.clone(), cert.clone(), false), true);
+        }
+        let shift = cert.worst_occupied + self.cfg.offset_margin;
+        let mut low = barrier.clone();
+        low.coefficients[0] -= shift;
+        let lowered = cert.lowered_by(shift);
+        let free_lowering = lowered.false_unsafe <= cert.false_unsafe
+            && passes_free_side(&lowered, self.cfg.max_false_unsafe);
+        ((low, lowered, true), free_lowering)
+    }
+
+    /// How a candidate ranks (less is better): passing on the free side first, then fewer
+    /// violations (points, strip, core), then fewer free cells called unsafe.
+    fn rank(&self, c: &Certificate) -> (bool, usize, usize) {
+        (
+            !passes_free_side(c, self.cfg.max_false_unsafe),
+            c.point_violations + c.strip_violations + c.core_violations,
+            c.false_unsafe,
+        )
+    }
+
     /// Fit; where occupied cells come out safe, weigh them more and fit again, a few times:
     /// that costs less free space than lowering the offset. Every round gives a certified
     /// candidate (lowered where it must be), and the window keeps the best.
@@ -218,35 +248,15 @@ impl Ctx<'_> {
                 out.first_fit = Some(barrier.clone());
             }
             let cert = certify_window(&barrier, &s.cells, &s.points);
-            let fits_as_is = cert.occupied_ok();
-            let candidate = if fits_as_is {
-                (barrier.clone(), cert.clone(), false)
-            } else {
-                // Forecast here, certified below once the window has chosen.
-                let shift = cert.worst_occupied + self.cfg.offset_margin;
-                let mut low = barrier.clone();
-                low.coefficients[0] -= shift;
-                (low, cert.lowered_by(shift), true)
-            };
-            // Lowering gives up nothing the fit has not given up already: refits cannot beat it.
-            let free_lowering = candidate.2
-                && candidate.1.false_unsafe <= cert.false_unsafe
-                && passes_free_side(&candidate.1, self.cfg.max_false_unsafe);
-            let rank = |c: &Certificate| {
-                (
-                    !passes_free_side(c, self.cfg.max_false_unsafe),
-                    c.point_violations + c.strip_violations + c.core_violations,
-                    c.false_unsafe,
-                )
-            };
+            let (candidate, done) = self.candidate(&barrier, &cert);
             if out
                 .best
                 .as_ref()
-                .is_none_or(|b| rank(&candidate.1) < rank(&b.1))
+                .is_none_or(|b| self.rank(&candidate.1) < self.rank(&b.1))
             {
                 out.best = Some(candidate);
             }
-            if fits_as_is || free_lowering || round == self.cfg.refits {
+            if done || round == self.cfg.refits {
                 break;
             }
             // Refits weigh the occupied cells more and so only add to what already fails on the
@@ -399,4 +409,21 @@ pub(crate) fn passes_free_side(cert: &Certificate, max_false_unsafe: f64) -> boo
         && cert.point_violations == 0
         && cert.core_violations == 0
         && cert.false_unsafe as f64 <= allowed
+}
+
+/// Class weights that balance the labels of `rows` (`n_occ` occupied, `n_free` free; an
+/// occupied sample weighs `occupied_weight` times more): the samples' count and a free
+/// sample's weight.
+fn balance(rows: &mut [Row], occupied_weight: f64, n_occ: usize, n_free: usize) -> (f64, f64) {
+    let n = (n_occ + n_free) as f64;
+    let w_occ = occupied_weight * n / (2.0 * n_occ.max(1) as f64);
+    let w_free = n / (2.0 * n_free.max(1) as f64);
+    for row in rows {
+        row.w = row
+            .y
+            .iter()
+            .map(|&y| if y == 0.0 { w_occ } else { w_free })
+            .collect();
+    }
+    (n, w_free)
 }
