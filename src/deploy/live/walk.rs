@@ -27,11 +27,7 @@ pub async fn walk_live(
     super::super::warn_if_avoidance_off(&live.velocity.mobility);
     let (pose, cfg) = match prepare(&client, &frames, cfg, live).await {
         Ok(p) => p,
-        Err(e) => {
-            walked.end = Err(e);
-            client.close().await;
-            return walked;
-        }
+        Err(e) => return refused(walked, e, client).await,
     };
     let shared = Arc::new(Mutex::new(Shared::default()));
     let queue = FrameQueue::new(mapping::QUEUE_BYTES);
@@ -49,14 +45,9 @@ pub async fn walk_live(
         stop: stop_world.clone(),
         started,
     };
-    let fixed = matches!(frames, Frames::Fixed);
-    let world = match start_world(job, fixed) {
+    let world = match start_world(job, matches!(frames, Frames::Fixed)) {
         Ok(w) => w,
-        Err(e) => {
-            walked.end = Err(e);
-            client.close().await;
-            return walked;
-        }
+        Err(e) => return refused(walked, e, client).await,
     };
     let (stop_tx, stop_rx) = watch::channel(false);
     let (reading, health) = read_frames(&frames, &client, &queue, &shared, &cfg, &stop_rx);
@@ -85,13 +76,7 @@ pub async fn walk_live(
     };
     let (end, results) = until_ended(&client, walk, reading, shutdown, stop_tx).await;
     stop_world.store(true, Ordering::Relaxed);
-    let done = match world {
-        Some(w) => tokio::task::spawn_blocking(move || w.join().ok())
-            .await
-            .ok()
-            .flatten(),
-        None => None,
-    };
+    let done = join_world(world).await;
     let moved = ticks.n > 0;
     walked.end = stand(end, moved, client, reconnect, live).await;
     (walked.moved, walked.stats, walked.path_length_m) = (moved, stats, first_length);
@@ -103,6 +88,23 @@ pub async fn walk_live(
     report(&mut walked, sh, ticks.into_parts(), live, done, results);
     walked.walk_s = started.elapsed().as_secs_f64();
     walked
+}
+
+/// A walk that ends before the robot was sent anything: `e`, the link closed.
+async fn refused(mut walked: LiveWalked, e: LiveError, client: Client) -> LiveWalked {
+    walked.end = Err(e);
+    client.close().await;
+    walked
+}
+
+/// What the world thread left, once it has stopped (none when there was none, or it
+/// panicked).
+async fn join_world(world: Option<std::thread::JoinHandle<WorldDone>>) -> Option<WorldDone> {
+    let w = world?;
+    tokio::task::spawn_blocking(move || w.join().ok())
+        .await
+        .ok()
+        .flatten()
 }
 
 /// Runs `walk` while `reading` reads, until the walk ends or `shutdown` completes (the robot
